@@ -1,0 +1,97 @@
+"""The ``omnisynth`` command line: render datasets, validate calibrations.
+
+Errors in the user's input are reported as one line ``omnisynth: error: ...`` with exit
+status 2, never as a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from tqdm import tqdm
+
+EXIT_USAGE = 2
+EXIT_CHECK_FAILED = 1
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
+    return w, h
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="omnisynth", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("render", help="render a dataset spec (TOML) into a dataset folder")
+    r.add_argument("spec", type=Path, help="dataset spec, e.g. scenes/orifl190_calib.toml")
+    r.add_argument("--out", type=Path, required=True, help="dataset folder to write (resumable)")
+    r.add_argument("--frames", type=int, help="render only the first N frames")
+    r.add_argument("--spp", type=int, help="samples per pixel (overrides render.spp)")
+    r.add_argument("--seed", type=int, help="seed of poses and noise (overrides seed)")
+    r.add_argument("--resolution", type=_resolution, help="WIDTHxHEIGHT; intrinsics scale")
+    r.add_argument("--variant", help="Mitsuba variant (default: the spec's, llvm_ad_rgb)")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace frames of a different spec found in --out")
+
+    from validate.cli import add_validate_parser
+
+    add_validate_parser(sub)
+    return parser
+
+
+def _render(args: argparse.Namespace) -> int:
+    from render.dataset import Overrides, apply_overrides, write_dataset
+    from render.spec import load_spec
+
+    spec = apply_overrides(load_spec(args.spec), Overrides(
+        frames=args.frames, spp=args.spp, seed=args.seed, resolution=args.resolution,
+        variant=args.variant))
+    bar = tqdm(total=None, desc=f"rendering {spec.name}", unit="frame", file=sys.stderr)
+
+    def progress(done: int, total: int, status: str) -> None:
+        bar.total = total
+        bar.set_postfix_str(status)
+        bar.update(1)
+
+    try:
+        dataset = write_dataset(spec, args.out, frame_limit=args.frames,
+                                overwrite=args.overwrite, progress=progress)
+    finally:
+        bar.close()
+    print(f"wrote {len(dataset['frames'])} frames to {args.out}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from render.camera import CameraParameterError
+    from render.dataset import DatasetError
+    from render.spec import SpecError
+    from render.targets import TargetError
+    from validate.errors import ValidationError
+
+    args = _parser().parse_args(argv)
+    handlers = {"render": _render}
+    from validate.cli import run_validate
+
+    handlers["validate"] = run_validate
+    try:
+        return handlers[args.command](args)
+    except (SpecError, CameraParameterError, TargetError, DatasetError,
+            ValidationError) as err:
+        print(f"omnisynth: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("omnisynth: interrupted; finished frames are kept, run the same command again "
+              "to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,28 @@
+"""Multi-layer OpenEXR files: write atomically, read back as named float32 channels."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+
+
+def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
+    """Write float32 channels (H, W) to ``path`` through a temporary file and a rename."""
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    data = {name: np.ascontiguousarray(arr, dtype=np.float32) for name, arr in channels.items()}
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.exr")
+    try:
+        OpenEXR.File(header, data).write(str(tmp))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def read_exr(path: str | Path) -> dict[str, np.ndarray]:
+    """All channels of an EXR file as float32 arrays (H, W)."""
+    with OpenEXR.File(str(path)) as exr:
+        return {name: np.asarray(ch.pixels, dtype=np.float32)
+                for name, ch in exr.channels().items()}

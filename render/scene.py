@@ -1,0 +1,188 @@
+"""Spec -> Mitsuba scene dictionaries, frame poses and per-frame target ground truth.
+
+Mitsuba is imported only inside the functions that build Mitsuba objects, so the ground-truth
+side of this module works without it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from render.camera import UnifiedCamera
+from render.poses import invert, look_at, mitsuba_to_world, random_views, transform_points
+from render.spec import AroundTargetViews, DatasetSpec, PlacedTarget, Room, SpecError
+
+
+@dataclass(frozen=True)
+class TargetTruth:
+    """What one frame sees of one target (OpenCV pixel convention)."""
+
+    id: str
+    T_cam_target: np.ndarray
+    object_points: np.ndarray  # (N, 3) metres, target frame
+    corners_px: np.ndarray  # (N, 2) analytic projections (NaN where invalid)
+    corners_valid: np.ndarray  # (N,) inside the image, valid region, face towards the camera
+
+
+@dataclass(frozen=True)
+class Frame:
+    index: int
+    T_world_cam: np.ndarray
+    targets: tuple[TargetTruth, ...]
+
+    @property
+    def id(self) -> str:
+        return f"{self.index:04d}"
+
+    @property
+    def T_cam_world(self) -> np.ndarray:  # noqa: N802
+        return invert(self.T_world_cam)
+
+
+def target_truth(camera: UnifiedCamera, placed: PlacedTarget,
+                 T_cam_world: np.ndarray) -> TargetTruth:  # noqa: N803
+    """Project a target's inner corners into a camera at T_cam_world."""
+    t_cam_target = T_cam_world @ placed.T_world_target
+    obj = placed.board.object_points()
+    uv, valid = camera.project(transform_points(t_cam_target, obj))
+    facing = invert(t_cam_target)[2, 3] < 0.0  # camera on the printed (-z) side
+    valid = valid & camera.in_image(uv) & facing
+    return TargetTruth(id=placed.board.id, T_cam_target=t_cam_target, object_points=obj,
+                       corners_px=uv, corners_valid=valid)
+
+
+def frame_poses(spec: DatasetSpec) -> list[np.ndarray]:
+    """T_world_cam of every frame of the spec (seeded, so the same spec gives the same poses)."""
+    views = spec.views
+    if isinstance(views, AroundTargetViews):
+        placed = next(t for t in spec.targets if t.board.id == views.target)
+        rng = np.random.default_rng(spec.seed)
+        return [placed.T_world_target @ invert(p)
+                for p in random_views(spec.camera, placed, views, rng)]
+    return [look_at(v) for v in views.frames]
+
+
+def build_frames(spec: DatasetSpec) -> list[Frame]:
+    """Poses and target truth of every frame; a target that no frame sees is an error."""
+    frames = []
+    for index, t_world_cam in enumerate(frame_poses(spec)):
+        t_cam_world = invert(t_world_cam)
+        truths = tuple(target_truth(spec.camera, p, t_cam_world) for p in spec.targets)
+        frames.append(Frame(index=index, T_world_cam=t_world_cam, targets=truths))
+    for k, placed in enumerate(spec.targets):
+        if not any(f.targets[k].corners_valid.any() for f in frames):
+            raise SpecError(f"targets[{k}] '{placed.board.id}': no view sees any of its corners "
+                            "(move the target or the views)")
+    return frames
+
+
+# ---------------------------------------------------------------------------------------------
+# Mitsuba dictionaries
+# ---------------------------------------------------------------------------------------------
+
+
+def _transform(matrix: np.ndarray):
+    import mitsuba as mi
+
+    return mi.ScalarTransform4f(np.asarray(matrix, dtype=np.float64).tolist())
+
+
+def _bitmap_texture(image: np.ndarray, nearest: bool) -> dict:
+    import mitsuba as mi
+
+    return {"type": "bitmap", "bitmap": mi.Bitmap(np.ascontiguousarray(image, np.float32)),
+            "raw": True, "filter_type": "nearest" if nearest else "bilinear",
+            "wrap_mode": "clamp"}
+
+
+def room_texture(rng: np.random.Generator, size: int = 256) -> np.ndarray:
+    """A seeded RGB wall pattern: coloured rectangles over smooth value noise (albedo)."""
+    coarse = rng.uniform(0.25, 0.7, size=(9, 9, 3))
+    idx = np.linspace(0, 8, size)
+    i0 = np.floor(idx).astype(int).clip(0, 7)
+    f = (idx - i0)[:, None]
+    rows = coarse[i0] * (1 - f[..., None]) + coarse[i0 + 1] * f[..., None]
+    img = rows[:, i0] * (1 - f[None, :, :]) + rows[:, i0 + 1] * f[None, :, :]
+    for _ in range(40):
+        h, w = rng.integers(8, 64, size=2)
+        r, c = rng.integers(0, size - h), rng.integers(0, size - w)
+        img[r:r + h, c:c + w] = rng.uniform(0.05, 0.9, size=3)
+    return img.astype(np.float32)
+
+
+def _wall(center, u_axis, v_axis, half_u, half_v, texture) -> dict:
+    normal = np.cross(u_axis, v_axis)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = u_axis * half_u, v_axis * half_v, normal, center
+    return {"type": "rectangle", "to_world": _transform(m),
+            "bsdf": {"type": "diffuse", "reflectance": _bitmap_texture(texture, nearest=False)}}
+
+
+def room_shapes(room: Room) -> dict[str, dict]:
+    """Six inward-facing textured walls of an axis-aligned box."""
+    rng = np.random.default_rng(room.texture_seed)
+    c = np.asarray(room.center, dtype=float)
+    hx, hy, hz = (s / 2 for s in room.size)
+    ex, ey, ez = np.eye(3)
+    # (centre offset, u axis, v axis, half extents) with u x v pointing into the room
+    faces = {
+        "wall_px": (c + hx * ex, ez, ey, hz, hy),
+        "wall_nx": (c - hx * ex, ey, ez, hy, hz),
+        "wall_py": (c + hy * ey, ex, ez, hx, hz),
+        "wall_ny": (c - hy * ey, ez, ex, hz, hx),
+        "wall_pz": (c + hz * ez, ey, ex, hy, hx),
+        "wall_nz": (c - hz * ez, ex, ey, hx, hy),
+    }
+    shapes = {}
+    for name, (centre, u, v, hu, hv) in faces.items():
+        if np.dot(np.cross(u, v), c - centre) <= 0:
+            u = -u
+        shapes[name] = _wall(centre, u, v, hu, hv, room_texture(rng))
+    return shapes
+
+
+def target_shape(placed: PlacedTarget) -> dict:
+    """A checkerboard as a textured one-sided rectangle (nearest filtering: exact edges)."""
+    to_world = placed.T_world_target @ placed.board.local_to_target()
+    return {"type": "rectangle", "to_world": _transform(to_world),
+            "bsdf": {"type": "diffuse",
+                     "reflectance": _bitmap_texture(placed.board.texture(), nearest=True)}}
+
+
+def scene_dict(spec: DatasetSpec, integrator: dict | None = None) -> dict:
+    """The spec's scene (no sensor): environment, lights, room walls and targets."""
+    scene: dict = {"type": "scene",
+                   "integrator": integrator or {"type": "path", "max_depth": spec.render.max_depth}}
+    if spec.scene.environment > 0:
+        scene["environment"] = {"type": "constant",
+                                "radiance": {"type": "rgb", "value": spec.scene.environment}}
+    for k, light in enumerate(spec.scene.lights):
+        scene[f"light_{k}"] = {
+            "type": "sphere", "center": list(light.position), "radius": light.radius,
+            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": light.radiance}}}
+    if spec.scene.room is not None:
+        scene.update(room_shapes(spec.scene.room))
+    for placed in spec.targets:
+        scene[f"target_{placed.board.id}"] = target_shape(placed)
+    return scene
+
+
+def film_dict(camera: UnifiedCamera, pixel_format: str = "rgb") -> dict:
+    return {"type": "hdrfilm", "width": camera.width, "height": camera.height,
+            "rfilter": {"type": "box"}, "pixel_format": pixel_format}
+
+
+def omnidir_sensor_dict(camera: UnifiedCamera, T_world_cam: np.ndarray,  # noqa: N803
+                        sampler: dict) -> dict:
+    """The ``omnidir`` plugin for a camera at T_world_cam (OpenCV frame)."""
+    d = {"type": "omnidir", "to_world": _transform(mitsuba_to_world(T_world_cam)),
+         "film": film_dict(camera), "sampler": sampler}
+    d.update({k: float(v) for k, v in camera.to_dict().items() if k not in ("width", "height")})
+    return d
+
+
+def centre_sampler() -> dict:
+    """One sample exactly at each pixel's centre (stratified, 1 spp, no jitter)."""
+    return {"type": "stratified", "sample_count": 1, "jitter": False}

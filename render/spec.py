@@ -1,0 +1,362 @@
+"""Dataset specifications (TOML) -> validated, typed settings.
+
+A spec has these tables (see ``scenes/*.toml`` for complete examples)::
+
+    name, description, seed          top-level keys
+    [camera]                         UnifiedCamera fields (render.camera)
+    [render]                         spp, variant, max_depth
+    [response]                       exposure, curve ("srgb" | "gamma" | "linear"), gamma,
+                                     [response.noise] full_well, read_noise
+    [scene]                          environment (radiance), [scene.room], [[scene.lights]]
+    [[targets]]                      checkerboards: id, inner_corners, square_size, border,
+                                     position, rotation_deg (T_world_target, XYZ Euler)
+    [views]                          mode = "around_target" (random, seeded) or "list"
+                                     ([[views.frames]] with origin/target/up look-at poses)
+
+Every value is checked on load; an unknown key or a value outside its range raises
+:class:`SpecError` naming the field (``views.distance``) and the allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from render.camera import CameraParameterError, UnifiedCamera
+from render.targets import Checkerboard, TargetError
+
+VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb", "scalar_rgb", "llvm_ad_mono", "cuda_ad_mono",
+            "scalar_mono")
+CURVES = ("srgb", "gamma", "linear")
+
+
+class SpecError(ValueError):
+    """A specification value is wrong; the message names the field and the allowed range."""
+
+
+def _take(table: Any, where: str, allowed: Mapping[str, Any]) -> dict[str, Any]:
+    """Check that ``table`` is a table whose keys are all in ``allowed``; fill defaults.
+
+    ``allowed`` maps a key to its default; ``...`` marks a required key.
+    """
+    if not isinstance(table, Mapping):
+        raise SpecError(f"{where}: expected a table, got {type(table).__name__}")
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise SpecError(f"{where}: unknown key(s) {', '.join(unknown)}; "
+                        f"allowed: {', '.join(sorted(allowed))}")
+    out = {}
+    for key, default in allowed.items():
+        if key in table:
+            out[key] = table[key]
+        elif default is ...:
+            raise SpecError(f"{where}.{key}: required")
+        else:
+            out[key] = default
+    return out
+
+
+def _number(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf,
+            lo_open: bool = False) -> float:
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    if ok:
+        value = float(value)
+        ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
+    if not ok:
+        bracket = "(" if lo_open else "["
+        raise SpecError(f"{where}: must be a number in {bracket}{lo}, {hi}], got {value!r}")
+    return value
+
+
+def _integer(value: Any, where: str, lo: int, hi: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo or (
+            hi is not None and value > hi):
+        raise SpecError(f"{where}: must be an integer in [{lo}, {hi if hi else 'inf'}], "
+                        f"got {value!r}")
+    return value
+
+
+def _vector(value: Any, where: str, n: int) -> np.ndarray:
+    if not isinstance(value, list | tuple) or len(value) != n:
+        raise SpecError(f"{where}: must be a list of {n} numbers, got {value!r}")
+    return np.array([_number(v, f"{where}[{i}]") for i, v in enumerate(value)])
+
+
+def _range(value: Any, where: str, lo: float, hi: float) -> tuple[float, float]:
+    a, b = _vector(value, where, 2)
+    if not (lo <= a <= b <= hi):
+        raise SpecError(f"{where}: must be [min, max] with {lo} <= min <= max <= {hi}, "
+                        f"got {list(value)}")
+    return float(a), float(b)
+
+
+def rotation_xyz(degrees: np.ndarray) -> np.ndarray:
+    """R = Rz Ry Rx for XYZ Euler angles in degrees (rotate about x first)."""
+    ax, ay, az = np.radians(degrees)
+    cx, sx, cy, sy, cz, sz = np.cos(ax), np.sin(ax), np.cos(ay), np.sin(ay), np.cos(az), np.sin(az)
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    spp: int = 32
+    variant: str = "llvm_ad_rgb"
+    max_depth: int = 4
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Poisson-Gaussian sensor noise: electrons = Poisson(full_well * L) + N(0, read_noise)."""
+
+    full_well: float
+    read_noise: float
+
+
+@dataclass(frozen=True)
+class Response:
+    """Camera response applied to the linear radiance L when the PNG is made.
+
+    value = curve(clip(exposure * L [+ noise], 0, 1)), quantised to 8 bits.
+    """
+
+    exposure: float = 1.0
+    curve: str = "srgb"
+    gamma: float = 2.2
+    noise: NoiseModel | None = None
+
+
+@dataclass(frozen=True)
+class Light:
+    type: str  # "sphere"
+    position: tuple[float, float, float]
+    radius: float
+    radiance: float
+
+
+@dataclass(frozen=True)
+class Room:
+    """An axis-aligned box seen from inside, walls textured with seeded procedural patterns."""
+
+    size: tuple[float, float, float]
+    center: tuple[float, float, float]
+    texture_seed: int
+
+
+@dataclass(frozen=True)
+class SceneSettings:
+    environment: float = 0.5
+    room: Room | None = None
+    lights: tuple[Light, ...] = ()
+
+
+@dataclass(frozen=True)
+class PlacedTarget:
+    board: Checkerboard
+    T_world_target: np.ndarray = field(repr=False)
+
+
+@dataclass(frozen=True)
+class AroundTargetViews:
+    """Random camera poses looking at a target, seeded; every corner must be visible."""
+
+    target: str
+    count: int
+    distance: tuple[float, float]
+    off_axis_deg: tuple[float, float]
+    tilt_deg: tuple[float, float]
+    margin_px: float
+    max_attempts: int
+
+
+@dataclass(frozen=True)
+class LookAt:
+    origin: np.ndarray
+    target: np.ndarray
+    up: np.ndarray
+
+
+@dataclass(frozen=True)
+class ListedViews:
+    frames: tuple[LookAt, ...]
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    name: str
+    description: str
+    seed: int
+    camera: UnifiedCamera
+    render: RenderSettings
+    response: Response
+    scene: SceneSettings
+    targets: tuple[PlacedTarget, ...]
+    views: AroundTargetViews | ListedViews
+    source: dict[str, Any] = field(repr=False, default_factory=dict)
+
+
+def load_spec(path: str | Path) -> DatasetSpec:
+    """Read and validate a TOML spec file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise SpecError(f"spec {path}: cannot read ({err.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SpecError(f"spec {path}: not valid TOML ({err})") from None
+    return parse_spec(data)
+
+
+def parse_spec(data: Mapping[str, Any]) -> DatasetSpec:
+    top = _take(data, "spec", {"name": ..., "description": "", "seed": 0, "camera": ...,
+                               "render": {}, "response": {}, "scene": {}, "targets": [],
+                               "views": ...})
+    if not isinstance(top["name"], str) or not top["name"]:
+        raise SpecError("spec.name: must be a non-empty string")
+    seed = _integer(top["seed"], "spec.seed", 0)
+    try:
+        camera = UnifiedCamera.from_dict(top["camera"])
+    except CameraParameterError as err:
+        raise SpecError(str(err)) from None
+    targets = _parse_targets(top["targets"])
+    views = _parse_views(top["views"], {t.board.id for t in targets})
+    return DatasetSpec(
+        name=top["name"], description=str(top["description"]), seed=seed, camera=camera,
+        render=_parse_render(top["render"]), response=_parse_response(top["response"]),
+        scene=_parse_scene(top["scene"]), targets=targets, views=views, source=dict(data),
+    )
+
+
+def _parse_render(table: Any) -> RenderSettings:
+    t = _take(table, "render", {"spp": 32, "variant": "llvm_ad_rgb", "max_depth": 4})
+    if t["variant"] not in VARIANTS:
+        raise SpecError(f"render.variant: must be one of {', '.join(VARIANTS)}, "
+                        f"got {t['variant']!r}")
+    return RenderSettings(spp=_integer(t["spp"], "render.spp", 1, 65536), variant=t["variant"],
+                          max_depth=_integer(t["max_depth"], "render.max_depth", 1, 64))
+
+
+def _parse_response(table: Any) -> Response:
+    t = _take(table, "response", {"exposure": 1.0, "curve": "srgb", "gamma": 2.2,
+                                  "noise": None})
+    if t["curve"] not in CURVES:
+        raise SpecError(f"response.curve: must be one of {', '.join(CURVES)}, got {t['curve']!r}")
+    noise = None
+    if t["noise"] is not None:
+        n = _take(t["noise"], "response.noise", {"full_well": ..., "read_noise": 0.0})
+        noise = NoiseModel(
+            full_well=_number(n["full_well"], "response.noise.full_well", 0.0, lo_open=True),
+            read_noise=_number(n["read_noise"], "response.noise.read_noise", 0.0))
+    return Response(exposure=_number(t["exposure"], "response.exposure", 0.0, lo_open=True),
+                    curve=t["curve"], gamma=_number(t["gamma"], "response.gamma", 0.1, 10.0),
+                    noise=noise)
+
+
+def _parse_scene(table: Any) -> SceneSettings:
+    t = _take(table, "scene", {"environment": 0.5, "room": None, "lights": []})
+    room = None
+    if t["room"] is not None:
+        r = _take(t["room"], "scene.room", {"size": ..., "center": [0, 0, 0],
+                                            "texture_seed": 0})
+        size = _vector(r["size"], "scene.room.size", 3)
+        if (size <= 0).any():
+            raise SpecError(f"scene.room.size: every edge must be > 0 metres, got {r['size']}")
+        room = Room(size=tuple(size), center=tuple(_vector(r["center"], "scene.room.center", 3)),
+                    texture_seed=_integer(r["texture_seed"], "scene.room.texture_seed", 0))
+    if not isinstance(t["lights"], list):
+        raise SpecError("scene.lights: must be an array of tables ([[scene.lights]])")
+    lights = []
+    for k, raw in enumerate(t["lights"]):
+        where = f"scene.lights[{k}]"
+        lt = _take(raw, where, {"type": "sphere", "position": ..., "radius": 0.1,
+                                "radiance": 10.0})
+        if lt["type"] != "sphere":
+            raise SpecError(f"{where}.type: must be 'sphere', got {lt['type']!r}")
+        lights.append(Light(
+            type="sphere", position=tuple(_vector(lt["position"], f"{where}.position", 3)),
+            radius=_number(lt["radius"], f"{where}.radius", 0.0, lo_open=True),
+            radiance=_number(lt["radiance"], f"{where}.radiance", 0.0)))
+    return SceneSettings(environment=_number(t["environment"], "scene.environment", 0.0),
+                         room=room, lights=tuple(lights))
+
+
+def _parse_targets(raw: Any) -> tuple[PlacedTarget, ...]:
+    if not isinstance(raw, list):
+        raise SpecError("targets: must be an array of tables ([[targets]])")
+    out, seen = [], set()
+    for k, item in enumerate(raw):
+        where = f"targets[{k}]"
+        t = _take(item, where, {"id": ..., "type": "checkerboard", "inner_corners": ...,
+                                "square_size": ..., "border": 0.0, "position": [0, 0, 0],
+                                "rotation_deg": [0, 0, 0]})
+        if t["type"] != "checkerboard":
+            raise SpecError(f"{where}.type: must be 'checkerboard', got {t['type']!r}")
+        if not isinstance(t["id"], str) or not t["id"] or t["id"] in seen:
+            raise SpecError(f"{where}.id: must be a unique non-empty string, got {t['id']!r}")
+        seen.add(t["id"])
+        cols, rows = (_integer(v, f"{where}.inner_corners", 2, 1000)
+                      for v in _pair(t["inner_corners"], f"{where}.inner_corners"))
+        try:
+            board = Checkerboard(id=t["id"], inner_corners=(cols, rows),
+                                 square_size=_number(t["square_size"], f"{where}.square_size"),
+                                 border=_number(t["border"], f"{where}.border"))
+        except TargetError as err:
+            raise SpecError(str(err)) from None
+        pose = np.eye(4)
+        pose[:3, :3] = rotation_xyz(_vector(t["rotation_deg"], f"{where}.rotation_deg", 3))
+        pose[:3, 3] = _vector(t["position"], f"{where}.position", 3)
+        out.append(PlacedTarget(board=board, T_world_target=pose))
+    return tuple(out)
+
+
+def _pair(value: Any, where: str) -> tuple[Any, Any]:
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        raise SpecError(f"{where}: must be a list of 2 integers, got {value!r}")
+    return value[0], value[1]
+
+
+def _parse_views(raw: Any, target_ids: set[str]) -> AroundTargetViews | ListedViews:
+    mode = raw.get("mode") if isinstance(raw, Mapping) else None
+    if mode == "around_target":
+        t = _take(raw, "views", {"mode": ..., "target": ..., "count": ...,
+                                 "distance": [0.3, 1.0], "off_axis_deg": [0.0, 90.0],
+                                 "tilt_deg": [0.0, 50.0], "margin_px": 4.0,
+                                 "max_attempts": 20000})
+        if t["target"] not in target_ids:
+            raise SpecError(f"views.target: {t['target']!r} is not a target id; targets: "
+                            f"{', '.join(sorted(target_ids)) or 'none'}")
+        return AroundTargetViews(
+            target=t["target"], count=_integer(t["count"], "views.count", 1, 100000),
+            distance=_range(t["distance"], "views.distance", 1e-3, 1e3),
+            off_axis_deg=_range(t["off_axis_deg"], "views.off_axis_deg", 0.0, 180.0),
+            tilt_deg=_range(t["tilt_deg"], "views.tilt_deg", 0.0, 89.0),
+            margin_px=_number(t["margin_px"], "views.margin_px", 0.0),
+            max_attempts=_integer(t["max_attempts"], "views.max_attempts", 1))
+    if mode == "list":
+        t = _take(raw, "views", {"mode": ..., "frames": ...})
+        if not isinstance(t["frames"], list) or not t["frames"]:
+            raise SpecError("views.frames: must be a non-empty array of tables")
+        frames = []
+        for k, f in enumerate(t["frames"]):
+            where = f"views.frames[{k}]"
+            ft = _take(f, where, {"origin": ..., "target": ..., "up": [0, -1, 0]})
+            origin = _vector(ft["origin"], f"{where}.origin", 3)
+            target = _vector(ft["target"], f"{where}.target", 3)
+            up = _vector(ft["up"], f"{where}.up", 3)
+            fwd = target - origin
+            if np.linalg.norm(fwd) < 1e-9 or np.linalg.norm(np.cross(fwd, up)) < 1e-9:
+                raise SpecError(f"{where}: origin, target and up must define a frame "
+                                "(target != origin, up not along the view direction)")
+            frames.append(LookAt(origin=origin, target=target, up=up))
+        return ListedViews(frames=tuple(frames))
+    raise SpecError(f"views.mode: must be 'around_target' or 'list', got {mode!r}")
