@@ -186,7 +186,7 @@ def run_key(spec: DatasetSpec, versions: dict[str, str]) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
-class _Renderer:
+class FrameRenderer:
     """Holds the loaded scene and renders one frame's RGB and geometry layers."""
 
     def __init__(self, spec: DatasetSpec) -> None:
@@ -276,7 +276,7 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     _check_not_other_dataset(out, key, overwrite)
     (out / "dataset.json").unlink(missing_ok=True)  # only a finished run has one
 
-    renderer: _Renderer | None = None
+    renderer: FrameRenderer | None = None
     records = []
     for done, frame in enumerate(frames, start=1):
         sidecar = out / "frames" / f"{frame.id}.json"
@@ -286,7 +286,7 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
                 progress(done, len(frames), "skipped")
             continue
         sidecar.unlink(missing_ok=True)
-        renderer = renderer or _Renderer(spec)
+        renderer = renderer or FrameRenderer(spec)
         layers = renderer.render(frame)
         record = frame_record(frame)
         write_exr(out / record["exr"], {name: layers[name] for name in EXR_CHANNELS})

@@ -22,7 +22,17 @@ def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
 
 
 def read_exr(path: str | Path) -> dict[str, np.ndarray]:
-    """All channels of an EXR file as float32 arrays (H, W)."""
+    """All channels of an EXR file as float32 arrays (H, W), by their own names.
+
+    The OpenEXR bindings group R, G, B (and A) into one (H, W, 3) entry named "RGB"; it is
+    split back into single channels here.
+    """
+    out = {}
     with OpenEXR.File(str(path)) as exr:
-        return {name: np.asarray(ch.pixels, dtype=np.float32)
-                for name, ch in exr.channels().items()}
+        for name, ch in exr.channels().items():
+            pixels = np.asarray(ch.pixels, dtype=np.float32)
+            if pixels.ndim == 3 and len(name) == pixels.shape[2]:
+                out.update({letter: pixels[..., k] for k, letter in enumerate(name)})
+            else:
+                out[name] = pixels
+    return out

@@ -74,7 +74,7 @@ def _sensor_class():
     class OmnidirSensor(mi.Sensor):
         def __init__(self, props: mi.Properties) -> None:
             super().__init__(props)
-            missing = [n for n in _REQUIRED if not props.has_property(n)]
+            missing = [n for n in _REQUIRED if n not in props]
             if missing:
                 raise ValueError(f"omnidir sensor: missing parameter(s) {', '.join(missing)}")
             size = self.film().size()

@@ -1,0 +1,50 @@
+"""Shared fixtures: the Mitsuba variant, the shipped specs, small rendered datasets."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENES = ROOT / "scenes"
+
+
+@pytest.fixture(scope="session")
+def mitsuba_llvm():
+    import mitsuba as mi
+
+    mi.set_variant("llvm_ad_rgb")
+    import render
+
+    render.register()
+    return mi
+
+
+@pytest.fixture(scope="session")
+def calib_spec():
+    from render.spec import load_spec
+
+    return load_spec(SCENES / "orifl190_calib.toml")
+
+
+@pytest.fixture(scope="session")
+def room_spec():
+    from render.spec import load_spec
+
+    return load_spec(SCENES / "room_views.toml")
+
+
+def with_render(spec, **changes):
+    return dataclasses.replace(spec, render=dataclasses.replace(spec.render, **changes))
+
+
+@pytest.fixture(scope="session")
+def room_dataset(tmp_path_factory, room_spec, mitsuba_llvm):
+    """The room spec's three views at 4 spp, written by the dataset writer."""
+    from render.dataset import write_dataset
+
+    out = tmp_path_factory.mktemp("room")
+    write_dataset(with_render(room_spec, spp=4), out)
+    return out
