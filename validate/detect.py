@@ -130,9 +130,8 @@ def find_corners(gray: np.ndarray, cols: int, rows: int, detector: str) -> np.nd
         found, corners = cv2.findChessboardCorners(gray, size, flags=flags)
         if found:
             corners = refine_corners(gray, corners.reshape(-1, 2), cols, rows)
-            found = grid_is_consistent(corners, cols, rows)
     else:
-        raise ValueError(f"detector: must be one of sb, classic (image detectors), got {detector!r}")
+        raise ValueError(f"detector: must be 'sb' or 'classic', got {detector!r}")
     if not found or corners is None:
         return None
     corners = corners.reshape(-1, 2).astype(np.float64)
