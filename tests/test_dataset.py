@@ -1,0 +1,104 @@
+"""The dataset folder: contents, checksums, resume, interruption, camera response."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from render.dataset import EXR_CHANNELS, DatasetError, FrameRenderer, sha256_file, write_dataset
+from render.exr import read_exr
+from render.response import apply_response, srgb_encode
+from render.spec import NoiseModel, Response
+
+from .conftest import with_render
+
+
+@pytest.fixture
+def small_spec(calib_spec):
+    return with_render(calib_spec, spp=2)
+
+
+def test_dataset_json_holds_the_truth(tmp_path, small_spec, mitsuba_llvm):
+    data = write_dataset(small_spec, tmp_path, frame_limit=2)
+    on_disk = json.loads((tmp_path / "dataset.json").read_text())
+    assert on_disk == data
+    cam = data["camera"]
+    assert cam["model"] == "omnidir" and (cam["width"], cam["height"]) == (640, 480)
+    assert cam["K"] == [[870.6, 0.0, 327.37], [0.0, 868.34, 231.87], [0.0, 0.0, 1.0]]
+    assert cam["D"] == [0.0, 0.0, 0.0, 0.0] and cam["xi"] == 2.916
+    assert cam["kalibr"]["intrinsics"] == [2.916, 870.6, 868.34, 327.37, 231.87]
+    assert len(data["frames"]) == 2
+    for frame in data["frames"]:
+        t_cam_world = np.array(frame["T_cam_world"])
+        assert np.allclose(t_cam_world @ np.array(frame["T_world_cam"]), np.eye(4))
+        target = frame["targets"][0]
+        assert target["id"] == "board" and len(target["object_points"]) == 48
+        assert all(target["corners_valid"])  # the random views see the whole board
+        for name in (frame["image"], frame["exr"]):
+            assert data["files"][name] == sha256_file(tmp_path / name)
+        layers = read_exr(tmp_path / frame["exr"])
+        assert set(layers) == set(EXR_CHANNELS)
+    assert data["spec"]["name"] == "orifl190_calib" and data["seed"] == 2007
+    assert {"mitsuba", "drjit", "opencv", "numpy", "python"} <= set(data["software"])
+
+
+def test_rerun_skips_complete_frames_and_redoes_damaged_ones(tmp_path, small_spec,
+                                                             mitsuba_llvm):
+    write_dataset(small_spec, tmp_path, frame_limit=3)
+    png = tmp_path / "images" / "0001.png"
+    before = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "exr").iterdir()}
+    png.write_bytes(png.read_bytes()[:100])  # a damaged file
+    statuses = []
+    write_dataset(small_spec, tmp_path, frame_limit=3,
+                  progress=lambda done, total, status: statuses.append(status))
+    assert statuses == ["skipped", "rendered", "skipped"]
+    after = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "exr").iterdir()}
+    assert after["0000.exr"] == before["0000.exr"] and after["0002.exr"] == before["0002.exr"]
+    data = json.loads((tmp_path / "dataset.json").read_text())
+    assert data["files"]["images/0001.png"] == sha256_file(png)
+
+
+def test_interrupted_run_leaves_no_complete_looking_frame(tmp_path, small_spec, mitsuba_llvm,
+                                                          monkeypatch):
+    original = FrameRenderer.render
+
+    def failing(self, frame):
+        if frame.index == 1:
+            raise KeyboardInterrupt
+        return original(self, frame)
+
+    monkeypatch.setattr(FrameRenderer, "render", failing)
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset(small_spec, tmp_path, frame_limit=3)
+    assert not (tmp_path / "dataset.json").exists()
+    assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == ["0000.json"]
+    assert not list(tmp_path.rglob("*.tmp*"))
+    monkeypatch.setattr(FrameRenderer, "render", original)
+    statuses = []
+    write_dataset(small_spec, tmp_path, frame_limit=3,
+                  progress=lambda done, total, status: statuses.append(status))
+    assert statuses == ["skipped", "rendered", "rendered"]
+
+
+def test_another_spec_is_not_mixed_into_a_dataset(tmp_path, small_spec, room_spec,
+                                                  mitsuba_llvm):
+    write_dataset(small_spec, tmp_path, frame_limit=1)
+    with pytest.raises(DatasetError, match="different spec.*--overwrite"):
+        write_dataset(with_render(room_spec, spp=1), tmp_path, frame_limit=1)
+    write_dataset(with_render(room_spec, spp=1), tmp_path, frame_limit=1, overwrite=True)
+
+
+def test_response_curve_and_seeded_noise():
+    linear = np.full((200, 200, 3), 0.2)
+    clean = apply_response(linear, Response(), np.random.default_rng(0))
+    assert np.all(clean == round(255 * float(srgb_encode(np.array(0.2)))))
+    noisy_response = Response(noise=NoiseModel(full_well=1000.0, read_noise=5.0), curve="linear")
+    a = apply_response(linear, noisy_response, np.random.default_rng(1))
+    b = apply_response(linear, noisy_response, np.random.default_rng(1))
+    assert np.array_equal(a, b)
+    # Poisson-Gaussian: variance of the signal = L / full_well + (read / full_well)^2
+    expected_std = np.sqrt(0.2 / 1000 + (5 / 1000) ** 2) * 255
+    assert abs(a.astype(float).std() - expected_std) < 0.05 * expected_std
+    assert abs(a.astype(float).mean() - 0.2 * 255) < 0.5
