@@ -1,0 +1,74 @@
+"""Read an omnisynth dataset folder (dataset.json and its images) without Mitsuba or the spec."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from render.camera import CameraParameterError, UnifiedCamera
+from validate.errors import ValidationError
+
+
+@dataclass(frozen=True)
+class TargetView:
+    """One target in one frame, as the ground truth states it."""
+
+    frame_id: str
+    target_id: str
+    image: Path
+    inner_corners: tuple[int, int]
+    object_points: np.ndarray  # (N, 3) metres
+    corners_px: np.ndarray  # (N, 2), NaN where not visible
+    corners_valid: np.ndarray  # (N,)
+    T_cam_target: np.ndarray
+
+    @property
+    def view_id(self) -> str:
+        return f"{self.frame_id}/{self.target_id}"
+
+
+@dataclass(frozen=True)
+class Dataset:
+    root: Path
+    name: str
+    camera: UnifiedCamera
+    views: list[TargetView]
+    raw: dict
+
+
+def load_dataset(root: str | Path) -> Dataset:
+    """Parse ``root/dataset.json``; a missing or malformed file is a clear ValidationError."""
+    root = Path(root)
+    path = root / "dataset.json"
+    if not path.is_file():
+        hint = (" (its frames/ folder exists: the render did not finish; run the same "
+                "omnisynth render command again to resume)") if (root / "frames").is_dir() else ""
+        raise ValidationError(f"{path}: not found{hint}")
+    try:
+        raw = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ValidationError(f"{path}: not readable JSON ({err})") from None
+    try:
+        cam = raw["camera"]
+        camera = UnifiedCamera.from_opencv(cam["K"], cam["D"], cam["xi"], cam["width"],
+                                           cam["height"])
+        boards = {t["id"]: tuple(t["inner_corners"]) for t in raw["targets"]}
+        views = []
+        for frame in raw["frames"]:
+            for t in frame["targets"]:
+                corners = np.array([[np.nan, np.nan] if c[0] is None else c
+                                    for c in t["corners_px"]], dtype=float)
+                views.append(TargetView(
+                    frame_id=str(frame["id"]), target_id=t["id"], image=root / frame["image"],
+                    inner_corners=boards[t["id"]],
+                    object_points=np.asarray(t["object_points"], dtype=float),
+                    corners_px=corners, corners_valid=np.asarray(t["corners_valid"], bool),
+                    T_cam_target=np.asarray(t["T_cam_target"], dtype=float)))
+    except (KeyError, TypeError, IndexError, ValueError, CameraParameterError) as err:
+        raise ValidationError(f"{path}: not an omnisynth dataset ({type(err).__name__}: {err})"
+                              ) from None
+    return Dataset(root=root, name=str(raw.get("name", root.name)), camera=camera, views=views,
+                   raw=raw)

@@ -1,0 +1,283 @@
+"""The validation report: report.json, report.md and PNG plots.
+
+Plots (matplotlib, Agg):
+
+* ``residuals.png``: reprojection residuals over the image for each calibrator with poses;
+* ``error_vs_angle.png``: projection difference (lift recovered, project true) and
+  reprojection residual against the angle from the optical axis;
+* ``r_theta.png``: the true and recovered radial curves r(theta) = u(theta) - u0 along +x;
+* ``xi_profile.png``: reprojection RMS against xi with the other parameters re-fitted.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from render.camera import UnifiedCamera  # noqa: E402
+from validate.calibrate import CalibrationResult  # noqa: E402
+from validate.compare import (  # noqa: E402
+    parameter_errors,
+    pose_errors,
+    projection_difference,
+)
+from validate.data import Dataset  # noqa: E402
+from validate.solver import View, project_params  # noqa: E402
+
+
+def _camera_fields(camera: UnifiedCamera) -> dict[str, Any]:
+    return {"xi": camera.xi, "fu": camera.fu, "fv": camera.fv, "u0": camera.u0,
+            "v0": camera.v0, "s": camera.s, "D": camera.D.tolist()}
+
+
+def residuals(result: CalibrationResult, views: list[View]) -> list[tuple[np.ndarray, ...]]:
+    """(observed pixels, residual vectors, camera-frame points) per view with a pose."""
+    out = []
+    for view in views:
+        pose = result.poses.get(view.id)
+        if pose is None or result.camera is None:
+            continue
+        pts = view.object_points @ pose[:3, :3].T + pose[:3, 3]
+        res = project_params(result.camera.params(), pts) - view.image_points
+        out.append((view.image_points, res, pts))
+    return out
+
+
+def calibration_entry(result: CalibrationResult, dataset: Dataset,
+                      views: list[View]) -> tuple[dict[str, Any], dict | None]:
+    """The ``calibrations.<name>`` entry of report.json and the projection-difference field."""
+    entry: dict[str, Any] = {"status": result.status, "seconds": round(result.seconds, 3)}
+    if result.status != "ok" or result.camera is None:
+        entry["reason"] = result.reason
+        return entry, None
+    truth = dataset.camera
+    diff = projection_difference(result.camera, truth)
+    truth_poses = {v.view_id: v.T_cam_target for v in dataset.views}
+    per_view = pose_errors(result.poses, truth_poses)
+    rot = [p["rotation_deg"] for p in per_view.values()]
+    trans = [p["translation_m"] for p in per_view.values()]
+    entry.update(_camera_fields(result.camera))
+    entry.update({
+        "errors": parameter_errors(result.camera, truth),
+        "std": result.std,
+        "rms_px": result.rms_px,
+        "projection_diff_px": {k: v for k, v in diff.items() if not k.startswith("_")},
+        "pose_errors": per_view,
+        "pose_error_summary": {
+            "rotation_deg_mean": float(np.mean(rot)) if rot else None,
+            "rotation_deg_max": float(np.max(rot)) if rot else None,
+            "translation_m_mean": float(np.mean(trans)) if trans else None,
+            "translation_m_max": float(np.max(trans)) if trans else None},
+        "views_used": len(result.poses),
+        "dropped_views": result.dropped_views,
+        "reinitialised_views": result.reinitialised_views,
+        "notes": result.notes,
+    })
+    if result.xi_interval is not None:
+        entry["xi_profile_interval"] = list(result.xi_interval)
+        entry["xi_trusted"] = result.xi_trusted
+    if result.profiles:
+        entry["xi_profile"] = {k: {"xi": p.xi.tolist(),
+                                   "rms_px": [None if not math.isfinite(r) else r
+                                              for r in p.rms_px.tolist()]}
+                               for k, p in result.profiles.items()}
+    return entry, diff
+
+
+def _fmt(value: Any, digits: int = 4) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return "-"
+        return f"{value:.{digits}g}" if abs(value) < 1e-3 and value != 0 else f"{value:.{digits}f}"
+    return str(value)
+
+
+def markdown(report: dict[str, Any]) -> str:
+    """A report a person can read: truth, detection, one table per kind of figure, notes."""
+    t = report["truth"]
+    lines = [f"# omnisynth validation: {report['dataset']['name']}", "",
+             f"Dataset `{report['dataset']['path']}`: {report['dataset']['views']} target views, "
+             f"corners from **{report['observations']['source']}** "
+             f"({report['observations']['views']} views used).", "",
+             "## Ground truth", "",
+             "| xi | fu | fv | u0 | v0 | s | D |", "|---|---|---|---|---|---|---|",
+             f"| {t['xi']} | {t['fu']} | {t['fv']} | {t['u0']} | {t['v0']} | {t['s']} | "
+             f"{t['D']} |", ""]
+    if report["detection"]:
+        lines += ["## Detection against the analytic corners", "",
+                  "| detector | found | mean error px | max error px |", "|---|---|---|---|"]
+        for name, d in report["detection"].items():
+            lines.append(f"| {name} | {d['found']}/{d['views']} | {_fmt(d['error_mean_px'])} | "
+                         f"{_fmt(d['error_max_px'])} |")
+        lines.append("")
+    entries = {**report["calibrations"], **{f"result: {k}": v for k, v in
+                                            report.get("results", {}).items()}}
+    lines += ["## Recovered parameters", "",
+              "| calibrator | status | xi | fu | fv | u0 | v0 | s | k1 | k2 | p1 | p2 | "
+              "rms px | time s |", "|---" * 14 + "|"]
+    for name, e in entries.items():
+        if e["status"] != "ok":
+            lines.append(f"| {name} | failed: {e.get('reason')} |" + " |" * 12)
+            continue
+        d = e["D"]
+        lines.append(f"| {name} | ok | {_fmt(e['xi'])} | {_fmt(e['fu'], 2)} | {_fmt(e['fv'], 2)} "
+                     f"| {_fmt(e['u0'], 2)} | {_fmt(e['v0'], 2)} | {_fmt(e['s'], 3)} | "
+                     f"{_fmt(d[0])} | {_fmt(d[1])} | {_fmt(d[2])} | {_fmt(d[3])} | "
+                     f"{_fmt(e.get('rms_px'))} | {_fmt(e['seconds'], 2)} |")
+    lines += ["", "## Errors against the truth", "",
+              "Projection difference: lift every 4th pixel of the true image circle with the "
+              "recovered model, project with the true one. It says whether the calibration "
+              "maps pixels to the right rays even when xi, f and k1 trade off.", "",
+              "| calibrator | xi err | fu err % | fv err % | u0 err px | v0 err px | "
+              "proj. diff mean px | proj. diff max px | rot. err mean deg | trans. err mean mm "
+              "| xi trusted |", "|---" * 11 + "|"]
+    for name, e in entries.items():
+        if e["status"] != "ok":
+            continue
+        err, pd = e["errors"], e["projection_diff_px"]
+        ps = e.get("pose_error_summary", {})
+        tm = ps.get("translation_m_mean")
+        lines.append(
+            f"| {name} | {_fmt(err['xi'])} | {_fmt(100 * err['fu_relative'], 3)} | "
+            f"{_fmt(100 * err['fv_relative'], 3)} | {_fmt(err['u0'], 3)} | {_fmt(err['v0'], 3)} | "
+            f"{_fmt(pd['mean'], 3)} | {_fmt(pd['max'], 3)} | "
+            f"{_fmt(ps.get('rotation_deg_mean'), 3)} | "
+            f"{_fmt(None if tm is None else 1000 * tm, 3)} | "
+            f"{_fmt(e.get('xi_trusted'))} |")
+    notes = [(n, note) for n, e in entries.items() for note in e.get("notes", [])]
+    if notes:
+        lines += ["", "## Notes", ""] + [f"- **{n}**: {note}" for n, note in notes]
+    if "check" in report:
+        c = report["check"]
+        verdict = "PASS" if c["passed"] else "FAIL"
+        lines += ["", "## Check", "",
+                  f"{verdict}: {c['calibrator']} recovered xi = {_fmt(c['xi'])}, expected "
+                  f"{c['expect_xi']} +- {c['tolerance']}."]
+        if c.get("reason"):
+            lines.append(f"Reason: {c['reason']}")
+    lines += ["", "Plots: `residuals.png`, `error_vs_angle.png`, `r_theta.png`, "
+              "`xi_profile.png`.", ""]
+    return "\n".join(lines)
+
+
+def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
+          diffs: dict[str, dict], views: list[View]) -> list[str]:
+    """Write the PNG plots; returns their file names."""
+    written = []
+    truth = dataset.camera
+    ok = {n: r for n, r in results.items() if r.status == "ok" and r.camera is not None}
+
+    with_poses = {n: r for n, r in ok.items() if r.poses}
+    if with_poses:
+        ncols = min(2, len(with_poses))
+        nrows = math.ceil(len(with_poses) / ncols)
+        fig, axes = plt.subplots(nrows, ncols, figsize=(6.2 * ncols, 4.6 * nrows), squeeze=False)
+        for ax in axes.ravel()[len(with_poses):]:
+            ax.set_visible(False)
+        for ax, (name, result) in zip(axes.ravel(), with_poses.items(), strict=False):
+            data = residuals(result, views)
+            if data:
+                pix = np.concatenate([d[0] for d in data])
+                res = np.concatenate([d[1] for d in data])
+                mag = np.linalg.norm(res, axis=1)
+                scale = 30.0 / max(float(np.percentile(mag, 95)), 1e-9)
+                q = ax.quiver(pix[:, 0], pix[:, 1], res[:, 0] * scale, res[:, 1] * scale, mag,
+                              angles="xy", scale_units="xy", scale=1, cmap="viridis", width=0.004)
+                fig.colorbar(q, ax=ax, label="residual (px)")
+                ax.set_title(f"{name}\narrows x{scale:.0f}, rms {result.rms_px:.3f} px")
+            ax.set_xlim(-0.5, truth.width - 0.5)
+            ax.set_ylim(truth.height - 0.5, -0.5)
+            ax.set_aspect("equal")
+            ax.set_xlabel("u (px)")
+            ax.set_ylabel("v (px)")
+        fig.tight_layout()
+        fig.savefig(out / "residuals.png", dpi=110)
+        plt.close(fig)
+        written.append("residuals.png")
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    bins = np.linspace(0, math.degrees(truth.max_theta), 23)
+    centres = (bins[:-1] + bins[1:]) / 2
+    for name, diff in diffs.items():
+        theta, d = diff["_theta_deg"], diff["_displacement"]
+        idx = np.digitize(theta, bins) - 1
+        mean = [d[idx == k].mean() if np.any(idx == k) else np.nan for k in range(len(centres))]
+        a1.semilogy(centres, np.maximum(mean, 1e-6), marker=".", label=name)
+    a1.set_xlabel("angle from the optical axis (deg)")
+    a1.set_ylabel("projection difference (px, mean per bin)")
+    a1.set_title("lift with recovered model, project with the truth")
+    a1.grid(True, which="both", alpha=0.3)
+    a1.legend(fontsize=8)
+    for name, result in ok.items():
+        data = residuals(result, views)
+        if not data:
+            continue
+        pts = np.concatenate([d[2] for d in data])
+        mag = np.linalg.norm(np.concatenate([d[1] for d in data]), axis=1)
+        theta = np.degrees(np.arccos(np.clip(pts[:, 2] / np.linalg.norm(pts, axis=1), -1, 1)))
+        a2.scatter(theta, mag, s=4, alpha=0.5, label=name)
+    a2.set_xlabel("angle from the optical axis (deg)")
+    a2.set_ylabel("reprojection residual (px)")
+    a2.set_title("residuals of the observed corners")
+    a2.grid(True, alpha=0.3)
+    if ok:
+        a2.legend(fontsize=8, markerscale=3)
+    fig.tight_layout()
+    fig.savefig(out / "error_vs_angle.png", dpi=110)
+    plt.close(fig)
+    written.append("error_vs_angle.png")
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+
+    def radial(camera: UnifiedCamera, theta: np.ndarray) -> np.ndarray:
+        rays = np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=1)
+        uv, valid = camera.project(rays)
+        return np.where(valid, uv[:, 0] - camera.u0, np.nan)
+
+    theta = np.linspace(0, truth.max_theta * 0.999, 400)
+    ax.plot(np.degrees(theta), radial(truth, theta), "k", lw=2.5, label=f"truth (xi={truth.xi})")
+    for name, result in {**ok}.items():
+        ax.plot(np.degrees(theta), radial(result.camera, theta), "--",
+                label=f"{name} (xi={result.camera.xi:.3f})")
+    ax.set_xlabel("theta (deg)")
+    ax.set_ylabel("r(theta) = u - u0 along +x (px)")
+    ax.set_title("radial mapping")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "r_theta.png", dpi=110)
+    plt.close(fig)
+    written.append("r_theta.png")
+
+    profiles = {(n, k): p for n, r in ok.items() for k, p in r.profiles.items()}
+    if profiles:
+        fig, ax = plt.subplots(figsize=(6.5, 4.5))
+        for (name, kind), p in profiles.items():
+            ax.semilogy(p.xi, p.rms_px, marker="o", ms=3, label=f"{name}: {kind}")
+        ax.axvline(truth.xi, color="k", lw=1, ls=":", label="true xi")
+        ax.set_xlabel("xi (fixed)")
+        ax.set_ylabel("reprojection RMS (px), other parameters re-fitted")
+        ax.set_title("how well is xi determined?")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / "xi_profile.png", dpi=110)
+        plt.close(fig)
+        written.append("xi_profile.png")
+    return written
+
+
+def write_report(out: Path, report: dict[str, Any]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
+    (out / "report.md").write_text(markdown(report))
