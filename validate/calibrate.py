@@ -3,9 +3,11 @@
 ==========================  =================================================================
 name                        what it runs
 ==========================  =================================================================
-``omnisynth``               our solver (validate.solver), skew and distortion fixed at 0
+``omnisynth``               our solver (validate.solver), skew and distortion fixed at 0;
+                            the standard deviation of xi comes from the Jacobian
 ``omnisynth-free``          our solver, every parameter free; starts from the global minimum
-                            of the xi profile (reprojection RMS against xi, the rest re-fitted)
+                            of the xi profile (reprojection RMS against xi, the rest re-fitted),
+                            computed for both parameter sets and reported
 ``opencv-omnidir``          ``cv2.omnidir.calibrate``, every parameter free
 ``opencv-omnidir-fixed``    ``cv2.omnidir.calibrate`` with CALIB_FIX_SKEW and CALIB_FIX_K1, K2,
                             P1, P2 (distortion and skew fixed at 0)
@@ -116,6 +118,8 @@ def _from_solution(name, sol) -> CalibrationResult:
 
 
 def _profile_interval(result: CalibrationResult, profile: Profile, n_residuals: int) -> None:
+    """The 95 % xi interval of the profile with the final solution added as its minimum."""
+    profile = profile.with_point(result.camera.xi, result.rms_px, None)
     lo, hi = profile.interval(n_residuals)
     result.xi_interval = (lo, hi)
     at_end = lo <= profile.xi[0] or hi >= profile.xi[-1]
@@ -132,12 +136,7 @@ def omnisynth_fixed(views: list[View], width: int, height: int) -> CalibrationRe
     if (failed := _too_few("omnisynth", views)) is not None:
         return failed
     sol = calibrate(views, width, height, PRESETS["fixed-distortion"])
-    result = _from_solution("omnisynth", sol)
-    used = [v for v in views if v.id in sol.poses]
-    profile = xi_profile(used, sol, PROFILE_XIS, PRESETS["fixed-distortion"])
-    result.profiles["fixed-distortion"] = profile
-    _profile_interval(result, profile, 2 * sum(len(v.object_points) for v in used))
-    return result
+    return _from_solution("omnisynth", sol)
 
 
 @register("omnisynth-free")

@@ -30,9 +30,15 @@ def parameter_errors(est: UnifiedCamera, truth: UnifiedCamera) -> dict[str, floa
 
 
 def rotation_error_deg(r_true: np.ndarray, r_est: np.ndarray) -> float:
-    """Angle of R_true R_est^T in degrees: arccos((trace - 1) / 2)."""
-    cos = (np.trace(r_true @ r_est.T) - 1.0) / 2.0
-    return math.degrees(math.acos(float(np.clip(cos, -1.0, 1.0))))
+    """Angle of R = R_true R_est^T in degrees.
+
+    atan2(|vee(R - R^T)| / 2, (trace R - 1) / 2): unlike arccos of the trace alone, exact to
+    rounding for small angles (arccos bottoms out near 1e-6 degrees).
+    """
+    r = r_true @ r_est.T
+    sin = 0.5 * np.linalg.norm([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    cos = (np.trace(r) - 1.0) / 2.0
+    return math.degrees(math.atan2(sin, cos))
 
 
 def pose_errors(est: dict[str, np.ndarray], truth: dict[str, np.ndarray]

@@ -230,7 +230,7 @@ def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
     a2.set_ylabel("reprojection residual (px)")
     a2.set_title("residuals of the observed corners")
     a2.grid(True, alpha=0.3)
-    if ok:
+    if a2.get_legend_handles_labels()[0]:
         a2.legend(fontsize=8, markerscale=3)
     fig.tight_layout()
     fig.savefig(out / "error_vs_angle.png", dpi=110)

@@ -19,17 +19,22 @@ def _opencv_yaml(path: Path, width: int, height: int) -> UnifiedCamera:
     try:
         if not fs.isOpened():
             raise ValidationError(f"{path}: OpenCV cannot open it as FileStorage")
-        k, d, xi = fs.getNode("K").mat(), fs.getNode("D").mat(), fs.getNode("xi")
-        missing = [n for n, v in (("K", k), ("D", d)) if v is None]
-        if xi.empty():
-            missing.append("xi")
+        nodes = {name: fs.getNode(name) for name in ("K", "D", "xi")}
+        missing = [n for n, node in nodes.items() if node.empty()]
         if missing:
             raise ValidationError(f"{path}: missing {', '.join(missing)} (omnidir FileStorage "
                                   "needs K, D and xi)")
-        xi_value = xi.real() if xi.isReal() else float(np.ravel(xi.mat())[0])
+        for name in ("K", "D"):
+            if not nodes[name].isMap():
+                raise ValidationError(f"{path}: {name} must be an !!opencv-matrix")
+        xi = nodes["xi"]
+        xi_value = xi.real() if xi.isReal() else float(np.ravel(xi.mat())[0]) if xi.isMap() \
+            else None
+        if xi_value is None:
+            raise ValidationError(f"{path}: xi must be a number")
         w = int(fs.getNode("image_width").real() or width)
         h = int(fs.getNode("image_height").real() or height)
-        return UnifiedCamera.from_opencv(k, d, xi_value, w, h)
+        return UnifiedCamera.from_opencv(nodes["K"].mat(), nodes["D"].mat(), xi_value, w, h)
     finally:
         fs.release()
 

@@ -295,10 +295,11 @@ class _Problem:
         return np.concatenate([params[self.free_idx], *pose_vec])
 
 
-def _optimise(problem: _Problem, x0: np.ndarray, loss: str, f_scale: float):
+def _optimise(problem: _Problem, x0: np.ndarray, loss: str, f_scale: float,
+              tolerance: float = 1e-14):
     return least_squares(problem.residuals, x0, jac=problem.jacobian, method="trf",
                          tr_solver="exact", x_scale="jac", loss=loss, f_scale=f_scale,
-                         xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=200)
+                         xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=200)
 
 
 def _per_view_rms(problem: _Problem, x: np.ndarray) -> np.ndarray:
@@ -309,9 +310,13 @@ def _per_view_rms(problem: _Problem, x: np.ndarray) -> np.ndarray:
 
 
 def refine(views: list[View], camera: UnifiedCamera, poses: dict[str, np.ndarray],
-           fixed_groups: tuple[str, ...], loss: str = "linear", f_scale: float = 1.0
-           ) -> Solution:
-    """Optimise from a starting point; re-initialise or reject views that converged badly."""
+           fixed_groups: tuple[str, ...], loss: str = "linear", f_scale: float = 1.0,
+           tolerance: float = 1e-14) -> Solution:
+    """Optimise from a starting point; re-initialise or reject views that converged badly.
+
+    ``loss`` is scipy's robust loss ("linear", "huber", "soft_l1", "cauchy", ...) with
+    ``f_scale`` in pixels; ``tolerance`` is the relative x / cost / gradient tolerance.
+    """
     free = free_parameters(fixed_groups)
     reinitialised: list[str] = []
     rejected: list[str] = []
@@ -321,7 +326,7 @@ def refine(views: list[View], camera: UnifiedCamera, poses: dict[str, np.ndarray
     for _attempt in range(3):
         problem = _Problem(active, camera, free)
         x0 = problem.pack(camera.params(), [current[v.id] for v in active])
-        result = _optimise(problem, x0, loss, f_scale)
+        result = _optimise(problem, x0, loss, f_scale, tolerance)
         iterations += int(result.nfev)
         params, rvecs, tvecs = problem.unpack(result.x)
         camera = camera.with_params(params)
@@ -383,6 +388,14 @@ class Profile:
     def best(self) -> int:
         return int(np.nanargmin(self.rms_px))
 
+    def with_point(self, xi: float, rms_px: float, solution: Solution | None) -> Profile:
+        """The profile with one more (xi, rms) sample, kept sorted by xi."""
+        xis = np.append(self.xi, xi)
+        order = np.argsort(xis, kind="stable")
+        sols = [*self.solutions, solution]
+        return Profile(xi=xis[order], rms_px=np.append(self.rms_px, rms_px)[order],
+                       solutions=[sols[k] for k in order])
+
     def interval(self, n_residuals: int) -> tuple[float, float]:
         """xi range where the profile stays within a 95 % likelihood-ratio bound of its
         minimum: rms^2 <= rms_min^2 (1 + 3.84 / n_residuals), linearly interpolated."""
@@ -414,7 +427,8 @@ def xi_profile(views: list[View], start: Solution, xis: np.ndarray,
         seed = seeds[min(done, key=lambda j: abs(xis[j] - xis[k]))] if done else start
         camera = seed.camera.with_params({"xi": float(xis[k])})
         try:
-            sol = refine([v for v in views if v.id in seed.poses], camera, seed.poses, groups)
+            sol = refine([v for v in views if v.id in seed.poses], camera, seed.poses, groups,
+                         tolerance=1e-10)
         except (RuntimeError, ValueError, np.linalg.LinAlgError):
             continue
         rms[k], sols[k], seeds[k] = sol.rms_px, sol, sol

@@ -1,0 +1,118 @@
+"""``omnisynth validate`` on a small rendered dataset, and calibrations made elsewhere."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+
+from omnisynth.cli import main
+from render.camera import ORIFL190
+from validate.results import read_result, write_opencv_yaml
+
+from .conftest import with_render
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory, calib_spec, mitsuba_llvm):
+    from render.dataset import write_dataset
+
+    out = tmp_path_factory.mktemp("calib8")
+    write_dataset(with_render(calib_spec, spp=8), out, frame_limit=8)
+    return out
+
+
+def _report(folder):
+    return json.loads((folder / "report.json").read_text())
+
+
+def test_validate_writes_report_with_every_field(small_dataset, tmp_path, capsys):
+    out = tmp_path / "report"
+    code = main(["validate", str(small_dataset), "--calibrator", "omnisynth",
+                 "--calibrator", "omnisynth-free", "--calibrator", "opencv-omnidir",
+                 "--out", str(out),
+                 "--expect-xi", "2.916", "--xi-tol", "0.1"])
+    assert code == 0, capsys.readouterr().err
+    report = _report(out)
+    entry = report["calibrations"]["omnisynth"]
+    for key in ("status", "xi", "fu", "fv", "u0", "v0", "s", "D", "errors", "rms_px",
+                "projection_diff_px", "pose_errors", "seconds", "std"):
+        assert key in entry, key
+    assert entry["status"] == "ok" and abs(entry["errors"]["xi"]) < 0.1
+    assert set(entry["projection_diff_px"]) >= {"mean", "max"}
+    assert len(entry["pose_errors"]) == entry["views_used"]
+    assert report["calibrations"]["opencv-omnidir"]["status"] in ("ok", "failed")
+    free = report["calibrations"]["omnisynth-free"]
+    assert set(free["xi_profile"]) == {"all-free", "fixed-distortion"}
+    assert isinstance(free["xi_trusted"], bool) and len(free["xi_profile_interval"]) == 2
+    assert set(report["detection"]) == {"classic", "sb"}
+    assert report["check"]["passed"] is True
+    for name in ("report.md", "residuals.png", "error_vs_angle.png", "r_theta.png",
+                 "xi_profile.png"):
+        assert (out / name).is_file(), name
+    assert "| omnisynth | ok |" in (out / "report.md").read_text()
+
+
+def test_expect_xi_miss_gives_non_zero_exit(small_dataset, tmp_path):
+    code = main(["validate", str(small_dataset), "--noise", "0.2", "--calibrator",
+                 "opencv-omnidir-fixed", "--out", str(tmp_path), "--expect-xi", "1.0",
+                 "--xi-tol", "0.05"])
+    assert code == 1
+    assert _report(tmp_path)["check"]["passed"] is False
+
+
+def test_result_files_with_wrong_xi_or_shifted_centre_are_reported(small_dataset, tmp_path):
+    wrong_xi = tmp_path / "wrong_xi.yaml"
+    write_opencv_yaml(wrong_xi, ORIFL190.with_params({"xi": 2.6}))
+    shifted = tmp_path / "camchain.yaml"
+    kalibr = ORIFL190.with_params({"u0": ORIFL190.u0 + 4.0}).to_kalibr()
+    shifted.write_text(yaml.safe_dump({"cam0": kalibr}))
+    exact = tmp_path / "exact.json"
+    exact.write_text(json.dumps({"camera": ORIFL190.to_dict()}))
+    out = tmp_path / "r"
+    assert main(["validate", str(small_dataset), "--result", str(wrong_xi), "--result",
+                 str(shifted), "--result", str(exact), "--out", str(out)]) == 0
+    results = _report(out)["results"]
+    bad_xi, bad_centre, good = results[str(wrong_xi)], results[str(shifted)], results[str(exact)]
+    assert abs(bad_xi["errors"]["xi"] + 0.316) < 1e-9
+    assert bad_xi["projection_diff_px"]["max"] > 5.0
+    assert abs(bad_centre["errors"]["u0"] - 4.0) < 1e-9
+    assert abs(bad_centre["projection_diff_px"]["mean"] - 4.0) < 0.01  # a pure shift
+    assert good["projection_diff_px"]["max"] < 1e-6
+
+
+def test_result_readers_round_trip(tmp_path):
+    cam = ORIFL190.with_params({"k1": -0.01, "p2": 0.001})
+    path = tmp_path / "cv.yaml"
+    write_opencv_yaml(path, cam)
+    assert read_result(path, 640, 480) == cam
+    path = tmp_path / "kalibr.yaml"
+    path.write_text(yaml.safe_dump({"cam0": cam.to_kalibr()}))
+    assert read_result(path, 640, 480) == cam
+
+
+@pytest.mark.parametrize(("content", "message"), [
+    ("cam0: {camera_model: pinhole, intrinsics: [1, 2, 3, 4]}", "camera_model: expected 'omni'"),
+    ("just text", "not a calibration"),
+    ("%YAML:1.0\nK: 3\n", "missing"),
+    ('{"camera": {"fu": -1}}', "malformed"),
+])
+def test_malformed_result_files_give_one_clear_message(small_dataset, tmp_path, capsys, content,
+                                                       message):
+    suffix = ".json" if content.startswith("{") else ".yaml"
+    path = tmp_path / f"bad{suffix}"
+    path.write_text(content)
+    assert main(["validate", str(small_dataset), "--result", str(path), "--out",
+                 str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("omnisynth: error: ") and message in err and "Traceback" not in err
+
+
+def test_missing_inputs(tmp_path, capsys):
+    assert main(["validate", str(tmp_path)]) == 2
+    assert "dataset.json: not found" in capsys.readouterr().err
+    (tmp_path / "frames").mkdir()
+    assert main(["validate", str(tmp_path)]) == 2
+    assert "render did not finish" in capsys.readouterr().err
+    assert main(["validate", str(tmp_path), "--result", str(tmp_path / "none.yaml")]) == 2
