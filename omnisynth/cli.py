@@ -41,8 +41,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="replace frames of a different spec found in --out")
 
     from validate.cli import add_validate_parser
+    from validate.fit_cli import add_fit_parser
+    from validate.motion_cli import add_motion_parser
 
     add_validate_parser(sub)
+    add_motion_parser(sub)
+    add_fit_parser(sub)
     return parser
 
 
@@ -77,10 +81,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     from validate.errors import ValidationError
 
     args = _parser().parse_args(argv)
-    handlers = {"render": _render}
     from validate.cli import run_validate
+    from validate.fit_cli import run_fit
+    from validate.motion_cli import run_motion
 
-    handlers["validate"] = run_validate
+    handlers = {"render": _render, "validate": run_validate, "motion": run_motion,
+                "fit": run_fit}
     try:
         return handlers[args.command](args)
     except (SpecError, CameraParameterError, TargetError, DatasetError,

@@ -37,7 +37,14 @@ import numpy as np
 from render.camera import MODEL_NAME, UnifiedCamera
 from render.exr import write_exr
 from render.response import apply_response
-from render.scene import Frame, build_frames, centre_sampler, omnidir_sensor_dict, scene_dict
+from render.scene import (
+    Frame,
+    build_frames,
+    centre_sampler,
+    motion_records,
+    omnidir_sensor_dict,
+    scene_dict,
+)
 from render.spec import VARIANTS, DatasetSpec, SpecError
 
 FORMAT_VERSION = 1
@@ -319,6 +326,8 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
                      "T_world_target": t.T_world_target.tolist()} for t in spec.targets],
         "frames": [{k: v for k, v in r.items() if k not in ("sha256", "run_key")}
                    for r in records],
+        "motions": [m for m in motion_records(spec)
+                    if {m["first"], m["second"]} <= {r["id"] for r in records}],
         "files": {name: digest for r in records for name, digest in r["sha256"].items()},
         "spec": _json_safe(spec.source),
         "software": versions,

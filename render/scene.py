@@ -12,7 +12,15 @@ import numpy as np
 
 from render.camera import UnifiedCamera
 from render.poses import invert, look_at, mitsuba_to_world, random_views, transform_points
-from render.spec import AroundTargetViews, DatasetSpec, PlacedTarget, Room, SpecError
+from render.spec import (
+    AroundTargetViews,
+    DatasetSpec,
+    Motion,
+    MotionViews,
+    PlacedTarget,
+    Room,
+    SpecError,
+)
 
 
 @dataclass(frozen=True)
@@ -53,6 +61,17 @@ def target_truth(camera: UnifiedCamera, placed: PlacedTarget,
                        corners_px=uv, corners_valid=valid)
 
 
+def motion_transform(motion: Motion) -> np.ndarray:
+    """T_cam1_cam2 of a motion: rotation about its axis (Rodrigues), centre at distance*dir."""
+    axis = motion.rotation_axis
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    a = np.radians(motion.rotation_deg)
+    out = np.eye(4)
+    out[:3, :3] = np.eye(3) + np.sin(a) * k + (1 - np.cos(a)) * (k @ k)
+    out[:3, 3] = motion.distance * motion.direction
+    return out
+
+
 def frame_poses(spec: DatasetSpec) -> list[np.ndarray]:
     """T_world_cam of every frame of the spec (seeded, so the same spec gives the same poses)."""
     views = spec.views
@@ -61,7 +80,23 @@ def frame_poses(spec: DatasetSpec) -> list[np.ndarray]:
         rng = np.random.default_rng(spec.seed)
         return [placed.T_world_target @ invert(p)
                 for p in random_views(spec.camera, placed, views, rng)]
+    if isinstance(views, MotionViews):
+        base = look_at(views.base)
+        return [base] + [base @ motion_transform(m) for m in views.motions]
     return [look_at(v) for v in views.frames]
+
+
+def motion_records(spec: DatasetSpec) -> list[dict]:
+    """The ``motions`` entries of dataset.json: frame pairs and their true displacement."""
+    if not isinstance(spec.views, MotionViews):
+        return []
+    return [{"name": m.name, "first": f"{0:04d}", "second": f"{k:04d}",
+             "T_cam1_cam2": motion_transform(m).tolist(),
+             "translation_direction": (m.direction if m.distance > 0 else np.zeros(3)).tolist(),
+             "translation_m": m.distance,
+             "rotation_axis": m.rotation_axis.tolist(), "rotation_deg": m.rotation_deg,
+             "convention": "camera 2 in camera 1's frame: X_cam1 = R X_cam2 + t"}
+            for k, m in enumerate(spec.views.motions, start=1)]
 
 
 def build_frames(spec: DatasetSpec) -> list[Frame]:

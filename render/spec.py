@@ -10,8 +10,10 @@ A spec has these tables (see ``scenes/*.toml`` for complete examples)::
     [scene]                          environment (radiance), [scene.room], [[scene.lights]]
     [[targets]]                      checkerboards: id, inner_corners, square_size, border,
                                      position, rotation_deg (T_world_target, XYZ Euler)
-    [views]                          mode = "around_target" (random, seeded) or "list"
-                                     ([[views.frames]] with origin/target/up look-at poses)
+    [views]                          mode = "around_target" (random, seeded), "list"
+                                     ([[views.frames]] with origin/target/up look-at poses) or
+                                     "motions" ([views.base] look-at, [[views.motions]]
+                                     displacements in the base camera's frame)
 
 Every value is checked on load; an unknown key or a value outside its range raises
 :class:`SpecError` naming the field (``views.distance``) and the allowed range.
@@ -190,6 +192,29 @@ class ListedViews:
 
 
 @dataclass(frozen=True)
+class Motion:
+    """A camera displacement expressed in the first camera's frame (OpenCV axes).
+
+    The second camera's centre is at ``distance * direction`` and its axes are the first
+    camera's rotated by ``rotation_deg`` about ``rotation_axis``: T_cam1_cam2 = [R | t].
+    """
+
+    name: str
+    direction: np.ndarray
+    distance: float
+    rotation_axis: np.ndarray
+    rotation_deg: float
+
+
+@dataclass(frozen=True)
+class MotionViews:
+    """Frame 0 at ``base``; frame k the base camera moved by motion k (pairs (0, k))."""
+
+    base: LookAt
+    motions: tuple[Motion, ...]
+
+
+@dataclass(frozen=True)
 class DatasetSpec:
     name: str
     description: str
@@ -199,7 +224,7 @@ class DatasetSpec:
     response: Response
     scene: SceneSettings
     targets: tuple[PlacedTarget, ...]
-    views: AroundTargetViews | ListedViews
+    views: AroundTargetViews | ListedViews | MotionViews
     source: dict[str, Any] = field(repr=False, default_factory=dict)
 
 
@@ -325,7 +350,48 @@ def _pair(value: Any, where: str) -> tuple[Any, Any]:
     return value[0], value[1]
 
 
-def _parse_views(raw: Any, target_ids: set[str]) -> AroundTargetViews | ListedViews:
+def _look_at(raw: Any, where: str) -> LookAt:
+    ft = _take(raw, where, {"origin": ..., "target": ..., "up": [0, -1, 0]})
+    origin = _vector(ft["origin"], f"{where}.origin", 3)
+    target = _vector(ft["target"], f"{where}.target", 3)
+    up = _vector(ft["up"], f"{where}.up", 3)
+    fwd = target - origin
+    if np.linalg.norm(fwd) < 1e-9 or np.linalg.norm(np.cross(fwd, up)) < 1e-9:
+        raise SpecError(f"{where}: origin, target and up must define a frame "
+                        "(target != origin, up not along the view direction)")
+    return LookAt(origin=origin, target=target, up=up)
+
+
+def _unit(value: Any, where: str) -> np.ndarray:
+    v = _vector(value, where, 3)
+    n = np.linalg.norm(v)
+    if n < 1e-12:
+        raise SpecError(f"{where}: must be a non-zero vector, got {value!r}")
+    return v / n
+
+
+def _parse_motions(raw: Mapping[str, Any]) -> MotionViews:
+    t = _take(raw, "views", {"mode": ..., "base": ..., "motions": ...})
+    if not isinstance(t["motions"], list) or not t["motions"]:
+        raise SpecError("views.motions: must be a non-empty array of tables")
+    motions, names = [], set()
+    for k, m in enumerate(t["motions"]):
+        where = f"views.motions[{k}]"
+        mt = _take(m, where, {"name": ..., "direction": [0, 0, 1], "distance": 0.0,
+                              "rotation_axis": [0, 1, 0], "rotation_deg": 0.0})
+        if not isinstance(mt["name"], str) or not mt["name"] or mt["name"] in names:
+            raise SpecError(f"{where}.name: must be a unique non-empty string")
+        names.add(mt["name"])
+        motions.append(Motion(
+            name=mt["name"], direction=_unit(mt["direction"], f"{where}.direction"),
+            distance=_number(mt["distance"], f"{where}.distance", 0.0, 100.0),
+            rotation_axis=_unit(mt["rotation_axis"], f"{where}.rotation_axis"),
+            rotation_deg=_number(mt["rotation_deg"], f"{where}.rotation_deg", -180.0, 180.0)))
+    return MotionViews(base=_look_at(t["base"], "views.base"), motions=tuple(motions))
+
+
+def _parse_views(raw: Any, target_ids: set[str]
+                 ) -> AroundTargetViews | ListedViews | MotionViews:
     mode = raw.get("mode") if isinstance(raw, Mapping) else None
     if mode == "around_target":
         t = _take(raw, "views", {"mode": ..., "target": ..., "count": ...,
@@ -346,17 +412,8 @@ def _parse_views(raw: Any, target_ids: set[str]) -> AroundTargetViews | ListedVi
         t = _take(raw, "views", {"mode": ..., "frames": ...})
         if not isinstance(t["frames"], list) or not t["frames"]:
             raise SpecError("views.frames: must be a non-empty array of tables")
-        frames = []
-        for k, f in enumerate(t["frames"]):
-            where = f"views.frames[{k}]"
-            ft = _take(f, where, {"origin": ..., "target": ..., "up": [0, -1, 0]})
-            origin = _vector(ft["origin"], f"{where}.origin", 3)
-            target = _vector(ft["target"], f"{where}.target", 3)
-            up = _vector(ft["up"], f"{where}.up", 3)
-            fwd = target - origin
-            if np.linalg.norm(fwd) < 1e-9 or np.linalg.norm(np.cross(fwd, up)) < 1e-9:
-                raise SpecError(f"{where}: origin, target and up must define a frame "
-                                "(target != origin, up not along the view direction)")
-            frames.append(LookAt(origin=origin, target=target, up=up))
-        return ListedViews(frames=tuple(frames))
-    raise SpecError(f"views.mode: must be 'around_target' or 'list', got {mode!r}")
+        return ListedViews(frames=tuple(_look_at(f, f"views.frames[{k}]")
+                                        for k, f in enumerate(t["frames"])))
+    if mode == "motions":
+        return _parse_motions(raw)
+    raise SpecError(f"views.mode: must be 'around_target', 'list' or 'motions', got {mode!r}")

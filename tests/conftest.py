@@ -48,3 +48,24 @@ def room_dataset(tmp_path_factory, room_spec, mitsuba_llvm):
     out = tmp_path_factory.mktemp("room")
     write_dataset(with_render(room_spec, spp=4), out)
     return out
+
+
+@pytest.fixture(scope="session")
+def calib8_dataset(tmp_path_factory, calib_spec, mitsuba_llvm):
+    """The first 8 views of the calibration spec at 8 spp."""
+    from render.dataset import write_dataset
+
+    out = tmp_path_factory.mktemp("calib8")
+    write_dataset(with_render(calib_spec, spp=8), out, frame_limit=8)
+    return out
+
+
+@pytest.fixture(scope="session")
+def table3_dataset(tmp_path_factory, mitsuba_llvm):
+    """scenes/table3.toml at 32 spp."""
+    from render.dataset import write_dataset
+    from render.spec import load_spec
+
+    out = tmp_path_factory.mktemp("table3")
+    write_dataset(with_render(load_spec(SCENES / "table3.toml"), spp=32), out)
+    return out

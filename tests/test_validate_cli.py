@@ -11,16 +11,10 @@ from omnisynth.cli import main
 from render.camera import ORIFL190
 from validate.results import read_result, write_opencv_yaml
 
-from .conftest import with_render
-
 
 @pytest.fixture(scope="module")
-def small_dataset(tmp_path_factory, calib_spec, mitsuba_llvm):
-    from render.dataset import write_dataset
-
-    out = tmp_path_factory.mktemp("calib8")
-    write_dataset(with_render(calib_spec, spp=8), out, frame_limit=8)
-    return out
+def small_dataset(calib8_dataset):
+    return calib8_dataset
 
 
 def _report(folder):

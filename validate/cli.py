@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -82,6 +83,11 @@ def run_validate(args: argparse.Namespace) -> int:
             result = backends.run(name, views, cam.width, cam.height)
             results[name] = result
             entries[name], diff = calibration_entry(result, dataset, views)
+            if result.camera is not None:
+                path = out / f"calibration_{name}.json"
+                path.write_text(json.dumps({"calibrator": name, "camera": result.camera.to_dict(),
+                                            "opencv": result.camera.to_opencv()}, indent=1))
+                entries[name]["file"] = path.name
             if diff is not None:
                 diffs[name] = diff
             tqdm.write(f"{name}: {result.status}"
