@@ -40,6 +40,14 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--overwrite", action="store_true",
                    help="replace frames of a different spec found in --out")
 
+    n = sub.add_parser("navigate", help="teach a visual route, then navigate it (Section V)")
+    n.add_argument("spec", type=Path, help="navigation spec, e.g. scenes/navigation.toml")
+    n.add_argument("--out", type=Path, required=True, help="output folder")
+    n.add_argument("--calibration", default="truth",
+                   help="'truth' or a calibration file (as for validate --result)")
+    n.add_argument("--keys", type=int, help="number of key images (overrides route.keys)")
+    n.add_argument("--variant", help="Mitsuba variant for the control-step views")
+
     from validate.cli import add_validate_parser
     from validate.fit_cli import add_fit_parser
     from validate.motion_cli import add_motion_parser
@@ -73,6 +81,59 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _navigate(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    import numpy as np
+
+    from omnisynth.navigation import load_navigation_spec, navigate, summary, write_outputs
+    from render.dataset import FrameRenderer, write_dataset
+    from render.response import apply_response
+    from validate.results import read_result
+
+    spec = load_navigation_spec(args.spec, keys=args.keys)
+    if args.variant:
+        spec = dataclasses.replace(spec, dataset=dataclasses.replace(
+            spec.dataset, render=dataclasses.replace(spec.dataset.render, variant=args.variant)))
+    cam = spec.dataset.camera
+    if args.calibration == "truth":
+        calibration, source = cam, "ground truth"
+    else:
+        calibration, source = read_result(args.calibration, cam.width, cam.height), \
+            f"file {args.calibration}"
+    with tqdm(desc="learning: key images", unit="frame", file=sys.stderr) as bar:
+        def learned(done: int, total: int, status: str) -> None:
+            bar.total = total
+            bar.update(1)
+
+        write_dataset(spec.dataset, args.out / "memory", progress=learned)
+
+    w, h = spec.step_resolution
+    step_spec = dataclasses.replace(
+        spec.dataset, camera=cam.scaled(w, h),
+        render=dataclasses.replace(spec.dataset.render, spp=spec.step_spp))
+    renderer = FrameRenderer(step_spec)
+
+    def render_view(t_world_cam):
+        from render.scene import Frame
+
+        layers = renderer.render(Frame(index=0, T_world_cam=t_world_cam, targets=()),
+                                 geometry=False)
+        rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
+        return apply_response(rgb, spec.dataset.response, np.random.default_rng(0))
+
+    with tqdm(desc="navigating", unit="step", file=sys.stderr) as bar:
+        def progress(record) -> None:
+            bar.set_postfix_str(f"t={record.t:.1f}s key {record.key + 1} y={record.est_y:+.3f}m")
+            bar.update(1)
+
+        result = navigate(spec, calibration, render_view=render_view, progress=progress)
+    report = summary(spec, result, source)
+    write_outputs(args.out, spec, result, report)
+    print(f"{result.status}: {result.message}; report: {args.out / 'navigation.md'}")
+    return 0 if result.status == "arrived" else EXIT_CHECK_FAILED
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from render.camera import CameraParameterError
     from render.dataset import DatasetError
@@ -86,7 +147,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from validate.motion_cli import run_motion
 
     handlers = {"render": _render, "validate": run_validate, "motion": run_motion,
-                "fit": run_fit}
+                "fit": run_fit, "navigate": _navigate}
     try:
         return handlers[args.command](args)
     except (SpecError, CameraParameterError, TargetError, DatasetError,

@@ -218,11 +218,14 @@ class FrameRenderer:
         grid = spec.camera.pixel_grid()
         self.valid = spec.camera.lift(grid)[1].astype(np.float32)
 
-    def render(self, frame: Frame) -> dict[str, np.ndarray]:
+    def render(self, frame: Frame, geometry: bool = True) -> dict[str, np.ndarray]:
+        """RGB (and, unless ``geometry`` is False, the geometry layers) of one frame."""
         mi, spec = self.mi, self.spec
         sampler = {"type": "independent", "sample_count": spec.render.spp}
         sensor = mi.load_dict(omnidir_sensor_dict(spec.camera, frame.T_world_cam, sampler))
         rgb = np.array(mi.render(self.scene, sensor=sensor, seed=spec.seed * 100003 + frame.index))
+        if not geometry:
+            return {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2]}
         centre = mi.load_dict(omnidir_sensor_dict(spec.camera, frame.T_world_cam,
                                                   centre_sampler()))
         geo = np.array(mi.render(self.scene, sensor=centre, integrator=self.geometry))

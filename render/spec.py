@@ -42,7 +42,7 @@ class SpecError(ValueError):
     """A specification value is wrong; the message names the field and the allowed range."""
 
 
-def _take(table: Any, where: str, allowed: Mapping[str, Any]) -> dict[str, Any]:
+def take_table(table: Any, where: str, allowed: Mapping[str, Any]) -> dict[str, Any]:
     """Check that ``table`` is a table whose keys are all in ``allowed``; fill defaults.
 
     ``allowed`` maps a key to its default; ``...`` marks a required key.
@@ -64,7 +64,7 @@ def _take(table: Any, where: str, allowed: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _number(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf,
+def number_field(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf,
             lo_open: bool = False) -> float:
     ok = isinstance(value, int | float) and not isinstance(value, bool)
     if ok:
@@ -76,7 +76,7 @@ def _number(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf,
     return value
 
 
-def _integer(value: Any, where: str, lo: int, hi: int | None = None) -> int:
+def integer_field(value: Any, where: str, lo: int, hi: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < lo or (
             hi is not None and value > hi):
         raise SpecError(f"{where}: must be an integer in [{lo}, {hi if hi else 'inf'}], "
@@ -84,14 +84,14 @@ def _integer(value: Any, where: str, lo: int, hi: int | None = None) -> int:
     return value
 
 
-def _vector(value: Any, where: str, n: int) -> np.ndarray:
+def vector_field(value: Any, where: str, n: int) -> np.ndarray:
     if not isinstance(value, list | tuple) or len(value) != n:
         raise SpecError(f"{where}: must be a list of {n} numbers, got {value!r}")
-    return np.array([_number(v, f"{where}[{i}]") for i, v in enumerate(value)])
+    return np.array([number_field(v, f"{where}[{i}]") for i, v in enumerate(value)])
 
 
 def _range(value: Any, where: str, lo: float, hi: float) -> tuple[float, float]:
-    a, b = _vector(value, where, 2)
+    a, b = vector_field(value, where, 2)
     if not (lo <= a <= b <= hi):
         raise SpecError(f"{where}: must be [min, max] with {lo} <= min <= max <= {hi}, "
                         f"got {list(value)}")
@@ -243,12 +243,12 @@ def load_spec(path: str | Path) -> DatasetSpec:
 
 
 def parse_spec(data: Mapping[str, Any]) -> DatasetSpec:
-    top = _take(data, "spec", {"name": ..., "description": "", "seed": 0, "camera": ...,
+    top = take_table(data, "spec", {"name": ..., "description": "", "seed": 0, "camera": ...,
                                "render": {}, "response": {}, "scene": {}, "targets": [],
                                "views": ...})
     if not isinstance(top["name"], str) or not top["name"]:
         raise SpecError("spec.name: must be a non-empty string")
-    seed = _integer(top["seed"], "spec.seed", 0)
+    seed = integer_field(top["seed"], "spec.seed", 0)
     try:
         camera = UnifiedCamera.from_dict(top["camera"])
     except CameraParameterError as err:
@@ -263,55 +263,56 @@ def parse_spec(data: Mapping[str, Any]) -> DatasetSpec:
 
 
 def _parse_render(table: Any) -> RenderSettings:
-    t = _take(table, "render", {"spp": 32, "variant": "llvm_ad_rgb", "max_depth": 4})
+    t = take_table(table, "render", {"spp": 32, "variant": "llvm_ad_rgb", "max_depth": 4})
     if t["variant"] not in VARIANTS:
         raise SpecError(f"render.variant: must be one of {', '.join(VARIANTS)}, "
                         f"got {t['variant']!r}")
-    return RenderSettings(spp=_integer(t["spp"], "render.spp", 1, 65536), variant=t["variant"],
-                          max_depth=_integer(t["max_depth"], "render.max_depth", 1, 64))
+    return RenderSettings(spp=integer_field(t["spp"], "render.spp", 1, 65536), variant=t["variant"],
+                          max_depth=integer_field(t["max_depth"], "render.max_depth", 1, 64))
 
 
 def _parse_response(table: Any) -> Response:
-    t = _take(table, "response", {"exposure": 1.0, "curve": "srgb", "gamma": 2.2,
+    t = take_table(table, "response", {"exposure": 1.0, "curve": "srgb", "gamma": 2.2,
                                   "noise": None})
     if t["curve"] not in CURVES:
         raise SpecError(f"response.curve: must be one of {', '.join(CURVES)}, got {t['curve']!r}")
     noise = None
     if t["noise"] is not None:
-        n = _take(t["noise"], "response.noise", {"full_well": ..., "read_noise": 0.0})
+        n = take_table(t["noise"], "response.noise", {"full_well": ..., "read_noise": 0.0})
         noise = NoiseModel(
-            full_well=_number(n["full_well"], "response.noise.full_well", 0.0, lo_open=True),
-            read_noise=_number(n["read_noise"], "response.noise.read_noise", 0.0))
-    return Response(exposure=_number(t["exposure"], "response.exposure", 0.0, lo_open=True),
-                    curve=t["curve"], gamma=_number(t["gamma"], "response.gamma", 0.1, 10.0),
+            full_well=number_field(n["full_well"], "response.noise.full_well", 0.0, lo_open=True),
+            read_noise=number_field(n["read_noise"], "response.noise.read_noise", 0.0))
+    return Response(exposure=number_field(t["exposure"], "response.exposure", 0.0, lo_open=True),
+                    curve=t["curve"], gamma=number_field(t["gamma"], "response.gamma", 0.1, 10.0),
                     noise=noise)
 
 
 def _parse_scene(table: Any) -> SceneSettings:
-    t = _take(table, "scene", {"environment": 0.5, "room": None, "lights": []})
+    t = take_table(table, "scene", {"environment": 0.5, "room": None, "lights": []})
     room = None
     if t["room"] is not None:
-        r = _take(t["room"], "scene.room", {"size": ..., "center": [0, 0, 0],
+        r = take_table(t["room"], "scene.room", {"size": ..., "center": [0, 0, 0],
                                             "texture_seed": 0})
-        size = _vector(r["size"], "scene.room.size", 3)
+        size = vector_field(r["size"], "scene.room.size", 3)
         if (size <= 0).any():
             raise SpecError(f"scene.room.size: every edge must be > 0 metres, got {r['size']}")
-        room = Room(size=tuple(size), center=tuple(_vector(r["center"], "scene.room.center", 3)),
-                    texture_seed=_integer(r["texture_seed"], "scene.room.texture_seed", 0))
+        room = Room(size=tuple(size),
+                    center=tuple(vector_field(r["center"], "scene.room.center", 3)),
+                    texture_seed=integer_field(r["texture_seed"], "scene.room.texture_seed", 0))
     if not isinstance(t["lights"], list):
         raise SpecError("scene.lights: must be an array of tables ([[scene.lights]])")
     lights = []
     for k, raw in enumerate(t["lights"]):
         where = f"scene.lights[{k}]"
-        lt = _take(raw, where, {"type": "sphere", "position": ..., "radius": 0.1,
+        lt = take_table(raw, where, {"type": "sphere", "position": ..., "radius": 0.1,
                                 "radiance": 10.0})
         if lt["type"] != "sphere":
             raise SpecError(f"{where}.type: must be 'sphere', got {lt['type']!r}")
         lights.append(Light(
-            type="sphere", position=tuple(_vector(lt["position"], f"{where}.position", 3)),
-            radius=_number(lt["radius"], f"{where}.radius", 0.0, lo_open=True),
-            radiance=_number(lt["radiance"], f"{where}.radiance", 0.0)))
-    return SceneSettings(environment=_number(t["environment"], "scene.environment", 0.0),
+            type="sphere", position=tuple(vector_field(lt["position"], f"{where}.position", 3)),
+            radius=number_field(lt["radius"], f"{where}.radius", 0.0, lo_open=True),
+            radiance=number_field(lt["radiance"], f"{where}.radiance", 0.0)))
+    return SceneSettings(environment=number_field(t["environment"], "scene.environment", 0.0),
                          room=room, lights=tuple(lights))
 
 
@@ -321,7 +322,7 @@ def _parse_targets(raw: Any) -> tuple[PlacedTarget, ...]:
     out, seen = [], set()
     for k, item in enumerate(raw):
         where = f"targets[{k}]"
-        t = _take(item, where, {"id": ..., "type": "checkerboard", "inner_corners": ...,
+        t = take_table(item, where, {"id": ..., "type": "checkerboard", "inner_corners": ...,
                                 "square_size": ..., "border": 0.0, "position": [0, 0, 0],
                                 "rotation_deg": [0, 0, 0]})
         if t["type"] != "checkerboard":
@@ -329,17 +330,17 @@ def _parse_targets(raw: Any) -> tuple[PlacedTarget, ...]:
         if not isinstance(t["id"], str) or not t["id"] or t["id"] in seen:
             raise SpecError(f"{where}.id: must be a unique non-empty string, got {t['id']!r}")
         seen.add(t["id"])
-        cols, rows = (_integer(v, f"{where}.inner_corners", 2, 1000)
+        cols, rows = (integer_field(v, f"{where}.inner_corners", 2, 1000)
                       for v in _pair(t["inner_corners"], f"{where}.inner_corners"))
         try:
             board = Checkerboard(id=t["id"], inner_corners=(cols, rows),
-                                 square_size=_number(t["square_size"], f"{where}.square_size"),
-                                 border=_number(t["border"], f"{where}.border"))
+                                 square_size=number_field(t["square_size"], f"{where}.square_size"),
+                                 border=number_field(t["border"], f"{where}.border"))
         except TargetError as err:
             raise SpecError(str(err)) from None
         pose = np.eye(4)
-        pose[:3, :3] = rotation_xyz(_vector(t["rotation_deg"], f"{where}.rotation_deg", 3))
-        pose[:3, 3] = _vector(t["position"], f"{where}.position", 3)
+        pose[:3, :3] = rotation_xyz(vector_field(t["rotation_deg"], f"{where}.rotation_deg", 3))
+        pose[:3, 3] = vector_field(t["position"], f"{where}.position", 3)
         out.append(PlacedTarget(board=board, T_world_target=pose))
     return tuple(out)
 
@@ -351,10 +352,10 @@ def _pair(value: Any, where: str) -> tuple[Any, Any]:
 
 
 def _look_at(raw: Any, where: str) -> LookAt:
-    ft = _take(raw, where, {"origin": ..., "target": ..., "up": [0, -1, 0]})
-    origin = _vector(ft["origin"], f"{where}.origin", 3)
-    target = _vector(ft["target"], f"{where}.target", 3)
-    up = _vector(ft["up"], f"{where}.up", 3)
+    ft = take_table(raw, where, {"origin": ..., "target": ..., "up": [0, -1, 0]})
+    origin = vector_field(ft["origin"], f"{where}.origin", 3)
+    target = vector_field(ft["target"], f"{where}.target", 3)
+    up = vector_field(ft["up"], f"{where}.up", 3)
     fwd = target - origin
     if np.linalg.norm(fwd) < 1e-9 or np.linalg.norm(np.cross(fwd, up)) < 1e-9:
         raise SpecError(f"{where}: origin, target and up must define a frame "
@@ -363,7 +364,7 @@ def _look_at(raw: Any, where: str) -> LookAt:
 
 
 def _unit(value: Any, where: str) -> np.ndarray:
-    v = _vector(value, where, 3)
+    v = vector_field(value, where, 3)
     n = np.linalg.norm(v)
     if n < 1e-12:
         raise SpecError(f"{where}: must be a non-zero vector, got {value!r}")
@@ -371,22 +372,22 @@ def _unit(value: Any, where: str) -> np.ndarray:
 
 
 def _parse_motions(raw: Mapping[str, Any]) -> MotionViews:
-    t = _take(raw, "views", {"mode": ..., "base": ..., "motions": ...})
+    t = take_table(raw, "views", {"mode": ..., "base": ..., "motions": ...})
     if not isinstance(t["motions"], list) or not t["motions"]:
         raise SpecError("views.motions: must be a non-empty array of tables")
     motions, names = [], set()
     for k, m in enumerate(t["motions"]):
         where = f"views.motions[{k}]"
-        mt = _take(m, where, {"name": ..., "direction": [0, 0, 1], "distance": 0.0,
+        mt = take_table(m, where, {"name": ..., "direction": [0, 0, 1], "distance": 0.0,
                               "rotation_axis": [0, 1, 0], "rotation_deg": 0.0})
         if not isinstance(mt["name"], str) or not mt["name"] or mt["name"] in names:
             raise SpecError(f"{where}.name: must be a unique non-empty string")
         names.add(mt["name"])
         motions.append(Motion(
             name=mt["name"], direction=_unit(mt["direction"], f"{where}.direction"),
-            distance=_number(mt["distance"], f"{where}.distance", 0.0, 100.0),
+            distance=number_field(mt["distance"], f"{where}.distance", 0.0, 100.0),
             rotation_axis=_unit(mt["rotation_axis"], f"{where}.rotation_axis"),
-            rotation_deg=_number(mt["rotation_deg"], f"{where}.rotation_deg", -180.0, 180.0)))
+            rotation_deg=number_field(mt["rotation_deg"], f"{where}.rotation_deg", -180.0, 180.0)))
     return MotionViews(base=_look_at(t["base"], "views.base"), motions=tuple(motions))
 
 
@@ -394,7 +395,7 @@ def _parse_views(raw: Any, target_ids: set[str]
                  ) -> AroundTargetViews | ListedViews | MotionViews:
     mode = raw.get("mode") if isinstance(raw, Mapping) else None
     if mode == "around_target":
-        t = _take(raw, "views", {"mode": ..., "target": ..., "count": ...,
+        t = take_table(raw, "views", {"mode": ..., "target": ..., "count": ...,
                                  "distance": [0.3, 1.0], "off_axis_deg": [0.0, 90.0],
                                  "tilt_deg": [0.0, 50.0], "margin_px": 4.0,
                                  "max_attempts": 20000})
@@ -402,14 +403,14 @@ def _parse_views(raw: Any, target_ids: set[str]
             raise SpecError(f"views.target: {t['target']!r} is not a target id; targets: "
                             f"{', '.join(sorted(target_ids)) or 'none'}")
         return AroundTargetViews(
-            target=t["target"], count=_integer(t["count"], "views.count", 1, 100000),
+            target=t["target"], count=integer_field(t["count"], "views.count", 1, 100000),
             distance=_range(t["distance"], "views.distance", 1e-3, 1e3),
             off_axis_deg=_range(t["off_axis_deg"], "views.off_axis_deg", 0.0, 180.0),
             tilt_deg=_range(t["tilt_deg"], "views.tilt_deg", 0.0, 89.0),
-            margin_px=_number(t["margin_px"], "views.margin_px", 0.0),
-            max_attempts=_integer(t["max_attempts"], "views.max_attempts", 1))
+            margin_px=number_field(t["margin_px"], "views.margin_px", 0.0),
+            max_attempts=integer_field(t["max_attempts"], "views.max_attempts", 1))
     if mode == "list":
-        t = _take(raw, "views", {"mode": ..., "frames": ...})
+        t = take_table(raw, "views", {"mode": ..., "frames": ...})
         if not isinstance(t["frames"], list) or not t["frames"]:
             raise SpecError("views.frames: must be a non-empty array of tables")
         return ListedViews(frames=tuple(_look_at(f, f"views.frames[{k}]")

@@ -14,7 +14,8 @@ Pipeline: normalised DLT on the rays (x2 x (H x1) = 0), a non-linear refinement 
 symmetric angular error, scale and sign fixed so that sigma_2(H) = 1 and x2 . H x1 > 0, then
 the analytic decomposition (OpenCV's decomposeHomographyMat with K = I, Malis & Vargas 2007),
 keeping the solution with every point in front of both cameras (n1 . x1 > 0, n2 . x2 > 0) and
-the plane normal closest to the mean viewing ray. A pure rotation (t = 0) is recognised by
+the plane normal closest to a prior (the mean viewing ray unless the plane is known, such as
+the floor below a level camera). A pure rotation (t = 0) is recognised by
 model selection (GRIC, Torr 1998) between the homography (8 parameters) and a rotation
 (3 parameters) fitted to the same rays; its translation is then undefined, not a random
 direction.
@@ -42,6 +43,7 @@ class MotionEstimate:
     normal: np.ndarray | None  # plane normal in camera 1's frame
     homography: np.ndarray
     pure_rotation: bool
+    centre_over_distance: np.ndarray  # camera 2's centre in camera 1's frame / plane distance
     rms_angle_deg: float
     gric: dict[str, float]
 
@@ -109,11 +111,17 @@ def _point_errors2(mapped: np.ndarray, x2: np.ndarray) -> np.ndarray:
     return _angles(_unit(mapped), x2) ** 2
 
 
-def decompose(h: np.ndarray, x1: np.ndarray, x2: np.ndarray
+def decompose(h: np.ndarray, x1: np.ndarray, x2: np.ndarray,
+              normal_prior: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The physical (R21, t21/d, n1) of a Euclidean homography (see the module docstring)."""
+    """The physical (R21, t21/d, n1) of a Euclidean homography (see the module docstring).
+
+    Among the solutions that put the points in front of both cameras, the one whose plane
+    normal is closest to ``normal_prior`` (camera 1's frame; default: the mean viewing ray,
+    for a target that faces the camera) is kept.
+    """
     _, rotations, translations, normals = cv2.decomposeHomographyMat(h, np.eye(3))
-    mean_ray = _unit(x1.mean(axis=0))
+    mean_ray = _unit(x1.mean(axis=0)) if normal_prior is None else _unit(normal_prior)
     best, best_score = None, -math.inf
     for r, t, n in zip(rotations, translations, normals, strict=True):
         n1 = n.ravel()
@@ -128,8 +136,12 @@ def decompose(h: np.ndarray, x1: np.ndarray, x2: np.ndarray
     return best
 
 
-def estimate_motion(x1: np.ndarray, x2: np.ndarray) -> MotionEstimate:
-    """Camera 2's rotation and translation direction in camera 1's frame from unit rays."""
+def estimate_motion(x1: np.ndarray, x2: np.ndarray, normal_prior: np.ndarray | None = None
+                    ) -> MotionEstimate:
+    """Camera 2's rotation and translation direction in camera 1's frame from unit rays.
+
+    ``normal_prior``: the plane normal expected in camera 1's frame (see :func:`decompose`).
+    """
     if len(x1) < 8:
         raise ValueError(f"need at least 8 correspondences, got {len(x1)}")
     h = normalise_homography(refine_homography(homography_dlt(x1, x2), x1, x2), x1, x2)
@@ -145,12 +157,14 @@ def estimate_motion(x1: np.ndarray, x2: np.ndarray) -> MotionEstimate:
     if scores["rotation"] <= scores["homography"]:
         return MotionEstimate(rotation=r_only.T, translation_direction=None, normal=None,
                               homography=h, pure_rotation=True,
+                              centre_over_distance=np.zeros(3),
                               rms_angle_deg=math.degrees(math.sqrt(float(e_r.mean()))),
                               gric=scores)
-    r21, t21, n1 = decompose(h, x1, x2)
+    r21, t21, n1 = decompose(h, x1, x2, normal_prior)
     t12 = -r21.T @ t21
     return MotionEstimate(rotation=r21.T, translation_direction=t12 / np.linalg.norm(t12),
                           normal=n1, homography=h, pure_rotation=False,
+                          centre_over_distance=t12,
                           rms_angle_deg=math.degrees(math.sqrt(float(e_h.mean()))), gric=scores)
 
 
