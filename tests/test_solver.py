@@ -103,3 +103,15 @@ def test_profile_returns_the_truth_as_its_minimum_on_exact_data(preset):
     start = refine(views, camera, poses, PRESETS["fixed-distortion"])
     profile = xi_profile(views, start, np.array([2.5, 2.916, 3.3]), PRESETS[preset])
     assert profile.best() == 1 and profile.rms_px[1] < 1e-6
+
+
+def test_robust_loss_resists_an_outlier_corner():
+    views, _ = synthetic_views(sigma=0.1, seed=9)
+    for k in range(0, 20, 2):  # a wrong corner in every other view, 4 px off: too small for
+        views[k].image_points[7] += np.array([4.0, -3.0])  # the bad-view rejection (1 px RMS)
+    plain = backends.run("omnisynth", views, 640, 480)
+    robust = backends.run("omnisynth", views, 640, 480, loss="huber", f_scale=0.3)
+    assert not plain.dropped_views and not robust.dropped_views
+    plain_err = np.abs(plain.camera.params() - ORIFL190.params())[:6]
+    robust_err = np.abs(robust.camera.params() - ORIFL190.params())[:6]
+    assert robust_err[5] < plain_err[5] and robust_err.sum() < plain_err.sum()

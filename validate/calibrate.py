@@ -63,7 +63,9 @@ class CalibrationResult:
     xi_trusted: bool | None = None
 
 
-Backend = Callable[[list[View], int, int], CalibrationResult]
+Backend = Callable[..., CalibrationResult]
+"""backend(views, width, height, loss=..., f_scale=...) -> CalibrationResult."""
+LOSSES = ("linear", "huber", "soft_l1", "cauchy", "arctan")
 _REGISTRY: dict[str, Backend] = {}
 
 
@@ -79,13 +81,20 @@ def names() -> list[str]:
     return list(_REGISTRY)
 
 
-def run(name: str, views: list[View], width: int, height: int) -> CalibrationResult:
-    """Run a registered back end, timing it and turning any exception into a failure."""
+def run(name: str, views: list[View], width: int, height: int, loss: str = "linear",
+        f_scale: float = 1.0) -> CalibrationResult:
+    """Run a registered back end, timing it and turning any exception into a failure.
+
+    ``loss`` / ``f_scale`` (pixels): the robust loss of our solver (scipy's names); OpenCV's
+    back ends have none and say so in their notes when another loss is asked for.
+    """
     if name not in _REGISTRY:
         raise KeyError(f"--calibrator: unknown {name!r}; known: {', '.join(_REGISTRY)}")
+    if loss not in LOSSES:
+        raise ValueError(f"--loss: must be one of {', '.join(LOSSES)}, got {loss!r}")
     start = time.perf_counter()
     try:
-        result = _REGISTRY[name](views, width, height)
+        result = _REGISTRY[name](views, width, height, loss=loss, f_scale=f_scale)
     except (RuntimeError, ValueError, np.linalg.LinAlgError, cv2.error) as err:
         result = CalibrationResult(name=name, status="failed", reason=f"{type(err).__name__}: "
                                    f"{str(err).strip().splitlines()[-1]}")
@@ -132,15 +141,17 @@ def _profile_interval(result: CalibrationResult, profile: Profile, n_residuals: 
 
 
 @register("omnisynth")
-def omnisynth_fixed(views: list[View], width: int, height: int) -> CalibrationResult:
+def omnisynth_fixed(views: list[View], width: int, height: int, loss: str = "linear",
+                    f_scale: float = 1.0) -> CalibrationResult:
     if (failed := _too_few("omnisynth", views)) is not None:
         return failed
-    sol = calibrate(views, width, height, PRESETS["fixed-distortion"])
+    sol = calibrate(views, width, height, PRESETS["fixed-distortion"], loss, f_scale)
     return _from_solution("omnisynth", sol)
 
 
 @register("omnisynth-free")
-def omnisynth_free(views: list[View], width: int, height: int) -> CalibrationResult:
+def omnisynth_free(views: list[View], width: int, height: int, loss: str = "linear",
+                   f_scale: float = 1.0) -> CalibrationResult:
     """All parameters free, started from the global minimum of the xi profile."""
     if (failed := _too_few("omnisynth-free", views)) is not None:
         return failed
@@ -153,7 +164,7 @@ def omnisynth_free(views: list[View], width: int, height: int) -> CalibrationRes
     if best is None:
         return CalibrationResult(name="omnisynth-free", status="failed",
                                  reason="the xi profile could not be computed")
-    sol = refine(used, best.camera, best.poses, PRESETS["all-free"])
+    sol = refine(used, best.camera, best.poses, PRESETS["all-free"], loss, f_scale)
     result = _from_solution("omnisynth-free", sol)
     result.dropped_views = sorted(set(fixed.rejected) | set(sol.rejected))
     result.profiles = {"all-free": free_profile, "fixed-distortion": fixed_profile}
@@ -171,8 +182,8 @@ _FIXED_FLAGS = (cv2.omnidir.CALIB_FIX_SKEW | cv2.omnidir.CALIB_FIX_K1 | cv2.omni
                 | cv2.omnidir.CALIB_FIX_P1 | cv2.omnidir.CALIB_FIX_P2)
 
 
-def _opencv(name: str, flags: int, views: list[View], width: int, height: int
-            ) -> CalibrationResult:
+def _opencv(name: str, flags: int, views: list[View], width: int, height: int,
+            loss: str = "linear") -> CalibrationResult:
     if (failed := _too_few(name, views)) is not None:
         return failed
     obj = [v.object_points.reshape(-1, 1, 3).astype(np.float64) for v in views]
@@ -198,15 +209,19 @@ def _opencv(name: str, flags: int, views: list[View], width: int, height: int
              for n, i in enumerate(used)}
     dropped = [v.id for k_, v in enumerate(views) if k_ not in used]
     notes = [f"OpenCV dropped view(s) {', '.join(dropped)} at initialisation"] if dropped else []
+    if loss != "linear":
+        notes.append(f"cv2.omnidir.calibrate has no robust loss; --loss {loss} was not applied")
     return CalibrationResult(name=name, status="ok", camera=camera, poses=poses,
                              rms_px=float(rms), dropped_views=dropped, notes=notes)
 
 
 @register("opencv-omnidir")
-def opencv_all_free(views: list[View], width: int, height: int) -> CalibrationResult:
-    return _opencv("opencv-omnidir", 0, views, width, height)
+def opencv_all_free(views: list[View], width: int, height: int, loss: str = "linear",
+                    f_scale: float = 1.0) -> CalibrationResult:
+    return _opencv("opencv-omnidir", 0, views, width, height, loss)
 
 
 @register("opencv-omnidir-fixed")
-def opencv_fixed(views: list[View], width: int, height: int) -> CalibrationResult:
-    return _opencv("opencv-omnidir-fixed", _FIXED_FLAGS, views, width, height)
+def opencv_fixed(views: list[View], width: int, height: int, loss: str = "linear",
+                 f_scale: float = 1.0) -> CalibrationResult:
+    return _opencv("opencv-omnidir-fixed", _FIXED_FLAGS, views, width, height, loss)

@@ -31,6 +31,10 @@ def add_validate_parser(sub) -> None:
                    help="calibrate ground-truth corners plus Gaussian noise of SIGMA pixels "
                         "instead of detected corners")
     v.add_argument("--seed", type=int, default=0, help="seed of --noise")
+    v.add_argument("--loss", choices=backends.LOSSES, default="linear",
+                   help="robust loss of our solver (scipy names; OpenCV has none)")
+    v.add_argument("--loss-scale", type=float, default=1.0, metavar="PX",
+                   help="inlier scale of --loss in pixels")
     v.add_argument("--out", type=Path, help="report folder (default: DATASET/report)")
     v.add_argument("--expect-xi", type=float, help="exit non-zero unless the checked "
                    "calibrator's xi is within --xi-tol of this value")
@@ -57,6 +61,8 @@ def run_validate(args: argparse.Namespace) -> int:
     from validate.report import calibration_entry, plots, write_report
     from validate.results import read_result
 
+    if args.loss_scale <= 0:
+        raise ValidationError(f"--loss-scale: must be > 0 pixels, got {args.loss_scale}")
     if args.xi_tol <= 0:
         raise ValidationError(f"--xi-tol: must be > 0, got {args.xi_tol}")
     if args.noise is not None and not args.noise >= 0:
@@ -80,7 +86,8 @@ def run_validate(args: argparse.Namespace) -> int:
     with tqdm(calibrators, desc="calibrating", unit="calibrator", file=sys.stderr) as bar:
         for name in bar:
             bar.set_postfix_str(f"{name} ({len(views)} views)")
-            result = backends.run(name, views, cam.width, cam.height)
+            result = backends.run(name, views, cam.width, cam.height, loss=args.loss,
+                                  f_scale=args.loss_scale)
             results[name] = result
             entries[name], diff = calibration_entry(result, dataset, views)
             if result.camera is not None:
