@@ -101,12 +101,15 @@ def _navigate(args: argparse.Namespace) -> int:
     else:
         calibration, source = read_result(args.calibration, cam.width, cam.height), \
             f"file {args.calibration}"
-    with tqdm(desc="learning: key images", unit="frame", file=sys.stderr) as bar:
+    with tqdm(desc="learning: teach path", unit="frame", file=sys.stderr) as bar:
         def learned(done: int, total: int, status: str) -> None:
             bar.total = total
             bar.update(1)
 
-        write_dataset(spec.dataset, args.out / "memory", progress=learned)
+        memory = {"key_images": spec.key_frame_ids(),
+                  "key_image_rule": f"every {spec.key_spacing} m of the teach path",
+                  "teach_step_m": spec.teach_step}
+        write_dataset(spec.dataset, args.out / "memory", progress=learned, extra=memory)
 
     w, h = spec.step_resolution
     step_spec = dataclasses.replace(

@@ -1,8 +1,9 @@
 """Teach and repeat along a visual route (Courbon et al. 2007, Section V), in simulation.
 
-Learning: the teach path (render.route segments) is driven and a key image kept every
-``key_spacing`` metres of it (the rule); the key images are written as an omnisynth dataset
-(``memory/``), with their poses and the posters' corners.
+Learning: the teach path (render.route segments) is driven and a view rendered every
+``teach_step`` metres; a key image is kept every ``key_spacing`` metres of it (the rule). The
+views are written as an omnisynth dataset (``memory/``, with their poses and the posters'
+corners); dataset.json's ``key_images`` lists the frames kept as key images.
 
 Navigation: the robot starts off the route (a lateral offset and a heading error from the first
 key image) and drives at constant speed V towards key image 2, 3, ... At every control step:
@@ -81,6 +82,7 @@ class NavigationSpec:
     segments: tuple[Segment, ...]
     key_spacing: float
     keys: int
+    teach_step: float  # metres between rendered views of the teach path
     offset_lateral: float
     offset_heading_deg: float
     speed: float
@@ -97,6 +99,17 @@ class NavigationSpec:
         return [path_pose(self.start, list(self.segments), k * self.key_spacing)
                 for k in range(self.keys)]
 
+    def teach_arc_lengths(self) -> list[float]:
+        """Where the teach drive renders a view: every teach_step metres, and at every key."""
+        end = (self.keys - 1) * self.key_spacing
+        steps = np.arange(0.0, end + 1e-9, self.teach_step).tolist()
+        keys = [k * self.key_spacing for k in range(self.keys)]
+        return sorted({round(s, 9) for s in steps + keys})
+
+    def key_frame_ids(self) -> list[str]:
+        arcs = self.teach_arc_lengths()
+        return [f"{arcs.index(round(k * self.key_spacing, 9)):04d}" for k in range(self.keys)]
+
 
 def load_navigation_spec(path: str | Path, keys: int | None = None) -> NavigationSpec:
     try:
@@ -107,8 +120,8 @@ def load_navigation_spec(path: str | Path, keys: int | None = None) -> Navigatio
         raise SpecError(f"spec {path}: not valid TOML ({err})") from None
     data = dict(data)
     robot = take_table(data.pop("robot", None), "robot", {"camera_height": ...})
-    route = take_table(data.pop("route", None), "route", {"start": [0, 0, 0], "segments": ...,
-                                                      "key_spacing": ..., "keys": ...})
+    route = take_table(data.pop("route", None), "route", {
+        "start": [0, 0, 0], "segments": ..., "key_spacing": ..., "keys": ..., "teach_step": 0.25})
     nav = take_table(data.pop("navigation", None), "navigation", {
         "start_offset": [0.3, 15.0], "speed": 0.1, "dt": 0.2, "kp": 36.0, "kd": 12.0,
         "point_noise_px": 0.2, "min_points": 12, "step_resolution": [320, 240],
@@ -136,7 +149,10 @@ def load_navigation_spec(path: str | Path, keys: int | None = None) -> Navigatio
         dataset=parse_spec({**data, "views": {"mode": "list", "frames": [
             {"origin": [0, -1, 0], "target": [0, -1, 1], "up": [0, -1, 0]}]}}),
         camera_height=height, start=start, segments=tuple(segments), key_spacing=spacing,
-        keys=n_keys, offset_lateral=float(lateral), offset_heading_deg=float(heading),
+        keys=n_keys,
+        teach_step=number_field(route["teach_step"], "route.teach_step", 0.0, 100.0,
+                                lo_open=True),
+        offset_lateral=float(lateral), offset_heading_deg=float(heading),
         speed=number_field(nav["speed"], "navigation.speed", 0.0, 10.0, lo_open=True),
         dt=number_field(nav["dt"], "navigation.dt", 0.0, 10.0, lo_open=True),
         kp=number_field(nav["kp"], "navigation.kp", 0.0),
@@ -144,8 +160,9 @@ def load_navigation_spec(path: str | Path, keys: int | None = None) -> Navigatio
         point_noise_px=number_field(nav["point_noise_px"], "navigation.point_noise_px", 0.0),
         min_points=integer_field(nav["min_points"], "navigation.min_points", 8),
         step_resolution=(w, h), step_spp=integer_field(nav["step_spp"], "navigation.step_spp", 1))
-    views = ListedViews(frames=tuple(_look_at_of(camera_pose(p, height))
-                                     for p in spec.key_poses()))
+    views = ListedViews(frames=tuple(
+        _look_at_of(camera_pose(path_pose(start, segments, s), height))
+        for s in spec.teach_arc_lengths()))
     return dataclasses.replace(spec, dataset=dataclasses.replace(spec.dataset, views=views))
 
 

@@ -269,10 +269,12 @@ def _check_not_other_dataset(out: Path, key: str, overwrite: bool) -> None:
 
 def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
                   overwrite: bool = False,
-                  progress: Callable[[int, int, str], None] | None = None) -> dict[str, Any]:
+                  progress: Callable[[int, int, str], None] | None = None,
+                  extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Render ``spec`` into ``out`` (resumable) and return the dataset.json content.
 
-    ``progress(done, total, status)`` is called after each frame (status: rendered/skipped).
+    ``progress(done, total, status)`` is called after each frame (status: rendered/skipped);
+    ``extra`` entries are added to dataset.json (a navigation memory's key images, say).
     """
     frames = build_frames(spec)
     if frame_limit is not None:
@@ -336,6 +338,7 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
         "software": versions,
         "command": " ".join(sys.argv),
         "run_key": key,
+        **(extra or {}),
     }
     atomic_write_json(out / "dataset.json", dataset)
     return dataset

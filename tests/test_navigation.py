@@ -49,7 +49,8 @@ def test_shortened_route_regulates_errors_before_the_key(tmp_path):
     assert report["rms_y_error_m"] < 0.01 and report["rms_theta_error_deg"] < 0.5
     for name in ("trajectory.png", "errors.png", "views.gif", "navigation.md"):
         assert (out / name).is_file(), name
-    assert (out / "memory" / "dataset.json").is_file()  # the visual memory is a dataset
+    memory = json.loads((out / "memory" / "dataset.json").read_text())  # a dataset
+    assert memory["key_images"] == ["0000", "0004"] and len(memory["frames"]) == 5
 
 
 def test_lost_key_image_stops_and_keeps_the_trajectory(tmp_path, capsys):
