@@ -47,6 +47,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="'truth' or a calibration file (as for validate --result)")
     n.add_argument("--keys", type=int, help="number of key images (overrides route.keys)")
     n.add_argument("--variant", help="Mitsuba variant for the control-step views")
+    n.add_argument("--tracker", choices=("simulated", "detected"), default="simulated",
+                   help="corners as exact projections plus navigation.point_noise_px (default), "
+                        "or from OpenCV's detector on each rendered full-size view (needs "
+                        "posters large in both the key image and the current view)")
 
     from validate.cli import add_validate_parser
     from validate.fit_cli import add_fit_parser
@@ -125,13 +129,37 @@ def _navigate(args: argparse.Namespace) -> int:
         rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
         return apply_response(rgb, spec.dataset.response, np.random.default_rng(0))
 
+    tracker, key_images = None, None
+    if args.tracker == "detected":
+        import cv2
+
+        from omnisynth.navigation import DetectingTracker
+
+        full = FrameRenderer(dataclasses.replace(step_spec, camera=cam))
+
+        def render_gray(t_world_cam):
+            from render.scene import Frame
+
+            layers = full.render(Frame(index=0, T_world_cam=t_world_cam, targets=()),
+                                 geometry=False)
+            rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
+            png = apply_response(rgb, spec.dataset.response, np.random.default_rng(1))
+            return cv2.cvtColor(png, cv2.COLOR_RGB2GRAY)
+
+        tracker = DetectingTracker(spec, render_gray)
+        key_images = [cv2.imread(str(args.out / "memory" / "images" / f"{fid}.png"),
+                                 cv2.IMREAD_GRAYSCALE) for fid in spec.key_frame_ids()]
+
     with tqdm(desc="navigating", unit="step", file=sys.stderr) as bar:
         def progress(record) -> None:
-            bar.set_postfix_str(f"t={record.t:.1f}s key {record.key + 1} y={record.est_y:+.3f}m")
+            bar.set_postfix_str(f"t={record.t:.1f}s key {record.key + 1} y={record.est_y:+.3f}m "
+                                f"{record.points} pts")
             bar.update(1)
 
-        result = navigate(spec, calibration, render_view=render_view, progress=progress)
+        result = navigate(spec, calibration, render_view=render_view, progress=progress,
+                          tracker=tracker, key_images=key_images)
     report = summary(spec, result, source)
+    report["tracker"] = args.tracker
     write_outputs(args.out, spec, result, report)
     print(f"{result.status}: {result.message}; report: {args.out / 'navigation.md'}")
     return 0 if result.status == "arrived" else EXIT_CHECK_FAILED

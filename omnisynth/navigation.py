@@ -28,9 +28,13 @@ The true y and theta at that moment are the per-key errors.
 If fewer than ``min_points`` corners of the key image are matched, the run stops with a clear
 message and keeps the trajectory so far; it never continues on a wrong estimate.
 
-Note on the tracker: the corners are the exact projections of the posters' known corners plus
-noise, not OpenCV detections (the posters are a few pixels wide in the far field); the images
-are rendered for the record and the video, and the estimate uses only what a tracker would give.
+Note on the tracker: by default the corners are the exact projections of the posters' known
+corners plus noise (:class:`Tracker`), not OpenCV detections: seen by a level camera 0.4 m above
+the floor, a poster 1-2 m ahead is squeezed to a few pixels vertically, and OpenCV finds only
+the nearest one, so a key image and the views approaching it share no detected poster.
+:class:`DetectingTracker` (``--tracker detected``) runs the detector on every rendered view for
+scenes whose posters stay large in both views; with the shipped scene it stops at once with
+"key image 2 lost". The images are always rendered, for the record and the video.
 """
 
 from __future__ import annotations
@@ -207,7 +211,8 @@ class Tracker:
         self.noise = spec.point_noise_px
         self.rng = rng
 
-    def corners(self, t_world_cam: np.ndarray) -> dict[tuple[str, int], np.ndarray]:
+    def corners(self, t_world_cam: np.ndarray, gray: np.ndarray | None = None
+                ) -> dict[tuple[str, int], np.ndarray]:
         t_cam_world = invert(t_world_cam)
         out = {}
         for placed in self.targets:
@@ -220,15 +225,73 @@ class Tracker:
         return out
 
 
+class DetectingTracker:
+    """Corners found by OpenCV in rendered views (validate.detect, classic detector with our
+    rectified refinement), one poster at a time in a window around where it projects; the
+    grid's order is resolved against that projection, as everywhere in omnisynth. A poster whose
+    squares are not all inside the image, or span fewer than ``min_size_px``, is not tried."""
+
+    def __init__(self, spec: NavigationSpec, render_gray: Callable[[np.ndarray], np.ndarray],
+                 min_size_px: float = 40.0, margin_px: int = 6):
+        self.camera = spec.dataset.camera
+        self.targets = spec.dataset.targets
+        self.render_gray = render_gray
+        self.min_size = min_size_px
+        self.margin = margin_px
+
+    def corners(self, t_world_cam: np.ndarray, gray: np.ndarray | None = None
+                ) -> dict[tuple[str, int], np.ndarray]:
+        from render.poses import checker_outline
+        from validate.detect import find_corners, order_against_truth
+
+        gray = self.render_gray(t_world_cam) if gray is None else gray
+        t_cam_world = invert(t_world_cam)
+        out = {}
+        for placed in self.targets:
+            board = placed.board
+            t_cam_target = t_cam_world @ placed.T_world_target
+            if invert(t_cam_target)[2, 3] >= 0:
+                continue
+            outline, ok = self.camera.project(transform_points(t_cam_target,
+                                                               checker_outline(board)))
+            if not (ok.all() and self.camera.in_image(outline, 3.0).all()):
+                continue
+            lo, hi = outline.min(axis=0), outline.max(axis=0)
+            if min(hi - lo) < 0.25 * self.min_size or max(hi - lo) < self.min_size:
+                continue
+            x0, y0 = (int(max(v - self.margin, 0)) for v in lo)
+            x1 = int(min(hi[0] + self.margin, gray.shape[1] - 1))
+            y1 = int(min(hi[1] + self.margin, gray.shape[0] - 1))
+            cols, rows = board.inner_corners
+            found = find_corners(np.ascontiguousarray(gray[y0:y1 + 1, x0:x1 + 1]), cols, rows,
+                                 "classic")
+            if found is None:
+                continue
+            predicted, _ = self.camera.project(transform_points(t_cam_target,
+                                                                board.object_points()))
+            ordered = order_against_truth(found + np.array([x0, y0]), predicted, cols, rows)
+            out.update({(board.id, k): ordered[k] for k in range(len(ordered))})
+        return out
+
+
 def navigate(spec: NavigationSpec, calibration: UnifiedCamera,
              render_view: Callable[[np.ndarray], np.ndarray] | None = None,
              progress: Callable[[StepRecord], None] | None = None,
-             video_every: int = 5) -> NavigationResult:
-    """Run the navigation step (see the module docstring); returns the whole record."""
+             video_every: int = 5, tracker: Tracker | DetectingTracker | None = None,
+             key_images: list[np.ndarray] | None = None) -> NavigationResult:
+    """Run the navigation step (see the module docstring); returns the whole record.
+
+    ``tracker``: where the corners come from (default: :class:`Tracker`, simulated);
+    ``key_images``: the memory's key images (gray), for a :class:`DetectingTracker`.
+    """
     rng = np.random.default_rng(spec.dataset.seed)
-    tracker = Tracker(spec, rng)
+    tracker = tracker or Tracker(spec, rng)
     keys = spec.key_poses()
-    key_points = [tracker.corners(camera_pose(k, spec.camera_height)) for k in keys]
+    if key_images is not None and isinstance(tracker, DetectingTracker):
+        key_points = [tracker.corners(camera_pose(k, spec.camera_height), gray=g)
+                      for k, g in zip(keys, key_images, strict=True)]
+    else:
+        key_points = [tracker.corners(camera_pose(k, spec.camera_height)) for k in keys]
     first = keys[0]
     phi = first.phi + math.radians(spec.offset_heading_deg)
     pose = RobotPose(first.x + spec.offset_lateral * math.cos(first.phi),

@@ -6,6 +6,7 @@ import dataclasses
 import json
 import math
 
+import numpy as np
 import pytest
 
 from omnisynth.cli import main
@@ -80,3 +81,23 @@ def test_bad_navigation_spec(tmp_path, capsys):
     spec_path.write_text(NAV.read_text().replace("keys = 4", "keys = 40"))
     assert main(["navigate", str(spec_path), "--out", str(tmp_path / "o")]) == 2
     assert "route.keys: 40 key images" in capsys.readouterr().err
+
+
+def test_detecting_tracker_finds_the_near_poster_where_it_projects(tmp_path, mitsuba_llvm):
+    import cv2
+
+    from omnisynth.navigation import DetectingTracker, Tracker
+    from render.dataset import write_dataset
+    from render.route import camera_pose
+
+    spec = load_navigation_spec(NAV, keys=2)
+    memory = write_dataset(spec.dataset, tmp_path)
+    frame = memory["frames"][-1]  # the second key image, 0.25 m steps: frame 0004
+    gray = cv2.imread(str(tmp_path / frame["image"]), cv2.IMREAD_GRAYSCALE)
+    pose = camera_pose(spec.key_poses()[1], spec.camera_height)
+    detected = DetectingTracker(spec, render_gray=None).corners(pose, gray=gray)
+    exact = dataclasses.replace(spec, point_noise_px=0.0)
+    truth = Tracker(exact, np.random.default_rng(0)).corners(pose)
+    assert {k[0] for k in detected} == {"p2"}  # the poster 0.6 m ahead; the far ones are slivers
+    errors = [float(np.linalg.norm(detected[k] - truth[k])) for k in detected]
+    assert len(errors) == 35 and max(errors) < 0.5
