@@ -115,38 +115,32 @@ def _navigate(args: argparse.Namespace) -> int:
                   "teach_step_m": spec.teach_step}
         write_dataset(spec.dataset, args.out / "memory", progress=learned, extra=memory)
 
-    w, h = spec.step_resolution
-    step_spec = dataclasses.replace(
-        spec.dataset, camera=cam.scaled(w, h),
-        render=dataclasses.replace(spec.dataset.render, spp=spec.step_spp))
-    renderer = FrameRenderer(step_spec)
-
-    def render_view(t_world_cam):
+    def view_renderer(camera):
+        """t_world_cam -> 8-bit RGB view of the scene, ``step_spp`` samples per pixel."""
         from render.scene import Frame
 
-        layers = renderer.render(Frame(index=0, T_world_cam=t_world_cam, targets=()),
-                                 geometry=False)
-        rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
-        return apply_response(rgb, spec.dataset.response, np.random.default_rng(0))
+        renderer = FrameRenderer(dataclasses.replace(
+            spec.dataset, camera=camera,
+            render=dataclasses.replace(spec.dataset.render, spp=spec.step_spp)))
 
+        def render_rgb(t_world_cam):
+            layers = renderer.render(Frame(index=0, T_world_cam=t_world_cam, targets=()),
+                                     geometry=False)
+            rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
+            return apply_response(rgb, spec.dataset.response, np.random.default_rng(0))
+
+        return render_rgb
+
+    render_view = view_renderer(cam.scaled(*spec.step_resolution))
     tracker, key_images = None, None
     if args.tracker == "detected":
         import cv2
 
         from omnisynth.navigation import DetectingTracker
 
-        full = FrameRenderer(dataclasses.replace(step_spec, camera=cam))
-
-        def render_gray(t_world_cam):
-            from render.scene import Frame
-
-            layers = full.render(Frame(index=0, T_world_cam=t_world_cam, targets=()),
-                                 geometry=False)
-            rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
-            png = apply_response(rgb, spec.dataset.response, np.random.default_rng(1))
-            return cv2.cvtColor(png, cv2.COLOR_RGB2GRAY)
-
-        tracker = DetectingTracker(spec, render_gray)
+        render_full = view_renderer(cam)
+        tracker = DetectingTracker(
+            spec, lambda t: cv2.cvtColor(render_full(t), cv2.COLOR_RGB2GRAY))
         key_images = [cv2.imread(str(args.out / "memory" / "images" / f"{fid}.png"),
                                  cv2.IMREAD_GRAYSCALE) for fid in spec.key_frame_ids()]
 
