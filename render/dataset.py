@@ -223,7 +223,8 @@ class FrameRenderer:
         mi, spec = self.mi, self.spec
         sampler = {"type": "independent", "sample_count": spec.render.spp}
         sensor = mi.load_dict(omnidir_sensor_dict(spec.camera, frame.T_world_cam, sampler))
-        rgb = np.array(mi.render(self.scene, sensor=sensor, seed=spec.seed * 100003 + frame.index))
+        seed = (spec.seed * 100003 + frame.index) % 2**32  # Mitsuba takes a 32-bit seed
+        rgb = np.array(mi.render(self.scene, sensor=sensor, seed=seed))
         if not geometry:
             return {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2]}
         centre = mi.load_dict(omnidir_sensor_dict(spec.camera, frame.T_world_cam,
