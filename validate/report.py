@@ -237,7 +237,7 @@ def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
     plt.close(fig)
     written.append("error_vs_angle.png")
 
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    fig, (ax, ax_diff) = plt.subplots(1, 2, figsize=(11, 4.3))
 
     def radial(camera: UnifiedCamera, theta: np.ndarray) -> np.ndarray:
         rays = np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=1)
@@ -245,15 +245,24 @@ def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
         return np.where(valid, uv[:, 0] - camera.u0, np.nan)
 
     theta = np.linspace(0, truth.max_theta * 0.999, 400)
-    ax.plot(np.degrees(theta), radial(truth, theta), "k", lw=2.5, label=f"truth (xi={truth.xi})")
-    for name, result in {**ok}.items():
-        ax.plot(np.degrees(theta), radial(result.camera, theta), "--",
-                label=f"{name} (xi={result.camera.xi:.3f})")
+    true_r = radial(truth, theta)
+    ax.plot(np.degrees(theta), true_r, "k", lw=2.5, label=f"truth (xi={truth.xi})")
+    for name, result in ok.items():
+        r = radial(result.camera, theta)
+        ax.plot(np.degrees(theta), r, "--", label=f"{name} (xi={result.camera.xi:.3f})")
+        ax_diff.plot(np.degrees(theta), r - true_r, label=name)
     ax.set_xlabel("theta (deg)")
     ax.set_ylabel("r(theta) = u - u0 along +x (px)")
     ax.set_title("radial mapping")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
+    ax_diff.axhline(0.0, color="k", lw=1)
+    ax_diff.set_xlabel("theta (deg)")
+    ax_diff.set_ylabel("recovered - true r(theta) (px)")
+    ax_diff.set_title("radial difference")
+    ax_diff.grid(True, alpha=0.3)
+    if ok:
+        ax_diff.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "r_theta.png", dpi=110)
     plt.close(fig)
