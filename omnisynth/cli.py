@@ -47,6 +47,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="'truth' or a calibration file (as for validate --result)")
     n.add_argument("--keys", type=int, help="number of key images (overrides route.keys)")
     n.add_argument("--variant", help="Mitsuba variant for the control-step views")
+    n.add_argument("--overwrite", action="store_true",
+                   help="replace a memory of another spec found in OUT/memory")
     n.add_argument("--tracker", choices=("simulated", "detected"), default="simulated",
                    help="corners as exact projections plus navigation.point_noise_px (default), "
                         "or from OpenCV's detector on each rendered full-size view (needs "
@@ -113,7 +115,8 @@ def _navigate(args: argparse.Namespace) -> int:
         memory = {"key_images": spec.key_frame_ids(),
                   "key_image_rule": f"every {spec.key_spacing} m of the teach path",
                   "teach_step_m": spec.teach_step}
-        write_dataset(spec.dataset, args.out / "memory", progress=learned, extra=memory)
+        write_dataset(spec.dataset, args.out / "memory", progress=learned, extra=memory,
+                      overwrite=args.overwrite)
 
     def view_renderer(camera):
         """t_world_cam -> 8-bit RGB view of the scene, ``step_spp`` samples per pixel."""

@@ -12,10 +12,11 @@ key image) and drives at constant speed V towards key image 2, 3, ... At every c
 2. the posters' corners in the current view are matched to those of the key image by poster
    and corner index (the tracker: analytic corners of the current pose plus Gaussian noise of
    ``point_noise_px``, the same model for the key image's corners, see the note below);
-3. both sets are lifted to the sphere with the calibration (the truth or a file) and the
-   homography between them estimated and decomposed (validate.motion); the posters lie on the
-   floor, whose distance below the key camera (the camera height) is known from the learning
-   step, so the decomposition's t / d gives the current camera's centre c in the key frame;
+3. both sets are lifted to the sphere with the calibration (the truth or a file), the corners
+   on the plane holding most of them are kept (posters on the floor, or on one wall), and the
+   homography between them is estimated and decomposed (validate.motion); that plane's normal
+   and distance from the key camera are known from the learning step (:func:`poster_planes`),
+   so the decomposition's t / d gives the current camera's centre c in the key frame;
 4. lateral error y = c_x (positive to the right of the key's line), angular error
    theta = heading of the current camera relative to the key's, from R;
 5. control law (the paper's): omega = -V cos^3(theta) Kp y - |V cos^3(theta)| Kd tan(theta);
@@ -74,8 +75,32 @@ from render.spec import (
 )
 from validate.motion import estimate_motion
 
-FLOOR_NORMAL = np.array([0.0, 1.0, 0.0])
-"""The floor's normal in a level camera's frame (y down): the posters' plane, known."""
+
+def poster_planes(spec: NavigationSpec, t_world_key: np.ndarray
+                  ) -> dict[str, tuple[np.ndarray, float]]:
+    """Each poster's plane in a key camera's frame, known from the learning step: the unit
+    normal n (pointing from the camera into the plane) and the distance d (metres)."""
+    t_key_world = invert(t_world_key)
+    planes = {}
+    for placed in spec.dataset.targets:
+        normal_world = placed.T_world_target[:3, 2]  # the target's z looks into its plane
+        n = t_key_world[:3, :3] @ normal_world
+        d = float(n @ transform_points(t_key_world, placed.T_world_target[None, :3, 3])[0])
+        planes[placed.board.id] = (n, d)
+    return planes
+
+
+def _dominant_plane(common: list[tuple[str, int]], planes: dict[str, tuple[np.ndarray, float]]
+                    ) -> tuple[list[tuple[str, int]], np.ndarray, float]:
+    """The matched corners on the plane that holds most of them (posters on one wall or the
+    floor share a plane), with that plane's normal and distance."""
+    groups: dict[tuple, list[tuple[str, int]]] = {}
+    for corner in common:
+        n, d = planes[corner[0]]
+        groups.setdefault((*np.round(n, 6), round(d, 6)), []).append(corner)
+    key = max(groups, key=lambda k: len(groups[k]))
+    n, d = planes[groups[key][0][0]]
+    return groups[key], n, d
 
 
 @dataclass(frozen=True)
@@ -292,6 +317,7 @@ def navigate(spec: NavigationSpec, calibration: UnifiedCamera,
                       for k, g in zip(keys, key_images, strict=True)]
     else:
         key_points = [tracker.corners(camera_pose(k, spec.camera_height)) for k in keys]
+    key_planes = [poster_planes(spec, camera_pose(k, spec.camera_height)) for k in keys]
     first = keys[0]
     phi = first.phi + math.radians(spec.offset_heading_deg)
     pose = RobotPose(first.x + spec.offset_lateral * math.cos(first.phi),
@@ -305,6 +331,8 @@ def navigate(spec: NavigationSpec, calibration: UnifiedCamera,
         t_world_cam = camera_pose(pose, spec.camera_height)
         current = tracker.corners(t_world_cam)
         common = sorted(set(current) & set(key_points[target]))
+        if common:
+            common, plane_normal, plane_distance = _dominant_plane(common, key_planes[target])
         if len(common) < spec.min_points:
             result.status = "lost"
             result.message = (f"key image {target + 1} lost at t = {t:.1f} s: only {len(common)} "
@@ -321,8 +349,8 @@ def navigate(spec: NavigationSpec, calibration: UnifiedCamera,
             result.message = (f"key image {target + 1} lost at t = {t:.1f} s: the calibration "
                               f"lifts only {int(ok.sum())} matched corners")
             break
-        est = estimate_motion(x_key[ok], x_cur[ok], normal_prior=FLOOR_NORMAL)
-        centre = est.centre_over_distance * spec.camera_height  # the floor is d below the key
+        est = estimate_motion(x_key[ok], x_cur[ok], normal_prior=plane_normal)
+        centre = est.centre_over_distance * plane_distance  # d from the learning step
         est_y, est_long = float(centre[0]), float(centre[2])
         est_theta = math.atan2(est.rotation[0, 2], est.rotation[2, 2])
         true_y, true_theta, _ = relative_errors(pose, keys[target])
