@@ -33,9 +33,10 @@ Note on the tracker: by default the corners are the exact projections of the pos
 corners plus noise (:class:`Tracker`), not OpenCV detections: seen by a level camera 0.4 m above
 the floor, a poster 1-2 m ahead is squeezed to a few pixels vertically, and OpenCV finds only
 the nearest one, so a key image and the views approaching it share no detected poster.
-:class:`DetectingTracker` (``--tracker detected``) runs the detector on every rendered view for
-scenes whose posters stay large in both views; with the shipped scene it stops at once with
-"key image 2 lost". The images are always rendered, for the record and the video.
+:class:`DetectingTracker` (``--tracker detected``) runs the detector on every rendered full-size
+view; ``scenes/navigation_wall.toml`` (posters on a side wall, the lens on a 1280x960 sensor)
+is the scene it follows. With the floor posters it stops at once with "key image 2 lost". The
+images are always rendered, for the record and the video.
 """
 
 from __future__ import annotations
@@ -289,13 +290,14 @@ class DetectingTracker:
             y1 = int(min(hi[1] + self.margin, gray.shape[0] - 1))
             cols, rows = board.inner_corners
             found = find_corners(np.ascontiguousarray(gray[y0:y1 + 1, x0:x1 + 1]), cols, rows,
-                                 "classic")
+                                 "classic", drop_inconsistent=True)
             if found is None:
                 continue
             predicted, _ = self.camera.project(transform_points(t_cam_target,
                                                                 board.object_points()))
             ordered = order_against_truth(found + np.array([x0, y0]), predicted, cols, rows)
-            out.update({(board.id, k): ordered[k] for k in range(len(ordered))})
+            out.update({(board.id, k): ordered[k] for k in range(len(ordered))
+                        if np.isfinite(ordered[k]).all()})
         return out
 
 

@@ -46,3 +46,15 @@ def test_order_is_resolved_for_every_grid_ordering():
     for perm in grid_orderings(8, 6):
         detected = truth[perm]  # a detector listing the grid in another order
         assert np.array_equal(order_against_truth(detected, truth, 8, 6), truth)
+
+
+def test_a_misplaced_corner_is_flagged_with_its_triples():
+    from validate.detect import grid_is_consistent, inconsistent_corners
+
+    ii, jj = np.meshgrid(np.arange(6), np.arange(4))
+    grid = np.stack([20.0 * ii.ravel() + 100, 20.0 * jj.ravel() + 50], axis=1)
+    assert grid_is_consistent(grid, 6, 4)
+    grid[23] += [-8.0, 3.0]  # the last corner, 0.4 of a square off (a detector's slip)
+    bad = inconsistent_corners(grid, 6, 4)
+    assert bad[23] and not grid_is_consistent(grid, 6, 4)
+    assert bad.sum() <= 5 and not bad[0]  # its row and column triples only

@@ -45,11 +45,11 @@ def grid_orderings(cols: int, rows: int) -> list[np.ndarray]:
 def order_against_truth(corners: np.ndarray, truth: np.ndarray, cols: int, rows: int
                         ) -> np.ndarray:
     """Reorder detected corners (N, 2) to the truth's order (N, 2; NaN rows are ignored)."""
-    known = np.isfinite(truth).all(axis=1)
     best, best_err = corners, np.inf
     for perm in grid_orderings(cols, rows):
         candidate = np.empty_like(corners)
         candidate[perm] = corners  # detected corner k is grid corner perm[k]
+        known = np.isfinite(truth).all(axis=1) & np.isfinite(candidate).all(axis=1)
         err = np.linalg.norm(candidate[known] - truth[known], axis=1).mean()
         if err < best_err:
             best, best_err = candidate, err
@@ -101,12 +101,13 @@ def refine_corners(gray: np.ndarray, corners: np.ndarray, cols: int, rows: int,
     return out.reshape(-1, 2)
 
 
-def grid_is_consistent(corners: np.ndarray, cols: int, rows: int, tolerance: float = 0.35
-                       ) -> bool:
-    """False when a corner is off its grid line: a second difference along a row or a column
-    exceeds ``tolerance`` x the local spacing (a detector's misplaced corner; fisheye curvature
-    gives far less, about spacing / radius of curvature)."""
+def inconsistent_corners(corners: np.ndarray, cols: int, rows: int, tolerance: float = 0.35
+                         ) -> np.ndarray:
+    """Mask (N,) of corners off their grid line: every corner of a row or column triple whose
+    second difference exceeds ``tolerance`` x the local spacing (a detector's misplaced corner;
+    fisheye curvature gives far less, about spacing / radius of curvature)."""
     grid = corners.reshape(rows, cols, 2)
+    bad = np.zeros((rows, cols), bool)
     for axis in (0, 1):
         if grid.shape[axis] < 3:
             continue
@@ -114,13 +115,27 @@ def grid_is_consistent(corners: np.ndarray, cols: int, rows: int, tolerance: flo
         d2 = np.linalg.norm(np.diff(d1, axis=axis), axis=-1)
         step = np.linalg.norm(d1, axis=-1)
         local = np.minimum(np.delete(step, -1, axis=axis), np.delete(step, 0, axis=axis))
-        if np.any(d2 > tolerance * local):
-            return False
-    return True
+        fail = d2 > tolerance * local  # centred on the middle corner of each triple
+        for shift in (0, 1, 2):
+            pad = [(0, 0), (0, 0)]
+            pad[axis] = (shift, 2 - shift)
+            bad |= np.pad(fail, pad)
+    return bad.ravel()
 
 
-def find_corners(gray: np.ndarray, cols: int, rows: int, detector: str) -> np.ndarray | None:
-    """Run one OpenCV detector on an 8-bit image; corners (N, 2) in OpenCV's order or None."""
+def grid_is_consistent(corners: np.ndarray, cols: int, rows: int, tolerance: float = 0.35
+                       ) -> bool:
+    """True when no corner is off its grid line (:func:`inconsistent_corners`)."""
+    return not inconsistent_corners(corners, cols, rows, tolerance).any()
+
+
+def find_corners(gray: np.ndarray, cols: int, rows: int, detector: str,
+                 drop_inconsistent: bool = False) -> np.ndarray | None:
+    """Run one OpenCV detector on an 8-bit image; corners (N, 2) in OpenCV's order or None.
+
+    An inconsistent grid is rejected whole, or with ``drop_inconsistent`` its offending corners
+    are set to NaN (a tracker can do with fewer corners; a calibration wants none wrong).
+    """
     size = (cols, rows)
     if detector == "sb":
         flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
@@ -135,7 +150,13 @@ def find_corners(gray: np.ndarray, cols: int, rows: int, detector: str) -> np.nd
     if not found or corners is None:
         return None
     corners = corners.reshape(-1, 2).astype(np.float64)
-    return corners if grid_is_consistent(corners, cols, rows) else None
+    bad = inconsistent_corners(corners, cols, rows)
+    if not bad.any():
+        return corners
+    if not drop_inconsistent or bad.all():
+        return None
+    corners[bad] = np.nan
+    return corners
 
 
 def detect_view(gray: np.ndarray, truth_px: np.ndarray, cols: int, rows: int, detector: str
