@@ -238,19 +238,20 @@ class FrameRenderer:
         return layers
 
 
-def _frame_is_complete(out: Path, frame_id: str, key: str) -> bool:
+def _complete_frame(out: Path, frame_id: str, key: str) -> dict[str, Any] | None:
+    """The frame's sidecar entry if it belongs to this run and its files match their sha256."""
     sidecar = out / "frames" / f"{frame_id}.json"
     try:
         entry = json.loads(sidecar.read_text())
     except (OSError, ValueError):
-        return False
+        return None
     if entry.get("run_key") != key:
-        return False
+        return None
     for name in ("image", "exr"):
         path = out / entry[name]
         if not path.is_file() or sha256_file(path) != entry["sha256"][entry[name]]:
-            return False
-    return True
+            return None
+    return entry
 
 
 def _check_not_other_dataset(out: Path, key: str, overwrite: bool) -> None:
@@ -293,8 +294,8 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     records = []
     for done, frame in enumerate(frames, start=1):
         sidecar = out / "frames" / f"{frame.id}.json"
-        if _frame_is_complete(out, frame.id, key):
-            records.append(json.loads(sidecar.read_text()))
+        if (entry := _complete_frame(out, frame.id, key)) is not None:
+            records.append(entry)
             if progress:
                 progress(done, len(frames), "skipped")
             continue

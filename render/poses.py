@@ -52,7 +52,7 @@ def mitsuba_to_world(T_world_cam: np.ndarray) -> np.ndarray:  # noqa: N803
     return T_world_cam @ MITSUBA_FROM_OPENCV
 
 
-def _rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
+def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rodrigues' formula: rotation by ``angle`` radians about the unit ``axis``."""
     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
@@ -110,11 +110,11 @@ def random_views(camera: UnifiedCamera, placed: PlacedTarget, views: AroundTarge
         helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0, 1.0, 0])
         tilt_axis = np.cross(direction, helper)
         tilt_axis /= np.linalg.norm(tilt_axis)
-        tilt_axis = _rotation_about(direction, rng.uniform(0, 2 * math.pi)) @ tilt_axis
-        z_t = _rotation_about(tilt_axis, math.radians(rng.uniform(*views.tilt_deg))) @ direction
+        tilt_axis = rotation_about(direction, rng.uniform(0, 2 * math.pi)) @ tilt_axis
+        z_t = rotation_about(tilt_axis, math.radians(rng.uniform(*views.tilt_deg))) @ direction
         x_t = np.cross(helper, z_t)
         x_t /= np.linalg.norm(x_t)
-        x_t = _rotation_about(z_t, rng.uniform(0, 2 * math.pi)) @ x_t
+        x_t = rotation_about(z_t, rng.uniform(0, 2 * math.pi)) @ x_t
         y_t = np.cross(z_t, x_t)
         rotation = np.stack([x_t, y_t, z_t], axis=1)
         pose = rigid(rotation, distance * direction - rotation @ centre_target)

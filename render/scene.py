@@ -11,7 +11,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from render.camera import UnifiedCamera
-from render.poses import invert, look_at, mitsuba_to_world, random_views, transform_points
+from render.poses import (
+    invert,
+    look_at,
+    mitsuba_to_world,
+    random_views,
+    rotation_about,
+    transform_points,
+)
 from render.spec import (
     AroundTargetViews,
     DatasetSpec,
@@ -63,11 +70,8 @@ def target_truth(camera: UnifiedCamera, placed: PlacedTarget,
 
 def motion_transform(motion: Motion) -> np.ndarray:
     """T_cam1_cam2 of a motion: rotation about its axis (Rodrigues), centre at distance*dir."""
-    axis = motion.rotation_axis
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    a = np.radians(motion.rotation_deg)
     out = np.eye(4)
-    out[:3, :3] = np.eye(3) + np.sin(a) * k + (1 - np.cos(a)) * (k @ k)
+    out[:3, :3] = rotation_about(motion.rotation_axis, np.radians(motion.rotation_deg))
     out[:3, 3] = motion.distance * motion.direction
     return out
 

@@ -58,7 +58,7 @@ def run_validate(args: argparse.Namespace) -> int:
     from validate.compare import parameter_errors, projection_difference
     from validate.data import load_dataset
     from validate.observe import observe
-    from validate.report import calibration_entry, plots, write_report
+    from validate.report import calibration_entry, camera_fields, plots, write_report
     from validate.results import read_result
 
     if args.loss_scale <= 0:
@@ -106,8 +106,7 @@ def run_validate(args: argparse.Namespace) -> int:
         diff = projection_difference(camera, cam)
         diffs[f"result: {Path(path).name}"] = diff
         external_entries[path] = {
-            "status": "ok", "seconds": 0.0, "xi": camera.xi, "fu": camera.fu, "fv": camera.fv,
-            "u0": camera.u0, "v0": camera.v0, "s": camera.s, "D": camera.D.tolist(),
+            "status": "ok", "seconds": 0.0, **camera_fields(camera),
             "errors": parameter_errors(camera, cam), "rms_px": None,
             "projection_diff_px": {k: v for k, v in diff.items() if not k.startswith("_")}}
         results[f"result: {Path(path).name}"] = backends.CalibrationResult(

@@ -36,45 +36,42 @@ def _camera(path: Path | None):
     return read_result(path, 640, 480), str(path)
 
 
-def _plots(out: Path, t2: list, t1: list) -> list[str]:
+def _fit_plot(path: Path, fits: list, degrees: bool, xlabel: str, ylabel: str, title: str,
+              ylim: tuple[float, float] | None = None) -> None:
+    """Each mapping (solid) and its unified fit (dashed, same colour), as in Fig. 5 / 6."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    written = []
     fig, ax = plt.subplots(figsize=(7, 5))
-    for fit in (f for f in t2 if abs(np.degrees(f.samples[-1]) - 95) < 1e-6
-                or f.mapping == "perspective"):
-        line, = ax.plot(np.degrees(fit.samples), fit.target, lw=2, label=fit.mapping)
-        ax.plot(np.degrees(fit.samples), fit.fitted, "--", color=line.get_color(), lw=1.2,
+    for fit in fits:
+        x = np.degrees(fit.samples) if degrees else fit.samples
+        line, = ax.plot(x, fit.target, lw=2, label=fit.mapping)
+        ax.plot(x, fit.fitted, "--", color=line.get_color(), lw=1.2,
                 label=f"unified xi={fit.params['xi']:.3g}")
-    ax.set_xlabel("theta (deg)")
-    ax.set_ylabel("r (f = 1)")
-    ax.set_ylim(0, 3)
-    ax.set_title("captured-rays mappings (solid) and their unified fits (dashed)")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if ylim is not None:
+        ax.set_ylim(*ylim)
+    ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    fig.savefig(out / "fig6_captured_rays.png", dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
-    written.append("fig6_captured_rays.png")
-    fig, ax = plt.subplots(figsize=(7, 5))
-    for fit in t1:
-        line, = ax.plot(fit.samples, fit.target, lw=2, label=fit.mapping)
-        ax.plot(fit.samples, fit.fitted, "--", color=line.get_color(), lw=1.2,
-                label=f"unified xi={fit.params['xi']:.3g}")
-    ax.set_xlabel("r_p (f_p = 1)")
-    ax.set_ylabel("r_f")
-    ax.set_title("pinhole-based mappings (solid) and their unified fits (dashed)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(out / "fig5_pinhole_based.png", dpi=110)
-    plt.close(fig)
-    written.append("fig5_pinhole_based.png")
-    return written
+
+
+def _plots(out: Path, t2: list, t1: list) -> list[str]:
+    """Fig. 6 (captured rays, to 95 degrees; perspective to 80) and Fig. 5 (pinhole-based)."""
+    wide = [f for f in t2 if abs(math.degrees(f.samples[-1]) - 95) < 1e-6
+            or f.mapping == "perspective"]
+    _fit_plot(out / "fig6_captured_rays.png", wide, True, "theta (deg)", "r (f = 1)",
+              "captured-rays mappings (solid) and their unified fits (dashed)", ylim=(0, 3))
+    _fit_plot(out / "fig5_pinhole_based.png", t1, False, "r_p (f_p = 1)", "r_f",
+              "pinhole-based mappings (solid) and their unified fits (dashed)")
+    return ["fig6_captured_rays.png", "fig5_pinhole_based.png"]
 
 
 def _table(rows: list[dict[str, Any]], keys: list[str]) -> list[str]:

@@ -34,6 +34,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from validate.compare import rotation_error_deg
+from validate.solver import rotation_to_rvec
 
 
 @dataclass
@@ -184,4 +185,4 @@ def motion_errors(estimate: MotionEstimate, t_cam1_cam2: np.ndarray) -> dict[str
 
 def axis_angle_deg(rotation: np.ndarray) -> np.ndarray:
     """u theta (degrees) of a rotation matrix, as the paper's Table III writes rotations."""
-    return np.degrees(cv2.Rodrigues(np.asarray(rotation, dtype=np.float64))[0].ravel())
+    return np.degrees(rotation_to_rvec(rotation))

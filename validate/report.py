@@ -33,7 +33,8 @@ from validate.data import Dataset  # noqa: E402
 from validate.solver import View, project_params  # noqa: E402
 
 
-def _camera_fields(camera: UnifiedCamera) -> dict[str, Any]:
+def camera_fields(camera: UnifiedCamera) -> dict[str, Any]:
+    """The recovered parameters as report.json lists them."""
     return {"xi": camera.xi, "fu": camera.fu, "fv": camera.fv, "u0": camera.u0,
             "v0": camera.v0, "s": camera.s, "D": camera.D.tolist()}
 
@@ -64,7 +65,7 @@ def calibration_entry(result: CalibrationResult, dataset: Dataset,
     per_view = pose_errors(result.poses, truth_poses)
     rot = [p["rotation_deg"] for p in per_view.values()]
     trans = [p["translation_m"] for p in per_view.values()]
-    entry.update(_camera_fields(result.camera))
+    entry.update(camera_fields(result.camera))
     entry.update({
         "errors": parameter_errors(result.camera, truth),
         "std": result.std,
