@@ -13,12 +13,12 @@ import argparse
 import statistics
 from pathlib import Path
 
-from render.camera import ORIFL190
-from render.spec import load_spec
-from render.synthetic import synthetic_corners
-from validate import calibrate as backends
-from validate.compare import projection_difference
-from validate.solver import View
+from omnisynth.render.cameras import ORIFL190
+from omnisynth.render.spec import load_spec
+from omnisynth.render.synthetic import synthetic_corners
+from omnisynth.validate import calibrate as backends
+from omnisynth.validate.compare import projection_difference
+from omnisynth.validate.solver import View
 
 ROOT = Path(__file__).resolve().parent.parent
 PAIRS = (("opencv-omnidir-fixed", "omnisynth"), ("opencv-omnidir", "omnisynth-free"))

@@ -38,11 +38,11 @@ def main() -> None:
     args = parser.parse_args()
 
     mi.set_variant(args.variant)
-    import render
-    from render.camera import ORIFL190, UnifiedCamera
-    from render.poses import mitsuba_to_world
-    from render.scene import build_frames, film_dict, omnidir_sensor_dict, scene_dict
-    from render.spec import load_spec
+    from omnisynth import render
+    from omnisynth.render.cameras import ORIFL190, UnifiedCamera
+    from omnisynth.render.poses import mitsuba_to_world
+    from omnisynth.render.scene import build_frames, film_dict, omnidir_sensor_dict, scene_dict
+    from omnisynth.render.spec import load_spec
 
     render.register()
     spec = load_spec(ROOT / "scenes" / "room_views.toml")
@@ -84,7 +84,7 @@ def main() -> None:
             print(f"{spp:>4} {name:<14} {med:>9.4f} {med / base:>6.3f}")
 
     if not args.skip_dataset:
-        from render.dataset import write_dataset
+        from omnisynth.render.dataset import write_dataset
 
         calib = load_spec(ROOT / "scenes" / "orifl190_calib.toml")
         calib = dataclasses.replace(calib, render=dataclasses.replace(calib.render,

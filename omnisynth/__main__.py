@@ -1,3 +1,3 @@
-from omnisynth.cli import main
+from omnisynth.commands import main
 
 raise SystemExit(main())

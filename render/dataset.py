@@ -34,10 +34,12 @@ from typing import Any
 import cv2
 import numpy as np
 
-from render.camera import MODEL_NAME, UnifiedCamera
-from render.exr import write_exr
-from render.response import apply_response
-from render.scene import (
+from omnisynth import __version__
+from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.reporting import prepare_output_folder
+from omnisynth.render.exr import write_exr
+from omnisynth.render.response import apply_response
+from omnisynth.render.scene import (
     Frame,
     build_frames,
     centre_sampler,
@@ -45,7 +47,7 @@ from render.scene import (
     omnidir_sensor_dict,
     scene_dict,
 )
-from render.spec import VARIANTS, DatasetSpec, SpecError
+from omnisynth.render.spec import VARIANTS, DatasetSpec, SpecError
 
 FORMAT_VERSION = 1
 EXR_CHANNELS = ("R", "G", "B", "distance", "position.X", "position.Y", "position.Z",
@@ -117,14 +119,9 @@ def atomic_write_json(path: Path, obj: Any) -> None:
 
 
 def _prepare_folder(out: Path) -> None:
-    try:
-        for sub in ("", "images", "exr", "frames"):
-            (out / sub).mkdir(parents=True, exist_ok=True)
-        probe = out / f".write-test-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as err:
-        raise DatasetError(f"--out {out}: cannot write there ({err.strerror})") from None
+    prepare_output_folder(out)
+    for sub in ("images", "exr", "frames"):
+        prepare_output_folder(out / sub)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -135,7 +132,7 @@ def _prepare_folder(out: Path) -> None:
 def camera_record(camera: UnifiedCamera) -> dict[str, Any]:
     """The ``camera`` entry of dataset.json (OpenCV form, parameters by name, Kalibr form)."""
     record: dict[str, Any] = {
-        "model": MODEL_NAME, "width": camera.width, "height": camera.height,
+        "model": UnifiedCamera.MODEL, "width": camera.width, "height": camera.height,
         "K": camera.K.tolist(), "D": camera.D.tolist(), "xi": camera.xi,
         "parameters": camera.to_dict(),
         "pixel_convention": "OpenCV: (0, 0) is the centre of the top-left pixel",
@@ -169,7 +166,7 @@ def software_versions() -> dict[str, str]:
 
     return {"python": platform.python_version(), "numpy": np.__version__,
             "mitsuba": mitsuba.__version__, "drjit": drjit.__version__, "opencv": cv2.__version__,
-            "omnisynth_format": str(FORMAT_VERSION)}
+            "omnisynth": __version__, "omnisynth_format": str(FORMAT_VERSION)}
 
 
 def _json_safe(obj: Any) -> Any:
@@ -204,10 +201,10 @@ class FrameRenderer:
                                f"Mitsuba build; available: {', '.join(mi.variants())}")
         try:
             mi.set_variant(spec.render.variant)
-        except Exception as err:  # noqa: BLE001 (a CUDA variant without a GPU, for instance)
+        except Exception as err:
             raise DatasetError(f"render.variant: cannot use {spec.render.variant!r} ({err})"
                                ) from None
-        import render
+        from omnisynth import render
 
         render.register()
         self.mi = mi
@@ -216,7 +213,7 @@ class FrameRenderer:
         self.geometry = mi.load_dict({"type": "aov",
                                       "aovs": "dd:depth,pp:position,nn:sh_normal"})
         grid = spec.camera.pixel_grid()
-        self.valid = spec.camera.lift(grid)[1].astype(np.float32)
+        self.valid = spec.camera.unproject(grid)[1].astype(np.float32)
 
     def render(self, frame: Frame, geometry: bool = True) -> dict[str, np.ndarray]:
         """RGB (and, unless ``geometry`` is False, the geometry layers) of one frame."""

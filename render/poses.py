@@ -10,31 +10,13 @@ import math
 
 import numpy as np
 
-from render.camera import UnifiedCamera
-from render.spec import AroundTargetViews, LookAt, PlacedTarget, SpecError
-from render.targets import Checkerboard
+from omnisynth.geometry import invert, rigid, rotation_about, transform_points
+from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.spec import AroundTargetViews, LookAt, PlacedTarget, SpecError
+from omnisynth.render.targets import Checkerboard
 
 MITSUBA_FROM_OPENCV = np.diag([-1.0, -1.0, 1.0, 1.0])
 """Flip between the OpenCV camera frame and Mitsuba's look_at frame (x left, y up)."""
-
-
-def rigid(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
-    """4x4 transform [[R, t], [0, 1]]."""
-    out = np.eye(4)
-    out[:3, :3] = rotation
-    out[:3, 3] = translation
-    return out
-
-
-def invert(transform: np.ndarray) -> np.ndarray:
-    """Inverse of a rigid transform: [[R^T, -R^T t], [0, 1]]."""
-    r, t = transform[:3, :3], transform[:3, 3]
-    return rigid(r.T, -r.T @ t)
-
-
-def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 transform to points (N, 3)."""
-    return points @ transform[:3, :3].T + transform[:3, 3]
 
 
 def look_at(view: LookAt) -> np.ndarray:
@@ -47,15 +29,9 @@ def look_at(view: LookAt) -> np.ndarray:
     return rigid(np.stack([x, y, z], axis=1), view.origin)
 
 
-def mitsuba_to_world(T_world_cam: np.ndarray) -> np.ndarray:  # noqa: N803
+def mitsuba_to_world(T_world_cam: np.ndarray) -> np.ndarray:
     """The ``to_world`` of a Mitsuba sensor whose OpenCV camera pose is T_world_cam."""
     return T_world_cam @ MITSUBA_FROM_OPENCV
-
-
-def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rodrigues' formula: rotation by ``angle`` radians about the unit ``axis``."""
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
 
 
 def checker_outline(board: Checkerboard, per_edge: int = 24) -> np.ndarray:
@@ -75,7 +51,7 @@ def checker_outline(board: Checkerboard, per_edge: int = 24) -> np.ndarray:
 
 
 def board_fully_visible(camera: UnifiedCamera, board: Checkerboard,
-                        T_cam_target: np.ndarray, margin_px: float) -> bool:  # noqa: N803
+                        T_cam_target: np.ndarray, margin_px: float) -> bool:
     """True when every inner corner and the squares' outline project validly inside the image
     (``margin_px`` from its border) and the printed face looks towards the camera."""
     camera_in_target = invert(T_cam_target)[:3, 3]

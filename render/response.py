@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from render.spec import Response
+from omnisynth.render.spec import Response
 
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:

@@ -10,16 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from render.camera import UnifiedCamera
-from render.poses import (
-    invert,
-    look_at,
-    mitsuba_to_world,
-    random_views,
-    rotation_about,
-    transform_points,
-)
-from render.spec import (
+from omnisynth.geometry import invert, rotation_about, transform_points
+from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.poses import look_at, mitsuba_to_world, random_views
+from omnisynth.render.spec import (
     AroundTargetViews,
     DatasetSpec,
     Motion,
@@ -52,18 +46,22 @@ class Frame:
         return f"{self.index:04d}"
 
     @property
-    def T_cam_world(self) -> np.ndarray:  # noqa: N802
+    def T_cam_world(self) -> np.ndarray:
         return invert(self.T_world_cam)
 
 
-def target_truth(camera: UnifiedCamera, placed: PlacedTarget,
-                 T_cam_world: np.ndarray) -> TargetTruth:  # noqa: N803
-    """Project a target's inner corners into a camera at T_cam_world."""
+def target_truth(camera: UnifiedCamera, placed: PlacedTarget, T_cam_world: np.ndarray,
+                 margin_px: float = 0.0) -> TargetTruth:
+    """Project a target's inner corners into a camera at T_cam_world.
+
+    A corner is valid where it projects validly, at least ``margin_px`` inside the image, and
+    the camera is on the printed (-z) side of the board.
+    """
     t_cam_target = T_cam_world @ placed.T_world_target
     obj = placed.board.object_points()
     uv, valid = camera.project(transform_points(t_cam_target, obj))
     facing = invert(t_cam_target)[2, 3] < 0.0  # camera on the printed (-z) side
-    valid = valid & camera.in_image(uv) & facing
+    valid = valid & camera.in_image(uv, margin_px) & facing
     return TargetTruth(id=placed.board.id, T_cam_target=t_cam_target, object_points=obj,
                        corners_px=uv, corners_valid=valid)
 
@@ -213,7 +211,7 @@ def film_dict(camera: UnifiedCamera, pixel_format: str = "rgb") -> dict:
             "rfilter": {"type": "box"}, "pixel_format": pixel_format}
 
 
-def omnidir_sensor_dict(camera: UnifiedCamera, T_world_cam: np.ndarray,  # noqa: N803
+def omnidir_sensor_dict(camera: UnifiedCamera, T_world_cam: np.ndarray,
                         sampler: dict) -> dict:
     """The ``omnidir`` plugin for a camera at T_world_cam (OpenCV frame)."""
     d = {"type": "omnidir", "to_world": _transform(mitsuba_to_world(T_world_cam)),

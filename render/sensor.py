@@ -1,7 +1,9 @@
 """Mitsuba 3 sensor plugin ``omnidir``: the unified sphere (Mei / OpenCV omnidir) camera.
 
-Every film sample is lifted to its ray with the maths of :mod:`render.camera` (no look-up
-tables, no resampling), so a rendered pixel shows exactly what the model says it shows.
+Every film sample is lifted to its ray by :func:`omnisynth.render.cameras.unified.lift_pixel`
+(no look-up tables, no resampling), the very function :meth:`UnifiedCamera.unproject` calls: a
+rendered pixel shows exactly what the model says it shows, and the sensor's zero-weight pixels
+are exactly the pixels the model cannot lift (the EXR ``valid`` layer).
 
 .. list-table:: Parameters
    :header-rows: 1
@@ -25,9 +27,6 @@ tables, no resampling), so a rendered pixel shows exactly what the model says it
    * - ``k1``, ``k2``, ``p1``, ``p2``
      - float
      - radial and tangential distortion on the normalised plane (default 0)
-   * - ``newton_iterations``
-     - int
-     - Newton steps of the undistortion when a distortion term is non-zero (default 8)
    * - ``to_world``
      - transform
      - camera-to-world, Mitsuba's ``look_at`` convention (x left, y up, z forward), as for
@@ -41,7 +40,8 @@ tables, no resampling), so a rendered pixel shows exactly what the model says it
 A film sample ``p`` in [0, 1]^2 of the crop window becomes the OpenCV pixel
 ``u = p_x Wc + ox - 0.5``, ``v = p_y Hc + oy - 0.5`` (crop size Wc x Hc, offset ox, oy).
 Pixels outside the valid region (outside the image circle for xi > 1, or where the
-undistortion does not converge) get weight 0 and ``maxt = 0``: zero radiance, no hit, AOVs 0.
+undistortion does not converge within ``NEWTON_ITERATIONS`` steps to ``RESIDUAL_TOLERANCE_PX``,
+or where the distortion folds) get weight 0 and ``maxt = 0``: zero radiance, no hit, AOVs 0.
 Rays start at the projection centre (no near clip), so the ``depth`` AOV is the Euclidean
 distance to the centre.
 
@@ -51,142 +51,144 @@ differentiated) through ``mi.traverse`` without recompiling the kernel.
 
 from __future__ import annotations
 
+from typing import Any
+
 import drjit as dr
 import mitsuba as mi
 
-from render.camera import (
-    INTRINSIC_NAMES,
-    normalised_to_sphere,
-    pixel_to_distorted,
-    undistort,
-)
+from omnisynth.render.cameras.unified import INTRINSIC_NAMES, ArrayOps, lift_pixel
 
 PLUGIN_NAME = "omnidir"
-DEFAULT_NEWTON_ITERATIONS = 8
 _REQUIRED = ("fu", "fv", "xi")
-_RESIDUAL_TOLERANCE_PX = 1e-3
-"""Newton residual accepted in pixels: float32 rounding of ~1e-5 px, well below 1e-3."""
+_DRJIT_OPS = ArrayOps(sqrt=dr.sqrt, where=dr.select, isfinite=dr.isfinite, maximum=dr.maximum)
 
 
-def _sensor_class():
-    """Build the sensor class for the active variant (it must subclass that ``mi.Sensor``)."""
+class _OmnidirMethods:
+    """The sensor's methods; :func:`_sensor_class` copies them into a subclass of the active
+    variant's ``mi.Sensor`` (a Python sensor must subclass that very class, and nanobind
+    allows a single base), which it stores as ``_base``."""
 
-    class OmnidirSensor(mi.Sensor):
-        def __init__(self, props: mi.Properties) -> None:
-            super().__init__(props)
-            missing = [n for n in _REQUIRED if n not in props]
-            if missing:
-                raise ValueError(f"omnidir sensor: missing parameter(s) {', '.join(missing)}")
-            size = self.film().size()
-            defaults = {"s": 0.0, "u0": size[0] / 2 - 0.5, "v0": size[1] / 2 - 0.5,
-                        "k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0}
-            values = {n: float(props.get(n, defaults.get(n, 0.0))) for n in INTRINSIC_NAMES}
-            for name in ("fu", "fv"):
-                if not values[name] > 0.0:
-                    raise ValueError(f"omnidir sensor: {name} must be > 0 pixels, got "
-                                     f"{values[name]}")
-            if not values["xi"] >= 0.0:
-                raise ValueError(f"omnidir sensor: xi must be >= 0, got {values['xi']}")
-            self.newton_iterations = int(props.get("newton_iterations",
-                                                   DEFAULT_NEWTON_ITERATIONS))
-            self.has_distortion = any(values[n] != 0.0 for n in ("k1", "k2", "p1", "p2"))
-            for name, value in values.items():
-                setattr(self, name, dr.opaque(mi.Float, value) if dr.is_jit_v(mi.Float)
-                        else mi.Float(value))
-            self.m_needs_sample_3 = False
+    _base: type
 
-        # -- the projection ---------------------------------------------------------------
+    def __init__(self, props: mi.Properties) -> None:
+        self._base.__init__(self, props)
+        missing = [n for n in _REQUIRED if n not in props]
+        if missing:
+            raise ValueError(f"omnidir sensor: missing parameter(s) {', '.join(missing)}")
+        size = self.film().size()
+        defaults = {"s": 0.0, "u0": size[0] / 2 - 0.5, "v0": size[1] / 2 - 0.5,
+                    "k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0}
+        values = {n: float(props.get(n, defaults.get(n, 0.0))) for n in INTRINSIC_NAMES}
+        for name in ("fu", "fv"):
+            if not values[name] > 0.0:
+                raise ValueError(f"omnidir sensor: {name} must be > 0 pixels, got "
+                                 f"{values[name]}")
+        if not values["xi"] >= 0.0:
+            raise ValueError(f"omnidir sensor: xi must be >= 0, got {values['xi']}")
+        self.has_distortion = any(values[n] != 0.0 for n in ("k1", "k2", "p1", "p2"))
+        for name, value in values.items():
+            setattr(self, name, dr.opaque(mi.Float, value) if dr.is_jit_v(mi.Float)
+                    else mi.Float(value))
+        self.m_needs_sample_3 = False
 
-        def lift_pixel(self, u, v):
-            """OpenCV pixel (u, v) -> unit ray in the OpenCV camera frame and validity."""
-            xd, yd = pixel_to_distorted(u, v, self.fu, self.fv, self.s, self.u0, self.v0)
-            valid = mi.Bool(True)
-            if self.has_distortion:
-                x, y, res2 = undistort(xd, yd, self.k1, self.k2, self.p1, self.p2,
-                                       self.newton_iterations)
-                # residual in pixels: the normalised residual times the larger focal length
-                tol = _RESIDUAL_TOLERANCE_PX / dr.maximum(self.fu, self.fv)
-                valid = dr.isfinite(res2) & (res2 <= tol * tol)
-                x = dr.select(valid, x, 0.0)
-                y = dr.select(valid, y, 0.0)
-            else:
-                x, y = xd, yd
-            rx, ry, rz, ok = normalised_to_sphere(x, y, self.xi, dr.sqrt, dr.select)
-            return mi.Vector3f(rx, ry, rz), valid & ok
+    # -- the projection -------------------------------------------------------------------
 
-        def sample_ray(self, time, wavelength_sample, position_sample, aperture_sample,
-                       active=True):
-            film = self.film()
-            crop_size = mi.ScalarVector2f(film.crop_size())
-            crop_offset = mi.ScalarVector2f(film.crop_offset())
-            u = position_sample.x * crop_size.x + crop_offset.x - 0.5
-            v = position_sample.y * crop_size.y + crop_offset.y - 0.5
-            d_cv, valid = self.lift_pixel(u, v)
-            valid &= active
-            # OpenCV frame (x right, y down) -> Mitsuba look_at frame (x left, y up)
-            d_local = mi.Vector3f(-d_cv.x, -d_cv.y, d_cv.z)
-            to_world = self.world_transform()
-            wavelengths, weight = _sample_wavelengths(wavelength_sample, valid)
-            origin = mi.Point3f(to_world.translation())
-            direction = dr.normalize(to_world @ d_local)
-            if wavelengths is None:
-                ray = mi.Ray3f(origin, direction, time)
-            else:
-                ray = mi.Ray3f(origin, direction, time, wavelengths)
-            ray.maxt = dr.select(valid, dr.inf, 0.0)
-            return ray, dr.select(valid, weight, 0.0)
+    def lift_pixel(self, u: mi.Float, v: mi.Float) -> tuple[mi.Vector3f, mi.Bool]:
+        """OpenCV pixel (u, v) -> unit ray in the OpenCV camera frame and validity."""
+        intrinsics = {n: getattr(self, n) for n in INTRINSIC_NAMES}
+        rx, ry, rz, valid = lift_pixel(u, v, intrinsics, self.has_distortion, _DRJIT_OPS)
+        return mi.Vector3f(rx, ry, rz), valid
 
-        # -- what the trampoline requires of every sensor -----------------------------------
+    def sample_ray(self, time: mi.Float, wavelength_sample: mi.Float,
+                   position_sample: mi.Point2f, aperture_sample: mi.Point2f,
+                   active: mi.Bool = True) -> tuple[mi.Ray3f, mi.Spectrum]:
+        """The ray through film sample ``position_sample`` (see the module docstring)."""
+        film = self.film()
+        crop_size = mi.ScalarVector2f(film.crop_size())
+        crop_offset = mi.ScalarVector2f(film.crop_offset())
+        u = position_sample.x * crop_size.x + crop_offset.x - 0.5
+        v = position_sample.y * crop_size.y + crop_offset.y - 0.5
+        d_cv, valid = self.lift_pixel(u, v)
+        valid &= active
+        # OpenCV frame (x right, y down) -> Mitsuba look_at frame (x left, y up)
+        d_local = mi.Vector3f(-d_cv.x, -d_cv.y, d_cv.z)
+        to_world = self.world_transform()
+        wavelengths, weight = _sample_wavelengths(wavelength_sample, valid)
+        origin = mi.Point3f(to_world.translation())
+        direction = dr.normalize(to_world @ d_local)
+        if wavelengths is None:
+            ray = mi.Ray3f(origin, direction, time)
+        else:
+            ray = mi.Ray3f(origin, direction, time, wavelengths)
+        ray.maxt = dr.select(valid, dr.inf, 0.0)
+        return ray, dr.select(valid, weight, 0.0)
 
-        def bbox(self):
-            p = self.world_transform().translation()
-            return mi.ScalarBoundingBox3f(mi.ScalarPoint3f(dr.slice(p)) if dr.is_jit_v(mi.Float)
-                                          else mi.ScalarPoint3f(p))
+    # -- what the trampoline requires of every sensor ---------------------------------------
 
-        def eval(self, si, active=True):
-            return _no_direct_sampling("eval")
+    def bbox(self) -> mi.ScalarBoundingBox3f:
+        """The projection centre (a point)."""
+        p = self.world_transform().translation()
+        return mi.ScalarBoundingBox3f(mi.ScalarPoint3f(dr.slice(p)) if dr.is_jit_v(mi.Float)
+                                      else mi.ScalarPoint3f(p))
 
-        def sample_direction(self, it, sample, active=True):
-            return _no_direct_sampling("sample_direction")
+    def eval(self, si: Any, active: Any = True) -> None:
+        """Not implemented (direct sampling): raises NotImplementedError."""
+        _no_direct_sampling("eval")
 
-        def pdf_direction(self, it, ds, active=True):
-            return _no_direct_sampling("pdf_direction")
+    def sample_direction(self, it: Any, sample: Any, active: Any = True) -> None:
+        """Not implemented (direct sampling): raises NotImplementedError."""
+        _no_direct_sampling("sample_direction")
 
-        def eval_direction(self, it, ds, active=True):
-            return _no_direct_sampling("eval_direction")
+    def pdf_direction(self, it: Any, ds: Any, active: Any = True) -> None:
+        """Not implemented (direct sampling): raises NotImplementedError."""
+        _no_direct_sampling("pdf_direction")
 
-        def sample_position(self, time, sample, active=True):
-            return _no_direct_sampling("sample_position")
+    def eval_direction(self, it: Any, ds: Any, active: Any = True) -> None:
+        """Not implemented (direct sampling): raises NotImplementedError."""
+        _no_direct_sampling("eval_direction")
 
-        def pdf_position(self, ps, active=True):
-            return _no_direct_sampling("pdf_position")
+    def sample_position(self, time: Any, sample: Any, active: Any = True) -> None:
+        """Not implemented (direct sampling): raises NotImplementedError."""
+        _no_direct_sampling("sample_position")
 
-        def traverse(self, callback):
-            super().traverse(callback)
-            for name in INTRINSIC_NAMES:
-                callback.put(name, getattr(self, name), mi.ParamFlags.Differentiable)
+    def pdf_position(self, ps: Any, active: Any = True) -> None:
+        """Not implemented (direct sampling): raises NotImplementedError."""
+        _no_direct_sampling("pdf_position")
 
-        def parameters_changed(self, keys=None):
-            super().parameters_changed(keys or [])
-            if keys:
-                self.has_distortion = self.has_distortion or any(
-                    k in ("k1", "k2", "p1", "p2") for k in keys)
+    def traverse(self, callback: Any) -> None:
+        """Expose the intrinsics (differentiable) besides the base sensor's parameters."""
+        self._base.traverse(self, callback)
+        for name in INTRINSIC_NAMES:
+            callback.put(name, getattr(self, name), mi.ParamFlags.Differentiable)
 
-        def to_string(self):
-            values = ", ".join(f"{n}={getattr(self, n)}" for n in INTRINSIC_NAMES)
-            return f"OmnidirSensor[{values}, film={self.film()}]"
+    def parameters_changed(self, keys: list[str] | None = None) -> None:
+        """A distortion term set through ``traverse`` switches the undistortion on."""
+        self._base.parameters_changed(self, keys or [])
+        if keys:
+            self.has_distortion = self.has_distortion or any(
+                k in ("k1", "k2", "p1", "p2") for k in keys)
 
-    return OmnidirSensor
+    def to_string(self) -> str:
+        """The intrinsics and the film."""
+        values = ", ".join(f"{n}={getattr(self, n)}" for n in INTRINSIC_NAMES)
+        return f"OmnidirSensor[{values}, film={self.film()}]"
 
 
-def _sample_wavelengths(wavelength_sample, active):
+def _sensor_class() -> type:
+    """The sensor class for the active variant: the methods above on that ``mi.Sensor``."""
+    methods = {k: v for k, v in vars(_OmnidirMethods).items()
+               if k not in ("__dict__", "__weakref__")}
+    return type("OmnidirSensor", (mi.Sensor,), {**methods, "_base": mi.Sensor})
+
+
+def _sample_wavelengths(wavelength_sample: mi.Float, active: mi.Bool) -> tuple[Any, Any]:
     """RGB/mono variants carry no wavelengths; spectral ones sample the visible range."""
     if mi.is_spectral:
         return mi.sample_rgb_spectrum(mi.sample_shifted(wavelength_sample))
     return None, mi.Spectrum(1.0)
 
 
-def _no_direct_sampling(name: str):
+def _no_direct_sampling(name: str) -> None:
     raise NotImplementedError(
         f"omnidir sensor: {name} (direct sampling of the sensor, used by light tracers such as "
         "'ptracer') is not implemented; use a path or aov integrator"
@@ -200,7 +202,7 @@ def register() -> None:
     """Register ``omnidir`` for the active Mitsuba variant (idempotent per variant)."""
     variant = mi.variant()
     if variant is None:
-        raise RuntimeError("call mitsuba.set_variant(...) before render.register()")
+        raise RuntimeError("call mitsuba.set_variant(...) before omnisynth.render.register()")
     if variant in _registered:
         return
     cls = _sensor_class()

@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from render.camera import CameraParameterError, UnifiedCamera
-from render.targets import Checkerboard, TargetError
+from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
+from omnisynth.render.targets import Checkerboard, TargetError
 
 VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb", "scalar_rgb", "llvm_ad_mono", "cuda_ad_mono",
             "scalar_mono")

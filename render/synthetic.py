@@ -6,9 +6,10 @@ import dataclasses
 
 import numpy as np
 
-from render.camera import UnifiedCamera
-from render.poses import random_views, transform_points
-from render.spec import AroundTargetViews, DatasetSpec
+from omnisynth.geometry import transform_points
+from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.poses import random_views
+from omnisynth.render.spec import AroundTargetViews, DatasetSpec
 
 
 @dataclasses.dataclass(frozen=True)

@@ -16,7 +16,7 @@ def mitsuba_llvm():
     import mitsuba as mi
 
     mi.set_variant("llvm_ad_rgb")
-    import render
+    from omnisynth import render
 
     render.register()
     return mi
@@ -24,14 +24,14 @@ def mitsuba_llvm():
 
 @pytest.fixture(scope="session")
 def calib_spec():
-    from render.spec import load_spec
+    from omnisynth.render.spec import load_spec
 
     return load_spec(SCENES / "orifl190_calib.toml")
 
 
 @pytest.fixture(scope="session")
 def room_spec():
-    from render.spec import load_spec
+    from omnisynth.render.spec import load_spec
 
     return load_spec(SCENES / "room_views.toml")
 
@@ -43,7 +43,7 @@ def with_render(spec, **changes):
 @pytest.fixture(scope="session")
 def room_dataset(tmp_path_factory, room_spec, mitsuba_llvm):
     """The room spec's three views at 4 spp, written by the dataset writer."""
-    from render.dataset import write_dataset
+    from omnisynth.render.dataset import write_dataset
 
     out = tmp_path_factory.mktemp("room")
     write_dataset(with_render(room_spec, spp=4), out)
@@ -53,7 +53,7 @@ def room_dataset(tmp_path_factory, room_spec, mitsuba_llvm):
 @pytest.fixture(scope="session")
 def calib8_dataset(tmp_path_factory, calib_spec, mitsuba_llvm):
     """The first 8 views of the calibration spec at 8 spp."""
-    from render.dataset import write_dataset
+    from omnisynth.render.dataset import write_dataset
 
     out = tmp_path_factory.mktemp("calib8")
     write_dataset(with_render(calib_spec, spp=8), out, frame_limit=8)
@@ -63,8 +63,8 @@ def calib8_dataset(tmp_path_factory, calib_spec, mitsuba_llvm):
 @pytest.fixture(scope="session")
 def table3_dataset(tmp_path_factory, mitsuba_llvm):
     """scenes/table3.toml at 32 spp."""
-    from render.dataset import write_dataset
-    from render.spec import load_spec
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import load_spec
 
     out = tmp_path_factory.mktemp("table3")
     write_dataset(with_render(load_spec(SCENES / "table3.toml"), spp=32), out)

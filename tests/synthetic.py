@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from render.camera import ORIFL190, UnifiedCamera
-from render.spec import load_spec
-from render.synthetic import synthetic_corners
-from validate.solver import View
+from omnisynth.render.cameras import ORIFL190, UnifiedCamera
+from omnisynth.render.spec import load_spec
+from omnisynth.render.synthetic import synthetic_corners
+from omnisynth.validate.solver import View
 
 from .conftest import SCENES
 

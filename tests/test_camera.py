@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from render.camera import ORIFL190, CameraParameterError, UnifiedCamera
+from omnisynth.render.cameras import ORIFL190, CameraParameterError, UnifiedCamera
 
 DISTORTED = {
     "xi below 1": UnifiedCamera(width=640, height=480, fu=310.0, fv=305.0, s=1.5, u0=321.3,
@@ -37,12 +37,12 @@ def test_project_matches_opencv(name):
 
 
 @pytest.mark.parametrize("name", DISTORTED)
-def test_lift_matches_opencv_undistort(name):
+def test_unproject_matches_opencv_undistort(name):
     cam = DISTORTED[name]
     # OpenCV returns X/Z, Y/Z of the lifted ray, so only rays in front of the camera compare
     pts = random_points(5000, 2, math.radians(75))
     uv, valid = cam.project(pts)
-    rays, ok = cam.lift(uv[valid])
+    rays, ok = cam.unproject(uv[valid])
     assert ok.all()
     ref = cv2.omnidir.undistortPoints(uv[valid].reshape(-1, 1, 2), cam.K, cam.D.reshape(1, 4),
                                       np.array([[cam.xi]]), np.eye(3)).reshape(-1, 2)
@@ -53,9 +53,9 @@ def test_lift_matches_opencv_undistort(name):
 
 
 @pytest.mark.parametrize("cam", [ORIFL190, *DISTORTED.values()], ids=["orifl190", *DISTORTED])
-def test_lift_then_project_returns_every_valid_pixel(cam):
+def test_unproject_then_project_returns_every_valid_pixel(cam):
     grid = cam.pixel_grid().reshape(-1, 2)
-    rays, valid = cam.lift(grid)
+    rays, valid = cam.unproject(grid)
     assert valid.sum() > 0.5 * len(grid)
     back, ok = cam.project(rays[valid])
     assert ok.all()
@@ -63,7 +63,7 @@ def test_lift_then_project_returns_every_valid_pixel(cam):
 
 
 def test_rays_are_unit_and_reach_beyond_90_degrees():
-    rays, valid = ORIFL190.lift(ORIFL190.pixel_grid().reshape(-1, 2))
+    rays, valid = ORIFL190.unproject(ORIFL190.pixel_grid().reshape(-1, 2))
     assert np.abs(np.linalg.norm(rays[valid], axis=1) - 1).max() < 1e-12
     assert (rays[valid, 2] < 0).any()  # some pixels look backwards: a field of view > 180 deg
     assert math.degrees(ORIFL190.field_of_view()) > 190
@@ -86,7 +86,7 @@ def test_pixels_outside_the_image_circle_do_not_lift():
     r_max = ORIFL190.image_circle_normalised_radius  # 1 / sqrt(xi^2 - 1)
     u_in = ORIFL190.u0 + ORIFL190.fu * r_max * 0.999
     u_out = ORIFL190.u0 + ORIFL190.fu * r_max * 1.001
-    _, valid = ORIFL190.lift(np.array([[u_in, ORIFL190.v0], [u_out, ORIFL190.v0]]))
+    _, valid = ORIFL190.unproject(np.array([[u_in, ORIFL190.v0], [u_out, ORIFL190.v0]]))
     assert valid.tolist() == [True, False]
 
 

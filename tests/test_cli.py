@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from omnisynth.cli import main
+from omnisynth.commands import main
 
 from .conftest import ROOT, SCENES
 

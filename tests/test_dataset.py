@@ -7,10 +7,16 @@ import json
 import numpy as np
 import pytest
 
-from render.dataset import EXR_CHANNELS, DatasetError, FrameRenderer, sha256_file, write_dataset
-from render.exr import read_exr
-from render.response import apply_response, srgb_encode
-from render.spec import NoiseModel, Response
+from omnisynth.render.dataset import (
+    EXR_CHANNELS,
+    DatasetError,
+    FrameRenderer,
+    sha256_file,
+    write_dataset,
+)
+from omnisynth.render.exr import read_exr
+from omnisynth.render.response import apply_response, srgb_encode
+from omnisynth.render.spec import NoiseModel, Response
 
 from .conftest import with_render
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from render.response import apply_response
-from render.scene import build_frames
-from render.spec import Response
-from validate.detect import detect_view, grid_orderings, order_against_truth
+from omnisynth.render.response import apply_response
+from omnisynth.render.scene import build_frames
+from omnisynth.render.spec import Response
+from omnisynth.validate.detect import detect_view, grid_orderings, order_against_truth
 
 from .conftest import with_render
 
@@ -20,7 +20,7 @@ VIEWS = 10
 
 
 def test_classic_detector_finds_analytic_corners(mitsuba_llvm, calib_spec):
-    from render.dataset import FrameRenderer
+    from omnisynth.render.dataset import FrameRenderer
 
     spec = with_render(calib_spec, spp=256)
     renderer = FrameRenderer(spec)
@@ -49,7 +49,7 @@ def test_order_is_resolved_for_every_grid_ordering():
 
 
 def test_a_misplaced_corner_is_flagged_with_its_triples():
-    from validate.detect import grid_is_consistent, inconsistent_corners
+    from omnisynth.validate.detect import grid_is_consistent, inconsistent_corners
 
     ii, jj = np.meshgrid(np.arange(6), np.arange(4))
     grid = np.stack([20.0 * ii.ravel() + 100, 20.0 * jj.ravel() + 50], axis=1)

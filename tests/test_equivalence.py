@@ -8,11 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
-from omnisynth.cli import main
-from render import double_sphere, kannala_brandt
-from render.camera import ORIFL190
-from validate.conversion import to_double_sphere, to_kannala_brandt, to_ucm
-from validate.equivalence import fit_t1, fit_t2
+from omnisynth.commands import main
+from omnisynth.render.cameras import double_sphere, kannala_brandt
+from omnisynth.render.cameras import ORIFL190
+from omnisynth.validate.conversion import to_double_sphere, to_kannala_brandt, to_ucm
+from omnisynth.validate.equivalence import fit_t1, fit_t2
 
 
 @pytest.mark.parametrize("max_deg", [90.0, 95.0])
@@ -59,7 +59,7 @@ def test_conversions_of_the_papers_camera():
     assert ds_err["max_px"] < 1e-6 and abs(ds["xi"]) < 1e-6  # ucm is double sphere, xi = 0
     kb, kb_err = to_kannala_brandt(ORIFL190)
     assert kb_err["max_px"] < 0.05 and kb_err["invalid_fraction"] == 0
-    rays, valid = ORIFL190.lift(ORIFL190.pixel_grid(8).reshape(-1, 2))
+    rays, valid = ORIFL190.unproject(ORIFL190.pixel_grid(8).reshape(-1, 2))
     uv, ok = double_sphere.project(np.array(list(ds.values())), rays[valid])
     assert ok.all() and np.abs(uv - ORIFL190.pixel_grid(8).reshape(-1, 2)[valid]).max() < 1e-6
 

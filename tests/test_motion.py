@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from omnisynth.cli import main
-from render.poses import transform_points
-from render.scene import build_frames, motion_transform
-from render.spec import load_spec
-from validate.motion import estimate_motion, motion_errors
+from omnisynth.commands import main
+from omnisynth.geometry import transform_points
+from omnisynth.render.scene import build_frames, motion_transform
+from omnisynth.render.spec import load_spec
+from omnisynth.validate.motion import estimate_motion, motion_errors
 
 from .conftest import SCENES
 

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from omnisynth.cli import main
+from omnisynth.commands import main
 from omnisynth.navigation import load_navigation_spec, navigate
-from render.route import RobotPose, relative_errors, step_unicycle
+from omnisynth.navigation.robot import RobotPose, relative_errors, step_unicycle
 
 from .conftest import SCENES
 
@@ -86,9 +86,9 @@ def test_bad_navigation_spec(tmp_path, capsys):
 def test_detecting_tracker_finds_the_near_poster_where_it_projects(tmp_path, mitsuba_llvm):
     import cv2
 
-    from omnisynth.navigation import DetectingTracker, Tracker
-    from render.dataset import write_dataset
-    from render.route import camera_pose
+    from omnisynth.navigation import DetectingTracker, SimulatedTracker
+    from omnisynth.navigation.robot import camera_pose
+    from omnisynth.render.dataset import write_dataset
 
     spec = load_navigation_spec(NAV, keys=2)
     memory = write_dataset(spec.dataset, tmp_path)
@@ -97,7 +97,7 @@ def test_detecting_tracker_finds_the_near_poster_where_it_projects(tmp_path, mit
     pose = camera_pose(spec.key_poses()[1], spec.camera_height)
     detected = DetectingTracker(spec, render_gray=None).corners(pose, gray=gray)
     exact = dataclasses.replace(spec, point_noise_px=0.0)
-    truth = Tracker(exact, np.random.default_rng(0)).corners(pose)
+    truth = SimulatedTracker(exact, np.random.default_rng(0)).corners(pose)
     assert {k[0] for k in detected} == {"p2"}  # the poster 0.6 m ahead; the far ones are slivers
     errors = [float(np.linalg.norm(detected[k] - truth[k])) for k in detected]
     assert len(errors) == 35 and max(errors) < 0.5

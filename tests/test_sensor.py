@@ -9,10 +9,17 @@ import math
 import numpy as np
 import pytest
 
-from render.camera import UnifiedCamera
-from render.exr import read_exr
-from render.poses import invert, mitsuba_to_world, transform_points
-from render.scene import build_frames, centre_sampler, film_dict, omnidir_sensor_dict, scene_dict
+from omnisynth.geometry import invert, transform_points
+from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.exr import read_exr
+from omnisynth.render.poses import mitsuba_to_world
+from omnisynth.render.scene import (
+    build_frames,
+    centre_sampler,
+    film_dict,
+    omnidir_sensor_dict,
+    scene_dict,
+)
 
 from .conftest import with_render
 
@@ -74,7 +81,7 @@ def test_pixels_outside_the_image_circle_are_black_and_hit_nothing(room_dataset)
     data = _load(room_dataset)
     camera = UnifiedCamera.from_dict(data["camera"]["parameters"])
     layers = read_exr(room_dataset / data["frames"][0]["exr"])
-    model_valid = camera.lift(camera.pixel_grid())[1]
+    model_valid = camera.unproject(camera.pixel_grid())[1]
     assert np.array_equal(layers["valid"] > 0, model_valid)
     outside = ~model_valid
     assert outside.sum() > 10000
@@ -85,7 +92,7 @@ def test_pixels_outside_the_image_circle_are_black_and_hit_nothing(room_dataset)
     footprint_outside = np.ones(model_valid.shape, bool)
     for du in (-0.5, 0.5):
         for dv in (-0.5, 0.5):
-            footprint_outside &= ~camera.lift(grid + np.array([du, dv]))[1]
+            footprint_outside &= ~camera.unproject(grid + np.array([du, dv]))[1]
     assert footprint_outside.sum() > 0.9 * outside.sum()
     for name in ("R", "G", "B"):
         assert np.all(layers[name][footprint_outside] == 0), name
@@ -155,7 +162,7 @@ def test_intrinsics_change_through_traverse(mitsuba_llvm, room_spec):
 
 def test_printed_squares_are_where_the_model_puts_them(mitsuba_llvm, calib_spec):
     """Square centres of the board project onto dark or light pixels as printed."""
-    from render.dataset import FrameRenderer
+    from omnisynth.render.dataset import FrameRenderer
 
     spec = with_render(calib_spec, spp=8)
     renderer = FrameRenderer(spec)
@@ -176,7 +183,7 @@ def test_printed_squares_are_where_the_model_puts_them(mitsuba_llvm, calib_spec)
 def test_scalar_variant_renders_the_same_rays(room_spec):
     import mitsuba as mi
 
-    import render
+    from omnisynth import render
 
     camera = room_spec.camera.scaled(32, 24)
     frame = build_frames(room_spec)[0]

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from render.camera import ORIFL190
-from validate import calibrate as backends
-from validate.compare import pose_errors
-from validate.solver import PRESETS, initial_guess, refine, xi_profile
+from omnisynth.render.cameras import ORIFL190
+from omnisynth.validate import calibrate as backends
+from omnisynth.validate.compare import pose_errors
+from omnisynth.validate.solver import PRESETS, initial_guess, refine, xi_profile
 
 from .synthetic import synthetic_views
 

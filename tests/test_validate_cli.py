@@ -7,9 +7,9 @@ import json
 import pytest
 import yaml
 
-from omnisynth.cli import main
-from render.camera import ORIFL190
-from validate.results import read_result, write_opencv_yaml
+from omnisynth.commands import main
+from omnisynth.render.cameras import ORIFL190
+from omnisynth.validate.results import read_result, write_opencv_yaml
 
 
 @pytest.fixture(scope="module")

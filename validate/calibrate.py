@@ -27,14 +27,14 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from render.camera import UnifiedCamera
-from validate.solver import (
+from omnisynth.geometry import pose_matrix
+from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.validate.solver import (
     PRESETS,
     Profile,
     View,
     calibrate,
     initial_guess,
-    pose_matrix,
     refine,
     xi_profile,
 )

@@ -17,7 +17,8 @@ import math
 
 import numpy as np
 
-from render.camera import UnifiedCamera
+from omnisynth.geometry import rotation_error_deg
+from omnisynth.render.cameras import UnifiedCamera
 
 PARAMETERS = ("xi", "fu", "fv", "u0", "v0", "s", "k1", "k2", "p1", "p2")
 
@@ -27,18 +28,6 @@ def parameter_errors(est: UnifiedCamera, truth: UnifiedCamera) -> dict[str, floa
     out["fu_relative"] = out["fu"] / truth.fu
     out["fv_relative"] = out["fv"] / truth.fv
     return out
-
-
-def rotation_error_deg(r_true: np.ndarray, r_est: np.ndarray) -> float:
-    """Angle of R = R_true R_est^T in degrees.
-
-    atan2(|vee(R - R^T)| / 2, (trace R - 1) / 2): unlike arccos of the trace alone, exact to
-    rounding for small angles (arccos bottoms out near 1e-6 degrees).
-    """
-    r = r_true @ r_est.T
-    sin = 0.5 * np.linalg.norm([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    cos = (np.trace(r) - 1.0) / 2.0
-    return math.degrees(math.atan2(sin, cos))
 
 
 def pose_errors(est: dict[str, np.ndarray], truth: dict[str, np.ndarray]
@@ -52,9 +41,9 @@ def projection_difference(est: UnifiedCamera, truth: UnifiedCamera, step: int = 
                           ) -> dict[str, object]:
     """Pixel displacement field d(p) over the true valid region (see the module docstring)."""
     grid = truth.pixel_grid(step).reshape(-1, 2)
-    true_rays, inside = truth.lift(grid)
+    true_rays, inside = truth.unproject(grid)
     pixels = grid[inside]
-    rays, lifted = est.lift(pixels)
+    rays, lifted = est.unproject(pixels)
     back, projected = truth.project(np.where(lifted[:, None], rays, 0.0))
     ok = lifted & projected
     d = np.linalg.norm(back[ok] - pixels[ok], axis=1)

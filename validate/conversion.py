@@ -1,9 +1,9 @@
 """Conversions of a unified-model camera to the models users bring.
 
-* ``ucm`` (basalt / Usenko et al.): closed form (render.camera.UnifiedCamera.to_ucm), exact;
-* ``kb`` (Kannala-Brandt as cv2.fisheye, render.kannala_brandt) and ``ds`` (double sphere,
-  render.double_sphere): no closed form, so the other model's parameters are fitted over the
-  image: every ``step``-th pixel of the unified camera's valid region is lifted to its ray, and
+* ``ucm`` (basalt / Usenko et al.): closed form (UnifiedCamera.to_ucm), exact;
+* ``kb`` (Kannala-Brandt as cv2.fisheye) and ``ds`` (double sphere), models of
+  :mod:`omnisynth.render.cameras`: no closed form, so the other model's parameters are fitted
+  over the image: every ``step``-th pixel of the unified camera's valid region is lifted to its ray, and
   the pixel error of projecting those rays with the other model is minimised (least squares).
 
 Each conversion reports the maximum and mean pixel error over those pixels.
@@ -16,13 +16,13 @@ from collections.abc import Callable
 import numpy as np
 from scipy.optimize import least_squares
 
-from render import double_sphere, kannala_brandt
-from render.camera import UnifiedCamera
+from omnisynth.render.cameras import double_sphere, kannala_brandt
+from omnisynth.render.cameras import UnifiedCamera
 
 
 def _grid(camera: UnifiedCamera, step: int, max_theta_deg: float | None):
     pixels = camera.pixel_grid(step).reshape(-1, 2)
-    rays, valid = camera.lift(pixels)
+    rays, valid = camera.unproject(pixels)
     if max_theta_deg is not None:
         valid &= rays[:, 2] > np.cos(np.radians(max_theta_deg)) - 1e-15
     return pixels[valid], rays[valid]

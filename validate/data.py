@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from render.camera import CameraParameterError, UnifiedCamera
-from validate.errors import ValidationError
+from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
+from omnisynth.validate.errors import ValidationError
 
 
 @dataclass(frozen=True)

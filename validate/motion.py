@@ -33,8 +33,13 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
-from validate.compare import rotation_error_deg
-from validate.solver import rotation_to_rvec
+from omnisynth.geometry import (
+    angles_between,
+    homography_dlt,
+    rotation_error_deg,
+    rotation_to_rvec,
+    unit,
+)
 
 
 @dataclass
@@ -49,27 +54,6 @@ class MotionEstimate:
     gric: dict[str, float]
 
 
-def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Angles (radians) between unit vectors, row by row, by atan2 (exact for small ones)."""
-    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def homography_dlt(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    """H with x2 ~ H x1 from unit rays (N >= 4) by the DLT: each point gives x2 x (H x1) = 0."""
-    zero = np.zeros_like(x1)
-    a, b, c = (x2[:, k: k + 1] for k in range(3))
-    rows = np.concatenate([
-        np.concatenate([zero, -c * x1, b * x1], axis=1),
-        np.concatenate([c * x1, zero, -a * x1], axis=1),
-        np.concatenate([-b * x1, a * x1, zero], axis=1),
-    ])
-    return np.linalg.svd(rows, full_matrices=False)[2][-1].reshape(3, 3)
-
-
 def normalise_homography(h: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     """Scale H so that its middle singular value is 1 and its sign maps x1 towards x2."""
     h = h / np.linalg.svd(h, compute_uv=False)[1]
@@ -80,8 +64,8 @@ def normalise_homography(h: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.nd
 
 def _residuals_h(params: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     h = params.reshape(3, 3)
-    forward = _unit(x1 @ h.T)
-    backward = _unit(x2 @ np.linalg.inv(h).T)
+    forward = unit(x1 @ h.T)
+    backward = unit(x2 @ np.linalg.inv(h).T)
     return np.concatenate([np.cross(forward, x2).ravel(), np.cross(backward, x1).ravel()])
 
 
@@ -109,7 +93,7 @@ def gric(errors2: np.ndarray, sigma2: float, params: int, structure_dim: int = 2
 
 
 def _point_errors2(mapped: np.ndarray, x2: np.ndarray) -> np.ndarray:
-    return _angles(_unit(mapped), x2) ** 2
+    return angles_between(unit(mapped), x2) ** 2
 
 
 def decompose(h: np.ndarray, x1: np.ndarray, x2: np.ndarray,
@@ -122,7 +106,7 @@ def decompose(h: np.ndarray, x1: np.ndarray, x2: np.ndarray,
     for a target that faces the camera) is kept.
     """
     _, rotations, translations, normals = cv2.decomposeHomographyMat(h, np.eye(3))
-    mean_ray = _unit(x1.mean(axis=0)) if normal_prior is None else _unit(normal_prior)
+    mean_ray = unit(x1.mean(axis=0)) if normal_prior is None else unit(normal_prior)
     best, best_score = None, -math.inf
     for r, t, n in zip(rotations, translations, normals, strict=True):
         n1 = n.ravel()
@@ -145,7 +129,10 @@ def estimate_motion(x1: np.ndarray, x2: np.ndarray, normal_prior: np.ndarray | N
     """
     if len(x1) < 8:
         raise ValueError(f"need at least 8 correspondences, got {len(x1)}")
-    h = normalise_homography(refine_homography(homography_dlt(x1, x2), x1, x2), x1, x2)
+    h0 = homography_dlt(x1, x2)
+    if h0 is None:
+        raise ValueError("the correspondences do not determine a homography (degenerate rays)")
+    h = normalise_homography(refine_homography(h0, x1, x2), x1, x2)
     r_only = fit_rotation(x1, x2)
     e_h = np.concatenate([_point_errors2(x1 @ h.T, x2),
                           _point_errors2(x2 @ np.linalg.inv(h).T, x1)]) / 2
@@ -178,7 +165,7 @@ def motion_errors(estimate: MotionEstimate, t_cam1_cam2: np.ndarray) -> dict[str
         out["translation_error_deg"] = None
     else:
         unit = true_t / np.linalg.norm(true_t)
-        out["translation_error_deg"] = math.degrees(float(_angles(
+        out["translation_error_deg"] = math.degrees(float(angles_between(
             unit[None], estimate.translation_direction[None])[0]))
     return out
 

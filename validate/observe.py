@@ -8,10 +8,10 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from validate.data import Dataset, TargetView
-from validate.detect import detect_view, noisy_truth
-from validate.errors import ValidationError
-from validate.solver import View
+from omnisynth.validate.data import Dataset, TargetView
+from omnisynth.validate.detect import detect_view, noisy_truth
+from omnisynth.validate.errors import ValidationError
+from omnisynth.validate.solver import View
 
 
 @dataclass

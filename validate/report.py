@@ -19,18 +19,18 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from render.camera import UnifiedCamera  # noqa: E402
-from validate.calibrate import CalibrationResult  # noqa: E402
-from validate.compare import (  # noqa: E402
+from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.validate.calibrate import CalibrationResult
+from omnisynth.validate.compare import (
     parameter_errors,
     pose_errors,
     projection_difference,
 )
-from validate.data import Dataset  # noqa: E402
-from validate.solver import View, project_params  # noqa: E402
+from omnisynth.validate.data import Dataset
+from omnisynth.validate.solver import View, project_params
 
 
 def camera_fields(camera: UnifiedCamera) -> dict[str, Any]:

@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 import yaml
 
-from render.camera import CameraParameterError, UnifiedCamera
-from validate.errors import ValidationError
+from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
+from omnisynth.validate.errors import ValidationError
 
 
 def _opencv_yaml(path: Path, width: int, height: int) -> UnifiedCamera:
@@ -62,11 +62,13 @@ def _json(path: Path, data: dict, width: int, height: int) -> UnifiedCamera:
     return UnifiedCamera.from_dict({"width": width, "height": height, **params}, where=str(path))
 
 
-def read_result(path: str | Path, width: int, height: int) -> UnifiedCamera:
-    """Read a calibration file; the image size defaults to the dataset's."""
+def read_result(path: str | Path, width: int, height: int, flag: str = "--result"
+                ) -> UnifiedCamera:
+    """Read a calibration file; the image size defaults to the dataset's. Errors name
+    ``flag``, the option the user gave the file with."""
     path = Path(path)
     if not path.is_file():
-        raise ValidationError(f"--result {path}: no such file")
+        raise ValidationError(f"{flag} {path}: no such file")
     text = path.read_text(errors="replace")
     try:
         if path.suffix == ".json":
@@ -81,7 +83,7 @@ def read_result(path: str | Path, width: int, height: int) -> UnifiedCamera:
         raise
     except (ValueError, KeyError, TypeError, yaml.YAMLError, cv2.error,
             CameraParameterError) as err:
-        raise ValidationError(f"--result {path}: malformed ({type(err).__name__}: "
+        raise ValidationError(f"{flag} {path}: malformed ({type(err).__name__}: "
                               f"{str(err).strip().splitlines()[-1] if str(err) else err})"
                               ) from None
 

@@ -28,7 +28,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from render.camera import INTRINSIC_NAMES, UnifiedCamera, distort, distorted_to_pixel
+from omnisynth.geometry import homography_dlt, pose_matrix, rodrigues, rotation_to_rvec
+from omnisynth.render.cameras import INTRINSIC_NAMES, UnifiedCamera
+from omnisynth.render.cameras.unified import distort, distorted_to_pixel, sphere_to_normalised
 
 GROUPS = {
     "focal": ("fu", "fv"),
@@ -69,35 +71,8 @@ class Solution:
 
 
 # ---------------------------------------------------------------------------------------------
-# rotations and the vectorised model
+# the vectorised model
 # ---------------------------------------------------------------------------------------------
-
-
-def rodrigues(rvecs: np.ndarray) -> np.ndarray:
-    """Rotation matrices (V, 3, 3) of Rodrigues vectors (V, 3): R = I + sin a K + (1-cos a) K^2."""
-    angle = np.linalg.norm(rvecs, axis=1)
-    safe = np.where(angle > 1e-12, angle, 1.0)
-    k = rvecs / safe[:, None]
-    kx = np.zeros((len(rvecs), 3, 3))
-    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    s, c = np.sin(angle)[:, None, None], (1 - np.cos(angle))[:, None, None]
-    small = angle < 1e-12
-    out = np.eye(3) + s * kx + c * (kx @ kx)
-    if small.any():  # first order for tiny angles: I + [r]x
-        r = rvecs[small]
-        tiny = np.zeros((len(r), 3, 3))
-        tiny[:, 0, 1], tiny[:, 0, 2], tiny[:, 1, 2] = -r[:, 2], r[:, 1], -r[:, 0]
-        tiny[:, 1, 0], tiny[:, 2, 0], tiny[:, 2, 1] = r[:, 2], -r[:, 1], r[:, 0]
-        out[small] = np.eye(3) + tiny
-    return out
-
-
-def rotation_to_rvec(rotation: np.ndarray) -> np.ndarray:
-    """Rodrigues vector of a rotation matrix (angle in [0, pi])."""
-    import cv2
-
-    return cv2.Rodrigues(np.asarray(rotation, dtype=np.float64))[0].ravel()
 
 
 def project_params(params: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -106,19 +81,12 @@ def project_params(params: np.ndarray, points: np.ndarray) -> np.ndarray:
     No validity mask (the optimiser needs smooth values): the denominator is kept positive.
     """
     fu, fv, s, u0, v0, xi, k1, k2, p1, p2 = params
-    norm = np.linalg.norm(points, axis=1)
-    xs, ys, zs = (points[:, i] / norm for i in range(3))
-    denom = np.maximum(zs + xi, 1e-6)
-    xd, yd = distort(xs / denom, ys / denom, k1, k2, p1, p2)
+    xs, ys, zs = (points / np.linalg.norm(points, axis=1, keepdims=True)).T
+    # keep zs + xi >= 1e-6 so that the optimiser never divides by zero
+    x, y = sphere_to_normalised(xs, ys, np.maximum(zs, 1e-6 - xi), xi)
+    xd, yd = distort(x, y, k1, k2, p1, p2)
     u, v = distorted_to_pixel(xd, yd, fu, fv, s, u0, v0)
     return np.stack([u, v], axis=1)
-
-
-def pose_matrix(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = rodrigues(np.asarray(rvec, dtype=float)[None])[0]
-    out[:3, 3] = tvec
-    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -136,17 +104,10 @@ def pose_from_rays(object_points: np.ndarray, rays: np.ndarray) -> np.ndarray | 
     centre, scale = xy.mean(axis=0), np.sqrt(2) / max(np.std(xy - xy.mean(axis=0)), 1e-12)
     norm = np.array([[scale, 0, -scale * centre[0]], [0, scale, -scale * centre[1]], [0, 0, 1]])
     p = np.concatenate([xy, np.ones((len(xy), 1))], axis=1) @ norm.T
-    rx, ry, rz = (rays[:, k: k + 1] for k in range(3))
-    zero = np.zeros_like(p)
-    rows = np.concatenate([
-        np.concatenate([zero, -rz * p, ry * p], axis=1),
-        np.concatenate([rz * p, zero, -rx * p], axis=1),
-        np.concatenate([-ry * p, rx * p, zero], axis=1),
-    ])
-    _, sing, vt = np.linalg.svd(rows, full_matrices=False)
-    if sing[-2] < 1e-12:
+    h = homography_dlt(p, rays)
+    if h is None:
         return None
-    h = vt[-1].reshape(3, 3) @ norm
+    h = h @ norm
     proj = np.concatenate([xy, np.ones((len(xy), 1))], axis=1) @ h.T
     if np.sum(np.einsum("ij,ij->i", proj, rays)) < 0:
         h = -h
@@ -173,7 +134,7 @@ def _grid_score(views: list[View], cam: UnifiedCamera) -> tuple[float, dict[str,
     """Median per-view RMS after the plane-to-ray pose of each view, and those poses."""
     scores, poses = [], {}
     for view in views:
-        rays, valid = cam.lift(view.image_points)
+        rays, valid = cam.unproject(view.image_points)
         pose = None
         if valid.mean() >= 0.9 and valid.sum() >= 6:
             pose = pose_from_rays(view.object_points[valid], rays[valid])
@@ -337,7 +298,7 @@ def refine(views: list[View], camera: UnifiedCamera, poses: dict[str, np.ndarray
         if not bad:
             break
         for view in bad:
-            rays, valid = camera.lift(view.image_points)
+            rays, valid = camera.unproject(view.image_points)
             pose = (pose_from_rays(view.object_points[valid], rays[valid])
                     if valid.sum() >= 6 else None)
             if view.id not in reinitialised and pose is not None and \

@@ -1,9 +1,11 @@
 """The unified sphere camera model (Mei / OpenCV ``cv2.omnidir`` parameterisation).
 
 One source of truth for the model: the numpy class :class:`UnifiedCamera` below and the
-Mitsuba sensor (:mod:`render.sensor`) both call the array-generic functions of this module,
-which work on numpy arrays, Python floats and Dr.Jit arrays alike (the caller passes the
-``sqrt`` and ``where`` of its array library).
+Mitsuba sensor (:mod:`omnisynth.render.sensor`) both call the array-generic functions of this
+module, which work on numpy arrays and Dr.Jit arrays alike (the caller passes its array
+library's ``sqrt``, ``where``, ``isfinite`` and ``maximum`` as an :class:`ArrayOps`). In
+particular both lift a pixel with :func:`lift_pixel`: one Newton count, one residual
+tolerance, one fold test, so the sensor's zero-weight pixels are the EXR ``valid`` layer.
 
 Parameters (pixels unless stated), in OpenCV's order::
 
@@ -30,29 +32,51 @@ Validity is returned as a mask beside every result; nothing here raises on an in
 * project: |X| > 0 and cos(theta) > -min(xi, 1/xi) (the second bound, for xi > 1, is the fold
   theta_max = arccos(-1/xi) beyond which r(theta) decreases again), and the distortion
   polynomial has a positive Jacobian determinant there (the image does not fold);
-* lift: 1 + (1 - xi^2) r2 >= 0 (inside the image circle of normalised radius
-  1/sqrt(xi^2 - 1) for xi > 1), the Newton iterations converged, and the undistorted point lies
-  where the distortion is invertible.
+* unproject (lift): 1 + (1 - xi^2) r2 >= 0 (inside the image circle of normalised radius
+  1/sqrt(xi^2 - 1) for xi > 1), the :data:`NEWTON_ITERATIONS` Newton steps of the undistortion
+  reached a residual of at most :data:`RESIDUAL_TOLERANCE_PX` pixels, and the undistorted point
+  lies where the distortion is invertible (positive Jacobian determinant).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import MISSING, asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+
+from omnisynth.render.cameras.base import (
+    CameraModelBase,
+    CameraParameterError,
+    unit_rows,
+    with_nan,
+)
 
 MODEL_NAME = "omnidir"
 INTRINSIC_NAMES = ("fu", "fv", "s", "u0", "v0", "xi", "k1", "k2", "p1", "p2")
 """The model's parameter names, in the order used by solvers and by the Mitsuba plugin."""
 
-DEFAULT_NEWTON_ITERATIONS = 20
+NEWTON_ITERATIONS = 10
+"""Newton steps of the undistortion, numpy side and Mitsuba sensor alike."""
+RESIDUAL_TOLERANCE_PX = 1e-3
+"""Largest accepted undistortion residual in pixels (normalised residual times max(fu, fv)).
+The sensor works in float32, whose rounding leaves ~1e-5 px; a pixel that has not converged
+to 1e-3 px after the Newton steps lies where the distortion folds or diverges."""
 
 
-class CameraParameterError(ValueError):
-    """A camera parameter is outside its allowed range; the message names the field."""
+@dataclass(frozen=True)
+class ArrayOps:
+    """The array library of a caller: numpy for :class:`UnifiedCamera`, Dr.Jit for the sensor."""
+
+    sqrt: Callable
+    where: Callable
+    isfinite: Callable
+    maximum: Callable
+
+
+NUMPY_OPS = ArrayOps(sqrt=np.sqrt, where=np.where, isfinite=np.isfinite, maximum=np.maximum)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -144,25 +168,41 @@ def fold_cosine(xi: float) -> float:
     return -min(xi, 1.0 / xi)
 
 
+def lift_pixel(u: Any, v: Any, intrinsics: Mapping[str, Any], has_distortion: bool,
+               ops: ArrayOps) -> tuple[Any, Any, Any, Any]:
+    """The one lift and validity rule: pixel (u, v) -> unit ray (X, Y, Z) and valid.
+
+    K^-1, then (if ``has_distortion``) :data:`NEWTON_ITERATIONS` Newton steps of
+    :func:`undistort`, accepted where the residual is at most :data:`RESIDUAL_TOLERANCE_PX`
+    pixels and the distortion's Jacobian determinant is positive, then
+    :func:`normalised_to_sphere` (valid inside the image circle). Invalid rays are (0, 0, 1).
+    ``intrinsics`` maps every name of :data:`INTRINSIC_NAMES` to a value of the caller's
+    array library.
+    """
+    p = intrinsics
+    xd, yd = pixel_to_distorted(u, v, p["fu"], p["fv"], p["s"], p["u0"], p["v0"])
+    valid = ops.isfinite(xd) & ops.isfinite(yd)
+    if has_distortion:
+        k = (p["k1"], p["k2"], p["p1"], p["p2"])
+        x, y, res2 = undistort(xd, yd, *k, NEWTON_ITERATIONS)
+        a, b, c, d = distortion_jacobian(x, y, *k)
+        tol = RESIDUAL_TOLERANCE_PX / ops.maximum(p["fu"], p["fv"])
+        valid = valid & ops.isfinite(res2) & (res2 <= tol * tol) & ((a * d - b * c) > 0.0)
+        x = ops.where(valid, x, 0.0)
+        y = ops.where(valid, y, 0.0)
+    else:
+        x, y = ops.where(valid, xd, 0.0), ops.where(valid, yd, 0.0)
+    rx, ry, rz, inside = normalised_to_sphere(x, y, p["xi"], ops.sqrt, ops.where)
+    return rx, ry, rz, valid & inside
+
+
 # ---------------------------------------------------------------------------------------------
 # The validated parameter set
 # ---------------------------------------------------------------------------------------------
 
 
-def _check_finite(name: str, value: Any) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise CameraParameterError(
-            f"camera.{name}: expected a number, got {value!r}"
-        ) from None
-    if not math.isfinite(number):
-        raise CameraParameterError(f"camera.{name}: must be a finite number, got {value!r}")
-    return number
-
-
 @dataclass(frozen=True)
-class UnifiedCamera:
+class UnifiedCamera(CameraModelBase):
     """Intrinsics of the unified sphere model, validated on construction.
 
     ================  ======================================================================
@@ -191,47 +231,30 @@ class UnifiedCamera:
     p1: float = 0.0
     p2: float = 0.0
 
-    def __post_init__(self) -> None:
-        for name in ("width", "height"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-                raise CameraParameterError(
-                    f"camera.{name}: must be an integer >= 1 (pixels), got {value!r}"
-                )
-            object.__setattr__(self, name, int(value))
-        for name in INTRINSIC_NAMES:
-            object.__setattr__(self, name, _check_finite(name, getattr(self, name)))
-        for name in ("fu", "fv"):
-            if getattr(self, name) <= 0.0:
-                raise CameraParameterError(
-                    f"camera.{name}: focal length must be > 0 pixels, got {getattr(self, name)}"
-                )
+    MODEL = MODEL_NAME
+    PARAMETER_NAMES = INTRINSIC_NAMES
+    POSITIVE = ("fu", "fv")
+
+    def _check(self) -> None:
         if self.xi < 0.0:
             raise CameraParameterError(f"camera.xi: must be >= 0, got {self.xi}")
 
     # -- parameter views ------------------------------------------------------------------
 
     @property
-    def K(self) -> np.ndarray:  # noqa: N802 (the matrix has this name everywhere)
+    def K(self) -> np.ndarray:
         """3x3 camera matrix [[fu, s, u0], [0, fv, v0], [0, 0, 1]]."""
         return np.array([[self.fu, self.s, self.u0], [0.0, self.fv, self.v0], [0.0, 0.0, 1.0]])
 
     @property
-    def D(self) -> np.ndarray:  # noqa: N802
+    def D(self) -> np.ndarray:
         """Distortion vector [k1, k2, p1, p2]."""
         return np.array([self.k1, self.k2, self.p1, self.p2])
 
     @property
     def has_distortion(self) -> bool:
+        """True when any of k1, k2, p1, p2 is non-zero."""
         return any(v != 0.0 for v in (self.k1, self.k2, self.p1, self.p2))
-
-    @property
-    def size(self) -> tuple[int, int]:
-        return self.width, self.height
-
-    def params(self) -> np.ndarray:
-        """Intrinsics as a vector in :data:`INTRINSIC_NAMES` order."""
-        return np.array([getattr(self, n) for n in INTRINSIC_NAMES])
 
     def with_params(self, values: np.ndarray | Mapping[str, float]) -> UnifiedCamera:
         """A copy with intrinsics replaced (a vector in INTRINSIC_NAMES order or a mapping)."""
@@ -248,71 +271,31 @@ class UnifiedCamera:
 
         Invalid points (see the module docstring) get NaN pixels.
         """
-        pts = np.asarray(points, dtype=np.float64)
-        norm = np.linalg.norm(pts, axis=-1)
-        safe = np.where(norm > 0.0, norm, 1.0)
-        xs, ys, zs = (pts[..., i] / safe for i in range(3))
+        unit, norm = unit_rows(points)
+        xs, ys, zs = unit[..., 0], unit[..., 1], unit[..., 2]
         valid = (norm > 0.0) & (zs > fold_cosine(self.xi))
         if self.xi == 0.0:
             valid &= zs > 0.0
-        denom = np.where(valid, zs + self.xi, 1.0)
-        x, y = xs / denom, ys / denom
+        x, y = sphere_to_normalised(xs, ys, np.where(valid, zs, 1.0),
+                                    np.where(valid, self.xi, 0.0))
         xd, yd = distort(x, y, self.k1, self.k2, self.p1, self.p2)
         if self.has_distortion:
             a, b, c, d = distortion_jacobian(x, y, self.k1, self.k2, self.p1, self.p2)
             valid &= (a * d - b * c) > 0.0
         u, v = distorted_to_pixel(xd, yd, self.fu, self.fv, self.s, self.u0, self.v0)
-        uv = np.stack([u, v], axis=-1)
-        uv[~valid] = np.nan
-        return uv, valid
+        return with_nan(np.stack([u, v], axis=-1), valid), valid
 
-    def lift(
-        self, pixels: np.ndarray, iterations: int = DEFAULT_NEWTON_ITERATIONS
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def unproject(self, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixels (..., 2) -> unit rays (..., 3) in the camera frame and a validity mask (...).
 
-        Invalid pixels get NaN rays. Convergence of the Newton undistortion is required to
-        1e-9 px (residual times the focal length).
+        The rule of :func:`lift_pixel`, shared with the Mitsuba sensor. Invalid pixels get
+        NaN rays.
         """
         px = np.asarray(pixels, dtype=np.float64)
-        xd, yd = pixel_to_distorted(px[..., 0], px[..., 1], self.fu, self.fv, self.s,
-                                    self.u0, self.v0)
-        valid = np.isfinite(xd) & np.isfinite(yd)
-        if self.has_distortion:
-            with np.errstate(all="ignore"):
-                x, y, res2 = undistort(xd, yd, self.k1, self.k2, self.p1, self.p2, iterations)
-                a, b, c, d = distortion_jacobian(x, y, self.k1, self.k2, self.p1, self.p2)
-            tol = 1e-9 / max(self.fu, self.fv)
-            valid &= np.isfinite(res2) & (res2 <= tol * tol) & ((a * d - b * c) > 0.0)
-        else:
-            x, y = xd, yd
-        x = np.where(valid, x, 0.0)
-        y = np.where(valid, y, 0.0)
-        rx, ry, rz, ok = normalised_to_sphere(x, y, self.xi, np.sqrt, np.where)
-        valid &= ok
-        rays = np.stack([rx, ry, rz], axis=-1)
-        rays[~valid] = np.nan
-        return rays, valid
-
-    def in_image(self, pixels: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """True where a pixel lies inside the image, ``margin`` pixels away from its border.
-
-        The image covers [-0.5, W - 0.5] x [-0.5, H - 0.5] in OpenCV's pixel convention.
-        """
-        px = np.asarray(pixels, dtype=np.float64)
-        u, v = px[..., 0], px[..., 1]
-        with np.errstate(invalid="ignore"):
-            return (
-                (u >= -0.5 + margin) & (u <= self.width - 0.5 - margin)
-                & (v >= -0.5 + margin) & (v <= self.height - 0.5 - margin)
-            )
-
-    def pixel_grid(self, step: int = 1) -> np.ndarray:
-        """Pixel centres (H', W', 2) every ``step`` pixels, OpenCV convention."""
-        us = np.arange(0, self.width, step, dtype=np.float64)
-        vs = np.arange(0, self.height, step, dtype=np.float64)
-        uu, vv = np.meshgrid(us, vs)
-        return np.stack([uu, vv], axis=-1)
+        with np.errstate(all="ignore"):
+            rx, ry, rz, valid = lift_pixel(px[..., 0], px[..., 1], self.to_dict(),
+                                           self.has_distortion, NUMPY_OPS)
+        return with_nan(np.stack([rx, ry, rz], axis=-1), valid), valid
 
     # -- field of view --------------------------------------------------------------------
 
@@ -336,7 +319,7 @@ class UnifiedCamera:
 
     def field_of_view(self, step: int = 4) -> float:
         """Full field of view (radians) seen by the image: 2 x the largest valid ray angle."""
-        rays, valid = self.lift(self.pixel_grid(step).reshape(-1, 2))
+        rays, valid = self.unproject(self.pixel_grid(step).reshape(-1, 2))
         if not valid.any():
             return 0.0
         return 2.0 * float(np.arccos(np.clip(rays[valid, 2], -1.0, 1.0)).max())
@@ -352,32 +335,14 @@ class UnifiedCamera:
 
     # -- (de)serialisation and conversions --------------------------------------------------
 
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any], where: str = "camera") -> UnifiedCamera:
-        """Build from a mapping of field names; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise CameraParameterError(
-                f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(known))}"
-            )
-        missing = sorted(f.name for f in fields(cls)
-                         if f.default is MISSING and f.name not in data)
-        if missing:
-            raise CameraParameterError(f"{where}: missing required key(s) {', '.join(missing)}")
-        return cls(**dict(data))
-
-    def to_dict(self) -> dict[str, float | int]:
-        return asdict(self)
-
     def to_opencv(self) -> dict[str, Any]:
         """OpenCV omnidir form: K (3x3), D (1x4: k1, k2, p1, p2), xi."""
         return {"K": self.K.tolist(), "D": [self.D.tolist()], "xi": self.xi}
 
     @classmethod
-    def from_opencv(cls, K: np.ndarray, D: np.ndarray, xi: float, width: int, height: int,  # noqa: N803
+    def from_opencv(cls, K: np.ndarray, D: np.ndarray, xi: float, width: int, height: int,
                     ) -> UnifiedCamera:
-        K = np.asarray(K, dtype=float).reshape(3, 3)  # noqa: N806
+        K = np.asarray(K, dtype=float).reshape(3, 3)
         d = np.asarray(D, dtype=float).ravel()
         if d.size != 4:
             raise CameraParameterError(f"camera.D: expected 4 values (k1 k2 p1 p2), got {d.size}")

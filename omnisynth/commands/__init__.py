@@ -1,0 +1,61 @@
+"""The ``omnisynth`` command line: one module per subcommand, each ``add_parser`` + ``run``.
+
+A subcommand parses its flags, shows progress and returns an exit status; the work is done by
+library functions. Errors in the user's input are reported as one line
+``omnisynth: error: ...`` with exit status 2, never as a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from omnisynth import __version__
+from omnisynth.commands import fit, motion, navigate, render, validate
+from omnisynth.commands.common import EXIT_INTERRUPTED, EXIT_USAGE
+
+SUBCOMMANDS = {"render": render, "validate": validate, "motion": motion, "fit": fit,
+               "navigate": navigate}
+
+
+def parser() -> argparse.ArgumentParser:
+    """The whole command line (every subcommand registered)."""
+    p = argparse.ArgumentParser(
+        prog="omnisynth", description="Synthetic fisheye datasets with exact ground truth for "
+        "the unified sphere camera model, and validators of their calibration.")
+    p.add_argument("--version", action="version", version=f"omnisynth {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    for module in SUBCOMMANDS.values():
+        module.add_parser(sub)
+    return p
+
+
+def _user_errors() -> tuple[type[Exception], ...]:
+    from omnisynth.reporting import OutputFolderError
+    from omnisynth.render.cameras import CameraParameterError
+    from omnisynth.render.dataset import DatasetError
+    from omnisynth.render.spec import SpecError
+    from omnisynth.render.targets import TargetError
+    from omnisynth.validate.errors import ValidationError
+
+    return (SpecError, CameraParameterError, TargetError, DatasetError, ValidationError,
+            OutputFolderError)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one subcommand; returns its exit status."""
+    args = parser().parse_args(argv)
+    try:
+        return SUBCOMMANDS[args.command].run(args)
+    except _user_errors() as err:
+        print(f"omnisynth: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("omnisynth: interrupted; finished frames are kept, run the same command again "
+              "to resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

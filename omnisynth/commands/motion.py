@@ -1,0 +1,72 @@
+"""``omnisynth motion DATASET``: the paper's Table III from a dataset's view pairs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``motion`` subcommand's arguments."""
+    m = sub.add_parser("motion", help="camera motion between view pairs (the paper's Table III)")
+    m.add_argument("dataset", type=Path, help="dataset folder with 'motions' (scenes/table3.toml)")
+    m.add_argument("--calibration", default="truth", metavar="truth|FILE|CALIBRATOR",
+                   help="'truth' (the dataset's camera), a calibration file (OpenCV YAML, "
+                        "Kalibr camchain, omnisynth JSON such as a validate report's "
+                        "calibration_omnisynth.json) or a calibrator name run on this dataset")
+    m.add_argument("--detector", choices=("classic", "sb", "truth"), default="classic",
+                   help="corners from a detector, or the exact ground truth")
+    m.add_argument("--out", type=Path, metavar="DIR",
+                   help="output folder (default: DATASET/motion)")
+
+
+def _calibration(arg: str, dataset: Any, views: list) -> tuple[Any, str]:
+    from omnisynth.validate import calibrate as backends
+    from omnisynth.validate.errors import ValidationError
+    from omnisynth.validate.results import read_result
+
+    cam = dataset.camera
+    if arg == "truth":
+        return cam, "ground truth"
+    if arg in backends.names():
+        result = backends.run(arg, views, cam.width, cam.height)
+        if result.status != "ok":
+            raise ValidationError(f"--calibration {arg}: calibration failed ({result.reason})")
+        return result.camera, f"{arg} on this dataset's {len(views)} views"
+    if not Path(arg).exists():
+        raise ValidationError(f"--calibration: {arg!r} is neither 'truth', a calibrator "
+                              f"({', '.join(backends.names())}) nor an existing file")
+    return read_result(arg, cam.width, cam.height, flag="--calibration"), f"file {arg}"
+
+
+def run(args: argparse.Namespace) -> int:
+    """Detect, estimate every pair's motion, write motion.json and motion.md."""
+    from omnisynth.reporting import prepare_output_folder, write_json
+    from omnisynth.validate.data import load_dataset
+    from omnisynth.validate.errors import ValidationError
+    from omnisynth.validate.observe import observe
+    from omnisynth.validate.table3 import corners_by_frame, motion_case, table3_markdown
+
+    dataset = load_dataset(args.dataset)
+    motions = dataset.raw.get("motions") or []
+    if not motions:
+        raise ValidationError(f"{args.dataset}/dataset.json: no 'motions' (render a spec with "
+                              "views.mode = 'motions', such as scenes/table3.toml)")
+    out = prepare_output_folder(args.out or args.dataset / "motion")
+    with tqdm(total=len(dataset.views), desc="detecting", unit="view", file=sys.stderr) as bar:
+        views, _ = observe(dataset, args.detector, detectors=(),
+                           progress=lambda _vid: bar.update(1))
+    camera, source = _calibration(args.calibration, dataset, views)
+    corners = corners_by_frame(views)
+    cases = {m["name"]: motion_case(m, camera, corners) for m in motions}
+    report = {"dataset": str(args.dataset), "calibration": source,
+              "camera": camera.to_dict(), "detector": args.detector, "cases": cases}
+    write_json(out / "motion.json", report)
+    text = table3_markdown(report)
+    (out / "motion.md").write_text(text)
+    print(text)
+    return 0

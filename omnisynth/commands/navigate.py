@@ -1,0 +1,76 @@
+"""``omnisynth navigate SPEC --out DIR``: teach a visual route, then navigate it (Section V)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from omnisynth.commands.common import EXIT_CHECK_FAILED
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``navigate`` subcommand's arguments."""
+    n = sub.add_parser("navigate", help="teach a visual route, then navigate it (Section V)")
+    n.add_argument("spec", type=Path, help="navigation spec, e.g. scenes/navigation.toml")
+    n.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    n.add_argument("--calibration", default="truth", metavar="truth|FILE",
+                   help="'truth' or a calibration file (as for validate --result)")
+    n.add_argument("--keys", type=int, metavar="N",
+                   help="number of key images (overrides route.keys)")
+    n.add_argument("--variant", help="Mitsuba variant for the control-step views")
+    n.add_argument("--overwrite", action="store_true",
+                   help="replace a memory of another spec found in DIR/memory")
+    n.add_argument("--tracker", choices=("simulated", "detected"), default="simulated",
+                   help="corners as exact projections plus navigation.point_noise_px (default), "
+                        "or from OpenCV's detector on each rendered full-size view (needs "
+                        "posters large in both the key image and the current view)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Teach (the memory), navigate, report; exit 1 unless the robot arrived."""
+    from omnisynth.navigation import DetectingTracker, load_navigation_spec, navigate
+    from omnisynth.navigation.report import summary, write_outputs
+    from omnisynth.navigation.views import gray_renderer, key_images, teach, view_renderer
+    from omnisynth.reporting import prepare_output_folder
+    from omnisynth.validate.results import read_result
+
+    spec = load_navigation_spec(args.spec, keys=args.keys)
+    if args.variant:
+        spec = dataclasses.replace(spec, dataset=dataclasses.replace(
+            spec.dataset, render=dataclasses.replace(spec.dataset.render, variant=args.variant)))
+    cam = spec.dataset.camera
+    if args.calibration == "truth":
+        calibration, source = cam, "ground truth"
+    else:
+        calibration = read_result(args.calibration, cam.width, cam.height, flag="--calibration")
+        source = f"file {args.calibration}"
+    out = prepare_output_folder(args.out)
+    with tqdm(desc="learning: teach path", unit="frame", file=sys.stderr) as bar:
+        def learned(done: int, total: int, status: str) -> None:
+            bar.total = total
+            bar.update(1)
+
+        teach(spec, out / "memory", overwrite=args.overwrite, progress=learned)
+
+    tracker, keys = None, None
+    if args.tracker == "detected":
+        tracker = DetectingTracker(spec, gray_renderer(view_renderer(spec, cam)))
+        keys = key_images(spec, out / "memory")
+    with tqdm(desc="navigating", unit="step", file=sys.stderr) as bar:
+        def progress(record: object) -> None:
+            bar.set_postfix_str(f"t={record.t:.1f}s key {record.key + 1} y={record.est_y:+.3f}m "
+                                f"{record.points} pts")
+            bar.update(1)
+
+        result = navigate(spec, calibration,
+                          render_view=view_renderer(spec, cam.scaled(*spec.step_resolution)),
+                          progress=progress, tracker=tracker, key_images=keys)
+    report = summary(spec, result, source)
+    report["tracker"] = args.tracker
+    write_outputs(out, spec, result, report)
+    print(f"{result.status}: {result.message}; report: {out / 'navigation.md'}")
+    return 0 if result.status == "arrived" else EXIT_CHECK_FAILED

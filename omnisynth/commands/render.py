@@ -1,0 +1,53 @@
+"""``omnisynth render SPEC --out DIR``: render a dataset spec into a dataset folder."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from omnisynth.commands.common import resolution
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``render`` subcommand's arguments."""
+    r = sub.add_parser("render", help="render a dataset spec (TOML) into a dataset folder")
+    r.add_argument("spec", type=Path, help="dataset spec, e.g. scenes/orifl190_calib.toml")
+    r.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="dataset folder to write (resumable)")
+    r.add_argument("--frames", type=int, metavar="N", help="render only the first N frames")
+    r.add_argument("--spp", type=int, metavar="N",
+                   help="samples per pixel (overrides render.spp)")
+    r.add_argument("--seed", type=int, metavar="N",
+                   help="seed of poses and noise (overrides seed)")
+    r.add_argument("--resolution", type=resolution, metavar="WxH",
+                   help="image size; the intrinsics scale with it")
+    r.add_argument("--variant", help="Mitsuba variant (default: the spec's, llvm_ad_rgb)")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace frames of a different spec found in --out")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Render with a progress bar (frames rendered or skipped as already complete)."""
+    from omnisynth.render.dataset import Overrides, apply_overrides, write_dataset
+    from omnisynth.render.spec import load_spec
+
+    spec = apply_overrides(load_spec(args.spec), Overrides(
+        frames=args.frames, spp=args.spp, seed=args.seed, resolution=args.resolution,
+        variant=args.variant))
+    bar = tqdm(total=None, desc=f"rendering {spec.name}", unit="frame", file=sys.stderr)
+
+    def progress(done: int, total: int, status: str) -> None:
+        bar.total = total
+        bar.set_postfix_str(status)
+        bar.update(1)
+
+    try:
+        dataset = write_dataset(spec, args.out, frame_limit=args.frames,
+                                overwrite=args.overwrite, progress=progress)
+    finally:
+        bar.close()
+    print(f"wrote {len(dataset['frames'])} frames to {args.out}")
+    return 0

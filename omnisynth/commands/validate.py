@@ -1,0 +1,92 @@
+"""``omnisynth validate DATASET``: detect, calibrate, compare with the truth, write a report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from omnisynth.commands.common import EXIT_CHECK_FAILED
+from omnisynth.validate import calibrate as backends
+from omnisynth.validate.validation import DEFAULT_CALIBRATORS
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``validate`` subcommand's arguments."""
+    v = sub.add_parser("validate", help="detect, calibrate and compare a dataset with its truth")
+    v.add_argument("dataset", type=Path, help="dataset folder (holds dataset.json)")
+    v.add_argument("--calibrator", action="append", choices=backends.names(), metavar="NAME",
+                   help="calibration back end, one of " + ", ".join(backends.names())
+                        + " (repeat the flag for several; default: all four, or none "
+                          "when --result is given)")
+    v.add_argument("--result", action="append", type=Path, default=[], metavar="FILE",
+                   help="a calibration made elsewhere to validate (OpenCV FileStorage YAML, "
+                        "Kalibr camchain YAML, omnisynth JSON); repeatable")
+    v.add_argument("--detector", choices=("classic", "sb"), default="classic",
+                   help="corner detector whose corners are calibrated (both are reported)")
+    v.add_argument("--noise", type=float, metavar="SIGMA",
+                   help="calibrate ground-truth corners plus Gaussian noise of SIGMA pixels "
+                        "instead of detected corners")
+    v.add_argument("--seed", type=int, default=0, help="seed of --noise")
+    v.add_argument("--loss", choices=backends.LOSSES, default="linear",
+                   help="robust loss of our solver (scipy names; OpenCV has none)")
+    v.add_argument("--loss-scale", type=float, default=1.0, metavar="PX",
+                   help="inlier scale of --loss in pixels")
+    v.add_argument("--out", type=Path, help="report folder (default: DATASET/report)")
+    v.add_argument("--expect-xi", type=float, metavar="V", help="exit non-zero unless the "
+                   "checked calibrator's xi is within --xi-tol of V")
+    v.add_argument("--xi-tol", type=float, default=0.05, metavar="T",
+                   help="tolerance of --expect-xi (default 0.05)")
+    v.add_argument("--check", metavar="NAME",
+                   help="calibrator checked by --expect-xi (default: the first)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Validate, showing progress; exit 1 when --expect-xi is given and missed."""
+    from omnisynth.reporting import prepare_output_folder
+    from omnisynth.validate.data import load_dataset
+    from omnisynth.validate.validation import Progress, ValidationSettings, validate_dataset
+
+    calibrators = args.calibrator or (list(DEFAULT_CALIBRATORS) if not args.result else [])
+    settings = ValidationSettings(
+        calibrators=calibrators, results=args.result, detector=args.detector, noise=args.noise,
+        seed=args.seed, loss=args.loss, loss_scale=args.loss_scale, expect_xi=args.expect_xi,
+        xi_tol=args.xi_tol, check=args.check).validated()
+    dataset = load_dataset(args.dataset)
+    out = prepare_output_folder(args.out or args.dataset / "report")
+
+    bars: dict[str, tqdm] = {}  # opened when their work starts (after the inputs are read)
+
+    def viewed(_view_id: str) -> None:
+        if "detecting" not in bars:
+            bars["detecting"] = tqdm(total=len(dataset.views), desc="detecting", unit="view",
+                                     file=sys.stderr)
+        bars["detecting"].update(1)
+
+    def started(name: str, n_views: int) -> None:
+        if "calibrating" not in bars:
+            bars["calibrating"] = tqdm(total=len(calibrators), desc="calibrating",
+                                       unit="calibrator", file=sys.stderr)
+        bars["calibrating"].set_postfix_str(f"{name} ({n_views} views)")
+
+    def done(result: backends.CalibrationResult) -> None:
+        bars["calibrating"].update(1)
+        tqdm.write(f"{result.name}: {result.status}"
+                   + (f", xi = {result.camera.xi:.4f}, rms {result.rms_px:.3f} px"
+                      if result.camera else f" ({result.reason})"), file=sys.stderr)
+
+    try:
+        report = validate_dataset(dataset, out, settings, Progress(
+            view=viewed, calibrator_started=started, calibrator_done=done))
+    finally:
+        for bar in bars.values():
+            bar.close()
+    print(f"report: {out / 'report.md'}")
+    if "check" in report:
+        c = report["check"]
+        print(f"check {'passed' if c['passed'] else 'FAILED'}: {c['calibrator']} xi = "
+              f"{c['xi']} (expected {c['expect_xi']} +- {c['tolerance']})")
+        return 0 if c["passed"] else EXIT_CHECK_FAILED
+    return 0

@@ -1,0 +1,58 @@
+"""The camera-model registry: one module per model, one interface.
+
+==========  ===================================  ==================================================
+name        class                                parameters, in order
+==========  ===================================  ==================================================
+``omnidir`` :class:`UnifiedCamera` (unified.py)  fu, fv, s, u0, v0, xi, k1, k2, p1, p2 (Mei /
+                                                 cv2.omnidir; the model the renderer implements)
+``ucm``     :class:`UcmCamera` (ucm.py)          fx, fy, cx, cy, alpha (basalt's alpha form)
+``ds``      :class:`DoubleSphereCamera`          fx, fy, cx, cy, xi, alpha
+            (double_sphere.py)
+``kb4``     :class:`KannalaBrandtCamera`         fx, fy, cx, cy, k1, k2, k3, k4 (cv2.fisheye)
+            (kannala_brandt.py)
+==========  ===================================  ==================================================
+
+Every model is a frozen dataclass ``(width, height, *PARAMETER_NAMES)`` validated on
+construction (:class:`CameraParameterError` names the field), with ``params()``,
+``from_params(values, width, height)``, ``project(points) -> (pixels, valid)`` and
+``unproject(pixels) -> (unit rays, valid)``, invalid entries NaN; each module's docstring
+states the formulas and the valid region. To add a model: write its module with the same
+interface, add it to :data:`MODELS`, and add a case to ``tests/test_camera_models.py``.
+"""
+
+from __future__ import annotations
+
+from omnisynth.render.cameras.base import CameraModelBase, CameraParameterError
+from omnisynth.render.cameras.double_sphere import DoubleSphereCamera
+from omnisynth.render.cameras.kannala_brandt import KannalaBrandtCamera
+from omnisynth.render.cameras.ucm import UcmCamera
+from omnisynth.render.cameras.unified import INTRINSIC_NAMES, ORIFL190, UnifiedCamera
+
+MODELS: dict[str, type[CameraModelBase]] = {
+    cls.MODEL: cls
+    for cls in (UnifiedCamera, UcmCamera, DoubleSphereCamera, KannalaBrandtCamera)
+}
+"""Registry name -> model class."""
+
+
+def model(name: str) -> type[CameraModelBase]:
+    """The model class registered as ``name``; an unknown name lists the known ones."""
+    try:
+        return MODELS[name]
+    except KeyError:
+        raise CameraParameterError(
+            f"camera model: unknown {name!r}; known: {', '.join(MODELS)}") from None
+
+
+__all__ = [
+    "INTRINSIC_NAMES",
+    "MODELS",
+    "ORIFL190",
+    "CameraModelBase",
+    "CameraParameterError",
+    "DoubleSphereCamera",
+    "KannalaBrandtCamera",
+    "UcmCamera",
+    "UnifiedCamera",
+    "model",
+]

@@ -1,0 +1,150 @@
+"""What every camera model of the registry shares: validated parameters, pixel grids, the image.
+
+A model is a frozen dataclass whose fields are ``width``, ``height`` (pixels) and then its
+parameters in the order of its ``PARAMETER_NAMES``; it provides
+
+    project(points (..., 3), camera frame, metres)  -> pixels (..., 2), valid (...)
+    unproject(pixels (..., 2))                      -> unit rays (..., 3), valid (...)
+
+with invalid entries NaN and never an exception. Pixels follow OpenCV: (0, 0) is the centre of
+the top-left pixel; the camera frame is OpenCV's (x right, y down, z forward).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import MISSING, asdict, fields
+from typing import Any, ClassVar, Self
+
+import numpy as np
+
+
+class CameraParameterError(ValueError):
+    """A camera parameter is outside its allowed range; the message names the field."""
+
+
+def finite_number(where: str, value: Any) -> float:
+    """``value`` as a float, or CameraParameterError naming ``where`` (numbers only, no bool)."""
+    if isinstance(value, bool):
+        raise CameraParameterError(f"{where}: expected a number, got {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise CameraParameterError(f"{where}: expected a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise CameraParameterError(f"{where}: must be a finite number, got {value!r}")
+    return number
+
+
+def image_size(where: str, value: Any) -> int:
+    """An image dimension: an integer >= 1 (pixels)."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise CameraParameterError(f"{where}: must be an integer >= 1 (pixels), got {value!r}")
+    return int(value)
+
+
+class CameraModelBase:
+    """Shared behaviour of the registry's frozen dataclasses (see the module docstring).
+
+    Subclasses set ``MODEL`` (the registry name), ``PARAMETER_NAMES`` and ``POSITIVE`` (the
+    parameters that must be > 0) and may add checks in ``_check``.
+    """
+
+    MODEL: ClassVar[str]
+    PARAMETER_NAMES: ClassVar[tuple[str, ...]]
+    POSITIVE: ClassVar[tuple[str, ...]] = ()
+    width: int
+    height: int
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            object.__setattr__(self, name, image_size(f"camera.{name}", getattr(self, name)))
+        for name in self.PARAMETER_NAMES:
+            object.__setattr__(self, name, finite_number(f"camera.{name}", getattr(self, name)))
+        for name in self.POSITIVE:
+            if getattr(self, name) <= 0.0:
+                raise CameraParameterError(
+                    f"camera.{name}: focal length must be > 0 pixels, got {getattr(self, name)}")
+        self._check()
+
+    def _check(self) -> None:
+        """Model-specific range checks (raise CameraParameterError naming the field)."""
+
+    # -- parameter views --------------------------------------------------------------------
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) in pixels."""
+        return self.width, self.height
+
+    def params(self) -> np.ndarray:
+        """The parameters as a vector in ``PARAMETER_NAMES`` order."""
+        return np.array([getattr(self, n) for n in self.PARAMETER_NAMES])
+
+    @classmethod
+    def from_params(cls, values: np.ndarray, width: int, height: int) -> Self:
+        """A camera from a vector in ``PARAMETER_NAMES`` order."""
+        values = np.asarray(values, dtype=float).ravel()
+        if values.size != len(cls.PARAMETER_NAMES):
+            raise CameraParameterError(
+                f"{cls.MODEL}: expected {len(cls.PARAMETER_NAMES)} parameters "
+                f"({', '.join(cls.PARAMETER_NAMES)}), got {values.size}")
+        return cls(width=width, height=height,
+                   **dict(zip(cls.PARAMETER_NAMES, values.tolist(), strict=True)))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str = "camera") -> Self:
+        """Build from a mapping of field names; unknown and missing keys are refused by name."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise CameraParameterError(
+                f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(known))}"
+            )
+        missing = sorted(f.name for f in fields(cls)
+                         if f.default is MISSING and f.name not in data)
+        if missing:
+            raise CameraParameterError(f"{where}: missing required key(s) {', '.join(missing)}")
+        return cls(**dict(data))
+
+    def to_dict(self) -> dict[str, float | int]:
+        """Field name -> value (width, height and every parameter)."""
+        return asdict(self)
+
+    # -- the image --------------------------------------------------------------------------
+
+    def in_image(self, pixels: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """True where a pixel lies inside the image, ``margin`` pixels away from its border.
+
+        The image covers [-0.5, W - 0.5] x [-0.5, H - 0.5] in OpenCV's pixel convention.
+        """
+        px = np.asarray(pixels, dtype=np.float64)
+        u, v = px[..., 0], px[..., 1]
+        with np.errstate(invalid="ignore"):
+            return (
+                (u >= -0.5 + margin) & (u <= self.width - 0.5 - margin)
+                & (v >= -0.5 + margin) & (v <= self.height - 0.5 - margin)
+            )
+
+    def pixel_grid(self, step: int = 1) -> np.ndarray:
+        """Pixel centres (H', W', 2) every ``step`` pixels, OpenCV convention."""
+        us = np.arange(0, self.width, step, dtype=np.float64)
+        vs = np.arange(0, self.height, step, dtype=np.float64)
+        uu, vv = np.meshgrid(us, vs)
+        return np.stack([uu, vv], axis=-1)
+
+
+def unit_rows(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points (..., 3) -> (unit vectors, norms); zero vectors stay zero (norm 0)."""
+    pts = np.asarray(points, dtype=np.float64)
+    norm = np.linalg.norm(pts, axis=-1)
+    safe = np.where(norm > 0.0, norm, 1.0)
+    return pts / safe[..., None], norm
+
+
+def with_nan(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """``values`` (..., k) with the rows where ``valid`` is False set to NaN."""
+    out = np.array(values, dtype=np.float64)
+    out[~valid] = np.nan
+    return out

@@ -1,0 +1,111 @@
+"""Double sphere model (``ds``; Usenko, Demmel, Cremers 2018, as in basalt-headers).
+
+Parameters ``fx, fy, cx, cy`` (pixels), ``xi`` (the second sphere's offset) and ``alpha`` in
+[0, 1]::
+
+    d1 = |X|,  d2 = sqrt(x^2 + y^2 + (xi d1 + z)^2),  m = alpha d2 + (1 - alpha) (xi d1 + z)
+    u = fx x / m + cx,   v = fy y / m + cy
+
+Unprojection (closed form): with mx = (u - cx) / fx, my = (v - cy) / fy, r2 = mx^2 + my^2::
+
+    mz = (1 - alpha^2 r2) / (alpha sqrt(1 - (2 alpha - 1) r2) + 1 - alpha)
+    ray = (mz xi + sqrt(mz^2 + (1 - xi^2) r2)) / (mz^2 + r2) (mx, my, mz) - (0, 0, xi)
+
+Valid region:
+
+* project: z > -w2 d1 with w2 = (w1 + xi) / sqrt(2 w1 xi + xi^2 + 1),
+  w1 = alpha / (1 - alpha) if alpha <= 0.5 else (1 - alpha) / alpha;
+* unproject: r2 <= 1 / (2 alpha - 1) when alpha > 0.5, and mz^2 + (1 - xi^2) r2 >= 0.
+
+With xi = 0 it is ``ucm`` with the same alpha; with alpha = 0 it is the unified model with
+that xi and f_mei = fx.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from omnisynth.render.cameras.base import CameraModelBase, CameraParameterError, with_nan
+
+PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "xi", "alpha")
+
+
+def _w2(xi: float, alpha: float) -> float:
+    w1 = alpha / (1.0 - alpha) if alpha <= 0.5 else (1.0 - alpha) / alpha
+    return (w1 + xi) / np.sqrt(2.0 * w1 * xi + xi * xi + 1.0)
+
+
+def project(params: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points (..., 3) -> pixels (..., 2) and validity (...), as in the module docstring."""
+    fx, fy, cx, cy, xi, alpha = params
+    pts = np.asarray(points, dtype=np.float64)
+    x, y, z = pts[..., 0], pts[..., 1], pts[..., 2]
+    d1 = np.linalg.norm(pts, axis=-1)
+    k = xi * d1 + z
+    d2 = np.sqrt(x * x + y * y + k * k)
+    m = alpha * d2 + (1.0 - alpha) * k
+    valid = (d1 > 0) & (z > -_w2(xi, alpha) * d1) & (m > 0)
+    safe = np.where(valid, m, 1.0)
+    uv = np.stack([fx * x / safe + cx, fy * y / safe + cy], axis=-1)
+    return with_nan(uv, valid), valid
+
+
+def unproject(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (..., 2) -> unit rays (..., 3) and validity (...), as in the module docstring."""
+    fx, fy, cx, cy, xi, alpha = params
+    px = np.asarray(pixels, dtype=np.float64)
+    mx, my = (px[..., 0] - cx) / fx, (px[..., 1] - cy) / fy
+    r2 = mx * mx + my * my
+    valid = np.isfinite(r2)
+    if alpha > 0.5:
+        valid &= r2 <= 1.0 / (2.0 * alpha - 1.0)
+    inner = np.where(valid, 1.0 - (2.0 * alpha - 1.0) * r2, 0.0)
+    mz = (1.0 - alpha * alpha * r2) / (alpha * np.sqrt(np.maximum(inner, 0.0)) + 1.0 - alpha)
+    disc = mz * mz + (1.0 - xi * xi) * r2
+    valid &= disc >= 0.0
+    coeff = (mz * xi + np.sqrt(np.where(valid, disc, 0.0))) / (mz * mz + r2)
+    rays = np.stack([coeff * mx, coeff * my, coeff * mz - xi], axis=-1)
+    norm = np.linalg.norm(rays, axis=-1, keepdims=True)
+    valid &= norm[..., 0] > 0
+    rays = rays / np.where(norm > 0, norm, 1.0)
+    return with_nan(rays, valid), valid
+
+
+@dataclass(frozen=True)
+class DoubleSphereCamera(CameraModelBase):
+    """basalt's ``ds``: fx, fy, cx, cy in pixels (fx, fy > 0), xi in (-1, 1], alpha in
+    [0, 1]."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    xi: float
+    alpha: float
+
+    MODEL = "ds"
+    PARAMETER_NAMES = PARAMETER_NAMES
+    POSITIVE = ("fx", "fy")
+
+    def _check(self) -> None:
+        if not -1.0 < self.xi <= 1.0:
+            raise CameraParameterError(f"camera.xi: must be in (-1, 1], got {self.xi}")
+        if not 0.0 <= self.alpha <= 1.0:
+            raise CameraParameterError(f"camera.alpha: must be in [0, 1], got {self.alpha}")
+
+    @property
+    def max_theta(self) -> float:
+        """Largest valid angle from the optical axis (radians): arccos(-w2)."""
+        return float(np.arccos(np.clip(-_w2(self.xi, self.alpha), -1.0, 1.0)))
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """See :func:`project`."""
+        return project(self.params(), points)
+
+    def unproject(self, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """See :func:`unproject`."""
+        return unproject(self.params(), pixels)

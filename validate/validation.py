@@ -1,0 +1,151 @@
+"""A dataset's validation, end to end: observe, calibrate, compare with the truth, report.
+
+:func:`validate_dataset` is what ``omnisynth validate`` runs: corners from a detector (or the
+truth plus noise, :mod:`omnisynth.validate.observe`), every requested calibrator
+(:mod:`omnisynth.validate.calibrate`), calibrations made elsewhere (``results``, read by
+:mod:`omnisynth.validate.results`), the comparison with the truth
+(:mod:`omnisynth.validate.compare`), then ``report.json``, ``report.md``, the plots and one
+``calibration_<name>.json`` per calibrator in the output folder.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omnisynth.reporting import write_json
+from omnisynth.validate import calibrate as backends
+from omnisynth.validate.calibrate import CalibrationResult
+from omnisynth.validate.compare import parameter_errors, projection_difference
+from omnisynth.validate.data import Dataset
+from omnisynth.validate.errors import ValidationError
+from omnisynth.validate.observe import observe
+from omnisynth.validate.report import calibration_entry, camera_fields, plots, write_report
+from omnisynth.validate.results import read_result
+
+DEFAULT_CALIBRATORS = ("omnisynth", "omnisynth-free", "opencv-omnidir", "opencv-omnidir-fixed")
+
+
+@dataclass
+class ValidationSettings:
+    """What to validate and how (the command line's flags, by name)."""
+
+    calibrators: list[str] = field(default_factory=lambda: list(DEFAULT_CALIBRATORS))
+    results: list[Path] = field(default_factory=list)
+    detector: str = "classic"
+    noise: float | None = None  # pixels; set: calibrate the truth plus this noise
+    seed: int = 0
+    loss: str = "linear"
+    loss_scale: float = 1.0  # pixels
+    expect_xi: float | None = None
+    xi_tol: float = 0.05
+    check: str | None = None  # the calibrator --expect-xi checks (default: the first)
+
+    def validated(self) -> ValidationSettings:
+        """Self, or ValidationError naming the flag that is out of range."""
+        if not self.loss_scale > 0:
+            raise ValidationError(f"--loss-scale: must be > 0 pixels, got {self.loss_scale}")
+        if not self.xi_tol > 0:
+            raise ValidationError(f"--xi-tol: must be > 0, got {self.xi_tol}")
+        if self.noise is not None and not self.noise >= 0:
+            raise ValidationError(f"--noise: must be >= 0 pixels, got {self.noise}")
+        if self.loss not in backends.LOSSES:
+            raise ValidationError(f"--loss: must be one of {', '.join(backends.LOSSES)}, "
+                                  f"got {self.loss!r}")
+        unknown = [c for c in self.calibrators if c not in backends.names()]
+        if unknown:
+            raise ValidationError(f"--calibrator: unknown {', '.join(unknown)}; known: "
+                                  f"{', '.join(backends.names())}")
+        if self.expect_xi is not None and not (self.check or self.calibrators):
+            raise ValidationError("--expect-xi needs a calibrator (--calibrator or --check)")
+        return self
+
+
+@dataclass
+class Progress:
+    """Callbacks for long work (all optional): a view observed, a calibrator started/done."""
+
+    view: Callable[[str], None] | None = None
+    calibrator_started: Callable[[str, int], None] | None = None
+    calibrator_done: Callable[[CalibrationResult], None] | None = None
+
+
+def xi_check(report: dict[str, Any], name: str, expect: float, tol: float) -> dict[str, Any]:
+    """The ``check`` entry: did calibrator ``name`` recover xi within ``tol`` of ``expect``?"""
+    entry = report["calibrations"].get(name)
+    if entry is None:
+        raise ValidationError(f"--check: {name!r} is not among the calibrators run")
+    if entry["status"] != "ok":
+        return {"calibrator": name, "expect_xi": expect, "tolerance": tol, "xi": None,
+                "passed": False, "reason": f"calibration failed: {entry.get('reason')}"}
+    xi = entry["xi"]
+    return {"calibrator": name, "expect_xi": expect, "tolerance": tol, "xi": xi,
+            "passed": bool(abs(xi - expect) <= tol)}
+
+
+def _write_calibration(out: Path, result: CalibrationResult) -> str:
+    path = out / f"calibration_{result.name}.json"
+    write_json(path, {"calibrator": result.name, "camera": result.camera.to_dict(),
+                      "opencv": result.camera.to_opencv()})
+    return path.name
+
+
+def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
+                     progress: Progress | None = None) -> dict[str, Any]:
+    """Run the validation (see the module docstring) into ``out``; returns report.json's
+    content. ``out`` must exist and be writable (:func:`omnisynth.reporting.prepare_output_folder`).
+    """
+    settings = settings.validated()
+    progress = progress or Progress()
+    truth = dataset.camera
+    external = {str(p): read_result(p, truth.width, truth.height) for p in settings.results}
+
+    source = "truth" if settings.noise is not None else settings.detector
+    views, stats = observe(dataset, source, noise_sigma=settings.noise or 0.0,
+                           seed=settings.seed, progress=progress.view)
+
+    results, entries, diffs = {}, {}, {}
+    for name in settings.calibrators:
+        if progress.calibrator_started:
+            progress.calibrator_started(name, len(views))
+        result = backends.run(name, views, truth.width, truth.height, loss=settings.loss,
+                              f_scale=settings.loss_scale)
+        results[name] = result
+        entries[name], diff = calibration_entry(result, dataset, views)
+        if result.camera is not None:
+            entries[name]["file"] = _write_calibration(out, result)
+        if diff is not None:
+            diffs[name] = diff
+        if progress.calibrator_done:
+            progress.calibrator_done(result)
+
+    external_entries = {}
+    for path, camera in external.items():
+        label = f"result: {Path(path).name}"
+        diff = projection_difference(camera, truth)
+        diffs[label] = diff
+        external_entries[path] = {
+            "status": "ok", "seconds": 0.0, **camera_fields(camera),
+            "errors": parameter_errors(camera, truth), "rms_px": None,
+            "projection_diff_px": {k: v for k, v in diff.items() if not k.startswith("_")}}
+        results[label] = CalibrationResult(name=path, status="ok", camera=camera)
+
+    report: dict[str, Any] = {
+        "dataset": {"name": dataset.name, "path": str(dataset.root),
+                    "views": len(dataset.views)},
+        "truth": camera_fields(truth),
+        "observations": {"source": source if source != "truth"
+                         else f"ground truth + N(0, {settings.noise}^2) px noise",
+                         "views": len(views)},
+        "detection": {name: {**s.summary(), "per_view": s.per_view} for name, s in stats.items()},
+        "calibrations": entries,
+        "results": external_entries,
+    }
+    if settings.expect_xi is not None:
+        name = settings.check or settings.calibrators[0]
+        report["check"] = xi_check(report, name, settings.expect_xi, settings.xi_tol)
+    report["plots"] = plots(out, dataset, results, diffs, views)
+    write_report(out, report)
+    return report
