@@ -59,7 +59,8 @@ def rodrigues(rvecs: np.ndarray) -> np.ndarray:
 
 
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation by ``angle`` radians about the unit ``axis``: I + sin(a) [k]x + (1 - cos a) [k]x^2."""
+    """Rotation by ``angle`` radians about the unit ``axis`` k:
+    I + sin(a) [k]x + (1 - cos a) [k]x^2."""
     k = skew(np.asarray(axis, dtype=np.float64))
     return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
 

@@ -36,7 +36,6 @@ import numpy as np
 
 from omnisynth import __version__
 from omnisynth.render.cameras import UnifiedCamera
-from omnisynth.reporting import prepare_output_folder
 from omnisynth.render.exr import write_exr
 from omnisynth.render.response import apply_response
 from omnisynth.render.scene import (
@@ -48,6 +47,7 @@ from omnisynth.render.scene import (
     scene_dict,
 )
 from omnisynth.render.spec import VARIANTS, DatasetSpec, SpecError
+from omnisynth.reporting import prepare_output_folder
 
 FORMAT_VERSION = 1
 EXR_CHANNELS = ("R", "G", "B", "distance", "position.X", "position.Y", "position.Z",

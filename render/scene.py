@@ -149,7 +149,8 @@ def room_texture(rng: np.random.Generator, size: int = 256) -> np.ndarray:
     return img.astype(np.float32)
 
 
-def _wall(center, u_axis, v_axis, half_u, half_v, texture) -> dict:
+def _wall(center: np.ndarray, u_axis: np.ndarray, v_axis: np.ndarray, half_u: float,
+          half_v: float, texture: np.ndarray) -> dict:
     normal = np.cross(u_axis, v_axis)
     m = np.eye(4)
     m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = u_axis * half_u, v_axis * half_v, normal, center

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from omnisynth.commands import main
-from omnisynth.render.cameras import double_sphere, kannala_brandt
-from omnisynth.render.cameras import ORIFL190
+from omnisynth.render.cameras import ORIFL190, double_sphere, kannala_brandt
 from omnisynth.validate.conversion import to_double_sphere, to_kannala_brandt, to_ucm
 from omnisynth.validate.equivalence import fit_t1, fit_t2
 

@@ -92,9 +92,14 @@ def test_rendered_views_with_a_recovered_calibration(table3_dataset, calib8_data
     out = tmp_path / "motion"
     assert main(["motion", str(table3_dataset), "--calibration",
                  str(report / "calibration_omnisynth.json"), "--out", str(out)]) == 0
-    for name, case in _motion_report(out).items():
+    cases = _motion_report(out)
+    assert set(cases) == {"a", "b", "c"}
+    for name, case in cases.items():
+        assert case["status"] == "ok", name
         assert case["rotation_error_deg"] < 1.0, name
-        if case["translation_error_deg"] is not None:
+        # the pure rotation (b) is recognised as one, the others keep their translation
+        assert case["pure_rotation"] is (name == "b"), name
+        if name != "b":
             assert case["translation_error_deg"] < 1.0, name
 
 

@@ -200,3 +200,37 @@ def test_scalar_variant_renders_the_same_rays(room_spec):
 def test_missing_parameter_is_a_clear_error(mitsuba_llvm):
     with pytest.raises(Exception, match="missing parameter.*xi"):
         mitsuba_llvm.load_dict({"type": "omnidir", "fu": 100.0, "fv": 100.0})
+
+
+DISTORTED_SKEWED = UnifiedCamera(width=640, height=480, fu=870.6, fv=868.34, s=1.5, u0=327.37,
+                                 v0=231.87, xi=2.916, k1=-0.08, k2=0.02, p1=0.002, p2=-0.0015)
+
+
+def test_sensor_zero_weight_pixels_are_the_exr_valid_layer(tmp_path, mitsuba_llvm, room_spec):
+    """One validity rule: the sensor lifts with the function the numpy side uses, so its
+    zero-weight pixels (black under a constant unit sky, sampled at the pixel centres) are
+    exactly the pixels the dataset's EXR marks invalid, for a camera with skew and all four
+    distortion terms whose image circle crosses the image."""
+    import dataclasses
+
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.exr import read_exr
+
+    mi = mitsuba_llvm
+    spec = dataclasses.replace(with_render(room_spec, spp=1), camera=DISTORTED_SKEWED)
+    data = write_dataset(spec, tmp_path, frame_limit=1)
+    valid_layer = read_exr(tmp_path / data["frames"][0]["exr"])["valid"] > 0
+
+    sky = mi.load_dict({"type": "scene", "sky": {"type": "constant", "radiance": 1.0},
+                        "integrator": {"type": "path", "max_depth": 2}})
+    sensor = mi.load_dict(omnidir_sensor_dict(DISTORTED_SKEWED, np.eye(4), centre_sampler()))
+    seen = np.array(mi.render(sky, sensor=sensor))[..., 0]
+    assert set(np.unique(seen)) <= {0.0, 1.0}  # weight 0 or 1, nothing in between
+    weighted = seen > 0
+    # the edge runs through the image: many pixels on both sides of it
+    assert 20000 < (~valid_layer).sum() < 0.5 * valid_layer.size
+    # and the distortion moves the edge: without it, hundreds of pixels would change side
+    plain = DISTORTED_SKEWED.with_params({"k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0})
+    assert (plain.unproject(plain.pixel_grid())[1] != valid_layer).sum() > 500
+    assert np.array_equal(weighted, valid_layer), (
+        f"{int((weighted != valid_layer).sum())} pixels disagree")

@@ -53,10 +53,10 @@ def test_a_view_whose_pose_flipped_is_reinitialised():
     flipped[:3, 3] = -flipped[:3, 3]
     poses[bad] = flipped
     sol = refine(views, camera, poses, PRESETS["fixed-distortion"])
-    assert bad in sol.reinitialised or bad in sol.rejected
+    # the plane-to-ray homography recovers the true pose: the view is re-initialised and kept
+    assert sol.reinitialised == [bad] and sol.rejected == []
     assert abs(sol.camera.xi - ORIFL190.xi) < 0.05
-    if bad in sol.reinitialised:
-        assert pose_errors({bad: sol.poses[bad]}, truth)[bad]["rotation_deg"] < 0.5
+    assert pose_errors({bad: sol.poses[bad]}, truth)[bad]["rotation_deg"] < 0.5
 
 
 def test_distortion_free_profile_has_the_false_minimum_and_we_avoid_it():

@@ -36,7 +36,12 @@ def test_validate_writes_report_with_every_field(small_dataset, tmp_path, capsys
     assert entry["status"] == "ok" and abs(entry["errors"]["xi"]) < 0.1
     assert set(entry["projection_diff_px"]) >= {"mean", "max"}
     assert len(entry["pose_errors"]) == entry["views_used"]
-    assert report["calibrations"]["opencv-omnidir"]["status"] in ("ok", "failed")
+    # OpenCV's all-free solve runs on these views and is judged the same way; its xi trades
+    # off against k1 (measured: xi 1.19, k1 -0.47), so it is judged by how it maps pixels:
+    # measured rms 0.15 px (detector noise ~0.1 px) and mean projection difference 0.79 px
+    opencv = report["calibrations"]["opencv-omnidir"]
+    assert opencv["status"] == "ok", opencv.get("reason")
+    assert opencv["rms_px"] < 0.5 and opencv["projection_diff_px"]["mean"] < 2.0
     free = report["calibrations"]["omnisynth-free"]
     assert set(free["xi_profile"]) == {"all-free", "fixed-distortion"}
     assert isinstance(free["xi_trusted"], bool) and len(free["xi_profile_interval"]) == 2

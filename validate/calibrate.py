@@ -32,6 +32,7 @@ from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.validate.solver import (
     PRESETS,
     Profile,
+    Solution,
     View,
     calibrate,
     initial_guess,
@@ -114,7 +115,7 @@ def _too_few(name: str, views: list[View]) -> CalibrationResult | None:
 # ---------------------------------------------------------------------------------------------
 
 
-def _from_solution(name, sol) -> CalibrationResult:
+def _from_solution(name: str, sol: Solution) -> CalibrationResult:
     notes = []
     if sol.reinitialised:
         notes.append(f"view(s) {', '.join(sol.reinitialised)} converged to a wrong pose and "

@@ -3,8 +3,9 @@
 * ``ucm`` (basalt / Usenko et al.): closed form (UnifiedCamera.to_ucm), exact;
 * ``kb`` (Kannala-Brandt as cv2.fisheye) and ``ds`` (double sphere), models of
   :mod:`omnisynth.render.cameras`: no closed form, so the other model's parameters are fitted
-  over the image: every ``step``-th pixel of the unified camera's valid region is lifted to its ray, and
-  the pixel error of projecting those rays with the other model is minimised (least squares).
+  over the image: every ``step``-th pixel of the unified camera's valid region is lifted to its
+  ray, and the pixel error of projecting those rays with the other model is minimised (least
+  squares).
 
 Each conversion reports the maximum and mean pixel error over those pixels.
 """
@@ -16,8 +17,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.optimize import least_squares
 
-from omnisynth.render.cameras import double_sphere, kannala_brandt
-from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.cameras import UnifiedCamera, double_sphere, kannala_brandt
 
 
 def _grid(camera: UnifiedCamera, step: int, max_theta_deg: float | None):

@@ -11,24 +11,16 @@ Plots (matplotlib, Agg):
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 
 from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.reporting import fmt, markdown_table, pyplot, save_figure, write_json
 from omnisynth.validate.calibrate import CalibrationResult
-from omnisynth.validate.compare import (
-    parameter_errors,
-    pose_errors,
-    projection_difference,
-)
+from omnisynth.validate.compare import parameter_errors, pose_errors, projection_difference
 from omnisynth.validate.data import Dataset
 from omnisynth.validate.solver import View, project_params
 
@@ -93,14 +85,56 @@ def calibration_entry(result: CalibrationResult, dataset: Dataset,
     return entry, diff
 
 
-def _fmt(value: Any, digits: int = 4) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            return "-"
-        return f"{value:.{digits}g}" if abs(value) < 1e-3 and value != 0 else f"{value:.{digits}f}"
-    return str(value)
+def _detection_section(detection: dict[str, Any]) -> list[str]:
+    rows = [[name, f"{d['found']}/{d['views']}", d["error_mean_px"], d["error_max_px"]]
+            for name, d in detection.items()]
+    return ["## Detection against the analytic corners", "",
+            *markdown_table(["detector", "found", "mean error px", "max error px"], rows), ""]
+
+
+def _parameters_section(entries: dict[str, Any]) -> list[str]:
+    header = ["calibrator", "status", "xi", "fu", "fv", "u0", "v0", "s", "k1", "k2", "p1", "p2",
+              "rms px", "time s"]
+    rows = []
+    for name, e in entries.items():
+        if e["status"] != "ok":
+            rows.append([name, f"failed: {e.get('reason')}", *[""] * 12])
+            continue
+        rows.append([name, "ok", fmt(e["xi"]), fmt(e["fu"], 2), fmt(e["fv"], 2),
+                     fmt(e["u0"], 2), fmt(e["v0"], 2), fmt(e["s"], 3), *e["D"],
+                     e.get("rms_px"), fmt(e["seconds"], 2)])
+    return ["## Recovered parameters", "", *markdown_table(header, rows)]
+
+
+def _errors_section(entries: dict[str, Any]) -> list[str]:
+    header = ["calibrator", "xi err", "fu err %", "fv err %", "u0 err px", "v0 err px",
+              "proj. diff mean px", "proj. diff max px", "rot. err mean deg",
+              "trans. err mean mm", "xi trusted"]
+    rows = []
+    for name, e in entries.items():
+        if e["status"] != "ok":
+            continue
+        err, pd = e["errors"], e["projection_diff_px"]
+        ps = e.get("pose_error_summary", {})
+        tm = ps.get("translation_m_mean")
+        rows.append([name, fmt(err["xi"]), *(fmt(v, 3) for v in (
+            100 * err["fu_relative"], 100 * err["fv_relative"], err["u0"], err["v0"],
+            pd["mean"], pd["max"], ps.get("rotation_deg_mean"),
+            None if tm is None else 1000 * tm)), fmt(e.get("xi_trusted"))])
+    return ["## Errors against the truth", "",
+            "Projection difference: lift every 4th pixel of the true image circle with the "
+            "recovered model, project with the true one. It says whether the calibration "
+            "maps pixels to the right rays even when xi, f and k1 trade off.", "",
+            *markdown_table(header, rows)]
+
+
+def _check_section(check: dict[str, Any]) -> list[str]:
+    verdict = "PASS" if check["passed"] else "FAIL"
+    lines = ["## Check", "", f"{verdict}: {check['calibrator']} recovered xi = "
+             f"{fmt(check['xi'])}, expected {check['expect_xi']} +- {check['tolerance']}."]
+    if check.get("reason"):
+        lines.append(f"Reason: {check['reason']}")
+    return lines
 
 
 def markdown(report: dict[str, Any]) -> str:
@@ -109,103 +143,57 @@ def markdown(report: dict[str, Any]) -> str:
     lines = [f"# omnisynth validation: {report['dataset']['name']}", "",
              f"Dataset `{report['dataset']['path']}`: {report['dataset']['views']} target views, "
              f"corners from **{report['observations']['source']}** "
-             f"({report['observations']['views']} views used).", "",
-             "## Ground truth", "",
-             "| xi | fu | fv | u0 | v0 | s | D |", "|---|---|---|---|---|---|---|",
-             f"| {t['xi']} | {t['fu']} | {t['fv']} | {t['u0']} | {t['v0']} | {t['s']} | "
-             f"{t['D']} |", ""]
+             f"({report['observations']['views']} views used).", "", "## Ground truth", "",
+             *markdown_table(["xi", "fu", "fv", "u0", "v0", "s", "D"],
+                             [[str(t[k]) for k in ("xi", "fu", "fv", "u0", "v0", "s", "D")]]),
+             ""]
     if report["detection"]:
-        lines += ["## Detection against the analytic corners", "",
-                  "| detector | found | mean error px | max error px |", "|---|---|---|---|"]
-        for name, d in report["detection"].items():
-            lines.append(f"| {name} | {d['found']}/{d['views']} | {_fmt(d['error_mean_px'])} | "
-                         f"{_fmt(d['error_max_px'])} |")
-        lines.append("")
+        lines += _detection_section(report["detection"])
     entries = {**report["calibrations"], **{f"result: {k}": v for k, v in
                                             report.get("results", {}).items()}}
-    lines += ["## Recovered parameters", "",
-              "| calibrator | status | xi | fu | fv | u0 | v0 | s | k1 | k2 | p1 | p2 | "
-              "rms px | time s |", "|---" * 14 + "|"]
-    for name, e in entries.items():
-        if e["status"] != "ok":
-            lines.append(f"| {name} | failed: {e.get('reason')} |" + " |" * 12)
-            continue
-        d = e["D"]
-        lines.append(f"| {name} | ok | {_fmt(e['xi'])} | {_fmt(e['fu'], 2)} | {_fmt(e['fv'], 2)} "
-                     f"| {_fmt(e['u0'], 2)} | {_fmt(e['v0'], 2)} | {_fmt(e['s'], 3)} | "
-                     f"{_fmt(d[0])} | {_fmt(d[1])} | {_fmt(d[2])} | {_fmt(d[3])} | "
-                     f"{_fmt(e.get('rms_px'))} | {_fmt(e['seconds'], 2)} |")
-    lines += ["", "## Errors against the truth", "",
-              "Projection difference: lift every 4th pixel of the true image circle with the "
-              "recovered model, project with the true one. It says whether the calibration "
-              "maps pixels to the right rays even when xi, f and k1 trade off.", "",
-              "| calibrator | xi err | fu err % | fv err % | u0 err px | v0 err px | "
-              "proj. diff mean px | proj. diff max px | rot. err mean deg | trans. err mean mm "
-              "| xi trusted |", "|---" * 11 + "|"]
-    for name, e in entries.items():
-        if e["status"] != "ok":
-            continue
-        err, pd = e["errors"], e["projection_diff_px"]
-        ps = e.get("pose_error_summary", {})
-        tm = ps.get("translation_m_mean")
-        lines.append(
-            f"| {name} | {_fmt(err['xi'])} | {_fmt(100 * err['fu_relative'], 3)} | "
-            f"{_fmt(100 * err['fv_relative'], 3)} | {_fmt(err['u0'], 3)} | {_fmt(err['v0'], 3)} | "
-            f"{_fmt(pd['mean'], 3)} | {_fmt(pd['max'], 3)} | "
-            f"{_fmt(ps.get('rotation_deg_mean'), 3)} | "
-            f"{_fmt(None if tm is None else 1000 * tm, 3)} | "
-            f"{_fmt(e.get('xi_trusted'))} |")
+    lines += [*_parameters_section(entries), "", *_errors_section(entries)]
     notes = [(n, note) for n, e in entries.items() for note in e.get("notes", [])]
     if notes:
         lines += ["", "## Notes", ""] + [f"- **{n}**: {note}" for n, note in notes]
     if "check" in report:
-        c = report["check"]
-        verdict = "PASS" if c["passed"] else "FAIL"
-        lines += ["", "## Check", "",
-                  f"{verdict}: {c['calibrator']} recovered xi = {_fmt(c['xi'])}, expected "
-                  f"{c['expect_xi']} +- {c['tolerance']}."]
-        if c.get("reason"):
-            lines.append(f"Reason: {c['reason']}")
-    lines += ["", "Plots: `residuals.png`, `error_vs_angle.png`, `r_theta.png`, "
-              "`xi_profile.png`.", ""]
+        lines += ["", *_check_section(report["check"])]
+    lines += ["", "Plots: " + ", ".join(f"`{p}`" for p in report.get("plots", [])), ""]
     return "\n".join(lines)
 
 
-def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
-          diffs: dict[str, dict], views: list[View]) -> list[str]:
-    """Write the PNG plots; returns their file names."""
-    written = []
-    truth = dataset.camera
-    ok = {n: r for n, r in results.items() if r.status == "ok" and r.camera is not None}
+def residuals_figure(path: Path, truth: UnifiedCamera, results: dict[str, CalibrationResult],
+                     views: list[View]) -> str:
+    """Reprojection residuals over the image (arrows, scaled), one panel per calibrator."""
+    plt = pyplot()
+    ncols = min(2, len(results))
+    nrows = math.ceil(len(results) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(6.2 * ncols, 4.6 * nrows), squeeze=False)
+    for ax in axes.ravel()[len(results):]:
+        ax.set_visible(False)
+    for ax, (name, result) in zip(axes.ravel(), results.items(), strict=False):
+        data = residuals(result, views)
+        if data:
+            pix = np.concatenate([d[0] for d in data])
+            res = np.concatenate([d[1] for d in data])
+            mag = np.linalg.norm(res, axis=1)
+            scale = 30.0 / max(float(np.percentile(mag, 95)), 1e-9)
+            q = ax.quiver(pix[:, 0], pix[:, 1], res[:, 0] * scale, res[:, 1] * scale, mag,
+                          angles="xy", scale_units="xy", scale=1, cmap="viridis", width=0.004)
+            fig.colorbar(q, ax=ax, label="residual (px)")
+            ax.set_title(f"{name}\narrows x{scale:.0f}, rms {result.rms_px:.3f} px")
+        ax.set_xlim(-0.5, truth.width - 0.5)
+        ax.set_ylim(truth.height - 0.5, -0.5)
+        ax.set_aspect("equal")
+        ax.set_xlabel("u (px)")
+        ax.set_ylabel("v (px)")
+    return save_figure(fig, path)
 
-    with_poses = {n: r for n, r in ok.items() if r.poses}
-    if with_poses:
-        ncols = min(2, len(with_poses))
-        nrows = math.ceil(len(with_poses) / ncols)
-        fig, axes = plt.subplots(nrows, ncols, figsize=(6.2 * ncols, 4.6 * nrows), squeeze=False)
-        for ax in axes.ravel()[len(with_poses):]:
-            ax.set_visible(False)
-        for ax, (name, result) in zip(axes.ravel(), with_poses.items(), strict=False):
-            data = residuals(result, views)
-            if data:
-                pix = np.concatenate([d[0] for d in data])
-                res = np.concatenate([d[1] for d in data])
-                mag = np.linalg.norm(res, axis=1)
-                scale = 30.0 / max(float(np.percentile(mag, 95)), 1e-9)
-                q = ax.quiver(pix[:, 0], pix[:, 1], res[:, 0] * scale, res[:, 1] * scale, mag,
-                              angles="xy", scale_units="xy", scale=1, cmap="viridis", width=0.004)
-                fig.colorbar(q, ax=ax, label="residual (px)")
-                ax.set_title(f"{name}\narrows x{scale:.0f}, rms {result.rms_px:.3f} px")
-            ax.set_xlim(-0.5, truth.width - 0.5)
-            ax.set_ylim(truth.height - 0.5, -0.5)
-            ax.set_aspect("equal")
-            ax.set_xlabel("u (px)")
-            ax.set_ylabel("v (px)")
-        fig.tight_layout()
-        fig.savefig(out / "residuals.png", dpi=110)
-        plt.close(fig)
-        written.append("residuals.png")
 
+def error_vs_angle_figure(path: Path, truth: UnifiedCamera, results: dict[str, CalibrationResult],
+                          diffs: dict[str, dict], views: list[View]) -> str:
+    """Projection difference (mean per angle bin) and corner residuals against the angle
+    from the optical axis."""
+    plt = pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
     bins = np.linspace(0, math.degrees(truth.max_theta), 23)
     centres = (bins[:-1] + bins[1:]) / 2
@@ -219,7 +207,7 @@ def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
     a1.set_title("lift with recovered model, project with the truth")
     a1.grid(True, which="both", alpha=0.3)
     a1.legend(fontsize=8)
-    for name, result in ok.items():
+    for name, result in results.items():
         data = residuals(result, views)
         if not data:
             continue
@@ -233,23 +221,26 @@ def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
     a2.grid(True, alpha=0.3)
     if a2.get_legend_handles_labels()[0]:
         a2.legend(fontsize=8, markerscale=3)
-    fig.tight_layout()
-    fig.savefig(out / "error_vs_angle.png", dpi=110)
-    plt.close(fig)
-    written.append("error_vs_angle.png")
+    return save_figure(fig, path)
 
+
+def radial_curve(camera: UnifiedCamera, theta: np.ndarray) -> np.ndarray:
+    """r(theta) = u(theta) - u0 in pixels along +x (NaN where the camera cannot project)."""
+    rays = np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=1)
+    uv, valid = camera.project(rays)
+    return np.where(valid, uv[:, 0] - camera.u0, np.nan)
+
+
+def r_theta_figure(path: Path, truth: UnifiedCamera, results: dict[str, CalibrationResult]
+                   ) -> str:
+    """The true and recovered radial curves, and their difference."""
+    plt = pyplot()
     fig, (ax, ax_diff) = plt.subplots(1, 2, figsize=(11, 4.3))
-
-    def radial(camera: UnifiedCamera, theta: np.ndarray) -> np.ndarray:
-        rays = np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=1)
-        uv, valid = camera.project(rays)
-        return np.where(valid, uv[:, 0] - camera.u0, np.nan)
-
     theta = np.linspace(0, truth.max_theta * 0.999, 400)
-    true_r = radial(truth, theta)
+    true_r = radial_curve(truth, theta)
     ax.plot(np.degrees(theta), true_r, "k", lw=2.5, label=f"truth (xi={truth.xi})")
-    for name, result in ok.items():
-        r = radial(result.camera, theta)
+    for name, result in results.items():
+        r = radial_curve(result.camera, theta)
         ax.plot(np.degrees(theta), r, "--", label=f"{name} (xi={result.camera.xi:.3f})")
         ax_diff.plot(np.degrees(theta), r - true_r, label=name)
     ax.set_xlabel("theta (deg)")
@@ -262,32 +253,45 @@ def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
     ax_diff.set_ylabel("recovered - true r(theta) (px)")
     ax_diff.set_title("radial difference")
     ax_diff.grid(True, alpha=0.3)
-    if ok:
+    if results:
         ax_diff.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "r_theta.png", dpi=110)
-    plt.close(fig)
-    written.append("r_theta.png")
+    return save_figure(fig, path)
 
-    profiles = {(n, k): p for n, r in ok.items() for k, p in r.profiles.items()}
-    if profiles:
-        fig, ax = plt.subplots(figsize=(6.5, 4.5))
-        for (name, kind), p in profiles.items():
+
+def xi_profile_figure(path: Path, truth: UnifiedCamera, results: dict[str, CalibrationResult]
+                      ) -> str:
+    """Reprojection RMS against a fixed xi, the other parameters re-fitted."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for name, result in results.items():
+        for kind, p in result.profiles.items():
             ax.semilogy(p.xi, p.rms_px, marker="o", ms=3, label=f"{name}: {kind}")
-        ax.axvline(truth.xi, color="k", lw=1, ls=":", label="true xi")
-        ax.set_xlabel("xi (fixed)")
-        ax.set_ylabel("reprojection RMS (px), other parameters re-fitted")
-        ax.set_title("how well is xi determined?")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / "xi_profile.png", dpi=110)
-        plt.close(fig)
-        written.append("xi_profile.png")
+    ax.axvline(truth.xi, color="k", lw=1, ls=":", label="true xi")
+    ax.set_xlabel("xi (fixed)")
+    ax.set_ylabel("reprojection RMS (px), other parameters re-fitted")
+    ax.set_title("how well is xi determined?")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
+          diffs: dict[str, dict], views: list[View]) -> list[str]:
+    """Write the PNG plots of the module docstring; returns their file names."""
+    truth = dataset.camera
+    ok = {n: r for n, r in results.items() if r.status == "ok" and r.camera is not None}
+    with_poses = {n: r for n, r in ok.items() if r.poses}
+    written = []
+    if with_poses:
+        written.append(residuals_figure(out / "residuals.png", truth, with_poses, views))
+    written.append(error_vs_angle_figure(out / "error_vs_angle.png", truth, ok, diffs, views))
+    written.append(r_theta_figure(out / "r_theta.png", truth, ok))
+    if any(r.profiles for r in ok.values()):
+        written.append(xi_profile_figure(out / "xi_profile.png", truth, ok))
     return written
 
 
 def write_report(out: Path, report: dict[str, Any]) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
+    """report.json and report.md into ``out`` (which must exist)."""
+    write_json(out / "report.json", report)
     (out / "report.md").write_text(markdown(report))

@@ -32,11 +32,11 @@ def parser() -> argparse.ArgumentParser:
 
 
 def _user_errors() -> tuple[type[Exception], ...]:
-    from omnisynth.reporting import OutputFolderError
     from omnisynth.render.cameras import CameraParameterError
     from omnisynth.render.dataset import DatasetError
     from omnisynth.render.spec import SpecError
     from omnisynth.render.targets import TargetError
+    from omnisynth.reporting import OutputFolderError
     from omnisynth.validate.errors import ValidationError
 
     return (SpecError, CameraParameterError, TargetError, DatasetError, ValidationError,

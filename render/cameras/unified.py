@@ -78,19 +78,23 @@ class ArrayOps:
 
 NUMPY_OPS = ArrayOps(sqrt=np.sqrt, where=np.where, isfinite=np.isfinite, maximum=np.maximum)
 
+Array = Any
+"""A numpy array, a Python float or a Dr.Jit array: the array-generic functions take any."""
+
 
 # ---------------------------------------------------------------------------------------------
 # Array-generic maths (numpy, Python floats or Dr.Jit): one formula, used everywhere
 # ---------------------------------------------------------------------------------------------
 
 
-def sphere_to_normalised(xs, ys, zs, xi):
+def sphere_to_normalised(xs: Array, ys: Array, zs: Array, xi: Array) -> tuple[Array, Array]:
     """Unit-sphere point -> normalised image plane: (xs / (zs + xi), ys / (zs + xi))."""
     denom = zs + xi
     return xs / denom, ys / denom
 
 
-def distort(x, y, k1, k2, p1, p2):
+def distort(x: Array, y: Array, k1: Array, k2: Array, p1: Array, p2: Array
+            ) -> tuple[Array, Array]:
     """Radial-tangential distortion on the normalised plane (OpenCV omnidir's terms).
 
     xd = x rad + 2 p1 x y + p2 (r2 + 2 x^2),  yd = y rad + p1 (r2 + 2 y^2) + 2 p2 x y,
@@ -103,7 +107,8 @@ def distort(x, y, k1, k2, p1, p2):
     return xd, yd
 
 
-def distortion_jacobian(x, y, k1, k2, p1, p2):
+def distortion_jacobian(x: Array, y: Array, k1: Array, k2: Array, p1: Array, p2: Array
+                        ) -> tuple[Array, Array, Array, Array]:
     """Partial derivatives (dxd/dx, dxd/dy, dyd/dx, dyd/dy) of :func:`distort`."""
     r2 = x * x + y * y
     rad = 1.0 + r2 * (k1 + k2 * r2)
@@ -114,7 +119,8 @@ def distortion_jacobian(x, y, k1, k2, p1, p2):
     return a, b, b, d
 
 
-def undistort(xd, yd, k1, k2, p1, p2, iterations: int):
+def undistort(xd: Array, yd: Array, k1: Array, k2: Array, p1: Array, p2: Array,
+              iterations: int) -> tuple[Array, Array, Array]:
     """Invert :func:`distort` by ``iterations`` Newton steps started at (xd, yd).
 
     Returns (x, y, residual) where residual = |distort(x, y) - (xd, yd)| (normalised units).
@@ -133,7 +139,8 @@ def undistort(xd, yd, k1, k2, p1, p2, iterations: int):
     return x, y, ex * ex + ey * ey
 
 
-def normalised_to_sphere(x, y, xi, sqrt: Callable, where: Callable):
+def normalised_to_sphere(x: Array, y: Array, xi: Array, sqrt: Callable, where: Callable
+                         ) -> tuple[Array, Array, Array, Array]:
     """Normalised plane -> unit ray: eta = (xi + sqrt(1 + (1 - xi^2) r2)) / (r2 + 1).
 
     Returns (X, Y, Z, valid) with valid = (1 + (1 - xi^2) r2 >= 0); invalid rays are (0, 0, 1).
@@ -149,14 +156,16 @@ def normalised_to_sphere(x, y, xi, sqrt: Callable, where: Callable):
     return rx, ry, rz, valid
 
 
-def pixel_to_distorted(u, v, fu, fv, s, u0, v0):
+def pixel_to_distorted(u: Array, v: Array, fu: Array, fv: Array, s: Array, u0: Array,
+                       v0: Array) -> tuple[Array, Array]:
     """Invert K: yd = (v - v0) / fv,  xd = (u - u0 - s yd) / fu."""
     yd = (v - v0) / fv
     xd = (u - u0 - s * yd) / fu
     return xd, yd
 
 
-def distorted_to_pixel(xd, yd, fu, fv, s, u0, v0):
+def distorted_to_pixel(xd: Array, yd: Array, fu: Array, fv: Array, s: Array, u0: Array,
+                       v0: Array) -> tuple[Array, Array]:
     """Apply K: u = fu xd + s yd + u0,  v = fv yd + v0."""
     return fu * xd + s * yd + u0, fv * yd + v0
 
@@ -168,8 +177,8 @@ def fold_cosine(xi: float) -> float:
     return -min(xi, 1.0 / xi)
 
 
-def lift_pixel(u: Any, v: Any, intrinsics: Mapping[str, Any], has_distortion: bool,
-               ops: ArrayOps) -> tuple[Any, Any, Any, Any]:
+def lift_pixel(u: Array, v: Array, intrinsics: Mapping[str, Array], has_distortion: bool,
+               ops: ArrayOps) -> tuple[Array, Array, Array, Array]:
     """The one lift and validity rule: pixel (u, v) -> unit ray (X, Y, Z) and valid.
 
     K^-1, then (if ``has_distortion``) :data:`NEWTON_ITERATIONS` Newton steps of
