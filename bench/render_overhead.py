@@ -5,7 +5,8 @@ The same scene (the textured room of scenes/room_views.toml) is rendered at 640x
 
 * ``perspective``: Mitsuba's sensor, 90 degrees horizontal field of view;
 * ``omnidir``: our plugin with the same pinhole (xi = 0, same rays: the pure overhead);
-* ``omnidir+dist``: the same with k1, k2, p1, p2 set (8 Newton steps of undistortion per ray);
+* ``omnidir+dist``: the same with k1, k2, p1, p2 set (``NEWTON_ITERATIONS`` = 10 Newton
+  steps of undistortion per ray);
 * ``fisheye``: the paper's camera (xi = 2.916), other rays, shown for reference.
 
 Renders are interleaved in one process after a warm-up (kernel compilation); the median of

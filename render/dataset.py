@@ -266,6 +266,56 @@ def _check_not_other_dataset(out: Path, key: str, overwrite: bool) -> None:
                 "choose another folder or pass --overwrite to replace them")
 
 
+def write_frame(out: Path, spec: DatasetSpec, renderer: FrameRenderer, frame: Frame, key: str
+                ) -> dict[str, Any]:
+    """Render one frame and write its EXR, its PNG and (last) its sidecar; returns the entry.
+
+    The PNG carries the camera response with noise seeded by (spec seed, frame index).
+    """
+    layers = renderer.render(frame)
+    record = frame_record(frame)
+    write_exr(out / record["exr"], {name: layers[name] for name in EXR_CHANNELS})
+    rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
+    png = apply_response(rgb, spec.response, np.random.default_rng([spec.seed, frame.index]))
+    ok, encoded = cv2.imencode(".png", png[..., ::-1])
+    if not ok:
+        raise DatasetError(f"frame {frame.id}: PNG encoding failed")
+    atomic_write_bytes(out / record["image"], encoded.tobytes())
+    record["sha256"] = {record[n]: sha256_file(out / record[n]) for n in ("image", "exr")}
+    record["run_key"] = key
+    atomic_write_json(out / "frames" / f"{frame.id}.json", record)
+    return record
+
+
+def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: dict[str, str],
+                   key: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """dataset.json's content from the frames' entries (see the module docstring)."""
+    return {
+        "format": "omnisynth-dataset", "format_version": FORMAT_VERSION,
+        "name": spec.name, "description": spec.description, "seed": spec.seed,
+        "camera": camera_record(spec.camera),
+        "render": {**dataclasses.asdict(spec.render),
+                   "rgb": "path tracer, box pixel filter, independent sampler",
+                   "geometry_layers": "one ray through each pixel centre",
+                   "exr_channels": list(EXR_CHANNELS)},
+        "response": dataclasses.asdict(spec.response),
+        "targets": [{"id": t.board.id, "type": "checkerboard",
+                     "inner_corners": list(t.board.inner_corners),
+                     "square_size": t.board.square_size, "border": t.board.border,
+                     "T_world_target": t.T_world_target.tolist()} for t in spec.targets],
+        "frames": [{k: v for k, v in r.items() if k not in ("sha256", "run_key")}
+                   for r in records],
+        "motions": [m for m in motion_records(spec)
+                    if {m["first"], m["second"]} <= {r["id"] for r in records}],
+        "files": {name: digest for r in records for name, digest in r["sha256"].items()},
+        "spec": _json_safe(spec.source),
+        "software": versions,
+        "command": " ".join(sys.argv),
+        "run_key": key,
+        **(extra or {}),
+    }
+
+
 def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
                   overwrite: bool = False,
                   progress: Callable[[int, int, str], None] | None = None,
@@ -290,54 +340,15 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     renderer: FrameRenderer | None = None
     records = []
     for done, frame in enumerate(frames, start=1):
-        sidecar = out / "frames" / f"{frame.id}.json"
-        if (entry := _complete_frame(out, frame.id, key)) is not None:
-            records.append(entry)
-            if progress:
-                progress(done, len(frames), "skipped")
-            continue
-        sidecar.unlink(missing_ok=True)
-        renderer = renderer or FrameRenderer(spec)
-        layers = renderer.render(frame)
-        record = frame_record(frame)
-        write_exr(out / record["exr"], {name: layers[name] for name in EXR_CHANNELS})
-        rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
-        rng = np.random.default_rng([spec.seed, frame.index])
-        png = apply_response(rgb, spec.response, rng)
-        ok, encoded = cv2.imencode(".png", png[..., ::-1])
-        if not ok:
-            raise DatasetError(f"frame {frame.id}: PNG encoding failed")
-        atomic_write_bytes(out / record["image"], encoded.tobytes())
-        record["sha256"] = {record[n]: sha256_file(out / record[n]) for n in ("image", "exr")}
-        record["run_key"] = key
-        atomic_write_json(sidecar, record)
-        records.append(record)
+        entry = _complete_frame(out, frame.id, key)
+        status = "skipped"
+        if entry is None:
+            (out / "frames" / f"{frame.id}.json").unlink(missing_ok=True)
+            renderer = renderer or FrameRenderer(spec)
+            entry, status = write_frame(out, spec, renderer, frame, key), "rendered"
+        records.append(entry)
         if progress:
-            progress(done, len(frames), "rendered")
-
-    dataset = {
-        "format": "omnisynth-dataset", "format_version": FORMAT_VERSION,
-        "name": spec.name, "description": spec.description, "seed": spec.seed,
-        "camera": camera_record(spec.camera),
-        "render": {**dataclasses.asdict(spec.render),
-                   "rgb": "path tracer, box pixel filter, independent sampler",
-                   "geometry_layers": "one ray through each pixel centre",
-                   "exr_channels": list(EXR_CHANNELS)},
-        "response": dataclasses.asdict(spec.response),
-        "targets": [{"id": t.board.id, "type": "checkerboard",
-                     "inner_corners": list(t.board.inner_corners),
-                     "square_size": t.board.square_size, "border": t.board.border,
-                     "T_world_target": t.T_world_target.tolist()} for t in spec.targets],
-        "frames": [{k: v for k, v in r.items() if k not in ("sha256", "run_key")}
-                   for r in records],
-        "motions": [m for m in motion_records(spec)
-                    if {m["first"], m["second"]} <= {r["id"] for r in records}],
-        "files": {name: digest for r in records for name, digest in r["sha256"].items()},
-        "spec": _json_safe(spec.source),
-        "software": versions,
-        "command": " ".join(sys.argv),
-        "run_key": key,
-        **(extra or {}),
-    }
+            progress(done, len(frames), status)
+    dataset = dataset_record(spec, records, versions, key, extra)
     atomic_write_json(out / "dataset.json", dataset)
     return dataset

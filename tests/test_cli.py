@@ -46,6 +46,7 @@ def test_a_board_no_view_sees(tmp_path, capsys):
     assert code == 2 and "'wall_board': no view sees any of its corners" in err
 
 
+@pytest.mark.slow
 def test_views_that_cannot_be_placed(tmp_path, capsys):
     code, err = _run(tmp_path, capsys, CALIB.replace("distance = [0.3, 0.75]",
                                                      "distance = [0.01, 0.02]"))

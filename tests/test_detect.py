@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 
 from omnisynth.render.response import apply_response
 from omnisynth.render.scene import build_frames
@@ -19,6 +20,7 @@ BOUND_PX = 0.25
 VIEWS = 10
 
 
+@pytest.mark.slow
 def test_classic_detector_finds_analytic_corners(mitsuba_llvm, calib_spec):
     from omnisynth.render.dataset import FrameRenderer
 

@@ -63,6 +63,7 @@ def test_conversions_of_the_papers_camera():
     assert ok.all() and np.abs(uv - ORIFL190.pixel_grid(8).reshape(-1, 2)[valid]).max() < 1e-6
 
 
+@pytest.mark.slow
 def test_fit_cli_writes_tables_and_plots(tmp_path):
     assert main(["fit", "--out", str(tmp_path)]) == 0
     report = json.loads((tmp_path / "fit.json").read_text())

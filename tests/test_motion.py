@@ -73,6 +73,7 @@ def _motion_report(folder):
     return json.loads((folder / "motion.json").read_text())["cases"]
 
 
+@pytest.mark.slow
 def test_rendered_views_with_the_true_calibration(table3_dataset, tmp_path):
     assert main(["motion", str(table3_dataset), "--out", str(tmp_path)]) == 0
     cases = _motion_report(tmp_path)
@@ -85,6 +86,7 @@ def test_rendered_views_with_the_true_calibration(table3_dataset, tmp_path):
     assert "| a |" in (tmp_path / "motion.md").read_text()
 
 
+@pytest.mark.slow
 def test_rendered_views_with_a_recovered_calibration(table3_dataset, calib8_dataset, tmp_path):
     report = tmp_path / "calib"
     assert main(["validate", str(calib8_dataset), "--calibrator", "omnisynth", "--out",

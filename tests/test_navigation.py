@@ -39,6 +39,7 @@ def test_error_conventions():
     assert y == pytest.approx(0.2) and longitudinal == pytest.approx(0.0)
 
 
+@pytest.mark.slow
 def test_shortened_route_regulates_errors_before_the_key(tmp_path):
     out = tmp_path / "nav"
     assert main(["navigate", str(NAV), "--out", str(out), "--keys", "2"]) == 0
@@ -54,6 +55,7 @@ def test_shortened_route_regulates_errors_before_the_key(tmp_path):
     assert memory["key_images"] == ["0000", "0004"] and len(memory["frames"]) == 5
 
 
+@pytest.mark.slow
 def test_lost_key_image_stops_and_keeps_the_trajectory(tmp_path, capsys):
     text = NAV.read_text().replace("min_points = 12", "min_points = 400")
     spec_path = tmp_path / "nav.toml"

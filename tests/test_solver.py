@@ -32,6 +32,7 @@ def test_initialisation_does_not_need_xi_near_one():
     assert abs(camera.xi - ORIFL190.xi) < 0.6  # the grid lands near 2.9, not near 1
 
 
+@pytest.mark.slow
 def test_noisy_views_recover_xi_in_95_percent_of_trials():
     hits = 0
     trials = 20
@@ -59,6 +60,7 @@ def test_a_view_whose_pose_flipped_is_reinitialised():
     assert pose_errors({bad: sol.poses[bad]}, truth)[bad]["rotation_deg"] < 0.5
 
 
+@pytest.mark.slow
 def test_distortion_free_profile_has_the_false_minimum_and_we_avoid_it():
     views, _ = synthetic_views()
     # OpenCV, all free, falls into the false minimum (DESIGN.md §3: near xi = 1.3-1.4)
@@ -73,6 +75,7 @@ def test_distortion_free_profile_has_the_false_minimum_and_we_avoid_it():
     assert np.nanmax(profile.rms_px[mid]) < 0.25
 
 
+@pytest.mark.slow
 def test_flat_profile_is_reported_as_untrustworthy():
     views, _ = synthetic_views(sigma=0.5, seed=7, n_views=8)
     result = backends.run("omnisynth-free", views, 640, 480)

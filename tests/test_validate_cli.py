@@ -21,6 +21,7 @@ def _report(folder):
     return json.loads((folder / "report.json").read_text())
 
 
+@pytest.mark.slow
 def test_validate_writes_report_with_every_field(small_dataset, tmp_path, capsys):
     out = tmp_path / "report"
     code = main(["validate", str(small_dataset), "--calibrator", "omnisynth",

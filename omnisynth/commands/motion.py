@@ -13,7 +13,8 @@ from tqdm import tqdm
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """The ``motion`` subcommand's arguments."""
     m = sub.add_parser("motion", help="camera motion between view pairs (the paper's Table III)")
-    m.add_argument("dataset", type=Path, help="dataset folder with 'motions' (scenes/table3.toml)")
+    m.add_argument("dataset", type=Path, metavar="DATASET",
+                   help="dataset folder with 'motions' (scenes/table3.toml)")
     m.add_argument("--calibration", default="truth", metavar="truth|FILE|CALIBRATOR",
                    help="'truth' (the dataset's camera), a calibration file (OpenCV YAML, "
                         "Kalibr camchain, omnisynth JSON such as a validate report's "

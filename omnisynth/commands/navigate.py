@@ -15,7 +15,8 @@ from omnisynth.commands.common import EXIT_CHECK_FAILED
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """The ``navigate`` subcommand's arguments."""
     n = sub.add_parser("navigate", help="teach a visual route, then navigate it (Section V)")
-    n.add_argument("spec", type=Path, help="navigation spec, e.g. scenes/navigation.toml")
+    n.add_argument("spec", type=Path, metavar="SPEC",
+                   help="navigation spec, e.g. scenes/navigation.toml")
     n.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     n.add_argument("--calibration", default="truth", metavar="truth|FILE",
                    help="'truth' or a calibration file (as for validate --result)")

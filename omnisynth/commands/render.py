@@ -14,7 +14,8 @@ from omnisynth.commands.common import resolution
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """The ``render`` subcommand's arguments."""
     r = sub.add_parser("render", help="render a dataset spec (TOML) into a dataset folder")
-    r.add_argument("spec", type=Path, help="dataset spec, e.g. scenes/orifl190_calib.toml")
+    r.add_argument("spec", type=Path, metavar="SPEC",
+                   help="dataset spec, e.g. scenes/orifl190_calib.toml")
     r.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="dataset folder to write (resumable)")
     r.add_argument("--frames", type=int, metavar="N", help="render only the first N frames")

@@ -16,7 +16,8 @@ from omnisynth.validate.validation import DEFAULT_CALIBRATORS
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """The ``validate`` subcommand's arguments."""
     v = sub.add_parser("validate", help="detect, calibrate and compare a dataset with its truth")
-    v.add_argument("dataset", type=Path, help="dataset folder (holds dataset.json)")
+    v.add_argument("dataset", type=Path, metavar="DATASET",
+                   help="dataset folder (holds dataset.json)")
     v.add_argument("--calibrator", action="append", choices=backends.names(), metavar="NAME",
                    help="calibration back end, one of " + ", ".join(backends.names())
                         + " (repeat the flag for several; default: all four, or none "
@@ -29,12 +30,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--noise", type=float, metavar="SIGMA",
                    help="calibrate ground-truth corners plus Gaussian noise of SIGMA pixels "
                         "instead of detected corners")
-    v.add_argument("--seed", type=int, default=0, help="seed of --noise")
+    v.add_argument("--seed", type=int, default=0, metavar="N", help="seed of --noise")
     v.add_argument("--loss", choices=backends.LOSSES, default="linear",
                    help="robust loss of our solver (scipy names; OpenCV has none)")
     v.add_argument("--loss-scale", type=float, default=1.0, metavar="PX",
                    help="inlier scale of --loss in pixels")
-    v.add_argument("--out", type=Path, help="report folder (default: DATASET/report)")
+    v.add_argument("--out", type=Path, metavar="DIR",
+                   help="report folder (default: DATASET/report)")
     v.add_argument("--expect-xi", type=float, metavar="V", help="exit non-zero unless the "
                    "checked calibrator's xi is within --xi-tol of V")
     v.add_argument("--xi-tol", type=float, default=0.05, metavar="T",

@@ -12,9 +12,9 @@ import numpy as np
 from omnisynth.geometry import invert, transform_points
 from omnisynth.navigation.robot import RobotPose, camera_pose, relative_errors, step_unicycle
 from omnisynth.navigation.spec import NavigationSpec
-from omnisynth.navigation.trackers import SimulatedTracker, Tracker
+from omnisynth.navigation.trackers import Corners, SimulatedTracker, Tracker
 from omnisynth.render.cameras import UnifiedCamera
-from omnisynth.validate.motion import estimate_motion
+from omnisynth.validate.motion import MotionEstimate, estimate_motion
 
 
 def poster_planes(spec: NavigationSpec, t_world_key: np.ndarray
@@ -68,6 +68,40 @@ class NavigationResult:
     frames: list[np.ndarray] = field(default_factory=list)  # views for the video
 
 
+def start_pose(spec: NavigationSpec) -> RobotPose:
+    """The robot's start: the first key pose moved ``offset_lateral`` metres to its right and
+    turned by ``offset_heading_deg``."""
+    first = spec.key_poses()[0]
+    return RobotPose(first.x + spec.offset_lateral * math.cos(first.phi),
+                     first.z - spec.offset_lateral * math.sin(first.phi),
+                     first.phi + math.radians(spec.offset_heading_deg))
+
+
+def relative_to_key(spec: NavigationSpec, calibration: UnifiedCamera, key: Corners,
+                    planes: dict[str, tuple[np.ndarray, float]], current: Corners
+                    ) -> tuple[float, float, float, np.ndarray, MotionEstimate] | str:
+    """The current camera relative to the key image (steps 2-4 of the module docstring):
+    (lateral y in metres, heading theta in radians, longitudinal position in metres, the
+    current view's matched pixels, the motion estimate), or why it cannot be had."""
+    common = sorted(set(current) & set(key))
+    if common:
+        common, plane_normal, plane_distance = _dominant_plane(common, planes)
+    if len(common) < spec.min_points:
+        return (f"only {len(common)} of its corners matched (navigation.min_points = "
+                f"{spec.min_points}); stopped, trajectory kept")
+    uv_key = np.array([key[c] for c in common])
+    uv_cur = np.array([current[c] for c in common])
+    x_key, ok_key = calibration.unproject(uv_key)
+    x_cur, ok_cur = calibration.unproject(uv_cur)
+    ok = ok_key & ok_cur
+    if ok.sum() < spec.min_points:
+        return f"the calibration lifts only {int(ok.sum())} matched corners"
+    est = estimate_motion(x_key[ok], x_cur[ok], normal_prior=plane_normal)
+    centre = est.centre_over_distance * plane_distance  # d from the learning step
+    est_theta = math.atan2(est.rotation[0, 2], est.rotation[2, 2])
+    return float(centre[0]), est_theta, float(centre[2]), uv_cur[ok], est
+
+
 def navigate(spec: NavigationSpec, calibration: UnifiedCamera,
              render_view: Callable[[np.ndarray], np.ndarray] | None = None,
              progress: Callable[[StepRecord], None] | None = None,
@@ -88,10 +122,7 @@ def navigate(spec: NavigationSpec, calibration: UnifiedCamera,
     else:
         key_points = [tracker.corners(camera_pose(k, spec.camera_height)) for k in keys]
     key_planes = [poster_planes(spec, camera_pose(k, spec.camera_height)) for k in keys]
-    first = keys[0]
-    phi = first.phi + math.radians(spec.offset_heading_deg)
-    pose = RobotPose(first.x + spec.offset_lateral * math.cos(first.phi),
-                     first.z - spec.offset_lateral * math.sin(first.phi), phi)
+    pose = start_pose(spec)
     result = NavigationResult()
     target, t = 1, 0.0
     travel = (spec.keys - 1) * spec.key_spacing + abs(spec.offset_lateral) + 1.0
@@ -99,35 +130,18 @@ def navigate(spec: NavigationSpec, calibration: UnifiedCamera,
     v = spec.speed
     for step in range(max_steps):
         t_world_cam = camera_pose(pose, spec.camera_height)
-        current = tracker.corners(t_world_cam)
-        common = sorted(set(current) & set(key_points[target]))
-        if common:
-            common, plane_normal, plane_distance = _dominant_plane(common, key_planes[target])
-        if len(common) < spec.min_points:
+        found = relative_to_key(spec, calibration, key_points[target], key_planes[target],
+                                tracker.corners(t_world_cam))
+        if isinstance(found, str):
             result.status = "lost"
-            result.message = (f"key image {target + 1} lost at t = {t:.1f} s: only {len(common)} "
-                              f"of its corners matched (navigation.min_points = "
-                              f"{spec.min_points}); stopped, trajectory kept")
+            result.message = f"key image {target + 1} lost at t = {t:.1f} s: {found}"
             break
-        uv_key = np.array([key_points[target][c] for c in common])
-        uv_cur = np.array([current[c] for c in common])
-        x_key, ok_key = calibration.unproject(uv_key)
-        x_cur, ok_cur = calibration.unproject(uv_cur)
-        ok = ok_key & ok_cur
-        if ok.sum() < spec.min_points:
-            result.status = "lost"
-            result.message = (f"key image {target + 1} lost at t = {t:.1f} s: the calibration "
-                              f"lifts only {int(ok.sum())} matched corners")
-            break
-        est = estimate_motion(x_key[ok], x_cur[ok], normal_prior=plane_normal)
-        centre = est.centre_over_distance * plane_distance  # d from the learning step
-        est_y, est_long = float(centre[0]), float(centre[2])
-        est_theta = math.atan2(est.rotation[0, 2], est.rotation[2, 2])
+        est_y, est_theta, est_long, uv_cur, est = found
         true_y, true_theta, _ = relative_errors(pose, keys[target])
         c3 = v * math.cos(est_theta) ** 3
         omega = -c3 * spec.kp * est_y - abs(c3) * spec.kd * math.tan(est_theta)
         record = StepRecord(t, target, pose, true_y, true_theta, est_y, est_theta, est_long,
-                            omega, int(ok.sum()), est.pure_rotation)
+                            omega, len(uv_cur), est.pure_rotation)
         result.steps.append(record)
         if render_view is not None and step % video_every == 0:
             result.frames.append(_draw(render_view(t_world_cam), uv_cur, calibration.width,

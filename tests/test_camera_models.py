@@ -1,0 +1,391 @@
+"""One template of checks for every camera model of the registry (omnidir, ucm, ds, kb4).
+
+Each case carries a camera and two values written here independently of the model modules:
+the largest valid angle from the optical axis and, where the valid region ends at a finite
+image circle, that circle's radius in pixels along +x. Every generic check runs on every case;
+the reference checks (cv2.omnidir, cv2.fisheye and the closed-form equivalences between the
+models) run on the cases of the models they apply to. To add a model, add it to the registry,
+add at least two cases below and, where one exists, a reference check.
+"""
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import pytest
+
+from omnisynth.render.cameras import (
+    MODELS,
+    CameraModelBase,
+    CameraParameterError,
+    DoubleSphereCamera,
+    KannalaBrandtCamera,
+    UcmCamera,
+    UnifiedCamera,
+)
+
+# ---------------------------------------------------------------------------------------------
+# Expected valid regions, written from the papers rather than from the model modules
+# ---------------------------------------------------------------------------------------------
+
+
+def mei_theta_max(xi: float, k1: float = 0.0, k2: float = 0.0) -> float:
+    """Mei: the fold arccos(-1/xi) for xi > 1, arccos(-xi) (r -> inf) for 0 < xi <= 1.
+
+    Only valid where the radial distortion r (1 + k1 r^2 + k2 r^4) never folds: its derivative
+    1 + 3 k1 rho + 5 k2 rho^2 (rho = r^2) must have no positive real root.
+    """
+    roots = np.roots([5.0 * k2, 3.0 * k1, 1.0])
+    assert not any(abs(z.imag) < 1e-12 and z.real > 0 for z in roots), "distortion folds"
+    return math.acos(-1.0 / xi) if xi > 1.0 else math.acos(-xi)
+
+
+def ucm_w(alpha: float) -> float:
+    """UCM (Usenko et al. 2018, eq. 25): points need z > -w d."""
+    return alpha / (1.0 - alpha) if alpha <= 0.5 else (1.0 - alpha) / alpha
+
+
+def ds_theta_max(xi: float, alpha: float) -> float:
+    """Double sphere (Usenko et al. 2018, eq. 43-45, as basalt): z > -w2 d1."""
+    w1 = ucm_w(alpha)
+    w2 = (w1 + xi) / math.sqrt(2.0 * w1 * xi + xi * xi + 1.0)
+    return math.acos(-w2)
+
+
+def kb4_theta_d(theta: float, k: tuple[float, ...]) -> float:
+    """theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)."""
+    return float(np.polyval([k[3], 0, k[2], 0, k[1], 0, k[0], 0, 1, 0], theta))
+
+
+def kb4_theta_max(k: tuple[float, ...]) -> float:
+    """First zero in (0, pi] of d theta_d / d theta = 1 + 3 k1 t^2 + ... + 9 k4 t^8, else pi."""
+    roots = np.roots([9 * k[3], 0, 7 * k[2], 0, 5 * k[1], 0, 3 * k[0], 0, 1])
+    real = [z.real for z in roots if abs(z.imag) < 1e-12 and 0 < z.real <= math.pi]
+    return min(real, default=math.pi)
+
+
+# ---------------------------------------------------------------------------------------------
+# The cases: realistic fisheye parameters, at least two per model
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Case:
+    id: str
+    camera: CameraModelBase
+    theta_max: float  # expected largest valid angle from the optical axis (radians)
+    edge_px: float | None  # expected image-circle radius along +x (pixels), None if unbounded
+
+
+ORIFL = UnifiedCamera(width=640, height=480, fu=870.60, fv=868.34, u0=327.37, v0=231.87,
+                      xi=2.916)
+MEI = UnifiedCamera(width=640, height=480, fu=305.2, fv=303.9, s=0.8, u0=318.6, v0=242.3,
+                    xi=0.82, k1=-0.18, k2=0.035, p1=4e-4, p2=-6e-4)
+UCM_LO = UcmCamera(width=640, height=480, fx=182.5, fy=181.9, cx=320.4, cy=240.7, alpha=0.35)
+UCM_HI = UcmCamera(width=640, height=480, fx=258.3, fy=257.6, cx=318.2, cy=241.1, alpha=0.62)
+DS_NEG = DoubleSphereCamera(width=640, height=480, fx=190.2, fy=189.7, cx=321.7, cy=239.2,
+                            xi=-0.165, alpha=0.595)  # TUM-VI-like
+DS_POS = DoubleSphereCamera(width=640, height=480, fx=150.3, fy=150.1, cx=319.6, cy=240.4,
+                            xi=0.3, alpha=0.65)
+KB_K = {  # k1..k4 of the three kb4 cases
+    "monotonic": (0.0083, 0.0012, -0.0004, 0.00003),  # theta_d increases up to pi
+    "wide": (0.0082, -0.0011, 0.00023, -0.000031),  # turns over at 174 degrees
+    "turnover": (-0.013, -0.006, 0.004, -0.0012),  # turns over at 108 degrees
+}
+KB = {name: KannalaBrandtCamera(640, 480, fx, fy, 319.4, 241.2, *KB_K[name])
+      for name, fx, fy in (("monotonic", 190.4, 190.1), ("wide", 200.2, 199.8),
+                           ("turnover", 250.6, 250.1))}
+
+CASES = [
+    Case("omnidir-orifl190", ORIFL, mei_theta_max(2.916),
+         870.60 / math.sqrt(2.916**2 - 1)),  # normalised circle 1/sqrt(xi^2 - 1)
+    Case("omnidir-mei-distorted", MEI, mei_theta_max(0.82, -0.18, 0.035), None),
+    Case("ucm-alpha-0.35", UCM_LO, math.acos(-ucm_w(0.35)), None),
+    Case("ucm-alpha-0.62", UCM_HI, math.acos(-ucm_w(0.62)),
+         258.3 / math.sqrt(2 * 0.62 - 1)),  # r2 <= 1 / (2 alpha - 1)
+    Case("ds-xi-neg", DS_NEG, ds_theta_max(-0.165, 0.595), 190.2 / math.sqrt(2 * 0.595 - 1)),
+    Case("ds-xi-pos", DS_POS, ds_theta_max(0.3, 0.65), 150.3 / math.sqrt(2 * 0.65 - 1)),
+    *(Case(f"kb4-{name}", cam, kb4_theta_max(KB_K[name]),
+           cam.fx * kb4_theta_d(kb4_theta_max(KB_K[name]), KB_K[name]))
+      for name, cam in KB.items()),
+]
+
+
+def cases(keep=lambda case: True) -> list:
+    """The cases for which ``keep(case)`` holds, as pytest params named by their ids."""
+    return [pytest.param(c, id=c.id) for c in CASES if keep(c)]
+
+
+def of_model(name: str):
+    return lambda case: case.camera.MODEL == name
+
+
+# ---------------------------------------------------------------------------------------------
+# Helpers
+# ---------------------------------------------------------------------------------------------
+
+
+def ray(theta: float, phi: float = 0.0) -> np.ndarray:
+    """Unit ray at angle theta from +z, azimuth phi from +x."""
+    return np.array([math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi),
+                     math.cos(theta)])
+
+
+def sample_points(n: int, theta_max: float, seed: int) -> np.ndarray:
+    """n points (n, 3): angles uniform in [0, theta_max], any azimuth, distances 0.05..50 m."""
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(0.0, theta_max, n)
+    phi = rng.uniform(0.0, 2.0 * math.pi, n)
+    dist = np.exp(rng.uniform(math.log(0.05), math.log(50.0), n))
+    return dist[:, None] * np.stack(
+        [np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=1)
+
+
+def unit(points: np.ndarray) -> np.ndarray:
+    return points / np.linalg.norm(points, axis=-1, keepdims=True)
+
+
+def principal_point(cam: CameraModelBase) -> np.ndarray:
+    """The image of the optical axis."""
+    return cam.project(np.array([[0.0, 0.0, 1.0]]))[0][0]
+
+
+# ---------------------------------------------------------------------------------------------
+# 0. Every model has its cases; max_theta matches the independent value
+# ---------------------------------------------------------------------------------------------
+
+
+def test_registry_lists_exactly_the_four_models():
+    assert set(MODELS) == {"omnidir", "ucm", "ds", "kb4"}
+    assert MODELS == {"omnidir": UnifiedCamera, "ucm": UcmCamera, "ds": DoubleSphereCamera,
+                      "kb4": KannalaBrandtCamera}
+    for name, cls in MODELS.items():
+        assert cls.MODEL == name
+        assert sum(c.camera.MODEL == name for c in CASES) >= 2, f"{name}: add test cases"
+
+
+@pytest.mark.parametrize("case", cases())
+def test_max_theta_matches_the_independent_value(case):
+    # 1e-9 rad: the closed forms are exact; kb4's model bisects to ~1e-16, np.roots ~1e-14
+    assert case.camera.max_theta == pytest.approx(case.theta_max, abs=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# 1. Round trips over the valid region
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", cases())
+def test_project_then_unproject_returns_the_ray(case):
+    cam = case.camera
+    points = sample_points(4000, min(case.theta_max, math.pi) - 1e-3, seed=1)
+    uv, valid = cam.project(points)
+    assert valid.all()
+    assert np.isfinite(uv).all()
+    # The lift is only required where an image can be: within one image size of the image.
+    # Beyond that (>~110 deg for the distorted Mei camera, pixels > 2000 px out, up to 1e16 px
+    # near its fold) 10 Newton steps started at the distorted point do not converge, which its
+    # docstring allows (invalid). Closed-form lifts pass this check everywhere.
+    near = cam.in_image(uv, margin=-max(cam.width, cam.height))
+    assert near.mean() > 0.5
+    rays, ok = cam.unproject(uv[near])
+    assert ok.all()
+    # 1e-9: closed forms and converged Newton steps give ~1e-13 here; rounding is amplified
+    # only near a fold, where dr/dtheta -> 0 (1e-3 rad away: ~1e3 x 1e-16)
+    assert np.abs(rays - unit(points[near])).max() < 1e-9
+
+
+@pytest.mark.parametrize("case", cases())
+def test_every_valid_pixel_projects_back_to_itself(case):
+    cam = case.camera
+    grid = cam.pixel_grid(4).reshape(-1, 2)
+    rays, valid = cam.unproject(grid)
+    assert valid.mean() > 0.5  # every case sees most of its image
+    assert np.isnan(rays[~valid]).all()
+    assert np.abs(np.linalg.norm(rays[valid], axis=1) - 1.0).max() < 1e-12
+    back, ok = cam.project(rays[valid])
+    bad = grid[valid][~ok]
+    assert ok.all(), (f"{len(bad)} pixels unproject validly but their rays do not project, e.g. "
+                      f"{bad[:3].tolist()} at {np.linalg.norm(bad[0] - principal_point(cam)):.3f}"
+                      " px from the principal point" if len(bad) else "")
+    # 1e-6 px: float64 round trips reach ~1e-12 px; the Mei lift's own acceptance is 1e-3 px
+    # but its Newton steps converge far below that inside the image
+    assert np.abs(back - grid[valid]).max() < 1e-6
+
+
+# ---------------------------------------------------------------------------------------------
+# 2. Masks at the boundary of the valid region
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", cases())
+def test_rays_inside_the_valid_region_project_and_beyond_do_not(case):
+    cam, t = case.camera, case.theta_max
+    azimuths = np.linspace(0.0, 2.0 * math.pi, 7)[:-1]
+    uv, valid = cam.project(np.stack([ray(t - 1e-4, phi) for phi in azimuths]))
+    assert valid.all() and np.isfinite(uv).all()
+    if t < math.pi - 1e-3:
+        uv, valid = cam.project(np.stack([ray(t + 1e-4, phi) for phi in azimuths]))
+        assert not valid.any() and np.isnan(uv).all()
+        uv, valid = cam.project(np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -3.0]]))  # straight back
+        assert not valid.any() and np.isnan(uv).all()
+
+
+@pytest.mark.parametrize("case", cases(lambda c: c.edge_px is not None))
+def test_the_image_circle_edge_bounds_valid_pixels(case):
+    cam = case.camera
+    pp = principal_point(cam)
+    edge = pp + np.array([case.edge_px, 0.0])
+    # The valid rays end at the edge: the ray just inside theta_max along +x images onto it.
+    # 1e-6 px: at a fold dr/dtheta = 0, so stepping 1e-9 rad inwards moves the pixel ~1e-18 px;
+    # kb4 without a fold (theta_max = pi) moves by fx theta_d'(pi) 1e-9 < 1e-6 px.
+    boundary, ok = cam.project(ray(case.theta_max - 1e-9)[None])
+    assert ok[0]
+    assert np.abs(boundary[0] - edge).max() < 1e-6, (
+        f"the boundary ray images {np.linalg.norm(boundary[0] - pp):.4f} px from the principal "
+        f"point, the image circle's edge is {case.edge_px:.4f} px")
+    pixels = pp + np.array([[0.999 * case.edge_px, 0.0], [1.001 * case.edge_px, 0.0]])
+    rays, valid = cam.unproject(pixels)
+    assert valid.tolist() == [True, False]
+    assert np.isnan(rays[1]).all()
+
+
+@pytest.mark.parametrize("case", cases())
+def test_zero_length_points_and_nan_pixels_are_invalid(case):
+    uv, valid = case.camera.project(np.zeros((2, 3)))
+    assert not valid.any() and np.isnan(uv).all()
+    rays, valid = case.camera.unproject(np.array([[np.nan, 100.0], [100.0, np.nan]]))
+    assert not valid.any() and np.isnan(rays).all()
+
+
+# ---------------------------------------------------------------------------------------------
+# 3. Independent references
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", cases(of_model("omnidir")))
+def test_omnidir_matches_cv2_omnidir(case):
+    cam = case.camera
+    K, D = cam.K, cam.D.reshape(1, 4)
+    points = sample_points(3000, math.radians(80), seed=2)
+    uv, valid = cam.project(points)
+    assert valid.all()
+    ref, _ = cv2.omnidir.projectPoints(points.reshape(-1, 1, 3), np.zeros((1, 3)),
+                                       np.zeros((1, 3)), K, cam.xi, D)
+    # 1e-6 px: the same float64 formula; differences are rounding (~1e-12 px)
+    assert np.abs(uv - ref.reshape(-1, 2)).max() < 1e-6
+    # cv2 returns X/Z, Y/Z of the lifted ray, so only rays in front of the camera compare
+    points = sample_points(3000, math.radians(75), seed=3)
+    uv, _ = cam.project(points)
+    rays, ok = cam.unproject(uv)
+    assert ok.all()
+    ref = cv2.omnidir.undistortPoints(uv.reshape(-1, 1, 2), K, D, np.array([[cam.xi]]),
+                                      np.eye(3)).reshape(-1, 2)
+    # 1e-9 (x/z up to tan 75 = 3.7): cv2 undistorts by 20 fixed-point steps; ~1e-13 here
+    assert np.abs(rays[:, :2] / rays[:, 2:] - ref).max() < 1e-9
+
+
+@pytest.mark.parametrize("case", cases(of_model("kb4")))
+def test_kb4_matches_cv2_fisheye(case):
+    cam = case.camera
+    K = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+    D = np.array([cam.k1, cam.k2, cam.k3, cam.k4])
+    points = sample_points(3000, math.radians(85), seed=4)  # cv2.fisheye: z > 0 only
+    uv, valid = cam.project(points)
+    assert valid.all()
+    ref, _ = cv2.fisheye.projectPoints(points.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, D)
+    assert np.abs(uv - ref.reshape(-1, 2)).max() < 1e-6  # same formula: rounding only
+    rays, ok = cam.unproject(uv)
+    assert ok.all()
+    ref = cv2.fisheye.undistortPoints(uv.reshape(-1, 1, 2), K, D).reshape(-1, 2)
+    # 1e-9 (x/z up to tan 85 = 11): both solve theta_d(theta) = r_d by Newton; ~1e-13 here
+    assert np.abs(rays[:, :2] / rays[:, 2:] - ref).max() < 1e-9
+
+
+def assert_same_camera(a: CameraModelBase, b: CameraModelBase, theta_max: float):
+    """Same pixels and masks for rays up to theta_max, same rays and masks for pixels."""
+    points = sample_points(3000, theta_max, seed=5)
+    (uv_a, ok_a), (uv_b, ok_b) = a.project(points), b.project(points)
+    assert ok_a.all() and ok_b.all()
+    # relative 1e-12: the same ratio written differently; pixels grow to ~1e6 px near r -> inf
+    np.testing.assert_allclose(uv_a, uv_b, rtol=1e-12, atol=1e-9)
+    grid = a.pixel_grid(8).reshape(-1, 2)
+    grid = 3.0 * grid - grid.max(axis=0)  # pixels over 3 x 3 images centred on the image
+    (ray_a, ok_a), (ray_b, ok_b) = a.unproject(grid), b.unproject(grid)
+    np.testing.assert_array_equal(ok_a, ok_b)
+    assert np.abs(ray_a[ok_a] - ray_b[ok_a]).max() < 1e-12
+
+
+def assert_same_masks(a: CameraModelBase, b: CameraModelBase):
+    """Same validity over the whole sphere."""
+    points = sample_points(20000, math.pi, seed=6)
+    ok_a, ok_b = a.project(points)[1], b.project(points)[1]
+    theta = np.degrees(np.arccos(unit(points)[:, 2]))
+    differ = theta[ok_a != ok_b]
+    assert differ.size == 0, (f"{differ.size} rays valid in only one model, angles "
+                              f"{differ.min():.3f}..{differ.max():.3f} deg")
+
+
+@pytest.mark.parametrize("case", cases(of_model("ucm")))
+def test_ucm_is_unified_with_xi_alpha_over_one_minus_alpha(case):
+    cam = case.camera
+    a = cam.alpha
+    mei = UnifiedCamera(width=cam.width, height=cam.height, fu=cam.fx / (1 - a),
+                        fv=cam.fy / (1 - a), u0=cam.cx, v0=cam.cy, xi=a / (1 - a))
+    assert_same_camera(cam, mei, min(cam.max_theta, mei.max_theta) - 1e-3)
+    assert_same_masks(cam, mei)
+
+
+@pytest.mark.parametrize("case", cases(of_model("ds")))
+def test_ds_with_xi_zero_is_ucm(case):
+    cam = case.camera
+    ds = dataclasses.replace(cam, xi=0.0)
+    ucm = UcmCamera(width=cam.width, height=cam.height, fx=cam.fx, fy=cam.fy, cx=cam.cx,
+                    cy=cam.cy, alpha=cam.alpha)
+    assert_same_camera(ds, ucm, min(ds.max_theta, ucm.max_theta) - 1e-3)
+    assert_same_masks(ds, ucm)
+
+
+@pytest.mark.parametrize("case", cases(lambda c: c.camera.MODEL == "ds" and c.camera.xi >= 0))
+def test_ds_with_alpha_zero_is_unified(case):
+    cam = case.camera  # the unified model needs xi >= 0
+    ds = dataclasses.replace(cam, alpha=0.0)
+    mei = UnifiedCamera(width=cam.width, height=cam.height, fu=cam.fx, fv=cam.fy, u0=cam.cx,
+                        v0=cam.cy, xi=cam.xi)
+    assert_same_camera(ds, mei, min(ds.max_theta, mei.max_theta) - 1e-3)
+    assert_same_masks(ds, mei)
+
+
+# ---------------------------------------------------------------------------------------------
+# 4. Parameter order and validation
+# ---------------------------------------------------------------------------------------------
+
+PARAMETER_ORDER = {  # as the registry documents it (render/cameras/__init__.py)
+    "omnidir": ("fu", "fv", "s", "u0", "v0", "xi", "k1", "k2", "p1", "p2"),
+    "ucm": ("fx", "fy", "cx", "cy", "alpha"),
+    "ds": ("fx", "fy", "cx", "cy", "xi", "alpha"),
+    "kb4": ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"),
+}
+
+
+@pytest.mark.parametrize("case", cases())
+def test_parameters_round_trip_in_the_documented_order(case):
+    cam = case.camera
+    assert cam.PARAMETER_NAMES == PARAMETER_ORDER[cam.MODEL]
+    values = cam.params()
+    assert len(cam.PARAMETER_NAMES) == len(values)
+    assert values.tolist() == [getattr(cam, name) for name in PARAMETER_ORDER[cam.MODEL]]
+    assert {f.name for f in dataclasses.fields(cam)} == {"width", "height", *cam.PARAMETER_NAMES}
+    assert type(cam).from_params(values, cam.width, cam.height) == cam
+
+
+@pytest.mark.parametrize("case", cases())
+def test_a_negative_focal_length_is_refused_by_name(case):
+    cam = case.camera
+    focal = [n for n in cam.PARAMETER_NAMES if n in ("fu", "fv", "fx", "fy")]
+    assert len(focal) == 2
+    for name in focal:
+        with pytest.raises(CameraParameterError, match=rf"camera\.{name}\b"):
+            dataclasses.replace(cam, **{name: -getattr(cam, name)})
