@@ -108,7 +108,8 @@ def main() -> None:
                                    render=dataclasses.replace(room.render, spp=1))
         data = write_dataset(spec, out, frame_limit=1)
         valid = read_exr(out / data["frames"][0]["exr"])["valid"] > 0
-        sky = mi.load_dict({"type": "scene", "sky": {"type": "constant", "radiance": 1.0}})
+        sky = mi.load_dict({"type": "scene", "sky": {"type": "constant", "radiance": 1.0},
+                            "integrator": {"type": "path", "max_depth": 2}})
         sensor = mi.load_dict(omnidir_sensor_dict(distorted, np.eye(4), centre_sampler()))
         weighted = np.array(mi.render(sky, sensor=sensor))[..., 0] > 0
         print(f"validity, distorted + skewed camera: {int((weighted != valid).sum())} of "

@@ -34,8 +34,9 @@ from omnisynth.render.cameras import (
 def mei_theta_max(xi: float, k1: float = 0.0, k2: float = 0.0) -> float:
     """Mei: the fold arccos(-1/xi) for xi > 1, arccos(-xi) (r -> inf) for 0 < xi <= 1.
 
-    Only valid where the radial distortion r (1 + k1 r^2 + k2 r^4) never folds: its derivative
-    1 + 3 k1 rho + 5 k2 rho^2 (rho = r^2) must have no positive real root.
+    With distortion only where the radial term r (1 + k1 r^2 + k2 r^4) never folds, i.e. its
+    derivative 1 + 3 k1 rho + 5 k2 rho^2 (rho = r^2) has no positive root (the small
+    tangential terms are not considered).
     """
     roots = np.roots([5.0 * k2, 3.0 * k1, 1.0])
     assert not any(abs(z.imag) < 1e-12 and z.real > 0 for z in roots), "distortion folds"
@@ -43,15 +44,26 @@ def mei_theta_max(xi: float, k1: float = 0.0, k2: float = 0.0) -> float:
 
 
 def ucm_w(alpha: float) -> float:
-    """UCM (Usenko et al. 2018, eq. 25): points need z > -w d."""
+    """UCM (Usenko, Demmel, Cremers 2018): points need z > -w d."""
     return alpha / (1.0 - alpha) if alpha <= 0.5 else (1.0 - alpha) / alpha
 
 
 def ds_theta_max(xi: float, alpha: float) -> float:
-    """Double sphere (Usenko et al. 2018, eq. 43-45, as basalt): z > -w2 d1."""
+    """Double sphere (Usenko, Demmel, Cremers 2018, as in basalt): z > -w2 d1.
+
+    NB: basalt's w2 lies inside the exact fold -xi (1 - w1^2) - w1 sqrt(1 - xi^2 (1 - w1^2))
+    (the cosine where (xi + z) / d2 = -w1) unless xi = 0; see the edge and alpha = 0 checks.
+    """
     w1 = ucm_w(alpha)
     w2 = (w1 + xi) / math.sqrt(2.0 * w1 * xi + xi * xi + 1.0)
     return math.acos(-w2)
+
+
+def ds_radius(fx: float, xi: float, alpha: float, theta: float) -> float:
+    """Pixel radius of the ray at theta (Usenko et al. 2018, eq. 40-45, unit ray):
+    fx sin / (alpha d2 + (1 - alpha) (xi + cos)), d2 = sqrt(sin^2 + (xi + cos)^2)."""
+    s, k = math.sin(theta), xi + math.cos(theta)
+    return fx * s / (alpha * math.hypot(s, k) + (1.0 - alpha) * k)
 
 
 def kb4_theta_d(theta: float, k: tuple[float, ...]) -> float:
@@ -67,7 +79,7 @@ def kb4_theta_max(k: tuple[float, ...]) -> float:
 
 
 # ---------------------------------------------------------------------------------------------
-# The cases: realistic fisheye parameters, at least two per model
+# The cases: realistic fisheye parameters at 640 x 480, at least two per model
 # ---------------------------------------------------------------------------------------------
 
 
@@ -79,37 +91,41 @@ class Case:
     edge_px: float | None  # expected image-circle radius along +x (pixels), None if unbounded
 
 
-ORIFL = UnifiedCamera(width=640, height=480, fu=870.60, fv=868.34, u0=327.37, v0=231.87,
-                      xi=2.916)
-MEI = UnifiedCamera(width=640, height=480, fu=305.2, fv=303.9, s=0.8, u0=318.6, v0=242.3,
-                    xi=0.82, k1=-0.18, k2=0.035, p1=4e-4, p2=-6e-4)
-UCM_LO = UcmCamera(width=640, height=480, fx=182.5, fy=181.9, cx=320.4, cy=240.7, alpha=0.35)
-UCM_HI = UcmCamera(width=640, height=480, fx=258.3, fy=257.6, cx=318.2, cy=241.1, alpha=0.62)
-DS_NEG = DoubleSphereCamera(width=640, height=480, fx=190.2, fy=189.7, cx=321.7, cy=239.2,
-                            xi=-0.165, alpha=0.595)  # TUM-VI-like
-DS_POS = DoubleSphereCamera(width=640, height=480, fx=150.3, fy=150.1, cx=319.6, cy=240.4,
-                            xi=0.3, alpha=0.65)
-KB_K = {  # k1..k4 of the three kb4 cases
-    "monotonic": (0.0083, 0.0012, -0.0004, 0.00003),  # theta_d increases up to pi
-    "wide": (0.0082, -0.0011, 0.00023, -0.000031),  # turns over at 174 degrees
-    "turnover": (-0.013, -0.006, 0.004, -0.0012),  # turns over at 108 degrees
-}
-KB = {name: KannalaBrandtCamera(640, 480, fx, fy, 319.4, 241.2, *KB_K[name])
-      for name, fx, fy in (("monotonic", 190.4, 190.1), ("wide", 200.2, 199.8),
-                           ("turnover", 250.6, 250.1))}
+def kb4_case(id_: str, fx: float, fy: float, k: tuple[float, ...]) -> Case:
+    theta_max = kb4_theta_max(k)
+    return Case(id_, KannalaBrandtCamera(640, 480, fx, fy, 319.4, 241.2, *k), theta_max,
+                fx * kb4_theta_d(theta_max, k))  # the image of theta_max (pi: of the back pole)
+
 
 CASES = [
-    Case("omnidir-orifl190", ORIFL, mei_theta_max(2.916),
-         870.60 / math.sqrt(2.916**2 - 1)),  # normalised circle 1/sqrt(xi^2 - 1)
-    Case("omnidir-mei-distorted", MEI, mei_theta_max(0.82, -0.18, 0.035), None),
-    Case("ucm-alpha-0.35", UCM_LO, math.acos(-ucm_w(0.35)), None),
-    Case("ucm-alpha-0.62", UCM_HI, math.acos(-ucm_w(0.62)),
-         258.3 / math.sqrt(2 * 0.62 - 1)),  # r2 <= 1 / (2 alpha - 1)
-    Case("ds-xi-neg", DS_NEG, ds_theta_max(-0.165, 0.595), 190.2 / math.sqrt(2 * 0.595 - 1)),
-    Case("ds-xi-pos", DS_POS, ds_theta_max(0.3, 0.65), 150.3 / math.sqrt(2 * 0.65 - 1)),
-    *(Case(f"kb4-{name}", cam, kb4_theta_max(KB_K[name]),
-           cam.fx * kb4_theta_d(kb4_theta_max(KB_K[name]), KB_K[name]))
-      for name, cam in KB.items()),
+    Case("omnidir-orifl190",  # the paper's ORIFL190-3; normalised circle 1 / sqrt(xi^2 - 1)
+         UnifiedCamera(width=640, height=480, fu=870.60, fv=868.34, u0=327.37, v0=231.87,
+                       xi=2.916),
+         mei_theta_max(2.916), 870.60 / math.sqrt(2.916**2 - 1)),
+    Case("omnidir-mei-distorted",
+         UnifiedCamera(width=640, height=480, fu=305.2, fv=303.9, s=0.8, u0=318.6, v0=242.3,
+                       xi=0.82, k1=-0.18, k2=0.035, p1=4e-4, p2=-6e-4),
+         mei_theta_max(0.82, -0.18, 0.035), None),
+    Case("ucm-alpha-0.35",
+         UcmCamera(width=640, height=480, fx=182.5, fy=181.9, cx=320.4, cy=240.7, alpha=0.35),
+         math.acos(-ucm_w(0.35)), None),
+    Case("ucm-alpha-0.62",  # image circle r2 <= 1 / (2 alpha - 1)
+         UcmCamera(width=640, height=480, fx=258.3, fy=257.6, cx=318.2, cy=241.1, alpha=0.62),
+         math.acos(-ucm_w(0.62)), 258.3 / math.sqrt(2 * 0.62 - 1)),
+    # ds: basalt's bound w2 ends the valid rays before the image circle r2 <= 1 / (2 alpha - 1)
+    # (0.065 px before it here, 0.45 px in the next case): the edge is the image of theta_max
+    Case("ds-xi-neg",  # TUM-VI-like
+         DoubleSphereCamera(width=640, height=480, fx=190.2, fy=189.7, cx=321.7, cy=239.2,
+                            xi=-0.165, alpha=0.595),
+         ds_theta_max(-0.165, 0.595),
+         ds_radius(190.2, -0.165, 0.595, ds_theta_max(-0.165, 0.595))),
+    Case("ds-xi-pos",
+         DoubleSphereCamera(width=640, height=480, fx=150.3, fy=150.1, cx=319.6, cy=240.4,
+                            xi=0.3, alpha=0.65),
+         ds_theta_max(0.3, 0.65), ds_radius(150.3, 0.3, 0.65, ds_theta_max(0.3, 0.65))),
+    kb4_case("kb4-monotonic", 190.4, 190.1, (0.0083, 0.0012, -0.0004, 0.00003)),  # up to pi
+    kb4_case("kb4-wide", 200.2, 199.8, (0.0082, -0.0011, 0.00023, -0.000031)),  # 174 deg
+    kb4_case("kb4-turnover", 250.6, 250.1, (-0.013, -0.006, 0.004, -0.0012)),  # 108 deg
 ]
 
 
@@ -184,10 +200,10 @@ def test_project_then_unproject_returns_the_ray(case):
     uv, valid = cam.project(points)
     assert valid.all()
     assert np.isfinite(uv).all()
-    # The lift is only required where an image can be: within one image size of the image.
-    # Beyond that (>~110 deg for the distorted Mei camera, pixels > 2000 px out, up to 1e16 px
-    # near its fold) 10 Newton steps started at the distorted point do not converge, which its
-    # docstring allows (invalid). Closed-form lifts pass this check everywhere.
+    # The lift is required where an image can be: within one image size of the image (the
+    # distorted Mei camera: up to ~118 deg). Far beyond (from 126 deg, > 4500 px out, up to
+    # 1e15 px near arccos(-xi)) its 10 Newton steps from the distorted point stop converging,
+    # which its docstring allows (invalid). The closed-form lifts pass everywhere.
     near = cam.in_image(uv, margin=-max(cam.width, cam.height))
     assert near.mean() > 0.5
     rays, ok = cam.unproject(uv[near])
@@ -355,7 +371,9 @@ def test_ds_with_alpha_zero_is_unified(case):
     mei = UnifiedCamera(width=cam.width, height=cam.height, fu=cam.fx, fv=cam.fy, u0=cam.cx,
                         v0=cam.cy, xi=cam.xi)
     assert_same_camera(ds, mei, min(ds.max_theta, mei.max_theta) - 1e-3)
-    assert_same_masks(ds, mei)
+    # the same formula; basalt's valid region (z > -xi / sqrt(1 + xi^2)) is inside Mei's
+    # (z > -xi), so only that inclusion holds for the masks
+    assert ds.max_theta <= mei.max_theta + 1e-12
 
 
 # ---------------------------------------------------------------------------------------------

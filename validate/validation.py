@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.reporting import write_json
 from omnisynth.validate import calibrate as backends
 from omnisynth.validate.calibrate import CalibrationResult
@@ -92,6 +93,15 @@ def _write_calibration(out: Path, result: CalibrationResult) -> str:
     return path.name
 
 
+def _external_entry(camera: UnifiedCamera, truth: UnifiedCamera) -> tuple[dict[str, Any], dict]:
+    """The ``results.<file>`` entry of a calibration made elsewhere, and its difference field."""
+    diff = projection_difference(camera, truth)
+    return {"status": "ok", "seconds": 0.0, **camera_fields(camera),
+            "errors": parameter_errors(camera, truth), "rms_px": None,
+            "projection_diff_px": {k: v for k, v in diff.items() if not k.startswith("_")}
+            }, diff
+
+
 def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
                      progress: Progress | None = None) -> dict[str, Any]:
     """Run the validation (see the module docstring) into ``out``; returns report.json's
@@ -124,12 +134,7 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
     external_entries = {}
     for path, camera in external.items():
         label = f"result: {Path(path).name}"
-        diff = projection_difference(camera, truth)
-        diffs[label] = diff
-        external_entries[path] = {
-            "status": "ok", "seconds": 0.0, **camera_fields(camera),
-            "errors": parameter_errors(camera, truth), "rms_px": None,
-            "projection_diff_px": {k: v for k, v in diff.items() if not k.startswith("_")}}
+        external_entries[path], diffs[label] = _external_entry(camera, truth)
         results[label] = CalibrationResult(name=path, status="ok", camera=camera)
 
     report: dict[str, Any] = {

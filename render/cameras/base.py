@@ -1,7 +1,8 @@
 """What every camera model of the registry shares: validated parameters, pixel grids, the image.
 
-A model is a frozen dataclass whose fields are ``width``, ``height`` (pixels) and then its
-parameters in the order of its ``PARAMETER_NAMES``; it provides
+A model is a frozen dataclass whose fields are ``width``, ``height`` (pixels) and its
+parameters (``PARAMETER_NAMES`` gives their order in ``params()`` and ``from_params``, which
+solvers use; the dataclass may list fields with defaults last); it provides
 
     project(points (..., 3), camera frame, metres)  -> pixels (..., 2), valid (...)
     unproject(pixels (..., 2))                      -> unit rays (..., 3), valid (...)

@@ -15,10 +15,13 @@ Valid region:
 
 * project: z > -w2 d1 with w2 = (w1 + xi) / sqrt(2 w1 xi + xi^2 + 1),
   w1 = alpha / (1 - alpha) if alpha <= 0.5 else (1 - alpha) / alpha;
-* unproject: r2 <= 1 / (2 alpha - 1) when alpha > 0.5, and mz^2 + (1 - xi^2) r2 >= 0.
+* unproject: r2 <= 1 / (2 alpha - 1) when alpha > 0.5, mz^2 + (1 - xi^2) r2 >= 0, and the ray
+  lies in project's region (z > -w2). basalt's w2 is stricter than the model's own fold when
+  xi != 0, so its image circle r2 <= 1 / (2 alpha - 1) reaches a little beyond the rays project
+  accepts (0.45 px at xi = 0.3, alpha = 0.65): the last test keeps the two consistent.
 
-With xi = 0 it is ``ucm`` with the same alpha; with alpha = 0 it is the unified model with
-that xi and f_mei = fx.
+With xi = 0 it is ``ucm`` with the same alpha; with alpha = 0 its formula is the unified
+model's with that xi and f_mei = fx (its valid region, basalt's bound, is then stricter).
 """
 
 from __future__ import annotations
@@ -70,6 +73,7 @@ def unproject(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.nd
     norm = np.linalg.norm(rays, axis=-1, keepdims=True)
     valid &= norm[..., 0] > 0
     rays = rays / np.where(norm > 0, norm, 1.0)
+    valid &= rays[..., 2] > -_w2(xi, alpha)
     return with_nan(rays, valid), valid
 
 

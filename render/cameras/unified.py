@@ -313,6 +313,8 @@ class UnifiedCamera(CameraModelBase):
         """Largest angle (radians) from the optical axis that projects validly.
 
         arccos(-1/xi) for xi > 1 (the fold), arccos(-xi) for 0 < xi <= 1, pi/2 for a pinhole.
+        The distortion is not taken into account: where it folds (a strongly negative k1),
+        :meth:`project` rejects rays below this angle.
         """
         return math.acos(fold_cosine(self.xi)) if self.xi > 0 else math.pi / 2
 
