@@ -21,11 +21,14 @@ class OutputFolderError(OSError):
     """An output folder cannot be created or written; the message names the flag and path."""
 
 
-def prepare_output_folder(path: Path, flag: str = "--out") -> Path:
-    """Create ``path`` (and parents) and check that it is writable; else OutputFolderError."""
+def prepare_output_folder(path: Path, flag: str = "--out", subfolders: tuple[str, ...] = ()
+                          ) -> Path:
+    """Create ``path`` (and parents, and ``subfolders`` in it) and check that it is writable;
+    else OutputFolderError naming ``flag``."""
     path = Path(path)
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        for sub in ("", *subfolders):
+            (path / sub).mkdir(parents=True, exist_ok=True)
         probe = path / f".write-test-{os.getpid()}"
         probe.write_bytes(b"")
         probe.unlink()

@@ -119,9 +119,7 @@ def atomic_write_json(path: Path, obj: Any) -> None:
 
 
 def _prepare_folder(out: Path) -> None:
-    prepare_output_folder(out)
-    for sub in ("images", "exr", "frames"):
-        prepare_output_folder(out / sub)
+    prepare_output_folder(out, subfolders=("images", "exr", "frames"))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -201,7 +199,7 @@ class FrameRenderer:
                                f"Mitsuba build; available: {', '.join(mi.variants())}")
         try:
             mi.set_variant(spec.render.variant)
-        except Exception as err:
+        except Exception as err:  # a CUDA variant without a GPU, for instance
             raise DatasetError(f"render.variant: cannot use {spec.render.variant!r} ({err})"
                                ) from None
         from omnisynth import render

@@ -14,7 +14,7 @@ the top-left pixel; the camera frame is OpenCV's (x right, y down, z forward).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import MISSING, asdict, fields
 from typing import Any, ClassVar, Self
 
@@ -49,12 +49,16 @@ class CameraModelBase:
     """Shared behaviour of the registry's frozen dataclasses (see the module docstring).
 
     Subclasses set ``MODEL`` (the registry name), ``PARAMETER_NAMES`` and ``POSITIVE`` (the
-    parameters that must be > 0) and may add checks in ``_check``.
+    focal lengths, which must be > 0), may add checks in ``_check``, and either set
+    ``PROJECT`` / ``UNPROJECT`` to their module's ``project(params, points)`` /
+    ``unproject(params, pixels)`` or override :meth:`project` / :meth:`unproject`.
     """
 
     MODEL: ClassVar[str]
     PARAMETER_NAMES: ClassVar[tuple[str, ...]]
     POSITIVE: ClassVar[tuple[str, ...]] = ()
+    PROJECT: ClassVar[Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]]
+    UNPROJECT: ClassVar[Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]]
     width: int
     height: int
 
@@ -112,6 +116,16 @@ class CameraModelBase:
     def to_dict(self) -> dict[str, float | int]:
         """Field name -> value (width, height and every parameter)."""
         return asdict(self)
+
+    # -- the model --------------------------------------------------------------------------
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Camera-frame points (..., 3) -> pixels (..., 2) and validity (...): ``PROJECT``."""
+        return type(self).PROJECT(self.params(), points)
+
+    def unproject(self, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (..., 2) -> unit rays (..., 3) and validity (...): ``UNPROJECT``."""
+        return type(self).UNPROJECT(self.params(), pixels)
 
     # -- the image --------------------------------------------------------------------------
 

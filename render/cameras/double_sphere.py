@@ -93,6 +93,8 @@ class DoubleSphereCamera(CameraModelBase):
 
     MODEL = "ds"
     PARAMETER_NAMES = PARAMETER_NAMES
+    PROJECT = staticmethod(project)
+    UNPROJECT = staticmethod(unproject)
     POSITIVE = ("fx", "fy")
 
     def _check(self) -> None:
@@ -105,11 +107,3 @@ class DoubleSphereCamera(CameraModelBase):
     def max_theta(self) -> float:
         """Largest valid angle from the optical axis (radians): arccos(-w2)."""
         return float(np.arccos(np.clip(-_w2(self.xi, self.alpha), -1.0, 1.0)))
-
-    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :func:`project`."""
-        return project(self.params(), points)
-
-    def unproject(self, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :func:`unproject`."""
-        return unproject(self.params(), pixels)

@@ -107,17 +107,11 @@ class KannalaBrandtCamera(CameraModelBase):
 
     MODEL = "kb4"
     PARAMETER_NAMES = PARAMETER_NAMES
+    PROJECT = staticmethod(project)
+    UNPROJECT = staticmethod(unproject)
     POSITIVE = ("fx", "fy")
 
     @property
     def max_theta(self) -> float:
         """Largest valid angle from the optical axis (radians), see :func:`theta_max`."""
         return theta_max(self.params()[4:])
-
-    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :func:`project`."""
-        return project(self.params(), points)
-
-    def unproject(self, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :func:`unproject`."""
-        return unproject(self.params(), pixels)

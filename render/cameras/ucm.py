@@ -73,6 +73,8 @@ class UcmCamera(CameraModelBase):
 
     MODEL = "ucm"
     PARAMETER_NAMES = PARAMETER_NAMES
+    PROJECT = staticmethod(project)
+    UNPROJECT = staticmethod(unproject)
     POSITIVE = ("fx", "fy")
 
     def _check(self) -> None:
@@ -83,11 +85,3 @@ class UcmCamera(CameraModelBase):
     def max_theta(self) -> float:
         """Largest valid angle from the optical axis (radians): arccos(-w)."""
         return float(np.arccos(-_w(self.alpha)))
-
-    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :func:`project`."""
-        return project(self.params(), points)
-
-    def unproject(self, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :func:`unproject`."""
-        return unproject(self.params(), pixels)

@@ -251,7 +251,7 @@ class UnifiedCamera(CameraModelBase):
     # -- parameter views ------------------------------------------------------------------
 
     @property
-    def K(self) -> np.ndarray:
+    def K(self) -> np.ndarray:  # the matrix has this name everywhere (pep8-naming allows it)
         """3x3 camera matrix [[fu, s, u0], [0, fv, v0], [0, 0, 1]]."""
         return np.array([[self.fu, self.s, self.u0], [0.0, self.fv, self.v0], [0.0, 0.0, 1.0]])
 
