@@ -228,18 +228,24 @@ class DatasetSpec:
     source: dict[str, Any] = field(repr=False, default_factory=dict)
 
 
-def load_spec(path: str | Path) -> DatasetSpec:
-    """Read and validate a TOML spec file."""
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """A spec file's tables; SpecError when it cannot be read, is not text or not TOML."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as err:
         raise SpecError(f"spec {path}: cannot read ({err.strerror})") from None
+    except UnicodeDecodeError:
+        raise SpecError(f"spec {path}: not a text file (TOML is UTF-8 text)") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SpecError(f"spec {path}: not valid TOML ({err})") from None
-    return parse_spec(data)
+
+
+def load_spec(path: str | Path) -> DatasetSpec:
+    """Read and validate a TOML spec file."""
+    return parse_spec(read_toml(path))
 
 
 def parse_spec(data: Mapping[str, Any]) -> DatasetSpec:

@@ -65,6 +65,11 @@ def test_missing_and_malformed_spec(tmp_path, capsys):
     assert "cannot read" in capsys.readouterr().err
     code, err = _run(tmp_path, capsys, "name = [")
     assert code == 2 and "not valid TOML" in err
+    image = tmp_path / "image.png"  # a foreign, binary file given as the spec
+    image.write_bytes(bytes([0x89, 0x50, 0x4E, 0x47, 0x0D, 0x0A, 0x1A, 0x0A, 0xFF]))
+    for command in ("render", "navigate"):
+        assert main([command, str(image), "--out", str(tmp_path / "o")]) == 2
+        assert "not a text file" in capsys.readouterr().err
 
 
 def test_errors_reach_the_shell_without_traceback(tmp_path):

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +20,7 @@ from omnisynth.render.spec import (
     integer_field,
     number_field,
     parse_spec,
+    read_toml,
     take_table,
     vector_field,
 )
@@ -64,13 +64,8 @@ class NavigationSpec:
 
 
 def load_navigation_spec(path: str | Path, keys: int | None = None) -> NavigationSpec:
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except OSError as err:
-        raise SpecError(f"spec {path}: cannot read ({err.strerror})") from None
-    except tomllib.TOMLDecodeError as err:
-        raise SpecError(f"spec {path}: not valid TOML ({err})") from None
-    data = dict(data)
+    """Read and validate a navigation spec (see the module docstring)."""
+    data = read_toml(path)
     robot = take_table(data.pop("robot", None), "robot", {"camera_height": ...})
     route = take_table(data.pop("route", None), "route", {
         "start": [0, 0, 0], "segments": ..., "key_spacing": ..., "keys": ..., "teach_step": 0.25})
