@@ -21,17 +21,28 @@ class OutputFolderError(OSError):
     """An output folder cannot be created or written; the message names the flag and path."""
 
 
-def prepare_output_folder(path: Path, flag: str = "--out", subfolders: tuple[str, ...] = ()
-                          ) -> Path:
-    """Create ``path`` (and parents, and ``subfolders`` in it) and check that it is writable;
-    else OutputFolderError naming ``flag``."""
+def prepare_output_folder(path: Path, flag: str = "--out", subfolders: tuple[str, ...] = (),
+                          lock: bool = True) -> Path:
+    """Create ``path`` (and parents, and ``subfolders`` in it), check that it is writable
+    (else OutputFolderError naming ``flag``) and, unless ``lock`` is False, take its writer
+    lock for the rest of the command (:mod:`omnisynth.locking`; FolderLockedError when another
+    process is writing it)."""
+    from omnisynth import locking
+
     path = Path(path)
     try:
-        for sub in ("", *subfolders):
-            (path / sub).mkdir(parents=True, exist_ok=True)
+        path.mkdir(parents=True, exist_ok=True)
+        if lock:
+            locking.acquire(path)
+        for sub in subfolders:
+            (path / sub).mkdir(exist_ok=True)
         probe = path / f".write-test-{os.getpid()}"
         probe.write_bytes(b"")
         probe.unlink()
+        if lock:
+            locking.record_writer(path)
+    except locking.FolderLockedError:
+        raise
     except OSError as err:
         raise OutputFolderError(f"{flag} {path}: cannot write there ({err.strerror})") from None
     return path

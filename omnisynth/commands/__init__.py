@@ -32,6 +32,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def _user_errors() -> tuple[type[Exception], ...]:
+    from omnisynth.locking import FolderLockedError
     from omnisynth.render.cameras import CameraParameterError
     from omnisynth.render.dataset import DatasetError
     from omnisynth.render.spec import SpecError
@@ -40,7 +41,7 @@ def _user_errors() -> tuple[type[Exception], ...]:
     from omnisynth.validate.errors import ValidationError
 
     return (SpecError, CameraParameterError, TargetError, DatasetError, ValidationError,
-            OutputFolderError)
+            OutputFolderError, FolderLockedError)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -55,6 +56,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("omnisynth: interrupted; finished frames are kept, run the same command again "
               "to resume", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        from omnisynth import locking
+
+        locking.release_all()
 
 
 if __name__ == "__main__":
