@@ -22,10 +22,13 @@ checksums; ``dataset.json`` appears only when every frame is done.
 from __future__ import annotations
 
 import dataclasses
+import errno
 import hashlib
 import json
 import os
 import platform
+import re
+import shutil
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -34,8 +37,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from omnisynth import __version__
-from omnisynth.render.cameras import UnifiedCamera
+from omnisynth import __version__, faults, interrupts, locking
+from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
 from omnisynth.render.exr import write_exr
 from omnisynth.render.response import apply_response
 from omnisynth.render.scene import (
@@ -46,8 +49,8 @@ from omnisynth.render.scene import (
     omnidir_sensor_dict,
     scene_dict,
 )
-from omnisynth.render.spec import VARIANTS, DatasetSpec, SpecError
-from omnisynth.reporting import prepare_output_folder
+from omnisynth.render.spec import VARIANTS, DatasetSpec, SpecError, check_camera_usable
+from omnisynth.reporting import OutputFolderError, prepare_output_folder
 
 FORMAT_VERSION = 1
 EXR_CHANNELS = ("R", "G", "B", "distance", "position.X", "position.Y", "position.Z",
@@ -85,7 +88,11 @@ def apply_overrides(spec: DatasetSpec, o: Overrides) -> DatasetSpec:
         w, h = o.resolution
         if w < 1 or h < 1:
             raise SpecError(f"--resolution: width and height must be >= 1, got {w}x{h}")
-        camera = camera.scaled(w, h)
+        try:
+            camera = camera.scaled(w, h)
+        except CameraParameterError as err:
+            raise SpecError(f"--resolution: {err}") from None
+        check_camera_usable(camera, where=f"--resolution {w}x{h}")
     seed = spec.seed if o.seed is None else o.seed
     if seed < 0:
         raise SpecError(f"--seed: must be >= 0, got {seed}")
@@ -98,6 +105,7 @@ def apply_overrides(spec: DatasetSpec, o: Overrides) -> DatasetSpec:
 
 
 def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
@@ -105,21 +113,157 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
+def temporary_name(path: Path, suffix: str = ".tmp") -> Path:
+    """The hidden temporary file a write of ``path`` goes through (``.NAME.PID.tmp``)."""
+    return path.with_name(f".{path.name}.{os.getpid()}{suffix}")
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    """Write ``data`` to ``path`` through a temporary file and a rename (never half-written)."""
+    tmp = temporary_name(path)
     try:
+        faults.checkpoint(f"write {tmp.name}")
         tmp.write_bytes(data)
+        faults.checkpoint(f"rename {tmp.name} -> {path.name}")
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
 
 
 def atomic_write_json(path: Path, obj: Any) -> None:
+    """Write ``obj`` as indented JSON through :func:`atomic_write_bytes`."""
     atomic_write_bytes(path, (json.dumps(obj, indent=1) + "\n").encode())
 
 
-def _prepare_folder(out: Path) -> None:
-    prepare_output_folder(out, subfolders=("images", "exr", "frames"))
+# ---------------------------------------------------------------------------------------------
+# the folder: ours, locked, clean
+# ---------------------------------------------------------------------------------------------
+
+SUBFOLDERS = ("images", "exr", "frames")
+_OURS_AT_TOP = {"dataset.json", *SUBFOLDERS, "report", "motion", locking.LOCK_NAME}
+_FRAME_FILE = re.compile(r"^\d{4,}\.(png|exr|json)$")
+_TEMPORARY = re.compile(r"^\..+\.\d+\.tmp(\.exr)?$|^\.write-test-\d+$")
+
+
+def _foreign_entries(out: Path) -> list[str]:
+    """Names in ``out`` that omnisynth's dataset writer does not make."""
+    foreign = []
+    for entry in sorted(out.iterdir()):
+        if _TEMPORARY.match(entry.name):
+            continue
+        if entry.name not in _OURS_AT_TOP:
+            foreign.append(entry.name)
+        elif entry.name in SUBFOLDERS:
+            if not entry.is_dir():
+                foreign.append(entry.name)
+                continue
+            foreign += [f"{entry.name}/{f.name}" for f in sorted(entry.iterdir())
+                        if not (_FRAME_FILE.match(f.name) or _TEMPORARY.match(f.name))]
+    return foreign
+
+
+def _finished_key(out: Path) -> tuple[bool, str | None]:
+    """(is there a dataset.json of ours, its run key); a foreign file raises DatasetError."""
+    path = out / "dataset.json"
+    if not path.exists():
+        return False, None
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        data = None
+    if not isinstance(data, dict) or data.get("format") != "omnisynth-dataset":
+        raise DatasetError(f"--out {out}: its dataset.json is not an omnisynth dataset; choose "
+                           "another folder or pass --overwrite to replace it")
+    return True, data.get("run_key")
+
+
+def _sidecar_key(sidecar: Path) -> str | None:
+    try:
+        entry = json.loads(sidecar.read_text())
+    except (OSError, ValueError):
+        return None
+    return entry.get("run_key") if isinstance(entry, dict) else None
+
+
+def check_folder_is_ours(out: Path, key: str, overwrite: bool) -> None:
+    """Refuse, unless ``overwrite``, a folder holding anything but this run's dataset: files
+    omnisynth did not write, a finished dataset of other settings, frames of another run."""
+    if overwrite:
+        return
+    foreign = _foreign_entries(out)
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3
+                                          else "")
+        raise DatasetError(f"--out {out}: holds files omnisynth did not write ({shown}); "
+                           "choose an empty or new folder, or pass --overwrite")
+    finished, other = _finished_key(out)
+    if finished and other != key:
+        raise DatasetError(f"--out {out}: holds a finished dataset of a different spec or "
+                           "settings (dataset.json); choose another folder or pass --overwrite "
+                           "to replace it")
+    for sidecar in sorted((out / "frames").glob("*.json")) if (out / "frames").is_dir() else []:
+        if _sidecar_key(sidecar) != key:
+            raise DatasetError(
+                f"--out {out}: holds frames of a different spec or settings "
+                f"(frames/{sidecar.name}); choose another folder or pass --overwrite to "
+                "replace them")
+
+
+def remove_temporary_files(out: Path) -> int:
+    """Delete temporary files a killed writer left (the folder is locked: none is live)."""
+    removed = 0
+    for folder in (out, *(out / s for s in SUBFOLDERS)):
+        if folder.is_dir():
+            for f in folder.iterdir():
+                if _TEMPORARY.match(f.name) and f.is_file():
+                    f.unlink(missing_ok=True)
+                    removed += 1
+    return removed
+
+
+def remove_stale_frames(out: Path, key: str, frame_ids: set[str]) -> int:
+    """For ``--overwrite``: delete dataset.json unless it is this run's, and every frame file
+    that is not a frame of this run (other key, or beyond this run's frames)."""
+    finished = out / "dataset.json"
+    if finished.exists():
+        try:
+            same = json.loads(finished.read_text()).get("run_key") == key
+        except (OSError, ValueError, AttributeError):
+            same = False
+        if not same:
+            finished.unlink()
+    removed = 0
+    for sub in SUBFOLDERS:
+        for f in sorted((out / sub).iterdir()):
+            if not _FRAME_FILE.match(f.name):
+                continue
+            frame_id = f.name.split(".")[0]
+            sidecar = out / "frames" / f"{frame_id}.json"
+            if frame_id not in frame_ids or _sidecar_key(sidecar) != key:
+                f.unlink(missing_ok=True)
+                removed += 1
+    return removed
+
+
+def _open_folder(out: Path, key: str, overwrite: bool) -> bool:
+    """Create ``out``, take its lock, check it is ours, make the subfolders and remove stale
+    temporary files; True if this call took the lock (and must release it)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        took = locking.acquire(out)
+    except locking.FolderLockedError:
+        raise
+    except OSError as err:
+        raise OutputFolderError(f"--out {out}: cannot write there ({err.strerror})") from None
+    try:
+        check_folder_is_ours(out, key, overwrite)
+        prepare_output_folder(out, subfolders=SUBFOLDERS)
+        remove_temporary_files(out)
+    except BaseException:
+        if took:
+            locking.release(out)
+        raise
+    return took
 
 
 # ---------------------------------------------------------------------------------------------
@@ -176,11 +320,93 @@ def _json_safe(obj: Any) -> Any:
 
 
 def run_key(spec: DatasetSpec, versions: dict[str, str]) -> str:
-    """Hash of everything that determines the images: spec, effective settings, software."""
+    """Hash of everything that determines a frame: the whole spec as written, the effective
+    settings after command-line overrides (camera, render, seed), every frame's pose (so that a
+    navigation memory's key changes with its route and camera height, which only the poses
+    carry) and the software versions that make the pixels."""
+    from omnisynth.render.scene import frame_poses
+
     payload = {"spec": _json_safe(spec.source), "camera": spec.camera.to_dict(),
                "render": dataclasses.asdict(spec.render), "seed": spec.seed,
+               "poses": [np.round(p, 12).tolist() for p in frame_poses(spec)],
                "versions": versions}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
+
+
+# ---------------------------------------------------------------------------------------------
+# resources: memory and disk
+# ---------------------------------------------------------------------------------------------
+
+BYTES_PER_PIXEL = 200
+"""Peak memory a frame needs per pixel while rendering, bytes. Measured here (llvm_ad_rgb,
+scenes/orifl190_calib.toml): peak RSS grew by 146 MB from 640x480 to 1280x960, 159 B/px,
+independent of spp (4 and 32); 200 leaves 25 % for other scenes."""
+
+BASE_MEMORY = 400 * 2**20
+"""Memory a render needs besides its pixels (Mitsuba, Dr.Jit and the LLVM JIT): measured peak
+RSS 192 MB at 640x480, rounded up to cover other variants."""
+
+
+def available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo in bytes (None where there is no such file)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_memory(width: int, height: int, where: str = "camera.width x camera.height") -> None:
+    """DatasetError before allocating when a W x H frame cannot fit the free memory."""
+    need = BASE_MEMORY + BYTES_PER_PIXEL * width * height
+    free = available_memory()
+    if free is not None and need > free:
+        raise DatasetError(
+            f"{where}: a {width}x{height} frame needs about {need / 2**30:.1f} GiB of memory to "
+            f"render, {free / 2**30:.1f} GiB is available; choose a smaller resolution")
+
+
+def disk_full_message(out: Path, name: str, frame_bytes: float, remaining: int) -> str:
+    """The one line for ENOSPC: what was being written and how much space the rest needs."""
+    free = shutil.disk_usage(out).free
+    need = frame_bytes * remaining
+    return (f"--out {out}: disk full while writing {name}; the {remaining} remaining frame(s) "
+            f"need about {need / 2**20:.0f} MiB ({frame_bytes / 2**20:.1f} MiB a frame), "
+            f"{free / 2**20:.0f} MiB is free; free space and run the same command again "
+            "(finished frames are kept)")
+
+
+def _frame_bytes_estimate(camera: UnifiedCamera, records: list[dict[str, Any]], out: Path
+                          ) -> float:
+    """Bytes of one frame's files: the mean of the frames written so far, else uncompressed
+    EXR layers (4 bytes x 11 channels) plus an uncompressed PNG (3 bytes) per pixel."""
+    sizes = []
+    for r in records[-5:]:
+        try:
+            sizes.append(sum((out / n).stat().st_size for n in (r["image"], r["exr"])))
+        except OSError:
+            pass
+    return float(np.mean(sizes)) if sizes else camera.width * camera.height * (
+        4 * len(EXR_CHANNELS) + 3)
+
+
+def check_variant(variant: str) -> None:
+    """DatasetError unless Mitsuba offers ``variant`` here and it can be set (a CUDA variant
+    needs a GPU and driver); imports Mitsuba."""
+    with interrupts.native_section():
+        import mitsuba as mi
+
+        if variant not in mi.variants():
+            raise DatasetError(f"render.variant: {variant!r} is not available in this Mitsuba "
+                               f"build; available: {', '.join(mi.variants())}")
+        try:
+            mi.set_variant(variant)
+        except Exception as err:  # a CUDA variant without a GPU, for instance
+            message = str(err).strip().splitlines()[-1] if str(err).strip() else type(err).__name__
+            raise DatasetError(f"render.variant: cannot use {variant!r} here ({message})"
+                               ) from None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -189,32 +415,34 @@ def run_key(spec: DatasetSpec, versions: dict[str, str]) -> str:
 
 
 class FrameRenderer:
-    """Holds the loaded scene and renders one frame's RGB and geometry layers."""
+    """Holds the loaded scene and renders one frame's RGB and geometry layers.
+
+    Every call into Mitsuba runs inside :func:`omnisynth.interrupts.native_section`, so a
+    Ctrl-C waits for the call to return instead of unwinding through native code.
+    """
 
     def __init__(self, spec: DatasetSpec) -> None:
-        import mitsuba as mi
+        check_memory(spec.camera.width, spec.camera.height)
+        check_variant(spec.render.variant)
+        with interrupts.native_section():
+            import mitsuba as mi
 
-        if spec.render.variant not in mi.variants():
-            raise DatasetError(f"render.variant: {spec.render.variant!r} is not available in this "
-                               f"Mitsuba build; available: {', '.join(mi.variants())}")
-        try:
-            mi.set_variant(spec.render.variant)
-        except Exception as err:  # a CUDA variant without a GPU, for instance
-            raise DatasetError(f"render.variant: cannot use {spec.render.variant!r} ({err})"
-                               ) from None
-        from omnisynth import render
+            from omnisynth import render
 
-        render.register()
-        self.mi = mi
-        self.spec = spec
-        self.scene = mi.load_dict(scene_dict(spec))
-        self.geometry = mi.load_dict({"type": "aov",
-                                      "aovs": "dd:depth,pp:position,nn:sh_normal"})
-        grid = spec.camera.pixel_grid()
-        self.valid = spec.camera.unproject(grid)[1].astype(np.float32)
+            render.register()
+            self.mi = mi
+            self.spec = spec
+            self.scene = mi.load_dict(scene_dict(spec))
+            self.geometry = mi.load_dict({"type": "aov",
+                                          "aovs": "dd:depth,pp:position,nn:sh_normal"})
+        self.valid = spec.camera.unproject(spec.camera.pixel_grid())[1].astype(np.float32)
 
     def render(self, frame: Frame, geometry: bool = True) -> dict[str, np.ndarray]:
         """RGB (and, unless ``geometry`` is False, the geometry layers) of one frame."""
+        with interrupts.native_section():
+            return self._render(frame, geometry)
+
+    def _render(self, frame: Frame, geometry: bool) -> dict[str, np.ndarray]:
         mi, spec = self.mi, self.spec
         sampler = {"type": "independent", "sample_count": spec.render.spp}
         sensor = mi.load_dict(omnidir_sensor_dict(spec.camera, frame.T_world_cam, sampler))
@@ -234,34 +462,20 @@ class FrameRenderer:
 
 
 def _complete_frame(out: Path, frame_id: str, key: str) -> dict[str, Any] | None:
-    """The frame's sidecar entry if it belongs to this run and its files match their sha256."""
+    """The frame's sidecar entry if it belongs to this run and its files match their sha256;
+    None for anything else (missing, malformed, another run, changed files)."""
     sidecar = out / "frames" / f"{frame_id}.json"
     try:
         entry = json.loads(sidecar.read_text())
-    except (OSError, ValueError):
-        return None
-    if entry.get("run_key") != key:
-        return None
-    for name in ("image", "exr"):
-        path = out / entry[name]
-        if not path.is_file() or sha256_file(path) != entry["sha256"][entry[name]]:
+        if not isinstance(entry, dict) or entry.get("run_key") != key:
             return None
+        for name in ("image", "exr"):
+            path = out / entry[name]
+            if not path.is_file() or sha256_file(path) != entry["sha256"][entry[name]]:
+                return None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
     return entry
-
-
-def _check_not_other_dataset(out: Path, key: str, overwrite: bool) -> None:
-    """Refuse to mix frames of another run into ``out`` unless told to overwrite."""
-    if overwrite:
-        return
-    for sidecar in sorted((out / "frames").glob("*.json")):
-        try:
-            other = json.loads(sidecar.read_text()).get("run_key")
-        except (OSError, ValueError):
-            continue
-        if other != key:
-            raise DatasetError(
-                f"--out {out}: holds frames of a different spec or settings ({sidecar.name}); "
-                "choose another folder or pass --overwrite to replace them")
 
 
 def write_frame(out: Path, spec: DatasetSpec, renderer: FrameRenderer, frame: Frame, key: str
@@ -320,33 +534,67 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
                   extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Render ``spec`` into ``out`` (resumable) and return the dataset.json content.
 
-    ``progress(done, total, status)`` is called after each frame (status: rendered/skipped);
-    ``extra`` entries are added to dataset.json (a navigation memory's key images, say).
+    Before any file is touched: the frames' truth is computed, the memory a frame needs is
+    checked and the variant is set. Then ``out`` is locked (one writer at a time), checked to
+    hold nothing but this run's dataset (``overwrite`` lifts that and removes every stale
+    frame), and cleared of temporary files a killed run left. Frames whose sidecar has this
+    run's key and whose files match their sha256 are kept; a finished ``dataset.json`` stays
+    until its replacement is complete. ``progress(done, total, status)`` is called once with
+    done = 0 (status "started") when the checks are over, then after each frame (status:
+    rendered/skipped); ``extra`` entries are added to dataset.json (a
+    navigation memory's key images, say).
     """
     frames = build_frames(spec)
     if frame_limit is not None:
         if frame_limit < 1:
             raise SpecError(f"--frames: must be an integer >= 1, got {frame_limit}")
         frames = frames[:frame_limit]
-    out = Path(out)
-    _prepare_folder(out)
-    versions = software_versions()
+    check_memory(spec.camera.width, spec.camera.height)
+    check_variant(spec.render.variant)
+    with interrupts.native_section():
+        versions = software_versions()
     key = run_key(spec, versions)
-    _check_not_other_dataset(out, key, overwrite)
-    (out / "dataset.json").unlink(missing_ok=True)  # only a finished run has one
+    out = Path(out)
+    took = _open_folder(out, key, overwrite)
+    try:
+        if overwrite:
+            remove_stale_frames(out, key, {f.id for f in frames})
+        records = _write_frames(out, spec, frames, key, progress)
+        dataset = dataset_record(spec, records, versions, key, extra)
+        try:
+            atomic_write_json(out / "dataset.json", dataset)
+        except OSError as err:
+            if err.errno not in (errno.ENOSPC, errno.EDQUOT):
+                raise
+            raise DatasetError(disk_full_message(out, "dataset.json", 0.0, 0)) from None
+    finally:
+        if took:
+            locking.release(out)
+    return dataset
 
+
+def _write_frames(out: Path, spec: DatasetSpec, frames: list[Frame], key: str,
+                  progress: Callable[[int, int, str], None] | None) -> list[dict[str, Any]]:
+    """Render the frames that are not complete yet; the entries of all of them, in order."""
     renderer: FrameRenderer | None = None
-    records = []
+    records: list[dict[str, Any]] = []
+    if progress:
+        progress(0, len(frames), "started")
     for done, frame in enumerate(frames, start=1):
         entry = _complete_frame(out, frame.id, key)
         status = "skipped"
         if entry is None:
             (out / "frames" / f"{frame.id}.json").unlink(missing_ok=True)
             renderer = renderer or FrameRenderer(spec)
-            entry, status = write_frame(out, spec, renderer, frame, key), "rendered"
+            try:
+                entry, status = write_frame(out, spec, renderer, frame, key), "rendered"
+            except OSError as err:
+                if err.errno not in (errno.ENOSPC, errno.EDQUOT):
+                    raise
+                raise DatasetError(disk_full_message(
+                    out, f"frame {frame.id}", _frame_bytes_estimate(spec.camera, records, out),
+                    len(frames) - done + 1)) from None
         records.append(entry)
         if progress:
             progress(done, len(frames), status)
-    dataset = dataset_record(spec, records, versions, key, extra)
-    atomic_write_json(out / "dataset.json", dataset)
-    return dataset
+    return records

@@ -2,20 +2,32 @@
 
 from __future__ import annotations
 
+import errno
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 import OpenEXR
+
+from omnisynth import faults
 
 
 def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
     """Write float32 channels (H, W) to ``path`` through a temporary file and a rename."""
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     data = {name: np.ascontiguousarray(arr, dtype=np.float32) for name, arr in channels.items()}
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.exr")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.exr")
     try:
-        OpenEXR.File(header, data).write(str(tmp))
+        faults.checkpoint(f"write {tmp.name}")
+        try:
+            OpenEXR.File(header, data).write(str(tmp))
+        except Exception as err:  # OpenEXR reports a full disk as a generic error
+            raw = sum(a.nbytes for a in data.values())
+            if shutil.disk_usage(path.parent).free < raw:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp)) from err
+            raise
+        faults.checkpoint(f"rename {tmp.name} -> {path.name}")
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

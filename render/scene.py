@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from omnisynth.geometry import invert, rotation_about, transform_points
+from omnisynth.geometry import invert, rotation_about, transform_points, unit
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.poses import look_at, mitsuba_to_world, random_views
 from omnisynth.render.spec import (
@@ -22,6 +22,12 @@ from omnisynth.render.spec import (
     Room,
     SpecError,
 )
+
+LIFT_AGREEMENT_RAD = 1e-4
+"""Largest angle between a corner's ray and the lift of its pixel for the corner to count as
+seen. The lift stops at a residual of RESIDUAL_TOLERANCE_PX = 1e-3 px; at the paper's camera
+(about 220 px per radian near the axis, fewer towards the edge) that is a few 1e-6 rad, while a
+fold's other ray lies far away (degrees), so 1e-4 rad separates them with margin."""
 
 
 @dataclass(frozen=True)
@@ -54,14 +60,23 @@ def target_truth(camera: UnifiedCamera, placed: PlacedTarget, T_cam_world: np.nd
                  margin_px: float = 0.0) -> TargetTruth:
     """Project a target's inner corners into a camera at T_cam_world.
 
-    A corner is valid where it projects validly, at least ``margin_px`` inside the image, and
-    the camera is on the printed (-z) side of the board.
+    A corner is valid where it projects validly, at least ``margin_px`` inside the image, the
+    camera is on the printed (-z) side of the board, and the pixel shows the corner: the lift
+    of its pixel (the ray the sensor traces there) is the corner's own ray, to within
+    LIFT_AGREEMENT_RAD. That last rule drops corners the projection places on a pixel the
+    valid region does not include, and corners on a fold of the distortion, where the pixel's
+    ray is another one.
     """
     t_cam_target = T_cam_world @ placed.T_world_target
     obj = placed.board.object_points()
-    uv, valid = camera.project(transform_points(t_cam_target, obj))
+    points = transform_points(t_cam_target, obj)
+    uv, valid = camera.project(points)
     facing = invert(t_cam_target)[2, 3] < 0.0  # camera on the printed (-z) side
     valid = valid & camera.in_image(uv, margin_px) & facing
+    rays, lifted = camera.unproject(np.where(valid[:, None], uv, 0.0))
+    with np.errstate(invalid="ignore"):
+        agree = np.einsum("ij,ij->i", rays, unit(points)) >= np.cos(LIFT_AGREEMENT_RAD)
+    valid = valid & lifted & agree
     return TargetTruth(id=placed.board.id, T_cam_target=t_cam_target, object_points=obj,
                        corners_px=uv, corners_valid=valid)
 

@@ -33,8 +33,14 @@ import numpy as np
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
 from omnisynth.render.targets import Checkerboard, TargetError
 
-VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb", "scalar_rgb", "llvm_ad_mono", "cuda_ad_mono",
-            "scalar_mono")
+VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb", "scalar_rgb")
+"""Mitsuba variants a dataset can be rendered with: RGB ones (the PNG and the EXR's R, G, B
+layers need three channels; the mono variants render one)."""
+
+MIN_VALID_FRACTION = 0.01
+"""Smallest share of the image a camera's valid region may cover. Below it the image is all
+but black (a focal length of 1e-9 px or xi = 1e6 shrink the image circle to under a pixel);
+1 % is a disc of radius 31 px on a 640x480 image, far below any real lens."""
 CURVES = ("srgb", "gamma", "linear")
 
 
@@ -228,6 +234,25 @@ class DatasetSpec:
     source: dict[str, Any] = field(repr=False, default_factory=dict)
 
 
+def check_camera_usable(camera: UnifiedCamera, where: str = "camera") -> float:
+    """The share of the image inside the camera's valid region (the pixels it lifts to a ray);
+    SpecError naming ``where`` when it is below MIN_VALID_FRACTION.
+
+    The share is measured on a grid of at most about 200,000 pixel centres (every
+    ``step``-th pixel), so a huge image is judged without allocating it.
+    """
+    step = max(1, math.ceil(math.sqrt(camera.width * camera.height / 200_000)))
+    valid = camera.unproject(camera.pixel_grid(step))[1]
+    fraction = float(valid.mean())
+    if fraction < MIN_VALID_FRACTION:
+        raise SpecError(
+            f"{where}: only {100 * fraction:.3g} % of the {camera.width}x{camera.height} image "
+            f"is inside the model's valid region (fu={camera.fu:g}, fv={camera.fv:g}, "
+            f"xi={camera.xi:g}); at least {100 * MIN_VALID_FRACTION:g} % must be (check the "
+            "focal lengths, xi and the distortion)")
+    return fraction
+
+
 def read_toml(path: str | Path) -> dict[str, Any]:
     """A spec file's tables; SpecError when it cannot be read, is not text or not TOML."""
     path = Path(path)
@@ -253,16 +278,19 @@ def parse_spec(data: Mapping[str, Any]) -> DatasetSpec:
                                "render": {}, "response": {}, "scene": {}, "targets": [],
                                "views": ...})
     if not isinstance(top["name"], str) or not top["name"]:
-        raise SpecError("spec.name: must be a non-empty string")
+        raise SpecError(f"spec.name: must be a non-empty string, got {top['name']!r}")
+    if not isinstance(top["description"], str):
+        raise SpecError(f"spec.description: must be a string, got {top['description']!r}")
     seed = integer_field(top["seed"], "spec.seed", 0)
     try:
         camera = UnifiedCamera.from_dict(top["camera"])
     except CameraParameterError as err:
         raise SpecError(str(err)) from None
+    check_camera_usable(camera)
     targets = _parse_targets(top["targets"])
     views = _parse_views(top["views"], {t.board.id for t in targets})
     return DatasetSpec(
-        name=top["name"], description=str(top["description"]), seed=seed, camera=camera,
+        name=top["name"], description=top["description"], seed=seed, camera=camera,
         render=_parse_render(top["render"]), response=_parse_response(top["response"]),
         scene=_parse_scene(top["scene"]), targets=targets, views=views, source=dict(data),
     )

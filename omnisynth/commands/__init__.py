@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 from collections.abc import Sequence
+from typing import NoReturn
 
-from omnisynth import __version__
+from omnisynth import __version__, interrupts
 from omnisynth.commands import fit, motion, navigate, render, validate
 from omnisynth.commands.common import EXIT_INTERRUPTED, EXIT_USAGE
 
@@ -19,9 +21,17 @@ SUBCOMMANDS = {"render": render, "validate": validate, "motion": motion, "fit": 
                "navigate": navigate}
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose usage errors are one line (``PROG: error: ...``, exit 2), no usage dump."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print one line naming the problem and where to read the usage; exit 2."""
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def parser() -> argparse.ArgumentParser:
     """The whole command line (every subcommand registered)."""
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="omnisynth", description="Synthetic fisheye datasets with exact ground truth for "
         "the unified sphere camera model, and validators of their calibration.")
     p.add_argument("--version", action="version", version=f"omnisynth {__version__}")
@@ -47,10 +57,20 @@ def _user_errors() -> tuple[type[Exception], ...]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one subcommand; returns its exit status."""
     args = parser().parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        interrupts.install()
     try:
         return SUBCOMMANDS[args.command].run(args)
     except _user_errors() as err:
-        print(f"omnisynth: error: {err}", file=sys.stderr)
+        print(f"omnisynth: error: {one_line(err)}", file=sys.stderr)
+        return EXIT_USAGE
+    except MemoryError:
+        print("omnisynth: error: out of memory (choose a smaller resolution or fewer frames)",
+              file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as err:  # a disk or file error the command did not foresee: still one line
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"omnisynth: error: {where}{err.strerror or one_line(err)}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("omnisynth: interrupted; finished frames are kept, run the same command again "
@@ -60,6 +80,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         from omnisynth import locking
 
         locking.release_all()
+        interrupts.uninstall()
+
+
+def one_line(err: BaseException) -> str:
+    """An exception's message on one line (line breaks become '; ')."""
+    return "; ".join(part.strip() for part in str(err).splitlines() if part.strip())
 
 
 if __name__ == "__main__":

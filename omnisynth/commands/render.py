@@ -27,7 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="image size; the intrinsics scale with it")
     r.add_argument("--variant", help="Mitsuba variant (default: the spec's, llvm_ad_rgb)")
     r.add_argument("--overwrite", action="store_true",
-                   help="replace frames of a different spec found in --out")
+                   help="write into --out even if it holds another dataset or files omnisynth "
+                        "did not write; stale frames are removed")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -38,17 +39,20 @@ def run(args: argparse.Namespace) -> int:
     spec = apply_overrides(load_spec(args.spec), Overrides(
         frames=args.frames, spp=args.spp, seed=args.seed, resolution=args.resolution,
         variant=args.variant))
-    bar = tqdm(total=None, desc=f"rendering {spec.name}", unit="frame", file=sys.stderr)
+    bars: list[tqdm] = []  # opened at the first frame, after every input check
 
     def progress(done: int, total: int, status: str) -> None:
-        bar.total = total
-        bar.set_postfix_str(status)
-        bar.update(1)
+        if not bars:
+            bars.append(tqdm(total=total, desc=f"rendering {spec.name}", unit="frame",
+                             file=sys.stderr))
+        bars[0].set_postfix_str(status)
+        bars[0].update(done - bars[0].n)
 
     try:
         dataset = write_dataset(spec, args.out, frame_limit=args.frames,
                                 overwrite=args.overwrite, progress=progress)
     finally:
-        bar.close()
+        for bar in bars:
+            bar.close()
     print(f"wrote {len(dataset['frames'])} frames to {args.out}")
     return 0

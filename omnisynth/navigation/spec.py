@@ -110,7 +110,13 @@ def load_navigation_spec(path: str | Path, keys: int | None = None) -> Navigatio
     views = ListedViews(frames=tuple(
         _look_at_of(camera_pose(path_pose(start, segments, s), height))
         for s in spec.teach_arc_lengths()))
-    return dataclasses.replace(spec, dataset=dataclasses.replace(spec.dataset, views=views))
+    # The memory's embedded spec lists the teach views themselves, so that the dataset it
+    # becomes reparses to the same frames (omnisynth verify) and its run key covers the route.
+    source = {**data, "views": {"mode": "list", "frames": [
+        {"origin": v.origin.tolist(), "target": v.target.tolist(), "up": v.up.tolist()}
+        for v in views.frames]}}
+    return dataclasses.replace(spec, dataset=dataclasses.replace(
+        spec.dataset, views=views, source=source))
 
 
 def _look_at_of(t_world_cam: np.ndarray) -> LookAt:

@@ -14,6 +14,7 @@ the top-left pixel; the camera frame is OpenCV's (x right, y down, z forward).
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable, Mapping
 from dataclasses import MISSING, asdict, fields
 from typing import Any, ClassVar, Self
@@ -26,13 +27,12 @@ class CameraParameterError(ValueError):
 
 
 def finite_number(where: str, value: Any) -> float:
-    """``value`` as a float, or CameraParameterError naming ``where`` (numbers only, no bool)."""
-    if isinstance(value, bool):
+    """``value`` as a float, or CameraParameterError naming ``where``. Only numbers (Python or
+    NumPy integers and floats) are accepted: never a bool, and never a string, even one that
+    reads as a number (a TOML ``"870.6"`` is a typo to report, not a value to guess)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
         raise CameraParameterError(f"{where}: expected a number, got {value!r}")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise CameraParameterError(f"{where}: expected a number, got {value!r}") from None
+    number = float(value)
     if not math.isfinite(number):
         raise CameraParameterError(f"{where}: must be a finite number, got {value!r}")
     return number
