@@ -1,3 +1,3 @@
-from omnisynth.commands import main
+from omnisynth.cli import entry
 
-raise SystemExit(main())
+raise SystemExit(entry())

@@ -8,20 +8,20 @@ Mitsuba, or a process abort ("GIL is released"). So the command line installs
 
 * outside a section, Ctrl-C raises KeyboardInterrupt at once, as usual;
 * inside one, the first Ctrl-C is remembered and raised when the section ends (a frame being
-  rendered finishes first, and is written); a second Ctrl-C inside the section ends the
-  process at once with one line and exit status 130 (finished frames stay, temporary files
-  are removed by the next run).
+  rendered finishes first); a second Ctrl-C ends the process at once by the signal's default
+  action (the shell reports status 130; finished frames stay, and the next run removes the
+  temporary files).
+
+Python runs signal handlers only between bytecodes of the main thread, so while a kernel runs
+the first Ctrl-C is noticed when it returns.
 """
 
 from __future__ import annotations
 
-import os
 import signal
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-
-EXIT_INTERRUPTED = 130
 
 _depth = 0
 _pending = False
@@ -32,14 +32,12 @@ def _handler(signum: int, frame: object) -> None:
     global _pending
     if _depth == 0:
         raise KeyboardInterrupt
-    if _pending:
-        sys.stderr.write("\nomnisynth: interrupted twice; stopped at once (finished frames "
-                         "are kept, run the same command again to resume)\n")
-        sys.stderr.flush()
-        os._exit(EXIT_INTERRUPTED)
     _pending = True
-    sys.stderr.write("\nomnisynth: interrupt received; stopping after the current native "
-                     "call (press Ctrl-C again to stop at once)\n")
+    # A second Ctrl-C must work even while native code runs, where Python handlers wait for
+    # the call to return: the kernel's default action (terminate) does not wait.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    sys.stderr.write("\nomnisynth: interrupt received; stopping when the current frame is "
+                     "written (Ctrl-C again stops at once and loses that frame)\n")
     sys.stderr.flush()
 
 
@@ -70,4 +68,5 @@ def native_section() -> Iterator[None]:
         _depth -= 1
     if _depth == 0 and _pending:
         _pending = False
+        signal.signal(signal.SIGINT, _handler)
         raise KeyboardInterrupt

@@ -531,8 +531,13 @@ def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: d
 def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
                   overwrite: bool = False,
                   progress: Callable[[int, int, str], None] | None = None,
-                  extra: dict[str, Any] | None = None) -> dict[str, Any]:
+                  extra: dict[str, Any] | None = None, dry_run: bool = False
+                  ) -> dict[str, Any]:
     """Render ``spec`` into ``out`` (resumable) and return the dataset.json content.
+
+    ``dry_run`` stops after every check (spec, truth, memory, variant, and ``out`` when it
+    exists: not locked, ours) and writes nothing; it returns ``{"frames": N, "complete": M,
+    "run_key": ...}`` where M frames would be kept as already complete.
 
     Before any file is touched: the frames' truth is computed, the memory a frame needs is
     checked and the variant is set. Then ``out`` is locked (one writer at a time), checked to
@@ -555,6 +560,8 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
         versions = software_versions()
     key = run_key(spec, versions)
     out = Path(out)
+    if dry_run:
+        return _dry_run(out, frames, key, overwrite)
     took = _open_folder(out, key, overwrite)
     try:
         if overwrite:
@@ -571,6 +578,19 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
         if took:
             locking.release(out)
     return dataset
+
+
+def _dry_run(out: Path, frames: list[Frame], key: str, overwrite: bool) -> dict[str, Any]:
+    """What write_dataset would do, after the checks it makes of an existing ``out``."""
+    complete = 0
+    if out.exists():
+        if not out.is_dir():
+            raise OutputFolderError(f"--out {out}: not a folder")
+        if locking.is_locked(out):
+            raise locking.FolderLockedError(locking.locked_message(out))
+        check_folder_is_ours(out, key, overwrite)
+        complete = sum(_complete_frame(out, f.id, key) is not None for f in frames)
+    return {"frames": len(frames), "complete": complete, "run_key": key}
 
 
 def _write_frames(out: Path, spec: DatasetSpec, frames: list[Frame], key: str,

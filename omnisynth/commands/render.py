@@ -29,6 +29,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--overwrite", action="store_true",
                    help="write into --out even if it holds another dataset or files omnisynth "
                         "did not write; stale frames are removed")
+    r.add_argument("--dry-run", action="store_true",
+                   help="check the spec, the truth, memory, the variant and --out, print what "
+                        "would be rendered, write nothing")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,6 +42,13 @@ def run(args: argparse.Namespace) -> int:
     spec = apply_overrides(load_spec(args.spec), Overrides(
         frames=args.frames, spp=args.spp, seed=args.seed, resolution=args.resolution,
         variant=args.variant))
+    if args.dry_run:
+        plan = write_dataset(spec, args.out, frame_limit=args.frames, overwrite=args.overwrite,
+                             dry_run=True)
+        print(f"{spec.name}: {plan['frames']} frames, {plan['complete']} already complete in "
+              f"{args.out}, {plan['frames'] - plan['complete']} to render (dry run: nothing "
+              "written)")
+        return 0
     bars: list[tqdm] = []  # opened at the first frame, after every input check
 
     def progress(done: int, total: int, status: str) -> None:
