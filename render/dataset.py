@@ -49,7 +49,13 @@ from omnisynth.render.scene import (
     omnidir_sensor_dict,
     scene_dict,
 )
-from omnisynth.render.spec import VARIANTS, DatasetSpec, SpecError, check_camera_usable
+from omnisynth.render.spec import (
+    MAX_SPP,
+    VARIANTS,
+    DatasetSpec,
+    SpecError,
+    check_camera_usable,
+)
 from omnisynth.reporting import OutputFolderError, prepare_output_folder
 
 FORMAT_VERSION = 1
@@ -76,8 +82,8 @@ def apply_overrides(spec: DatasetSpec, o: Overrides) -> DatasetSpec:
     """The spec with the command line's values; a resolution scales the intrinsics."""
     render = spec.render
     if o.spp is not None:
-        if o.spp < 1:
-            raise SpecError(f"--spp: must be an integer >= 1, got {o.spp}")
+        if not 1 <= o.spp <= MAX_SPP:
+            raise SpecError(f"--spp: must be an integer in [1, {MAX_SPP}], got {o.spp}")
         render = dataclasses.replace(render, spp=o.spp)
     if o.variant is not None:
         if o.variant not in VARIANTS:

@@ -42,6 +42,9 @@ MIN_VALID_FRACTION = 0.01
 but black (a focal length of 1e-9 px or xi = 1e6 shrink the image circle to under a pixel);
 1 % is a disc of radius 31 px on a 640x480 image, far below any real lens."""
 CURVES = ("srgb", "gamma", "linear")
+MAX_SPP = 65536
+"""Most samples per pixel a spec or --spp may ask for (a 640x480 frame at 65536 spp takes
+hours here; more is a typo)."""
 
 
 class SpecError(ValueError):
@@ -55,7 +58,7 @@ def take_table(table: Any, where: str, allowed: Mapping[str, Any]) -> dict[str, 
     """
     if not isinstance(table, Mapping):
         raise SpecError(f"{where}: expected a table, got {type(table).__name__}")
-    unknown = sorted(set(table) - set(allowed))
+    unknown = sorted(map(repr, set(table) - set(allowed)))
     if unknown:
         raise SpecError(f"{where}: unknown key(s) {', '.join(unknown)}; "
                         f"allowed: {', '.join(sorted(allowed))}")
@@ -74,8 +77,12 @@ def number_field(value: Any, where: str, lo: float = -math.inf, hi: float = math
             lo_open: bool = False) -> float:
     ok = isinstance(value, int | float) and not isinstance(value, bool)
     if ok:
-        value = float(value)
-        ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond the float range
+            value, ok = math.inf, False
+        ok = (ok and math.isfinite(value) and (value > lo if lo_open else value >= lo)
+              and value <= hi)
     if not ok:
         bracket = "(" if lo_open else "["
         raise SpecError(f"{where}: must be a number in {bracket}{lo}, {hi}], got {value!r}")
@@ -90,10 +97,17 @@ def integer_field(value: Any, where: str, lo: int, hi: int | None = None) -> int
     return value
 
 
+COORDINATE_LIMIT = 1e6
+"""Largest magnitude of a vector's component in a spec (metres or degrees): a scene a thousand
+kilometres across is a typo, and squaring 1e154 overflows a float."""
+
+
 def vector_field(value: Any, where: str, n: int) -> np.ndarray:
+    """A list of ``n`` numbers, each within +-COORDINATE_LIMIT."""
     if not isinstance(value, list | tuple) or len(value) != n:
         raise SpecError(f"{where}: must be a list of {n} numbers, got {value!r}")
-    return np.array([number_field(v, f"{where}[{i}]") for i, v in enumerate(value)])
+    return np.array([number_field(v, f"{where}[{i}]", -COORDINATE_LIMIT, COORDINATE_LIMIT)
+                     for i, v in enumerate(value)])
 
 
 def _range(value: Any, where: str, lo: float, hi: float) -> tuple[float, float]:
@@ -301,7 +315,8 @@ def _parse_render(table: Any) -> RenderSettings:
     if t["variant"] not in VARIANTS:
         raise SpecError(f"render.variant: must be one of {', '.join(VARIANTS)}, "
                         f"got {t['variant']!r}")
-    return RenderSettings(spp=integer_field(t["spp"], "render.spp", 1, 65536), variant=t["variant"],
+    return RenderSettings(spp=integer_field(t["spp"], "render.spp", 1, MAX_SPP),
+                          variant=t["variant"],
                           max_depth=integer_field(t["max_depth"], "render.max_depth", 1, 64))
 
 
@@ -368,8 +383,9 @@ def _parse_targets(raw: Any) -> tuple[PlacedTarget, ...]:
                       for v in _pair(t["inner_corners"], f"{where}.inner_corners"))
         try:
             board = Checkerboard(id=t["id"], inner_corners=(cols, rows),
-                                 square_size=number_field(t["square_size"], f"{where}.square_size"),
-                                 border=number_field(t["border"], f"{where}.border"))
+                                 square_size=number_field(t["square_size"], f"{where}.square_size",
+                                                          0.0, 100.0, lo_open=True),
+                                 border=number_field(t["border"], f"{where}.border", 0.0, 100.0))
         except TargetError as err:
             raise SpecError(str(err)) from None
         pose = np.eye(4)
@@ -433,7 +449,7 @@ def _parse_views(raw: Any, target_ids: set[str]
                                  "distance": [0.3, 1.0], "off_axis_deg": [0.0, 90.0],
                                  "tilt_deg": [0.0, 50.0], "margin_px": 4.0,
                                  "max_attempts": 20000})
-        if t["target"] not in target_ids:
+        if not isinstance(t["target"], str) or t["target"] not in target_ids:
             raise SpecError(f"views.target: {t['target']!r} is not a target id; targets: "
                             f"{', '.join(sorted(target_ids)) or 'none'}")
         return AroundTargetViews(

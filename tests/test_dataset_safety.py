@@ -303,10 +303,10 @@ def test_a_camera_that_sees_almost_nothing_is_refused_at_spec_time(tmp_path, cap
 def test_a_resolution_beyond_memory_is_refused_before_allocating(tmp_path, capsys):
     started = time.perf_counter()
     assert main(["render", str(SCENES / "table3.toml"), "--out", str(tmp_path / "out"),
-                 "--resolution", "100000x100000"]) == 2
+                 "--resolution", "60000x60000"]) == 2
     assert time.perf_counter() - started < 20
     line = error_line(capsys)
-    assert "100000x100000" in line and "GiB of memory" in line
+    assert "60000x60000" in line and "GiB of memory" in line
     assert not (tmp_path / "out").exists()
 
 

@@ -66,6 +66,7 @@ def fit_report(out: Path, camera: UnifiedCamera, source: str, max_rp: float = 3.
     report: dict[str, Any] = {
         "pixels_per_unit": PIXELS_PER_UNIT, "captured_rays": [f.summary() for f in t2],
         "pinhole_based": [f.summary() for f in t1], "camera": source,
+        "camera_resolution": [camera.width, camera.height],
         "conversions": conversions(camera)}
     wide = [f for f in t2 if abs(math.degrees(f.samples[-1]) - 95) < 1e-6
             or f.mapping == "perspective"]
@@ -97,7 +98,9 @@ def fit_markdown(report: dict[str, Any]) -> str:
               "## Pinhole-based mappings r_f(r_p) (Table I, Fig. 5)", ""]
     lines += _rows(report["pinhole_based"], ["mapping", "range", "xi", "f_f", "f_p",
                                              "max_residual_px", "rms_residual_px"])
-    lines += ["", f"## Conversions of {report['camera']}", ""]
+    size = "x".join(str(v) for v in report.get("camera_resolution", ()))
+    lines += ["", f"## Conversions of {report['camera']}" + (f" ({size} images)" if size else ""),
+              ""]
     rows = [{"model": k, **v, "params": ", ".join(f"{p}={x:.6g}" for p, x in
                                                  v.get("params", {}).items())}
             for k, v in report["conversions"].items()]

@@ -15,6 +15,7 @@ import numpy as np
 
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.reporting import fmt, markdown_table
+from omnisynth.validate.errors import ValidationError
 from omnisynth.validate.motion import axis_angle_deg, estimate_motion, motion_errors
 from omnisynth.validate.solver import View
 
@@ -28,6 +29,51 @@ PAPER_TABLE3 = {
           "estimated_u_theta_deg": [0.470, -21.77, -0.006]},
 }
 """The paper's Table III (Courbon et al. 2007), beside which ours is printed."""
+
+
+MOTION_KEYS = ("name", "first", "second", "T_cam1_cam2", "translation_direction")
+"""The keys of a ``motions`` entry that :func:`motion_case` reads (render/scene.py writes them)."""
+
+
+def check_motions(motions: Any, where: str, frame_ids: set[str]) -> list[dict[str, Any]]:
+    """A dataset's ``motions`` list, or ValidationError naming ``where`` (dataset.json) and the
+    entry's key: every entry has a unique string ``name``, ``first`` and ``second`` frames of
+    the dataset, a 4x4 ``T_cam1_cam2`` and a 3-vector ``translation_direction`` of finite
+    numbers."""
+    if not isinstance(motions, list) or not motions:
+        raise ValidationError(f"{where}: no 'motions' list (render a spec with views.mode = "
+                              "'motions', such as scenes/table3.toml)")
+
+    def numbers(value: Any, shape: tuple[int, ...]) -> bool:
+        try:
+            array = np.array(value, dtype=object)
+        except ValueError:  # ragged
+            return False
+        return array.shape == shape and all(
+            isinstance(v, int | float) and not isinstance(v, bool) and abs(v) < 1e300
+            for v in array.ravel())  # finite (NaN fails the comparison too)
+
+    names = set()
+    for k, m in enumerate(motions):
+        at = f"{where}: motions[{k}]"
+        if not isinstance(m, dict):
+            raise ValidationError(f"{at}: expected an object, got {type(m).__name__}")
+        missing = [key for key in MOTION_KEYS if key not in m]
+        if missing:
+            raise ValidationError(f"{at}: missing {', '.join(missing)}")
+        if not isinstance(m["name"], str) or not m["name"] or m["name"] in names:
+            raise ValidationError(f"{at}.name: expected a unique non-empty string, got "
+                                  f"{m['name']!r}")
+        names.add(m["name"])
+        for key in ("first", "second"):
+            if not isinstance(m[key], str) or m[key] not in frame_ids:
+                raise ValidationError(f"{at}.{key}: expected a frame id of the dataset, got "
+                                      f"{m[key]!r}")
+        if not numbers(m["T_cam1_cam2"], (4, 4)):
+            raise ValidationError(f"{at}.T_cam1_cam2: expected a 4x4 matrix of finite numbers")
+        if not numbers(m["translation_direction"], (3,)):
+            raise ValidationError(f"{at}.translation_direction: expected 3 finite numbers")
+    return motions
 
 
 def corners_by_frame(views: list[View]) -> dict[str, dict[str, np.ndarray]]:

@@ -10,6 +10,7 @@ truth plus noise, :mod:`omnisynth.validate.observe`), every requested calibrator
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,15 +44,25 @@ class ValidationSettings:
     expect_xi: float | None = None
     xi_tol: float = 0.05
     check: str | None = None  # the calibrator --expect-xi checks (default: the first)
+    scale_calibration: bool = False  # scale --result files of another image size
 
     def validated(self) -> ValidationSettings:
-        """Self, or ValidationError naming the flag that is out of range."""
-        if not self.loss_scale > 0:
-            raise ValidationError(f"--loss-scale: must be > 0 pixels, got {self.loss_scale}")
-        if not self.xi_tol > 0:
-            raise ValidationError(f"--xi-tol: must be > 0, got {self.xi_tol}")
-        if self.noise is not None and not self.noise >= 0:
-            raise ValidationError(f"--noise: must be >= 0 pixels, got {self.noise}")
+        """Self, or ValidationError naming the flag that is out of range (all of them are
+        checked here, before any detection or calibration)."""
+        if not (math.isfinite(self.loss_scale) and self.loss_scale > 0):
+            raise ValidationError(f"--loss-scale: must be a finite number > 0 pixels, got "
+                                  f"{self.loss_scale}")
+        if not (math.isfinite(self.xi_tol) and self.xi_tol > 0):
+            raise ValidationError(f"--xi-tol: must be a finite number > 0, got {self.xi_tol}")
+        if self.noise is not None and not (math.isfinite(self.noise) and self.noise >= 0):
+            raise ValidationError(f"--noise: must be a finite number >= 0 pixels, got "
+                                  f"{self.noise}")
+        if self.expect_xi is not None and not (math.isfinite(self.expect_xi)
+                                               and self.expect_xi >= 0):
+            raise ValidationError(f"--expect-xi: must be a finite number >= 0, got "
+                                  f"{self.expect_xi}")
+        if self.seed < 0:
+            raise ValidationError(f"--seed: must be an integer >= 0, got {self.seed}")
         if self.loss not in backends.LOSSES:
             raise ValidationError(f"--loss: must be one of {', '.join(backends.LOSSES)}, "
                                   f"got {self.loss!r}")
@@ -61,6 +72,9 @@ class ValidationSettings:
                                   f"{', '.join(backends.names())}")
         if self.expect_xi is not None and not (self.check or self.calibrators):
             raise ValidationError("--expect-xi needs a calibrator (--calibrator or --check)")
+        if self.check is not None and self.check not in self.calibrators:
+            raise ValidationError(f"--check: {self.check!r} is not among the calibrators run "
+                                  f"({', '.join(self.calibrators) or 'none: add --calibrator'})")
         return self
 
 
@@ -88,8 +102,10 @@ def xi_check(report: dict[str, Any], name: str, expect: float, tol: float) -> di
 
 def _write_calibration(out: Path, result: CalibrationResult) -> str:
     path = out / f"calibration_{result.name}.json"
-    write_json(path, {"calibrator": result.name, "camera": result.camera.to_dict(),
-                      "opencv": result.camera.to_opencv()})
+    camera = result.camera
+    write_json(path, {"calibrator": result.name, "camera": camera.to_dict(),
+                      "opencv": {**camera.to_opencv(), "width": camera.width,
+                                 "height": camera.height}})
     return path.name
 
 
@@ -110,7 +126,8 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
     settings = settings.validated()
     progress = progress or Progress()
     truth = dataset.camera
-    external = {str(p): read_result(p, truth.width, truth.height) for p in settings.results}
+    external = {str(p): read_result(p, truth.width, truth.height,
+                                    scale=settings.scale_calibration) for p in settings.results}
 
     source = "truth" if settings.noise is not None else settings.detector
     views, stats = observe(dataset, source, noise_sigma=settings.noise or 0.0,

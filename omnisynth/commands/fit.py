@@ -5,8 +5,14 @@ double sphere."""
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import Any
+
+from omnisynth.commands.common import resolution
+
+MAX_RP = 100.0
+"""Largest accepted --max-rp (theta up to 89.4 degrees; beyond, the T1 mappings overflow)."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -18,20 +24,39 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--camera", type=Path, metavar="FILE",
                    help="camera to convert (a calibration file as for validate --result, or a "
                         "dataset folder or its dataset.json); default: the paper's ORIFL190-3")
+    f.add_argument("--resolution", type=resolution, metavar="WxH",
+                   help="image size of --camera: needed when its file states none; a file "
+                        "or dataset of another size is refused")
     f.add_argument("--max-rp", type=float, default=3.0, metavar="R",
-                   help="largest perspective radius of the T1 fits (f_p = 1 units; default 3)")
+                   help=f"largest perspective radius of the T1 fits (f_p = 1 units; in "
+                        f"(0, {MAX_RP:g}]; default 3)")
 
 
-def _camera(path: Path | None) -> tuple[Any, str]:
+def _camera(path: Path | None, size: tuple[int, int] | None) -> tuple[Any, str]:
+    """The camera to convert; a file without an image size needs ``size`` (--resolution), and
+    one whose size differs from it is refused."""
     from omnisynth.render.cameras import ORIFL190
     from omnisynth.validate.data import load_dataset
-    from omnisynth.validate.results import read_result
+    from omnisynth.validate.errors import ValidationError
+    from omnisynth.validate.results import read_calibration
 
     if path is None:
-        return ORIFL190, "ORIFL190-3 (the paper's calibration)"
-    if path.name == "dataset.json" or path.is_dir():
-        return load_dataset(path.parent if path.is_file() else path).camera, str(path)
-    return read_result(path, 640, 480, flag="--camera"), str(path)
+        camera, source = ORIFL190, "ORIFL190-3 (the paper's calibration)"
+    elif path.name == "dataset.json" or path.is_dir():
+        try:
+            camera = load_dataset(path.parent if path.is_file() else path).camera
+        except ValidationError as err:
+            raise ValidationError(f"--camera {path}: {err}") from None
+        source = str(path)
+    else:
+        camera, stated = read_calibration(path, "--camera", size or ORIFL190.size)
+        if stated is None and size is None:
+            raise ValidationError(f"--camera {path}: has no image size; pass --resolution WxH")
+        source = str(path)
+    if size is not None and camera.size != size:
+        raise ValidationError(f"--resolution {size[0]}x{size[1]}: {source} is calibrated for "
+                              f"{camera.width}x{camera.height} images (leave --resolution out)")
+    return camera, source
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,11 +64,16 @@ def run(args: argparse.Namespace) -> int:
     from omnisynth.reporting import prepare_output_folder
     from omnisynth.validate.errors import ValidationError
     from omnisynth.validate.fit_report import fit_report
+    from omnisynth.validate.results import MAX_IMAGE_SIZE
 
-    if not args.max_rp > 0:
-        raise ValidationError(f"--max-rp: must be > 0, got {args.max_rp}")
+    if not (math.isfinite(args.max_rp) and 0 < args.max_rp <= MAX_RP):
+        raise ValidationError(f"--max-rp: must be a number in (0, {MAX_RP:g}], got "
+                              f"{args.max_rp}")
+    if args.resolution is not None and not all(1 <= v <= MAX_IMAGE_SIZE for v in args.resolution):
+        raise ValidationError(f"--resolution: width and height must be in [1, {MAX_IMAGE_SIZE}], "
+                              f"got {args.resolution[0]}x{args.resolution[1]}")
+    camera, source = _camera(args.camera, args.resolution)  # every input checked: then fit
     out = prepare_output_folder(args.out)
-    camera, source = _camera(args.camera)
     fit_report(out, camera, source, args.max_rp)
     print((out / "fit.md").read_text())
     return 0

@@ -19,13 +19,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="'truth' (the dataset's camera), a calibration file (OpenCV YAML, "
                         "Kalibr camchain, omnisynth JSON such as a validate report's "
                         "calibration_omnisynth.json) or a calibrator name run on this dataset")
+    m.add_argument("--scale-calibration", action="store_true",
+                   help="scale a --calibration FILE made for another image size to the "
+                        "dataset's (default: refuse it)")
     m.add_argument("--detector", choices=("classic", "sb", "truth"), default="classic",
                    help="corners from a detector, or the exact ground truth")
     m.add_argument("--out", type=Path, metavar="DIR",
                    help="output folder (default: DATASET/motion)")
+    m.add_argument("--no-verify", action="store_true",
+                   help="skip the dataset's integrity check (checksums, image sizes)")
 
 
-def _calibration(arg: str, dataset: Any, views: list) -> tuple[Any, str]:
+def _calibration(arg: str, dataset: Any, views: list, scale: bool = False) -> tuple[Any, str]:
     from omnisynth.validate import calibrate as backends
     from omnisynth.validate.errors import ValidationError
     from omnisynth.validate.results import read_result
@@ -41,27 +46,38 @@ def _calibration(arg: str, dataset: Any, views: list) -> tuple[Any, str]:
     if not Path(arg).exists():
         raise ValidationError(f"--calibration: {arg!r} is neither 'truth', a calibrator "
                               f"({', '.join(backends.names())}) nor an existing file")
-    return read_result(arg, cam.width, cam.height, flag="--calibration"), f"file {arg}"
+    return (read_result(arg, cam.width, cam.height, flag="--calibration", scale=scale),
+            f"file {arg}")
 
 
 def run(args: argparse.Namespace) -> int:
     """Detect, estimate every pair's motion, write motion.json and motion.md."""
     from omnisynth.reporting import prepare_output_folder, write_json
+    from omnisynth.validate.calibrate import names
     from omnisynth.validate.data import load_dataset
-    from omnisynth.validate.errors import ValidationError
     from omnisynth.validate.observe import observe
-    from omnisynth.validate.table3 import corners_by_frame, motion_case, table3_markdown
+    from omnisynth.validate.table3 import (
+        check_motions,
+        corners_by_frame,
+        motion_case,
+        table3_markdown,
+    )
 
     dataset = load_dataset(args.dataset)
-    motions = dataset.raw.get("motions") or []
-    if not motions:
-        raise ValidationError(f"{args.dataset}/dataset.json: no 'motions' (render a spec with "
-                              "views.mode = 'motions', such as scenes/table3.toml)")
+    if not args.no_verify:
+        from omnisynth.validate.verify import verify_inputs
+
+        verify_inputs(args.dataset)
+    motions = check_motions(dataset.raw.get("motions"), f"{args.dataset}/dataset.json",
+                            {str(f.get("id")) for f in dataset.raw["frames"]})
+    # truth or a file: read (and size-checked) now; a calibrator runs after the detection
+    known = None if args.calibration in names() else _calibration(
+        args.calibration, dataset, [], scale=args.scale_calibration)
     out = prepare_output_folder(args.out or args.dataset / "motion")
     with tqdm(total=len(dataset.views), desc="detecting", unit="view", file=sys.stderr) as bar:
         views, _ = observe(dataset, args.detector, detectors=(),
                            progress=lambda _vid: bar.update(1))
-    camera, source = _calibration(args.calibration, dataset, views)
+    camera, source = known or _calibration(args.calibration, dataset, views)
     corners = corners_by_frame(views)
     cases = {m["name"]: motion_case(m, camera, corners) for m in motions}
     report = {"dataset": str(args.dataset), "calibration": source,

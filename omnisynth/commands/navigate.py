@@ -20,6 +20,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     n.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     n.add_argument("--calibration", default="truth", metavar="truth|FILE",
                    help="'truth' or a calibration file (as for validate --result)")
+    n.add_argument("--scale-calibration", action="store_true",
+                   help="scale a --calibration file made for another image size to the spec's "
+                        "camera (default: refuse it)")
     n.add_argument("--keys", type=int, metavar="N",
                    help="number of key images (overrides route.keys)")
     n.add_argument("--variant", help="Mitsuba variant for the control-step views")
@@ -36,24 +39,31 @@ def run(args: argparse.Namespace) -> int:
     from omnisynth.navigation import DetectingTracker, load_navigation_spec, navigate
     from omnisynth.navigation.report import summary, write_outputs
     from omnisynth.navigation.views import gray_renderer, key_images, teach, view_renderer
+    from omnisynth.render.dataset import check_variant
+    from omnisynth.render.spec import VARIANTS, SpecError
     from omnisynth.reporting import prepare_output_folder
     from omnisynth.validate.results import read_result
 
     spec = load_navigation_spec(args.spec, keys=args.keys)
-    if args.variant:
+    if args.variant is not None:
+        if args.variant not in VARIANTS:
+            raise SpecError(f"--variant: must be one of {', '.join(VARIANTS)}, "
+                            f"got {args.variant!r}")
         spec = dataclasses.replace(spec, dataset=dataclasses.replace(
             spec.dataset, render=dataclasses.replace(spec.dataset.render, variant=args.variant)))
     cam = spec.dataset.camera
     if args.calibration == "truth":
         calibration, source = cam, "ground truth"
     else:
-        calibration = read_result(args.calibration, cam.width, cam.height, flag="--calibration")
+        calibration = read_result(args.calibration, cam.width, cam.height, flag="--calibration",
+                                  scale=args.scale_calibration, size_of="the spec's camera images")
         source = f"file {args.calibration}"
+    check_variant(spec.dataset.render.variant)  # a CUDA variant without a GPU: before rendering
     out = prepare_output_folder(args.out)
     with tqdm(desc="learning: teach path", unit="frame", file=sys.stderr) as bar:
         def learned(done: int, total: int, status: str) -> None:
             bar.total = total
-            bar.update(1)
+            bar.update(done - bar.n)
 
         teach(spec, out / "memory", overwrite=args.overwrite, progress=learned)
 

@@ -25,6 +25,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--result", action="append", type=Path, default=[], metavar="FILE",
                    help="a calibration made elsewhere to validate (OpenCV FileStorage YAML, "
                         "Kalibr camchain YAML, omnisynth JSON); repeatable")
+    v.add_argument("--scale-calibration", action="store_true",
+                   help="scale a --result file calibrated for another image size to the "
+                        "dataset's (default: refuse it)")
     v.add_argument("--detector", choices=("classic", "sb"), default="classic",
                    help="corner detector whose corners are calibrated (both are reported)")
     v.add_argument("--noise", type=float, metavar="SIGMA",
@@ -37,6 +40,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="inlier scale of --loss in pixels")
     v.add_argument("--out", type=Path, metavar="DIR",
                    help="report folder (default: DATASET/report)")
+    v.add_argument("--no-verify", action="store_true",
+                   help="skip the dataset's integrity check (checksums, image sizes)")
     v.add_argument("--expect-xi", type=float, metavar="V", help="exit non-zero unless the "
                    "checked calibrator's xi is within --xi-tol of V")
     v.add_argument("--xi-tol", type=float, default=0.05, metavar="T",
@@ -49,14 +54,23 @@ def run(args: argparse.Namespace) -> int:
     """Validate, showing progress; exit 1 when --expect-xi is given and missed."""
     from omnisynth.reporting import prepare_output_folder
     from omnisynth.validate.data import load_dataset
+    from omnisynth.validate.results import read_result
     from omnisynth.validate.validation import Progress, ValidationSettings, validate_dataset
 
     calibrators = args.calibrator or (list(DEFAULT_CALIBRATORS) if not args.result else [])
     settings = ValidationSettings(
         calibrators=calibrators, results=args.result, detector=args.detector, noise=args.noise,
         seed=args.seed, loss=args.loss, loss_scale=args.loss_scale, expect_xi=args.expect_xi,
-        xi_tol=args.xi_tol, check=args.check).validated()
+        xi_tol=args.xi_tol, check=args.check,
+        scale_calibration=args.scale_calibration).validated()
     dataset = load_dataset(args.dataset)
+    if not args.no_verify:
+        from omnisynth.validate.verify import verify_inputs
+
+        verify_inputs(args.dataset)
+    for path in settings.results:  # a bad --result fails before the report folder is made
+        read_result(path, dataset.camera.width, dataset.camera.height,
+                    scale=settings.scale_calibration)
     out = prepare_output_folder(args.out or args.dataset / "report")
 
     bars: dict[str, tqdm] = {}  # opened when their work starts (after the inputs are read)

@@ -25,6 +25,10 @@ from omnisynth.render.spec import (
     vector_field,
 )
 
+MAX_TEACH_VIEWS = 10000
+"""Most views a teach drive may render (path length / teach_step): a memory of 10,000 frames
+takes hours here; more is a typo in teach_step or a segment length."""
+
 
 @dataclass(frozen=True)
 class NavigationSpec:
@@ -66,6 +70,9 @@ class NavigationSpec:
 def load_navigation_spec(path: str | Path, keys: int | None = None) -> NavigationSpec:
     """Read and validate a navigation spec (see the module docstring)."""
     data = read_toml(path)
+    if "views" in data:
+        raise SpecError("views: not part of a navigation spec (the key images along [route] "
+                        "are its views)")
     robot = take_table(data.pop("robot", None), "robot", {"camera_height": ...})
     route = take_table(data.pop("route", None), "route", {
         "start": [0, 0, 0], "segments": ..., "key_spacing": ..., "keys": ..., "teach_step": 0.25})
@@ -84,21 +91,30 @@ def load_navigation_spec(path: str | Path, keys: int | None = None) -> Navigatio
             raise SpecError(f"route.segments[{k}]: length must be > 0 metres, got {length}")
         segments.append(Segment(float(length), float(turn)))
     spacing = number_field(route["key_spacing"], "route.key_spacing", 0.0, 100.0, lo_open=True)
-    n_keys = integer_field(keys if keys is not None else route["keys"], "route.keys", 2, 1000)
+    keys_name = "--keys" if keys is not None else "route.keys"  # the flag overrides the spec
+    n_keys = integer_field(keys if keys is not None else route["keys"], keys_name, 2, 1000)
     if (n_keys - 1) * spacing > path_length(segments) + 1e-9:
-        raise SpecError(f"route.keys: {n_keys} key images {spacing} m apart need "
+        raise SpecError(f"{keys_name}: {n_keys} key images {spacing} m apart need "
                         f"{(n_keys - 1) * spacing:g} m of path; the segments give "
                         f"{path_length(segments):g} m")
     lateral, heading = vector_field(nav["start_offset"], "navigation.start_offset", 2)
-    w, h = (integer_field(v, "navigation.step_resolution", 8, 8192) for v in nav["step_resolution"])
+    size = nav["step_resolution"]
+    if not isinstance(size, list) or len(size) != 2:
+        raise SpecError(f"navigation.step_resolution: must be [width, height] (two integers in "
+                        f"[8, 8192]), got {size!r}")
+    w, h = (integer_field(v, f"navigation.step_resolution[{i}]", 8, 8192)
+            for i, v in enumerate(size))
     start = RobotPose(float(sx), float(sz), math.radians(sphi))
+    teach_step = number_field(route["teach_step"], "route.teach_step", 0.0, 100.0, lo_open=True)
+    if path_length(segments) / teach_step > MAX_TEACH_VIEWS:
+        raise SpecError(f"route.teach_step: {teach_step:g} m over a {path_length(segments):g} m "
+                        f"path makes more than {MAX_TEACH_VIEWS} teach views; take a longer step")
     spec = NavigationSpec(
         dataset=parse_spec({**data, "views": {"mode": "list", "frames": [
             {"origin": [0, -1, 0], "target": [0, -1, 1], "up": [0, -1, 0]}]}}),
         camera_height=height, start=start, segments=tuple(segments), key_spacing=spacing,
         keys=n_keys,
-        teach_step=number_field(route["teach_step"], "route.teach_step", 0.0, 100.0,
-                                lo_open=True),
+        teach_step=teach_step,
         offset_lateral=float(lateral), offset_heading_deg=float(heading),
         speed=number_field(nav["speed"], "navigation.speed", 0.0, 10.0, lo_open=True),
         dt=number_field(nav["dt"], "navigation.dt", 0.0, 10.0, lo_open=True),
@@ -106,7 +122,8 @@ def load_navigation_spec(path: str | Path, keys: int | None = None) -> Navigatio
         kd=number_field(nav["kd"], "navigation.kd", 0.0),
         point_noise_px=number_field(nav["point_noise_px"], "navigation.point_noise_px", 0.0),
         min_points=integer_field(nav["min_points"], "navigation.min_points", 8),
-        step_resolution=(w, h), step_spp=integer_field(nav["step_spp"], "navigation.step_spp", 1))
+        step_resolution=(w, h), step_spp=integer_field(nav["step_spp"], "navigation.step_spp", 1,
+                                                          65536))
     views = ListedViews(frames=tuple(
         _look_at_of(camera_pose(path_pose(start, segments, s), height))
         for s in spec.teach_arc_lengths()))

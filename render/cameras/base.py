@@ -32,16 +32,27 @@ def finite_number(where: str, value: Any) -> float:
     reads as a number (a TOML ``"870.6"`` is a typo to report, not a value to guess)."""
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
         raise CameraParameterError(f"{where}: expected a number, got {value!r}")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:  # an integer beyond the float range
+        number = math.inf
     if not math.isfinite(number):
         raise CameraParameterError(f"{where}: must be a finite number, got {value!r}")
     return number
 
 
+MAX_IMAGE_SIZE = 65536
+"""Largest image width or height, pixels: OpenEXR's and most sensors' practical limit, and far
+beyond any fisheye camera (a 65536 x 65536 frame would need about 800 GiB to render)."""
+
+
 def image_size(where: str, value: Any) -> int:
-    """An image dimension: an integer >= 1 (pixels)."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise CameraParameterError(f"{where}: must be an integer >= 1 (pixels), got {value!r}")
+    """An image dimension: an integer in [1, MAX_IMAGE_SIZE] (pixels)."""
+    if (isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer)
+            or not 1 <= value <= MAX_IMAGE_SIZE):
+        shown = value if not isinstance(value, int) or abs(value) < 10**12 else f"{value:.3g}"
+        raise CameraParameterError(
+            f"{where}: must be an integer in [1, {MAX_IMAGE_SIZE}] (pixels), got {shown!r}")
     return int(value)
 
 
@@ -101,8 +112,11 @@ class CameraModelBase:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "camera") -> Self:
         """Build from a mapping of field names; unknown and missing keys are refused by name."""
+        if not isinstance(data, Mapping):
+            raise CameraParameterError(f"{where}: expected a table of camera parameters, got "
+                                       f"{type(data).__name__}")
         known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
+        unknown = sorted(map(repr, set(data) - known))
         if unknown:
             raise CameraParameterError(
                 f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(known))}"
