@@ -6,4 +6,4 @@ Sub-packages: :mod:`omnisynth.render` (how images are formed and written),
 :mod:`omnisynth.commands` (the ``omnisynth`` command line).
 """
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"

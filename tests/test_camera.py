@@ -102,7 +102,7 @@ def test_pinhole_at_xi_zero():
     ("fv", 0.0, "camera.fv: focal length must be > 0"),
     ("xi", -0.1, "camera.xi: must be >= 0"),
     ("k1", float("nan"), "camera.k1: must be a finite number"),
-    ("width", 0, "camera.width: must be an integer >= 1"),
+    ("width", 0, r"camera.width: must be an integer in \[1, 65536\]"),
     ("u0", "abc", "camera.u0: expected a number"),
 ])
 def test_bad_parameters_are_refused_by_name(field, value, message):
