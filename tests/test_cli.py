@@ -29,7 +29,8 @@ def _run(tmp_path, capsys, text, out=None):
     (("count = 25", "count = 0"), "views.count: must be an integer in [1,"),
     (("distance = [0.3, 0.75]", "distance = [0.75, 0.3]"), "views.distance: must be [min, max]"),
     (('target = "board"', 'target = "nope"'), "views.target: 'nope' is not a target id"),
-    (("square_size = 0.05", "square_size = -0.05"), "square_size: must be a number in (0.0, 100.0], got -0.05"),
+    (("square_size = 0.05", "square_size = -0.05"),
+     "square_size: must be a number in (0.0, 100.0], got -0.05"),
     (("border = 0.05", "border = 0.0123456789"), "border: 0.0123456789 m is not a multiple"),
 ])
 def test_bad_spec_values(tmp_path, capsys, change, message):
