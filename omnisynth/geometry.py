@@ -72,6 +72,38 @@ def rotation_to_rvec(rotation: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(rotation, dtype=np.float64))[0].ravel()
 
 
+def rotation_to_quaternion(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (Hamilton convention, the
+    one of EuRoC, ROS and Eigen): R = quaternion_to_rotation(q). Shepperd's method: the
+    largest of 1 + trace and 1 + 2 R_ii - trace picks the component computed first, so no
+    division by a small number."""
+    r = np.asarray(rotation, dtype=np.float64)
+    t = np.trace(r)
+    k = int(np.argmax([t, r[0, 0], r[1, 1], r[2, 2]]))
+    if k == 0:
+        w = math.sqrt(1.0 + t) / 2.0
+        q = [w, (r[2, 1] - r[1, 2]) / (4 * w), (r[0, 2] - r[2, 0]) / (4 * w),
+             (r[1, 0] - r[0, 1]) / (4 * w)]
+    else:
+        i, j, m = k - 1, k % 3, (k + 1) % 3
+        v = math.sqrt(1.0 + 2.0 * r[i, i] - t) / 2.0
+        q = [0.0, 0.0, 0.0, 0.0]
+        q[0] = (r[m, j] - r[j, m]) / (4 * v)
+        q[1 + i], q[1 + j], q[1 + m] = v, (r[j, i] + r[i, j]) / (4 * v), \
+            (r[m, i] + r[i, m]) / (4 * v)
+    q = np.array(q)
+    return (q if q[0] >= 0 else -q) / np.linalg.norm(q)
+
+
+def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a quaternion (w, x, y, z) (normalised first)."""
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
 def pose_matrix(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
     """4x4 transform of a rotation vector and a translation."""
     return rigid(rodrigues(np.asarray(rvec, dtype=float)), np.asarray(tvec, dtype=float))

@@ -1,0 +1,51 @@
+"""``omnisynth export DATASET --format FORMAT --out DIR``: a dataset in another tool's files."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+FORMAT_NAMES = ("euroc", "rosbag")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``export`` subcommand's arguments."""
+    e = sub.add_parser("export", help="write a dataset as another tool reads it (EuRoC "
+                                      "folder, ROS1 bag)")
+    e.add_argument("dataset", type=Path, metavar="DATASET",
+                   help="dataset folder (holds dataset.json)")
+    e.add_argument("--format", required=True, choices=FORMAT_NAMES,
+                   help="euroc: ASL/EuRoC folder (Kalibr's bag creator, basalt); rosbag: "
+                        "ROS1 bag with sensor_msgs/Image on /cam0/image_raw (Kalibr)")
+    e.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="folder to write (written whole: staged, then renamed)")
+    e.add_argument("--rate", type=float, default=20.0, metavar="HZ",
+                   help="frame rate of the timestamps given to the frames (default 20)")
+    e.add_argument("--start-ns", type=int, default=10**18, metavar="NS",
+                   help="timestamp of the first frame in nanoseconds (default 1e18)")
+    e.add_argument("--overwrite", action="store_true", help="replace an existing DIR")
+    e.add_argument("--no-verify", action="store_true",
+                   help="skip the dataset's integrity check (checksums, image sizes)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Verify the dataset, export it, print where."""
+    from omnisynth.exports import FORMATS
+    from omnisynth.exports.staging import staged_folder
+    from omnisynth.exports.timing import Clock, TimingError
+    from omnisynth.validate.data import load_dataset
+    from omnisynth.validate.errors import ValidationError
+    from omnisynth.validate.verify import verify_inputs
+
+    try:
+        clock = Clock(rate_hz=args.rate, start_ns=args.start_ns)
+    except TimingError as err:
+        raise ValidationError(str(err)) from None
+    dataset = load_dataset(args.dataset)
+    if not args.no_verify:
+        verify_inputs(args.dataset)
+    with staged_folder(args.out, args.overwrite) as stage:
+        summary = FORMATS[args.format](dataset, stage, clock)
+    print(f"wrote {args.format} export of {summary['frames']} frames to {args.out} "
+          f"(see {args.out / 'README.txt'})")
+    return 0

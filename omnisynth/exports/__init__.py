@@ -1,0 +1,21 @@
+"""Exports of a dataset folder into the files other tools read (one module per format).
+
+=========  ===================================================================================
+euroc      the ASL / EuRoC folder (``mav0/cam0/data/<t_ns>.png``, ``data.csv``,
+           ``sensor.yaml``, ``state_groundtruth_estimate0/data.csv``): Kalibr's bag creator
+           and basalt read it
+rosbag     a ROS1 bag, ``sensor_msgs/Image`` (mono8) on ``/cam0/image_raw``, written with the
+           pure-Python ``rosbags`` package: Kalibr reads it
+=========  ===================================================================================
+
+Every export is written into a staging folder beside ``--out`` and renamed into place when it
+is complete (``omnisynth.exports.staging``), and writes a ``README.txt`` with the command the
+tool takes on it and how to bring its result back to ``omnisynth validate``.
+"""
+
+from __future__ import annotations
+
+from omnisynth.exports import euroc, rosbag
+
+FORMATS = {"euroc": euroc.export, "rosbag": rosbag.export}
+"""Format name -> export(dataset, out_folder, timing) writing the files into ``out_folder``."""

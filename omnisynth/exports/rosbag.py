@@ -1,0 +1,76 @@
+"""A ROS1 bag of a dataset's images, as Kalibr reads it, written without ROS (``rosbags``).
+
+One ``sensor_msgs/Image`` per frame on ``/cam0/image_raw``: encoding ``mono8``, ``step`` =
+width, the pixels of OpenCV's BGR2GRAY of the dataset's PNG, header stamp = bag time = the
+frame's timestamp (``omnisynth.exports.timing``), ``seq`` = frame index, ``frame_id`` ``cam0``.
+These are the conventions of Kalibr's own bag creator
+(ethz-asl/kalibr ``aslam_offline_calibration/kalibr/python/kalibr_bagcreater``: mono8,
+step = width, topic ``/<camfolder>/image_raw``, bag time = stamp). The ROS1 message types
+come from rosbags' ROS1 Noetic type store, whose Image md5 is ROS's own
+(060021388200f6f0f447d0fcd9c64743).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from omnisynth.exports.euroc import frames, gray_image
+from omnisynth.exports.timing import Clock
+from omnisynth.validate.data import Dataset
+
+TOPIC = "/cam0/image_raw"
+MSGTYPE = "sensor_msgs/msg/Image"
+BAG_NAME = "omnisynth.bag"
+
+
+def typestore():  # noqa: ANN201 (a rosbags Typestore)
+    """rosbags' ROS1 Noetic type store."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS1_NOETIC)
+
+
+def image_message(store, pixels: np.ndarray, stamp_ns: int, seq: int):  # noqa: ANN001, ANN201
+    """A sensor_msgs/Image (mono8) of 8-bit gray ``pixels`` (H, W) stamped ``stamp_ns``."""
+    types = store.types
+    header = types["std_msgs/msg/Header"](
+        seq=seq, stamp=types["builtin_interfaces/msg/Time"](
+            sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9), frame_id="cam0")
+    height, width = pixels.shape
+    return types[MSGTYPE](header=header, height=height, width=width, encoding="mono8",
+                          is_bigendian=0, step=width,
+                          data=np.ascontiguousarray(pixels, dtype=np.uint8).ravel())
+
+
+def export(dataset: Dataset, out: Path, clock: Clock) -> dict:
+    """Write ``out/omnisynth.bag`` and its README; returns a summary."""
+    from rosbags.rosbag1 import Writer
+
+    store = typestore()
+    stamps = clock.stamps(len(frames(dataset)))
+    with Writer(out / BAG_NAME) as writer:
+        connection = writer.add_connection(TOPIC, MSGTYPE, typestore=store)
+        for k, (t, frame) in enumerate(zip(stamps, frames(dataset), strict=True)):
+            message = image_message(store, gray_image(dataset.root / frame["image"]), t, k)
+            writer.write(connection, t, store.serialize_ros1(message, MSGTYPE))
+    (out / "README.txt").write_text(readme(dataset, out))
+    return {"frames": len(stamps), "first_ns": stamps[0], "last_ns": stamps[-1],
+            "topic": TOPIC}
+
+
+def readme(dataset: Dataset, out: Path) -> str:
+    """What to run on the bag, and how to bring the result back."""
+    return f"""omnisynth export of {dataset.root} ({dataset.name}) as a ROS1 bag.
+
+{BAG_NAME}: sensor_msgs/Image (mono8) on {TOPIC}, one message per frame, stamped on a fixed
+clock; written with the rosbags package (no ROS needed).
+
+Kalibr (the target file: omnisynth export --format kalibr):
+    kalibr_calibrate_cameras --bag {out}/{BAG_NAME} --topics {TOPIC} \\
+        --models omni-radtan --target target.yaml
+
+Bring the result back (image size and model are read from the camchain):
+    omnisynth validate {dataset.root} --result camchain-{BAG_NAME[:-4]}.yaml
+"""

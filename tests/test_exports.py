@@ -1,0 +1,147 @@
+"""Exports read back the way the other tools read them (rosbags for the bag; basalt's and Kalibr's
+rules for the EuRoC folder, cited in omnisynth/exports/euroc.py)."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from omnisynth.commands import main
+from omnisynth.geometry import quaternion_to_rotation
+
+
+def gray(dataset, frame) -> np.ndarray:
+    """The frame's gray image by the luma formula the export states (Y = 0.299 R + 0.587 G +
+    0.114 B), compared to within one level: OpenCV computes it in fixed point."""
+    bgr = cv2.imread(str(dataset / frame["image"])).astype(np.float64)
+    return 0.114 * bgr[..., 0] + 0.587 * bgr[..., 1] + 0.299 * bgr[..., 2]
+
+
+def same_gray(image: np.ndarray, expected: np.ndarray) -> bool:
+    return image.shape == expected.shape and np.abs(image - expected).max() <= 1.0
+
+
+def test_the_bag_reads_back_with_rosbags_byte_identical_and_stamped(room_dataset, tmp_path):
+    from rosbags.rosbag1 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    out = tmp_path / "bag"
+    clock = ["--rate", "10", "--start-ns", "1400000000123456789"]
+    assert main(["export", str(room_dataset), "--format", "rosbag", "--out", str(out),
+                 *clock]) == 0
+    euroc = tmp_path / "euroc"
+    assert main(["export", str(room_dataset), "--format", "euroc", "--out", str(euroc),
+                 *clock]) == 0
+    frames = json.loads((room_dataset / "dataset.json").read_text())["frames"]
+    store = get_typestore(Stores.ROS1_NOETIC)
+    with Reader(out / "omnisynth.bag") as reader:
+        assert [(c.topic, c.msgtype) for c in reader.connections] == [
+            ("/cam0/image_raw", "sensor_msgs/msg/Image")]
+        messages = [(t, store.deserialize_ros1(raw, c.msgtype))
+                    for c, t, raw in reader.messages()]
+    assert len(messages) == len(frames) == 3
+    for k, ((t, msg), frame) in enumerate(zip(messages, frames, strict=True)):
+        expected_t = 1400000000123456789 + k * 100_000_000  # 10 Hz
+        assert t == expected_t
+        assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == expected_t
+        assert (msg.encoding, msg.step, msg.header.seq) == ("mono8", msg.width, k)
+        image = np.asarray(msg.data, dtype=np.uint8).reshape(msg.height, msg.width)
+        assert same_gray(image, gray(room_dataset, frame)) and image.std() > 5  # not blank
+        exported = cv2.imread(str(euroc / "mav0" / "cam0" / "data" / f"{t}.png"),
+                              cv2.IMREAD_UNCHANGED)
+        assert bytes(msg.data) == exported.tobytes()  # the bag and the folder: same bytes
+
+
+def test_the_euroc_folder_follows_basalts_and_kalibrs_readers(room_dataset, tmp_path):
+    out = tmp_path / "euroc"
+    assert main(["export", str(room_dataset), "--format", "euroc", "--out", str(out)]) == 0
+    raw = json.loads((room_dataset / "dataset.json").read_text())
+    cam0 = out / "mav0" / "cam0"
+    lines = (cam0 / "data.csv").read_text().splitlines()
+    assert lines[0] == "#timestamp [ns],filename"
+    rows = [line.split(",") for line in lines[1:]]
+    stamps = [int(t) for t, _ in rows]
+    assert stamps == sorted(stamps) and len(stamps) == len(raw["frames"])
+    assert all(np.diff(stamps) == 50_000_000)  # 20 Hz by default
+    for (t, name), frame in zip(rows, raw["frames"], strict=True):
+        assert name == f"{t}.png" and len(t) >= 10  # Kalibr: the stem is the stamp in ns
+        image = cv2.imread(str(cam0 / "data" / name), cv2.IMREAD_UNCHANGED)
+        assert image.dtype == np.uint8 and image.ndim == 2  # basalt: CV_8UC1
+        assert same_gray(image, gray(room_dataset, frame))
+    truth = (out / "mav0" / "state_groundtruth_estimate0" / "data.csv").read_text()
+    header, *records = truth.splitlines()
+    assert header.startswith("#timestamp, p_RS_R_x [m]") and len(header.split(",")) == 17
+    for record, frame, t in zip(records, raw["frames"], stamps, strict=True):
+        values = [float(v) for v in record.split(",")]
+        assert len(values) == 17 and int(record.split(",")[0]) == t
+        pose = np.asarray(frame["T_world_cam"])
+        assert np.allclose(values[1:4], pose[:3, 3], atol=1e-15)
+        assert np.allclose(quaternion_to_rotation(values[4:8]), pose[:3, :3], atol=1e-12)
+    sensor = (cam0 / "sensor.yaml").read_text()
+    import yaml
+
+    fields = yaml.safe_load(sensor)
+    cam = raw["camera"]
+    assert fields["resolution"] == [cam["width"], cam["height"]]
+    assert fields["intrinsics"] == [cam["xi"], cam["K"][0][0], cam["K"][1][1], cam["K"][0][2],
+                                    cam["K"][1][2]]
+    assert "kalibr_bagcreater --folder" in (out / "README.txt").read_text()
+
+
+def test_an_export_is_written_whole_or_not_at_all(room_dataset, tmp_path, capsys,
+                                                  monkeypatch):
+    from omnisynth import exports
+
+    out = tmp_path / "euroc"
+
+    def failing(dataset, folder, clock):
+        (folder / "half").write_text("x")
+        raise OSError(28, "No space left on device", str(folder / "half"))
+
+    monkeypatch.setitem(exports.FORMATS, "euroc", failing)
+    assert main(["export", str(room_dataset), "--format", "euroc", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "No space left" in err[0]
+    assert list(tmp_path.iterdir()) == []  # neither OUT nor its staging folder
+
+
+def test_an_existing_folder_is_kept_unless_overwrite(room_dataset, tmp_path, capsys):
+    out = tmp_path / "bag"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep")
+    assert main(["export", str(room_dataset), "--format", "rosbag", "--out", str(out)]) == 2
+    line = capsys.readouterr().err.strip()
+    assert "--out" in line and "--overwrite" in line
+    assert (out / "mine.txt").read_text() == "keep"
+    assert main(["export", str(room_dataset), "--format", "rosbag", "--out", str(out),
+                 "--overwrite"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["README.txt", "omnisynth.bag"]
+
+
+@pytest.mark.parametrize(("flags", "named"), [
+    (("--rate", "0"), "--rate"), (("--rate", "nan"), "--rate"),
+    (("--start-ns", "0"), "--start-ns"), (("--start-ns", "-5"), "--start-ns"),
+])
+def test_bad_clock_flags_are_one_line(room_dataset, tmp_path, capsys, flags, named):
+    out = tmp_path / "x"
+    assert main(["export", str(room_dataset), "--format", "euroc", "--out", str(out),
+                 *flags]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and named in err[0]
+    assert not out.exists()
+
+
+def test_a_corrupted_dataset_is_not_exported(room_dataset, tmp_path, capsys):
+    import shutil
+
+    data = tmp_path / "ds"
+    shutil.copytree(room_dataset, data)
+    image = next((data / "images").iterdir())
+    image.write_bytes(image.read_bytes()[:-10])
+    out = tmp_path / "euroc"
+    assert main(["export", str(data), "--format", "euroc", "--out", str(out)]) == 2
+    assert "failed verification" in capsys.readouterr().err
+    assert not out.exists()
