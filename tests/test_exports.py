@@ -145,3 +145,41 @@ def test_a_corrupted_dataset_is_not_exported(room_dataset, tmp_path, capsys):
     assert main(["export", str(data), "--format", "euroc", "--out", str(out)]) == 2
     assert "failed verification" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_the_kalibr_export_gives_kalibrs_target_and_the_true_camchain(calib8_dataset, tmp_path):
+    import yaml
+
+    from omnisynth.validate.results import read_result
+
+    out = tmp_path / "kalibr"
+    assert main(["export", str(calib8_dataset), "--format", "kalibr", "--out", str(out)]) == 0
+    raw = json.loads((calib8_dataset / "dataset.json").read_text())
+    board = raw["targets"][0]
+    target = yaml.safe_load((out / "target.yaml").read_text())
+    assert target == {"target_type": "checkerboard", "targetCols": board["inner_corners"][0],
+                      "targetRows": board["inner_corners"][1],
+                      "rowSpacingMeters": board["square_size"],
+                      "colSpacingMeters": board["square_size"]}
+    assert all(isinstance(target[k], float) for k in ("rowSpacingMeters", "colSpacingMeters"))
+    chain = yaml.safe_load((out / "camchain-truth.yaml").read_text())
+    assert all(isinstance(v, float) for v in chain["cam0"]["intrinsics"])  # Kalibr: floats
+    cam = raw["camera"]
+    camera = read_result(out / "camchain-truth.yaml", cam["width"], cam["height"])
+    assert camera.to_dict() == {**raw["camera"]["parameters"], "width": cam["width"],
+                                "height": cam["height"]}
+
+
+def test_kalibr_aprilgrid_fields_and_basalt_refuses_a_checkerboard(calib8_dataset, tmp_path,
+                                                                    capsys):
+    from omnisynth.exports.tools import kalibr_target
+
+    grid = kalibr_target({"type": "aprilgrid", "tag_cols": 6, "tag_rows": 6, "tag_size": 0.088,
+                          "tag_spacing": 0.3})
+    assert grid == {"target_type": "aprilgrid", "tagCols": 6, "tagRows": 6, "tagSize": 0.088,
+                    "tagSpacing": 0.3}
+    out = tmp_path / "basalt"
+    assert main(["export", str(calib8_dataset), "--format", "basalt", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "aprilgrid" in err[0] and "checkerboard" in err[0]
+    assert not out.exists() and list(tmp_path.iterdir()) == []

@@ -5,18 +5,20 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-FORMAT_NAMES = ("euroc", "rosbag")
+FORMAT_NAMES = ("euroc", "rosbag", "kalibr", "basalt")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """The ``export`` subcommand's arguments."""
     e = sub.add_parser("export", help="write a dataset as another tool reads it (EuRoC "
-                                      "folder, ROS1 bag)")
+                                      "folder, ROS1 bag, Kalibr and basalt target files)")
     e.add_argument("dataset", type=Path, metavar="DATASET",
                    help="dataset folder (holds dataset.json)")
     e.add_argument("--format", required=True, choices=FORMAT_NAMES,
                    help="euroc: ASL/EuRoC folder (Kalibr's bag creator, basalt); rosbag: "
-                        "ROS1 bag with sensor_msgs/Image on /cam0/image_raw (Kalibr)")
+                        "ROS1 bag with sensor_msgs/Image on /cam0/image_raw (Kalibr); kalibr: "
+                        "Kalibr's target YAML and the true camchain; basalt: its aprilgrid "
+                        "JSON")
     e.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="folder to write (written whole: staged, then renamed)")
     e.add_argument("--rate", type=float, default=20.0, metavar="HZ",

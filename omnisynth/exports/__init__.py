@@ -6,6 +6,8 @@ euroc      the ASL / EuRoC folder (``mav0/cam0/data/<t_ns>.png``, ``data.csv``,
            and basalt read it
 rosbag     a ROS1 bag, ``sensor_msgs/Image`` (mono8) on ``/cam0/image_raw``, written with the
            pure-Python ``rosbags`` package: Kalibr reads it
+kalibr     Kalibr's target YAML (AprilGrid or checkerboard) and the true camera's camchain
+basalt     basalt's aprilgrid JSON
 =========  ===================================================================================
 
 Every export is written into a staging folder beside ``--out`` and renamed into place when it
@@ -15,7 +17,8 @@ tool takes on it and how to bring its result back to ``omnisynth validate``.
 
 from __future__ import annotations
 
-from omnisynth.exports import euroc, rosbag
+from omnisynth.exports import euroc, rosbag, tools
 
-FORMATS = {"euroc": euroc.export, "rosbag": rosbag.export}
+FORMATS = {"euroc": euroc.export, "rosbag": rosbag.export, "kalibr": tools.export_kalibr,
+           "basalt": tools.export_basalt}
 """Format name -> export(dataset, out_folder, timing) writing the files into ``out_folder``."""
