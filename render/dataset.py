@@ -517,9 +517,9 @@ def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: d
                    "geometry_layers": "one ray through each pixel centre",
                    "exr_channels": list(EXR_CHANNELS)},
         "response": dataclasses.asdict(spec.response),
-        "targets": [{"id": t.board.id, "type": "checkerboard",
-                     "inner_corners": list(t.board.inner_corners),
-                     "square_size": t.board.square_size, "border": t.board.border,
+        # per target: its type and fields (Target.record(): for an AprilGrid also Kalibr's
+        # numbering and basalt's id of each corner), mirrored by validate/verify.py
+        "targets": [{"id": t.board.id, **t.board.record(),
                      "T_world_target": t.T_world_target.tolist()} for t in spec.targets],
         "frames": [{k: v for k, v in r.items() if k not in ("sha256", "run_key")}
                    for r in records],

@@ -13,7 +13,7 @@ import numpy as np
 from omnisynth.geometry import invert, rigid, rotation_about, transform_points
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.spec import AroundTargetViews, LookAt, PlacedTarget, SpecError
-from omnisynth.render.targets import Checkerboard
+from omnisynth.render.targets import Target
 
 MITSUBA_FROM_OPENCV = np.diag([-1.0, -1.0, 1.0, 1.0])
 """Flip between the OpenCV camera frame and Mitsuba's look_at frame (x left, y up)."""
@@ -34,11 +34,9 @@ def mitsuba_to_world(T_world_cam: np.ndarray) -> np.ndarray:
     return T_world_cam @ MITSUBA_FROM_OPENCV
 
 
-def checker_outline(board: Checkerboard, per_edge: int = 24) -> np.ndarray:
-    """Points (M, 3) along the boundary of the squares (without the border), target frame."""
-    cols, rows = board.inner_corners
-    sq = board.square_size
-    x0, x1, y0, y1 = -sq, cols * sq, -sq, rows * sq
+def checker_outline(board: Target, per_edge: int = 24) -> np.ndarray:
+    """Points (M, 3) along the boundary of the pattern (without the border), target frame."""
+    x0, x1, y0, y1 = board.pattern_bounds()
     s = np.linspace(0.0, 1.0, per_edge, endpoint=False)
     edges = [
         np.stack([x0 + s * (x1 - x0), np.full_like(s, y0)], axis=1),
@@ -50,12 +48,12 @@ def checker_outline(board: Checkerboard, per_edge: int = 24) -> np.ndarray:
     return np.concatenate([pts, np.zeros((len(pts), 1))], axis=1)
 
 
-def board_fully_visible(camera: UnifiedCamera, board: Checkerboard,
+def board_fully_visible(camera: UnifiedCamera, board: Target,
                         T_cam_target: np.ndarray, margin_px: float) -> bool:
     """True when every inner corner and the squares' outline project validly inside the image
     (``margin_px`` from its border) and the printed face looks towards the camera."""
     camera_in_target = invert(T_cam_target)[:3, 3]
-    if camera_in_target[2] >= 0.0:
+    if camera_in_target @ board.face_normal() <= 0.0:  # behind the printed face
         return False
     pts = np.concatenate([board.object_points(), checker_outline(board)])
     uv, valid = camera.project(transform_points(T_cam_target, pts))
@@ -93,6 +91,8 @@ def random_views(camera: UnifiedCamera, placed: PlacedTarget, views: AroundTarge
         x_t = rotation_about(z_t, rng.uniform(0, 2 * math.pi)) @ x_t
         y_t = np.cross(z_t, x_t)
         rotation = np.stack([x_t, y_t, z_t], axis=1)
+        if board.face_normal()[2] > 0:  # a face towards +z (Kalibr's frame): turn over about x
+            rotation = rotation @ np.diag([1.0, -1.0, -1.0])
         pose = rigid(rotation, distance * direction - rotation @ centre_target)
         if board_fully_visible(camera, board, pose, views.margin_px):
             poses.append(pose)

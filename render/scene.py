@@ -36,7 +36,7 @@ class TargetTruth:
 
     id: str
     T_cam_target: np.ndarray
-    object_points: np.ndarray  # (N, 3) metres, target frame
+    object_points: np.ndarray  # (N, 3) metres, target frame; row k = the tool's corner id k
     corners_px: np.ndarray  # (N, 2) analytic projections (NaN where invalid)
     corners_valid: np.ndarray  # (N,) inside the image, valid region, face towards the camera
 
@@ -58,10 +58,14 @@ class Frame:
 
 def target_truth(camera: UnifiedCamera, placed: PlacedTarget, T_cam_world: np.ndarray,
                  margin_px: float = 0.0) -> TargetTruth:
-    """Project a target's inner corners into a camera at T_cam_world.
+    """Project a target's corners into a camera at T_cam_world.
+
+    Row k of the truth is the corner the target's tool numbers k (``object_points()``; the
+    target modules say which tool and frame: OpenCV's for checkerboards and ChArUco boards,
+    Kalibr's for the AprilGrid, whose printed face looks towards its +z).
 
     A corner is valid where it projects validly, at least ``margin_px`` inside the image, the
-    camera is on the printed (-z) side of the board, and the pixel shows the corner: the lift
+    camera is on the printed side of the board, and the pixel shows the corner: the lift
     of its pixel (the ray the sensor traces there) is the corner's own ray, to within
     LIFT_AGREEMENT_RAD. That last rule drops corners the projection places on a pixel the
     valid region does not include, and corners on a fold of the distortion, where the pixel's
@@ -71,7 +75,7 @@ def target_truth(camera: UnifiedCamera, placed: PlacedTarget, T_cam_world: np.nd
     obj = placed.board.object_points()
     points = transform_points(t_cam_target, obj)
     uv, valid = camera.project(points)
-    facing = invert(t_cam_target)[2, 3] < 0.0  # camera on the printed (-z) side
+    facing = invert(t_cam_target)[:3, 3] @ placed.board.face_normal() > 0.0  # printed side
     valid = valid & camera.in_image(uv, margin_px) & facing
     rays, lifted = camera.unproject(np.where(valid[:, None], uv, 0.0))
     with np.errstate(invalid="ignore"):
@@ -197,7 +201,8 @@ def room_shapes(room: Room) -> dict[str, dict]:
 
 
 def target_shape(placed: PlacedTarget) -> dict:
-    """A checkerboard as a textured one-sided rectangle (nearest filtering: exact edges)."""
+    """A target's printed sheet as a textured one-sided rectangle (nearest filtering: every
+    edge of the pattern on a texel boundary, so exact)."""
     to_world = placed.T_world_target @ placed.board.local_to_target()
     return {"type": "rectangle", "to_world": _transform(to_world),
             "bsdf": {"type": "diffuse",

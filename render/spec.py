@@ -8,8 +8,12 @@ A spec has these tables (see ``scenes/*.toml`` for complete examples)::
     [response]                       exposure, curve ("srgb" | "gamma" | "linear"), gamma,
                                      [response.noise] full_well, read_noise
     [scene]                          environment (radiance), [scene.room], [[scene.lights]]
-    [[targets]]                      checkerboards: id, inner_corners, square_size, border,
-                                     position, rotation_deg (T_world_target, XYZ Euler)
+    [[targets]]                      id, type, border, position, rotation_deg (T_world_target,
+                                     XYZ Euler) and the type's fields: "checkerboard"
+                                     (default) inner_corners, square_size; "aprilgrid"
+                                     (Kalibr) tag_cols, tag_rows, tag_size, tag_spacing,
+                                     family; "charuco" (OpenCV) squares, square_size,
+                                     marker_size, dictionary, legacy
     [views]                          mode = "around_target" (random, seeded), "list"
                                      ([[views.frames]] with origin/target/up look-at poses) or
                                      "motions" ([views.base] look-at, [[views.motions]]
@@ -31,7 +35,8 @@ from typing import Any
 import numpy as np
 
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
-from omnisynth.render.targets import Checkerboard, TargetError
+from omnisynth.render.targets import AprilGrid, Charuco, Checkerboard, Target, TargetError
+from omnisynth.render.targets.aprilgrid import FAMILIES as APRILGRID_FAMILIES
 
 VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb", "scalar_rgb")
 """Mitsuba variants a dataset can be rendered with: RGB ones (the PNG and the EXR's R, G, B
@@ -182,7 +187,7 @@ class SceneSettings:
 
 @dataclass(frozen=True)
 class PlacedTarget:
-    board: Checkerboard
+    board: Target
     T_world_target: np.ndarray = field(repr=False)
 
 
@@ -365,34 +370,84 @@ def _parse_scene(table: Any) -> SceneSettings:
                          room=room, lights=tuple(lights))
 
 
+_TARGET_FIELDS: dict[str, dict[str, Any]] = {
+    "checkerboard": {"inner_corners": ..., "square_size": ...},
+    "aprilgrid": {"tag_cols": ..., "tag_rows": ..., "tag_size": ..., "tag_spacing": ...,
+                  "family": "t36h11"},
+    "charuco": {"squares": ..., "square_size": ..., "marker_size": ..., "dictionary": ...,
+                "legacy": False},
+}
+"""The fields of each target type besides id, type, border, position and rotation_deg."""
+
+
 def _parse_targets(raw: Any) -> tuple[PlacedTarget, ...]:
     if not isinstance(raw, list):
         raise SpecError("targets: must be an array of tables ([[targets]])")
     out, seen = [], set()
     for k, item in enumerate(raw):
         where = f"targets[{k}]"
-        t = take_table(item, where, {"id": ..., "type": "checkerboard", "inner_corners": ...,
-                                "square_size": ..., "border": 0.0, "position": [0, 0, 0],
-                                "rotation_deg": [0, 0, 0]})
-        if t["type"] != "checkerboard":
-            raise SpecError(f"{where}.type: must be 'checkerboard', got {t['type']!r}")
+        kind = item.get("type", "checkerboard") if isinstance(item, Mapping) else None
+        if isinstance(item, Mapping) and (not isinstance(kind, str) or kind not in _TARGET_FIELDS):
+            raise SpecError(f"{where}.type: must be one of "
+                            f"{', '.join(map(repr, _TARGET_FIELDS))}, got {kind!r}")
+        t = take_table(item, where, {"id": ..., "type": "checkerboard", "border": 0.0,
+                                     "position": [0, 0, 0], "rotation_deg": [0, 0, 0],
+                                     **_TARGET_FIELDS.get(kind, {})})
         if not isinstance(t["id"], str) or not t["id"] or t["id"] in seen:
             raise SpecError(f"{where}.id: must be a unique non-empty string, got {t['id']!r}")
         seen.add(t["id"])
-        cols, rows = (integer_field(v, f"{where}.inner_corners", 2, 1000)
-                      for v in _pair(t["inner_corners"], f"{where}.inner_corners"))
+        border = number_field(t["border"], f"{where}.border", 0.0, 100.0)
         try:
-            board = Checkerboard(id=t["id"], inner_corners=(cols, rows),
-                                 square_size=number_field(t["square_size"], f"{where}.square_size",
-                                                          0.0, 100.0, lo_open=True),
-                                 border=number_field(t["border"], f"{where}.border", 0.0, 100.0))
-        except TargetError as err:
-            raise SpecError(str(err)) from None
+            board = _TARGET_PARSERS[kind](t, where, border)
+        except TargetError as err:  # the target's own range checks name targets.<id>.<field>
+            raise SpecError(str(err).replace(f"targets.{t['id']}", where, 1)) from None
         pose = np.eye(4)
         pose[:3, :3] = rotation_xyz(vector_field(t["rotation_deg"], f"{where}.rotation_deg", 3))
         pose[:3, 3] = vector_field(t["position"], f"{where}.position", 3)
         out.append(PlacedTarget(board=board, T_world_target=pose))
     return tuple(out)
+
+
+def _length(t: Mapping[str, Any], key: str, where: str) -> float:
+    """A length in metres, in (0, 100]."""
+    return number_field(t[key], f"{where}.{key}", 0.0, 100.0, lo_open=True)
+
+
+def _checkerboard(t: Mapping[str, Any], where: str, border: float) -> Checkerboard:
+    cols, rows = (integer_field(v, f"{where}.inner_corners", 2, 1000)
+                  for v in _pair(t["inner_corners"], f"{where}.inner_corners"))
+    return Checkerboard(id=t["id"], inner_corners=(cols, rows),
+                        square_size=_length(t, "square_size", where), border=border)
+
+
+def _aprilgrid(t: Mapping[str, Any], where: str, border: float) -> AprilGrid:
+    if t["family"] not in APRILGRID_FAMILIES:
+        raise SpecError(f"{where}.family: must be one of "
+                        f"{', '.join(map(repr, APRILGRID_FAMILIES))} (Kalibr's and basalt's "
+                        f"AprilGrid detectors read 36h11 only), got {t['family']!r}")
+    return AprilGrid(id=t["id"], tag_cols=integer_field(t["tag_cols"], f"{where}.tag_cols", 3,
+                                                        1000),
+                     tag_rows=integer_field(t["tag_rows"], f"{where}.tag_rows", 3, 1000),
+                     tag_size=_length(t, "tag_size", where),
+                     tag_spacing=number_field(t["tag_spacing"], f"{where}.tag_spacing", 0.0,
+                                              1.0, lo_open=True),
+                     border=border, family=t["family"])
+
+
+def _charuco(t: Mapping[str, Any], where: str, border: float) -> Charuco:
+    sx, sy = (integer_field(v, f"{where}.squares", 2, 1000)
+              for v in _pair(t["squares"], f"{where}.squares"))
+    if not isinstance(t["dictionary"], str):
+        raise SpecError(f"{where}.dictionary: must be a cv2.aruco dictionary name such as "
+                        f"'DICT_4X4_50', got {t['dictionary']!r}")
+    if not isinstance(t["legacy"], bool):
+        raise SpecError(f"{where}.legacy: must be true or false, got {t['legacy']!r}")
+    return Charuco(id=t["id"], squares=(sx, sy), square_size=_length(t, "square_size", where),
+                   marker_size=_length(t, "marker_size", where), dictionary=t["dictionary"],
+                   legacy=t["legacy"], border=border)
+
+
+_TARGET_PARSERS = {"checkerboard": _checkerboard, "aprilgrid": _aprilgrid, "charuco": _charuco}
 
 
 def _pair(value: Any, where: str) -> tuple[Any, Any]:

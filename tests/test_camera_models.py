@@ -1,4 +1,5 @@
-"""One template of checks for every camera model of the registry (omnidir, ucm, ds, kb4).
+"""One template of checks for every camera model of the registry (omnidir, ucm, ds, kb4, eucm,
+pinhole_radtan8).
 
 Each case carries a camera and two values written here independently of the model modules:
 the largest valid angle from the optical axis and, where the valid region ends at a finite
@@ -15,13 +16,16 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from omnisynth.render.cameras import (
     MODELS,
     CameraModelBase,
     CameraParameterError,
     DoubleSphereCamera,
+    EucmCamera,
     KannalaBrandtCamera,
+    PinholeRadtan8Camera,
     UcmCamera,
     UnifiedCamera,
 )
@@ -78,6 +82,40 @@ def kb4_theta_max(k: tuple[float, ...]) -> float:
     return min(real, default=math.pi)
 
 
+def eucm_theta_max(alpha: float, beta: float) -> float:
+    """EUCM (Khomenko et al. 2016, basalt): z > -w sqrt(beta (x^2 + y^2) + z^2), w as ucm's;
+    the boundary angle found numerically (pi when every angle passes)."""
+    w = ucm_w(alpha)
+
+    def margin(theta: float) -> float:
+        s, c = math.sin(theta), math.cos(theta)
+        return c + w * math.sqrt(beta * s * s + c * c)
+
+    return math.pi if margin(math.pi - 1e-12) > 0 else brentq(margin, 0.0, math.pi, xtol=1e-15)
+
+
+def radtan8_theta_max(k: tuple[float, ...]) -> float:
+    """Rational radial factor N(u) / D(u), u = r^2 = tan^2 theta: the image folds where
+    d(r N / D)/dr = (N D + 2 u (N' D - N D')) / D^2 first reaches 0, or where D does; as
+    polynomial roots in u (np.polynomial), else pi / 2."""
+    k1, k2, _, _, k3, k4, k5, k6 = k
+    n = np.polynomial.Polynomial([1.0, k1, k2, k3])
+    d = np.polynomial.Polynomial([1.0, k4, k5, k6])
+    u = np.polynomial.Polynomial([0.0, 1.0])
+    slope = n * d + 2 * u * (n.deriv() * d - n * d.deriv())
+    roots = [z.real for poly in (slope, d) for z in np.atleast_1d(poly.roots())
+             if abs(z.imag) < 1e-12 and z.real > 0]
+    return math.atan(math.sqrt(min(roots))) if roots else math.pi / 2
+
+
+def radtan8_radius(k: tuple[float, ...], theta: float) -> float:
+    """The distorted normalised radius of the ray at theta along +x (no tangential terms)."""
+    k1, k2, _, _, k3, k4, k5, k6 = k
+    u = math.tan(theta) ** 2
+    return math.sqrt(u) * (1 + k1 * u + k2 * u**2 + k3 * u**3) / (1 + k4 * u + k5 * u**2
+                                                                 + k6 * u**3)
+
+
 # ---------------------------------------------------------------------------------------------
 # The cases: realistic fisheye parameters at 640 x 480, at least two per model
 # ---------------------------------------------------------------------------------------------
@@ -126,6 +164,44 @@ CASES = [
     kb4_case("kb4-monotonic", 190.4, 190.1, (0.0083, 0.0012, -0.0004, 0.00003)),  # up to pi
     kb4_case("kb4-wide", 200.2, 199.8, (0.0082, -0.0011, 0.00023, -0.000031)),  # 174 deg
     kb4_case("kb4-turnover", 250.6, 250.1, (-0.013, -0.006, 0.004, -0.0012)),  # 108 deg
+    # eucm: basalt's own test cameras (extended_camera.hpp getTestProjections: EuRoC, TUM VI
+    # 512), image circle r2 = 1 / (beta (2 alpha - 1)); and one with alpha < 0.5 (unbounded)
+    Case("eucm-euroc",
+         EucmCamera(752, 480, 460.76484651566468, 459.4051018049483, 365.8937161309615,
+                    249.33499869752445, 0.5903365915227143, 1.127468196965374),
+         eucm_theta_max(0.5903365915227143, 1.127468196965374),
+         460.76484651566468 / math.sqrt(1.127468196965374 * (2 * 0.5903365915227143 - 1))),
+    Case("eucm-tumvi",
+         EucmCamera(512, 512, 191.14799816648748, 191.13150946585135, 254.95857715233118,
+                    256.8815466235898, 0.6291060871161842, 1.0418067403139693),
+         eucm_theta_max(0.6291060871161842, 1.0418067403139693),
+         191.14799816648748 / math.sqrt(1.0418067403139693 * (2 * 0.6291060871161842 - 1))),
+    Case("eucm-alpha-0.45",
+         EucmCamera(640, 480, 205.3, 204.8, 321.1, 238.7, 0.45, 0.82),
+         eucm_theta_max(0.45, 0.82), None),
+    # pinhole_radtan8: mrcal's OPENCV8 example (doc/data/figueroa-overpass-looking-S, its
+    # distortion with the focal length scaled to 640 px), which never folds radially; its
+    # tangential terms (4e-5) would fold the image beyond 89.9 degrees, where they outgrow the
+    # radial factor (-> k3 / k6), and max_theta is radial only (as the unified model's), so
+    # they are 0 here. EuRoC's cam0 (pinhole-radtan, k2 r^5 outgrows the tangential terms),
+    # and k1 < 0 alone, which folds at 44.3 degrees (the image circle is the fold's image)
+    Case("radtan8-mrcal-wide",
+         PinholeRadtan8Camera(640, 480, 220.6, 220.9, 319.6, 239.8, 0.4791613797, 0.0266824914,
+                              0.0, 0.0, 8.959722542e-05, 0.7666912469, 0.09633561231,
+                              0.001407513313),
+         radtan8_theta_max((0.4791613797, 0.0266824914, 0.0, 0.0, 8.959722542e-05, 0.7666912469,
+                            0.09633561231, 0.001407513313)),
+         None),
+    Case("radtan8-euroc",
+         PinholeRadtan8Camera(752, 480, 458.654, 457.296, 367.215, 248.375, -0.28340811,
+                              0.07395907, 0.00019359, 1.76187114e-05),
+         radtan8_theta_max((-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0, 0, 0, 0)),
+         None),
+    Case("radtan8-fold",
+         PinholeRadtan8Camera(640, 480, 520.4, 519.6, 319.4, 241.2, k1=-0.35),
+         radtan8_theta_max((-0.35, 0, 0, 0, 0, 0, 0, 0)),
+         520.4 * radtan8_radius((-0.35, 0, 0, 0, 0, 0, 0, 0),
+                                radtan8_theta_max((-0.35, 0, 0, 0, 0, 0, 0, 0)))),
 ]
 
 
@@ -173,13 +249,28 @@ def principal_point(cam: CameraModelBase) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
-def test_registry_lists_exactly_the_four_models():
-    assert set(MODELS) == {"omnidir", "ucm", "ds", "kb4"}
+def test_registry_lists_exactly_the_six_models():
     assert MODELS == {"omnidir": UnifiedCamera, "ucm": UcmCamera, "ds": DoubleSphereCamera,
-                      "kb4": KannalaBrandtCamera}
+                      "kb4": KannalaBrandtCamera, "eucm": EucmCamera,
+                      "pinhole_radtan8": PinholeRadtan8Camera}
     for name, cls in MODELS.items():
         assert cls.MODEL == name
         assert sum(c.camera.MODEL == name for c in CASES) >= 2, f"{name}: add test cases"
+
+
+@pytest.mark.parametrize("case", cases())
+def test_every_model_has_project_and_unproject_on_raw_parameters(case):
+    """Each model's module-level project(params, points) / unproject(params, pixels) (what
+    fits and conversions call) are the methods' (the same arrays, bit for bit)."""
+    cam = case.camera
+    cls = type(cam)
+    assert callable(cls.PROJECT) and callable(cls.UNPROJECT)
+    points = sample_points(500, min(case.theta_max, math.pi) - 1e-3, seed=9)
+    for method, raw, arg in ((cam.project, cls.PROJECT, points),
+                             (cam.unproject, cls.UNPROJECT, cam.pixel_grid(16).reshape(-1, 2))):
+        (a, ok_a), (b, ok_b) = method(arg), raw(cam.params(), arg)
+        np.testing.assert_array_equal(ok_a, ok_b)
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("case", cases())
@@ -376,6 +467,63 @@ def test_ds_with_alpha_zero_is_unified(case):
     assert ds.max_theta <= mei.max_theta + 1e-12
 
 
+@pytest.mark.parametrize("case", cases(of_model("eucm")))
+def test_eucm_with_beta_one_is_ucm(case):
+    cam = dataclasses.replace(case.camera, beta=1.0)
+    ucm = UcmCamera(width=cam.width, height=cam.height, fx=cam.fx, fy=cam.fy, cx=cam.cx,
+                    cy=cam.cy, alpha=cam.alpha)
+    assert_same_camera(cam, ucm, min(cam.max_theta, ucm.max_theta) - 1e-3)
+    assert_same_masks(cam, ucm)
+
+
+@pytest.mark.parametrize("case", cases(of_model("eucm")))
+def test_eucm_is_ucm_of_the_point_scaled_by_sqrt_beta(case):
+    """Khomenko et al.: d = sqrt(beta (x^2 + y^2) + z^2) is |(sqrt(beta) x, sqrt(beta) y, z)|,
+    so eucm(f) of X is ucm(f / sqrt(beta)) of that point, pixels and masks alike."""
+    cam = case.camera
+    sb = math.sqrt(cam.beta)
+    ucm = UcmCamera(width=cam.width, height=cam.height, fx=cam.fx / sb, fy=cam.fy / sb,
+                    cx=cam.cx, cy=cam.cy, alpha=cam.alpha)
+    points = sample_points(20000, math.pi, seed=7)
+    scaled = points * np.array([sb, sb, 1.0])
+    (uv, ok), (uv_ref, ok_ref) = cam.project(points), ucm.project(scaled)
+    np.testing.assert_array_equal(ok, ok_ref)
+    np.testing.assert_allclose(uv[ok], uv_ref[ok], rtol=1e-12, atol=1e-9)
+
+
+def radtan8_cv(cam: PinholeRadtan8Camera) -> tuple[np.ndarray, np.ndarray]:
+    K = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+    return K, cam.params()[4:].copy()  # OpenCV's order k1 k2 p1 p2 k3 k4 k5 k6
+
+
+@pytest.mark.parametrize("case", cases(of_model("pinhole_radtan8")))
+def test_pinhole_radtan8_matches_cv2_project_points(case):
+    cam = case.camera
+    K, D = radtan8_cv(cam)
+    points = sample_points(3000, min(cam.max_theta - 1e-3, math.radians(75)), seed=8)
+    uv, valid = cam.project(points)
+    assert valid.all()
+    ref, _ = cv2.projectPoints(points.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, D)
+    assert np.abs(uv - ref.reshape(-1, 2)).max() < 1e-6  # the same formula: rounding only
+    rays, ok = cam.unproject(uv)
+    assert ok.all()
+    # cv2.undistortPoints iterates a fixed point that stalls near a fold (1e-3 here at 44 deg),
+    # so the lift is checked through OpenCV's own projection instead: our rays are the ones
+    # OpenCV images at the pixels (1e-9 px; ~1e-12 here)
+    back, _ = cv2.projectPoints(rays.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, D)
+    assert np.abs(back.reshape(-1, 2) - uv).max() < 1e-9
+
+
+@pytest.mark.parametrize("case", cases(lambda c: c.camera.MODEL == "pinhole_radtan8"
+                                       and c.theta_max == math.pi / 2))
+def test_pinhole_radtan8_without_k3_to_k6_is_unified_with_xi_zero(case):
+    cam = dataclasses.replace(case.camera, k3=0.0, k4=0.0, k5=0.0, k6=0.0)
+    mei = UnifiedCamera(width=cam.width, height=cam.height, fu=cam.fx, fv=cam.fy, u0=cam.cx,
+                        v0=cam.cy, xi=0.0, k1=cam.k1, k2=cam.k2, p1=cam.p1, p2=cam.p2)
+    assert_same_camera(cam, mei, math.radians(80))
+    assert_same_masks(cam, mei)
+
+
 # ---------------------------------------------------------------------------------------------
 # 4. Parameter order and validation
 # ---------------------------------------------------------------------------------------------
@@ -385,6 +533,8 @@ PARAMETER_ORDER = {  # as the registry documents it (render/cameras/__init__.py)
     "ucm": ("fx", "fy", "cx", "cy", "alpha"),
     "ds": ("fx", "fy", "cx", "cy", "xi", "alpha"),
     "kb4": ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"),
+    "eucm": ("fx", "fy", "cx", "cy", "alpha", "beta"),
+    "pinhole_radtan8": ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"),
 }
 
 

@@ -183,3 +183,65 @@ def test_kalibr_aprilgrid_fields_and_basalt_refuses_a_checkerboard(calib8_datase
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "aprilgrid" in err[0] and "checkerboard" in err[0]
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_the_basalt_export_of_an_aprilgrid_dataset(tmp_path):
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import load_spec
+    from omnisynth.validate.camera_files import read_camera_file
+    from omnisynth.validate.data import load_dataset
+    from tests.conftest import SCENES, with_render
+
+    data = tmp_path / "ag"
+    write_dataset(with_render(load_spec(SCENES / "basalt_aprilgrid_6x6.toml"), spp=1), data,
+                  frame_limit=1)
+    out = tmp_path / "basalt"
+    assert main(["export", str(data), "--format", "basalt", "--out", str(out)]) == 0
+    grid = json.loads((out / "aprilgrid.json").read_text())
+    board = json.loads((data / "dataset.json").read_text())["targets"][0]
+    assert grid == {"tagCols": board["tag_cols"], "tagRows": board["tag_rows"],
+                    "tagSize": board["tag_size"], "tagSpacing": board["tag_spacing"]}
+    truth = load_dataset(data).camera
+    cam = next(iter(read_camera_file(out / "calibration-truth.json").cameras.values())).camera
+    assert cam.MODEL == "ds" and cam.size == truth.size
+    # the paper's camera has no distortion: Mei's model is then ucm, which is ds with xi = 0,
+    # a closed form, so the basalt camera reproduces the truth to rounding
+    grid_px = truth.pixel_grid(16).reshape(-1, 2)
+    rays, ok = truth.unproject(grid_px)
+    back, ok2 = cam.project(rays[ok])
+    assert ok2.all() and np.abs(back - grid_px[ok]).max() < 1e-6
+    assert "closed form" in (out / "README.txt").read_text()
+
+
+@pytest.mark.parametrize("truth", [False, True])
+def test_the_mrcal_corners_are_full_grids_in_grid_order(calib8_dataset, tmp_path, truth):
+    from omnisynth.validate.data import load_dataset
+
+    out = tmp_path / "mrcal"
+    assert main(["export", str(calib8_dataset), "--format", "mrcal", "--out", str(out),
+                 *(["--truth"] if truth else [])]) == 0
+    dataset = load_dataset(calib8_dataset)
+    cols, rows = dataset.views[0].inner_corners
+    lines = (out / "corners.vnl").read_text().splitlines()
+    assert lines[0] == "# filename x y level"
+    by_image: dict[str, list[list[str]]] = {}
+    for line in lines[1:]:
+        name, *fields = line.split()
+        by_image.setdefault(name, []).append(fields)
+    assert sorted(by_image) == sorted(f"images/{tv.frame_id}.png" for tv in dataset.views)
+    for tv in dataset.views:
+        table = by_image[f"images/{tv.frame_id}.png"]
+        assert (out / "images" / f"{tv.frame_id}.png").read_bytes() == tv.image.read_bytes()
+        if table == [["-", "-", "-"]]:
+            assert not truth or not tv.corners_valid.any()
+            continue
+        assert len(table) == cols * rows  # mrcal: exactly W x H rows per detected image
+        for k, (x, y, level) in enumerate(table):
+            if level == "-":
+                assert truth and not tv.corners_valid[k]
+                continue
+            # grid order: row k is object point k; the detections are within a pixel of it
+            error = np.hypot(float(x) - tv.corners_px[k, 0], float(y) - tv.corners_px[k, 1])
+            assert error < (1e-9 if truth else 1.0)
+    assert "mrcal-calibrate-cameras --corners-cache corners.vnl" in (
+        out / "README.txt").read_text()

@@ -86,10 +86,35 @@ def calibration_entry(result: CalibrationResult, dataset: Dataset,
 
 
 def _detection_section(detection: dict[str, Any]) -> list[str]:
-    rows = [[name, f"{d['found']}/{d['views']}", d["error_mean_px"], d["error_max_px"]]
-            for name, d in detection.items()]
-    return ["## Detection against the analytic corners", "",
-            *markdown_table(["detector", "found", "mean error px", "max error px"], rows), ""]
+    grids = {n: d for n, d in detection.items() if "target_type" not in d}
+    lines = ["## Detection against the analytic corners", ""]
+    if grids:
+        rows = [[name, f"{d['found']}/{d['views']}", d["error_mean_px"], d["error_max_px"]]
+                for name, d in grids.items()]
+        lines += [*markdown_table(["detector", "found", "mean error px", "max error px"],
+                                  rows), ""]
+    for name, d in detection.items():
+        if name not in grids:
+            lines += _fiducial_detection(name, d)
+    return lines
+
+
+def _fiducial_detection(name: str, d: dict[str, Any]) -> list[str]:
+    """A fiducial target type's detection, matched to the truth by corner id: found rate,
+    false ids, and the pixel error against the corner's angle from the optical axis."""
+    rate = d["found_rate"]
+    rows = [[f"{d['ids_found']}/{d['ids_valid']}", fmt(None if rate is None else 100 * rate, 1),
+             d["false_ids"], f"{d['found']}/{d['views']}", fmt(d["corner_error_mean_px"], 3),
+             fmt(d["corner_error_max_px"], 3)]]
+    bins = [[f"{b['angle_deg'][0]:g}-{b['angle_deg'][1]:g}", b["corners"],
+             fmt(b["error_mean_px"], 3), fmt(b["error_max_px"], 3)] for b in d["error_by_angle"]]
+    return [f"### {name} (corners matched to the truth by id)", "",
+            "Found rate: ids found / ids the truth says are visible; false ids: ids found "
+            "that the truth does not hold or says are not visible.", "",
+            *markdown_table(["ids found", "found rate %", "false ids", "views with ids",
+                             "mean error px", "max error px"], rows), "",
+            *markdown_table(["off-axis angle deg", "corners", "mean error px", "max error px"],
+                            bins), ""]
 
 
 def _parameters_section(entries: dict[str, Any]) -> list[str]:

@@ -50,11 +50,14 @@ BAD_VIEW_FACTOR = 5.0
 
 @dataclass
 class View:
-    """Observed corners of one view: object points (N, 3) in metres, image points (N, 2)."""
+    """Observed corners of one view: object points (N, 3) in metres, image points (N, 2);
+    ``corner_ids`` (N,), the target's id of each corner, where the view holds a subset of
+    the target's corners (fiducial targets; None: the whole grid in order)."""
 
     id: str
     object_points: np.ndarray
     image_points: np.ndarray
+    corner_ids: np.ndarray | None = None
 
 
 @dataclass

@@ -158,8 +158,7 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
         "dataset": {"name": dataset.name, "path": str(dataset.root),
                     "views": len(dataset.views)},
         "truth": camera_fields(truth),
-        "observations": {"source": source if source != "truth"
-                         else f"ground truth + N(0, {settings.noise}^2) px noise",
+        "observations": {"source": _source_label(dataset, source, settings.noise),
                          "views": len(views)},
         "detection": {name: {**s.summary(), "per_view": s.per_view} for name, s in stats.items()},
         "calibrations": entries,
@@ -171,3 +170,13 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
     report["plots"] = plots(out, dataset, results, diffs, views)
     write_report(out, report)
     return report
+
+
+def _source_label(dataset: Dataset, source: str, noise: float | None) -> str:
+    """Where the calibrated corners came from, per target type: the checkerboard detector
+    named by ``--detector``; a fiducial target's own detector (``--detector`` does not apply)."""
+    if source == "truth":
+        return f"ground truth + N(0, {noise}^2) px noise"
+    kinds = sorted({tv.target_type for tv in dataset.views})
+    labels = [source if kind == "checkerboard" else f"{kind} detector" for kind in kinds]
+    return ", ".join(labels) or source

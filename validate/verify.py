@@ -768,9 +768,7 @@ def _same_camera(other: Any, camera: Any, where: str, problems: list[str]) -> No
 
 def _target_records(spec: Any) -> list[dict[str, Any]]:
     """dataset.json's ``targets`` as the writer makes them from ``spec``."""
-    return [{"id": t.board.id, "type": "checkerboard",
-             "inner_corners": list(t.board.inner_corners), "square_size": t.board.square_size,
-             "border": t.board.border, "T_world_target": t.T_world_target.tolist()}
+    return [{"id": t.board.id, **t.board.record(), "T_world_target": t.T_world_target.tolist()}
             for t in spec.targets]
 
 

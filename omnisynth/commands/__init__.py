@@ -14,11 +14,11 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from omnisynth import __version__, interrupts
-from omnisynth.commands import export, fit, motion, navigate, render, validate, verify
+from omnisynth.commands import camera, export, fit, motion, navigate, render, validate, verify
 from omnisynth.commands.common import EXIT_INTERRUPTED, EXIT_USAGE
 
 SUBCOMMANDS = {"render": render, "validate": validate, "motion": motion, "fit": fit,
-               "navigate": navigate, "verify": verify, "export": export}
+               "navigate": navigate, "verify": verify, "export": export, "camera": camera}
 
 
 class OneLineParser(argparse.ArgumentParser):

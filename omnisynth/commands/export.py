@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-FORMAT_NAMES = ("euroc", "rosbag", "kalibr", "basalt")
+FORMAT_NAMES = ("euroc", "rosbag", "kalibr", "basalt", "mrcal")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -18,13 +18,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="euroc: ASL/EuRoC folder (Kalibr's bag creator, basalt); rosbag: "
                         "ROS1 bag with sensor_msgs/Image on /cam0/image_raw (Kalibr); kalibr: "
                         "Kalibr's target YAML and the true camchain; basalt: its aprilgrid "
-                        "JSON")
+                        "JSON and the true calibration.json; mrcal: images and corners.vnl")
     e.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="folder to write (written whole: staged, then renamed)")
     e.add_argument("--rate", type=float, default=20.0, metavar="HZ",
                    help="frame rate of the timestamps given to the frames (default 20)")
     e.add_argument("--start-ns", type=int, default=10**18, metavar="NS",
                    help="timestamp of the first frame in nanoseconds (default 1e18)")
+    e.add_argument("--truth", action="store_true",
+                   help="mrcal: the exact corners instead of OpenCV's detections")
     e.add_argument("--overwrite", action="store_true", help="replace an existing DIR")
     e.add_argument("--no-verify", action="store_true",
                    help="skip the dataset's integrity check (checksums, image sizes)")
@@ -43,11 +45,14 @@ def run(args: argparse.Namespace) -> int:
         clock = Clock(rate_hz=args.rate, start_ns=args.start_ns)
     except TimingError as err:
         raise ValidationError(str(err)) from None
+    if args.truth and args.format != "mrcal":
+        raise ValidationError(f"--truth: only for --format mrcal, not {args.format}")
     dataset = load_dataset(args.dataset)
     if not args.no_verify:
         verify_inputs(args.dataset)
     with staged_folder(args.out, args.overwrite) as stage:
-        summary = FORMATS[args.format](dataset, stage, clock)
+        options = {"truth": args.truth} if args.format == "mrcal" else {}
+        summary = FORMATS[args.format](dataset, stage, clock, **options)
     print(f"wrote {args.format} export of {summary['frames']} frames to {args.out} "
           f"(see {args.out / 'README.txt'})")
     return 0

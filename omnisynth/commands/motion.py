@@ -16,8 +16,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     m.add_argument("dataset", type=Path, metavar="DATASET",
                    help="dataset folder with 'motions' (scenes/table3.toml)")
     m.add_argument("--calibration", default="truth", metavar="truth|FILE|CALIBRATOR",
-                   help="'truth' (the dataset's camera), a calibration file (OpenCV YAML, "
-                        "Kalibr camchain, omnisynth JSON such as a validate report's "
+                   help="'truth' (the dataset's camera), a calibration file (any format "
+                        "'omnisynth camera show' reads, such as a validate report's "
                         "calibration_omnisynth.json) or a calibrator name run on this dataset")
     m.add_argument("--scale-calibration", action="store_true",
                    help="scale a --calibration FILE made for another image size to the "

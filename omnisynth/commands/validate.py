@@ -23,8 +23,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         + " (repeat the flag for several; default: all four, or none "
                           "when --result is given)")
     v.add_argument("--result", action="append", type=Path, default=[], metavar="FILE",
-                   help="a calibration made elsewhere to validate (OpenCV FileStorage YAML, "
-                        "Kalibr camchain YAML, omnisynth JSON); repeatable")
+                   help="a calibration made elsewhere to validate, in any format 'omnisynth "
+                        "camera show' reads (Kalibr camchain, OpenCV FileStorage YAML/XML, "
+                        "basalt calibration.json, camodocal/VINS YAML, mrcal .cameramodel, "
+                        "omnisynth JSON); repeatable")
     v.add_argument("--scale-calibration", action="store_true",
                    help="scale a --result file calibrated for another image size to the "
                         "dataset's (default: refuse it)")

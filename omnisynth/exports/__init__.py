@@ -7,7 +7,9 @@ euroc      the ASL / EuRoC folder (``mav0/cam0/data/<t_ns>.png``, ``data.csv``,
 rosbag     a ROS1 bag, ``sensor_msgs/Image`` (mono8) on ``/cam0/image_raw``, written with the
            pure-Python ``rosbags`` package: Kalibr reads it
 kalibr     Kalibr's target YAML (AprilGrid or checkerboard) and the true camera's camchain
-basalt     basalt's aprilgrid JSON
+basalt     basalt's aprilgrid JSON and the true camera as its calibration.json
+mrcal      the images and a ``corners.vnl`` (detected or exact corners) for
+           ``mrcal-calibrate-cameras``
 =========  ===================================================================================
 
 Every export is written into a staging folder beside ``--out`` and renamed into place when it
@@ -17,8 +19,8 @@ tool takes on it and how to bring its result back to ``omnisynth validate``.
 
 from __future__ import annotations
 
-from omnisynth.exports import euroc, rosbag, tools
+from omnisynth.exports import euroc, mrcal, rosbag, tools
 
 FORMATS = {"euroc": euroc.export, "rosbag": rosbag.export, "kalibr": tools.export_kalibr,
-           "basalt": tools.export_basalt}
+           "basalt": tools.export_basalt, "mrcal": mrcal.export}
 """Format name -> export(dataset, out_folder, timing) writing the files into ``out_folder``."""

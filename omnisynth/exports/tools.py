@@ -13,8 +13,9 @@ Kalibr (``kalibr``): ``target.yaml`` and ``camchain-truth.yaml``.
   ``rostopic``; floats written as floats (Kalibr's reader refuses an int focal length).
 
 basalt (``basalt``): ``aprilgrid.json`` (``tagCols``, ``tagRows``, ``tagSize``,
-``tagSpacing``, the keys of basalt's ``data/aprilgrid_6x6.json``); basalt has only AprilGrid
-targets.
+``tagSpacing``, the keys of basalt's ``data/aprilgrid_6x6.json``; basalt has only AprilGrid
+targets) and ``calibration-truth.json``, the true camera in basalt's calibration.json
+(validate/camera_files/basalt.py) as double sphere.
 """
 
 from __future__ import annotations
@@ -84,15 +85,29 @@ and validate Kalibr's result against the truth:
     return {"frames": len(dataset.raw["frames"])}
 
 
+BASALT_MODEL = "ds"
+"""The model the true camera is given in basalt's calibration.json: double sphere, basalt's
+model for wide lenses (the unified model with distortion has no basalt form; it is fitted)."""
+
+
 def export_basalt(dataset: Dataset, out: Path, clock: object) -> dict:
-    """Write aprilgrid.json and README.txt."""
+    """Write aprilgrid.json, calibration-truth.json (the true camera as double sphere, fitted
+    over the image by validate.conversion) and README.txt."""
+    from omnisynth.validate.camera_files import write_camera_file
+    from omnisynth.validate.conversion import convert
+
     target = _single_target(dataset, "basalt", ("aprilgrid",))
     grid = kalibr_target(target)
     (out / "aprilgrid.json").write_text(json.dumps(
         {k: grid[k] for k in ("tagCols", "tagRows", "tagSize", "tagSpacing")}, indent=2) + "\n")
+    fitted = convert(dataset.camera, BASALT_MODEL)
+    write_camera_file(out / "calibration-truth.json", "basalt", fitted.camera)
     (out / "README.txt").write_text(f"""omnisynth export of {dataset.root} for basalt.
 
-aprilgrid.json   the dataset's AprilGrid in basalt's format
+aprilgrid.json            the dataset's AprilGrid in basalt's format
+calibration-truth.json    the true camera as basalt's double sphere ({fitted.method}: mean
+                          {fitted.mean_px:.4f} px, max {fitted.max_px:.4f} px from the truth
+                          over the image); compare basalt's result with the truth itself:
 
 Export the images as a EuRoC folder (omnisynth export --format euroc --out EUROC), then:
     basalt_calibrate --dataset-path EUROC --dataset-type euroc \\

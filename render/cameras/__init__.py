@@ -10,6 +10,9 @@ name        class                                parameters, in order
             (double_sphere.py)
 ``kb4``     :class:`KannalaBrandtCamera`         fx, fy, cx, cy, k1, k2, k3, k4 (cv2.fisheye)
             (kannala_brandt.py)
+``eucm``    :class:`EucmCamera` (eucm.py)        fx, fy, cx, cy, alpha, beta (enhanced unified)
+``pinhole_  :class:`PinholeRadtan8Camera`        fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6
+radtan8``   (pinhole_radtan8.py)                 (OpenCV's rational model, mrcal's OPENCV8)
 ==========  ===================================  ==================================================
 
 Every model is a frozen dataclass ``(width, height, *PARAMETER_NAMES)`` validated on
@@ -24,13 +27,16 @@ from __future__ import annotations
 
 from omnisynth.render.cameras.base import CameraModelBase, CameraParameterError
 from omnisynth.render.cameras.double_sphere import DoubleSphereCamera
+from omnisynth.render.cameras.eucm import EucmCamera
 from omnisynth.render.cameras.kannala_brandt import KannalaBrandtCamera
+from omnisynth.render.cameras.pinhole_radtan8 import PinholeRadtan8Camera
 from omnisynth.render.cameras.ucm import UcmCamera
 from omnisynth.render.cameras.unified import INTRINSIC_NAMES, ORIFL190, UnifiedCamera
 
 MODELS: dict[str, type[CameraModelBase]] = {
     cls.MODEL: cls
-    for cls in (UnifiedCamera, UcmCamera, DoubleSphereCamera, KannalaBrandtCamera)
+    for cls in (UnifiedCamera, UcmCamera, DoubleSphereCamera, KannalaBrandtCamera, EucmCamera,
+                PinholeRadtan8Camera)
 }
 """Registry name -> model class."""
 
@@ -51,7 +57,9 @@ __all__ = [
     "CameraModelBase",
     "CameraParameterError",
     "DoubleSphereCamera",
+    "EucmCamera",
     "KannalaBrandtCamera",
+    "PinholeRadtan8Camera",
     "UcmCamera",
     "UnifiedCamera",
     "model",

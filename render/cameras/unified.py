@@ -206,6 +206,40 @@ def lift_pixel(u: Array, v: Array, intrinsics: Mapping[str, Array], has_distorti
 
 
 # ---------------------------------------------------------------------------------------------
+# The model on a raw parameter vector (INTRINSIC_NAMES order), as every model of the registry
+# ---------------------------------------------------------------------------------------------
+
+
+def project(params: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points (..., 3) -> pixels (..., 2) and validity (...); ``params`` in
+    :data:`INTRINSIC_NAMES` order (fu, fv, s, u0, v0, xi, k1, k2, p1, p2)."""
+    fu, fv, s, u0, v0, xi, k1, k2, p1, p2 = (float(v) for v in params)
+    unit, norm = unit_rows(points)
+    xs, ys, zs = unit[..., 0], unit[..., 1], unit[..., 2]
+    valid = (norm > 0.0) & (zs > fold_cosine(xi))
+    if xi == 0.0:
+        valid &= zs > 0.0
+    x, y = sphere_to_normalised(xs, ys, np.where(valid, zs, 1.0), np.where(valid, xi, 0.0))
+    xd, yd = distort(x, y, k1, k2, p1, p2)
+    if any(k != 0.0 for k in (k1, k2, p1, p2)):
+        a, b, c, d = distortion_jacobian(x, y, k1, k2, p1, p2)
+        valid &= (a * d - b * c) > 0.0
+    u, v = distorted_to_pixel(xd, yd, fu, fv, s, u0, v0)
+    return with_nan(np.stack([u, v], axis=-1), valid), valid
+
+
+def unproject(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (..., 2) -> unit rays (..., 3) and validity (...) by :func:`lift_pixel`;
+    ``params`` in :data:`INTRINSIC_NAMES` order."""
+    p = dict(zip(INTRINSIC_NAMES, (float(v) for v in params), strict=True))
+    px = np.asarray(pixels, dtype=np.float64)
+    has_distortion = any(p[k] != 0.0 for k in ("k1", "k2", "p1", "p2"))
+    with np.errstate(all="ignore"):
+        rx, ry, rz, valid = lift_pixel(px[..., 0], px[..., 1], p, has_distortion, NUMPY_OPS)
+    return with_nan(np.stack([rx, ry, rz], axis=-1), valid), valid
+
+
+# ---------------------------------------------------------------------------------------------
 # The validated parameter set
 # ---------------------------------------------------------------------------------------------
 
@@ -242,6 +276,8 @@ class UnifiedCamera(CameraModelBase):
 
     MODEL = MODEL_NAME
     PARAMETER_NAMES = INTRINSIC_NAMES
+    PROJECT = staticmethod(project)
+    UNPROJECT = staticmethod(unproject)
     POSITIVE = ("fu", "fv")
 
     def _check(self) -> None:
@@ -278,33 +314,17 @@ class UnifiedCamera(CameraModelBase):
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Camera-frame points (..., 3) in metres -> pixels (..., 2) and a validity mask (...).
 
-        Invalid points (see the module docstring) get NaN pixels.
+        Invalid points (see the module docstring) get NaN pixels (module :func:`project`).
         """
-        unit, norm = unit_rows(points)
-        xs, ys, zs = unit[..., 0], unit[..., 1], unit[..., 2]
-        valid = (norm > 0.0) & (zs > fold_cosine(self.xi))
-        if self.xi == 0.0:
-            valid &= zs > 0.0
-        x, y = sphere_to_normalised(xs, ys, np.where(valid, zs, 1.0),
-                                    np.where(valid, self.xi, 0.0))
-        xd, yd = distort(x, y, self.k1, self.k2, self.p1, self.p2)
-        if self.has_distortion:
-            a, b, c, d = distortion_jacobian(x, y, self.k1, self.k2, self.p1, self.p2)
-            valid &= (a * d - b * c) > 0.0
-        u, v = distorted_to_pixel(xd, yd, self.fu, self.fv, self.s, self.u0, self.v0)
-        return with_nan(np.stack([u, v], axis=-1), valid), valid
+        return project(self.params(), points)
 
     def unproject(self, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixels (..., 2) -> unit rays (..., 3) in the camera frame and a validity mask (...).
 
         The rule of :func:`lift_pixel`, shared with the Mitsuba sensor. Invalid pixels get
-        NaN rays.
+        NaN rays (module :func:`unproject`).
         """
-        px = np.asarray(pixels, dtype=np.float64)
-        with np.errstate(all="ignore"):
-            rx, ry, rz, valid = lift_pixel(px[..., 0], px[..., 1], self.to_dict(),
-                                           self.has_distortion, NUMPY_OPS)
-        return with_nan(np.stack([rx, ry, rz], axis=-1), valid), valid
+        return unproject(self.params(), pixels)
 
     # -- field of view --------------------------------------------------------------------
 

@@ -1,4 +1,4 @@
-"""Calibration targets with exact geometry.
+"""The checkerboard: OpenCV's chessboard of inner corners.
 
 A planar checkerboard in its own *target frame* (OpenCV's calibration convention): the origin
 is the first inner corner, +x runs along a row of corners, +y down the columns, the board lies
@@ -18,13 +18,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-BLACK_ALBEDO = 0.04
-WHITE_ALBEDO = 0.80
-_MAX_TEXELS_PER_SQUARE = 64
+from omnisynth.render.targets.base import (
+    BLACK_ALBEDO,
+    MAX_TEXELS_PER_FEATURE,
+    WHITE_ALBEDO,
+    TargetError,
+)
 
-
-class TargetError(ValueError):
-    """A target specification is outside its allowed range; the message names the field."""
+_MAX_TEXELS_PER_SQUARE = MAX_TEXELS_PER_FEATURE
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,10 @@ class Checkerboard:
     inner_corners: tuple[int, int]
     square_size: float
     border: float
+
+    TYPE = "checkerboard"
+    CORNER_NUMBERING = ("OpenCV findChessboardCorners: inner corner (i, j) is id j * columns + i, "
+                        "row by row from the first inner corner")
 
     def __post_init__(self) -> None:
         where = f"targets.{self.id}"
@@ -79,6 +84,21 @@ class Checkerboard:
         ii, jj = np.meshgrid(np.arange(cols), np.arange(rows))
         pts = np.stack([ii.ravel(), jj.ravel(), np.zeros(ii.size)], axis=-1)
         return pts * self.square_size
+
+    def record(self) -> dict:
+        """The target's fields as dataset.json's ``targets`` entry lists them."""
+        return {"type": self.TYPE, "inner_corners": list(self.inner_corners),
+                "square_size": self.square_size, "border": self.border}
+
+    def face_normal(self) -> np.ndarray:
+        """The printed face's outward normal in the target frame."""
+        return np.array([0.0, 0.0, -1.0])
+
+    def pattern_bounds(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) of the squares (the border left out)."""
+        cols, rows = self.inner_corners
+        sq = self.square_size
+        return -sq, cols * sq, -sq, rows * sq
 
     def bounds(self) -> tuple[float, float, float, float]:
         """(x_min, x_max, y_min, y_max) of the whole printed sheet in metres."""
