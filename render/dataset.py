@@ -325,6 +325,13 @@ def _json_safe(obj: Any) -> Any:
     return obj
 
 
+POSE_KEY_DECIMALS = 6
+"""Poses enter the run key rounded to 1e-6 (m, and rotation-matrix entries): finer than any
+change of route or height that matters, coarse enough that another machine's last-bit
+differences in sin/cos (about 1e-16) flip a rounding with a chance of about 1e-10 per value,
+so a dataset written on one machine keeps its key on another."""
+
+
 def run_key(spec: DatasetSpec, versions: dict[str, str]) -> str:
     """Hash of everything that determines a frame: the whole spec as written, the effective
     settings after command-line overrides (camera, render, seed), every frame's pose (so that a
@@ -334,7 +341,7 @@ def run_key(spec: DatasetSpec, versions: dict[str, str]) -> str:
 
     payload = {"spec": _json_safe(spec.source), "camera": spec.camera.to_dict(),
                "render": dataclasses.asdict(spec.render), "seed": spec.seed,
-               "poses": [np.round(p, 12).tolist() for p in frame_poses(spec)],
+               "poses": [np.round(p, POSE_KEY_DECIMALS).tolist() for p in frame_poses(spec)],
                "versions": versions}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
 

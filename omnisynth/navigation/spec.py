@@ -124,14 +124,18 @@ def load_navigation_spec(path: str | Path, keys: int | None = None) -> Navigatio
         min_points=integer_field(nav["min_points"], "navigation.min_points", 8),
         step_resolution=(w, h), step_spp=integer_field(nav["step_spp"], "navigation.step_spp", 1,
                                                           65536))
-    views = ListedViews(frames=tuple(
-        _look_at_of(camera_pose(path_pose(start, segments, s), height))
-        for s in spec.teach_arc_lengths()))
     # The memory's embedded spec lists the teach views themselves, so that the dataset it
     # becomes reparses to the same frames (omnisynth verify) and its run key covers the route.
-    source = {**data, "views": {"mode": "list", "frames": [
-        {"origin": v.origin.tolist(), "target": v.target.tolist(), "up": v.up.tolist()}
-        for v in views.frames]}}
+    # They are rounded to 1e-9 m first, and the views are the rounded ones: the same numbers
+    # on every machine, whatever its last bits of sin and cos.
+    frames = [{key: np.round(value, 9).tolist() for key, value in (
+        ("origin", v.origin), ("target", v.target), ("up", v.up))}
+        for v in (_look_at_of(camera_pose(path_pose(start, segments, s), height))
+                  for s in spec.teach_arc_lengths())]
+    views = ListedViews(frames=tuple(
+        LookAt(origin=np.array(f["origin"]), target=np.array(f["target"]),
+               up=np.array(f["up"])) for f in frames))
+    source = {**data, "views": {"mode": "list", "frames": frames}}
     return dataclasses.replace(spec, dataset=dataclasses.replace(
         spec.dataset, views=views, source=source))
 
