@@ -48,6 +48,11 @@ def prepare_output_folder(path: Path, flag: str = "--out", subfolders: tuple[str
     return path
 
 
+def one_line(err: BaseException) -> str:
+    """An exception's message on one line (line breaks become '; ')."""
+    return "; ".join(part.strip() for part in str(err).splitlines() if part.strip())
+
+
 def write_json(path: Path, data: Any) -> None:
     """Write ``data`` as indented JSON (NumPy scalars as floats) with a final newline."""
     Path(path).write_text(json.dumps(data, indent=1, default=float) + "\n")

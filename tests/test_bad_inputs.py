@@ -37,13 +37,13 @@ import signal
 import subprocess
 import sys
 import traceback
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
 from omnisynth.commands import main
+from tests.stderr_capture import printed_warnings
 
 from .conftest import SCENES
 
@@ -705,28 +705,6 @@ def _keep_mitsuba_variant():
     if before is not None and mi is not None and mi.variant() != before:
         mi.set_variant(before)
 
-
-@contextlib.contextmanager
-def printed_warnings(err: io.StringIO | None = None):
-    """Record the warnings a fresh ``omnisynth`` process would print on stderr (Python's
-    default filters: each location once, deprecations hidden) and write them to ``err``
-    (default: sys.stderr, which capsys captures): pytest would otherwise keep them off
-    stderr and hide extra lines the shell shows."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        for category in (DeprecationWarning, PendingDeprecationWarning, ImportWarning,
-                         ResourceWarning):
-            warnings.filterwarnings("ignore", category=category)
-        try:
-            yield
-        finally:
-            seen = set()
-            for w in caught:
-                key = (w.category, str(w.message), w.filename, w.lineno)
-                if key not in seen:
-                    seen.add(key)
-                    (err or sys.stderr).write(warnings.formatwarning(
-                        w.message, w.category, w.filename, w.lineno, w.line))
 
 
 CHILD_MEMORY = 4 * 2**30

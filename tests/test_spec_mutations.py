@@ -47,7 +47,6 @@ import sys
 import tempfile
 import tomllib
 import traceback
-import warnings
 from pathlib import Path
 
 import pytest
@@ -56,6 +55,7 @@ from hypothesis import HealthCheck, given, note, settings
 from hypothesis import strategies as st
 
 from omnisynth.commands import main
+from tests.stderr_capture import printed_warnings
 
 from .conftest import SCENES
 
@@ -357,27 +357,6 @@ def isolated(fn, *args):
         return ("crashed", signal.Signals(os.WTERMSIG(status)).name)
     return pickle.loads(b"".join(chunks)) if chunks else ("crashed", f"exit {status}")
 
-
-@contextlib.contextmanager
-def printed_warnings(err: io.StringIO):
-    """Write to ``err`` the warnings a fresh ``omnisynth`` process would print on stderr
-    (Python's default filters: each location once, deprecations hidden); pytest would
-    otherwise keep them off stderr."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        for category in (DeprecationWarning, PendingDeprecationWarning, ImportWarning,
-                         ResourceWarning):
-            warnings.filterwarnings("ignore", category=category)
-        try:
-            yield
-        finally:
-            seen = set()
-            for w in caught:
-                key = (w.category, str(w.message), w.filename, w.lineno)
-                if key not in seen:
-                    seen.add(key)
-                    err.write(warnings.formatwarning(w.message, w.category, w.filename,
-                                                     w.lineno, w.line))
 
 
 def run_main(argv: list[str]) -> tuple[int | None, str, str]:

@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 
 from omnisynth import locking
+from omnisynth.reporting import one_line
 from omnisynth.validate.errors import ValidationError
 
 DATASET_JSON = "dataset.json"
@@ -169,7 +170,7 @@ def _read_dataset_json(root: Path, problems: list[str]) -> dict[str, Any] | None
         problems.append(f"{DATASET_JSON}: cannot read ({err.strerror})")
         return None
     except (UnicodeDecodeError, ValueError, RecursionError) as err:
-        problems.append(f"{DATASET_JSON}: not JSON ({_one_line(err)})")
+        problems.append(f"{DATASET_JSON}: not JSON ({one_line(err)})")
         return None
     if not isinstance(raw, dict):
         problems.append(f"{DATASET_JSON}: not a JSON object ({_kind(raw)}); not an omnisynth "
@@ -380,7 +381,7 @@ def _native_stderr() -> Iterator[list[str]]:
 
 def _exr_reason(err: Exception, said: list[str]) -> str:
     """The exception's message and OpenEXR's first own complaint (its path prefix dropped)."""
-    reason = _one_line(err) or type(err).__name__
+    reason = one_line(err) or type(err).__name__
     for line in said:
         detail = line.split(": ", 1)[-1] if line.startswith("/") else line
         if detail and detail not in reason:
@@ -444,7 +445,7 @@ class _FullCheck:
         try:
             spec = parse_spec(source)
         except Exception as err:  # the spec is untrusted data: any failure is a problem line
-            problems.append(f"{DATASET_JSON}: spec: does not parse ({_one_line(err)})")
+            problems.append(f"{DATASET_JSON}: spec: does not parse ({one_line(err)})")
             return
         if self.camera is not None:
             self._compare_cameras(spec.camera)
@@ -494,7 +495,7 @@ class _FullCheck:
         try:
             key = run_key(self.spec, software)
         except Exception as err:  # the spec's views may fail to generate
-            problems.append(f"{DATASET_JSON}: run_key: cannot be recomputed ({_one_line(err)})")
+            problems.append(f"{DATASET_JSON}: run_key: cannot be recomputed ({one_line(err)})")
             return
         if key != stored:
             from omnisynth import __version__
@@ -514,7 +515,7 @@ class _FullCheck:
             frames = build_frames(self.spec)
         except Exception as err:  # a spec whose views cannot be made
             self.problems.append(f"{DATASET_JSON}: spec: its frames cannot be made "
-                                 f"({_one_line(err)})")
+                                 f"({one_line(err)})")
             return
         if n_frames > len(frames):
             self.problems.append(f"{DATASET_JSON}: frames: {n_frames} frames, the spec makes "
@@ -677,7 +678,7 @@ class _FullCheck:
                 self.problems.append(f"{name}: does not decode as a PNG image")
             return None
         except Exception as err:  # Pillow's decoders raise several kinds on a bad file
-            self.problems.append(f"{name}: does not decode as a PNG image ({_one_line(err)})")
+            self.problems.append(f"{name}: does not decode as a PNG image ({one_line(err)})")
             return None
         if mode != "RGB" or pixels.dtype != np.uint8 or pixels.ndim != 3:
             self.problems.append(f"{name}: decodes as {mode}, not 8-bit RGB")
@@ -697,7 +698,7 @@ class _FullCheck:
                                       np.random.default_rng([self.spec.seed, index]))
         except ValueError as err:  # an absurd noise model (numpy refuses the Poisson mean)
             self.problems.append(f"{name}: the spec's camera response cannot be applied to "
-                                 f"{exr} ({_one_line(err)})")
+                                 f"{exr} ({one_line(err)})")
             return
         error = int(np.max(np.abs(expected.astype(np.int16) - png.astype(np.int16))))
         if error > RESPONSE_TOL_LEVELS:
@@ -718,7 +719,7 @@ def _dataset_camera(raw: dict[str, Any], problems: list[str]) -> Any | None:
                                               problems) or {}, where="camera.parameters")
     except Exception as err:  # garbage parameters: a problem line, not an exception
         if isinstance(record.get("parameters"), dict):  # the model names fields camera.NAME
-            message = re.sub(r"^camera\.(?!parameters)", "camera.parameters.", _one_line(err))
+            message = re.sub(r"^camera\.(?!parameters)", "camera.parameters.", one_line(err))
             problems.append(f"{DATASET_JSON}: {message}")
         return None
     if record.get("model") != UnifiedCamera.MODEL:
@@ -736,7 +737,7 @@ def _dataset_camera(raw: dict[str, Any], problems: list[str]) -> Any | None:
         try:
             opencv = UnifiedCamera.from_opencv(K, D, xi, camera.width, camera.height)
         except CameraParameterError as err:
-            problems.append(f"{DATASET_JSON}: camera.K/D/xi: not a camera ({_one_line(err)})")
+            problems.append(f"{DATASET_JSON}: camera.K/D/xi: not a camera ({one_line(err)})")
         else:
             _same_camera(opencv, camera, "camera.K/D/xi", problems)
     kalibr = record.get("kalibr", "missing")
@@ -751,7 +752,7 @@ def _dataset_camera(raw: dict[str, Any], problems: list[str]) -> Any | None:
         try:
             other = UnifiedCamera.from_kalibr(kalibr)
         except Exception as err:  # malformed Kalibr form
-            problems.append(f"{DATASET_JSON}: camera.kalibr: not a camera ({_one_line(err)})")
+            problems.append(f"{DATASET_JSON}: camera.kalibr: not a camera ({one_line(err)})")
         else:
             _same_camera(other, camera, "camera.kalibr", problems)
     return camera
@@ -862,6 +863,3 @@ def _short(value: Any, limit: int = 60) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
-
-def _one_line(err: BaseException) -> str:
-    return "; ".join(p.strip() for p in str(err).splitlines() if p.strip())

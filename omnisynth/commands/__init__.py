@@ -16,6 +16,7 @@ from typing import NoReturn
 from omnisynth import __version__, interrupts
 from omnisynth.commands import camera, export, fit, motion, navigate, render, validate, verify
 from omnisynth.commands.common import EXIT_INTERRUPTED, EXIT_USAGE
+from omnisynth.reporting import one_line
 
 SUBCOMMANDS = {"render": render, "validate": validate, "motion": motion, "fit": fit,
                "navigate": navigate, "verify": verify, "export": export, "camera": camera}
@@ -82,10 +83,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         locking.release_all()
         interrupts.uninstall()
 
-
-def one_line(err: BaseException) -> str:
-    """An exception's message on one line (line breaks become '; ')."""
-    return "; ".join(part.strip() for part in str(err).splitlines() if part.strip())
 
 
 if __name__ == "__main__":

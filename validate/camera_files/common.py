@@ -46,10 +46,15 @@ def _opencv_matrix(loader: yaml.SafeLoader, node: yaml.Node) -> Any:
 YamlLoader.add_constructor("tag:yaml.org,2002:opencv-matrix", _opencv_matrix)
 
 
+def without_yaml_directive(text: str) -> str:
+    """``text`` without OpenCV's ``%YAML:1.0`` directive line, which PyYAML refuses."""
+    return "\n".join(line for line in text.splitlines() if not line.startswith("%YAML"))
+
+
 def load_yaml(text: str) -> Any:
-    """A YAML document read safely; OpenCV's ``%YAML:1.0`` directive (which PyYAML refuses)
-    is dropped first. Errors are one-line ValidationErrors."""
-    body = "\n".join(line for line in text.splitlines() if not line.startswith("%YAML"))
+    """A YAML document read safely (:func:`without_yaml_directive` first). Errors are one-line
+    ValidationErrors."""
+    body = without_yaml_directive(text)
     try:
         return yaml.load(body, Loader=YamlLoader)  # a SafeLoader subclass
     except yaml.YAMLError as err:

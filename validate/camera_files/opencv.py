@@ -41,9 +41,11 @@ from omnisynth.validate.camera_files.common import (
     NamedCamera,
     Parsed,
     ParsedCamera,
+    YamlLoader,
     last_line,
     number,
     size,
+    without_yaml_directive,
 )
 from omnisynth.validate.errors import ValidationError
 
@@ -81,7 +83,7 @@ def _matrix_shapes(text: str) -> list[tuple[str, Any, Any, Any, Any]]:
                 for node in root.iter() if node.get("type_id") == "opencv-matrix"]
     matrices: list[dict] = []
 
-    class MatrixLoader(yaml.SafeLoader):
+    class MatrixLoader(YamlLoader):  # the readers' loader, recording every matrix it builds
         pass
 
     def matrix(loader: yaml.SafeLoader, node: yaml.Node) -> dict:
@@ -91,9 +93,8 @@ def _matrix_shapes(text: str) -> list[tuple[str, Any, Any, Any, Any]]:
         return m
 
     MatrixLoader.add_constructor("tag:yaml.org,2002:opencv-matrix", matrix)
-    body = "\n".join(line for line in text.splitlines() if not line.startswith("%YAML"))
     try:
-        doc = yaml.load(body, Loader=MatrixLoader)  # a SafeLoader subclass
+        doc = yaml.load(without_yaml_directive(text), Loader=MatrixLoader)  # a SafeLoader
     except yaml.YAMLError as err:
         raise ValidationError(f"not valid OpenCV FileStorage YAML "
                               f"({str(err).strip().splitlines()[0]})") from None
