@@ -3,6 +3,7 @@ ends with one line and exit status 130, never a traceback."""
 
 from __future__ import annotations
 
+import signal
 import sys
 
 EXIT_INTERRUPTED = 130
@@ -13,10 +14,14 @@ def entry() -> int:
     try:
         from omnisynth.commands import main
 
-        return main()
+        status = main()
     except KeyboardInterrupt:  # before main() took over Ctrl-C (imports, argument parsing)
         print("omnisynth: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    # The work is done and reported: a Ctrl-C during the interpreter's exit must not turn the
+    # status into "killed by SIGINT".
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return status
 
 
 if __name__ == "__main__":

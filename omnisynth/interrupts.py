@@ -26,10 +26,12 @@ from contextlib import contextmanager
 _depth = 0
 _pending = False
 _installed = False
+_received = False
 
 
 def _handler(signum: int, frame: object) -> None:
-    global _pending
+    global _pending, _received
+    _received = True
     if _depth == 0:
         raise KeyboardInterrupt
     _pending = True
@@ -51,10 +53,18 @@ def install() -> None:
 
 def uninstall() -> None:
     """Restore Python's default SIGINT handling."""
-    global _installed, _pending
+    global _installed, _pending, _received
     if _installed:
         signal.signal(signal.SIGINT, signal.default_int_handler)
-        _installed = _pending = False
+        _installed = _pending = _received = False
+
+
+def received() -> bool:
+    """True once a Ctrl-C reached the installed handler. A KeyboardInterrupt raised inside an
+    import comes out as another exception: a RuntimeError when it lands in a class's
+    ``__set_name__`` (a dataclass being defined), an ImportError when a native module was left
+    half-registered; after a Ctrl-C, such a failure is the interrupt, not a bug."""
+    return _received
 
 
 @contextmanager

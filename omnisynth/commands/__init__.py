@@ -74,15 +74,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"omnisynth: error: {where}{err.strerror or one_line(err)}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        print("omnisynth: interrupted; finished frames are kept, run the same command again "
-              "to resume", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted(args.command)
+    except Exception:
+        if interrupts.received():  # the interrupt, wrapped by the import it landed in
+            return _interrupted(args.command)
+        raise
     finally:
         from omnisynth import locking
 
         locking.release_all()
         interrupts.uninstall()
 
+
+
+def _interrupted(command: str) -> int:
+    """The one line after a Ctrl-C (with the subcommand's INTERRUPTED_HINT); exit 130."""
+    hint = getattr(SUBCOMMANDS[command], "INTERRUPTED_HINT", "")
+    print(f"omnisynth: interrupted{'; ' + hint if hint else ''}", file=sys.stderr)
+    return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 
 FORMAT_NAMES = ("euroc", "rosbag", "kalibr", "basalt", "mrcal")
+INTERRUPTED_HINT = "nothing was written (an export is staged and renamed only when complete)"
+"""What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

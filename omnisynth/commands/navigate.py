@@ -11,6 +11,9 @@ from tqdm import tqdm
 
 from omnisynth.commands.common import EXIT_CHECK_FAILED
 
+INTERRUPTED_HINT = "finished frames are kept, run the same command again to resume"
+"""What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """The ``navigate`` subcommand's arguments."""
