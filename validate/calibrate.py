@@ -39,6 +39,7 @@ from omnisynth.validate.solver import (
     refine,
     xi_profile,
 )
+from omnisynth.validate.uncertainty import UncertaintyMap
 
 PROFILE_XIS = np.round(np.arange(0.5, 5.0001, 0.25), 4)
 FLAT_PROFILE_WIDTH = 0.2
@@ -62,6 +63,7 @@ class CalibrationResult:
     profiles: dict[str, Profile] = field(default_factory=dict)
     xi_interval: tuple[float, float] | None = None
     xi_trusted: bool | None = None
+    uncertainty: UncertaintyMap | None = None  # predicted projection covariance over the image
 
 
 Backend = Callable[..., CalibrationResult]

@@ -1,0 +1,110 @@
+"""Projection uncertainty over the image, and whether it is honest.
+
+A calibrator that reports an uncertainty gives, for pixels p of a grid, the 2x2 covariance
+Sigma(p) (pixels^2) of where the ray it assigns to p lands in the image when its parameters
+vary within their uncertainty (ours: :mod:`omnisynth.validate.solver`, linearised covariance
+of the intrinsics marginalised over the poses; mrcal: ``mrcal.projection_uncertainty``).
+
+The scalar map is the worst-direction standard deviation sigma(p) = sqrt(lambda_max(Sigma(p)))
+in pixels (mrcal's ``worstdirection-stdev``).
+
+Honesty: the true error at p is e(p) = project_true(lift_recovered(p)) - p (the vector whose
+length :func:`omnisynth.validate.compare.projection_difference` reports). If the predicted
+covariance is right and the error Gaussian, the squared Mahalanobis distance
+m2 = e^T Sigma^-1 e follows a chi-square law with 2 degrees of freedom, so
+
+    P(m2 <= 1) = 1 - exp(-1/2) = 0.393,     P(m2 <= 4) = 1 - exp(-2) = 0.865
+
+("within 1 and 2 predicted sigmas"). :func:`honesty` gives the observed fractions beside these
+rates; a calibration whose error is mostly bias (a detector's, a model's) shows far lower ones.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+GAUSSIAN_WITHIN_1_SIGMA = 1.0 - math.exp(-0.5)
+"""P(chi2_2 <= 1): the share of a 2-D Gaussian's draws within Mahalanobis distance 1."""
+GAUSSIAN_WITHIN_2_SIGMA = 1.0 - math.exp(-2.0)
+"""P(chi2_2 <= 4): the share within Mahalanobis distance 2."""
+
+
+@dataclass
+class UncertaintyMap:
+    """Predicted projection covariance at pixels.
+
+    ``pixels`` (N, 2) in OpenCV pixels; ``covariance`` (N, 2, 2) in pixels^2; ``method``
+    says how it was computed (shown in the report); ``grid_step_px`` the grid spacing;
+    ``theta_deg`` (N,) the true off-axis angle of each pixel's ray, where known.
+    """
+
+    pixels: np.ndarray
+    covariance: np.ndarray
+    method: str
+    grid_step_px: int
+    theta_deg: np.ndarray | None = None
+
+    def sigma_px(self) -> np.ndarray:
+        """Worst-direction standard deviation sqrt(lambda_max) per pixel (pixels)."""
+        a = self.covariance[:, 0, 0]
+        b = self.covariance[:, 0, 1]
+        d = self.covariance[:, 1, 1]
+        half_trace = 0.5 * (a + d)
+        lam = half_trace + np.sqrt(np.maximum(0.25 * (a - d) ** 2 + b * b, 0.0))
+        return np.sqrt(np.maximum(lam, 0.0))
+
+    def at(self, pixel: tuple[float, float]) -> float:
+        """sigma_px at the grid pixel nearest to ``pixel``."""
+        k = int(np.argmin(np.sum((self.pixels - np.asarray(pixel)) ** 2, axis=1)))
+        return float(self.sigma_px()[k])
+
+    def summary(self, centre: tuple[float, float]) -> dict[str, float | None]:
+        """mean, max, at the image centre and at 90 degrees off-axis (the grid pixels within
+        2 degrees of 90, averaged; None where the grid has none), pixels."""
+        sigma = self.sigma_px()
+        out: dict[str, float | None] = {
+            "mean": float(np.mean(sigma)) if sigma.size else None,
+            "max": float(np.max(sigma)) if sigma.size else None,
+            "centre": self.at(centre) if sigma.size else None,
+            "at_90_deg": None,
+        }
+        if self.theta_deg is not None:
+            ring = np.abs(self.theta_deg - 90.0) <= 2.0
+            if ring.any():
+                out["at_90_deg"] = float(np.mean(sigma[ring]))
+        return out
+
+
+def mahalanobis_squared(covariance: np.ndarray, errors: np.ndarray) -> np.ndarray:
+    """e^T Sigma^-1 e per row: covariance (N, 2, 2), errors (N, 2); inf where Sigma is
+    singular and e is not zero."""
+    a = covariance[:, 0, 0]
+    b = covariance[:, 0, 1]
+    d = covariance[:, 1, 1]
+    det = a * d - b * b
+    ex, ey = errors[:, 0], errors[:, 1]
+    num = d * ex * ex - 2.0 * b * ex * ey + a * ey * ey
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(det > 0, num / det, np.where(num > 0, np.inf, 0.0))
+    return out
+
+
+def honesty(covariance: np.ndarray, errors: np.ndarray,
+            mask: np.ndarray | None = None) -> dict[str, float | int]:
+    """Observed fractions of pixels whose true error lies within 1 and 2 predicted sigmas
+    (Mahalanobis distance), beside the Gaussian rates; ``mask`` selects the pixels counted
+    (for example those inside the region where corners were seen)."""
+    m2 = mahalanobis_squared(covariance, errors)
+    if mask is not None:
+        m2 = m2[mask]
+    n = int(m2.size)
+    return {
+        "pixels": n,
+        "within_1_sigma": float(np.mean(m2 <= 1.0)) if n else math.nan,
+        "within_2_sigma": float(np.mean(m2 <= 4.0)) if n else math.nan,
+        "gaussian_within_1_sigma": GAUSSIAN_WITHIN_1_SIGMA,
+        "gaussian_within_2_sigma": GAUSSIAN_WITHIN_2_SIGMA,
+    }
