@@ -39,8 +39,8 @@ import numpy as np
 
 from omnisynth import __version__, faults, interrupts, locking
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
-from omnisynth.render.exr import write_exr
-from omnisynth.render.response import apply_response
+from omnisynth.render.encode import EXR_CHANNELS
+from omnisynth.render.executors import Executor, LocalExecutor
 from omnisynth.render.scene import (
     Frame,
     build_frames,
@@ -59,8 +59,7 @@ from omnisynth.render.spec import (
 from omnisynth.reporting import OutputFolderError, prepare_output_folder
 
 FORMAT_VERSION = 1
-EXR_CHANNELS = ("R", "G", "B", "distance", "position.X", "position.Y", "position.Z",
-                "normal.X", "normal.Y", "normal.Z", "valid")
+__all__ = ["EXR_CHANNELS", "FORMAT_VERSION", "DatasetError", "FrameRenderer", "write_dataset"]
 
 
 class DatasetError(RuntimeError):
@@ -124,9 +123,10 @@ def temporary_name(path: Path, suffix: str = ".tmp") -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}{suffix}")
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename (never half-written)."""
-    tmp = temporary_name(path)
+def atomic_write_bytes(path: Path, data: bytes, suffix: str = ".tmp") -> None:
+    """Write ``data`` to ``path`` through a temporary file (``suffix``) and a rename (never
+    half-written)."""
+    tmp = temporary_name(path, suffix)
     try:
         faults.checkpoint(f"write {tmp.name}")
         tmp.write_bytes(data)
@@ -491,22 +491,15 @@ def _complete_frame(out: Path, frame_id: str, key: str) -> dict[str, Any] | None
     return entry
 
 
-def write_frame(out: Path, spec: DatasetSpec, renderer: FrameRenderer, frame: Frame, key: str
+def store_frame(out: Path, frame: Frame, files: dict[str, bytes], key: str
                 ) -> dict[str, Any]:
-    """Render one frame and write its EXR, its PNG and (last) its sidecar; returns the entry.
-
-    The PNG carries the camera response with noise seeded by (spec seed, frame index).
-    """
-    layers = renderer.render(frame)
+    """Write one frame's EXR, its PNG and (last) its sidecar from their bytes
+    (render.encode.encode_frame, wherever the frame was rendered); returns the entry."""
     record = frame_record(frame)
-    write_exr(out / record["exr"], {name: layers[name] for name in EXR_CHANNELS})
-    rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
-    png = apply_response(rgb, spec.response, np.random.default_rng([spec.seed, frame.index]))
-    ok, encoded = cv2.imencode(".png", png[..., ::-1])
-    if not ok:
-        raise DatasetError(f"frame {frame.id}: PNG encoding failed")
-    atomic_write_bytes(out / record["image"], encoded.tobytes())
-    record["sha256"] = {record[n]: sha256_file(out / record[n]) for n in ("image", "exr")}
+    atomic_write_bytes(out / record["exr"], files["exr"], suffix=".tmp.exr")
+    atomic_write_bytes(out / record["image"], files["png"])
+    record["sha256"] = {record["image"]: hashlib.sha256(files["png"]).hexdigest(),
+                        record["exr"]: hashlib.sha256(files["exr"]).hexdigest()}
     record["run_key"] = key
     atomic_write_json(out / "frames" / f"{frame.id}.json", record)
     return record
@@ -544,8 +537,8 @@ def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: d
 def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
                   overwrite: bool = False,
                   progress: Callable[[int, int, str], None] | None = None,
-                  extra: dict[str, Any] | None = None, dry_run: bool = False
-                  ) -> dict[str, Any]:
+                  extra: dict[str, Any] | None = None, dry_run: bool = False,
+                  executor: Executor | None = None) -> dict[str, Any]:
     """Render ``spec`` into ``out`` (resumable) and return the dataset.json content.
 
     ``dry_run`` stops after every check (spec, truth, memory, variant, and ``out`` when it
@@ -561,6 +554,11 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     done = 0 (status "started") when the checks are over, then after each frame (status:
     rendered/skipped); ``extra`` entries are added to dataset.json (a
     navigation memory's key images, say).
+
+    ``executor`` renders the frames that are not complete (render.executors: ``LocalExecutor``
+    by default, ``RayExecutor`` on a cluster); whichever renders them, this process writes
+    every file, so the guarantees above are the same and so are the bytes. Complete frames are
+    reported (skipped) first, then the others as they are written.
     """
     frames = build_frames(spec)
     if frame_limit is not None:
@@ -579,8 +577,10 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     try:
         if overwrite:
             remove_stale_frames(out, key, {f.id for f in frames})
-        records = _write_frames(out, spec, frames, key, progress)
-        dataset = dataset_record(spec, records, versions, key, extra)
+        executor = executor or LocalExecutor()
+        records = _write_frames(out, spec, frames, key, progress, executor)
+        dataset = dataset_record(spec, records, versions, key,
+                                 {"executor": executor.describe(), **(extra or {})})
         try:
             atomic_write_json(out / "dataset.json", dataset)
         except OSError as err:
@@ -607,27 +607,36 @@ def _dry_run(out: Path, frames: list[Frame], key: str, overwrite: bool) -> dict[
 
 
 def _write_frames(out: Path, spec: DatasetSpec, frames: list[Frame], key: str,
-                  progress: Callable[[int, int, str], None] | None) -> list[dict[str, Any]]:
+                  progress: Callable[[int, int, str], None] | None, executor: Executor
+                  ) -> list[dict[str, Any]]:
     """Render the frames that are not complete yet; the entries of all of them, in order."""
-    renderer: FrameRenderer | None = None
-    records: list[dict[str, Any]] = []
+    entries: dict[str, dict[str, Any]] = {}
+    todo: list[Frame] = []
     if progress:
         progress(0, len(frames), "started")
-    for done, frame in enumerate(frames, start=1):
+    for frame in frames:
         entry = _complete_frame(out, frame.id, key)
-        status = "skipped"
         if entry is None:
-            (out / "frames" / f"{frame.id}.json").unlink(missing_ok=True)
-            renderer = renderer or FrameRenderer(spec)
-            try:
-                entry, status = write_frame(out, spec, renderer, frame, key), "rendered"
-            except OSError as err:
-                if err.errno not in (errno.ENOSPC, errno.EDQUOT):
-                    raise
-                raise DatasetError(disk_full_message(
-                    out, f"frame {frame.id}", _frame_bytes_estimate(spec.camera, records, out),
-                    len(frames) - done + 1)) from None
-        records.append(entry)
+            todo.append(frame)
+            continue
+        entries[frame.id] = entry
         if progress:
-            progress(done, len(frames), status)
-    return records
+            progress(len(entries), len(frames), "skipped")
+    for frame in todo:  # a sidecar exists only beside the files it names
+        (out / "frames" / f"{frame.id}.json").unlink(missing_ok=True)
+
+    def store(frame: Frame, files: dict[str, bytes]) -> None:
+        try:
+            entries[frame.id] = store_frame(out, frame, files, key)
+        except OSError as err:
+            if err.errno not in (errno.ENOSPC, errno.EDQUOT):
+                raise
+            done = [entries[f.id] for f in frames if f.id in entries]
+            raise DatasetError(disk_full_message(
+                out, f"frame {frame.id}", _frame_bytes_estimate(spec.camera, done, out),
+                len(frames) - len(entries))) from None
+        if progress:
+            progress(len(entries), len(frames), "rendered")
+
+    executor.run(spec, todo, store)
+    return [entries[f.id] for f in frames]

@@ -13,20 +13,38 @@ import OpenEXR
 from omnisynth import faults
 
 
-def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
-    """Write float32 channels (H, W) to ``path`` through a temporary file and a rename."""
+def use_all_cores() -> None:
+    """Let OpenEXR compress with one thread per core (it defaults to none: the caller's thread
+    does all the work). Blocks are compressed independently and written in order, so the
+    file's bytes do not depend on the thread count (tests/test_executors.py checks it)."""
+    n = os.cpu_count() or 1
+    if OpenEXR.global_thread_count() != n:
+        OpenEXR.set_global_thread_count(n)
+
+
+def write_exr_file(path: str | Path, channels: dict[str, np.ndarray]) -> None:
+    """Write float32 channels (H, W), ZIP-compressed scanlines, straight to ``path``.
+
+    A full disk, which OpenEXR reports as a generic error, is raised as OSError(ENOSPC).
+    """
+    use_all_cores()
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     data = {name: np.ascontiguousarray(arr, dtype=np.float32) for name, arr in channels.items()}
+    try:
+        OpenEXR.File(header, data).write(str(path))
+    except Exception as err:  # OpenEXR reports a full disk as a generic error
+        raw = sum(a.nbytes for a in data.values())
+        if shutil.disk_usage(Path(path).parent).free < raw:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path)) from err
+        raise
+
+
+def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
+    """Write float32 channels (H, W) to ``path`` through a temporary file and a rename."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.exr")
     try:
         faults.checkpoint(f"write {tmp.name}")
-        try:
-            OpenEXR.File(header, data).write(str(tmp))
-        except Exception as err:  # OpenEXR reports a full disk as a generic error
-            raw = sum(a.nbytes for a in data.values())
-            if shutil.disk_usage(path.parent).free < raw:
-                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp)) from err
-            raise
+        write_exr_file(tmp, channels)
         faults.checkpoint(f"rename {tmp.name} -> {path.name}")
         os.replace(tmp, path)
     finally:

@@ -59,7 +59,7 @@ def test_rerun_skips_complete_frames_and_redoes_damaged_ones(tmp_path, small_spe
     statuses = []
     write_dataset(small_spec, tmp_path, frame_limit=3,
                   progress=lambda done, total, status: statuses.append(status))
-    assert statuses == ["started", "skipped", "rendered", "skipped"]
+    assert statuses == ["started", "skipped", "skipped", "rendered"]  # complete ones first
     after = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "exr").iterdir()}
     assert after["0000.exr"] == before["0000.exr"] and after["0002.exr"] == before["0002.exr"]
     data = json.loads((tmp_path / "dataset.json").read_text())

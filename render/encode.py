@@ -1,0 +1,60 @@
+"""A rendered frame's layers -> the bytes of its files (EXR layers, PNG after the response).
+
+The same function serves every executor, so a frame encoded in the driver's writer thread and
+one encoded by a Ray worker on another machine are the same bytes: the EXR is ZIP-compressed
+scanlines of float32 channels (OpenEXR, written with every core: the blocks are compressed
+independently, so the thread count does not change the bytes), the PNG the camera response
+(render.response) with noise seeded by (spec seed, frame index), encoded by OpenCV.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from omnisynth.render.exr import write_exr_file
+from omnisynth.render.response import apply_response
+from omnisynth.render.spec import DatasetSpec
+
+EXR_CHANNELS = ("R", "G", "B", "distance", "position.X", "position.Y", "position.Z",
+                "normal.X", "normal.Y", "normal.Z", "valid")
+"""The EXR's channels, in the order they are written (dataset.json ``render.exr_channels``)."""
+
+
+class EncodeError(RuntimeError):
+    """A frame's layers could not be encoded (the message names the frame)."""
+
+
+def png_bytes(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray]) -> bytes:
+    """The 8-bit PNG of a frame: response(R, G, B) with noise from rng([seed, frame index])."""
+    rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
+    image = apply_response(rgb, spec.response, np.random.default_rng([spec.seed, frame_index]))
+    ok, encoded = cv2.imencode(".png", image[..., ::-1])  # OpenCV wants BGR
+    if not ok:
+        raise EncodeError(f"frame {frame_index:04d}: PNG encoding failed")
+    return encoded.tobytes()
+
+
+def exr_bytes(layers: dict[str, np.ndarray], scratch: str | Path | None = None) -> bytes:
+    """The EXR file of a frame's layers (EXR_CHANNELS), as bytes.
+
+    OpenEXR's Python binding writes only to a path, so the file goes through a private
+    temporary file in ``scratch`` (default: the system's temporary folder), removed at once.
+    """
+    fd, name = tempfile.mkstemp(suffix=".exr", prefix=".omnisynth-encode-", dir=scratch)
+    os.close(fd)
+    try:
+        write_exr_file(name, {c: layers[c] for c in EXR_CHANNELS})
+        return Path(name).read_bytes()
+    finally:
+        os.unlink(name)
+
+
+def encode_frame(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray]
+                 ) -> dict[str, bytes]:
+    """``{"exr": bytes, "png": bytes}`` of one frame (see the module docstring)."""
+    return {"exr": exr_bytes(layers), "png": png_bytes(spec, frame_index, layers)}
