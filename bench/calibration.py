@@ -3,7 +3,9 @@
 The problem: the paper's camera (xi = 2.916) and the calibration spec's board at 20 random
 poses, exact corner projections plus N(0, sigma^2) noise (sigma = 0.3 px by default). Each back
 end runs ``--repeats`` times; the median time, its ratio to OpenCV's (same preset) and the
-errors of xi, fu and the projection difference are printed.
+errors of xi, fu and the projection difference are printed. A second table runs the all-free
+pair on exact projections (sigma 0), where the global minimum is the truth: xi is printed to
+1e-7, and ``xi ok`` says whether it is within 1e-6 of 2.916.
 Run: ``.venv/bin/python bench/calibration.py [--sigma 0.3] [--repeats 3]``.
 """
 
@@ -36,12 +38,29 @@ def main() -> None:
     views = [View(c.id, c.object_points, c.image_points) for c in corners]
     print(f"{args.views} views, sigma {args.sigma} px, true xi {ORIFL190.xi}; median of "
           f"{args.repeats} runs")
+    table(views, PAIRS, args.repeats)
+    exact = synthetic_corners(spec, args.views, 0.0, seed=0)
+    print(f"\nexact projections (sigma 0), {args.views} views, all parameters free")
+    print(f"{'calibrator':<22} {'time s':>8} {'ratio':>7} {'xi':>12} {'xi err':>12} xi ok")
+    base_time = None
+    for name in PAIRS[1]:
+        runs = [backends.run(name, [View(c.id, c.object_points, c.image_points) for c in exact],
+                             640, 480) for _ in range(args.repeats)]
+        seconds = statistics.median(r.seconds for r in runs)
+        base_time = base_time or seconds
+        xi = runs[-1].camera.xi if runs[-1].status == "ok" else float("nan")
+        print(f"{name:<22} {seconds:>8.3f} {seconds / base_time:>7.2f} {xi:>12.7f} "
+              f"{xi - ORIFL190.xi:>12.2e} {abs(xi - ORIFL190.xi) <= 1e-6}")
+
+
+def table(views: list[View], pairs: tuple[tuple[str, str], ...], repeats: int) -> None:
+    """One row per calibrator: median time, ratio to its OpenCV baseline, errors."""
     print(f"{'calibrator':<22} {'time s':>8} {'ratio':>7} {'xi':>8} {'xi err':>9} "
           f"{'fu err %':>9} {'rms px':>7} {'proj mean':>9} {'proj max':>9}")
-    for baseline, ours in PAIRS:
+    for baseline, ours in pairs:
         base_time = None
         for name in (baseline, ours):
-            runs = [backends.run(name, views, 640, 480) for _ in range(args.repeats)]
+            runs = [backends.run(name, views, 640, 480) for _ in range(repeats)]
             result = runs[-1]
             seconds = statistics.median(r.seconds for r in runs)
             base_time = base_time or seconds

@@ -6,8 +6,9 @@ name                        what it runs
 ``omnisynth``               our solver (validate.solver), skew and distortion fixed at 0;
                             the standard deviation of xi comes from the Jacobian
 ``omnisynth-free``          our solver, every parameter free; starts from the global minimum
-                            of the xi profile (reprojection RMS against xi, the rest re-fitted),
-                            computed for both parameter sets and reported
+                            of the xi profile (reprojection RMS against xi, the rest re-fitted;
+                            xi 0.5 to 5 by 0.25, bisected near its minimum and where it crosses
+                            the 95 % bound), computed for both parameter sets and reported
 ``opencv-omnidir``          ``cv2.omnidir.calibrate``, every parameter free
 ``opencv-omnidir-fixed``    ``cv2.omnidir.calibrate`` with CALIB_FIX_SKEW and CALIB_FIX_K1, K2,
                             P1, P2 (distortion and skew fixed at 0)
@@ -37,6 +38,7 @@ from omnisynth.validate.solver import (
     calibrate,
     initial_guess,
     refine,
+    refine_profile,
     xi_profile,
 )
 from omnisynth.validate.uncertainty import UncertaintyMap
@@ -161,7 +163,9 @@ def omnisynth_free(views: list[View], width: int, height: int, loss: str = "line
     camera, poses = initial_guess(views, width, height)
     fixed = refine(views, camera, poses, PRESETS["fixed-distortion"])
     used = [v for v in views if v.id in fixed.poses]
-    free_profile = xi_profile(used, fixed, PROFILE_XIS, PRESETS["all-free"])
+    n_residuals = 2 * sum(len(v.object_points) for v in used)
+    free_profile = refine_profile(used, xi_profile(used, fixed, PROFILE_XIS, PRESETS["all-free"]),
+                                  PRESETS["all-free"], n_residuals)
     fixed_profile = xi_profile(used, fixed, PROFILE_XIS, PRESETS["fixed-distortion"])
     best = free_profile.solutions[free_profile.best()]
     if best is None:
@@ -173,7 +177,7 @@ def omnisynth_free(views: list[View], width: int, height: int, loss: str = "line
     result.profiles = {"all-free": free_profile, "fixed-distortion": fixed_profile}
     result.notes.append(f"started from the profile's global minimum at xi = "
                         f"{free_profile.xi[free_profile.best()]:.2f}")
-    _profile_interval(result, free_profile, 2 * sum(len(v.object_points) for v in used))
+    _profile_interval(result, free_profile, n_residuals)
     return result
 
 

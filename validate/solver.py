@@ -26,11 +26,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
-from omnisynth.geometry import homography_dlt, pose_matrix, rodrigues, rotation_to_rvec
+from omnisynth.geometry import homography_dlt, rigid
 from omnisynth.render.cameras import INTRINSIC_NAMES, UnifiedCamera
 from omnisynth.render.cameras.unified import distort, distorted_to_pixel, sphere_to_normalised
+from omnisynth.validate.bundle import Bundle
 
 GROUPS = {
     "focal": ("fu", "fv"),
@@ -71,6 +71,12 @@ class Solution:
     reinitialised: list[str] = field(default_factory=list)
     rejected: list[str] = field(default_factory=list)
     iterations: int = 0
+    covariance: np.ndarray | None = None
+    """s^2 H^-1 over (free intrinsics in INTRINSIC_NAMES order, then per view of
+    ``covariance_views`` its rotation increment dw (camera frame, R <- exp([dw]x) R) and its
+    translation increment dt); None where H was singular."""
+    covariance_views: list[str] = field(default_factory=list)
+    residual_variance: float | None = None  # s^2, pixels^2 per residual component
 
 
 # ---------------------------------------------------------------------------------------------
@@ -97,6 +103,47 @@ def project_params(params: np.ndarray, points: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
+def _plane_poses_from_rays(object_points: np.ndarray, rays: np.ndarray, valid: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """Batched :func:`pose_from_rays`: T_cam_target (G, 4, 4) of a planar target (z = 0)
+    for G sets of unit rays (G, N, 3) through its points, rays where ``valid`` (G, N) is
+    False left out; and a (G,) mask of the sets that gave a proper rotation.
+
+    The DLT of :func:`omnisynth.geometry.homography_dlt` on Hartley-normalised target
+    points: H is the eigenvector of the smallest eigenvalue of A^T A (A: the rows of
+    rays x (H p) = 0), then H = lambda [r1 r2 t] as in :func:`pose_from_rays`.
+    """
+    xy = object_points[:, :2]
+    centre = xy.mean(axis=0)
+    scale = np.sqrt(2) / max(np.std(xy - centre), 1e-12)
+    norm = np.array([[scale, 0, -scale * centre[0]], [0, scale, -scale * centre[1]], [0, 0, 1]])
+    homog = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+    p = homog @ norm.T  # (N, 3)
+    w = valid.astype(float)
+    # |rays x (H p)|^2 = |H p|^2 - (ray . H p)^2 for unit rays, so with h = vec(H) (row major)
+    # and q = ray (x) p: A^T A = sum_n w_n [I3 (x) p p^T - q q^T]
+    q = (rays[:, :, :, None] * p[None, :, None, :]).reshape(len(rays), len(p), 9)
+    ata = -np.matmul((q * w[:, :, None]).transpose(0, 2, 1), q)
+    ppt = np.einsum("gn,ni,nj->gij", w, p, p)
+    for k in range(3):
+        ata[:, 3 * k: 3 * k + 3, 3 * k: 3 * k + 3] += ppt
+    _, vecs = np.linalg.eigh(ata)
+    h = vecs[:, :, 0].reshape(-1, 3, 3) @ norm
+    proj = np.einsum("ij,gkj->gik", homog, h)  # (G, N, 3)
+    sign = np.where(np.sum(np.einsum("gni,gni->gn", proj, rays) * w, axis=1) < 0, -1.0, 1.0)
+    h = h * sign[:, None, None]
+    lam = 2.0 / (np.linalg.norm(h[:, :, 0], axis=1) + np.linalg.norm(h[:, :, 1], axis=1))
+    r1, r2 = h[:, :, 0] * lam[:, None], h[:, :, 1] * lam[:, None]
+    u, _, wt = np.linalg.svd(np.stack([r1, r2, np.cross(r1, r2)], axis=2))
+    rotation = u @ wt
+    ok = (np.linalg.det(rotation) > 0) & np.all(np.isfinite(rotation), axis=(1, 2))
+    poses = np.zeros((len(rays), 4, 4))
+    poses[:, :3, :3] = rotation
+    poses[:, :3, 3] = h[:, :, 2] * lam[:, None]
+    poses[:, 3, 3] = 1.0
+    return poses, ok
+
+
 def pose_from_rays(object_points: np.ndarray, rays: np.ndarray) -> np.ndarray | None:
     """T_cam_target of a planar target (z = 0) from unit rays through its points (DLT).
 
@@ -120,9 +167,7 @@ def pose_from_rays(object_points: np.ndarray, rays: np.ndarray) -> np.ndarray | 
     rotation = u @ wt
     if np.linalg.det(rotation) < 0:
         return None
-    out = np.eye(4)
-    out[:3, :3], out[:3, 3] = rotation, h[:, 2] * lam
-    return out
+    return rigid(rotation, h[:, 2] * lam)
 
 
 def _view_rms(camera_params: np.ndarray, view: View, pose: np.ndarray) -> float:
@@ -133,20 +178,31 @@ def _view_rms(camera_params: np.ndarray, view: View, pose: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
 
 
-def _grid_score(views: list[View], cam: UnifiedCamera) -> tuple[float, dict[str, np.ndarray]]:
-    """Median per-view RMS after the plane-to-ray pose of each view, and those poses."""
-    scores, poses = [], {}
-    for view in views:
-        rays, valid = cam.unproject(view.image_points)
-        pose = None
-        if valid.mean() >= 0.9 and valid.sum() >= 6:
-            pose = pose_from_rays(view.object_points[valid], rays[valid])
-        if pose is None:
-            scores.append(math.inf)
-            continue
-        poses[view.id] = pose
-        scores.append(_view_rms(cam.params(), view, pose))
-    return float(np.median(scores)), poses
+def _grid_rms(view: View, u0: float, v0: float, xi: np.ndarray, f: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Per grid point (xi, f: (G,)): the view's reprojection RMS after its plane-to-ray pose
+    with an undistorted camera (f, f, u0, v0, xi), inf where the view cannot be posed (fewer
+    than 90 % or 6 of its corners lift, or no proper rotation); and the poses (G, 4, 4)."""
+    xi_c, f_c = xi[:, None], f[:, None]
+    x = (view.image_points[None, :, 0] - u0) / f_c
+    y = (view.image_points[None, :, 1] - v0) / f_c
+    r2 = x * x + y * y
+    disc = 1.0 + (1.0 - xi_c * xi_c) * r2
+    lifted = disc >= 0
+    eta = (xi_c + np.sqrt(np.maximum(disc, 0.0))) / (r2 + 1.0)
+    rays = np.stack([eta * x, eta * y, eta - xi_c], axis=2)
+    poses, ok = _plane_poses_from_rays(view.object_points, rays, lifted)
+    ok &= (lifted.mean(axis=1) >= 0.9) & (lifted.sum(axis=1) >= 6)
+    pts = np.einsum("gij,nj->gni", poses[:, :3, :3], view.object_points) + poses[:, None, :3, 3]
+    norm = np.linalg.norm(pts, axis=2)
+    ok &= np.all(norm > 0, axis=1)
+    unit = pts / np.where(norm > 0, norm, 1.0)[..., None]
+    zs = np.maximum(unit[..., 2], 1e-6 - xi_c)
+    u = f_c * unit[..., 0] / (zs + xi_c) + u0
+    v = f_c * unit[..., 1] / (zs + xi_c) + v0
+    err2 = (u - view.image_points[None, :, 0]) ** 2 + (v - view.image_points[None, :, 1]) ** 2
+    rms = np.sqrt(np.mean(err2, axis=1))
+    return np.where(ok & np.isfinite(rms), rms, np.inf), poses
 
 
 def initial_guess(views: list[View], width: int, height: int, max_grid_views: int = 8
@@ -164,27 +220,29 @@ def initial_guess(views: list[View], width: int, height: int, max_grid_views: in
                                                       min(max_grid_views, len(views))
                                                       ).round().astype(int))]
 
-    def camera(xi: float, gamma: float) -> UnifiedCamera:
-        f = gamma * (1.0 + xi)
-        return UnifiedCamera(width=width, height=height, fu=f, fv=f, u0=u0, v0=v0, xi=xi)
-
     def search(xis: np.ndarray, gammas: np.ndarray) -> tuple[float, float, float]:
-        best = (math.inf, math.nan, math.nan)
-        for xi in xis:
-            for gamma in gammas:
-                score, poses = _grid_score(subset, camera(float(xi), float(gamma)))
-                if score < best[0] and len(poses) == len(subset):
-                    best = (score, float(xi), float(gamma))
-        return best
+        xi_g, gamma_g = (a.ravel() for a in np.meshgrid(xis, gammas, indexing="ij"))
+        f_g = gamma_g * (1.0 + xi_g)
+        scores = np.stack([_grid_rms(view, u0, v0, xi_g, f_g)[0] for view in subset])
+        score = np.where(np.all(np.isfinite(scores), axis=0), np.median(scores, axis=0),
+                         np.inf)
+        k = int(np.argmin(score))  # the first of equal scores, as a scan in grid order
+        return float(score[k]), float(xi_g[k]), float(gamma_g[k])
 
     score, xi, gamma = search(np.linspace(0.0, 5.0, 11), np.geomspace(0.05 * size, 3 * size, 24))
     if not math.isfinite(score):
         raise RuntimeError("initialisation failed: no (xi, focal) on the grid lifts every view")
     score, xi, gamma = search(np.clip(xi + np.linspace(-0.5, 0.5, 11), 0.0, None),
                               gamma * np.geomspace(1 / 1.2, 1.2, 13))
-    cam = camera(xi, gamma)
-    _, poses = _grid_score(views, cam)
-    missing = [v.id for v in views if v.id not in poses]
+    f = gamma * (1.0 + xi)
+    cam = UnifiedCamera(width=width, height=height, fu=f, fv=f, u0=u0, v0=v0, xi=xi)
+    poses, missing = {}, []
+    for view in views:
+        rms, pose = _grid_rms(view, u0, v0, np.array([xi]), np.array([f]))
+        if math.isfinite(rms[0]):
+            poses[view.id] = pose[0]
+        else:
+            missing.append(view.id)
     if missing:
         raise RuntimeError(f"initialisation failed for view(s) {', '.join(missing)}")
     return cam, poses
@@ -203,83 +261,27 @@ def free_parameters(fixed_groups: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(n for n in INTRINSIC_NAMES if n not in fixed)
 
 
-class _Problem:
-    """Residuals of all views for a given set of free intrinsics."""
-
-    def __init__(self, views: list[View], base: UnifiedCamera, free: tuple[str, ...]):
-        self.views = views
-        self.base = base.params()
-        self.free_idx = np.array([INTRINSIC_NAMES.index(n) for n in free], dtype=int)
-        self.free = free
-        self.obj = np.concatenate([v.object_points for v in views])
-        self.img = np.concatenate([v.image_points for v in views])
-        self.view_of_point = np.concatenate([np.full(len(v.object_points), k)
-                                             for k, v in enumerate(views)])
-        self.n_free = len(free)
-
-    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        params = self.base.copy()
-        params[self.free_idx] = x[: self.n_free]
-        poses = x[self.n_free:].reshape(-1, 6)
-        return params, poses[:, :3], poses[:, 3:]
-
-    def residuals(self, x: np.ndarray) -> np.ndarray:
-        params, rvecs, tvecs = self.unpack(x)
-        rot = rodrigues(rvecs)[self.view_of_point]
-        pts = np.einsum("pij,pj->pi", rot, self.obj) + tvecs[self.view_of_point]
-        return (project_params(params, pts) - self.img).ravel()
-
-    def jacobian(self, x: np.ndarray) -> np.ndarray:
-        """Dense Jacobian by central differences, poses perturbed all views at once.
-
-        A pose parameter moves only its own view's residuals, so the j-th parameter of every
-        view is stepped together: 2 (n_free + 6) residual evaluations in all. Step:
-        1e-6 (1 + |x|), truncation error O(h^2) ~ 1e-12 relative.
-        """
-        m = 2 * len(self.obj)
-        jac = np.zeros((m, x.size))
-        row_view = np.repeat(self.view_of_point, 2)
-        n_views = len(self.views)
-        for j in range(self.n_free):
-            h = 1e-6 * (1.0 + abs(x[j]))
-            step = np.zeros_like(x)
-            step[j] = h
-            jac[:, j] = (self.residuals(x + step) - self.residuals(x - step)) / (2 * h)
-        for j in range(6):
-            cols = self.n_free + 6 * np.arange(n_views) + j
-            h = 1e-6 * (1.0 + np.abs(x[cols]))
-            step = np.zeros_like(x)
-            step[cols] = h
-            diff = (self.residuals(x + step) - self.residuals(x - step)) / (2 * h[row_view])
-            jac[np.arange(m), cols[row_view]] = diff
-        return jac
-
-    def pack(self, params: np.ndarray, poses: list[np.ndarray]) -> np.ndarray:
-        pose_vec = [np.concatenate([rotation_to_rvec(p[:3, :3]), p[:3, 3]]) for p in poses]
-        return np.concatenate([params[self.free_idx], *pose_vec])
+def _bundle(views: list[View], free: tuple[str, ...]) -> Bundle:
+    return Bundle(np.concatenate([v.object_points for v in views]),
+                  np.concatenate([v.image_points for v in views]),
+                  np.array([len(v.object_points) for v in views]),
+                  np.array([INTRINSIC_NAMES.index(n) for n in free], dtype=int))
 
 
-def _optimise(problem: _Problem, x0: np.ndarray, loss: str, f_scale: float,
-              tolerance: float = 1e-14):
-    return least_squares(problem.residuals, x0, jac=problem.jacobian, method="trf",
-                         tr_solver="exact", x_scale="jac", loss=loss, f_scale=f_scale,
-                         xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=200)
-
-
-def _per_view_rms(problem: _Problem, x: np.ndarray) -> np.ndarray:
+def _per_view_rms(bundle: Bundle, residuals: np.ndarray) -> np.ndarray:
     """RMS over each view's corners of the Euclidean reprojection error (pixels)."""
-    res = problem.residuals(x).reshape(-1, 2)
-    sq = np.sum(res**2, axis=1)
-    return np.sqrt(np.bincount(problem.view_of_point, sq) / np.bincount(problem.view_of_point))
+    sq = np.sum(residuals**2, axis=1)
+    return np.sqrt(np.add.reduceat(sq, bundle.starts) / bundle.counts)
 
 
 def refine(views: list[View], camera: UnifiedCamera, poses: dict[str, np.ndarray],
            fixed_groups: tuple[str, ...], loss: str = "linear", f_scale: float = 1.0,
-           tolerance: float = 1e-14) -> Solution:
+           tolerance: float = 1e-14, with_covariance: bool = True) -> Solution:
     """Optimise from a starting point; re-initialise or reject views that converged badly.
 
-    ``loss`` is scipy's robust loss ("linear", "huber", "soft_l1", "cauchy", ...) with
-    ``f_scale`` in pixels; ``tolerance`` is the relative x / cost / gradient tolerance.
+    ``loss`` is scipy's robust loss name ("linear", "huber", "soft_l1", "cauchy", "arctan")
+    with ``f_scale`` in pixels; ``tolerance`` is the relative cost / step tolerance of
+    :meth:`Bundle.solve`. ``with_covariance`` False skips the covariance (profile points).
     """
     free = free_parameters(fixed_groups)
     reinitialised: list[str] = []
@@ -287,17 +289,20 @@ def refine(views: list[View], camera: UnifiedCamera, poses: dict[str, np.ndarray
     iterations = 0
     active = list(views)
     current = dict(poses)
+    params = camera.params()
     for _attempt in range(3):
-        problem = _Problem(active, camera, free)
-        x0 = problem.pack(camera.params(), [current[v.id] for v in active])
-        result = _optimise(problem, x0, loss, f_scale, tolerance)
-        iterations += int(result.nfev)
-        params, rvecs, tvecs = problem.unpack(result.x)
+        bundle = _bundle(active, free)
+        rot = np.stack([current[v.id][:3, :3] for v in active])
+        trans = np.stack([current[v.id][:3, 3] for v in active])
+        result = bundle.solve(params, rot, trans, loss, f_scale, tolerance)
+        iterations += result.iterations
+        params = result.params
         camera = camera.with_params(params)
-        current = {v.id: pose_matrix(rvecs[k], tvecs[k]) for k, v in enumerate(active)}
-        rms = _per_view_rms(problem, result.x)
+        current = {v.id: rigid(result.rotations[k], result.translations[k])
+                   for k, v in enumerate(active)}
+        rms = _per_view_rms(bundle, result.residuals)
         bound = max(BAD_VIEW_PX, BAD_VIEW_FACTOR * float(np.median(rms)))
-        bad = [v for v, r in zip(active, rms, strict=True) if r > bound]
+        bad = [v for v, r in zip(active, rms, strict=True) if not r <= bound]
         if not bad:
             break
         for view in bad:
@@ -314,23 +319,25 @@ def refine(views: list[View], camera: UnifiedCamera, poses: dict[str, np.ndarray
                 current.pop(view.id, None)
         if len(active) < 2:
             raise RuntimeError("fewer than two views left after rejecting bad views")
-    residuals = problem.residuals(result.x)
-    m, n = residuals.size, result.x.size
-    dof = max(m - n, 1)
-    sigma2 = float(residuals @ residuals) / dof
-    jac = problem.jacobian(result.x)
-    try:
-        cov = np.linalg.inv(jac.T @ jac) * sigma2
-        std_all = np.sqrt(np.clip(np.diag(cov), 0, None))
-    except np.linalg.LinAlgError:
-        std_all = np.full(n, np.nan)
-    std = {name: float(std_all[k]) for k, name in enumerate(free)}
-    per_view = dict(zip((v.id for v in active), _per_view_rms(problem, result.x).tolist(),
+    residuals = result.residuals
+    covariance, s2 = None, None
+    std = {name: math.nan for name in free}
+    if with_covariance:
+        try:
+            covariance, s2 = bundle.covariance(result.params, result.rotations,
+                                               result.translations)
+            std_all = np.sqrt(np.clip(np.diag(covariance), 0, None))
+            std = {name: float(std_all[k]) for k, name in enumerate(free)}
+        except np.linalg.LinAlgError:
+            covariance = None
+    per_view = dict(zip((v.id for v in active), _per_view_rms(bundle, residuals).tolist(),
                         strict=True))
     return Solution(camera=camera, poses=current,
-                    rms_px=float(np.sqrt(np.mean(np.sum(residuals.reshape(-1, 2) ** 2, axis=1)))),
+                    rms_px=float(np.sqrt(np.mean(np.sum(residuals**2, axis=1)))),
                     per_view_rms_px=per_view, std=std, free=free,
-                    reinitialised=reinitialised, rejected=rejected, iterations=iterations)
+                    reinitialised=reinitialised, rejected=rejected, iterations=iterations,
+                    covariance=covariance, covariance_views=[v.id for v in active],
+                    residual_variance=s2)
 
 
 def calibrate(views: list[View], width: int, height: int,
@@ -377,23 +384,68 @@ class Profile:
         return crossing(lo, lo - 1), crossing(hi, hi + 1)
 
 
+PROFILE_TOLERANCE = 1e-10
+"""Relative tolerance of a profile point's fit (the profile is compared at 1e-6 relative)."""
+
+
+def _profile_point(views: list[View], seed: Solution, xi: float,
+                   groups: tuple[str, ...]) -> Solution | None:
+    camera = seed.camera.with_params({"xi": float(xi)})
+    try:
+        return refine([v for v in views if v.id in seed.poses], camera, seed.poses, groups,
+                      tolerance=PROFILE_TOLERANCE, with_covariance=False)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError):
+        return None
+
+
 def xi_profile(views: list[View], start: Solution, xis: np.ndarray,
                fixed_groups: tuple[str, ...]) -> Profile:
-    """For each xi: fix it, re-fit the other free parameters from the nearest solution."""
+    """For each xi: fix it, re-fit the other free parameters, warm-started from the already
+    solved point nearest in xi (continuation outward from ``start``), else ``start``."""
     groups = tuple(sorted(set(fixed_groups) | {"xi"}))
-    order = np.argsort(np.abs(xis - start.camera.xi))
+    order = np.argsort(np.abs(xis - start.camera.xi), kind="stable")
     rms = np.full(len(xis), np.nan)
     sols: list[Solution | None] = [None] * len(xis)
     seeds: dict[int, Solution] = {}
     for k in order:
-        # start from the already solved neighbour closest in xi (continuation), else `start`
         done = [j for j in seeds if j != k]
         seed = seeds[min(done, key=lambda j: abs(xis[j] - xis[k]))] if done else start
-        camera = seed.camera.with_params({"xi": float(xis[k])})
-        try:
-            sol = refine([v for v in views if v.id in seed.poses], camera, seed.poses, groups,
-                         tolerance=1e-10)
-        except (RuntimeError, ValueError, np.linalg.LinAlgError):
+        sol = _profile_point(views, seed, float(xis[k]), groups)
+        if sol is None:
             continue
         rms[k], sols[k], seeds[k] = sol.rms_px, sol, sol
     return Profile(xi=np.asarray(xis, dtype=float), rms_px=rms, solutions=sols)
+
+
+def refine_profile(views: list[View], profile: Profile, fixed_groups: tuple[str, ...],
+                   n_residuals: int, min_step: float = 0.02, max_points: int = 24) -> Profile:
+    """Bisect the profile where it matters, coarse to fine: the two intervals next to its
+    minimum and every interval that crosses the 95 % likelihood bound
+    rms^2 = rms_min^2 (1 + 3.84 / n_residuals), until they are narrower than ``min_step`` or
+    ``max_points`` were added. Intervals wholly above the bound are left alone. Each new point
+    is warm-started from the nearer end's solution."""
+    groups = tuple(sorted(set(fixed_groups) | {"xi"}))
+    added = 0
+    while added < max_points:
+        solved = [k for k in range(len(profile.xi)) if profile.solutions[k] is not None]
+        if not solved:
+            return profile
+        rms2 = profile.rms_px**2
+        best = profile.best()
+        limit = rms2[best] * (1.0 + 3.84 / n_residuals)
+        wanted = []
+        for a, b in zip(solved, solved[1:], strict=False):
+            if profile.xi[b] - profile.xi[a] <= min_step:
+                continue
+            crosses = (rms2[a] <= limit) != (rms2[b] <= limit)
+            if best in (a, b) or crosses:
+                wanted.append((a, b))
+        if not wanted:
+            return profile
+        for a, b in wanted:
+            xi = 0.5 * (profile.xi[a] + profile.xi[b])
+            seed_k = a if rms2[a] <= rms2[b] else b
+            sol = _profile_point(views, profile.solutions[seed_k], xi, groups)
+            profile = profile.with_point(xi, sol.rms_px if sol else math.nan, sol)
+            added += 1
+    return profile
