@@ -8,18 +8,30 @@ library functions. Errors in the user's input are reported as one line
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 import threading
 from collections.abc import Sequence
+from types import ModuleType
 from typing import NoReturn
 
 from omnisynth import __version__, interrupts
-from omnisynth.commands import camera, export, fit, motion, navigate, render, validate, verify
 from omnisynth.commands.common import EXIT_INTERRUPTED, EXIT_USAGE
 from omnisynth.reporting import one_line
 
-SUBCOMMANDS = {"render": render, "validate": validate, "motion": motion, "fit": fit,
-               "navigate": navigate, "verify": verify, "export": export, "camera": camera}
+SUBCOMMANDS: dict[str, str | ModuleType] = {
+    "render": "render", "validate": "validate", "motion": "motion", "fit": "fit",
+    "navigate": "navigate", "verify": "verify", "export": "export", "camera": "camera"}
+"""Subcommand -> its module in omnisynth.commands (a name, imported when needed: ``render``
+does not pay for the validators' imports, 0.3-0.7 s)."""
+
+
+def subcommand(name: str) -> ModuleType:
+    """The module of subcommand ``name`` (imported on first use)."""
+    module = SUBCOMMANDS[name]
+    if isinstance(module, ModuleType):
+        return module
+    return importlib.import_module(f"omnisynth.commands.{module}")
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -30,15 +42,15 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def parser() -> argparse.ArgumentParser:
-    """The whole command line (every subcommand registered)."""
+def parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line (every subcommand registered, or ``only`` that one)."""
     p = OneLineParser(
         prog="omnisynth", description="Synthetic fisheye datasets with exact ground truth for "
         "the unified sphere camera model, and validators of their calibration.")
     p.add_argument("--version", action="version", version=f"omnisynth {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
-    for module in SUBCOMMANDS.values():
-        module.add_parser(sub)
+    for name in [only] if only else SUBCOMMANDS:
+        subcommand(name).add_parser(sub)
     return p
 
 
@@ -46,22 +58,25 @@ def _user_errors() -> tuple[type[Exception], ...]:
     from omnisynth.locking import FolderLockedError
     from omnisynth.render.cameras import CameraParameterError
     from omnisynth.render.dataset import DatasetError
+    from omnisynth.render.executors import ExecutorError
     from omnisynth.render.spec import SpecError
     from omnisynth.render.targets import TargetError
     from omnisynth.reporting import OutputFolderError
     from omnisynth.validate.errors import ValidationError
 
     return (SpecError, CameraParameterError, TargetError, DatasetError, ValidationError,
-            OutputFolderError, FolderLockedError)
+            OutputFolderError, FolderLockedError, ExecutorError)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one subcommand; returns its exit status."""
-    args = parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    named = next((a for a in argv if not a.startswith("-")), None)  # the subcommand, if first
+    args = parser(named if named in SUBCOMMANDS else None).parse_args(argv)
     if threading.current_thread() is threading.main_thread():
         interrupts.install()
     try:
-        return SUBCOMMANDS[args.command].run(args)
+        return subcommand(args.command).run(args)
     except _user_errors() as err:
         print(f"omnisynth: error: {one_line(err)}", file=sys.stderr)
         return EXIT_USAGE
@@ -89,7 +104,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _interrupted(command: str) -> int:
     """The one line after a Ctrl-C (with the subcommand's INTERRUPTED_HINT); exit 130."""
-    hint = getattr(SUBCOMMANDS[command], "INTERRUPTED_HINT", "")
+    hint = getattr(subcommand(command), "INTERRUPTED_HINT", "")
     print(f"omnisynth: interrupted{'; ' + hint if hint else ''}", file=sys.stderr)
     return EXIT_INTERRUPTED
 
