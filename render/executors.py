@@ -183,6 +183,7 @@ class RayExecutor(Executor):
     cpus: int | None = None
     retries: int = DEFAULT_RETRIES
     in_flight: int = 2
+    worker_class: type = _FrameWorker
     name = "ray"
 
     def __post_init__(self) -> None:
@@ -190,7 +191,7 @@ class RayExecutor(Executor):
             raise ExecutorError(f"--workers: must be an integer in [1, {MAX_WORKERS}], "
                                 f"got {self.workers}")
         if self.cpus is not None and self.cpus < 1:
-            raise ExecutorError(f"--worker-cpus: must be an integer >= 1, got {self.cpus}")
+            raise ExecutorError(f"cpus: must be an integer >= 1 per worker, got {self.cpus}")
         if self.retries < 0:
             raise ExecutorError(f"retries: must be >= 0, got {self.retries}")
 
@@ -239,7 +240,7 @@ class RayExecutor(Executor):
         from omnisynth.render.dataset import software_versions
 
         threads = self._threads(ray)
-        actor_class = ray.remote(num_cpus=threads)(_FrameWorker)
+        actor_class = ray.remote(num_cpus=threads)(self.worker_class)
         spec_ref = ray.put(spec)
 
         def new_actor() -> Any:
@@ -317,8 +318,7 @@ def make_executor(name: str = "local", address: str | None = None, workers: int 
     if name not in EXECUTORS:
         raise ExecutorError(f"--executor: must be one of {', '.join(EXECUTORS)}, got {name!r}")
     if name == "local":
-        for flag, value in (("--ray-address", address), ("--workers", workers),
-                            ("--worker-cpus", cpus)):
+        for flag, value in (("--ray-address", address), ("--workers", workers)):
             if value is not None:
                 raise ExecutorError(f"{flag}: only with --executor ray")
         return LocalExecutor()

@@ -35,6 +35,25 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--dry-run", action="store_true",
                    help="check the spec, the truth, memory, the variant and --out, print what "
                         "would be rendered, write nothing")
+    add_executor_arguments(r)
+
+
+def add_executor_arguments(r: argparse.ArgumentParser) -> None:
+    """--executor, --ray-address, --workers (every command that renders many frames)."""
+    r.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="where frames render: this process (default) or Ray tasks whose "
+                        "files this process writes")
+    r.add_argument("--ray-address", metavar="ADDR",
+                   help="Ray cluster to join (default: start a local one); --executor ray")
+    r.add_argument("--workers", type=int, metavar="N",
+                   help="Ray workers, each holding the scene (default 1); --executor ray")
+
+
+def executor_from(args: argparse.Namespace) -> object:
+    """The executor the flags ask for (render.executors.make_executor)."""
+    from omnisynth.render.executors import make_executor
+
+    return make_executor(args.executor, args.ray_address, args.workers)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
     spec = apply_overrides(load_spec(args.spec), Overrides(
         frames=args.frames, spp=args.spp, seed=args.seed, resolution=args.resolution,
         variant=args.variant))
+    executor = executor_from(args)
     if args.dry_run:
         plan = write_dataset(spec, args.out, frame_limit=args.frames, overwrite=args.overwrite,
                              dry_run=True)
@@ -63,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         dataset = write_dataset(spec, args.out, frame_limit=args.frames,
-                                overwrite=args.overwrite, progress=progress)
+                                overwrite=args.overwrite, progress=progress, executor=executor)
     finally:
         for bar in bars:
             bar.close()

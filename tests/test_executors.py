@@ -1,0 +1,181 @@
+"""Executors (render/executors.py): a frame's bytes do not depend on where it was rendered.
+
+The Ray tests share one local cluster of 2 CPUs (module scope) with 2 workers of 1 CPU each:
+``write_dataset`` and the command line join it (``ray.is_initialized()``) instead of starting
+their own. Renders are deterministic (same spec, seed and software: same bytes), so local and
+Ray frames are compared by sha256, exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from omnisynth.commands import main
+from omnisynth.render.dataset import DatasetError, Overrides, apply_overrides, write_dataset
+from omnisynth.render.encode import EXR_CHANNELS, exr_bytes
+from omnisynth.render.executors import ExecutorError, LocalExecutor, RayExecutor, make_executor
+from omnisynth.render.spec import load_spec
+from tests.conftest import SCENES
+
+SMALL = ["--resolution", "80x60", "--spp", "1", "--frames", "4"]
+"""Four views of the calibration spec at 80x60 and 1 spp: a fraction of a second a frame."""
+
+
+def small_spec():
+    return apply_overrides(load_spec(SCENES / "orifl190_calib.toml"),
+                           Overrides(resolution=(80, 60), spp=1))
+
+
+def frames_and_files(out: Path) -> tuple[list, dict]:
+    data = json.loads((out / "dataset.json").read_text())
+    return data["frames"], data["files"]
+
+
+@pytest.fixture(scope="module")
+def local_reference(tmp_path_factory, mitsuba_llvm) -> Path:
+    out = tmp_path_factory.mktemp("local") / "ds"
+    write_dataset(small_spec(), out, frame_limit=4, executor=LocalExecutor())
+    return out
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    yield ray
+    ray.shutdown()
+
+
+def test_the_writer_thread_gives_the_bytes_of_the_single_threaded_loop(tmp_path,
+                                                                        local_reference):
+    write_dataset(small_spec(), tmp_path, frame_limit=4, executor=LocalExecutor(False))
+    assert frames_and_files(tmp_path) == frames_and_files(local_reference)
+
+
+def test_exr_bytes_do_not_depend_on_the_core_count(monkeypatch):
+    rng = np.random.default_rng(3)
+    layers = {c: rng.normal(size=(64, 48)).astype(np.float32) for c in EXR_CHANNELS}
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    one = exr_bytes(layers)
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    assert exr_bytes(layers) == one
+
+
+def test_a_writer_error_stops_the_render_and_is_raised(tmp_path, mitsuba_llvm, monkeypatch):
+    from omnisynth.render import dataset
+
+    calls = []
+
+    def failing(out, frame, files, key):
+        calls.append(frame.id)
+        raise DatasetError(f"frame {frame.id}: cannot be written")
+
+    monkeypatch.setattr(dataset, "store_frame", failing)
+    with pytest.raises(DatasetError, match="frame 0000: cannot be written"):
+        write_dataset(small_spec(), tmp_path, frame_limit=4)
+    assert calls == ["0000"]  # frames after the failure are not written
+    assert not (tmp_path / "dataset.json").exists()
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (("local", "10.0.0.1:6379", None), "--ray-address: only with --executor ray"),
+    (("local", None, 2), "--workers: only with --executor ray"),
+    (("ray", None, 0), "--workers: must be an integer in [1, 4096], got 0"),
+    (("dask", None, None), "--executor: must be one of local, ray, got 'dask'"),
+])
+def test_executor_flags_are_checked(args, message):
+    with pytest.raises(ExecutorError) as err:
+        make_executor(*args)
+    assert str(err.value) == message
+
+
+@pytest.mark.slow
+def test_ray_with_two_workers_writes_the_local_frames_and_checksums(tmp_path, ray_cluster,
+                                                                   local_reference, capsys):
+    out = tmp_path / "ds"
+    assert main(["render", str(SCENES / "orifl190_calib.toml"), "--out", str(out), *SMALL,
+                 "--executor", "ray", "--workers", "2"]) == 0
+    assert frames_and_files(out) == frames_and_files(local_reference)
+    assert json.loads((out / "dataset.json").read_text())["executor"] == {
+        "name": "ray", "address": "local cluster", "workers": 2}
+    assert ray_cluster.is_initialized()  # joined, not started and shut down
+    from omnisynth.validate.verify import verify_dataset
+
+    assert verify_dataset(out) == []
+
+
+def _flaky_worker(marker_dir: Path) -> type:
+    """A worker class that fails frame 0001 once (an exception) and dies once at frame 0002
+    (os._exit, as a crashed node), remembered by marker files, so retries succeed."""
+    from omnisynth.render.executors import _FrameWorker
+
+    class Flaky(_FrameWorker):
+        def render(self, frame):
+            marker = marker_dir / f"failed-{frame.id}"
+            if frame.id in ("0001", "0002") and not marker.exists():
+                marker.touch()
+                if frame.id == "0002":
+                    os._exit(1)
+                raise RuntimeError(f"injected failure of frame {frame.id}")
+            return super().render(frame)
+
+    return Flaky
+
+
+@pytest.mark.slow
+def test_failed_tasks_and_a_dead_worker_are_retried(tmp_path, ray_cluster, local_reference):
+    out = tmp_path / "ds"
+    executor = RayExecutor(workers=2, worker_class=_flaky_worker(tmp_path))
+    write_dataset(small_spec(), out, frame_limit=4, executor=executor)
+    assert sorted(p.name for p in tmp_path.glob("failed-*")) == ["failed-0001", "failed-0002"]
+    assert frames_and_files(out) == frames_and_files(local_reference)
+
+
+@pytest.mark.slow
+def test_a_frame_that_keeps_failing_is_reported_by_id_and_the_others_kept(tmp_path,
+                                                                         ray_cluster):
+    from omnisynth.render.executors import _FrameWorker
+
+    class Broken(_FrameWorker):
+        def render(self, frame):
+            if frame.id == "0002":
+                raise RuntimeError("this frame cannot render")
+            return super().render(frame)
+
+    out = tmp_path / "ds"
+    with pytest.raises(ExecutorError) as err:
+        write_dataset(small_spec(), out, frame_limit=4,
+                      executor=RayExecutor(workers=2, retries=1, worker_class=Broken))
+    assert "frame(s) 0002 failed 2 time(s)" in str(err.value)
+    assert "this frame cannot render" in str(err.value)
+    assert sorted(p.name for p in (out / "frames").iterdir()) == [
+        "0000.json", "0001.json", "0003.json"]
+    assert not (out / "dataset.json").exists()
+
+
+@pytest.mark.slow
+def test_a_killed_ray_driver_resumes(tmp_path, ray_cluster, local_reference):
+    """The driver (with its own local cluster, in a child) killed at frame 0001's sidecar
+    rename; the rerun keeps frame 0000 and renders the rest."""
+    out = tmp_path / "ds"
+    args = [sys.executable, "-m", "omnisynth", "render", str(SCENES / "orifl190_calib.toml"),
+            "--out", str(out), *SMALL, "--executor", "ray", "--workers", "1"]
+    # per frame: EXR write + rename, PNG write + rename, sidecar write + rename: 12 = frame 1's
+    # sidecar rename (whichever frame arrives second)
+    killed = subprocess.run(args, capture_output=True, text=True, timeout=300,
+                            env={**os.environ, "OMNISYNTH_FAULT": "kill:12"})
+    assert killed.returncode == 137, killed.stderr
+    kept = sorted(p.name for p in (out / "frames").glob("*.json"))
+    assert len(kept) == 1
+    statuses = []
+    write_dataset(small_spec(), out, frame_limit=4, executor=RayExecutor(workers=2),
+                  progress=lambda done, total, status: statuses.append(status))
+    assert statuses == ["started", "skipped", "rendered", "rendered", "rendered"]
+    assert frames_and_files(out) == frames_and_files(local_reference)
