@@ -30,6 +30,7 @@ import numpy as np
 
 from omnisynth.geometry import pose_matrix
 from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.validate.projection_uncertainty import solver_uncertainty
 from omnisynth.validate.solver import (
     PRESETS,
     Profile,
@@ -128,7 +129,8 @@ def _from_solution(name: str, sol: Solution) -> CalibrationResult:
         notes.append(f"view(s) {', '.join(sol.rejected)} stayed inconsistent and were rejected")
     return CalibrationResult(name=name, status="ok", camera=sol.camera, poses=sol.poses,
                              rms_px=sol.rms_px, std=sol.std, dropped_views=list(sol.rejected),
-                             reinitialised_views=list(sol.reinitialised), notes=notes)
+                             reinitialised_views=list(sol.reinitialised), notes=notes,
+                             uncertainty=solver_uncertainty(sol))
 
 
 def _profile_interval(result: CalibrationResult, profile: Profile, n_residuals: int) -> None:

@@ -6,7 +6,9 @@ Plots (matplotlib, Agg):
 * ``error_vs_angle.png``: projection difference (lift recovered, project true) and
   reprojection residual against the angle from the optical axis;
 * ``r_theta.png``: the true and recovered radial curves r(theta) = u(theta) - u0 along +x;
-* ``xi_profile.png``: reprojection RMS against xi with the other parameters re-fitted.
+* ``xi_profile.png``: reprojection RMS against xi with the other parameters re-fitted;
+* ``uncertainty.png``: predicted projection uncertainty beside the true error, for the
+  calibrators that report one (:mod:`omnisynth.validate.uncertainty_report`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,11 @@ from omnisynth.validate.calibrate import CalibrationResult
 from omnisynth.validate.compare import parameter_errors, pose_errors, projection_difference
 from omnisynth.validate.data import Dataset
 from omnisynth.validate.solver import View, project_params
+from omnisynth.validate.uncertainty_report import (
+    markdown_section,
+    uncertainty_entry,
+    uncertainty_figure,
+)
 
 
 def camera_fields(camera: UnifiedCamera) -> dict[str, Any]:
@@ -74,6 +81,8 @@ def calibration_entry(result: CalibrationResult, dataset: Dataset,
         "reinitialised_views": result.reinitialised_views,
         "notes": result.notes,
     })
+    if (uncertainty := uncertainty_entry(result, dataset, views)) is not None:
+        entry["uncertainty"] = uncertainty
     if result.xi_interval is not None:
         entry["xi_profile_interval"] = list(result.xi_interval)
         entry["xi_trusted"] = result.xi_trusted
@@ -177,6 +186,8 @@ def markdown(report: dict[str, Any]) -> str:
     entries = {**report["calibrations"], **{f"result: {k}": v for k, v in
                                             report.get("results", {}).items()}}
     lines += [*_parameters_section(entries), "", *_errors_section(entries)]
+    if section := markdown_section(entries):
+        lines += ["", *section]
     notes = [(n, note) for n, e in entries.items() for note in e.get("notes", [])]
     if notes:
         lines += ["", "## Notes", ""] + [f"- **{n}**: {note}" for n, note in notes]
@@ -313,6 +324,8 @@ def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
     written.append(r_theta_figure(out / "r_theta.png", truth, ok))
     if any(r.profiles for r in ok.values()):
         written.append(xi_profile_figure(out / "xi_profile.png", truth, ok))
+    if (figure := uncertainty_figure(out / "uncertainty.png", dataset, ok, views)) is not None:
+        written.append(figure)
     return written
 
 

@@ -108,3 +108,45 @@ def honesty(covariance: np.ndarray, errors: np.ndarray,
         "gaussian_within_1_sigma": GAUSSIAN_WITHIN_1_SIGMA,
         "gaussian_within_2_sigma": GAUSSIAN_WITHIN_2_SIGMA,
     }
+
+
+def board_aligned_errors(camera: object, poses: dict[str, np.ndarray], truth: object,
+                         truth_poses: dict[str, np.ndarray], pixels: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """True errors e(p) (N, 2) in the frame the uncertainty describes, and a mask of the
+    pixels where both models are defined.
+
+    The recovered camera's ray v at p is carried to each board's frame with the recovered
+    pose and back with the true one, and the frames are averaged (at infinity: rotations
+    only): v_true = normalise(mean_v R_true,v R_est,v^T v), e(p) = project_true(v_true) - p.
+    Without poses in common this is the plain e(p) = project_true(lift_est(p)) - p.
+    ``camera`` and ``truth``: anything with ``unproject`` / ``project`` returning
+    (values, valid).
+    """
+    rays, lifted = camera.unproject(pixels)
+    common = [k for k in poses if k in truth_poses]
+    if common:
+        align = np.mean([truth_poses[k][:3, :3] @ poses[k][:3, :3].T for k in common], axis=0)
+        rays = rays @ align.T
+        rays = rays / np.maximum(np.linalg.norm(rays, axis=1, keepdims=True), 1e-300)
+    back, projected = truth.project(np.where(lifted[:, None], rays, 0.0))
+    ok = lifted & projected
+    return np.where(ok[:, None], back - pixels, np.nan), ok
+
+
+def seen_mask(pixels: np.ndarray, observed: list[np.ndarray]) -> np.ndarray:
+    """Pixels inside the convex hull of the observed corners of at least one view: where
+    the calibration was constrained by data; elsewhere it extrapolates."""
+    from matplotlib.path import Path as PolygonPath
+    from scipy.spatial import ConvexHull, QhullError
+
+    inside = np.zeros(len(pixels), dtype=bool)
+    for points in observed:
+        if len(points) < 3:
+            continue
+        try:
+            hull = ConvexHull(points)
+        except QhullError:
+            continue
+        inside |= PolygonPath(points[hull.vertices]).contains_points(pixels)
+    return inside

@@ -1,0 +1,138 @@
+"""The uncertainty part of the validation report: for every calibrator that reports a
+projection uncertainty (:class:`omnisynth.validate.uncertainty.UncertaintyMap`), its summary,
+where the calibration is constrained by data and where it extrapolates, whether the
+prediction is honest against the true error, a markdown section and ``uncertainty.png``
+(predicted sigma beside the true error, one row per calibrator).
+
+"Seen" pixels lie inside the convex hull of some view's observed corners
+(:func:`omnisynth.validate.uncertainty.seen_mask`); elsewhere the calibration extrapolates.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from omnisynth.reporting import fmt, markdown_table, pyplot, save_figure
+from omnisynth.validate.calibrate import CalibrationResult
+from omnisynth.validate.data import Dataset
+from omnisynth.validate.solver import View
+from omnisynth.validate.uncertainty import (
+    GAUSSIAN_WITHIN_1_SIGMA,
+    GAUSSIAN_WITHIN_2_SIGMA,
+    board_aligned_errors,
+    honesty,
+    seen_mask,
+)
+
+TRUSTED_SIGMA_PX = 0.5
+"""A pixel whose predicted sigma is at most this (and which corners covered) is called
+trustworthy in the report's sentence; half a pixel is about a corner detector's own error."""
+
+
+def _fields(result: CalibrationResult, dataset: Dataset, views: list[View]
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(sigma (N,), true error vectors (N, 2), seen (N,)) on the map's pixels, or None."""
+    um = result.uncertainty
+    if um is None or result.camera is None or not len(um.pixels):
+        return None
+    truth_poses = {v.view_id: v.T_cam_target for v in dataset.views}
+    errors, _ = board_aligned_errors(result.camera, result.poses, dataset.camera, truth_poses,
+                                     um.pixels)
+    seen = seen_mask(um.pixels, [v.image_points for v in views if v.id in result.poses])
+    return um.sigma_px(), errors, seen
+
+
+def uncertainty_entry(result: CalibrationResult, dataset: Dataset, views: list[View]
+                      ) -> dict[str, Any] | None:
+    """``calibrations.<name>.uncertainty`` of report.json (pixels), or None."""
+    fields = _fields(result, dataset, views)
+    if fields is None:
+        return None
+    um = result.uncertainty
+    sigma, errors, seen = fields
+    known = np.all(np.isfinite(errors), axis=1)
+    err = np.linalg.norm(np.where(known[:, None], errors, 0.0), axis=1)
+    cov = um.covariance
+
+    def mean(values: np.ndarray, mask: np.ndarray) -> float | None:
+        return float(np.mean(values[mask])) if mask.any() else None
+
+    summary = um.summary(((dataset.camera.width - 1) / 2, (dataset.camera.height - 1) / 2))
+    return {
+        "method": um.method,
+        "grid_step_px": um.grid_step_px,
+        "sigma_px": summary,
+        "seen_fraction": float(seen.mean()),
+        "sigma_mean_px": {"seen": mean(sigma, seen), "extrapolated": mean(sigma, ~seen)},
+        "true_error_mean_px": {"seen": mean(err, seen & known),
+                               "extrapolated": mean(err, ~seen & known)},
+        "honesty": {"seen": honesty(cov[known], errors[known], seen[known]),
+                    "all": honesty(cov[known], errors[known])},
+        "trusted_fraction": float(np.mean(seen & (sigma <= TRUSTED_SIGMA_PX))),
+    }
+
+
+def markdown_section(entries: dict[str, Any]) -> list[str]:
+    """The report's "Projection uncertainty" section; empty when no calibrator has one."""
+    with_map = {n: e["uncertainty"] for n, e in entries.items() if e.get("uncertainty")}
+    if not with_map:
+        return []
+    rows = []
+    for name, u in with_map.items():
+        s, h = u["sigma_px"], u["honesty"]
+        rows.append([name, fmt(s["mean"], 3), fmt(s["max"], 3), fmt(s["centre"], 3),
+                     fmt(s["at_90_deg"], 3), fmt(100 * u["seen_fraction"], 1),
+                     fmt(u["true_error_mean_px"]["seen"], 3),
+                     fmt(u["true_error_mean_px"]["extrapolated"], 3),
+                     fmt(100 * h["seen"]["within_1_sigma"], 1),
+                     fmt(100 * h["seen"]["within_2_sigma"], 1),
+                     fmt(100 * u["trusted_fraction"], 1)])
+    lines = ["## Projection uncertainty", "",
+             "Predicted: the worst-direction standard deviation (px) of where the ray seen at "
+             "a pixel lands, from the calibrator's own covariance. Seen: inside the convex hull "
+             "of some view's corners; elsewhere the calibration extrapolates. Honest: the share "
+             "of seen pixels whose true error lies within 1 and 2 predicted sigmas "
+             f"(Gaussian: {100 * GAUSSIAN_WITHIN_1_SIGMA:.1f} % and "
+             f"{100 * GAUSSIAN_WITHIN_2_SIGMA:.1f} %; far lower means the error is mostly bias "
+             "the covariance does not know about, such as the detector's). Trusted: seen, and "
+             f"predicted sigma at most {TRUSTED_SIGMA_PX} px.", "",
+             *markdown_table(["calibrator", "sigma mean", "sigma max", "sigma centre",
+                              "sigma 90 deg", "seen %", "true err seen", "true err extrap.",
+                              "within 1 sigma %", "within 2 sigma %", "trusted %"], rows), ""]
+    for name, u in with_map.items():
+        lines.append(f"- **{name}**: trustworthy over {100 * u['trusted_fraction']:.0f} % of "
+                     f"the image; {100 * (1 - u['seen_fraction']):.0f} % is extrapolated "
+                     "(no corners seen there).")
+    return lines
+
+
+def uncertainty_figure(path: Path, dataset: Dataset, results: dict[str, CalibrationResult],
+                       views: list[View]) -> str | None:
+    """Predicted sigma and true error (same colour scale, px) per calibrator with a map; the
+    seen region's pixels are outlined by the observed corners (grey dots)."""
+    rows = {n: (r, f) for n, r in results.items()
+            if (f := _fields(r, dataset, views)) is not None}
+    if not rows:
+        return None
+    plt = pyplot()
+    truth = dataset.camera
+    fig, axes = plt.subplots(len(rows), 2, figsize=(11.5, 4.3 * len(rows)), squeeze=False)
+    for (name, (result, (sigma, errors, _seen))), (a1, a2) in zip(rows.items(), axes,
+                                                                  strict=True):
+        pix = result.uncertainty.pixels
+        err = np.linalg.norm(errors, axis=1)
+        top = float(np.nanpercentile(np.concatenate([sigma, err]), 99))
+        corners = np.concatenate([v.image_points for v in views if v.id in result.poses])
+        for ax, values, title in ((a1, sigma, "predicted sigma"), (a2, err, "true error")):
+            sc = ax.scatter(pix[:, 0], pix[:, 1], c=values, s=9, marker="s", cmap="magma",
+                            vmin=0.0, vmax=max(top, 1e-9))
+            ax.scatter(corners[:, 0], corners[:, 1], s=0.5, c="0.6", alpha=0.5)
+            fig.colorbar(sc, ax=ax, label="px")
+            ax.set_title(f"{name}: {title}")
+            ax.set_xlim(-0.5, truth.width - 0.5)
+            ax.set_ylim(truth.height - 0.5, -0.5)
+            ax.set_aspect("equal")
+    return save_figure(fig, path)
