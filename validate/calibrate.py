@@ -234,3 +234,9 @@ def opencv_all_free(views: list[View], width: int, height: int, loss: str = "lin
 def opencv_fixed(views: list[View], width: int, height: int, loss: str = "linear",
                  f_scale: float = 1.0) -> CalibrationResult:
     return _opencv("opencv-omnidir-fixed", _FIXED_FLAGS, views, width, height, loss)
+
+
+# Back ends in modules of their own register themselves on import (kept last: they import
+# this module's register and CalibrationResult).
+from omnisynth.validate import calibrators_mrcal  # noqa: E402, F401
+from omnisynth.validate import calibrators_opencv_fisheye  # noqa: E402, F401
