@@ -16,6 +16,18 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libLLVM-19\|libLLVM.so.19'; then
   fi
 fi
 
+# mrcal (the mrcal-opencv8 / mrcal-splined calibrators) runs in Debian's own python3, not in
+# .venv (validate/mrcal_bridge.py); without it those calibrators report themselves unavailable.
+if ! /usr/bin/python3 -c 'import mrcal' 2>/dev/null || ! command -v mrcal-calibrate-cameras >/dev/null; then
+  if [ "$(id -u)" -eq 0 ]; then
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -q
+    apt-get install -y -q mrcal python3-mrcal
+  else
+    echo "setup: mrcal is missing (calibrators mrcal-* unavailable); install it as root: apt-get install -y mrcal python3-mrcal" >&2
+  fi
+fi
+
 PYTHON=${PYTHON:-python3}
 if ! "$PYTHON" -c 'import sys, venv, ensurepip; sys.exit(sys.version_info < (3, 11))' 2>/dev/null; then
   if [ "$(id -u)" -eq 0 ]; then
