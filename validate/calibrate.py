@@ -36,8 +36,8 @@ from omnisynth.validate.solver import (
     Profile,
     Solution,
     View,
+    admit_views,
     calibrate,
-    initial_guess,
     refine,
     refine_profile,
     xi_profile,
@@ -162,8 +162,7 @@ def omnisynth_free(views: list[View], width: int, height: int, loss: str = "line
     """All parameters free, started from the global minimum of the xi profile."""
     if (failed := _too_few("omnisynth-free", views)) is not None:
         return failed
-    camera, poses = initial_guess(views, width, height)
-    fixed = refine(views, camera, poses, PRESETS["fixed-distortion"])
+    fixed = calibrate(views, width, height, PRESETS["fixed-distortion"])
     used = [v for v in views if v.id in fixed.poses]
     n_residuals = 2 * sum(len(v.object_points) for v in used)
     free_profile = refine_profile(used, xi_profile(used, fixed, PROFILE_XIS, PRESETS["all-free"]),
@@ -173,9 +172,10 @@ def omnisynth_free(views: list[View], width: int, height: int, loss: str = "line
     if best is None:
         return CalibrationResult(name="omnisynth-free", status="failed",
                                  reason="the xi profile could not be computed")
-    sol = refine(used, best.camera, best.poses, PRESETS["all-free"], loss, f_scale)
+    sol = admit_views(views, refine(used, best.camera, best.poses, PRESETS["all-free"], loss,
+                                    f_scale), PRESETS["all-free"], loss, f_scale)
     result = _from_solution("omnisynth-free", sol)
-    result.dropped_views = sorted(set(fixed.rejected) | set(sol.rejected))
+    result.dropped_views = list(sol.rejected)
     result.profiles = {"all-free": free_profile, "fixed-distortion": fixed_profile}
     result.notes.append(f"started from the profile's global minimum at xi = "
                         f"{free_profile.xi[free_profile.best()]:.2f}")
@@ -238,5 +238,7 @@ def opencv_fixed(views: list[View], width: int, height: int, loss: str = "linear
 
 # Back ends in modules of their own register themselves on import (kept last: they import
 # this module's register and CalibrationResult).
-from omnisynth.validate import calibrators_mrcal  # noqa: E402, F401
-from omnisynth.validate import calibrators_opencv_fisheye  # noqa: E402, F401
+from omnisynth.validate import (  # noqa: E402
+    calibrators_mrcal,  # noqa: F401
+    calibrators_opencv_fisheye,  # noqa: F401
+)

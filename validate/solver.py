@@ -212,7 +212,8 @@ def initial_guess(views: list[View], width: int, height: int, max_grid_views: in
     A coarse grid (xi in 0..5 by 0.5, gamma log-spaced over 0.05..3 x the image size) and then
     a fine one around its best point (xi by 0.1, gamma by 3 %) are scored on up to
     ``max_grid_views`` views spread over the set; the poses of all views come from the best
-    point.
+    point. A view the best point cannot pose is left out of the poses (:func:`calibrate`
+    poses it again with the refined camera); fewer than 3 posed views is an error.
     """
     u0, v0 = (width - 1) / 2, (height - 1) / 2
     size = max(width, height)
@@ -224,8 +225,9 @@ def initial_guess(views: list[View], width: int, height: int, max_grid_views: in
         xi_g, gamma_g = (a.ravel() for a in np.meshgrid(xis, gammas, indexing="ij"))
         f_g = gamma_g * (1.0 + xi_g)
         scores = np.stack([_grid_rms(view, u0, v0, xi_g, f_g)[0] for view in subset])
-        score = np.where(np.all(np.isfinite(scores), axis=0), np.median(scores, axis=0),
-                         np.inf)
+        # the median tolerates views the undistorted grid camera cannot pose (a distorted
+        # lens's outer corners may lie beyond its image circle); more than half must pose
+        score = np.median(scores, axis=0)
         k = int(np.argmin(score))  # the first of equal scores, as a scan in grid order
         return float(score[k]), float(xi_g[k]), float(gamma_g[k])
 
@@ -243,8 +245,10 @@ def initial_guess(views: list[View], width: int, height: int, max_grid_views: in
             poses[view.id] = pose[0]
         else:
             missing.append(view.id)
-    if missing:
-        raise RuntimeError(f"initialisation failed for view(s) {', '.join(missing)}")
+    if len(poses) < 3:
+        raise RuntimeError(f"initialisation failed: only {len(poses)} view(s) could be posed "
+                           f"with the best grid camera (xi {xi:.2f}, f {f:.1f} px); missing "
+                           f"{', '.join(missing)}")
     return cam, poses
 
 
@@ -343,9 +347,46 @@ def refine(views: list[View], camera: UnifiedCamera, poses: dict[str, np.ndarray
 def calibrate(views: list[View], width: int, height: int,
               fixed_groups: tuple[str, ...] = PRESETS["fixed-distortion"],
               loss: str = "linear", f_scale: float = 1.0) -> Solution:
-    """Initialise by the (xi, gamma) grid search, then :func:`refine`."""
+    """Initialise by the (xi, gamma) grid search, then :func:`refine`.
+
+    Views the grid camera could not pose are posed from the plane-to-ray homography with the
+    refined camera and the whole set refined again; a view that still cannot be posed within
+    the bad-view bound is rejected (``Solution.rejected``).
+    """
     camera, poses = initial_guess(views, width, height)
-    return refine(views, camera, poses, fixed_groups, loss, f_scale)
+    posed = [v for v in views if v.id in poses]
+    return admit_views(views, refine(posed, camera, poses, fixed_groups, loss, f_scale),
+                       fixed_groups, loss, f_scale)
+
+
+def admit_views(views: list[View], sol: Solution, fixed_groups: tuple[str, ...],
+                loss: str = "linear", f_scale: float = 1.0) -> Solution:
+    """``sol`` with the views it lacks (never posed, or rejected by a fit with fewer free
+    parameters) posed from the plane-to-ray homography with its camera and the set refined
+    again; a view whose pose stays above the bad-view bound is listed in ``rejected``."""
+    missing = [v for v in views if v.id not in sol.poses]
+    if not missing:
+        return sol
+    bound = max(BAD_VIEW_PX, BAD_VIEW_FACTOR * float(np.median(list(
+        sol.per_view_rms_px.values()))))
+    poses = dict(sol.poses)
+    unposed = []
+    for view in missing:
+        rays, valid = sol.camera.unproject(view.image_points)
+        pose = (pose_from_rays(view.object_points[valid], rays[valid])
+                if valid.mean() >= 0.5 and valid.sum() >= 6 else None)
+        if pose is not None and _view_rms(sol.camera.params(), view, pose) < bound:
+            poses[view.id] = pose
+        else:
+            unposed.append(view.id)
+    if len(unposed) == len(missing):
+        sol.rejected = sorted(set(sol.rejected) | set(unposed))
+        return sol
+    again = refine([v for v in views if v.id in poses], sol.camera, poses, fixed_groups, loss,
+                   f_scale)
+    again.rejected = sorted(set(unposed) | set(again.rejected))
+    again.reinitialised = sorted(set(sol.reinitialised) | set(again.reinitialised))
+    return again
 
 
 @dataclass
