@@ -49,9 +49,18 @@ def test_validate_writes_report_with_every_field(small_dataset, tmp_path, capsys
     assert set(report["detection"]) == {"classic", "sb"}
     assert report["check"]["passed"] is True
     for name in ("report.md", "residuals.png", "error_vs_angle.png", "r_theta.png",
-                 "xi_profile.png"):
+                 "xi_profile.png", "uncertainty.png"):
         assert (out / name).is_file(), name
     assert "| omnisynth | ok |" in (out / "report.md").read_text()
+    # our calibrators report a projection-uncertainty map; OpenCV's do not
+    for name in ("omnisynth", "omnisynth-free"):
+        u = report["calibrations"][name]["uncertainty"]
+        sigma = u["sigma_px"]
+        assert 0 < sigma["centre"] <= sigma["mean"] * 3 and sigma["mean"] <= sigma["max"]
+        assert 0 < u["seen_fraction"] < 1
+        assert set(u["honesty"]["seen"]) >= {"within_1_sigma", "within_2_sigma", "pixels"}
+    assert "uncertainty" not in report["calibrations"]["opencv-omnidir"]
+    assert "## Projection uncertainty" in (out / "report.md").read_text()
 
 
 def test_expect_xi_miss_gives_non_zero_exit(small_dataset, tmp_path):
