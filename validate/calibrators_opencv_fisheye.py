@@ -18,8 +18,8 @@ rowRange), so the views it accepts are found by trying:
 1. each view alone: a view that fails by itself is *rejected at initialisation*;
 2. the rest one at a time, nearest the image centre first (the largest distance of a view's
    corners from ((W - 1) / 2, (H - 1) / 2), which needs no calibration): a view is kept
-   when the calibration of the kept views with it still succeeds, else *rejected in the
-   solve*.
+   when the calibration of the kept views with it still succeeds with finite parameters and
+   positive focal lengths, else *rejected in the solve*.
 
 The result lists every rejected view (on the paper's lens, those whose corners pass 90
 degrees). The recovered camera is a ``kb4`` model whose projection difference is judged like
@@ -50,11 +50,14 @@ def _calibrate(views: list[View], width: int, height: int) -> tuple:
 
 
 def _accepts(views: list[View], width: int, height: int) -> bool:
+    """True where cv2.fisheye.calibrate succeeds on ``views`` with a usable camera (finite,
+    focal lengths > 0: a point beyond 90 degrees can drive fy negative without an error)."""
     try:
-        _calibrate(views, width, height)
+        rms, k, d, _, _ = _calibrate(views, width, height)
     except cv2.error:
         return False
-    return True
+    values = np.concatenate([np.ravel(k), np.ravel(d), [rms]])
+    return bool(np.all(np.isfinite(values)) and k[0, 0] > 0 and k[1, 1] > 0)
 
 
 def _extent(view: View, width: int, height: int) -> float:

@@ -21,10 +21,12 @@ import numpy as np
 
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.reporting import fmt, markdown_table, pyplot, save_figure, write_json
+from omnisynth.validate import model_fields
 from omnisynth.validate.calibrate import CalibrationResult
-from omnisynth.validate.compare import parameter_errors, pose_errors, projection_difference
+from omnisynth.validate.compare import pose_errors, projection_difference
 from omnisynth.validate.data import Dataset
-from omnisynth.validate.solver import View, project_params
+from omnisynth.validate.solver import View
+from omnisynth.validate.uncertainty import board_aligned_errors
 from omnisynth.validate.uncertainty_report import (
     markdown_section,
     uncertainty_entry,
@@ -32,23 +34,20 @@ from omnisynth.validate.uncertainty_report import (
 )
 
 
-def camera_fields(camera: UnifiedCamera) -> dict[str, Any]:
-    """The recovered parameters as report.json lists them."""
-    return {"xi": camera.xi, "fu": camera.fu, "fv": camera.fv, "u0": camera.u0,
-            "v0": camera.v0, "s": camera.s, "D": camera.D.tolist()}
+def camera_fields(camera: object) -> dict[str, Any]:
+    """The recovered parameters as report.json lists them, for any model
+    (:func:`omnisynth.validate.model_fields.camera_fields`)."""
+    return model_fields.camera_fields(camera)
 
 
 def residuals(result: CalibrationResult, views: list[View]) -> list[tuple[np.ndarray, ...]]:
     """(observed pixels, residual vectors, camera-frame points) per view with a pose."""
-    out = []
-    for view in views:
-        pose = result.poses.get(view.id)
-        if pose is None or result.camera is None:
-            continue
-        pts = view.object_points @ pose[:3, :3].T + pose[:3, 3]
-        res = project_params(result.camera.params(), pts) - view.image_points
-        out.append((view.image_points, res, pts))
-    return out
+    posed = [v for v in views if v.id in result.poses and result.camera is not None]
+    points = [v.object_points @ result.poses[v.id][:3, :3].T + result.poses[v.id][:3, 3]
+              for v in posed]
+    projected = model_fields.project_points(result.camera, points)
+    return [(v.image_points, uv - v.image_points, pts)
+            for v, uv, pts in zip(posed, projected, points, strict=True)]
 
 
 def calibration_entry(result: CalibrationResult, dataset: Dataset,
@@ -66,10 +65,11 @@ def calibration_entry(result: CalibrationResult, dataset: Dataset,
     trans = [p["translation_m"] for p in per_view.values()]
     entry.update(camera_fields(result.camera))
     entry.update({
-        "errors": parameter_errors(result.camera, truth),
+        "errors": model_fields.parameter_errors(result.camera, truth),
         "std": result.std,
         "rms_px": result.rms_px,
         "projection_diff_px": {k: v for k, v in diff.items() if not k.startswith("_")},
+        "projection_diff_board_aligned_px": board_aligned_difference(result, dataset, diff),
         "pose_errors": per_view,
         "pose_error_summary": {
             "rotation_deg_mean": float(np.mean(rot)) if rot else None,
@@ -92,6 +92,25 @@ def calibration_entry(result: CalibrationResult, dataset: Dataset,
                                               for r in p.rms_px.tolist()]}
                                for k, p in result.profiles.items()}
     return entry, diff
+
+
+def board_aligned_difference(result: CalibrationResult, dataset: Dataset, diff: dict
+                             ) -> dict[str, float | None]:
+    """Mean and max of |e(p)| over the projection difference's pixels after carrying the
+    recovered rays into the true camera frame through the boards' poses
+    (:func:`omnisynth.validate.uncertainty.board_aligned_errors`, the frame the uncertainty
+    maps describe). A model with a free orientation (mrcal's splined one: its spline can
+    absorb a rotation of the camera frame, which the board poses then carry) is judged here
+    as its poses use it; for a radially symmetric model the two figures agree closely."""
+    truth_poses = {v.view_id: v.T_cam_target for v in dataset.views}
+    pixels = diff["_pixels"]
+    if not len(pixels) or not result.poses:
+        return {"mean": None, "max": None}
+    errors, ok = board_aligned_errors(result.camera, result.poses, dataset.camera,
+                                      truth_poses, pixels)
+    d = np.linalg.norm(errors[ok], axis=1)
+    return {"mean": float(d.mean()) if d.size else None,
+            "max": float(d.max()) if d.size else None}
 
 
 def _detection_section(detection: dict[str, Any]) -> list[str]:
@@ -129,36 +148,65 @@ def _fiducial_detection(name: str, d: dict[str, Any]) -> list[str]:
 def _parameters_section(entries: dict[str, Any]) -> list[str]:
     header = ["calibrator", "status", "xi", "fu", "fv", "u0", "v0", "s", "k1", "k2", "p1", "p2",
               "rms px", "time s"]
-    rows = []
+    rows, others = [], []
     for name, e in entries.items():
         if e["status"] != "ok":
             rows.append([name, f"failed: {e.get('reason')}", *[""] * 12])
             continue
+        if "xi" not in e:  # another model: its own parameters below
+            others.append([name, e.get("model"), _other_parameters(e), e.get("rms_px"),
+                           fmt(e["seconds"], 2)])
+            continue
         rows.append([name, "ok", fmt(e["xi"]), fmt(e["fu"], 2), fmt(e["fv"], 2),
                      fmt(e["u0"], 2), fmt(e["v0"], 2), fmt(e["s"], 3), *e["D"],
                      e.get("rms_px"), fmt(e["seconds"], 2)])
-    return ["## Recovered parameters", "", *markdown_table(header, rows)]
+    lines = ["## Recovered parameters", "", *markdown_table(header, rows)]
+    if others:
+        lines += ["", "Calibrators of other models (no xi; their own parameters):", "",
+                  *markdown_table(["calibrator", "model", "parameters", "rms px", "time s"],
+                                  others)]
+    return lines
+
+
+def _other_parameters(entry: dict[str, Any]) -> str:
+    """A non-unified model's parameters in one cell (an mrcal model: its lens model, core and
+    the number of intrinsics)."""
+    skip = {"model", "status", "seconds", "errors", "std", "rms_px", "projection_diff_px",
+            "projection_diff_board_aligned_px", "pose_errors", "pose_error_summary",
+            "views_used", "dropped_views", "reinitialised_views", "notes", "file",
+            "uncertainty"}
+    return ", ".join(f"{k} {fmt(v) if isinstance(v, float) else v}"
+                     for k, v in entry.items() if k not in skip)
 
 
 def _errors_section(entries: dict[str, Any]) -> list[str]:
-    header = ["calibrator", "xi err", "fu err %", "fv err %", "u0 err px", "v0 err px",
-              "proj. diff mean px", "proj. diff max px", "rot. err mean deg",
-              "trans. err mean mm", "xi trusted"]
+    header = ["calibrator", "xi err", "fu err %", "fv err %", "centre slope err %",
+              "u0 err px", "v0 err px", "proj. diff mean px", "proj. diff max px",
+              "board-aligned mean px", "rot. err mean deg", "trans. err mean mm", "xi trusted"]
     rows = []
     for name, e in entries.items():
         if e["status"] != "ok":
             continue
         err, pd = e["errors"], e["projection_diff_px"]
+        aligned = e.get("projection_diff_board_aligned_px") or {}
         ps = e.get("pose_error_summary", {})
         tm = ps.get("translation_m_mean")
-        rows.append([name, fmt(err["xi"]), *(fmt(v, 3) for v in (
-            100 * err["fu_relative"], 100 * err["fv_relative"], err["u0"], err["v0"],
-            pd["mean"], pd["max"], ps.get("rotation_deg_mean"),
-            None if tm is None else 1000 * tm)), fmt(e.get("xi_trusted"))])
+
+        def percent(key: str, err: dict = err) -> float | None:
+            return None if err.get(key) is None else 100 * err[key]
+
+        rows.append([name, fmt(err.get("xi")), *(fmt(v, 3) for v in (
+            percent("fu_relative"), percent("fv_relative"), percent("centre_slope_relative"),
+            err["u0"], err["v0"], pd["mean"], pd["max"], aligned.get("mean"),
+            ps.get("rotation_deg_mean"), None if tm is None else 1000 * tm)),
+            fmt(e.get("xi_trusted"))])
     return ["## Errors against the truth", "",
             "Projection difference: lift every 4th pixel of the true image circle with the "
             "recovered model, project with the true one. It says whether the calibration "
-            "maps pixels to the right rays even when xi, f and k1 trade off.", "",
+            "maps pixels to the right rays even when xi, f and k1 trade off. Board-aligned: "
+            "the same after carrying the recovered rays into the true camera frame through "
+            "the boards' poses (a splined model's frame is free to rotate). Centre slope: "
+            "the image's pixels per radian at the optical axis, comparable across models.", "",
             *markdown_table(header, rows)]
 
 
@@ -260,11 +308,13 @@ def error_vs_angle_figure(path: Path, truth: UnifiedCamera, results: dict[str, C
     return save_figure(fig, path)
 
 
-def radial_curve(camera: UnifiedCamera, theta: np.ndarray) -> np.ndarray:
-    """r(theta) = u(theta) - u0 in pixels along +x (NaN where the camera cannot project)."""
+def radial_curve(camera: object, theta: np.ndarray) -> np.ndarray:
+    """r(theta) = u(theta) - u(0) in pixels along +x, u(0) the image of the optical axis
+    (u0 for the unified model; NaN where the camera cannot project)."""
     rays = np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=1)
+    rays = np.concatenate([[[0.0, 0.0, 1.0]], rays])
     uv, valid = camera.project(rays)
-    return np.where(valid, uv[:, 0] - camera.u0, np.nan)
+    return np.where(valid[1:], uv[1:, 0] - uv[0, 0], np.nan)
 
 
 def r_theta_figure(path: Path, truth: UnifiedCamera, results: dict[str, CalibrationResult]
@@ -277,7 +327,9 @@ def r_theta_figure(path: Path, truth: UnifiedCamera, results: dict[str, Calibrat
     ax.plot(np.degrees(theta), true_r, "k", lw=2.5, label=f"truth (xi={truth.xi})")
     for name, result in results.items():
         r = radial_curve(result.camera, theta)
-        ax.plot(np.degrees(theta), r, "--", label=f"{name} (xi={result.camera.xi:.3f})")
+        shown = (f"xi={result.camera.xi:.3f}" if model_fields.has_xi(result.camera)
+                 else model_fields.camera_fields(result.camera)["model"])
+        ax.plot(np.degrees(theta), r, "--", label=f"{name} ({shown})")
         ax_diff.plot(np.degrees(theta), r - true_r, label=name)
     ax.set_xlabel("theta (deg)")
     ax.set_ylabel("r(theta) = u - u0 along +x (px)")

@@ -23,6 +23,7 @@ from omnisynth.validate.calibrate import CalibrationResult
 from omnisynth.validate.compare import parameter_errors, projection_difference
 from omnisynth.validate.data import Dataset
 from omnisynth.validate.errors import ValidationError
+from omnisynth.validate.mrcal_bridge import MrcalCamera
 from omnisynth.validate.observe import observe
 from omnisynth.validate.report import calibration_entry, camera_fields, plots, write_report
 from omnisynth.validate.results import read_result
@@ -95,17 +96,32 @@ def xi_check(report: dict[str, Any], name: str, expect: float, tol: float) -> di
     if entry["status"] != "ok":
         return {"calibrator": name, "expect_xi": expect, "tolerance": tol, "xi": None,
                 "passed": False, "reason": f"calibration failed: {entry.get('reason')}"}
-    xi = entry["xi"]
+    xi = entry.get("xi")
+    if xi is None:
+        return {"calibrator": name, "expect_xi": expect, "tolerance": tol, "xi": None,
+                "passed": False, "reason": f"its camera model ({entry.get('model')}) has no xi"}
     return {"calibrator": name, "expect_xi": expect, "tolerance": tol, "xi": xi,
             "passed": bool(abs(xi - expect) <= tol)}
 
 
 def _write_calibration(out: Path, result: CalibrationResult) -> str:
-    path = out / f"calibration_{result.name}.json"
+    """``calibration_<name>.json`` (a unified camera: its record and OpenCV form; another
+    registry model: omnisynth JSON, ``{"model", "width", "height", parameters}``, which
+    ``camera show`` and ``--result`` read) or, for an mrcal model,
+    ``calibration_<name>.cameramodel`` as mrcal wrote it."""
     camera = result.camera
-    write_json(path, {"calibrator": result.name, "camera": camera.to_dict(),
-                      "opencv": {**camera.to_opencv(), "width": camera.width,
-                                 "height": camera.height}})
+    if isinstance(camera, MrcalCamera):
+        path = out / f"calibration_{result.name}.cameramodel"
+        path.write_text(camera.cameramodel)
+        return path.name
+    path = out / f"calibration_{result.name}.json"
+    if isinstance(camera, UnifiedCamera):
+        write_json(path, {"calibrator": result.name, "camera": camera.to_dict(),
+                          "opencv": {**camera.to_opencv(), "width": camera.width,
+                                     "height": camera.height}})
+    else:
+        write_json(path, {"calibrator": result.name, "model": camera.MODEL,
+                          **camera.to_dict()})
     return path.name
 
 

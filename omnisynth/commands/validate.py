@@ -91,9 +91,13 @@ def run(args: argparse.Namespace) -> int:
 
     def done(result: backends.CalibrationResult) -> None:
         bars["calibrating"].update(1)
-        tqdm.write(f"{result.name}: {result.status}"
-                   + (f", xi = {result.camera.xi:.4f}, rms {result.rms_px:.3f} px"
-                      if result.camera else f" ({result.reason})"), file=sys.stderr)
+        xi = getattr(result.camera, "xi", None)
+        if result.camera is None:
+            detail = f" ({result.reason})"
+        else:
+            detail = (f", xi = {xi:.4f}" if xi is not None else "") + (
+                f", rms {result.rms_px:.3f} px" if result.rms_px is not None else "")
+        tqdm.write(f"{result.name}: {result.status}{detail}", file=sys.stderr)
 
     try:
         report = validate_dataset(dataset, out, settings, Progress(
