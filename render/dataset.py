@@ -291,8 +291,11 @@ def camera_record(camera: UnifiedCamera) -> dict[str, Any]:
 
 
 def frame_record(frame: Frame) -> dict[str, Any]:
+    """A frame's entry in dataset.json (and its sidecar); ``timestamp_ns`` for a sequence."""
+    stamp = {} if frame.timestamp_ns is None else {"timestamp_ns": frame.timestamp_ns}
     return {
         "id": frame.id,
+        **stamp,
         "image": f"images/{frame.id}.png",
         "exr": f"exr/{frame.id}.exr",
         "T_cam_world": frame.T_cam_world.tolist(),
@@ -336,13 +339,16 @@ def run_key(spec: DatasetSpec, versions: dict[str, str]) -> str:
     """Hash of everything that determines a frame: the whole spec as written, the effective
     settings after command-line overrides (camera, render, seed), every frame's pose (so that a
     navigation memory's key changes with its route and camera height, which only the poses
-    carry) and the software versions that make the pixels."""
+    carry), the sha256 of the files the spec names (a Mitsuba scene, a trajectory; only when
+    it names some, so older keys stay) and the software versions that make the pixels."""
     from omnisynth.render.scene import frame_poses
 
     payload = {"spec": _json_safe(spec.source), "camera": spec.camera.to_dict(),
                "render": dataclasses.asdict(spec.render), "seed": spec.seed,
                "poses": [np.round(p, POSE_KEY_DECIMALS).tolist() for p in frame_poses(spec)],
                "versions": versions}
+    if spec.inputs:
+        payload["inputs"] = {name: entry["sha256"] for name, entry in spec.inputs.items()}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -527,6 +533,7 @@ def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: d
                     if {m["first"], m["second"]} <= {r["id"] for r in records}],
         "files": {name: digest for r in records for name, digest in r["sha256"].items()},
         "spec": _json_safe(spec.source),
+        **({"inputs": spec.inputs} if spec.inputs else {}),
         "software": versions,
         "command": " ".join(sys.argv),
         "run_key": key,
@@ -569,6 +576,10 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     check_variant(spec.render.variant)
     with interrupts.native_section():
         versions = software_versions()
+        if spec.scene.mitsuba is not None:  # a scene file Mitsuba cannot load is bad input
+            from omnisynth.render.mitsuba_file import scene_file_objects
+
+            scene_file_objects(spec)
     key = run_key(spec, versions)
     out = Path(out)
     if dry_run:

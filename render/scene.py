@@ -21,6 +21,7 @@ from omnisynth.render.spec import (
     PlacedTarget,
     Room,
     SpecError,
+    TrajectoryViews,
 )
 
 LIFT_AGREEMENT_RAD = 1e-4
@@ -46,6 +47,7 @@ class Frame:
     index: int
     T_world_cam: np.ndarray
     targets: tuple[TargetTruth, ...]
+    timestamp_ns: int | None = None  # a sequence's frames only (views.mode = "trajectory")
 
     @property
     def id(self) -> str:
@@ -104,6 +106,8 @@ def frame_poses(spec: DatasetSpec) -> list[np.ndarray]:
     if isinstance(views, MotionViews):
         base = look_at(views.base)
         return [base] + [base @ motion_transform(m) for m in views.motions]
+    if isinstance(views, TrajectoryViews):
+        return list(views.poses)
     return [look_at(v) for v in views.frames]
 
 
@@ -123,10 +127,12 @@ def motion_records(spec: DatasetSpec) -> list[dict]:
 def build_frames(spec: DatasetSpec) -> list[Frame]:
     """Poses and target truth of every frame; a target that no frame sees is an error."""
     frames = []
+    stamps = spec.views.timestamps_ns if isinstance(spec.views, TrajectoryViews) else None
     for index, t_world_cam in enumerate(frame_poses(spec)):
         t_cam_world = invert(t_world_cam)
         truths = tuple(target_truth(spec.camera, p, t_cam_world) for p in spec.targets)
-        frames.append(Frame(index=index, T_world_cam=t_world_cam, targets=truths))
+        frames.append(Frame(index=index, T_world_cam=t_world_cam, targets=truths,
+                            timestamp_ns=None if stamps is None else stamps[index]))
     for k, placed in enumerate(spec.targets):
         if not any(f.targets[k].corners_valid.any() for f in frames):
             raise SpecError(f"targets[{k}] '{placed.board.id}': no view sees any of its corners "
@@ -210,9 +216,14 @@ def target_shape(placed: PlacedTarget) -> dict:
 
 
 def scene_dict(spec: DatasetSpec, integrator: dict | None = None) -> dict:
-    """The spec's scene (no sensor): environment, lights, room walls and targets."""
+    """The spec's scene (no sensor): a Mitsuba scene file's shapes and emitters
+    (render/mitsuba_file.py), environment, lights, room walls and targets."""
     scene: dict = {"type": "scene",
                    "integrator": integrator or {"type": "path", "max_depth": spec.render.max_depth}}
+    if spec.scene.mitsuba is not None:
+        from omnisynth.render.mitsuba_file import scene_file_objects
+
+        scene.update(scene_file_objects(spec))
     if spec.scene.environment > 0:
         scene["environment"] = {"type": "constant",
                                 "radiance": {"type": "rgb", "value": spec.scene.environment}}

@@ -7,7 +7,9 @@ A spec has these tables (see ``scenes/*.toml`` for complete examples)::
     [render]                         spp, variant, max_depth
     [response]                       exposure, curve ("srgb" | "gamma" | "linear"), gamma,
                                      [response.noise] full_well, read_noise
-    [scene]                          environment (radiance), [scene.room], [[scene.lights]]
+    [scene]                          environment (radiance), [scene.room], [[scene.lights]],
+                                     mitsuba (a Mitsuba 3 scene file: its shapes, materials,
+                                     emitters and textures, its sensors replaced by ours)
     [[targets]]                      id, type, border, position, rotation_deg (T_world_target,
                                      XYZ Euler) and the type's fields: "checkerboard"
                                      (default) inner_corners, square_size; "aprilgrid"
@@ -17,7 +19,14 @@ A spec has these tables (see ``scenes/*.toml`` for complete examples)::
     [views]                          mode = "around_target" (random, seeded), "list"
                                      ([[views.frames]] with origin/target/up look-at poses) or
                                      "motions" ([views.base] look-at, [[views.motions]]
-                                     displacements in the base camera's frame)
+                                     displacements in the base camera's frame) or
+                                     "trajectory" (a sequence with timestamps: ``file``, a
+                                     TUM trajectory, or [[views.waypoints]] interpolated at
+                                     ``rate_hz``; render/trajectory.py)
+
+Files a spec names (``scene.mitsuba``, ``views.file``) are relative to the spec's folder;
+their sha256 (and text) go into :attr:`DatasetSpec.inputs`, so the run key changes with them
+and a dataset carries what it was made from (``verify`` parses the spec with them).
 
 Every value is checked on load; an unknown key or a value outside its range raises
 :class:`SpecError` naming the field (``views.distance``) and the allowed range.
@@ -25,6 +34,7 @@ Every value is checked on load; an unknown key or a value outside its range rais
 
 from __future__ import annotations
 
+import hashlib
 import math
 import tomllib
 from collections.abc import Mapping
@@ -183,6 +193,7 @@ class SceneSettings:
     environment: float = 0.5
     room: Room | None = None
     lights: tuple[Light, ...] = ()
+    mitsuba: str | None = None  # a Mitsuba 3 scene file, as the spec names it
 
 
 @dataclass(frozen=True)
@@ -240,6 +251,26 @@ class MotionViews:
 
 
 @dataclass(frozen=True)
+class Waypoint:
+    """A look-at pose at ``time`` seconds."""
+
+    time: float
+    view: LookAt
+
+
+@dataclass(frozen=True)
+class TrajectoryViews:
+    """A sequence: frame k at ``timestamps_ns[k]`` with pose ``poses[k]`` (T_world_cam).
+
+    ``source`` is the TUM file as the spec names it, or None for waypoints."""
+
+    timestamps_ns: tuple[int, ...]
+    poses: tuple[np.ndarray, ...] = field(repr=False)
+    source: str | None = None
+    rate_hz: float | None = None
+
+
+@dataclass(frozen=True)
 class DatasetSpec:
     name: str
     description: str
@@ -249,8 +280,16 @@ class DatasetSpec:
     response: Response
     scene: SceneSettings
     targets: tuple[PlacedTarget, ...]
-    views: AroundTargetViews | ListedViews | MotionViews
+    views: AroundTargetViews | ListedViews | MotionViews | TrajectoryViews
     source: dict[str, Any] = field(repr=False, default_factory=dict)
+    inputs: dict[str, dict[str, str]] = field(repr=False, default_factory=dict)
+    """Files the spec names -> {"sha256": hex digest, "text": their text} (see the module)."""
+    base: Path | None = field(repr=False, default=None)
+    """The folder the spec's file names are relative to (None: the current folder)."""
+
+    def input_path(self, name: str) -> Path:
+        """Where the file the spec names ``name`` is (relative to the spec's folder)."""
+        return (self.base or Path()) / name
 
 
 def check_camera_usable(camera: UnifiedCamera, where: str = "camera") -> float:
@@ -288,11 +327,53 @@ def read_toml(path: str | Path) -> dict[str, Any]:
 
 
 def load_spec(path: str | Path) -> DatasetSpec:
-    """Read and validate a TOML spec file."""
-    return parse_spec(read_toml(path))
+    """Read and validate a TOML spec file (the files it names are relative to its folder)."""
+    return parse_spec(read_toml(path), base=Path(path).parent)
 
 
-def parse_spec(data: Mapping[str, Any]) -> DatasetSpec:
+MAX_INPUT_BYTES = 256 * 2**20
+"""Largest file a spec may name (a Mitsuba scene file or a trajectory): it is kept, with its
+text, in dataset.json."""
+
+
+class Inputs:
+    """The files a spec names: read from ``base`` (or taken from ``given``, a dataset's record
+    of them, when a dataset is verified elsewhere) and recorded with their sha256."""
+
+    def __init__(self, base: Path | None, given: Mapping[str, Any] | None = None) -> None:
+        self.base, self.given = base, given
+        self.used: dict[str, dict[str, str]] = {}
+
+    def text(self, name: Any, where: str) -> str:
+        """The text of the file the spec names ``name`` at field ``where``."""
+        if not isinstance(name, str) or not name:
+            raise SpecError(f"{where}: must be a file name (relative to the spec's folder), "
+                            f"got {name!r}")
+        if self.given is not None:
+            entry = self.given.get(name)
+            if not isinstance(entry, Mapping) or not isinstance(entry.get("text"), str):
+                raise SpecError(f"{where}: {name!r} is not among the dataset's inputs")
+            text = entry["text"]
+        else:
+            path = (self.base or Path()) / name
+            try:
+                if path.stat().st_size > MAX_INPUT_BYTES:
+                    raise SpecError(f"{where}: {path} is larger than "
+                                    f"{MAX_INPUT_BYTES // 2**20} MiB")
+                text = path.read_text(encoding="utf-8")
+            except OSError as err:
+                raise SpecError(f"{where}: cannot read {path} ({err.strerror})") from None
+            except UnicodeDecodeError:
+                raise SpecError(f"{where}: {path} is not a UTF-8 text file") from None
+        self.used[name] = {"sha256": hashlib.sha256(text.encode()).hexdigest(), "text": text}
+        return text
+
+
+def parse_spec(data: Mapping[str, Any], base: Path | None = None,
+               inputs: Mapping[str, Any] | None = None) -> DatasetSpec:
+    """Validate a spec's tables; file names are relative to ``base``, or taken from
+    ``inputs`` (a dataset's ``inputs`` record) when given."""
+    files = Inputs(base, inputs)
     top = take_table(data, "spec", {"name": ..., "description": "", "seed": 0, "camera": ...,
                                "render": {}, "response": {}, "scene": {}, "targets": [],
                                "views": ...})
@@ -307,12 +388,13 @@ def parse_spec(data: Mapping[str, Any]) -> DatasetSpec:
         raise SpecError(str(err)) from None
     check_camera_usable(camera)
     targets = _parse_targets(top["targets"])
-    views = _parse_views(top["views"], {t.board.id for t in targets})
+    views = _parse_views(top["views"], {t.board.id for t in targets}, files)
+    scene = _parse_scene(top["scene"], files)
     return DatasetSpec(
         name=top["name"], description=top["description"], seed=seed, camera=camera,
         render=_parse_render(top["render"]), response=_parse_response(top["response"]),
-        scene=_parse_scene(top["scene"]), targets=targets, views=views, source=dict(data),
-    )
+        scene=scene, targets=targets, views=views, source=dict(data),
+        inputs=files.used, base=base)
 
 
 def _parse_render(table: Any) -> RenderSettings:
@@ -341,8 +423,13 @@ def _parse_response(table: Any) -> Response:
                     noise=noise)
 
 
-def _parse_scene(table: Any) -> SceneSettings:
-    t = take_table(table, "scene", {"environment": 0.5, "room": None, "lights": []})
+def _parse_scene(table: Any, files: Inputs) -> SceneSettings:
+    t = take_table(table, "scene", {"environment": 0.5, "room": None, "lights": [],
+                                    "mitsuba": None})
+    if t["mitsuba"] is not None:
+        from omnisynth.render.mitsuba_file import check_scene_file
+
+        check_scene_file(files.text(t["mitsuba"], "scene.mitsuba"), "scene.mitsuba")
     room = None
     if t["room"] is not None:
         r = take_table(t["room"], "scene.room", {"size": ..., "center": [0, 0, 0],
@@ -367,7 +454,7 @@ def _parse_scene(table: Any) -> SceneSettings:
             radius=number_field(lt["radius"], f"{where}.radius", 0.0, lo_open=True),
             radiance=number_field(lt["radiance"], f"{where}.radiance", 0.0)))
     return SceneSettings(environment=number_field(t["environment"], "scene.environment", 0.0),
-                         room=room, lights=tuple(lights))
+                         room=room, lights=tuple(lights), mitsuba=t["mitsuba"])
 
 
 _TARGET_FIELDS: dict[str, dict[str, Any]] = {
@@ -496,8 +583,8 @@ def _parse_motions(raw: Mapping[str, Any]) -> MotionViews:
     return MotionViews(base=_look_at(t["base"], "views.base"), motions=tuple(motions))
 
 
-def _parse_views(raw: Any, target_ids: set[str]
-                 ) -> AroundTargetViews | ListedViews | MotionViews:
+def _parse_views(raw: Any, target_ids: set[str], files: Inputs
+                 ) -> AroundTargetViews | ListedViews | MotionViews | TrajectoryViews:
     mode = raw.get("mode") if isinstance(raw, Mapping) else None
     if mode == "around_target":
         t = take_table(raw, "views", {"mode": ..., "target": ..., "count": ...,
@@ -522,4 +609,46 @@ def _parse_views(raw: Any, target_ids: set[str]
                                         for k, f in enumerate(t["frames"])))
     if mode == "motions":
         return _parse_motions(raw)
-    raise SpecError(f"views.mode: must be 'around_target', 'list' or 'motions', got {mode!r}")
+    if mode == "trajectory":
+        return _parse_trajectory(raw, files)
+    raise SpecError(f"views.mode: must be 'around_target', 'list', 'motions' or 'trajectory', "
+                    f"got {mode!r}")
+
+
+def _parse_trajectory(raw: Mapping[str, Any], files: Inputs) -> TrajectoryViews:
+    from omnisynth.render.trajectory import MAX_FRAMES, interpolate, read_tum
+
+    t = take_table(raw, "views", {"mode": ..., "file": None, "waypoints": None,
+                                  "rate_hz": None})
+    if (t["file"] is None) == (t["waypoints"] is None):
+        raise SpecError("views: a trajectory needs exactly one of views.file (a TUM file) "
+                        "and [[views.waypoints]]")
+    if t["file"] is not None:
+        if t["rate_hz"] is not None:
+            raise SpecError("views.rate_hz: only with [[views.waypoints]] (a TUM file's "
+                            "lines are its frames)")
+        stamps, poses = read_tum(files.text(t["file"], "views.file"), "views.file")
+        return TrajectoryViews(timestamps_ns=stamps, poses=poses, source=t["file"])
+    if t["rate_hz"] is None:
+        raise SpecError("views.rate_hz: required with [[views.waypoints]] (frames a second)")
+    rate = number_field(t["rate_hz"], "views.rate_hz", 1e-3, 1e6)
+    if not isinstance(t["waypoints"], list) or len(t["waypoints"]) < 2:
+        raise SpecError("views.waypoints: must be an array of at least 2 tables "
+                        "([[views.waypoints]] with time, origin, target, up)")
+    waypoints = []
+    for k, w in enumerate(t["waypoints"]):
+        where = f"views.waypoints[{k}]"
+        if not isinstance(w, Mapping):
+            raise SpecError(f"{where}: expected a table, got {type(w).__name__}")
+        time = number_field(w.get("time"), f"{where}.time", 0.0, 1e6)
+        if waypoints and time <= waypoints[-1].time:
+            raise SpecError(f"{where}.time: must be greater than the previous waypoint's "
+                            f"({waypoints[-1].time:g} s), got {time:g}")
+        view = _look_at({k2: v for k2, v in w.items() if k2 != "time"}, where)
+        waypoints.append(Waypoint(time=time, view=view))
+    count = math.floor((waypoints[-1].time - waypoints[0].time) * rate + 1e-9) + 1
+    if count > MAX_FRAMES:
+        raise SpecError(f"views.rate_hz: {count} frames between the first and last waypoint; "
+                        f"at most {MAX_FRAMES}")
+    stamps, poses = interpolate(waypoints, rate)
+    return TrajectoryViews(timestamps_ns=stamps, poses=poses, rate_hz=rate)

@@ -29,7 +29,8 @@ The full check (``full=True``, the default) adds:
    seeded noise (the writer's rule), to one 8-bit level;
 7. the ``camera`` record is one camera in all its forms: ``K``/``D``/``xi`` (what validate
    reads), ``parameters``, ``kalibr`` (None exactly when there is skew), width and height;
-8. the embedded ``spec`` parses (render.spec.parse_spec); its camera scaled to the dataset's
+8. the embedded ``spec`` parses (render.spec.parse_spec, the files it names taken from
+   dataset.json's ``inputs``, which the run key covers); its camera scaled to the dataset's
    size equals the dataset's camera; ``response`` and ``targets`` are the spec's; ``render``
    holds a valid spp, variant and max_depth and ``seed`` an integer >= 0; and ``run_key``
    reproduces (render.dataset.run_key of the spec with the dataset's camera, render settings
@@ -37,8 +38,9 @@ The full check (``full=True``, the default) adds:
 9. the frames are the spec's (render.scene.build_frames of that effective spec): the same ids
    in order (a dataset may hold only the first N, ``render --frames N``), the same
    ``T_cam_world`` and ``T_world_cam``, and per target the same ``T_cam_target``,
-   ``object_points``, ``corners_valid`` and ``corners_px``; ``motions`` are the spec's
-   motions between the frames present.
+   ``object_points``, ``corners_valid`` and ``corners_px``; a sequence's frames the same
+   ``timestamp_ns`` (and other frames none); ``motions`` are the spec's motions between the
+   frames present.
 
 A navigation memory is a dataset like any other: its embedded spec lists the teach views
 (omnisynth/navigation/spec.py), so the run key and the poses are checked as for a render.
@@ -442,8 +444,9 @@ class _FullCheck:
         source = _get(raw, "spec", dict, "spec", problems)
         if source is None:
             return
+        inputs = raw.get("inputs", {})  # the files the spec names, as the render read them
         try:
-            spec = parse_spec(source)
+            spec = parse_spec(source, inputs=inputs if isinstance(inputs, dict) else {})
         except Exception as err:  # the spec is untrusted data: any failure is a problem line
             problems.append(f"{DATASET_JSON}: spec: does not parse ({one_line(err)})")
             return
@@ -556,6 +559,11 @@ class _FullCheck:
 
     def _check_truth(self, frame: _Frame, ref: Any) -> None:
         where, problems = frame.where, self.problems
+        stamp = frame.raw.get("timestamp_ns")
+        if stamp != ref.timestamp_ns or isinstance(stamp, bool):
+            expected = "none" if ref.timestamp_ns is None else f"{ref.timestamp_ns} ns"
+            problems.append(f"{where}.timestamp_ns: {_short(stamp)} is not the spec's "
+                            f"timestamp ({expected})")
         for key, expected in (("T_cam_world", ref.T_cam_world),
                               ("T_world_cam", ref.T_world_cam)):
             self._close(frame.raw.get(key), expected, f"{where}.{key}", POSE_ATOL,

@@ -23,7 +23,9 @@ Checked against the readers' code:
   the stamp is the file name's stem (at least 10 digits: the last 9 are nanoseconds), images
   are read gray; ``data.csv`` is not read.
 
-The body frame of the ground truth is the camera (``T_BS`` is the identity); the world frame is
+Timestamps are a sequence's own (``timestamp_ns`` of each frame: a trajectory) or, for a
+dataset of views, a fixed clock's (omnisynth/exports/timing.py). The body frame of the ground
+truth is the camera (``T_BS`` is the identity); the world frame is
 the dataset's. ``sensor.yaml`` states the camera in Kalibr's omni form (camera_model omni,
 intrinsics [xi, fu, fv, cu, cv], distortion radial-tangential [k1, k2, p1, p2]); EuRoC's own
 files say pinhole, which this camera is not.
@@ -36,7 +38,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from omnisynth.exports.timing import Clock
+from omnisynth.exports.timing import Clock, frame_stamps
 from omnisynth.geometry import rotation_to_quaternion
 from omnisynth.validate.data import Dataset
 from omnisynth.validate.errors import ValidationError
@@ -97,7 +99,7 @@ def export(dataset: Dataset, out: Path, clock: Clock) -> dict:
     """Write the EuRoC folder of ``dataset`` into ``out``; returns a summary."""
     cam0 = out / "mav0" / "cam0"
     (cam0 / "data").mkdir(parents=True)
-    stamps = clock.stamps(len(frames(dataset)))
+    stamps, rate_hz = frame_stamps(frames(dataset), clock)
     lines = ["#timestamp [ns],filename"]
     for t, frame in zip(stamps, frames(dataset), strict=True):
         if not cv2.imwrite(str(cam0 / "data" / f"{t}.png"),
@@ -105,7 +107,7 @@ def export(dataset: Dataset, out: Path, clock: Clock) -> dict:
             raise ValidationError(f"{cam0 / 'data'}: cannot write {t}.png")
         lines.append(f"{t},{t}.png")
     (cam0 / "data.csv").write_text("\n".join(lines) + "\n")
-    (cam0 / "sensor.yaml").write_text(sensor_yaml(dataset, clock.rate_hz))
+    (cam0 / "sensor.yaml").write_text(sensor_yaml(dataset, rate_hz))
     truth = out / "mav0" / "state_groundtruth_estimate0"
     truth.mkdir(parents=True)
     (truth / "data.csv").write_text(
@@ -118,7 +120,8 @@ def readme(dataset: Dataset, out: Path) -> str:
     """What to run on the folder, and how to bring the result back."""
     return f"""omnisynth export of {dataset.root} ({dataset.name}) in the ASL / EuRoC layout.
 
-mav0/cam0/data/<t_ns>.png   8-bit gray images, one per frame, stamped on a fixed clock
+mav0/cam0/data/<t_ns>.png   8-bit gray images, one per frame, stamped with the sequence's
+                            timestamps or, for views, on a fixed clock
 mav0/cam0/data.csv          #timestamp [ns],filename
 mav0/cam0/sensor.yaml       the true camera (Kalibr omni form: [xi, fu, fv, cu, cv])
 mav0/state_groundtruth_estimate0/data.csv

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from omnisynth.exports.euroc import frames, gray_image
-from omnisynth.exports.timing import Clock
+from omnisynth.exports.timing import Clock, frame_stamps
 from omnisynth.validate.data import Dataset
 
 TOPIC = "/cam0/image_raw"
@@ -49,7 +49,7 @@ def export(dataset: Dataset, out: Path, clock: Clock) -> dict:
     from rosbags.rosbag1 import Writer
 
     store = typestore()
-    stamps = clock.stamps(len(frames(dataset)))
+    stamps = frame_stamps(frames(dataset), clock)[0]  # a sequence keeps its own stamps
     with Writer(out / BAG_NAME) as writer:
         connection = writer.add_connection(TOPIC, MSGTYPE, typestore=store)
         for k, (t, frame) in enumerate(zip(stamps, frames(dataset), strict=True)):

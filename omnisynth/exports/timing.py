@@ -1,5 +1,7 @@
-"""Frame timestamps for exports: a dataset's frames are views, not a sequence, so each is given
-a time on a fixed clock.
+"""Frame timestamps for exports. A sequence (``views.mode = "trajectory"``) has its own: each
+frame's ``timestamp_ns``, used as it is when the first is at least MIN_START_NS, else shifted
+by ``start_ns`` (a trajectory that starts at 0 s gets EuRoC-like stamps). Other datasets' frames
+are views, not a sequence, so each is given a time on a fixed clock:
 
     t_k = start_ns + round(k * 1e9 / rate_hz)        (nanoseconds, frame k = 0, 1, ...)
 
@@ -41,3 +43,16 @@ class Clock:
     def stamps(self, n: int) -> list[int]:
         """The n frames' timestamps, nanoseconds."""
         return [self.start_ns + round(k * 1e9 / self.rate_hz) for k in range(n)]
+
+
+def frame_stamps(frames: list[dict], clock: Clock) -> tuple[list[int], float]:
+    """(timestamps in ns, frame rate in Hz) of a dataset's frames (see the module): a
+    sequence's own stamps (rate: 1e9 / the median interval), else ``clock``'s."""
+    own = [f.get("timestamp_ns") for f in frames]
+    if not own or not all(isinstance(t, int) and not isinstance(t, bool) for t in own):
+        return clock.stamps(len(frames)), clock.rate_hz
+    shift = 0 if own[0] >= MIN_START_NS else clock.start_ns
+    stamps = [shift + t for t in own]
+    gaps = sorted(b - a for a, b in zip(stamps, stamps[1:], strict=False))
+    rate = 1e9 / gaps[len(gaps) // 2] if gaps and gaps[len(gaps) // 2] > 0 else clock.rate_hz
+    return stamps, rate

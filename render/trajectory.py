@@ -1,0 +1,156 @@
+"""Camera trajectories for sequences: TUM files and waypoints interpolated at a frame rate.
+
+**TUM** (the TUM RGB-D benchmark's format, also written by ORB-SLAM, evo and most VO tools):
+one pose per line, ``timestamp tx ty tz qx qy qz qw``, separated by spaces; ``#`` starts a
+comment. It is the camera's pose in the world, T_world_cam: t = (tx, ty, tz) in metres is the
+optical centre, q = (qx, qy, qz, qw) the rotation (Hamilton) taking camera axes to world axes;
+the camera frame is the optical one (x right, y down, z forward: OpenCV's, the TUM
+benchmark's). Timestamps are seconds, read as decimals and converted to integer nanoseconds
+exactly (round half to even at 1 ns), and must increase strictly. Quaternions must have a norm
+within ``QUATERNION_NORM_TOL`` of 1 (a file in another order, w first, usually does not) and
+are normalised.
+
+**Waypoints**: look-at poses (origin, target, up) at times t_0 < t_1 < ... seconds, sampled at
+``rate_hz`` from t_0: frame k is at t_k = t_0 + k / rate_hz for every t_k <= t_last, stamped
+round(t_0 1e9) + round(k 1e9 / rate_hz) ns. Origin, target and up are each interpolated by a
+cubic Hermite spline with Catmull-Rom tangents for uneven times,
+
+    m_i = (p_{i+1} - p_{i-1}) / (t_{i+1} - t_{i-1}),  m_0 and m_n one-sided,
+    p(t) = h00(s) p_i + h10(s) h m_i + h01(s) p_{i+1} + h11(s) h m_{i+1},
+    h = t_{i+1} - t_i, s = (t - t_i) / h, h00 = 2s^3 - 3s^2 + 1, h10 = s^3 - 2s^2 + s,
+    h01 = -2s^3 + 3s^2, h11 = s^3 - s^2,
+
+which passes through every waypoint with continuous velocity (C1); the frame is then the
+look-at of the interpolated origin, target and up (render/poses.py: look_at), so the
+orientation is as smooth as the three curves.
+"""
+
+from __future__ import annotations
+
+import math
+from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from omnisynth.geometry import quaternion_to_rotation, rigid
+
+if TYPE_CHECKING:
+    from omnisynth.render.spec import Waypoint
+
+MAX_FRAMES = 1_000_000
+"""Most frames a trajectory may have (a million frames at 640x480 is about 5 TB)."""
+QUATERNION_NORM_TOL = 1e-2
+"""How far from 1 a TUM quaternion's norm may be: files print 4 to 9 digits (norms within
+1e-4 of 1); a norm further off is another convention or a broken line."""
+
+
+def _error(message: str) -> Exception:
+    from omnisynth.render.spec import SpecError
+
+    return SpecError(message)
+
+
+def seconds_to_ns(text: str) -> int:
+    """A decimal number of seconds as integer nanoseconds, exactly (half to even)."""
+    value = Decimal(text) * 1_000_000_000
+    if not value.is_finite():
+        raise InvalidOperation(text)
+    return int(value.to_integral_value(rounding=ROUND_HALF_EVEN))
+
+
+def read_tum(text: str, where: str) -> tuple[tuple[int, ...], tuple[np.ndarray, ...]]:
+    """(timestamps in ns, T_world_cam 4x4) of a TUM trajectory's text (see the module);
+    SpecError naming ``where`` and the line for anything else."""
+    stamps: list[int] = []
+    poses: list[np.ndarray] = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        body = line.split("#", 1)[0].strip()
+        if not body:
+            continue
+        at = f"{where} line {number}"
+        fields = body.replace(",", " ").split()
+        if len(fields) != 8:
+            raise _error(f"{at}: must be 'timestamp tx ty tz qx qy qz qw' (8 numbers), got "
+                         f"{len(fields)} field(s)")
+        try:
+            stamp = seconds_to_ns(fields[0])
+            values = [float(v) for v in fields[1:]]
+        except (InvalidOperation, ValueError):
+            raise _error(f"{at}: not numbers: {body[:60]!r}") from None
+        if not all(math.isfinite(v) and abs(v) <= 1e6 for v in values):
+            raise _error(f"{at}: coordinates must be finite and within 1e6 m")
+        if not 0 <= stamp <= 10**19:
+            raise _error(f"{at}: timestamp must be in [0, 1e10] s, got {fields[0]}")
+        if stamps and stamp <= stamps[-1]:
+            raise _error(f"{at}: timestamps must increase strictly, {fields[0]} s follows "
+                         f"{stamps[-1] / 1e9:.9f} s")
+        q = np.array([values[6], *values[3:6]])  # (w, x, y, z)
+        norm = float(np.linalg.norm(q))
+        if abs(norm - 1.0) > QUATERNION_NORM_TOL:
+            raise _error(f"{at}: the quaternion (qx qy qz qw) has norm {norm:.4g}, must be 1 "
+                         f"within {QUATERNION_NORM_TOL:g} (is the order w first?)")
+        stamps.append(stamp)
+        poses.append(rigid(quaternion_to_rotation(q), np.array(values[:3])))
+        if len(stamps) > MAX_FRAMES:
+            raise _error(f"{where}: more than {MAX_FRAMES} poses")
+    if not stamps:
+        raise _error(f"{where}: no poses (lines 'timestamp tx ty tz qx qy qz qw')")
+    return tuple(stamps), tuple(poses)
+
+
+def write_tum(stamps_ns: list[int], poses: list[np.ndarray]) -> str:
+    """TUM text of T_world_cam poses (seconds with 9 decimals, every digit of the floats)."""
+    from omnisynth.geometry import rotation_to_quaternion
+
+    lines = ["# timestamp tx ty tz qx qy qz qw (T_world_cam, OpenCV camera axes)"]
+    for t, pose in zip(stamps_ns, poses, strict=True):
+        w, x, y, z = rotation_to_quaternion(pose[:3, :3])
+        values = [*pose[:3, 3], x, y, z, w]
+        lines.append(f"{t // 10**9}.{t % 10**9:09d} " + " ".join(repr(float(v))
+                                                                for v in values))
+    return "\n".join(lines) + "\n"
+
+
+def hermite(times: np.ndarray, points: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Cubic Hermite spline with Catmull-Rom tangents through ``points`` (N, 3) at ``times``
+    (N,), evaluated at ``t`` (M,) within [times[0], times[-1]] (formulas in the module)."""
+    n = len(times)
+    tangents = np.empty_like(points)
+    tangents[0] = (points[1] - points[0]) / (times[1] - times[0])
+    tangents[-1] = (points[-1] - points[-2]) / (times[-1] - times[-2])
+    if n > 2:
+        tangents[1:-1] = ((points[2:] - points[:-2])
+                          / (times[2:] - times[:-2])[:, None])
+    i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, n - 2)
+    h = times[i + 1] - times[i]
+    s = ((t - times[i]) / h)[:, None]
+    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+    return (h00 * points[i] + h10 * h[:, None] * tangents[i] + h01 * points[i + 1]
+            + h11 * h[:, None] * tangents[i + 1])
+
+
+def interpolate(waypoints: list[Waypoint], rate_hz: float
+                ) -> tuple[tuple[int, ...], tuple[np.ndarray, ...]]:
+    """(timestamps in ns, T_world_cam) of the frames at ``rate_hz`` along the waypoints."""
+    from omnisynth.render.poses import look_at
+    from omnisynth.render.spec import LookAt
+
+    times = np.array([w.time for w in waypoints])
+    count = math.floor((times[-1] - times[0]) * rate_hz + 1e-9) + 1
+    k = np.arange(count)
+    t = np.minimum(times[0] + k / rate_hz, times[-1])
+    curves = [hermite(times, np.array([getattr(w.view, name) for w in waypoints]), t)
+              for name in ("origin", "target", "up")]
+    poses = []
+    for j in range(count):
+        origin, target, up = (c[j] for c in curves)
+        forward = target - origin
+        if np.linalg.norm(forward) < 1e-9 or np.linalg.norm(np.cross(forward, up)) < 1e-9:
+            raise _error(f"views.waypoints: at {t[j]:.6g} s the interpolated origin, target "
+                         "and up do not define a frame (move the waypoints' targets or up)")
+        poses.append(look_at(LookAt(origin=origin, target=target, up=up)))
+    start = round(times[0] * 1e9)
+    stamps = tuple(start + round(int(j) * 1e9 / rate_hz) for j in k)
+    return stamps, tuple(poses)

@@ -1,0 +1,211 @@
+"""Sequences (views.mode = "trajectory", render/trajectory.py): TUM files and waypoints,
+timestamps in dataset.json, verify and the EuRoC export; the shipped sequence spec."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from omnisynth.commands import main
+from omnisynth.geometry import quaternion_to_rotation, rigid, rotation_about
+from omnisynth.render.poses import look_at
+from omnisynth.render.scene import build_frames
+from omnisynth.render.spec import LookAt, SpecError, load_spec, parse_spec, read_toml
+from omnisynth.render.trajectory import hermite, read_tum, seconds_to_ns, write_tum
+from tests.conftest import SCENES
+
+CAMERA = dict(width=80, height=60, fu=108.8, fv=108.5, u0=40.9, v0=29.0, xi=2.916)
+"""The paper's camera scaled to 80x60 (render in a fraction of a second a frame)."""
+
+
+def tum_spec(tmp_path, text: str) -> dict:
+    (tmp_path / "walk.tum").write_text(text)
+    spec = {"name": "walk", "camera": dict(CAMERA), "render": {"spp": 1, "max_depth": 2},
+            "scene": {"environment": 0.0, "room": {"size": [5.0, 3.0, 6.0], "texture_seed": 3},
+                      "lights": [{"position": [0.0, -1.1, 0.0], "radius": 0.5,
+                                  "radiance": 5.0}]},
+            "views": {"mode": "trajectory", "file": "walk.tum"}}
+    return spec
+
+
+def write_toml(path, spec: dict) -> None:
+    """A minimal TOML writer for the nested tables these tests use."""
+    lines = [f"name = {json.dumps(spec['name'])}"]
+
+    def table(prefix, value):
+        scalars = {k: v for k, v in value.items() if not isinstance(v, dict | list)
+                   or (isinstance(v, list) and not (v and isinstance(v[0], dict)))}
+        lines.append(f"[{prefix}]")
+        lines.extend(f"{k} = {json.dumps(v)}" for k, v in scalars.items())
+        for k, v in value.items():
+            if isinstance(v, dict):
+                table(f"{prefix}.{k}", v)
+            elif isinstance(v, list) and v and isinstance(v[0], dict):
+                for item in v:
+                    lines.append(f"[[{prefix}.{k}]]")
+                    lines.extend(f"{a} = {json.dumps(b)}" for a, b in item.items())
+
+    for key in ("camera", "render", "scene", "views"):
+        if key in spec:
+            table(key, spec[key])
+    path.write_text("\n".join(lines) + "\n")
+
+
+def walk_poses(n: int) -> tuple[list[int], list[np.ndarray]]:
+    """n poses along a curve in the room, turning about y, at uneven 1.3e9 s stamps."""
+    stamps = [1_305_031_102_175_304_000 + round(k * 33.4e6) + (k % 2) * 1000 for k in range(n)]
+    poses = [rigid(rotation_about(np.array([0.0, 1.0, 0.0]), 0.4 * k),
+                   np.array([0.3 * np.sin(k), 0.1, 0.2 * k - 0.5])) for k in range(n)]
+    return stamps, poses
+
+
+def test_tum_text_round_trips_exactly():
+    stamps, poses = walk_poses(5)
+    read_stamps, read_poses = read_tum(write_tum(stamps, poses), "views.file")
+    assert list(read_stamps) == stamps
+    for a, b in zip(read_poses, poses, strict=True):
+        # the quaternion is printed with every digit, its rotation rebuilt in float64
+        np.testing.assert_allclose(a, b, atol=1e-15)
+
+
+def test_tum_timestamps_are_decimal_seconds_converted_exactly():
+    assert seconds_to_ns("1305031102.175304") == 1_305_031_102_175_304_000
+    assert seconds_to_ns("0.1") == 100_000_000  # float(0.1) * 1e9 is 100000000.00000001
+    assert seconds_to_ns("1e-9") == 1
+    line = "1305031102.175304 1.0 2.0 3.0 0.0 0.0 0.7071067811865476 0.7071067811865476"
+    stamps, poses = read_tum(f"# a comment\n\n{line}\n", "views.file")
+    assert stamps == (1_305_031_102_175_304_000,)
+    # qx qy qz qw: a quarter turn about z takes the camera's x axis to the world's y
+    np.testing.assert_allclose(poses[0][:3, 0], [0.0, 1.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(poses[0][:3, 3], [1.0, 2.0, 3.0])
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("1 0 0 0 0 0 0\n", "views.file line 1: must be 'timestamp tx ty tz qx qy qz qw' "
+                        "(8 numbers), got 7 field(s)"),
+    ("1 0 0 x 0 0 0 1\n", "views.file line 1: not numbers"),
+    ("2 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", "views.file line 2: timestamps must increase"),
+    ("1 0 0 0 1 0 0 1\n", "views.file line 1: the quaternion (qx qy qz qw) has norm 1.414"),
+    ("1 0 0 nan 0 0 0 1\n", "views.file line 1: coordinates must be finite"),
+    ("# nothing\n", "views.file: no poses"),
+])
+def test_bad_tum_lines_name_the_line(text, message):
+    with pytest.raises(SpecError) as err:
+        read_tum(text, "views.file")
+    assert str(err.value).startswith(message)
+
+
+def test_the_hermite_spline_passes_through_its_points_with_continuous_velocity():
+    times = np.array([0.0, 1.0, 2.5, 3.0])
+    points = np.array([[0.0, 0, 0], [1, 2, 0], [2, 0, 1], [4, 1, 1]])
+    np.testing.assert_allclose(hermite(times, points, times), points, atol=1e-15)
+    h = 1e-6  # one-sided differences at the inner knots agree to O(h) (second derivative ~10)
+    for t in times[1:-1]:
+        left = (hermite(times, points, np.array([t]))
+                - hermite(times, points, np.array([t - h]))) / h
+        right = (hermite(times, points, np.array([t + h]))
+                 - hermite(times, points, np.array([t]))) / h
+        np.testing.assert_allclose(left, right, atol=1e-4)
+
+
+def test_waypoints_are_sampled_at_the_rate_and_pass_through_the_waypoints():
+    spec = load_spec(SCENES / "room_sequence.toml")
+    frames = build_frames(spec)
+    assert len(frames) == 301  # 10 s at 30 Hz, both ends
+    assert [f.timestamp_ns for f in frames[:4]] == [0, 33_333_333, 66_666_667, 100_000_000]
+    assert frames[-1].timestamp_ns == 10_000_000_000
+    waypoints = read_toml(SCENES / "room_sequence.toml")["views"]["waypoints"]
+    for w in waypoints:  # every 1.25 s is a frame (k = 37.5 is not: odd ones are skipped)
+        k = round(w["time"] * 30)
+        if abs(k - w["time"] * 30) < 1e-9:
+            expected = look_at(LookAt(origin=np.array(w["origin"]),
+                                      target=np.array(w["target"]),
+                                      up=np.array([0.0, -1.0, 0.0])))
+            np.testing.assert_allclose(frames[k].T_world_cam, expected, atol=1e-12)
+    steps = np.linalg.norm(np.diff([f.T_world_cam[:3, 3] for f in frames], axis=0), axis=1)
+    assert steps.max() < 0.05 and steps.min() > 0.01  # smooth: 0.3 to 1.5 m/s, no stops
+
+
+@pytest.mark.parametrize(("views", "message"), [
+    ({"mode": "trajectory"}, "views: a trajectory needs exactly one of views.file"),
+    ({"mode": "trajectory", "file": "walk.tum", "rate_hz": 30.0}, "views.rate_hz: only with"),
+    ({"mode": "trajectory", "waypoints": [{"time": 0, "origin": [0, 0, 0],
+                                           "target": [0, 0, 1]}] * 2, "rate_hz": 30.0},
+     "views.waypoints[1].time: must be greater than the previous waypoint's (0 s), got 0"),
+    ({"mode": "trajectory", "waypoints": [{"time": 0, "origin": [0, 0, 0],
+                                           "target": [0, 0, 1]}]}, "views.rate_hz: required"),
+    ({"mode": "trajectory", "file": "missing.tum"}, "views.file: cannot read"),
+])
+def test_bad_trajectory_fields_name_the_field(tmp_path, views, message):
+    spec = tum_spec(tmp_path, "1 0 0 0 0 0 0 1\n")
+    spec["views"] = views
+    with pytest.raises(SpecError) as err:
+        parse_spec(spec, base=tmp_path)
+    assert str(err.value).startswith(message)
+
+
+@pytest.fixture(scope="module")
+def tum_dataset(tmp_path_factory, mitsuba_llvm):
+    root = tmp_path_factory.mktemp("tum")
+    stamps, poses = walk_poses(4)
+    spec = tum_spec(root, write_tum(stamps, poses))
+    write_toml(root / "walk.toml", spec)
+    out = root / "ds"
+    assert main(["render", str(root / "walk.toml"), "--out", str(out)]) == 0
+    return out, stamps, poses
+
+
+def test_a_tum_sequence_keeps_its_timestamps_and_poses_and_verifies(tum_dataset, tmp_path):
+    from omnisynth.validate.verify import verify_dataset
+
+    out, stamps, poses = tum_dataset
+    data = json.loads((out / "dataset.json").read_text())
+    assert [f["timestamp_ns"] for f in data["frames"]] == stamps
+    for frame, pose in zip(data["frames"], poses, strict=True):
+        np.testing.assert_allclose(frame["T_world_cam"], pose, atol=1e-15)
+    assert list(data["inputs"]) == ["walk.tum"]
+    # the dataset carries its trajectory: it verifies away from the spec and the TUM file
+    moved = tmp_path / "moved"
+    shutil.copytree(out, moved)
+    assert verify_dataset(moved) == []
+    data["frames"][2]["timestamp_ns"] += 1
+    (moved / "dataset.json").write_text(json.dumps(data))
+    assert verify_dataset(moved) == [
+        f"dataset.json: frames[2] (0002).timestamp_ns: {stamps[2] + 1} is not the spec's "
+        f"timestamp ({stamps[2]} ns)"]
+
+
+def test_an_edited_trajectory_changes_the_run_key(tmp_path):
+    from omnisynth.render.dataset import run_key
+
+    stamps, poses = walk_poses(3)
+    a = parse_spec(tum_spec(tmp_path, write_tum(stamps, poses)), base=tmp_path)
+    b = parse_spec(tum_spec(tmp_path, write_tum([*stamps[:2], stamps[2] + 1], poses)),
+                   base=tmp_path)
+    assert run_key(a, {}) != run_key(b, {})  # same poses, one timestamp 1 ns later
+
+
+def test_the_euroc_export_stamps_images_and_ground_truth_with_the_sequence(tum_dataset,
+                                                                            tmp_path):
+    out, stamps, poses = tum_dataset
+    euroc = tmp_path / "euroc"
+    assert main(["export", str(out), "--format", "euroc", "--out", str(euroc)]) == 0
+    cam0 = euroc / "mav0" / "cam0"
+    rows = (cam0 / "data.csv").read_text().splitlines()[1:]
+    assert rows == [f"{t},{t}.png" for t in stamps]
+    assert sorted(p.name for p in (cam0 / "data").iterdir()) == sorted(f"{t}.png"
+                                                                        for t in stamps)
+    truth = (euroc / "mav0" / "state_groundtruth_estimate0" / "data.csv").read_text()
+    lines = truth.splitlines()
+    assert lines[0].startswith("#timestamp, p_RS_R_x [m]")
+    for line, t, pose in zip(lines[1:], stamps, poses, strict=True):
+        values = line.split(",")
+        assert int(values[0]) == t and len(values) == 17
+        np.testing.assert_allclose([float(v) for v in values[1:4]], pose[:3, 3], atol=1e-15)
+        rotation = quaternion_to_rotation(np.array([float(v) for v in values[4:8]]))
+        np.testing.assert_allclose(rotation, pose[:3, :3], atol=1e-15)
+    rate = float((cam0 / "sensor.yaml").read_text().split("rate_hz: ")[1].split()[0])
+    assert rate == pytest.approx(1e9 / np.median(np.diff(stamps)))
