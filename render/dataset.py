@@ -411,6 +411,16 @@ def _frame_bytes_estimate(camera: UnifiedCamera, records: list[dict[str, Any]], 
         4 * len(EXR_CHANNELS) + 3)
 
 
+def cuda_available() -> bool:
+    """Whether Dr.Jit can use a CUDA device here (a GPU, its driver and libcuda)."""
+    import drjit as dr
+
+    try:
+        return bool(dr.has_backend(dr.JitBackend.CUDA))
+    except Exception:  # an old or broken driver: no usable GPU
+        return False
+
+
 def check_variant(variant: str) -> None:
     """DatasetError unless Mitsuba offers ``variant`` here and it can be set (a CUDA variant
     needs a GPU and driver); imports Mitsuba."""
@@ -420,6 +430,11 @@ def check_variant(variant: str) -> None:
         if variant not in mi.variants():
             raise DatasetError(f"render.variant: {variant!r} is not available in this Mitsuba "
                                f"build; available: {', '.join(mi.variants())}")
+        if variant.startswith("cuda_") and not cuda_available():
+            raise DatasetError(
+                f"render.variant: {variant!r} needs an NVIDIA GPU with a CUDA driver, and "
+                "none is available here (Dr.Jit finds no CUDA device); use 'llvm_ad_rgb' "
+                "(the CPU, the default)")
         try:
             mi.set_variant(variant)
         except Exception as err:  # a CUDA variant without a GPU, for instance

@@ -317,6 +317,77 @@ add(
          dataset="calib8", copy=True),
 )
 
+# render: executors, sequences, Mitsuba scene files (issue 13)
+S = "room_sequence"
+TUM_SPEC = """name = "walk"
+[camera]
+width = 80
+height = 60
+fu = 108.8
+fv = 108.5
+u0 = 40.9
+v0 = 29.0
+xi = 2.916
+[scene]
+environment = 0.5
+[views]
+mode = "trajectory"
+file = "walk.tum"
+"""
+add(
+    render_flags("workers-with-local", ("--workers", "2", *RENDER_SAFE), "--workers",
+                 "--executor ray"),
+    render_flags("ray-address-with-local", ("--ray-address", "10.0.0.1:6379", *RENDER_SAFE),
+                 "--ray-address", "--executor ray"),
+    render_flags("executor-unknown", ("--executor", "dask"), "--executor", usage=True),
+    render_flags("workers-text", ("--executor", "ray", "--workers", "two"), "--workers",
+                 usage=True),
+    render_flags("workers-0", ("--executor", "ray", "--workers", "0", *RENDER_SAFE),
+                 "--workers", "[1, 4096]"),
+    render_spec("rate-0", S, "rate_hz = 30.0", "rate_hz = 0.0", "views.rate_hz"),
+    render_spec("rate-string", S, "rate_hz = 30.0", 'rate_hz = "30"', "views.rate_hz"),
+    render_spec("rate-missing", S, "rate_hz = 30.0", "", "views.rate_hz", "required"),
+    render_spec("waypoint-time-backwards", S, "time = 10.0", "time = 8.0",
+                "views.waypoints[8].time", "greater than"),
+    render_spec("waypoint-time-negative", S, "time = 0.0", "time = -1.0",
+                "views.waypoints[0].time"),
+    render_spec("waypoint-unknown-key", S, "time = 1.25", "time = 1.25\nspeed = 2",
+                "views.waypoints[1]", "'speed'"),
+    render_spec("waypoint-degenerate", S, "target = [1.0, 0.25, -1.5]",
+                "target = [0.0, 0.2, -1.7]", "views.waypoints[0]", "define a frame"),
+    render_spec("waypoints-and-file", S, "rate_hz = 30.0", 'rate_hz = 30.0\nfile = "x.tum"',
+                "views", "exactly one of views.file"),
+    render_spec("rate-too-many-frames", S, "rate_hz = 30.0", "rate_hz = 1e6",
+                "views.rate_hz", "1000000"),
+    render_spec("mitsuba-missing-file", S, "environment = 0.0",
+                'environment = 0.0\nmitsuba = "none.xml"', "scene.mitsuba", "none.xml"),
+    render_spec("mitsuba-not-a-string", S, "environment = 0.0",
+                "environment = 0.0\nmitsuba = 3", "scene.mitsuba", "file name"),
+    Case("render-spec-mitsuba-not-xml", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                         *RENDER_SAFE), ("scene.mitsuba", "not an XML file"),
+         files=(("spec.toml", Edit(S, "environment = 0.0",
+                                   'environment = 0.0\nmitsuba = "scene.xml"')),
+                ("scene.xml", "<scene version='3.0.0'>\n"))),
+    Case("render-spec-mitsuba-unloadable", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                            *RENDER_SAFE),
+         ("scene.mitsuba", "Mitsuba cannot load"),
+         files=(("spec.toml", Edit(S, "environment = 0.0",
+                                   'environment = 0.0\nmitsuba = "scene.xml"')),
+                ("scene.xml", "<scene version='3.0.0'><shape type='nosuchshape'/></scene>"))),
+    Case("render-spec-tum-missing", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                     *RENDER_SAFE), ("views.file", "walk.tum"),
+         files=(("spec.toml", TUM_SPEC),)),
+    Case("render-spec-tum-seven-numbers", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                           *RENDER_SAFE), ("views.file line 2", "8 numbers"),
+         files=(("spec.toml", TUM_SPEC), ("walk.tum", "# t x y z qx qy qz qw\n1 0 0 0 0 0 1\n"))),
+    Case("render-spec-tum-w-first", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                     *RENDER_SAFE), ("views.file line 1", "quaternion"),
+         files=(("spec.toml", TUM_SPEC), ("walk.tum", "1 0 0 0 1 0.5 0.5 0.5\n"))),
+    Case("render-spec-tum-binary", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                    *RENDER_SAFE), ("views.file", "UTF-8"),
+         files=(("spec.toml", TUM_SPEC), ("walk.tum", bytes(range(256))))),
+)
+
 # ---------------------------------------------------------------------------------------------
 # navigate: broken navigation specs and flags
 # ---------------------------------------------------------------------------------------------
