@@ -10,6 +10,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from omnisynth.commands.common import EXIT_CHECK_FAILED
+from omnisynth.commands.render import add_executor_arguments, executor_from
 
 INTERRUPTED_HINT = "finished frames are kept, run the same command again to resume"
 """What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
@@ -37,6 +38,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "posters large in both the key image and the current view)")
 
 
+    add_executor_arguments(n)
+
+
 def run(args: argparse.Namespace) -> int:
     """Teach (the memory), navigate, report; exit 1 unless the robot arrived."""
     from omnisynth.navigation import DetectingTracker, load_navigation_spec, navigate
@@ -48,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from omnisynth.validate.results import read_result
 
     spec = load_navigation_spec(args.spec, keys=args.keys)
+    executor = executor_from(args)  # the teach drive's views (the memory)
     if args.variant is not None:
         if args.variant not in VARIANTS:
             raise SpecError(f"--variant: must be one of {', '.join(VARIANTS)}, "
@@ -68,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
             bar.total = total
             bar.update(done - bar.n)
 
-        teach(spec, out / "memory", overwrite=args.overwrite, progress=learned)
+        teach(spec, out / "memory", overwrite=args.overwrite, progress=learned,
+              executor=executor)
 
     tracker, keys = None, None
     if args.tracker == "detected":

@@ -17,16 +17,18 @@ ViewRenderer = Callable[[np.ndarray], np.ndarray]
 
 
 def teach(spec: NavigationSpec, memory: Path, overwrite: bool = False,
-          progress: Callable[[int, int, str], None] | None = None) -> dict[str, Any]:
-    """Drive the teach path and write its views as a dataset in ``memory`` (resumable);
-    dataset.json's ``key_images`` lists the frames kept as key images."""
+          progress: Callable[[int, int, str], None] | None = None,
+          executor: Any = None) -> dict[str, Any]:
+    """Drive the teach path and write its views as a dataset in ``memory`` (resumable;
+    ``executor``: render.executors, local by default); dataset.json's ``key_images`` lists
+    the frames kept as key images."""
     from omnisynth.render.dataset import write_dataset
 
     extra = {"key_images": spec.key_frame_ids(),
              "key_image_rule": f"every {spec.key_spacing} m of the teach path",
              "teach_step_m": spec.teach_step}
     return write_dataset(spec.dataset, memory, progress=progress, extra=extra,
-                         overwrite=overwrite)
+                         overwrite=overwrite, executor=executor)
 
 
 def view_renderer(spec: NavigationSpec, camera: UnifiedCamera) -> ViewRenderer:
