@@ -26,7 +26,7 @@ from omnisynth.validate.calibrate import CalibrationResult
 from omnisynth.validate.compare import pose_errors, projection_difference
 from omnisynth.validate.data import Dataset
 from omnisynth.validate.solver import View
-from omnisynth.validate.uncertainty import board_aligned_errors
+from omnisynth.validate.uncertainty import board_aligned_errors, seen_mask
 from omnisynth.validate.uncertainty_report import (
     markdown_section,
     uncertainty_entry,
@@ -70,6 +70,7 @@ def calibration_entry(result: CalibrationResult, dataset: Dataset,
         "rms_px": result.rms_px,
         "projection_diff_px": {k: v for k, v in diff.items() if not k.startswith("_")},
         "projection_diff_board_aligned_px": board_aligned_difference(result, dataset, diff),
+        "projection_diff_seen_px": seen_difference(result, diff, views),
         "pose_errors": per_view,
         "pose_error_summary": {
             "rotation_deg_mean": float(np.mean(rot)) if rot else None,
@@ -111,6 +112,19 @@ def board_aligned_difference(result: CalibrationResult, dataset: Dataset, diff: 
     d = np.linalg.norm(errors[ok], axis=1)
     return {"mean": float(d.mean()) if d.size else None,
             "max": float(d.max()) if d.size else None}
+
+
+def seen_difference(result: CalibrationResult, diff: dict, views: list[View]
+                    ) -> dict[str, float | None]:
+    """Mean and max of the projection difference over the pixels where the calibration saw
+    corners (inside the convex hull of some view's corners it used,
+    :func:`omnisynth.validate.uncertainty.seen_mask`), and the share of the difference's
+    pixels that are seen: a rich model (mrcal's splined one) is only constrained there."""
+    seen = seen_mask(diff["_pixels"], [v.image_points for v in views if v.id in result.poses])
+    d = diff["_displacement"][seen]
+    return {"mean": float(d.mean()) if d.size else None,
+            "max": float(d.max()) if d.size else None,
+            "seen_fraction": float(seen.mean()) if seen.size else None}
 
 
 def _detection_section(detection: dict[str, Any]) -> list[str]:
@@ -172,7 +186,8 @@ def _other_parameters(entry: dict[str, Any]) -> str:
     """A non-unified model's parameters in one cell (an mrcal model: its lens model, core and
     the number of intrinsics)."""
     skip = {"model", "status", "seconds", "errors", "std", "rms_px", "projection_diff_px",
-            "projection_diff_board_aligned_px", "pose_errors", "pose_error_summary",
+            "projection_diff_board_aligned_px", "projection_diff_seen_px", "pose_errors",
+            "pose_error_summary",
             "views_used", "dropped_views", "reinitialised_views", "notes", "file",
             "uncertainty"}
     return ", ".join(f"{k} {fmt(v) if isinstance(v, float) else v}"
@@ -182,13 +197,15 @@ def _other_parameters(entry: dict[str, Any]) -> str:
 def _errors_section(entries: dict[str, Any]) -> list[str]:
     header = ["calibrator", "xi err", "fu err %", "fv err %", "centre slope err %",
               "u0 err px", "v0 err px", "proj. diff mean px", "proj. diff max px",
-              "board-aligned mean px", "rot. err mean deg", "trans. err mean mm", "xi trusted"]
+              "seen mean px", "board-aligned mean px", "rot. err mean deg",
+              "trans. err mean mm", "xi trusted"]
     rows = []
     for name, e in entries.items():
         if e["status"] != "ok":
             continue
         err, pd = e["errors"], e["projection_diff_px"]
         aligned = e.get("projection_diff_board_aligned_px") or {}
+        seen = e.get("projection_diff_seen_px") or {}
         ps = e.get("pose_error_summary", {})
         tm = ps.get("translation_m_mean")
 
@@ -197,7 +214,7 @@ def _errors_section(entries: dict[str, Any]) -> list[str]:
 
         rows.append([name, fmt(err.get("xi")), *(fmt(v, 3) for v in (
             percent("fu_relative"), percent("fv_relative"), percent("centre_slope_relative"),
-            err["u0"], err["v0"], pd["mean"], pd["max"], aligned.get("mean"),
+            err["u0"], err["v0"], pd["mean"], pd["max"], seen.get("mean"), aligned.get("mean"),
             ps.get("rotation_deg_mean"), None if tm is None else 1000 * tm)),
             fmt(e.get("xi_trusted"))])
     return ["## Errors against the truth", "",
@@ -205,7 +222,9 @@ def _errors_section(entries: dict[str, Any]) -> list[str]:
             "recovered model, project with the true one. It says whether the calibration "
             "maps pixels to the right rays even when xi, f and k1 trade off. Board-aligned: "
             "the same after carrying the recovered rays into the true camera frame through "
-            "the boards' poses (a splined model's frame is free to rotate). Centre slope: "
+            "the boards' poses (a splined model's frame is free to rotate). Seen: over the "
+            "pixels inside some view's corners, where the data constrained the model. "
+            "Centre slope: "
             "the image's pixels per radian at the optical axis, comparable across models.", "",
             *markdown_table(header, rows)]
 
