@@ -21,7 +21,8 @@ from omnisynth.reporting import one_line
 
 SUBCOMMANDS: dict[str, str | ModuleType] = {
     "render": "render", "validate": "validate", "motion": "motion", "fit": "fit",
-    "navigate": "navigate", "verify": "verify", "export": "export", "camera": "camera"}
+    "navigate": "navigate", "verify": "verify", "export": "export", "camera": "camera",
+    "benchmark": "benchmark"}
 """Subcommand -> its module in omnisynth.commands (a name, imported when needed: ``render``
 does not pay for the validators' imports, 0.3-0.7 s)."""
 

@@ -1,0 +1,129 @@
+"""The leaderboard: per scenario and calibrator, aggregated over the suite's seeds.
+
+For each (scenario, calibrator), over its seeds (one dataset each):
+
+* success rate = (calibrations with status ok) / seeds; the failures' distinct reasons;
+* projection difference (pixels; lift every 4th pixel of the true image with the recovered
+  model, project with the true one): mean over seeds of each calibration's mean, and the
+  largest of their maxima; the uncovered share (pixels the recovered model cannot lift); the
+  seen mean (over the pixels inside some view's corners, where the data constrained the
+  model); the board-aligned mean (after the pose-implied rotation of the camera frame);
+* xi error |xi - xi_true| (mean over seeds), only for calibrators whose model has xi;
+* time (seconds, mean; the calibration's own run, not detection);
+* uncertainty honesty, for calibrators that report an uncertainty: the mean over seeds of the
+  share of seen pixels whose true error is within 1 and 2 predicted sigmas (Gaussian: 39.3 %
+  and 86.5 %), and the mean predicted sigma over the seen pixels.
+
+Means are over the successful seeds; a figure of no successful seed is None ("-").
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from omnisynth.reporting import fmt, markdown_table
+from omnisynth.validate.uncertainty import GAUSSIAN_WITHIN_1_SIGMA, GAUSSIAN_WITHIN_2_SIGMA
+
+
+def _mean(values: list[float | None]) -> float | None:
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    return float(np.mean(finite)) if finite else None
+
+
+def _max(values: list[float | None]) -> float | None:
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    return float(np.max(finite)) if finite else None
+
+
+def aggregate(entries: list[dict[str, Any]]) -> dict[str, Any]:
+    """One leaderboard row's figures from a calibrator's entries over the seeds."""
+    ok = [e for e in entries if e.get("status") == "ok"]
+    reasons = sorted({str(e.get("reason")) for e in entries if e.get("status") != "ok"})
+    diff = [e.get("projection_diff_px") or {} for e in ok]
+    aligned = [e.get("projection_diff_board_aligned_px") or {} for e in ok]
+    seen = [e.get("projection_diff_seen_px") or {} for e in ok]
+    xi = [abs(e["errors"]["xi"]) for e in ok if "xi" in e.get("errors", {})]
+    unc = [e["uncertainty"] for e in ok if e.get("uncertainty")]
+    return {
+        "seeds": len(entries), "succeeded": len(ok),
+        "success_rate": len(ok) / len(entries) if entries else None,
+        "projection_diff_mean_px": _mean([d.get("mean") for d in diff]),
+        "projection_diff_max_px": _max([d.get("max") for d in diff]),
+        "uncovered_fraction": _mean([d.get("uncovered_fraction") for d in diff]),
+        "board_aligned_mean_px": _mean([a.get("mean") for a in aligned]),
+        "seen_mean_px": _mean([v.get("mean") for v in seen]),
+        "xi_error_abs": _mean(xi) if xi else None,
+        "seconds": _mean([e.get("seconds") for e in ok]),
+        "within_1_sigma": _mean([u["honesty"]["seen"]["within_1_sigma"] for u in unc]),
+        "within_2_sigma": _mean([u["honesty"]["seen"]["within_2_sigma"] for u in unc]),
+        "sigma_seen_mean_px": _mean([u["sigma_mean_px"]["seen"] for u in unc]),
+        "failures": reasons,
+    }
+
+
+def leaderboard(suite_name: str, scenarios: list[dict[str, Any]], calibrators: list[str],
+                results: dict[str, dict[str, dict[str, Any]]]) -> dict[str, Any]:
+    """leaderboard.json's content. ``scenarios``: name, the conditions and the dataset names
+    (one per seed); ``results[dataset][calibrator]``: report entries."""
+    rows = []
+    for scenario in scenarios:
+        for calibrator in calibrators:
+            entries = [results.get(d, {}).get(calibrator, {"status": "failed",
+                                                           "reason": "not run"})
+                       for d in scenario["datasets"]]
+            rows.append({"scenario": scenario["name"], "calibrator": calibrator,
+                         **aggregate(entries)})
+    return {"suite": suite_name, "scenarios": scenarios, "calibrators": calibrators,
+            "gaussian_within_1_sigma": GAUSSIAN_WITHIN_1_SIGMA,
+            "gaussian_within_2_sigma": GAUSSIAN_WITHIN_2_SIGMA, "rows": rows}
+
+
+def _percent(value: float | None) -> str:
+    return fmt(None if value is None else 100 * value, 1)
+
+
+def markdown(board: dict[str, Any], wall_seconds: float | None = None,
+             plots: list[str] | None = None) -> str:
+    """leaderboard.md: the conditions of each scenario, one table of every row, the failures."""
+    lines = [f"# omnisynth benchmark: {board['suite']}", ""]
+    if wall_seconds is not None:
+        lines += [f"Wall time of this run: {wall_seconds:.0f} s.", ""]
+    lines += ["## Scenarios", "",
+              *markdown_table(["scenario", "lens", "target", "views", "off-axis to deg",
+                               "noise", "seeds"],
+                              [[s["name"], s["lens"], s["target"], s["views"],
+                                fmt(s["off_axis_deg"], 0), "on" if s["noise"] else "off",
+                                len(s["datasets"])] for s in board["scenarios"]]), "",
+              "## Leaderboard", "",
+              "Per scenario and calibrator over the seeds: success rate; projection "
+              "difference (lift with the recovered model, project with the true one; mean of "
+              "the means and max of the maxima, px); the share of the true image the "
+              "recovered model cannot lift; its mean over the pixels inside some view's "
+              "corners (seen: where the data constrained the model); the same difference "
+              "after the pose-implied "
+              "rotation of the camera frame (board-aligned); |xi error| where the model has "
+              "xi; calibration time; and for calibrators that predict their uncertainty, the "
+              "share of seen pixels whose true error is within 1 and 2 predicted sigmas "
+              f"(Gaussian {100 * board['gaussian_within_1_sigma']:.1f} % and "
+              f"{100 * board['gaussian_within_2_sigma']:.1f} %).", ""]
+    header = ["scenario", "calibrator", "success", "proj. diff mean px", "proj. diff max px",
+              "uncovered %", "seen mean px", "board-aligned mean px", "|xi err|", "time s",
+              "within 1 sigma %", "within 2 sigma %"]
+    rows = [[r["scenario"], r["calibrator"], f"{r['succeeded']}/{r['seeds']}",
+             fmt(r["projection_diff_mean_px"], 3), fmt(r["projection_diff_max_px"], 3),
+             _percent(r["uncovered_fraction"]), fmt(r["seen_mean_px"], 3),
+             fmt(r["board_aligned_mean_px"], 3),
+             fmt(r["xi_error_abs"], 4), fmt(r["seconds"], 2), _percent(r["within_1_sigma"]),
+             _percent(r["within_2_sigma"])] for r in board["rows"]]
+    lines += [*markdown_table(header, rows), ""]
+    failures = [(r["scenario"], r["calibrator"], reason)
+                for r in board["rows"] for reason in r["failures"]]
+    if failures:
+        lines += ["## Failures", "",
+                  *[f"- **{c}** on {s}: {reason}" for s, c, reason in failures], ""]
+    if plots:
+        lines += ["Plots: " + ", ".join(f"`{p}`" for p in plots), ""]
+    return "\n".join(lines)
