@@ -735,6 +735,76 @@ add(*dataset_cases())
 add(Case("verify-missing-dataset", ("verify",), ("DATASET",), usage=True))
 
 # ---------------------------------------------------------------------------------------------
+# benchmark: broken suites and flags (refused before any folder is made or frame rendered)
+# ---------------------------------------------------------------------------------------------
+
+Q = "benchmark/quick"
+BENCH_OUT = ("--out", "{tmp}/out")
+
+
+def suite_case(id_: str, old: str, new: str, *expect: str) -> Case:
+    return Case(f"benchmark-suite-{id_}", ("benchmark", "{tmp}/suite.toml", *BENCH_OUT), expect,
+                files=(("suite.toml", Edit(Q, old, new)),))
+
+
+add(
+    suite_case("seeds-empty", "seeds = [7]", "seeds = []", "suite.seeds"),
+    suite_case("seeds-negative", "seeds = [7]", "seeds = [-1]", "suite.seeds[0]"),
+    suite_case("seeds-twice", "seeds = [7]", "seeds = [7, 7]", "suite.seeds", "differ"),
+    suite_case("calibrator-unknown", "seeds = [7]", 'seeds = [7]\ncalibrators = ["nope"]',
+               "suite.calibrators", "nope"),
+    suite_case("detector-unknown", 'detector = "classic"', 'detector = "sift"',
+               "suite.detector", "classic"),
+    suite_case("base-views-2", "views = 8", "views = 2", "suite.base.views", "[3, 1000]"),
+    suite_case("base-lens-unknown", 'lens = "orifl190"', 'lens = "nope"', "suite.base.lens",
+               "nope"),
+    suite_case("off-axis-zero", "off_axis_deg = 80.0", "off_axis_deg = 0.0",
+               "suite.base.off_axis_deg"),
+    suite_case("noise-string", "noise = true", 'noise = "yes"', "suite.base.noise"),
+    suite_case("scenario-unknown-key", 'lens = "fisheye220"\n', 'lens = "fisheye220"\nfocal = 3\n',
+               "suite.scenarios[1]", "focal"),
+    suite_case("scenario-same-name", 'name = "lens-fisheye220"', 'name = "base"',
+               "suite.scenarios", "base"),
+    suite_case("scenario-name-slash", 'name = "base"', 'name = "a/b"', "suite.scenarios[0].name"),
+    suite_case("lens-fu-negative", "fu = 435.30", "fu = -1.0", "suite.scenarios[0]",
+               "camera.fu"),
+    suite_case("lens-no-camera", "camera = { width = 320, height = 240, fu = 435.30",
+               "kamera = { width = 320, height = 240, fu = 435.30", "suite.lenses.orifl190",
+               "kamera"),
+    suite_case("distance-reversed", "distance = [0.18, 0.35]", "distance = [0.35, 0.18]",
+               "suite.targets.checkerboard.distance[1]"),
+    suite_case("target-with-id", 'target = { type = "checkerboard"',
+               'target = { id = "b", type = "checkerboard"', "suite.targets.checkerboard.target"),
+    suite_case("dataset-spp-zero", "spp = 4", "spp = 0", "render.spp"),
+    suite_case("dataset-views-count", "views = { tilt_deg", "views = { count = 3, tilt_deg",
+               "suite.dataset.views", "count"),
+    suite_case("noise-in-response", 'response = { exposure = 1.0, curve = "srgb" }',
+               'response = { exposure = 1.0, curve = "srgb", noise = { full_well = 1.0 } }',
+               "suite.dataset.response.noise"),
+    suite_case("quick-scenario-unknown", "[base]", '[quick]\nscenarios = ["nope"]\n\n[base]',
+               "suite.quick.scenarios", "nope"),
+    Case("benchmark-suite-not-toml", ("benchmark", "{tmp}/suite.toml", *BENCH_OUT),
+         ("suite", "not valid TOML"), files=(("suite.toml", "[[[ not toml\n"),)),
+    Case("benchmark-suite-binary", ("benchmark", "{tmp}/suite.toml", *BENCH_OUT),
+         ("suite", "not a text file"), files=(("suite.toml", bytes(range(256))),)),
+    Case("benchmark-suite-missing", ("benchmark", "{tmp}/none.toml", *BENCH_OUT),
+         ("suite", "none.toml")),
+    Case("benchmark-result-no-equals", ("benchmark", "{scenes}/benchmark/quick.toml",
+                                        *BENCH_OUT, "--result", "kalibr"),
+         ("--result", "NAME=DIR")),
+    Case("benchmark-result-not-a-folder", ("benchmark", "{scenes}/benchmark/quick.toml",
+                                           *BENCH_OUT, "--result", "kalibr={tmp}/nowhere"),
+         ("--result", "not a folder")),
+    Case("benchmark-result-name-of-a-calibrator", (
+        "benchmark", "{scenes}/benchmark/quick.toml", *BENCH_OUT, "--result",
+        "mrcal-splined={tmp}/r"), ("--result", "already a row"), files=(("r", DIR),)),
+    Case("benchmark-workers-zero", ("benchmark", "{scenes}/benchmark/quick.toml", *BENCH_OUT,
+                                    "--executor", "ray", "--workers", "0"), ("--workers",)),
+    Case("benchmark-missing-out", ("benchmark", "{scenes}/benchmark/quick.toml"), ("--out",),
+         usage=True),
+)
+
+# ---------------------------------------------------------------------------------------------
 # the test
 # ---------------------------------------------------------------------------------------------
 
@@ -908,7 +978,8 @@ def test_bad_input_is_one_line_exit_2_and_changes_nothing(case, request, tmp_pat
 
 def test_the_table_is_large_and_covers_every_command():
     commands = {c.argv[0] for c in CASES}
-    assert commands == {"render", "validate", "motion", "fit", "navigate", "verify"}
+    assert commands == {"render", "validate", "motion", "fit", "navigate", "verify",
+                        "benchmark"}
     assert len(CASES) >= 100
     assert len({c.id for c in CASES}) == len(CASES), "case ids must be unique"
 
