@@ -448,6 +448,24 @@ def check_variant(variant: str) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
+VALID_MASK_BLOCK_PX = 1 << 18
+"""Pixels lifted at a time by :func:`valid_mask`: the lift's float64 temporaries (about 115 B a
+pixel: a full 4096x4096 grid at once peaked at 1.9 GB) stay under 30 MB."""
+
+
+def valid_mask(camera: UnifiedCamera) -> np.ndarray:
+    """The camera's validity mask (H, W): ``camera.unproject(camera.pixel_grid())[1]``,
+    computed in bands of rows (the lift is per pixel, so the mask is the same bit for bit)."""
+    rows = max(1, VALID_MASK_BLOCK_PX // camera.width)
+    us = np.arange(camera.width, dtype=np.float64)
+    out = np.empty((camera.height, camera.width), dtype=bool)
+    for r0 in range(0, camera.height, rows):
+        vs = np.arange(r0, min(camera.height, r0 + rows), dtype=np.float64)
+        uu, vv = np.meshgrid(us, vs)
+        out[r0:r0 + len(vs)] = camera.unproject(np.stack([uu, vv], axis=-1))[1]
+    return out
+
+
 class FrameRenderer:
     """Holds the loaded scene and renders one frame's RGB and geometry layers.
 
@@ -469,7 +487,7 @@ class FrameRenderer:
             self.scene = mi.load_dict(scene_dict(spec))
             self.geometry = mi.load_dict({"type": "aov",
                                           "aovs": "dd:depth,pp:position,nn:sh_normal"})
-        self.valid = spec.camera.unproject(spec.camera.pixel_grid())[1].astype(np.float32)
+        self.valid = valid_mask(spec.camera).astype(np.float32)
 
     def render(self, frame: Frame, geometry: bool = True) -> dict[str, np.ndarray]:
         """RGB (and, unless ``geometry`` is False, the geometry layers) of one frame."""

@@ -179,3 +179,15 @@ def test_a_killed_ray_driver_resumes(tmp_path, ray_cluster, local_reference):
                   progress=lambda done, total, status: statuses.append(status))
     assert statuses == ["started", "skipped", "rendered", "rendered", "rendered"]
     assert frames_and_files(out) == frames_and_files(local_reference)
+
+
+def test_the_banded_validity_mask_is_the_whole_grids(monkeypatch):
+    from omnisynth.render import dataset
+    from omnisynth.render.cameras import ORIFL190
+
+    camera = ORIFL190.scaled(203, 151).with_params({"k1": -0.1, "p2": 1e-3, "s": 0.5})
+    whole = camera.unproject(camera.pixel_grid())[1]
+    monkeypatch.setattr(dataset, "VALID_MASK_BLOCK_PX", 203 * 7)  # 7 rows a band, 21 + a rest
+    banded = dataset.valid_mask(camera)
+    assert banded.shape == whole.shape and np.array_equal(banded, whole)
+    assert 0.3 < whole.mean() < 1.0  # the test sees both sides of the boundary
