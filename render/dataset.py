@@ -356,10 +356,17 @@ def run_key(spec: DatasetSpec, versions: dict[str, str]) -> str:
 # resources: memory and disk
 # ---------------------------------------------------------------------------------------------
 
-BYTES_PER_PIXEL = 200
-"""Peak memory a frame needs per pixel while rendering, bytes. Measured here (llvm_ad_rgb,
-scenes/orifl190_calib.toml): peak RSS grew by 146 MB from 640x480 to 1280x960, 159 B/px,
-independent of spp (4 and 32); 200 leaves 25 % for other scenes."""
+BYTES_PER_PIXEL = 280
+"""Peak memory a frame needs per pixel while rendering in one thread, bytes. Measured here
+(llvm_ad_rgb, scenes/orifl190_calib.toml, peak RSS less that at 640x480): 225 B/px at
+2048x2048 with 1 and with 32 spp (the same: Dr.Jit keeps the path state of a sample in
+registers, not per sample in memory); 280 leaves 25 % for other scenes."""
+
+PIPELINE_BYTES_PER_PIXEL = 390
+"""The same with the writer thread (up to three frames in flight: one rendering, one queued,
+one encoded): measured 310 B/px at 4096x4096 (5.3 GB peak); 390 leaves 25 %. Where that does
+not fit the free memory the local executor writes in the rendering thread instead (the bytes
+are the same either way)."""
 
 BASE_MEMORY = 400 * 2**20
 """Memory a render needs besides its pixels (Mitsuba, Dr.Jit and the LLVM JIT): measured peak
@@ -375,6 +382,12 @@ def available_memory() -> int | None:
     except (OSError, ValueError, IndexError):
         return None
     return None
+
+
+def fits_pipelined(width: int, height: int) -> bool:
+    """Whether a W x H frame fits the free memory with the writer thread (three in flight)."""
+    free = available_memory()
+    return free is None or BASE_MEMORY + PIPELINE_BYTES_PER_PIXEL * width * height <= free
 
 
 def check_memory(width: int, height: int, where: str = "camera.width x camera.height") -> None:

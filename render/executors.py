@@ -11,7 +11,9 @@ software versions (the run key), never on where or with how many threads it was 
 background thread while the next frame renders: the RGB pass is Mitsuba's (every core), the
 rest (response and noise, PNG, EXR compression, checksums) is mostly single-threaded, so the
 two overlap. At most one frame waits for the writer, so memory holds at most three frames'
-layers (one rendering, one queued, one being written).
+layers (one rendering, one queued, one being written); where that would not fit the free
+memory (render/dataset.py: PIPELINE_BYTES_PER_PIXEL) the frames are written in the rendering
+thread, with the same bytes.
 
 ``ray`` runs ``workers`` Ray actors, each holding the loaded scene (compiled once) and
 rendering a frame per call, two calls in flight per actor so that the per-task overhead
@@ -80,10 +82,10 @@ class LocalExecutor(Executor):
         """Render each frame in turn; encode and store it in the writer thread."""
         if not frames:
             return
-        from omnisynth.render.dataset import FrameRenderer
+        from omnisynth.render.dataset import FrameRenderer, fits_pipelined
 
         renderer = FrameRenderer(spec)
-        if not self.background:
+        if not (self.background and fits_pipelined(spec.camera.width, spec.camera.height)):
             for frame in frames:
                 store(frame, encode_frame(spec, frame.index, renderer.render(frame)))
             return

@@ -191,3 +191,20 @@ def test_the_banded_validity_mask_is_the_whole_grids(monkeypatch):
     banded = dataset.valid_mask(camera)
     assert banded.shape == whole.shape and np.array_equal(banded, whole)
     assert 0.3 < whole.mean() < 1.0  # the test sees both sides of the boundary
+
+
+def test_without_memory_for_three_frames_the_frames_are_written_in_the_rendering_thread(
+        tmp_path, mitsuba_llvm, monkeypatch, local_reference):
+    from omnisynth.render import dataset, executors
+
+    pixels = 80 * 60  # enough memory for one frame in flight, not for three
+    free = dataset.BASE_MEMORY + (dataset.BYTES_PER_PIXEL + 1) * pixels
+    assert free < dataset.BASE_MEMORY + dataset.PIPELINE_BYTES_PER_PIXEL * pixels
+    monkeypatch.setattr(dataset, "available_memory", lambda: free)
+
+    def no_thread(*args):
+        raise AssertionError("the writer thread was started")
+
+    monkeypatch.setattr(executors, "_Writer", no_thread)
+    write_dataset(small_spec(), tmp_path, frame_limit=4)
+    assert frames_and_files(tmp_path) == frames_and_files(local_reference)
