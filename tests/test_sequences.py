@@ -158,6 +158,7 @@ def tum_dataset(tmp_path_factory, mitsuba_llvm):
     return out, stamps, poses
 
 
+@pytest.mark.slow
 def test_a_tum_sequence_keeps_its_timestamps_and_poses_and_verifies(tum_dataset, tmp_path):
     from omnisynth.validate.verify import verify_dataset
 

@@ -1,0 +1,208 @@
+"""Throughput of the dataset writer: one machine against its floor, and Ray's scaling.
+
+Everything renders the default calibration spec (scenes/orifl190_calib.toml: 25 frames,
+640x480, 32 spp) unless ``--frames`` says fewer, and every ratio is against a baseline
+measured in the same run (the machine is shared: repeat, and read the ratios):
+
+1. **Floor**: a fresh process that imports Mitsuba, loads the spec's scene and renders the
+   same frames' RGB with Mitsuba's own ``perspective`` sensor (90 degrees, same poses, spp and
+   resolution), nothing written. **End to end**: ``omnisynth render SPEC --out DIR`` in a fresh
+   process (imports, both passes, EXR, PNG, checksums, sidecars, dataset.json), and the same
+   through ``write_dataset`` with the writer thread off (``LocalExecutor(background=False)``,
+   the loop before the writer thread). Printed: medians of ``--repeats`` interleaved runs and
+   their ratios to the floor, and whether both writers gave the same sha256 for every file.
+2. **Ray**: frames per minute for ``local``, ``ray`` with 1 worker (2 threads) and 2 workers
+   (1 thread each) on a local cluster of this machine's cores; the wall time includes starting
+   the actors (import, scene load, kernel compilation), the steady rate counts frames after
+   the first.
+3. **Per-task overhead**: round trips of a Ray actor call that returns a frame's bytes (the
+   mean size of the frames just written), against a local call; as a fraction of one frame's
+   render time (local wall time / frames).
+4. **Driver write limit**: frames per second ``store_frame`` writes from bytes in memory
+   (temporary names, renames, sha256, sidecar): the most any number of workers can deliver.
+
+Run: ``.venv/bin/python bench/render_scaling.py [--repeats 3] [--frames 25] [--skip-ray]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+SPEC = ROOT / "scenes" / "orifl190_calib.toml"
+
+FLOOR = r"""
+import math, sys, time
+start = time.perf_counter()
+import mitsuba as mi
+import numpy as np
+mi.set_variant("llvm_ad_rgb")
+from omnisynth.render.poses import mitsuba_to_world
+from omnisynth.render.scene import build_frames, film_dict, scene_dict
+from omnisynth.render.spec import load_spec
+spec = load_spec(sys.argv[1])
+scene = mi.load_dict(scene_dict(spec))
+for frame in build_frames(spec)[:int(sys.argv[2])]:
+    sensor = mi.load_dict({"type": "perspective", "fov": 90.0, "fov_axis": "x",
+                           "film": film_dict(spec.camera),
+                           "to_world": mi.ScalarTransform4f(
+                               mitsuba_to_world(frame.T_world_cam).tolist()),
+                           "sampler": {"type": "independent",
+                                       "sample_count": spec.render.spp}})
+    np.array(mi.render(scene, sensor=sensor, seed=frame.index))
+"""
+
+NO_WRITER_THREAD = r"""
+import sys
+from pathlib import Path
+from omnisynth.render.dataset import write_dataset
+from omnisynth.render.executors import LocalExecutor
+from omnisynth.render.spec import load_spec
+write_dataset(load_spec(sys.argv[1]), Path(sys.argv[3]), frame_limit=int(sys.argv[2]),
+              executor=LocalExecutor(background=False))
+"""
+
+
+def timed(cmd: list[str]) -> float:
+    start = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    return time.perf_counter() - start
+
+
+def digests(out: Path) -> dict[str, str]:
+    return json.loads((out / "dataset.json").read_text())["files"]
+
+
+def floor_section(frames: int, repeats: int) -> None:
+    py = sys.executable
+    cli = str(Path(py).parent / "omnisynth")
+    times: dict[str, list[float]] = {"floor": [], "cli": [], "no_writer_thread": []}
+    same = []
+    for rep in range(repeats):
+        with tempfile.TemporaryDirectory() as tmp:
+            a, b = Path(tmp) / "cli", Path(tmp) / "plain"
+            times["floor"].append(timed([py, "-c", FLOOR, str(SPEC), str(frames)]))
+            times["cli"].append(timed([cli, "render", str(SPEC), "--out", str(a),
+                                       "--frames", str(frames)]))
+            times["no_writer_thread"].append(
+                timed([py, "-c", NO_WRITER_THREAD, str(SPEC), str(frames), str(b)]))
+            same.append(digests(a) == digests(b))
+        print(f"  run {rep + 1}: " + ", ".join(f"{k} {v[-1]:.2f} s" for k, v in times.items()),
+              flush=True)
+    floor = statistics.median(times["floor"])
+    print(f"{frames} frames, median of {repeats} interleaved runs (fresh processes)")
+    print(f"{'':<34} {'median s':>9} {'x floor':>8}  {'range s':>13}")
+    for name, label in (("floor", "floor (perspective, RGB only)"),
+                        ("cli", "omnisynth render (writer thread)"),
+                        ("no_writer_thread", "write_dataset, no writer thread")):
+        med = statistics.median(times[name])
+        print(f"{label:<34} {med:>9.2f} {med / floor:>8.3f}  "
+              f"{min(times[name]):>6.2f}-{max(times[name]):<6.2f}")
+    ratios = [c / f for c, f in zip(times["cli"], times["floor"], strict=True)]
+    speedup = statistics.median(times["no_writer_thread"]) / statistics.median(times["cli"])
+    print(f"end to end over the floor, run by run: {', '.join(f'{r:.3f}' for r in ratios)}")
+    print(f"writer thread vs none: x{speedup:.3f}; files byte-identical in every run: "
+          f"{all(same)}")
+
+
+def ray_section(frames: int) -> None:
+    import ray
+
+    from omnisynth.render.dataset import store_frame, write_dataset
+    from omnisynth.render.executors import LocalExecutor, RayExecutor
+    from omnisynth.render.spec import load_spec
+
+    spec = load_spec(SPEC)
+    cores = os.cpu_count() or 1
+    ray.init(num_cpus=cores, include_dashboard=False, log_to_driver=False,
+             logging_level="ERROR")
+    results = {}
+    sizes: list[int] = []
+    reference = None
+    configs = [("local", LocalExecutor()),
+               (f"ray, 1 worker x {cores} threads", RayExecutor(workers=1, cpus=cores)),
+               (f"ray, {cores} workers x 1 thread", RayExecutor(workers=cores, cpus=1))]
+    for name, executor in configs:
+        stamps: list[float] = []
+        with tempfile.TemporaryDirectory() as tmp:
+            start = time.perf_counter()
+            write_dataset(spec, Path(tmp), frame_limit=frames, executor=executor,
+                          progress=lambda d, t, s, st=stamps: st.append(time.perf_counter())
+                          if s == "rendered" else None)
+            wall = time.perf_counter() - start
+            files = digests(Path(tmp))
+            reference = reference or files
+            if not sizes:
+                sizes = [sum((Path(tmp) / n).stat().st_size for n in (f"images/{k:04d}.png",
+                                                                     f"exr/{k:04d}.exr"))
+                         for k in range(frames)]
+        steady = (len(stamps) - 1) / (stamps[-1] - stamps[0]) * 60 if len(stamps) > 1 else 0
+        results[name] = wall
+        print(f"{name:<28} {frames / wall * 60:7.1f} frames/min (wall {wall:.1f} s), "
+              f"steady {steady:7.1f} frames/min; same files as local: {files == reference}",
+              flush=True)
+    frame_s = results["local"] / frames
+
+    payload = os.urandom(int(statistics.mean(sizes)))
+
+    @ray.remote(num_cpus=1)
+    class Echo:
+        def files(self) -> dict[str, bytes]:
+            return {"exr": payload, "png": b""}
+
+    echo = Echo.remote()
+    ray.get(echo.files.remote())
+    n = 50
+    start = time.perf_counter()
+    for _ in range(n):
+        ray.get(echo.files.remote())
+    overhead = (time.perf_counter() - start) / n
+    print(f"per-task overhead (actor call returning {len(payload) / 2**20:.2f} MiB, "
+          f"sequential): {overhead * 1e3:.1f} ms = {overhead / frame_s:.3f} of a local frame "
+          f"({frame_s:.3f} s)")
+    ray.shutdown()
+
+    from omnisynth.render.scene import build_frames
+
+    frame = build_frames(spec)[0]
+    files = {"exr": payload, "png": os.urandom(sizes[0] // 10)}
+    with tempfile.TemporaryDirectory() as tmp:
+        for sub in ("images", "exr", "frames"):
+            (Path(tmp) / sub).mkdir()
+        key = hashlib.sha256(b"bench").hexdigest()
+        store_frame(Path(tmp), frame, files, key)
+        m = 40
+        start = time.perf_counter()
+        for _ in range(m):
+            store_frame(Path(tmp), frame, files, key)
+        per = (time.perf_counter() - start) / m
+    print(f"driver write limit: {1 / per:.1f} frames/s ({per * 1e3:.1f} ms a frame of "
+          f"{sum(map(len, files.values())) / 2**20:.2f} MiB) = {1 / per / (1 / frame_s):.1f} "
+          "local machines' worth of frames")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--frames", type=int, default=25)
+    parser.add_argument("--skip-ray", action="store_true")
+    parser.add_argument("--skip-floor", action="store_true")
+    args = parser.parse_args()
+    print(f"{os.cpu_count()} cores; spec {SPEC.name}")
+    if not args.skip_floor:
+        floor_section(args.frames, args.repeats)
+    if not args.skip_ray:
+        ray_section(args.frames)
+
+
+if __name__ == "__main__":
+    main()
