@@ -620,6 +620,8 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
         frames = frames[:frame_limit]
     check_memory(spec.camera.width, spec.camera.height)
     check_variant(spec.render.variant)
+    executor = executor or LocalExecutor()
+    executor.check()
     with interrupts.native_section():
         versions = software_versions()
         if spec.scene.mitsuba is not None:  # a scene file Mitsuba cannot load is bad input
@@ -634,7 +636,6 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     try:
         if overwrite:
             remove_stale_frames(out, key, {f.id for f in frames})
-        executor = executor or LocalExecutor()
         records = _write_frames(out, spec, frames, key, progress, executor)
         dataset = dataset_record(spec, records, versions, key,
                                  {"executor": executor.describe(), **(extra or {})})

@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import queue
+import socket
 import threading
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -59,6 +60,9 @@ class Executor:
     def describe(self) -> dict[str, Any]:
         """What dataset.json records of the executor (not part of the run key)."""
         return {"name": self.name}
+
+    def check(self) -> None:
+        """Cheap checks before any file is touched (write_dataset's step 1): ExecutorError."""
 
     def run(self, spec: DatasetSpec, frames: Sequence[Frame], store: Store) -> None:
         """Render every frame of ``frames`` and store it; raise after the others are stored
@@ -202,6 +206,19 @@ class RayExecutor(Executor):
         return {"name": self.name, "address": self.address or "local cluster",
                 "workers": self.workers}
 
+    def check(self) -> None:
+        """Ray is installed and ``address`` (host:port) answers within CONNECT_TIMEOUT_S."""
+        import_ray()
+        if self.address and self.address != "auto":
+            host, port = parse_address(self.address)
+            try:
+                socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+            except OSError as err:
+                reason = err.strerror or type(err).__name__
+                raise ExecutorError(f"--ray-address {self.address}: no Ray cluster answers "
+                                    f"there ({reason}); start one with 'ray start --head' or "
+                                    "leave the flag out for a local one") from None
+
     def _connect(self, ray: Any) -> bool:
         """Join the cluster at ``address`` or start a local one; True if we started it."""
         if ray.is_initialized():
@@ -307,6 +324,20 @@ def _check_versions(ray: Any, actors: list[Any], driver: dict[str, str]) -> None
                 "--executor ray: a worker's software differs from the driver's ("
                 + ", ".join(f"{k} {versions.get(k)} vs {driver[k]}" for k in differ)
                 + "); its frames would not be this run's: install the same versions there")
+
+
+CONNECT_TIMEOUT_S = 5.0
+"""How long --ray-address's host may take to accept a connection (Ray itself waits minutes)."""
+
+
+def parse_address(address: str) -> tuple[str, int]:
+    """(host, port) of ``HOST:PORT`` or ``ray://HOST:PORT``; ExecutorError otherwise."""
+    body = address.removeprefix("ray://")
+    host, _, port = body.rpartition(":")
+    if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ExecutorError(f"--ray-address: must be HOST:PORT (a Ray head node, port 1 to "
+                            f"65535) or 'auto', got {address!r}")
+    return host.strip("[]"), int(port)
 
 
 def _first_line(err: BaseException) -> str:

@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     executor = executor_from(args)
     if args.dry_run:
         plan = write_dataset(spec, args.out, frame_limit=args.frames, overwrite=args.overwrite,
-                             dry_run=True)
+                             dry_run=True, executor=executor)
         print(f"{spec.name}: {plan['frames']} frames, {plan['complete']} already complete in "
               f"{args.out}, {plan['frames'] - plan['complete']} to render (dry run: nothing "
               "written)")
