@@ -135,12 +135,13 @@ class Bundle:
     @staticmethod
     def damped_step(a: np.ndarray, b: np.ndarray, c: np.ndarray, g_i: np.ndarray,
                     g_p: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray]:
-        """(d_i, d_p) of (H + lam diag(H)) d = -g by the Schur complement."""
+        """(d_i, d_p) of (H + lam diag(H)) d = -g by the Schur complement; any block size
+        (c: (V, k, k), b: (V, n_i, k), g_p: (V, k))."""
         n_i = a.shape[0]
         diag_floor = 1e-12
         a_d = a + lam * np.diag(np.maximum(np.diag(a), diag_floor))
         c_diag = np.maximum(np.einsum("vii->vi", c), diag_floor)
-        c_d = c + lam * c_diag[:, :, None] * np.eye(6)[None]
+        c_d = c + lam * c_diag[:, :, None] * np.eye(c.shape[-1])[None]
         c_inv = np.linalg.inv(c_d)
         b_cinv = b @ c_inv  # (V, n_i, 6)
         if n_i:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
@@ -67,6 +68,7 @@ class CalibrationResult:
     xi_interval: tuple[float, float] | None = None
     xi_trusted: bool | None = None
     uncertainty: UncertaintyMap | None = None  # predicted projection covariance over the image
+    details: dict[str, Any] = field(default_factory=dict)  # extra report.json fields, by key
 
 
 Backend = Callable[..., CalibrationResult]

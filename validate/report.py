@@ -25,6 +25,7 @@ from omnisynth.validate import model_fields
 from omnisynth.validate.calibrate import CalibrationResult
 from omnisynth.validate.compare import pose_errors, projection_difference
 from omnisynth.validate.data import Dataset
+from omnisynth.validate.photometric_run import markdown_section as photometric_section
 from omnisynth.validate.solver import View
 from omnisynth.validate.uncertainty import board_aligned_errors, seen_mask
 from omnisynth.validate.uncertainty_report import (
@@ -82,6 +83,7 @@ def calibration_entry(result: CalibrationResult, dataset: Dataset,
         "reinitialised_views": result.reinitialised_views,
         "notes": result.notes,
     })
+    entry.update(result.details)
     if (uncertainty := uncertainty_entry(result, dataset, views)) is not None:
         entry["uncertainty"] = uncertainty
     if result.xi_interval is not None:
@@ -254,6 +256,8 @@ def markdown(report: dict[str, Any]) -> str:
                                             report.get("results", {}).items()}}
     lines += [*_parameters_section(entries), "", *_errors_section(entries)]
     if section := markdown_section(entries):
+        lines += ["", *section]
+    if section := photometric_section(report):
         lines += ["", *section]
     notes = [(n, note) for n, e in entries.items() for note in e.get("notes", [])]
     if notes:

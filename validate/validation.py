@@ -25,6 +25,9 @@ from omnisynth.validate.data import Dataset
 from omnisynth.validate.errors import ValidationError
 from omnisynth.validate.mrcal_bridge import MrcalCamera
 from omnisynth.validate.observe import observe
+from omnisynth.validate.photometric_run import NAME as PHOTOMETRIC
+from omnisynth.validate.photometric_run import STARTS as PHOTOMETRIC_STARTS
+from omnisynth.validate.photometric_run import comparison, run_photometric
 from omnisynth.validate.report import calibration_entry, camera_fields, plots, write_report
 from omnisynth.validate.results import read_result
 
@@ -46,6 +49,9 @@ class ValidationSettings:
     xi_tol: float = 0.05
     check: str | None = None  # the calibrator --expect-xi checks (default: the first)
     scale_calibration: bool = False  # scale --result files of another image size
+    photometric_start: str = "omnisynth"  # the corner-based start of omnisynth-photometric
+    photometric_blur_px: float = 0.35  # its final board blur, pixels
+    photometric_step: int = 1  # its pixel subsampling
 
     def validated(self) -> ValidationSettings:
         """Self, or ValidationError naming the flag that is out of range (all of them are
@@ -67,10 +73,32 @@ class ValidationSettings:
         if self.loss not in backends.LOSSES:
             raise ValidationError(f"--loss: must be one of {', '.join(backends.LOSSES)}, "
                                   f"got {self.loss!r}")
-        unknown = [c for c in self.calibrators if c not in backends.names()]
+        known = [*backends.names(), PHOTOMETRIC]
+        unknown = [c for c in self.calibrators if c not in known]
         if unknown:
             raise ValidationError(f"--calibrator: unknown {', '.join(unknown)}; known: "
-                                  f"{', '.join(backends.names())}")
+                                  f"{', '.join(known)}")
+        if self.photometric_start not in PHOTOMETRIC_STARTS:
+            raise ValidationError(f"--photometric-start: must be one of "
+                                  f"{', '.join(PHOTOMETRIC_STARTS)}, got "
+                                  f"{self.photometric_start!r}")
+        if not (math.isfinite(self.photometric_blur_px) and 0.1 <= self.photometric_blur_px
+                <= 20):
+            raise ValidationError(f"--photometric-blur: must be 0.1 to 20 pixels, got "
+                                  f"{self.photometric_blur_px}")
+        if not 1 <= self.photometric_step <= 16:
+            raise ValidationError(f"--photometric-step: must be an integer 1 to 16, got "
+                                  f"{self.photometric_step}")
+        if PHOTOMETRIC in self.calibrators and self.photometric_start not in self.calibrators:
+            # the start runs first and is reported beside it
+            self.calibrators.insert(self.calibrators.index(PHOTOMETRIC),
+                                    self.photometric_start)
+        elif PHOTOMETRIC in self.calibrators and (
+                self.calibrators.index(self.photometric_start)
+                > self.calibrators.index(PHOTOMETRIC)):
+            self.calibrators.remove(self.photometric_start)
+            self.calibrators.insert(self.calibrators.index(PHOTOMETRIC),
+                                    self.photometric_start)
         if self.expect_xi is not None and not (self.check or self.calibrators):
             raise ValidationError("--expect-xi needs a calibrator (--calibrator or --check)")
         if self.check is not None and self.check not in self.calibrators:
@@ -86,6 +114,7 @@ class Progress:
     view: Callable[[str], None] | None = None
     calibrator_started: Callable[[str, int], None] | None = None
     calibrator_done: Callable[[CalibrationResult], None] | None = None
+    photometric_iteration: Callable[[int, float, int, float], None] | None = None
 
 
 def xi_check(report: dict[str, Any], name: str, expect: float, tol: float) -> dict[str, Any]:
@@ -153,8 +182,13 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
     for name in settings.calibrators:
         if progress.calibrator_started:
             progress.calibrator_started(name, len(views))
-        result = backends.run(name, views, truth.width, truth.height, loss=settings.loss,
-                              f_scale=settings.loss_scale)
+        if name == PHOTOMETRIC:
+            result = run_photometric(dataset, results[settings.photometric_start],
+                                     settings.photometric_blur_px, settings.photometric_step,
+                                     progress=progress.photometric_iteration, corners=views)
+        else:
+            result = backends.run(name, views, truth.width, truth.height, loss=settings.loss,
+                                  f_scale=settings.loss_scale)
         results[name] = result
         entries[name], diff = calibration_entry(result, dataset, views)
         if result.camera is not None:
@@ -180,6 +214,8 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
         "calibrations": entries,
         "results": external_entries,
     }
+    if PHOTOMETRIC in entries:
+        report["photometric"] = comparison(entries, settings.photometric_start)
     if settings.expect_xi is not None:
         name = settings.check or settings.calibrators[0]
         report["check"] = xi_check(report, name, settings.expect_xi, settings.xi_tol)

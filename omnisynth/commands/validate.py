@@ -10,7 +10,11 @@ from tqdm import tqdm
 
 from omnisynth.commands.common import EXIT_CHECK_FAILED
 from omnisynth.validate import calibrate as backends
+from omnisynth.validate.photometric_run import DEFAULT_BLUR_PX, DEFAULT_START, STARTS
+from omnisynth.validate.photometric_run import NAME as PHOTOMETRIC
 from omnisynth.validate.validation import DEFAULT_CALIBRATORS
+
+CALIBRATORS = [*backends.names(), PHOTOMETRIC]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -18,8 +22,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     v = sub.add_parser("validate", help="detect, calibrate and compare a dataset with its truth")
     v.add_argument("dataset", type=Path, metavar="DATASET",
                    help="dataset folder (holds dataset.json)")
-    v.add_argument("--calibrator", action="append", choices=backends.names(), metavar="NAME",
-                   help="calibration back end, one of " + ", ".join(backends.names())
+    v.add_argument("--calibrator", action="append", choices=CALIBRATORS, metavar="NAME",
+                   help="calibration back end, one of " + ", ".join(CALIBRATORS)
                         + " (repeat the flag for several; default: all four, or none "
                           "when --result is given)")
     v.add_argument("--result", action="append", type=Path, default=[], metavar="FILE",
@@ -40,6 +44,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="robust loss of our solver (scipy names; OpenCV has none)")
     v.add_argument("--loss-scale", type=float, default=1.0, metavar="PX",
                    help="inlier scale of --loss in pixels")
+    v.add_argument("--photometric-start", choices=list(STARTS), default=DEFAULT_START,
+                   metavar="NAME", help=f"corner-based calibrator {PHOTOMETRIC} starts from "
+                   f"and keeps the fixed parameters of: {', '.join(STARTS)} (default "
+                   f"{DEFAULT_START}); it runs first and is reported beside it")
+    v.add_argument("--photometric-blur", type=float, default=DEFAULT_BLUR_PX, metavar="PX",
+                   help=f"final board blur of {PHOTOMETRIC}'s model, in pixels (default "
+                        f"{DEFAULT_BLUR_PX}; a first level blurs 4x more, at least 1.5 px)")
+    v.add_argument("--photometric-step", type=int, default=1, metavar="N",
+                   help=f"{PHOTOMETRIC} uses every N-th pixel in x and y (default 1)")
     v.add_argument("--out", type=Path, metavar="DIR",
                    help="report folder (default: DATASET/report)")
     v.add_argument("--no-verify", action="store_true",
@@ -64,7 +77,9 @@ def run(args: argparse.Namespace) -> int:
         calibrators=calibrators, results=args.result, detector=args.detector, noise=args.noise,
         seed=args.seed, loss=args.loss, loss_scale=args.loss_scale, expect_xi=args.expect_xi,
         xi_tol=args.xi_tol, check=args.check,
-        scale_calibration=args.scale_calibration).validated()
+        scale_calibration=args.scale_calibration, photometric_start=args.photometric_start,
+        photometric_blur_px=args.photometric_blur,
+        photometric_step=args.photometric_step).validated()
     dataset = load_dataset(args.dataset)
     if not args.no_verify:
         from omnisynth.validate.verify import verify_inputs
@@ -85,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
     def started(name: str, n_views: int) -> None:
         if "calibrating" not in bars:
-            bars["calibrating"] = tqdm(total=len(calibrators), desc="calibrating",
+            bars["calibrating"] = tqdm(total=len(settings.calibrators), desc="calibrating",
                                        unit="calibrator", file=sys.stderr)
         bars["calibrating"].set_postfix_str(f"{name} ({n_views} views)")
 
@@ -99,9 +114,14 @@ def run(args: argparse.Namespace) -> int:
                 f", rms {result.rms_px:.3f} px" if result.rms_px is not None else "")
         tqdm.write(f"{result.name}: {result.status}{detail}", file=sys.stderr)
 
+    def iterated(iteration: int, rms: float, pixels: int, seconds: float) -> None:
+        tqdm.write(f"{PHOTOMETRIC}: iteration {iteration}, residual RMS {rms:.5f} on "
+                   f"{pixels} pixels, {seconds:.1f} s", file=sys.stderr)
+
     try:
         report = validate_dataset(dataset, out, settings, Progress(
-            view=viewed, calibrator_started=started, calibrator_done=done))
+            view=viewed, calibrator_started=started, calibrator_done=done,
+            photometric_iteration=iterated))
     finally:
         for bar in bars.values():
             bar.close()

@@ -1,0 +1,184 @@
+"""``omnisynth-photometric`` on a dataset: the images and the camera response read from the
+folder, the start taken from a corner-based calibrator's result, the fit of
+:mod:`omnisynth.validate.photometric`, and its comparison with the start for the report.
+
+The start's free parameter groups are kept: started from ``omnisynth`` (distortion and skew
+fixed at 0) the photometric fit keeps them fixed; from ``omnisynth-free`` every parameter is
+free.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from omnisynth.reporting import fmt, markdown_table
+from omnisynth.validate.calibrate import CalibrationResult
+from omnisynth.validate.data import Dataset
+from omnisynth.validate.photometric import (
+    Observation,
+    PhotometricSettings,
+    linear_image,
+    prepare_views,
+    solve,
+)
+from omnisynth.validate.solver import PRESETS, View, project_params
+
+NAME = "omnisynth-photometric"
+STARTS = {"omnisynth": PRESETS["fixed-distortion"], "omnisynth-free": PRESETS["all-free"]}
+"""Calibrators the photometric fit may start from, and the parameter groups it then fixes."""
+DEFAULT_START = "omnisynth"
+
+
+DEFAULT_BLUR_PX = 0.35
+"""The final level's board blur: close to the observed edge's own width (the pixel's box
+footprint has a standard deviation of 1/sqrt(12) = 0.29 px). Measured on the default
+calibration dataset: 0.35 px recovered xi to 3.5e-4 and the projection to 0.017 px mean,
+0.5 px to 1.6e-3 / 0.033 px, 1 px to 1.6e-3 / 0.065 px (docs/DESIGN.md)."""
+COARSE_FACTOR = 4.0
+"""The first level blurs COARSE_FACTOR times more (at least 1.5 px): a basin of a few pixels
+for a start that is a pixel off, at the price of a biased edge model that the fine level
+then removes."""
+COARSE_ITERATIONS = 5
+
+
+def blur_levels(final_px: float) -> tuple[float, ...]:
+    """The blur schedule, coarse to fine, pixels."""
+    coarse = max(COARSE_FACTOR * final_px, 1.5)
+    return (coarse, final_px) if coarse > final_px else (final_px,)
+
+
+def run_photometric(dataset: Dataset, start: CalibrationResult,
+                    blur_px: float = DEFAULT_BLUR_PX, pixel_step: int = 1,
+                    max_iterations: int = 20,
+                    progress: Callable[[int, float, int, float], None] | None = None,
+                    corners: list[View] | None = None) -> CalibrationResult:
+    """The photometric refinement of ``start`` on ``dataset``'s images, coarse to fine over
+    :func:`blur_levels`; failures are failed results (never exceptions), as for every
+    calibrator. ``corners``: the observed corners, whose reprojection RMS under the refined
+    calibration is reported as its ``rms_px`` (the photometric fit does not use them)."""
+    t0 = time.perf_counter()
+    if start.status != "ok" or start.camera is None:
+        return CalibrationResult(name=NAME, status="failed",
+                                 reason=f"its start {start.name} failed: {start.reason}")
+    if start.name not in STARTS:
+        return CalibrationResult(name=NAME, status="failed",
+                                 reason=f"cannot start from {start.name}; starts: "
+                                        f"{', '.join(STARTS)}")
+    response = dataset.raw.get("response", {})
+    images: dict = {}
+    targets = {}
+    for tv in dataset.views:
+        if tv.view_id not in start.poses or tv.target is None:
+            continue
+        if tv.image not in images:
+            images[tv.image] = linear_image(np.asarray(Image.open(tv.image)), response)
+        targets[tv.view_id] = tv
+    camera, poses = start.camera, dict(start.poses)
+    levels, fits, done = [], [], 0
+    try:
+        for level, blur in enumerate(blur_levels(blur_px)):
+            last = level == len(blur_levels(blur_px)) - 1
+            settings = PhotometricSettings(
+                fixed_groups=STARTS[start.name], blur_sigma_px=blur, pixel_step=pixel_step,
+                max_iterations=(max_iterations - done) if last else min(
+                    COARSE_ITERATIONS, max_iterations))
+            observations = [Observation(vid, tv.target_id, tv.target, *images[tv.image],
+                                        poses[vid]) for vid, tv in targets.items()]
+            views, sigma = prepare_views(observations, camera, settings)
+            if len(views) < 2:
+                raise ValueError(f"only {len(views)} view(s) with enough board pixels")
+
+            def step(k: int, rms: float, n: int, s: float, offset: int = done) -> None:
+                if progress:
+                    progress(offset + k, rms, n, s)
+
+            fit = solve(views, camera, [poses[v.id] for v in views], settings, step)
+            camera, done = fit.camera, done + fit.iterations
+            poses.update(fit.poses)
+            fits.append(fit)
+            levels.append({"blur_sigma_px": blur, "blur_sigma_m": sigma,
+                           "iterations": fit.iterations, "converged": fit.converged,
+                           "rms_curve": fit.rms_curve, "pixels_curve": fit.pixels_curve,
+                           "seconds_per_iteration": fit.seconds, "views": len(views)})
+    except (ValueError, np.linalg.LinAlgError) as err:
+        return CalibrationResult(name=NAME, status="failed", reason=f"{err}")
+    seconds = [s for f in fits for s in f.seconds]
+    per_iter = float(np.mean(seconds)) if seconds else 0.0
+    result = CalibrationResult(name=NAME, status="ok", camera=camera,
+                               poses={k: poses[k] for k in fits[-1].poses},
+                               seconds=time.perf_counter() - t0,
+                               rms_px=_corner_rms(camera, fits[-1].poses, corners or []))
+    final = fits[-1]
+    result.notes.append(
+        f"started from {start.name}; {done} iteration(s) of {per_iter:.1f} s on about "
+        f"{final.pixels_curve[-1]} pixels of {len(final.poses)} views, board blur "
+        + " then ".join(f"{lv['blur_sigma_px']:g} px" for lv in levels)
+        + f"; residual RMS {fits[0].rms_curve[0]:.4f} -> {final.rms_curve[-1]:.4f} "
+        "(linear radiance)" + ("" if final.converged else "; stopped at the iteration limit"))
+    result.details["photometric"] = {
+        "start": start.name, "iterations": done, "converged": final.converged,
+        "pixel_step": pixel_step, "levels": levels,
+        "photometric_terms": final.photometric}
+    return result
+
+
+def _corner_rms(camera: object, poses: dict[str, np.ndarray], corners: list[View]
+                ) -> float | None:
+    """RMS (pixels) of the observed corners' reprojection errors under camera and poses."""
+    errors = [project_params(camera.params(), v.object_points @ poses[v.id][:3, :3].T
+                             + poses[v.id][:3, 3]) - v.image_points
+              for v in corners if v.id in poses]
+    if not errors:
+        return None
+    return float(np.sqrt(np.mean(np.sum(np.concatenate(errors) ** 2, axis=1))))
+
+
+def comparison(entries: dict[str, Any], start: str) -> dict[str, Any] | None:
+    """The photometric entry beside its start's: (start, photometric) for every figure."""
+    end, first = entries.get(NAME), entries.get(start)
+    if not end or not first or end.get("status") != "ok" or first.get("status") != "ok":
+        return None
+
+    def pair(get: Callable[[dict], float | None]) -> list[float | None]:
+        return [get(first), get(end)]
+
+    return {
+        "start": start,
+        "xi_error": pair(lambda e: e["errors"]["xi"]),
+        "fu_error_relative": pair(lambda e: e["errors"]["fu_relative"]),
+        "projection_diff_mean_px": pair(lambda e: e["projection_diff_px"]["mean"]),
+        "projection_diff_max_px": pair(lambda e: e["projection_diff_px"]["max"]),
+        "rotation_error_mean_deg": pair(lambda e: e["pose_error_summary"]["rotation_deg_mean"]),
+        "translation_error_mean_m": pair(
+            lambda e: e["pose_error_summary"]["translation_m_mean"]),
+        "seconds": pair(lambda e: e["seconds"]),
+    }
+
+
+def markdown_section(report: dict[str, Any]) -> list[str]:
+    """The report's photometric section; empty when it did not run."""
+    cmp = report.get("photometric")
+    if not cmp:
+        return []
+    rows = []
+    for label, key, digits, scale in (
+            ("xi error", "xi_error", 5, 1.0), ("fu error %", "fu_error_relative", 4, 100.0),
+            ("proj. diff mean px", "projection_diff_mean_px", 4, 1.0),
+            ("proj. diff max px", "projection_diff_max_px", 4, 1.0),
+            ("rot. err mean deg", "rotation_error_mean_deg", 4, 1.0),
+            ("trans. err mean mm", "translation_error_mean_m", 4, 1000.0),
+            ("time s", "seconds", 2, 1.0)):
+        a, b = cmp[key]
+        ratio = (abs(b) / abs(a)) if a not in (None, 0) and b is not None else math.nan
+        rows.append([label, fmt(None if a is None else scale * a, digits),
+                     fmt(None if b is None else scale * b, digits), fmt(ratio, 3)])
+    return ["## Photometric refinement", "",
+            f"`{NAME}` started from `{cmp['start']}` and matched rendered boards to the images "
+            "(ratio: |photometric| / |start|; below 1 is better).", "",
+            *markdown_table(["figure", cmp["start"], NAME, "ratio"], rows), ""]
