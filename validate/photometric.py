@@ -53,6 +53,9 @@ from omnisynth.validate.solver import free_parameters
 N_PHOTOMETRIC = 7  # six shading coefficients and an offset
 N_BLOCK = 6 + N_PHOTOMETRIC
 MAX_LAMBDA = 1e12
+MAX_TRIALS = 6
+"""Damped steps tried per iteration; none lowering the cost (lambda grown 2^21-fold) ends
+the fit: a minimum to the model's resolution."""
 EDGE_GRADIENT_FRACTION = 1e-4
 """Pixels whose albedo gradient is below this fraction of the view's largest get no geometric
 derivatives (the Gaussian's tail there is below 1e-4 of its peak: about 4.3 sigmas from the
@@ -96,6 +99,10 @@ class PhotometricResult:
     iterations: int
     seconds: list[float] = field(default_factory=list)  # per iteration
     converged: bool = False
+    std: dict[str, float] = field(default_factory=dict)
+    """Standard deviations of the free intrinsics: s^2 S^-1 at the last linearisation (S the
+    Schur complement of J^T J over the views, s^2 = SSR / (m - n)); pixels' errors are taken
+    as independent, which the model's own errors at edges are not: a lower bound."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -290,6 +297,7 @@ def solve(views: list[PhotometricView], camera: UnifiedCamera, poses: list[np.nd
     converged = False
     iterations = 0
     n_i, n_v = len(free), len(views)
+    std: dict[str, float] = {}
     while iterations < settings.max_iterations:
         start = time.perf_counter()
         a = np.zeros((n_i, n_i))
@@ -315,7 +323,12 @@ def solve(views: list[PhotometricView], camera: UnifiedCamera, poses: list[np.nd
             pixels_curve.append(n)
         iterations += 1
         accepted = None
-        while lam <= MAX_LAMBDA:
+        n_here = sum(int(m.sum()) for m in masks)
+        ssr = sum(float(np.sum(r[m] ** 2)) for r, m in zip(residuals, masks, strict=True))
+        std = _intrinsic_std(a, b, c, ssr, n_here, n_i + N_BLOCK * n_v, free)
+        for _trial in range(MAX_TRIALS):
+            if lam > MAX_LAMBDA:
+                break
             d_i, d_b = Bundle.damped_step(a, b, c, g_i, g_b, lam)
             trial = params.copy()
             trial[free] += d_i
@@ -355,4 +368,18 @@ def solve(views: list[PhotometricView], camera: UnifiedCamera, poses: list[np.nd
         poses={v.id: rigid(rot[k], trans[k]) for k, v in enumerate(views)},
         photometric={v.id: photo[k].tolist() for k, v in enumerate(views)},
         rms_curve=rms_curve, pixels_curve=pixels_curve, iterations=iterations,
-        seconds=seconds, converged=converged)
+        seconds=seconds, converged=converged, std=std)
+
+
+def _intrinsic_std(a: np.ndarray, b: np.ndarray, c: np.ndarray, ssr: float, m: int, n: int,
+                   free: np.ndarray) -> dict[str, float]:
+    """sqrt(diag(s^2 S^-1)) by name (see PhotometricResult.std); NaN where S is singular."""
+    names = [INTRINSIC_NAMES[k] for k in free]
+    try:
+        c_inv = np.linalg.inv(c)
+        s = a - np.einsum("vij,vjk,vlk->il", b, c_inv, b)
+        cov = np.linalg.inv(s) * ssr / max(m - n, 1)
+        return {k: float(np.sqrt(max(v, 0.0))) for k, v in zip(names, np.diag(cov),
+                                                                  strict=True)}
+    except np.linalg.LinAlgError:
+        return dict.fromkeys(names, math.nan)

@@ -113,7 +113,8 @@ def run_photometric(dataset: Dataset, start: CalibrationResult,
     result = CalibrationResult(name=NAME, status="ok", camera=camera,
                                poses={k: poses[k] for k in fits[-1].poses},
                                seconds=time.perf_counter() - t0,
-                               rms_px=_corner_rms(camera, fits[-1].poses, corners or []))
+                               rms_px=_corner_rms(camera, fits[-1].poses, corners or []),
+                               std=fits[-1].std)
     final = fits[-1]
     result.notes.append(
         f"started from {start.name}; {done} iteration(s) of {per_iter:.1f} s on about "
