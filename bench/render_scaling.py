@@ -10,7 +10,8 @@ measured in the same run (the machine is shared: repeat, and read the ratios):
    process (imports, both passes, EXR, PNG, checksums, sidecars, dataset.json), and the same
    through ``write_dataset`` with the writer thread off (``LocalExecutor(background=False)``,
    the loop before the writer thread). Printed: medians of ``--repeats`` interleaved runs and
-   their ratios to the floor, and whether both writers gave the same sha256 for every file.
+   their ratios to the floor, the CPU seconds (user + system: the work, which the load of a
+   shared machine changes less) and whether both writers gave the same sha256 for every file.
 2. **Ray**: frames per minute for ``local``, ``ray`` with 1 worker (2 threads) and 2 workers
    (1 thread each) on a local cluster of this machine's cores; the wall time includes starting
    the actors (import, scene load, kernel compilation), the steady rate counts frames after
@@ -30,6 +31,7 @@ import argparse
 import hashlib
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -72,10 +74,20 @@ write_dataset(load_spec(sys.argv[1]), Path(sys.argv[3]), frame_limit=int(sys.arg
 """
 
 
-def timed(cmd: list[str]) -> float:
+CPU: dict[str, list[float]] = {}
+"""CPU seconds (user + system) of each run, by name: the work done, which a shared machine's
+load changes less than the wall time."""
+
+
+def timed(cmd: list[str], name: str = "") -> float:
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run(cmd, check=True, capture_output=True)
-    return time.perf_counter() - start
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU.setdefault(name, []).append(after.ru_utime + after.ru_stime - before.ru_utime
+                                    - before.ru_stime)
+    return wall
 
 
 def digests(out: Path) -> dict[str, str]:
@@ -90,23 +102,28 @@ def floor_section(frames: int, repeats: int) -> None:
     for rep in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             a, b = Path(tmp) / "cli", Path(tmp) / "plain"
-            times["floor"].append(timed([py, "-c", FLOOR, str(SPEC), str(frames)]))
+            times["floor"].append(timed([py, "-c", FLOOR, str(SPEC), str(frames)], "floor"))
             times["cli"].append(timed([cli, "render", str(SPEC), "--out", str(a),
-                                       "--frames", str(frames)]))
+                                       "--frames", str(frames)], "cli"))
             times["no_writer_thread"].append(
-                timed([py, "-c", NO_WRITER_THREAD, str(SPEC), str(frames), str(b)]))
+                timed([py, "-c", NO_WRITER_THREAD, str(SPEC), str(frames), str(b)],
+                      "no_writer_thread"))
             same.append(digests(a) == digests(b))
         print(f"  run {rep + 1}: " + ", ".join(f"{k} {v[-1]:.2f} s" for k, v in times.items()),
               flush=True)
     floor = statistics.median(times["floor"])
     print(f"{frames} frames, median of {repeats} interleaved runs (fresh processes)")
-    print(f"{'':<34} {'median s':>9} {'x floor':>8}  {'range s':>13}")
+    print(f"{'':<34} {'median s':>9} {'x floor':>8}  {'range s':>13} {'CPU s':>7} "
+          f"{'x floor':>8}")
+    cpu_floor = statistics.median(CPU["floor"])
     for name, label in (("floor", "floor (perspective, RGB only)"),
                         ("cli", "omnisynth render (writer thread)"),
                         ("no_writer_thread", "write_dataset, no writer thread")):
         med = statistics.median(times[name])
+        cpu = statistics.median(CPU[name])
         print(f"{label:<34} {med:>9.2f} {med / floor:>8.3f}  "
-              f"{min(times[name]):>6.2f}-{max(times[name]):<6.2f}")
+              f"{min(times[name]):>6.2f}-{max(times[name]):<6.2f} {cpu:>7.2f} "
+              f"{cpu / cpu_floor:>8.3f}")
     ratios = [c / f for c, f in zip(times["cli"], times["floor"], strict=True)]
     speedup = statistics.median(times["no_writer_thread"]) / statistics.median(times["cli"])
     print(f"end to end over the floor, run by run: {', '.join(f'{r:.3f}' for r in ratios)}")
