@@ -328,7 +328,7 @@ def read_toml(path: str | Path) -> dict[str, Any]:
 
 def load_spec(path: str | Path) -> DatasetSpec:
     """Read and validate a TOML spec file (the files it names are relative to its folder)."""
-    return parse_spec(read_toml(path), base=Path(path).parent)
+    return parse_spec(read_toml(path), base=Path(path).resolve().parent)  # absolute: workers
 
 
 MAX_INPUT_BYTES = 256 * 2**20
