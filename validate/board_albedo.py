@@ -28,11 +28,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
-SAMPLES_PER_SIGMA = 3.0
+SAMPLES_PER_SIGMA = 6.0
 SUPERSAMPLE = 4
 PAD_SIGMAS = 4.0
 """The grid extends this many sigmas beyond the board (white there: albedo_at's outside)."""
-MAX_GRID_SIDE = 4096
+MAX_GRID_SIDE = 6000
 KEYS_A = -0.5
 
 

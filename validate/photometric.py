@@ -71,9 +71,9 @@ class PhotometricSettings:
     circle_erosion_px: float = 20.0
     edge_margin_sigmas: float = 4.0
     max_iterations: int = 20
-    tolerance_chi2: float = 1e-3  # the chi-square decrease (in units of the residual
-    # variance) below which the iterations stop: the parameters are then within about
-    # sqrt(tolerance) of their standard deviations of the minimum along its flattest valley
+    tolerance_chi2: float = 1e-3  # the iterations stop when a Gauss-Newton step would lower
+    # the chi-square (residuals over their variance) by less: the parameters are then within
+    # about sqrt(tolerance) of a standard deviation of the minimum, along every direction
     pixel_step: int = 1  # every pixel_step-th pixel in x and y
 
 
@@ -326,6 +326,13 @@ def solve(views: list[PhotometricView], camera: UnifiedCamera, poses: list[np.nd
         n_here = sum(int(m.sum()) for m in masks)
         ssr = sum(float(np.sum(r[m] ** 2)) for r, m in zip(residuals, masks, strict=True))
         std = _intrinsic_std(a, b, c, ssr, n_here, n_i + N_BLOCK * n_v, free)
+        # the Gauss-Newton decrement: the chi-square an undamped step would still gain
+        d_i, d_b = Bundle.damped_step(a, b, c, g_i, g_b, 0.0)
+        decrement = -float(g_i @ d_i + np.sum(g_b * d_b)) / max(ssr / max(n_here, 1), 1e-300)
+        if decrement < settings.tolerance_chi2:
+            iterations -= 1
+            converged = True
+            break
         for _trial in range(MAX_TRIALS):
             if lam > MAX_LAMBDA:
                 break
@@ -360,9 +367,7 @@ def solve(views: list[PhotometricView], camera: UnifiedCamera, poses: list[np.nd
         pixels_curve.append(n)
         if progress:
             progress(iterations, rms_curve[-1], n, seconds[-1])
-        if old - new <= settings.tolerance_chi2 * total / max(n, 1):
-            converged = True
-            break
+
     return PhotometricResult(
         camera=camera.with_params(params),
         poses={v.id: rigid(rot[k], trans[k]) for k, v in enumerate(views)},

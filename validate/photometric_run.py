@@ -44,7 +44,10 @@ COARSE_FACTOR = 4.0
 """The first level blurs COARSE_FACTOR times more (at least 1.5 px): a basin of a few pixels
 for a start that is a pixel off, at the price of a biased edge model that the fine level
 then removes."""
-COARSE_ITERATIONS = 5
+COARSE_ITERATIONS = 3
+DEFAULT_STEP = 2
+"""Every second pixel in x and y: a quarter of the pixels and of the time an iteration (0.5 s
+against 2-4 s on the default calibration dataset, docs/DESIGN.md has both results)."""
 
 
 def blur_levels(final_px: float) -> tuple[float, ...]:
@@ -54,7 +57,7 @@ def blur_levels(final_px: float) -> tuple[float, ...]:
 
 
 def run_photometric(dataset: Dataset, start: CalibrationResult,
-                    blur_px: float = DEFAULT_BLUR_PX, pixel_step: int = 1,
+                    blur_px: float = DEFAULT_BLUR_PX, pixel_step: int = DEFAULT_STEP,
                     max_iterations: int = 20,
                     progress: Callable[[int, float, int, float], None] | None = None,
                     corners: list[View] | None = None) -> CalibrationResult:

@@ -51,7 +51,7 @@ class ValidationSettings:
     scale_calibration: bool = False  # scale --result files of another image size
     photometric_start: str = "omnisynth"  # the corner-based start of omnisynth-photometric
     photometric_blur_px: float = 0.35  # its final board blur, pixels
-    photometric_step: int = 1  # its pixel subsampling
+    photometric_step: int = 2  # its pixel subsampling (photometric_run.DEFAULT_STEP)
 
     def validated(self) -> ValidationSettings:
         """Self, or ValidationError naming the flag that is out of range (all of them are

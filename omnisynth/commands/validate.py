@@ -10,7 +10,12 @@ from tqdm import tqdm
 
 from omnisynth.commands.common import EXIT_CHECK_FAILED
 from omnisynth.validate import calibrate as backends
-from omnisynth.validate.photometric_run import DEFAULT_BLUR_PX, DEFAULT_START, STARTS
+from omnisynth.validate.photometric_run import (
+    DEFAULT_BLUR_PX,
+    DEFAULT_START,
+    DEFAULT_STEP,
+    STARTS,
+)
 from omnisynth.validate.photometric_run import NAME as PHOTOMETRIC
 from omnisynth.validate.validation import DEFAULT_CALIBRATORS
 
@@ -51,8 +56,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--photometric-blur", type=float, default=DEFAULT_BLUR_PX, metavar="PX",
                    help=f"final board blur of {PHOTOMETRIC}'s model, in pixels (default "
                         f"{DEFAULT_BLUR_PX}; a first level blurs 4x more, at least 1.5 px)")
-    v.add_argument("--photometric-step", type=int, default=1, metavar="N",
-                   help=f"{PHOTOMETRIC} uses every N-th pixel in x and y (default 1)")
+    v.add_argument("--photometric-step", type=int, default=DEFAULT_STEP, metavar="N",
+                   help=f"{PHOTOMETRIC} uses every N-th pixel in x and y (default "
+                        f"{DEFAULT_STEP})")
     v.add_argument("--out", type=Path, metavar="DIR",
                    help="report folder (default: DATASET/report)")
     v.add_argument("--no-verify", action="store_true",
