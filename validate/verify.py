@@ -668,8 +668,10 @@ class _FullCheck:
 
     def _valid_mask(self) -> np.ndarray:
         """The camera's validity mask (H, W), computed once (only for a size an EXR has)."""
-        if self._valid is None:
-            self._valid = self.camera.unproject(self.camera.pixel_grid())[1]
+        if self._valid is None:  # the writer's rule, lifted in bands of rows (large frames)
+            from omnisynth.render.dataset import valid_mask
+
+            self._valid = valid_mask(self.camera)
         return self._valid
 
     def _decode_png(self, path: Path, name: str) -> np.ndarray | None:
