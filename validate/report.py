@@ -70,7 +70,8 @@ def calibration_entry(result: CalibrationResult, dataset: Dataset,
         "std": result.std,
         "rms_px": result.rms_px,
         "projection_diff_px": {k: v for k, v in diff.items() if not k.startswith("_")},
-        "projection_diff_board_aligned_px": board_aligned_difference(result, dataset, diff),
+        "projection_diff_board_aligned_px": board_aligned_difference(result, dataset, diff,
+                                                                     views),
         "projection_diff_seen_px": seen_difference(result, diff, views),
         "pose_errors": per_view,
         "pose_error_summary": {
@@ -97,9 +98,10 @@ def calibration_entry(result: CalibrationResult, dataset: Dataset,
     return entry, diff
 
 
-def board_aligned_difference(result: CalibrationResult, dataset: Dataset, diff: dict
-                             ) -> dict[str, float | None]:
-    """Mean and max of |e(p)| over the projection difference's pixels after carrying the
+def board_aligned_difference(result: CalibrationResult, dataset: Dataset, diff: dict,
+                             views: list[View]) -> dict[str, float | None]:
+    """Mean and max of |e(p)| over the projection difference's pixels, and its mean over the
+    seen ones (:func:`seen_difference`'s), after carrying the
     recovered rays into the true camera frame through the boards' poses
     (:func:`omnisynth.validate.uncertainty.board_aligned_errors`, the frame the uncertainty
     maps describe). A model with a free orientation (mrcal's splined one: its spline can
@@ -108,12 +110,14 @@ def board_aligned_difference(result: CalibrationResult, dataset: Dataset, diff: 
     truth_poses = {v.view_id: v.T_cam_target for v in dataset.views}
     pixels = diff["_pixels"]
     if not len(pixels) or not result.poses:
-        return {"mean": None, "max": None}
+        return {"mean": None, "max": None, "seen_mean": None}
     errors, ok = board_aligned_errors(result.camera, result.poses, dataset.camera,
                                       truth_poses, pixels)
     d = np.linalg.norm(errors[ok], axis=1)
+    seen = seen_mask(pixels, [v.image_points for v in views if v.id in result.poses])[ok]
     return {"mean": float(d.mean()) if d.size else None,
-            "max": float(d.max()) if d.size else None}
+            "max": float(d.max()) if d.size else None,
+            "seen_mean": float(d[seen].mean()) if seen.any() else None}
 
 
 def seen_difference(result: CalibrationResult, diff: dict, views: list[View]

@@ -7,7 +7,8 @@ For each (scenario, calibrator), over its seeds (one dataset each):
   model, project with the true one): mean over seeds of each calibration's mean, and the
   largest of their maxima; the uncovered share (pixels the recovered model cannot lift); the
   seen mean (over the pixels inside some view's corners, where the data constrained the
-  model); the board-aligned mean (after the pose-implied rotation of the camera frame);
+  model); the board-aligned mean (after the pose-implied rotation of the camera frame; a
+  splined model's frame is free to turn) over the whole image and over the seen pixels;
 * xi error |xi - xi_true| (mean over seeds), only for calibrators whose model has xi;
 * time (seconds, mean; the calibration's own run, not detection);
 * uncertainty honesty, for calibrators that report an uncertainty: the mean over seeds of the
@@ -54,6 +55,7 @@ def aggregate(entries: list[dict[str, Any]]) -> dict[str, Any]:
         "projection_diff_max_px": _max([d.get("max") for d in diff]),
         "uncovered_fraction": _mean([d.get("uncovered_fraction") for d in diff]),
         "board_aligned_mean_px": _mean([a.get("mean") for a in aligned]),
+        "board_aligned_seen_mean_px": _mean([a.get("seen_mean") for a in aligned]),
         "seen_mean_px": _mean([v.get("mean") for v in seen]),
         "xi_error_abs": _mean(xi) if xi else None,
         "seconds": _mean([e.get("seconds") for e in ok]),
@@ -103,19 +105,21 @@ def markdown(board: dict[str, Any], wall_seconds: float | None = None,
               "the means and max of the maxima, px); the share of the true image the "
               "recovered model cannot lift; its mean over the pixels inside some view's "
               "corners (seen: where the data constrained the model); the same difference "
-              "after the pose-implied "
-              "rotation of the camera frame (board-aligned); |xi error| where the model has "
+              "after the rotation of the camera frame the boards' poses imply "
+              "(board-aligned: a splined model's frame is free to turn), over the whole image "
+              "and the seen pixels; |xi error| where the model has "
               "xi; calibration time; and for calibrators that predict their uncertainty, the "
               "share of seen pixels whose true error is within 1 and 2 predicted sigmas "
               f"(Gaussian {100 * board['gaussian_within_1_sigma']:.1f} % and "
               f"{100 * board['gaussian_within_2_sigma']:.1f} %).", ""]
     header = ["scenario", "calibrator", "success", "proj. diff mean px", "proj. diff max px",
-              "uncovered %", "seen mean px", "board-aligned mean px", "|xi err|", "time s",
-              "within 1 sigma %", "within 2 sigma %"]
+              "uncovered %", "seen mean px", "board-aligned mean px",
+              "board-aligned seen px", "|xi err|", "time s", "within 1 sigma %",
+              "within 2 sigma %"]
     rows = [[r["scenario"], r["calibrator"], f"{r['succeeded']}/{r['seeds']}",
              fmt(r["projection_diff_mean_px"], 3), fmt(r["projection_diff_max_px"], 3),
              _percent(r["uncovered_fraction"]), fmt(r["seen_mean_px"], 3),
-             fmt(r["board_aligned_mean_px"], 3),
+             fmt(r["board_aligned_mean_px"], 3), fmt(r["board_aligned_seen_mean_px"], 3),
              fmt(r["xi_error_abs"], 4), fmt(r["seconds"], 2), _percent(r["within_1_sigma"]),
              _percent(r["within_2_sigma"])] for r in board["rows"]]
     lines += [*markdown_table(header, rows), ""]

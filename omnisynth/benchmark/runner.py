@@ -35,7 +35,7 @@ from omnisynth import __version__
 from omnisynth.benchmark.suite import Scenario, Suite
 from omnisynth.reporting import one_line, write_json
 
-RESULT_FORMAT = 1
+RESULT_FORMAT = 2
 """Version of the result files' layout (part of their key)."""
 
 
