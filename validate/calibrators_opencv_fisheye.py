@@ -49,15 +49,17 @@ def _calibrate(views: list[View], width: int, height: int) -> tuple:
                                  criteria=CRITERIA)
 
 
-def _accepts(views: list[View], width: int, height: int) -> bool:
-    """True where cv2.fisheye.calibrate succeeds on ``views`` with a usable camera (finite,
-    focal lengths > 0: a point beyond 90 degrees can drive fy negative without an error)."""
+def _accepts(views: list[View], width: int, height: int, usable: bool = True) -> bool:
+    """True where cv2.fisheye.calibrate succeeds on ``views``; with ``usable``, also with a
+    usable camera (finite, focal lengths > 0: a point beyond 90 degrees can drive fy negative
+    without an error). One view alone is only asked to succeed: its intrinsics are not
+    determined."""
     try:
         rms, k, d, _, _ = _calibrate(views, width, height)
     except cv2.error:
         return False
     values = np.concatenate([np.ravel(k), np.ravel(d), [rms]])
-    return bool(np.all(np.isfinite(values)) and k[0, 0] > 0 and k[1, 1] > 0)
+    return not usable or bool(np.all(np.isfinite(values)) and k[0, 0] > 0 and k[1, 1] > 0)
 
 
 def _extent(view: View, width: int, height: int) -> float:
@@ -73,7 +75,7 @@ def opencv_fisheye(views: list[View], width: int, height: int, loss: str = "line
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)  # a result independent of the machine, as for cv2.omnidir
     try:
-        alone = [v for v in views if _accepts([v], width, height)]
+        alone = [v for v in views if _accepts([v], width, height, usable=False)]
         at_init = [v.id for v in views if v not in alone]
         kept: list[View] = []
         for view in sorted(alone, key=lambda v: _extent(v, width, height)):
