@@ -9,10 +9,10 @@ Folders under ``out``::
                                         (validate/report.py: calibration_entry) and its key
 
 A result is reused when its key, sha256 of (the dataset's run key, the calibrator, the
-detector, omnisynth's version), is the one this run would write; a failed calibration is a
-result too (its reason is kept). Any exception of a dataset (render, detection) or of a
-calibrator (its run and its report entry) becomes a failure of that dataset or calibrator with
-a one-line reason.
+detector, omnisynth's version and :func:`code_fingerprint`, the validators' source), is the
+one this run would write; a failed calibration is a result too (its reason is kept). Any
+exception of a dataset (render, detection) or of a calibrator (its run and its report entry)
+becomes a failure of that dataset or calibrator with a one-line reason.
 
 ``extra`` results (``--result NAME=DIR``): calibrations made elsewhere, one file per dataset,
 ``DIR/<dataset>.<ext>`` or the one file in ``DIR/<dataset>/``, in any format
@@ -22,6 +22,7 @@ projection difference (no poses, no uncertainty); a missing or unreadable file i
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import time
@@ -62,9 +63,24 @@ class DatasetOutcome:
     views_observed: int | None = None
 
 
+@functools.cache
+def code_fingerprint() -> str:
+    """sha256 of every source file of omnisynth.validate (the calibrators, the helper run by
+    mrcal's Python, the comparison and the report entry): a result made by other code is not
+    reused."""
+    import omnisynth.validate
+
+    root = Path(omnisynth.validate.__file__).parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
 def result_key(run_key: str, calibrator: str, detector: str) -> str:
     """sha256 of what makes a result valid for reuse."""
-    text = json.dumps([RESULT_FORMAT, run_key, calibrator, detector, __version__])
+    text = json.dumps([RESULT_FORMAT, run_key, calibrator, detector, __version__,
+                       code_fingerprint()])
     return hashlib.sha256(text.encode()).hexdigest()
 
 
