@@ -18,8 +18,10 @@ rowRange), so the views it accepts are found by trying:
 1. each view alone: a view that fails by itself is *rejected at initialisation*;
 2. the rest one at a time, nearest the image centre first (the largest distance of a view's
    corners from ((W - 1) / 2, (H - 1) / 2), which needs no calibration): a view is kept
-   when the calibration of the kept views with it still succeeds with finite parameters and
-   positive focal lengths, else *rejected in the solve*.
+   when the calibration of the kept views with it still succeeds with finite parameters,
+   positive focal lengths and an RMS of at most 1 px, and lifts none of its corners to 90
+   degrees or beyond (which cv2.fisheye would mirror: a solve that accepts one has folded
+   the lens to fit it), else it is *rejected in the solve*.
 
 The result lists every rejected view (on the paper's lens, those whose corners pass 90
 degrees). The recovered camera is a ``kb4`` model whose projection difference is judged like
@@ -40,6 +42,10 @@ from omnisynth.validate.solver import View
 
 FLAGS = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
 CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+MAX_RMS_PX = 1.0
+"""Largest reprojection RMS of an accepted solve (pixels): the corner detectors here err by
+0.1-0.5 px (DESIGN.md, "Targets"), so a solve above 1 px did not fit its views (measured: the
+views OpenCV accepts on a 220-degree lens fold it to 5 px, k1 = 4124)."""
 
 
 def _calibrate(views: list[View], width: int, height: int) -> tuple:
@@ -52,14 +58,26 @@ def _calibrate(views: list[View], width: int, height: int) -> tuple:
 def _accepts(views: list[View], width: int, height: int, usable: bool = True) -> bool:
     """True where cv2.fisheye.calibrate succeeds on ``views``; with ``usable``, also with a
     usable camera (finite, focal lengths > 0: a point beyond 90 degrees can drive fy negative
-    without an error). One view alone is only asked to succeed: its intrinsics are not
-    determined."""
+    without an error) that fits them (RMS at most :data:`MAX_RMS_PX`). One view alone is only
+    asked to succeed: its intrinsics are not determined."""
     try:
         rms, k, d, _, _ = _calibrate(views, width, height)
     except cv2.error:
         return False
     values = np.concatenate([np.ravel(k), np.ravel(d), [rms]])
-    return not usable or bool(np.all(np.isfinite(values)) and k[0, 0] > 0 and k[1, 1] > 0)
+    return not usable or bool(np.all(np.isfinite(values)) and k[0, 0] > 0 and k[1, 1] > 0
+                              and rms <= MAX_RMS_PX)
+
+
+def _past_90_degrees(views: list[View], width: int, height: int) -> bool:
+    """True where the calibration of ``views`` lifts a corner of the last one to 90 degrees
+    off-axis or beyond (z <= 0, or not liftable): cv2.fisheye cannot model such a corner (it
+    mirrors it), so a solve that accepts it has folded the lens to fit."""
+    _, k, d, _, _ = _calibrate(views, width, height)
+    camera = KannalaBrandtCamera(width, height, float(k[0, 0]), float(k[1, 1]), float(k[0, 2]),
+                                 float(k[1, 2]), *np.ravel(d).tolist())
+    rays, valid = camera.unproject(views[-1].image_points)
+    return bool(not valid.all() or np.any(rays[:, 2] <= 0.0))
 
 
 def _extent(view: View, width: int, height: int) -> float:
@@ -79,7 +97,8 @@ def opencv_fisheye(views: list[View], width: int, height: int, loss: str = "line
         at_init = [v.id for v in views if v not in alone]
         kept: list[View] = []
         for view in sorted(alone, key=lambda v: _extent(v, width, height)):
-            if _accepts([*kept, view], width, height):
+            if _accepts([*kept, view], width, height) and not _past_90_degrees(
+                    [*kept, view], width, height):
                 kept.append(view)
         in_solve = [v.id for v in alone if v not in kept]
         if len(kept) < 3:
