@@ -11,7 +11,9 @@ Checked against mrcal 2.2 as Debian ships it (package mrcal 2.2-4+b1):
 
 * ``/usr/bin/mrcal-calibrate-cameras`` (parse_args: --corners-cache, --lensmodel, --focal,
   --object-spacing, --object-width-n, --object-height-n, --imagersize, --outdir; the model is
-  written to OUTDIR/camera-0.cameramodel with its optimization_inputs);
+  written to OUTDIR/camera-0.cameramodel with its optimization_inputs; solve_initial's
+  expand_intrinsics draws the new distortion terms from numpy's unseeded generator, which we
+  seed, so that a calibration is reproducible);
 * ``mrcal/calibration.py: compute_chessboard_corners`` (corners.vnl: legend ``# filename x y
   level``, exactly W*H rows per image in the board's row-major order, ``-`` to skip a point;
   a row with x < 0 or y < 0 is skipped; an image with 3 or fewer valid points is dropped;
@@ -51,6 +53,8 @@ ROUND_TRIP_PX = 0.01
 """A lifted pixel is valid where projecting its ray returns within this many pixels (mrcal's
 unproject solves by Newton and returns garbage, not NaN, where it does not converge)."""
 LOG_TAIL_LINES = 8
+RANDOM_SEED = 0
+"""numpy's seed inside mrcal-calibrate-cameras (see calibrate)."""
 
 
 def _write_vnl(path: str, names: list, grid: np.ndarray) -> None:
@@ -83,13 +87,20 @@ def calibrate(req: dict, arrays: dict, workdir: str) -> tuple:
     _write_vnl(vnl, names, arrays["grid"])
     outdir = os.path.join(workdir, "out")
     os.makedirs(outdir, exist_ok=True)
-    cmd = [_tool(), "--corners-cache", vnl, "--lensmodel", req["lensmodel"],
+    args = ["--corners-cache", vnl, "--lensmodel", req["lensmodel"],
            "--focal", repr(float(req["focal"])), "--object-spacing", repr(float(req["spacing"])),
            "--object-width-n", str(int(req["width_n"])),
            "--object-height-n", str(int(req["height_n"])),
            "--imagersize", str(int(req["width"])), str(int(req["height"])),
            "--outdir", outdir, req["glob"]]
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=workdir,
+    # the tool itself, in this interpreter, with numpy's generator seeded: it draws the initial
+    # distortions at random (expand_intrinsics: uniform in +-1e-6, unseeded), so two runs on
+    # the same corners otherwise end in different solves
+    runner = ("import runpy, sys, numpy; numpy.random.seed(RANDOM_SEED); "
+              "sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')"
+              ).replace("RANDOM_SEED", str(RANDOM_SEED))
+    proc = subprocess.run([sys.executable, "-I", "-c", runner, _tool(), *args],
+                          capture_output=True, text=True, cwd=workdir,
                           timeout=float(req.get("timeout_s", 600)))
     log = (proc.stdout + proc.stderr).strip().splitlines()
     model_path = os.path.join(outdir, "camera-0.cameramodel")
