@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from omnisynth.geometry import pose_matrix
-from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.cameras import CameraModelBase, UnifiedCamera
 from omnisynth.validate.projection_uncertainty import solver_uncertainty
 from omnisynth.validate.solver import (
     PRESETS,
@@ -56,7 +56,7 @@ class CalibrationResult:
     name: str
     status: str  # "ok" or "failed"
     reason: str | None = None
-    camera: UnifiedCamera | None = None
+    camera: CameraModelBase | None = None  # UnifiedCamera for ours and OpenCV's omnidir
     poses: dict[str, np.ndarray] = field(default_factory=dict)  # view id -> T_cam_target
     rms_px: float | None = None
     std: dict[str, float] = field(default_factory=dict)

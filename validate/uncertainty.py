@@ -63,16 +63,18 @@ class UncertaintyMap:
 
     def summary(self, centre: tuple[float, float]) -> dict[str, float | None]:
         """mean, max, at the image centre and at 90 degrees off-axis (the grid pixels within
-        2 degrees of 90, averaged; None where the grid has none), pixels."""
+        2 degrees of 90, averaged; None where the grid has none), pixels; pixels without a
+        finite prediction are left out."""
         sigma = self.sigma_px()
+        finite = np.isfinite(sigma)
         out: dict[str, float | None] = {
-            "mean": float(np.mean(sigma)) if sigma.size else None,
-            "max": float(np.max(sigma)) if sigma.size else None,
-            "centre": self.at(centre) if sigma.size else None,
+            "mean": float(np.mean(sigma[finite])) if finite.any() else None,
+            "max": float(np.max(sigma[finite])) if finite.any() else None,
+            "centre": self.at(centre) if finite.any() else None,
             "at_90_deg": None,
         }
         if self.theta_deg is not None:
-            ring = np.abs(self.theta_deg - 90.0) <= 2.0
+            ring = finite & (np.abs(self.theta_deg - 90.0) <= 2.0)
             if ring.any():
                 out["at_90_deg"] = float(np.mean(sigma[ring]))
         return out

@@ -60,6 +60,10 @@ def uncertainty_entry(result: CalibrationResult, dataset: Dataset, views: list[V
     def mean(values: np.ndarray, mask: np.ndarray) -> float | None:
         return float(np.mean(values[mask])) if mask.any() else None
 
+    if um.theta_deg is None:  # a calibrator that did not say: the recovered model's angles
+        rays, lifted = result.camera.unproject(um.pixels)
+        um.theta_deg = np.where(lifted, np.degrees(np.arccos(np.clip(rays[:, 2], -1, 1))),
+                                np.nan)
     summary = um.summary(((dataset.camera.width - 1) / 2, (dataset.camera.height - 1) / 2))
     return {
         "method": um.method,
