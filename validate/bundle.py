@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from omnisynth.geometry import rodrigues, skew
-from omnisynth.validate.model_jacobian import project_with_jacobians
+from omnisynth.validate.model_jacobian import project_params, project_with_jacobians
 
 LOSS_NAMES = ("linear", "huber", "soft_l1", "cauchy", "arctan")
 MAX_LAMBDA = 1e16
@@ -56,11 +56,6 @@ def loss_rho(name: str, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if name == "arctan":
         return np.arctan(z), 1.0 / (1 + z * z)
     raise ValueError(f"loss: must be one of {', '.join(LOSS_NAMES)}, got {name!r}")
-
-
-def exp_so3(w: np.ndarray) -> np.ndarray:
-    """Rotation matrices (V, 3, 3) of rotation vectors (V, 3) (Rodrigues' formula)."""
-    return rodrigues(w)
 
 
 @dataclass
@@ -99,8 +94,6 @@ class Bundle:
 
     def residuals(self, params: np.ndarray, rotations: np.ndarray,
                   translations: np.ndarray) -> np.ndarray:
-        from omnisynth.validate.solver import project_params
-
         return project_params(params, self.camera_points(rotations, translations)) - self.img
 
     def linearise(self, params: np.ndarray, rotations: np.ndarray, translations: np.ndarray
@@ -188,7 +181,7 @@ class Bundle:
                 d_i, d_p = self.damped_step(a, b, c, g_i, g_p, lam)
                 new_params = params.copy()
                 new_params[self.free] += d_i
-                new_rot = exp_so3(d_p[:, :3]) @ rot
+                new_rot = rodrigues(d_p[:, :3]) @ rot
                 new_trans = trans + d_p[:, 3:]
                 new_r = self.residuals(new_params, new_rot, new_trans)
                 new_cost = self.cost(new_r, loss, f_scale)

@@ -15,7 +15,7 @@ For a camera-frame point P (metres) and the intrinsics vector of
                                                    d u / d(fu, s, u0) = (xd, yd, 1),
                                                    d v / d(fv, v0) = (yd, 1)
 
-As in :func:`omnisynth.validate.solver.project_params`, zs is clamped to zs >= 1e-6 - xi so
+As in :func:`project_params`, zs is clamped to zs >= 1e-6 - xi so
 that the optimiser never divides by zero; where the clamp acts the derivatives through zs are
 those of the clamped value (zero). tests/test_model_jacobian.py checks every column against
 central differences.
@@ -25,9 +25,28 @@ from __future__ import annotations
 
 import numpy as np
 
-from omnisynth.render.cameras.unified import distort, distortion_jacobian
+from omnisynth.render.cameras.unified import (
+    distort,
+    distorted_to_pixel,
+    distortion_jacobian,
+    sphere_to_normalised,
+)
 
 N_INTRINSICS = 10
+
+
+def project_params(params: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Pixels (N, 2) of camera-frame points (N, 3) for an intrinsics vector (INTRINSIC_NAMES).
+
+    No validity mask (the optimiser needs smooth values): the denominator is kept positive.
+    """
+    fu, fv, s, u0, v0, xi, k1, k2, p1, p2 = params
+    xs, ys, zs = (points / np.linalg.norm(points, axis=1, keepdims=True)).T
+    # keep zs + xi >= 1e-6 so that the optimiser never divides by zero
+    x, y = sphere_to_normalised(xs, ys, np.maximum(zs, 1e-6 - xi), xi)
+    xd, yd = distort(x, y, k1, k2, p1, p2)
+    u, v = distorted_to_pixel(xd, yd, fu, fv, s, u0, v0)
+    return np.stack([u, v], axis=1)
 
 
 def project_with_jacobians(params: np.ndarray, points: np.ndarray

@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from omnisynth.geometry import homography_dlt, rigid
+from omnisynth.geometry import rigid
 from omnisynth.render.cameras import INTRINSIC_NAMES, UnifiedCamera
-from omnisynth.render.cameras.unified import distort, distorted_to_pixel, sphere_to_normalised
 from omnisynth.validate.bundle import Bundle
+from omnisynth.validate.model_jacobian import project_params
 
 GROUPS = {
     "focal": ("fu", "fv"),
@@ -84,18 +84,6 @@ class Solution:
 # ---------------------------------------------------------------------------------------------
 
 
-def project_params(params: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Pixels (N, 2) of camera-frame points (N, 3) for an intrinsics vector (INTRINSIC_NAMES).
-
-    No validity mask (the optimiser needs smooth values): the denominator is kept positive.
-    """
-    fu, fv, s, u0, v0, xi, k1, k2, p1, p2 = params
-    xs, ys, zs = (points / np.linalg.norm(points, axis=1, keepdims=True)).T
-    # keep zs + xi >= 1e-6 so that the optimiser never divides by zero
-    x, y = sphere_to_normalised(xs, ys, np.maximum(zs, 1e-6 - xi), xi)
-    xd, yd = distort(x, y, k1, k2, p1, p2)
-    u, v = distorted_to_pixel(xd, yd, fu, fv, s, u0, v0)
-    return np.stack([u, v], axis=1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -105,13 +93,15 @@ def project_params(params: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 def _plane_poses_from_rays(object_points: np.ndarray, rays: np.ndarray, valid: np.ndarray
                            ) -> tuple[np.ndarray, np.ndarray]:
-    """Batched :func:`pose_from_rays`: T_cam_target (G, 4, 4) of a planar target (z = 0)
+    """T_cam_target (G, 4, 4) of a planar target (z = 0)
     for G sets of unit rays (G, N, 3) through its points, rays where ``valid`` (G, N) is
     False left out; and a (G,) mask of the sets that gave a proper rotation.
 
     The DLT of :func:`omnisynth.geometry.homography_dlt` on Hartley-normalised target
     points: H is the eigenvector of the smallest eigenvalue of A^T A (A: the rows of
-    rays x (H p) = 0), then H = lambda [r1 r2 t] as in :func:`pose_from_rays`.
+    rays x (H p) = 0), its sign such that H p points along the rays, then
+    H = lambda [r1 r2 t] with lambda = 2 / (|h1| + |h2|) and R the nearest rotation to
+    [r1 r2 r1 x r2].
     """
     xy = object_points[:, :2]
     centre = xy.mean(axis=0)
@@ -148,26 +138,11 @@ def pose_from_rays(object_points: np.ndarray, rays: np.ndarray) -> np.ndarray | 
     """T_cam_target of a planar target (z = 0) from unit rays through its points (DLT).
 
     Solves rays x (H [X, Y, 1]) = 0 for H, fixes its sign so that H p points along the rays,
-    and decomposes H = lambda [r1 r2 t]. Works for rays beyond 90 degrees. None if degenerate.
+    and decomposes H = lambda [r1 r2 t] (:func:`_plane_poses_from_rays` for one set). Works
+    for rays beyond 90 degrees. None without a proper rotation.
     """
-    xy = object_points[:, :2]
-    centre, scale = xy.mean(axis=0), np.sqrt(2) / max(np.std(xy - xy.mean(axis=0)), 1e-12)
-    norm = np.array([[scale, 0, -scale * centre[0]], [0, scale, -scale * centre[1]], [0, 0, 1]])
-    p = np.concatenate([xy, np.ones((len(xy), 1))], axis=1) @ norm.T
-    h = homography_dlt(p, rays)
-    if h is None:
-        return None
-    h = h @ norm
-    proj = np.concatenate([xy, np.ones((len(xy), 1))], axis=1) @ h.T
-    if np.sum(np.einsum("ij,ij->i", proj, rays)) < 0:
-        h = -h
-    lam = 2.0 / (np.linalg.norm(h[:, 0]) + np.linalg.norm(h[:, 1]))
-    r1, r2 = h[:, 0] * lam, h[:, 1] * lam
-    u, _, wt = np.linalg.svd(np.stack([r1, r2, np.cross(r1, r2)], axis=1))
-    rotation = u @ wt
-    if np.linalg.det(rotation) < 0:
-        return None
-    return rigid(rotation, h[:, 2] * lam)
+    poses, ok = _plane_poses_from_rays(object_points, rays[None], np.ones((1, len(rays)), bool))
+    return poses[0] if ok[0] else None
 
 
 def _view_rms(camera_params: np.ndarray, view: View, pose: np.ndarray) -> float:
@@ -176,6 +151,19 @@ def _view_rms(camera_params: np.ndarray, view: View, pose: np.ndarray) -> float:
         return math.inf
     err = project_params(camera_params, pts) - view.image_points
     return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+
+
+def _repose(view: View, camera: UnifiedCamera, bound: float, min_lifted: float
+            ) -> np.ndarray | None:
+    """The view's plane-to-ray pose with ``camera``, from its corners that lift (at least 6
+    and a ``min_lifted`` share of them), if its reprojection RMS is below ``bound`` pixels."""
+    rays, valid = camera.unproject(view.image_points)
+    if valid.sum() < 6 or valid.mean() < min_lifted:
+        return None
+    pose = pose_from_rays(view.object_points[valid], rays[valid])
+    if pose is None or not _view_rms(camera.params(), view, pose) < bound:
+        return None
+    return pose
 
 
 def _grid_rms(view: View, u0: float, v0: float, xi: np.ndarray, f: np.ndarray
@@ -310,11 +298,8 @@ def refine(views: list[View], camera: UnifiedCamera, poses: dict[str, np.ndarray
         if not bad:
             break
         for view in bad:
-            rays, valid = camera.unproject(view.image_points)
-            pose = (pose_from_rays(view.object_points[valid], rays[valid])
-                    if valid.sum() >= 6 else None)
-            if view.id not in reinitialised and pose is not None and \
-                    _view_rms(params, view, pose) < bound:
+            pose = None if view.id in reinitialised else _repose(view, camera, bound, 0.0)
+            if pose is not None:
                 current[view.id] = pose
                 reinitialised.append(view.id)
             else:
@@ -372,10 +357,8 @@ def admit_views(views: list[View], sol: Solution, fixed_groups: tuple[str, ...],
     poses = dict(sol.poses)
     unposed = []
     for view in missing:
-        rays, valid = sol.camera.unproject(view.image_points)
-        pose = (pose_from_rays(view.object_points[valid], rays[valid])
-                if valid.mean() >= 0.5 and valid.sum() >= 6 else None)
-        if pose is not None and _view_rms(sol.camera.params(), view, pose) < bound:
+        pose = _repose(view, sol.camera, bound, 0.5)
+        if pose is not None:
             poses[view.id] = pose
         else:
             unposed.append(view.id)
