@@ -222,17 +222,26 @@ def _shading_basis(view: PhotometricView, x: np.ndarray, y: np.ndarray
     return phi, dphi_x, dphi_y
 
 
-def evaluate(view: PhotometricView, params: np.ndarray, rotation: np.ndarray,
-             translation: np.ndarray, photo: np.ndarray, derivatives: bool = True
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """(residual I - I_obs (N,), mask (N,), d r / d intrinsics (N, 10), d r / d(pose, photo)
-    (N, 13)) over the view's candidate pixels; derivatives None when not asked for."""
+def board_samples(view: PhotometricView, params: np.ndarray, rotation: np.ndarray,
+                  translation: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x, y, mask) of the view's candidate pixels: where their rays meet the board (metres,
+    target frame), and which count (they lift, and hit at least ``margin_m`` inside the
+    sheet's outer edge); pixels that do not count get the board's centre."""
     hits = board_hits(params, view.pixels, rotation, translation, derivatives=False)
     x, y = hits.xy[:, 0], hits.xy[:, 1]
     x0, x1, y0, y1 = view.albedo.bounds
     m = view.margin_m
     mask = hits.ok & (x > x0 + m) & (x < x1 - m) & (y > y0 + m) & (y < y1 - m)
     x, y = np.where(mask, x, 0.5 * (x0 + x1)), np.where(mask, y, 0.5 * (y0 + y1))
+    return x, y, mask
+
+
+def evaluate(view: PhotometricView, params: np.ndarray, rotation: np.ndarray,
+             translation: np.ndarray, photo: np.ndarray, derivatives: bool = True
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """(residual I - I_obs (N,), mask (N,), d r / d intrinsics (N, 10), d r / d(pose, photo)
+    (N, 13)) over the view's candidate pixels; derivatives None when not asked for."""
+    x, y, mask = board_samples(view, params, rotation, translation)
     a, ax, ay = view.albedo.evaluate(x, y)
     phi, dphi_x, dphi_y = _shading_basis(view, x, y)
     g, b = photo[:6], photo[6]
@@ -259,11 +268,8 @@ def evaluate(view: PhotometricView, params: np.ndarray, rotation: np.ndarray,
 def initial_photometry(view: PhotometricView, params: np.ndarray, pose: np.ndarray
                        ) -> np.ndarray:
     """The photometric terms that best fit the start geometry (linear least squares)."""
-    zero = np.zeros(N_PHOTOMETRIC)
-    zero[0] = 1.0
-    hits = board_hits(params, view.pixels, pose[:3, :3], pose[:3, 3], derivatives=False)
-    _, mask, _, _ = evaluate(view, params, pose[:3, :3], pose[:3, 3], zero, derivatives=False)
-    x, y = hits.xy[mask, 0], hits.xy[mask, 1]
+    x, y, mask = board_samples(view, params, pose[:3, :3], pose[:3, 3])
+    x, y = x[mask], y[mask]
     a = view.albedo.value(x, y)
     phi, _, _ = _shading_basis(view, x, y)
     design = np.concatenate([phi * a[:, None], np.ones((len(a), 1))], axis=1)

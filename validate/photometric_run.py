@@ -85,8 +85,9 @@ def run_photometric(dataset: Dataset, start: CalibrationResult,
     camera, poses = start.camera, dict(start.poses)
     levels, fits, done = [], [], 0
     try:
-        for level, blur in enumerate(blur_levels(blur_px)):
-            last = level == len(blur_levels(blur_px)) - 1
+        schedule = blur_levels(blur_px)
+        for level, blur in enumerate(schedule):
+            last = level == len(schedule) - 1
             settings = PhotometricSettings(
                 fixed_groups=STARTS[start.name], blur_sigma_px=blur, pixel_step=pixel_step,
                 max_iterations=(max_iterations - done) if last else min(

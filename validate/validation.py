@@ -89,16 +89,13 @@ class ValidationSettings:
         if not 1 <= self.photometric_step <= 16:
             raise ValidationError(f"--photometric-step: must be an integer 1 to 16, got "
                                   f"{self.photometric_step}")
-        if PHOTOMETRIC in self.calibrators and self.photometric_start not in self.calibrators:
-            # the start runs first and is reported beside it
-            self.calibrators.insert(self.calibrators.index(PHOTOMETRIC),
-                                    self.photometric_start)
-        elif PHOTOMETRIC in self.calibrators and (
-                self.calibrators.index(self.photometric_start)
-                > self.calibrators.index(PHOTOMETRIC)):
-            self.calibrators.remove(self.photometric_start)
-            self.calibrators.insert(self.calibrators.index(PHOTOMETRIC),
-                                    self.photometric_start)
+        calibrators = self.calibrators
+        if PHOTOMETRIC in calibrators and (
+                self.photometric_start not in calibrators[:calibrators.index(PHOTOMETRIC)]):
+            # the start runs before it (once) and is reported beside it
+            if self.photometric_start in calibrators:
+                calibrators.remove(self.photometric_start)
+            calibrators.insert(calibrators.index(PHOTOMETRIC), self.photometric_start)
         if self.expect_xi is not None and not (self.check or self.calibrators):
             raise ValidationError("--expect-xi needs a calibrator (--calibrator or --check)")
         if self.check is not None and self.check not in self.calibrators:
