@@ -36,13 +36,14 @@ from omnisynth.validate.model_jacobian import project_with_jacobians
 
 @dataclass
 class BoardHits:
-    """Target-frame hit points of the rays of ``pixels`` (N, 2), derivatives, and ``ok``
-    (N,): the pixel lifts and its ray meets the board's plane in front of the camera."""
+    """Target-frame hit points of the rays of ``pixels`` (N, 2), their derivatives where asked
+    for, and ``ok`` (N,): the pixel lifts and its ray meets the board's plane in front of the
+    camera."""
 
     xy: np.ndarray  # (N, 2) metres
-    d_params: np.ndarray  # (N, 2, 10): d(x, y)/d intrinsics (INTRINSIC_NAMES order)
-    d_pose: np.ndarray  # (N, 2, 6): d(x, y)/d(dw, dt)
     ok: np.ndarray  # (N,)
+    d_params: np.ndarray | None = None  # (N, 2, 10): d(x, y)/d intrinsics (INTRINSIC_NAMES)
+    d_pose: np.ndarray | None = None  # (N, 2, 6): d(x, y)/d(dw, dt); both None unless asked
 
 
 def ray_derivatives(params: np.ndarray, rays: np.ndarray) -> np.ndarray:
@@ -68,10 +69,9 @@ def board_hits(params: np.ndarray, pixels: np.ndarray, rotation: np.ndarray,
     lam = -origin[2] / ez
     ok = lifted & (lam > 0) & np.isfinite(lam)
     xy = origin[:2] + lam[:, None] * e[:, :2]
-    n = len(pixels)
     if not derivatives:
-        return BoardHits(xy=xy, d_params=np.zeros((n, 2, 10)), d_pose=np.zeros((n, 2, 6)),
-                         ok=ok)
+        return BoardHits(xy=xy, ok=ok)
+    n = len(pixels)
     proj = np.zeros((n, 2, 3))
     proj[:, 0, 0] = 1.0
     proj[:, 1, 1] = 1.0
