@@ -108,8 +108,9 @@ def markdown_section(entries: dict[str, Any]) -> list[str]:
                               "within 1 sigma %", "within 2 sigma %", "trusted %"], rows), ""]
     for name, u in with_map.items():
         lines.append(f"- **{name}**: trustworthy over {100 * u['trusted_fraction']:.0f} % of "
-                     f"the image; {100 * (1 - u['seen_fraction']):.0f} % is extrapolated "
-                     "(no corners seen there).")
+                     f"the image circle (the pixels it lifts); "
+                     f"{100 * (1 - u['seen_fraction']):.0f} % is extrapolated (no corners seen "
+                     "there).")
     return lines
 
 
