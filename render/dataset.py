@@ -38,6 +38,7 @@ import cv2
 import numpy as np
 
 from omnisynth import __version__, faults, interrupts, locking
+from omnisynth.render.allocator import retain_freed_memory
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
 from omnisynth.render.encode import EXR_CHANNELS
 from omnisynth.render.executors import Executor, LocalExecutor
@@ -335,17 +336,21 @@ differences in sin/cos (about 1e-16) flip a rounding with a chance of about 1e-1
 so a dataset written on one machine keeps its key on another."""
 
 
-def run_key(spec: DatasetSpec, versions: dict[str, str]) -> str:
+def run_key(spec: DatasetSpec, versions: dict[str, str],
+            poses: list[np.ndarray] | None = None) -> str:
     """Hash of everything that determines a frame: the whole spec as written, the effective
     settings after command-line overrides (camera, render, seed), every frame's pose (so that a
     navigation memory's key changes with its route and camera height, which only the poses
     carry), the sha256 of the files the spec names (a Mitsuba scene, a trajectory; only when
-    it names some, so older keys stay) and the software versions that make the pixels."""
+    it names some, so older keys stay) and the software versions that make the pixels.
+    ``poses``: every frame's T_world_cam where the caller has them (``frame_poses(spec)``)."""
     from omnisynth.render.scene import frame_poses
 
+    if poses is None:
+        poses = frame_poses(spec)
     payload = {"spec": _json_safe(spec.source), "camera": spec.camera.to_dict(),
                "render": dataclasses.asdict(spec.render), "seed": spec.seed,
-               "poses": [np.round(p, POSE_KEY_DECIMALS).tolist() for p in frame_poses(spec)],
+               "poses": [np.round(p, POSE_KEY_DECIMALS).tolist() for p in poses],
                "versions": versions}
     if spec.inputs:
         payload["inputs"] = {name: entry["sha256"] for name, entry in spec.inputs.items()}
@@ -489,6 +494,7 @@ class FrameRenderer:
     def __init__(self, spec: DatasetSpec) -> None:
         check_memory(spec.camera.width, spec.camera.height)
         check_variant(spec.render.variant)
+        retain_freed_memory()  # each frame's arrays reuse the last one's pages (allocator.py)
         with interrupts.native_section():
             import mitsuba as mi
 
@@ -614,6 +620,7 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     reported (skipped) first, then the others as they are written.
     """
     frames = build_frames(spec)
+    poses = [f.T_world_cam for f in frames]  # every frame's, for the run key
     if frame_limit is not None:
         if frame_limit < 1:
             raise SpecError(f"--frames: must be an integer >= 1, got {frame_limit}")
@@ -628,7 +635,7 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
             from omnisynth.render.mitsuba_file import scene_file_objects
 
             scene_file_objects(spec)
-    key = run_key(spec, versions)
+    key = run_key(spec, versions, poses)
     out = Path(out)
     if dry_run:
         return _dry_run(out, frames, key, overwrite)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from concurrent.futures import Executor, wait
 from pathlib import Path
 
 import cv2
@@ -54,7 +55,20 @@ def exr_bytes(layers: dict[str, np.ndarray], scratch: str | Path | None = None) 
         os.unlink(name)
 
 
-def encode_frame(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray]
-                 ) -> dict[str, bytes]:
-    """``{"exr": bytes, "png": bytes}`` of one frame (see the module docstring)."""
-    return {"exr": exr_bytes(layers), "png": png_bytes(spec, frame_index, layers)}
+def encode_frame(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray],
+                 helper: Executor | None = None) -> dict[str, bytes]:
+    """``{"exr": bytes, "png": bytes}`` of one frame (see the module docstring).
+
+    With a ``helper`` thread pool the EXR is written there while this thread makes the PNG
+    (both release the GIL for their native work: OpenEXR's writer, numpy's sampling and
+    OpenCV's encoder), so a frame takes the longer of the two instead of their sum; the bytes
+    are the same either way."""
+    if helper is None:
+        return {"exr": exr_bytes(layers), "png": png_bytes(spec, frame_index, layers)}
+    exr = helper.submit(exr_bytes, layers)
+    try:
+        png = png_bytes(spec, frame_index, layers)
+    except BaseException:
+        wait([exr])  # the EXR's temporary file is gone before the error goes on
+        raise
+    return {"exr": exr.result(), "png": png}

@@ -10,10 +10,12 @@ software versions (the run key), never on where or with how many threads it was 
 ``local`` (the default) renders in the calling thread and encodes and writes each frame in one
 background thread while the next frame renders: the RGB pass is Mitsuba's (every core), the
 rest (response and noise, PNG, EXR compression, checksums) is mostly single-threaded, so the
-two overlap. At most one frame waits for the writer, so memory holds at most three frames'
-layers (one rendering, one queued, one being written); where that would not fit the free
-memory (render/dataset.py: PIPELINE_BYTES_PER_PIXEL) the frames are written in the rendering
-thread, with the same bytes.
+two overlap; the EXR is written by a second helper thread while the writer makes the PNG, so
+the last frame, which nothing overlaps, takes the longer of the two. At most one frame waits
+for the writer, so memory holds at most three frames' layers (one rendering, one queued, one
+being written); where that would not fit the free memory (render/dataset.py:
+PIPELINE_BYTES_PER_PIXEL) the frames are written in the rendering thread, with the same
+bytes.
 
 ``ray`` runs ``workers`` Ray actors, each holding the loaded scene (compiled once) and
 rendering a frame per call, two calls in flight per actor so that the per-task overhead
@@ -31,6 +33,7 @@ import queue
 import socket
 import threading
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 from omnisynth.render.encode import encode_frame
@@ -103,7 +106,8 @@ class LocalExecutor(Executor):
 
 
 class _Writer:
-    """One background thread that encodes and stores frames in the order they are put."""
+    """One background thread that encodes and stores frames in the order they are put (with
+    one helper thread for the EXR: render.encode.encode_frame)."""
 
     def __init__(self, spec: DatasetSpec, store: Store) -> None:
         self.spec, self.store = spec, store
@@ -113,14 +117,15 @@ class _Writer:
         self.thread.start()
 
     def _loop(self) -> None:
-        while (job := self.jobs.get()) is not None:
-            if self.error is not None:
-                continue  # drain: the first error stops the writing
-            frame, layers = job
-            try:
-                self.store(frame, encode_frame(self.spec, frame.index, layers))
-            except BaseException as err:  # handed to the caller's thread
-                self.error = err
+        with ThreadPoolExecutor(1, thread_name_prefix="omnisynth-exr") as helper:
+            while (job := self.jobs.get()) is not None:
+                if self.error is not None:
+                    continue  # drain: the first error stops the writing
+                frame, layers = job
+                try:
+                    self.store(frame, encode_frame(self.spec, frame.index, layers, helper))
+                except BaseException as err:  # handed to the caller's thread
+                    self.error = err
 
     def _raise(self) -> None:
         if self.error is not None:
@@ -170,14 +175,15 @@ class _FrameWorker:
         self.spec = spec
         self.renderer = FrameRenderer(spec)
         self.versions = software_versions()
+        self.helper = ThreadPoolExecutor(1, thread_name_prefix="omnisynth-exr")
 
     def software(self) -> dict[str, str]:
         """The versions this worker renders with (they must be the driver's)."""
         return self.versions
 
     def render(self, frame: Frame) -> dict[str, bytes]:
-        """The files of one frame (render.encode.encode_frame)."""
-        return encode_frame(self.spec, frame.index, self.renderer.render(frame))
+        """The files of one frame (render.encode.encode_frame, the EXR in a helper thread)."""
+        return encode_frame(self.spec, frame.index, self.renderer.render(frame), self.helper)
 
 
 @dataclasses.dataclass

@@ -8,6 +8,13 @@ For linear radiance L (the EXR's R, G, B) and a :class:`render.spec.Response`:
     value = round(255 c)                              uint8
 
 The EXR keeps the noiseless linear radiance; only the PNG carries the response.
+
+The draws come from the generator in this order: one Poisson draw per value (C order of L),
+then one standard normal per value, scaled by read_noise (numpy's ``normal(0, s)`` is
+``0 + s z`` of the same standard normal z, so the values are those of ``normal``). Every
+operation is float64, elementwise, in the order of the formulas: the bytes of a PNG depend
+only on L, the response and the seed (tests/test_dataset.py compares them with the formulas
+evaluated naively).
 """
 
 from __future__ import annotations
@@ -16,44 +23,64 @@ import numpy as np
 
 from omnisynth.render.spec import Response
 
+SRGB_LINEAR_LIMIT = 0.0031308
+"""IEC 61966-2-1: below this linear value the curve is the line 12.92 x."""
+
+RESPONSE_BLOCK_PX = 1 << 20
+"""Values the curve encodes at a time (its temporaries: about 17 B a value)."""
+
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
     """IEC 61966-2-1: 12.92 x below 0.0031308, else 1.055 x^(1/2.4) - 0.055."""
-    return np.where(linear <= 0.0031308, 12.92 * linear,
-                    1.055 * np.power(np.maximum(linear, 0.0031308), 1 / 2.4) - 0.055)
+    return np.where(linear <= SRGB_LINEAR_LIMIT, 12.92 * linear,
+                    1.055 * np.power(np.maximum(linear, SRGB_LINEAR_LIMIT), 1 / 2.4) - 0.055)
+
+
+def _srgb_encode_into(x: np.ndarray, out: np.ndarray, low: np.ndarray) -> None:
+    """:func:`srgb_encode` of ``x`` into ``out`` (same shape), the same operations value by
+    value, with two temporaries (``out`` and the mask ``low``) instead of five."""
+    np.maximum(x, SRGB_LINEAR_LIMIT, out=out)
+    np.power(out, 1 / 2.4, out=out)
+    out *= 1.055
+    out -= 0.055
+    np.less_equal(x, SRGB_LINEAR_LIMIT, out=low)
+    np.multiply(x, 12.92, out=out, where=low)
 
 
 def apply_response(linear: np.ndarray, response: Response, rng: np.random.Generator
                    ) -> np.ndarray:
     """Linear radiance (H, W, C) -> uint8 image (H, W, C) as described in the module.
 
-    The arithmetic runs in place and the curve in bands of ``RESPONSE_BLOCK_PX`` values, so a
-    4096x4096 frame needs about 56 B a pixel here instead of about 200; the operations and
-    their order are those of the formulas, so the bytes are the same as computed at once."""
-    signal = np.multiply(np.asarray(linear, dtype=np.float64), response.exposure)
+    The arithmetic runs in place and the curve in bands of ``RESPONSE_BLOCK_PX`` values: at
+    most three float64 (or int64) values per value are alive at once (72 B an RGB pixel, while
+    the Poisson draw reads the rate and writes the electrons), instead of about 200 B."""
+    signal = np.multiply(linear, response.exposure, dtype=np.float64)
     if response.noise is not None:
-        rate = np.clip(signal, 0.0, None)
+        rate = np.maximum(signal, 0.0)  # np.clip(signal, 0, None) is this very ufunc
         rate *= response.noise.full_well
         electrons = rng.poisson(rate)
         del rate
-        signal = rng.normal(0.0, response.noise.read_noise, size=signal.shape)
+        signal = rng.standard_normal(signal.shape)
+        signal *= response.noise.read_noise
         signal += electrons  # Poisson(full_well e) + N(0, read_noise), as electrons + noise
         del electrons
         signal /= response.noise.full_well
     np.clip(signal, 0.0, 1.0, out=signal)
     flat = signal.reshape(-1)
     out = np.empty(flat.shape, dtype=np.uint8)
-    for start in range(0, flat.size, RESPONSE_BLOCK_PX):
-        part = flat[start:start + RESPONSE_BLOCK_PX]
+    block = min(RESPONSE_BLOCK_PX, flat.size)
+    encoded = np.empty(block, dtype=np.float64)
+    low = np.empty(block, dtype=bool)
+    for start in range(0, flat.size, block):
+        part = flat[start:start + block]
+        enc = encoded[:part.size]
         if response.curve == "srgb":
-            encoded = srgb_encode(part)
+            _srgb_encode_into(part, enc, low[:part.size])
         elif response.curve == "gamma":
-            encoded = np.power(part, 1.0 / response.gamma)
+            np.power(part, 1.0 / response.gamma, out=enc)
         else:
-            encoded = part
-        out[start:start + part.size] = np.round(encoded * 255.0).astype(np.uint8)
+            enc[...] = part
+        enc *= 255.0
+        np.rint(enc, out=enc)  # np.round to 0 decimals is rint: half to even
+        out[start:start + part.size] = enc
     return out.reshape(signal.shape)
-
-
-RESPONSE_BLOCK_PX = 1 << 20
-"""Values the curve encodes at a time (its temporaries: about 40 B a value)."""

@@ -96,6 +96,54 @@ def test_another_spec_is_not_mixed_into_a_dataset(tmp_path, small_spec, room_spe
     write_dataset(with_render(room_spec, spp=1), tmp_path, frame_limit=1, overwrite=True)
 
 
+def _response_by_the_formulas(linear, response, rng):
+    """render.response's module docstring evaluated naively: numpy's normal(0, read_noise),
+    the curve by np.where over the whole image, np.round (the implementation before the
+    in-place one, whose bytes every earlier dataset has)."""
+    signal = np.asarray(linear, dtype=np.float64) * response.exposure
+    if response.noise is not None:
+        electrons = rng.poisson(np.clip(signal, 0.0, None) * response.noise.full_well)
+        noise = rng.normal(0.0, response.noise.read_noise, size=signal.shape)
+        signal = (noise + electrons) / response.noise.full_well
+    signal = np.clip(signal, 0.0, 1.0)
+    if response.curve == "srgb":
+        encoded = srgb_encode(signal)
+    elif response.curve == "gamma":
+        encoded = np.power(signal, 1.0 / response.gamma)
+    else:
+        encoded = signal
+    return np.round(encoded * 255.0).astype(np.uint8)
+
+
+@pytest.mark.parametrize("response", [
+    Response(),
+    Response(exposure=1.0, curve="srgb", noise=NoiseModel(full_well=4000.0, read_noise=3.0)),
+    Response(exposure=1.7, curve="gamma", gamma=2.2, noise=NoiseModel(1000.0, 5.0)),
+    Response(exposure=0.5, curve="linear"),
+    Response(exposure=3.0, curve="srgb", noise=NoiseModel(20000.0, 0.5)),
+])
+def test_the_response_gives_the_bytes_of_its_formulas(response, monkeypatch):
+    # Random radiance with negatives, zeros (the image circle's outside) and values over 1, in
+    # float32 (the renders) and float64, at odd sizes and across the curve's bands (a band of
+    # 1000 values here): the in-place response must equal the formulas value for value.
+    from omnisynth.render import response as module
+
+    monkeypatch.setattr(module, "RESPONSE_BLOCK_PX", 1000)
+    g = np.random.default_rng(11)
+    for trial, (h, w) in enumerate([(1, 1), (37, 53), (120, 160)]):
+        linear = g.random((h, w, 3)) ** 3 * 1.3 - 0.05
+        linear[g.random((h, w, 3)) < 0.1] = 0.0
+        linear = linear.astype(np.float32 if trial % 2 == 0 else np.float64)
+        assert np.array_equal(apply_response(linear, response, np.random.default_rng(trial)),
+                              _response_by_the_formulas(linear, response,
+                                                        np.random.default_rng(trial)))
+    # every 8-bit threshold of the curve, densely (no noise: the signal is the radiance)
+    sweep = np.linspace(0.0, 1.0, 600_000).reshape(-1, 1, 3)
+    clean = Response(exposure=1.0, curve=response.curve, gamma=response.gamma)
+    assert np.array_equal(apply_response(sweep, clean, None),
+                          _response_by_the_formulas(sweep, clean, None))
+
+
 def test_response_curve_and_seeded_noise():
     linear = np.full((200, 200, 3), 0.2)
     clean = apply_response(linear, Response(), np.random.default_rng(0))

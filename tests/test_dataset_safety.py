@@ -167,8 +167,10 @@ def test_two_writers_started_together_leave_one_verified_unmixed_dataset(tmp_pat
     assert codes == [0, 2], results
     winner = next(k for k, (code, _) in enumerate(results) if code == 0)
     loser_line = results[1 - winner][1].strip().splitlines()[-1]
-    # refused by the lock while the winner wrote, or by the winner's finished dataset after
-    assert ("is being written by process" in loser_line
+    # refused by the lock while the winner wrote (by "another process" in the moment between
+    # its taking the lock and recording its pid, once it knows the folder is its to write),
+    # or by the winner's finished dataset after
+    assert (f"{out} is being written by " in loser_line
             or "holds a finished dataset of a different spec" in loser_line), loser_line
     assert problems(out) == []
     assert json.loads((out / "dataset.json").read_text())["render"]["spp"] == winner + 1

@@ -68,6 +68,36 @@ def test_exr_bytes_do_not_depend_on_the_core_count(monkeypatch):
     assert exr_bytes(layers) == one
 
 
+def test_the_exr_helper_thread_gives_the_bytes_of_one_thread():
+    from concurrent.futures import ThreadPoolExecutor
+
+    from omnisynth.render.encode import encode_frame
+
+    rng = np.random.default_rng(4)
+    layers = {c: rng.random((60, 80)).astype(np.float32) for c in EXR_CHANNELS}
+    spec = small_spec()
+    alone = encode_frame(spec, 2, layers)
+    with ThreadPoolExecutor(1) as helper:
+        assert encode_frame(spec, 2, layers, helper) == alone
+
+
+def test_a_png_error_waits_for_the_exr_and_leaves_no_temporary_file(tmp_path, monkeypatch):
+    import tempfile
+    from concurrent.futures import ThreadPoolExecutor
+
+    from omnisynth.render import encode
+
+    def broken_png(spec, frame_index, layers):
+        raise encode.EncodeError(f"frame {frame_index:04d}: PNG encoding failed")
+
+    monkeypatch.setattr(encode, "png_bytes", broken_png)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    layers = {c: np.zeros((60, 80), np.float32) for c in EXR_CHANNELS}
+    with ThreadPoolExecutor(1) as helper, pytest.raises(encode.EncodeError, match="0007"):
+        encode.encode_frame(small_spec(), 7, layers, helper)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_writer_error_stops_the_render_and_is_raised(tmp_path, mitsuba_llvm, monkeypatch):
     from omnisynth.render import dataset
 
