@@ -21,6 +21,12 @@ measured in the same run (the machine is shared: repeat, and read the ratios):
    render time (local wall time / frames).
 4. **Driver write limit**: frames per second ``store_frame`` writes from bytes in memory
    (temporary names, renames, sha256, sidecar): the most any number of workers can deliver.
+5. **Where a frame's CPU goes** (``--skip-budget`` leaves it out): in one process, the CPU
+   seconds (every thread) of each part of every frame: the floor's perspective render, our RGB
+   and geometry passes, and the encoding (the Poisson and normal draws of the noise, the rest
+   of the response, OpenCV's PNG, OpenEXR's file). The draws and the two compressors are fixed
+   by the files' bytes, so (our passes + the encoding) / the floor is the least end to end
+   over the floor that byte-identical files allow when every core is busy.
 
 Run: ``.venv/bin/python bench/render_scaling.py [--repeats 3] [--frames 25] [--skip-ray]``.
 """
@@ -77,6 +83,9 @@ write_dataset(load_spec(sys.argv[1]), Path(sys.argv[3]), frame_limit=int(sys.arg
 CPU: dict[str, list[float]] = {}
 """CPU seconds (user + system) of each run, by name: the work done, which a shared machine's
 load changes less than the wall time."""
+SYSTEM: dict[str, list[float]] = {}
+FAULTS: dict[str, list[int]] = {}
+"""System seconds and minor page faults of each run, by name (render/allocator.py)."""
 
 
 def timed(cmd: list[str], name: str = "") -> float:
@@ -87,6 +96,8 @@ def timed(cmd: list[str], name: str = "") -> float:
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     CPU.setdefault(name, []).append(after.ru_utime + after.ru_stime - before.ru_utime
                                     - before.ru_stime)
+    SYSTEM.setdefault(name, []).append(after.ru_stime - before.ru_stime)
+    FAULTS.setdefault(name, []).append(after.ru_minflt - before.ru_minflt)
     return wall
 
 
@@ -114,7 +125,7 @@ def floor_section(frames: int, repeats: int) -> None:
     floor = statistics.median(times["floor"])
     print(f"{frames} frames, median of {repeats} interleaved runs (fresh processes)")
     print(f"{'':<34} {'median s':>9} {'x floor':>8}  {'range s':>13} {'CPU s':>7} "
-          f"{'x floor':>8}")
+          f"{'x floor':>8} {'sys s':>6} {'faults':>7}")
     cpu_floor = statistics.median(CPU["floor"])
     for name, label in (("floor", "floor (perspective, RGB only)"),
                         ("cli", "omnisynth render (writer thread)"),
@@ -123,7 +134,8 @@ def floor_section(frames: int, repeats: int) -> None:
         cpu = statistics.median(CPU[name])
         print(f"{label:<34} {med:>9.2f} {med / floor:>8.3f}  "
               f"{min(times[name]):>6.2f}-{max(times[name]):<6.2f} {cpu:>7.2f} "
-              f"{cpu / cpu_floor:>8.3f}")
+              f"{cpu / cpu_floor:>8.3f} {statistics.median(SYSTEM[name]):>6.2f} "
+              f"{int(statistics.median(FAULTS[name])):>7}")
     ratios = [c / f for c, f in zip(times["cli"], times["floor"], strict=True)]
     speedup = statistics.median(times["no_writer_thread"]) / statistics.median(times["cli"])
     print(f"end to end over the floor, run by run: {', '.join(f'{r:.3f}' for r in ratios)}")
@@ -207,16 +219,88 @@ def ray_section(frames: int) -> None:
           "local machines' worth of frames")
 
 
+BUDGET = r"""
+import json, sys, tempfile, time
+import cv2
+import mitsuba as mi
+import numpy as np
+from omnisynth.render.dataset import FrameRenderer
+from omnisynth.render.encode import exr_bytes, png_bytes
+from omnisynth.render.poses import mitsuba_to_world
+from omnisynth.render.scene import build_frames, film_dict
+from omnisynth.render.spec import load_spec
+spec = load_spec(sys.argv[1])
+renderer = FrameRenderer(spec)
+noise = spec.response.noise
+parts = {}
+def cpu(name, fn):
+    start = time.process_time()
+    out = fn()
+    parts.setdefault(name, []).append(time.process_time() - start)
+    return out
+def perspective(frame):
+    sensor = mi.load_dict({"type": "perspective", "fov": 90.0, "fov_axis": "x",
+                           "film": film_dict(spec.camera),
+                           "to_world": mi.ScalarTransform4f(
+                               mitsuba_to_world(frame.T_world_cam).tolist()),
+                           "sampler": {"type": "independent",
+                                       "sample_count": spec.render.spp}})
+    return np.array(mi.render(renderer.scene, sensor=sensor, seed=frame.index))
+frames = build_frames(spec)[:int(sys.argv[2])]
+perspective(frames[0]); renderer.render(frames[0])  # kernels compiled, memory warm
+for frame in frames:
+    cpu("floor: perspective RGB", lambda: perspective(frame))
+    cpu("ours: RGB pass", lambda: renderer.render(frame, geometry=False))
+    layers = cpu("ours: RGB + geometry passes", lambda: renderer.render(frame))
+    # (each render's CPU includes the spinning of the workers after the one before: a few ms)
+    time.sleep(0.2)  # Dr.Jit's idle workers spin a while after a kernel; not the encoding's
+    rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1).astype(np.float64)
+    rng = np.random.default_rng([spec.seed, frame.index])
+    if noise is not None:
+        cpu("draws: Poisson", lambda: rng.poisson(np.maximum(rgb, 0.0) * noise.full_well))
+        cpu("draws: normal", lambda: rng.standard_normal(rgb.shape))
+    image = cv2.imdecode(np.frombuffer(cpu("PNG (response + OpenCV)",
+                                           lambda: png_bytes(spec, frame.index, layers)),
+                                       np.uint8), cv2.IMREAD_COLOR)
+    cpu("PNG: OpenCV's encoder", lambda: cv2.imencode(".png", image))
+    cpu("EXR (OpenEXR)", lambda: exr_bytes(layers))
+print(json.dumps({k: float(np.mean(v)) for k, v in parts.items()}))
+"""
+
+
+def budget_section(frames: int) -> None:
+    out = subprocess.run([sys.executable, "-c", BUDGET, str(SPEC), str(frames)], check=True,
+                         capture_output=True, text=True).stdout
+    parts = json.loads(out.strip().splitlines()[-1])
+    floor = parts["floor: perspective RGB"]
+    ours = parts["ours: RGB + geometry passes"]
+    encode = parts["PNG (response + OpenCV)"] + parts["EXR (OpenEXR)"]
+    fixed = (parts.get("draws: Poisson", 0.0) + parts.get("draws: normal", 0.0)
+             + parts["PNG: OpenCV's encoder"] + parts["EXR (OpenEXR)"])
+    print(f"CPU of one frame (mean of {frames}, every thread), one process:")
+    for name, value in parts.items():
+        print(f"  {name:<30} {value * 1e3:7.1f} ms  {value / floor:6.3f} x floor")
+    print(f"  {'ours: passes + encoding':<30} {(ours + encode) * 1e3:7.1f} ms  "
+          f"{(ours + encode) / floor:6.3f} x floor")
+    print(f"the draws, OpenCV's PNG and OpenEXR's file are fixed by the bytes: "
+          f"{fixed * 1e3:.1f} ms a frame; with every core busy, end to end over the floor "
+          f"cannot be below (passes + fixed encoding) / floor = {(ours + fixed) / floor:.3f} "
+          f"per frame, before start-up")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--frames", type=int, default=25)
     parser.add_argument("--skip-ray", action="store_true")
     parser.add_argument("--skip-floor", action="store_true")
+    parser.add_argument("--skip-budget", action="store_true")
     args = parser.parse_args()
     print(f"{os.cpu_count()} cores; spec {SPEC.name}")
     if not args.skip_floor:
         floor_section(args.frames, args.repeats)
+    if not args.skip_budget:
+        budget_section(args.frames)
     if not args.skip_ray:
         ray_section(args.frames)
 

@@ -42,10 +42,10 @@ from omnisynth.render.allocator import retain_freed_memory
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
 from omnisynth.render.encode import EXR_CHANNELS
 from omnisynth.render.executors import Executor, LocalExecutor
+from omnisynth.render.geometry_pass import geometry_layers
 from omnisynth.render.scene import (
     Frame,
     build_frames,
-    centre_sampler,
     motion_records,
     omnidir_sensor_dict,
     scene_dict,
@@ -504,8 +504,6 @@ class FrameRenderer:
             self.mi = mi
             self.spec = spec
             self.scene = mi.load_dict(scene_dict(spec))
-            self.geometry = mi.load_dict({"type": "aov",
-                                          "aovs": "dd:depth,pp:position,nn:sh_normal"})
         self.valid = valid_mask(spec.camera).astype(np.float32)
 
     def render(self, frame: Frame, geometry: bool = True) -> dict[str, np.ndarray]:
@@ -519,15 +517,10 @@ class FrameRenderer:
         sensor = mi.load_dict(omnidir_sensor_dict(spec.camera, frame.T_world_cam, sampler))
         seed = (spec.seed * 100003 + frame.index) % 2**32  # Mitsuba takes a 32-bit seed
         rgb = np.array(mi.render(self.scene, sensor=sensor, seed=seed))
+        layers = {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2]}
         if not geometry:
-            return {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2]}
-        centre = mi.load_dict(omnidir_sensor_dict(spec.camera, frame.T_world_cam,
-                                                  centre_sampler()))
-        geo = np.array(mi.render(self.scene, sensor=centre, integrator=self.geometry))
-        layers = {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2], "distance": geo[..., 0]}
-        for k, axis in enumerate("XYZ"):
-            layers[f"position.{axis}"] = geo[..., 1 + k]
-            layers[f"normal.{axis}"] = geo[..., 4 + k]
+            return layers
+        layers.update(geometry_layers(mi, self.scene, sensor))
         layers["valid"] = self.valid
         return layers
 
