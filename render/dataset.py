@@ -31,6 +31,7 @@ import re
 import shutil
 import sys
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +43,7 @@ from omnisynth.render.allocator import retain_freed_memory
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
 from omnisynth.render.encode import EXR_CHANNELS
 from omnisynth.render.executors import Executor, LocalExecutor
-from omnisynth.render.geometry_pass import geometry_layers
+from omnisynth.render.geometry_pass import geometry_arrays, schedule_geometry
 from omnisynth.render.scene import (
     Frame,
     build_frames,
@@ -504,7 +505,15 @@ class FrameRenderer:
             self.mi = mi
             self.spec = spec
             self.scene = mi.load_dict(scene_dict(spec))
-        self.valid = valid_mask(spec.camera).astype(np.float32)
+        # the validity mask (numpy, float64 lifts) is made beside the first render
+        pool = ThreadPoolExecutor(1, thread_name_prefix="omnisynth-valid")
+        self._valid = pool.submit(lambda: valid_mask(spec.camera).astype(np.float32))
+        pool.shutdown(wait=False)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """The ``valid`` layer (H, W) float32: 1 where the model lifts the pixel, else 0."""
+        return self._valid.result()
 
     def render(self, frame: Frame, geometry: bool = True) -> dict[str, np.ndarray]:
         """RGB (and, unless ``geometry`` is False, the geometry layers) of one frame."""
@@ -516,11 +525,13 @@ class FrameRenderer:
         sampler = {"type": "independent", "sample_count": spec.render.spp}
         sensor = mi.load_dict(omnidir_sensor_dict(spec.camera, frame.T_world_cam, sampler))
         seed = (spec.seed * 100003 + frame.index) % 2**32  # Mitsuba takes a 32-bit seed
+        # the geometry pass, scheduled first, is launched with the render's own kernel
+        scheduled = schedule_geometry(mi, self.scene, sensor) if geometry else None
         rgb = np.array(mi.render(self.scene, sensor=sensor, seed=seed))
         layers = {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2]}
-        if not geometry:
+        if scheduled is None:
             return layers
-        layers.update(geometry_layers(mi, self.scene, sensor))
+        layers.update(geometry_arrays(scheduled, spec.camera.width, spec.camera.height))
         layers["valid"] = self.valid
         return layers
 

@@ -29,8 +29,11 @@ GEOMETRY_CHANNELS = ("distance", "position.X", "position.Y", "position.Z",
 """The layers :func:`geometry_layers` returns, in the EXR's order."""
 
 
-def geometry_layers(mi: Any, scene: Any, sensor: Any) -> dict[str, np.ndarray]:
-    """The geometry layers (H, W) float32 of ``sensor``'s full film (see the module)."""
+def schedule_geometry(mi: Any, scene: Any, sensor: Any) -> list[Any]:
+    """The geometry layers of ``sensor``'s full film as Dr.Jit arrays, traced and scheduled
+    (``dr.schedule``): the next evaluation computes them in its own kernel, so a caller that
+    schedules them before ``mi.render`` gets them from the render's launch, with no gap
+    between the two passes in which Dr.Jit's workers would wait. Values: see the module."""
     import drjit as dr
 
     width, height = (int(n) for n in sensor.film().size())
@@ -48,8 +51,22 @@ def geometry_layers(mi: Any, scene: Any, sensor: Any) -> dict[str, np.ndarray]:
               hit.sh_frame.n.x, hit.sh_frame.n.y, hit.sh_frame.n.z]
     layers = [dr.select(valid, v, 0.0) for v in values]
     layers = [dr.select(v == 0.0, 0.0, v) for v in layers]  # -0.0 -> +0.0, as the film's sum
-    dr.eval(layers)  # one kernel
-    # numpy copies (numpy's own memory, as np.array(mi.render(...)) gives): the writer thread
-    # may hold them after Dr.Jit's variables are gone
+    dr.schedule(layers)
+    return layers
+
+
+def geometry_arrays(layers: list[Any], width: int, height: int) -> dict[str, np.ndarray]:
+    """:func:`schedule_geometry`'s arrays as (H, W) float32 numpy copies (evaluated first if
+    nothing has yet): numpy's own memory, as ``np.array(mi.render(...))`` gives, since the
+    writer thread may hold them after Dr.Jit's variables are gone."""
+    import drjit as dr
+
+    dr.eval(layers)  # a no-op when the render's launch computed them
     return {name: np.array(layer).reshape(height, width)
             for name, layer in zip(GEOMETRY_CHANNELS, layers, strict=True)}
+
+
+def geometry_layers(mi: Any, scene: Any, sensor: Any) -> dict[str, np.ndarray]:
+    """The geometry layers (H, W) float32 of ``sensor``'s full film, evaluated now."""
+    width, height = (int(n) for n in sensor.film().size())
+    return geometry_arrays(schedule_geometry(mi, scene, sensor), width, height)
