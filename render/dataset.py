@@ -41,7 +41,7 @@ import numpy as np
 from omnisynth import __version__, faults, interrupts, locking
 from omnisynth.render.allocator import retain_freed_memory
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
-from omnisynth.render.encode import EXR_CHANNELS
+from omnisynth.render.encode import EXR_CHANNELS, INTERLEAVED_RGB
 from omnisynth.render.executors import Executor, LocalExecutor
 from omnisynth.render.geometry_pass import geometry_arrays, schedule_geometry
 from omnisynth.render.scene import (
@@ -516,7 +516,8 @@ class FrameRenderer:
         return self._valid.result()
 
     def render(self, frame: Frame, geometry: bool = True) -> dict[str, np.ndarray]:
-        """RGB (and, unless ``geometry`` is False, the geometry layers) of one frame."""
+        """One frame's layers: R, G, B (float32 (H, W) views of the interleaved (H, W, 3)
+        ``RGB``) and, unless ``geometry`` is False, the geometry layers and ``valid``."""
         with interrupts.native_section():
             return self._render(frame, geometry)
 
@@ -528,7 +529,7 @@ class FrameRenderer:
         # the geometry pass, scheduled first, is launched with the render's own kernel
         scheduled = schedule_geometry(mi, self.scene, sensor) if geometry else None
         rgb = np.array(mi.render(self.scene, sensor=sensor, seed=seed))
-        layers = {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2]}
+        layers = {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2], INTERLEAVED_RGB: rgb}
         if scheduled is None:
             return layers
         layers.update(geometry_arrays(scheduled, spec.camera.width, spec.camera.height))

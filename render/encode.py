@@ -26,13 +26,20 @@ EXR_CHANNELS = ("R", "G", "B", "distance", "position.X", "position.Y", "position
 """The EXR's channels, in the order they are written (dataset.json ``render.exr_channels``)."""
 
 
+INTERLEAVED_RGB = "RGB"
+"""Optional layer (H, W, 3): R, G, B interleaved, as the renderer has them (its R, G and B
+layers are views of it); the PNG's response reads it without stacking the three again."""
+
+
 class EncodeError(RuntimeError):
     """A frame's layers could not be encoded (the message names the frame)."""
 
 
 def png_bytes(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray]) -> bytes:
     """The 8-bit PNG of a frame: response(R, G, B) with noise from rng([seed, frame index])."""
-    rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
+    rgb = layers.get(INTERLEAVED_RGB)
+    if rgb is None:
+        rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
     image = apply_response(rgb, spec.response, np.random.default_rng([spec.seed, frame_index]))
     ok, encoded = cv2.imencode(".png", image[..., ::-1])  # OpenCV wants BGR
     if not ok:

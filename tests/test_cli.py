@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -80,3 +81,26 @@ def test_errors_reach_the_shell_without_traceback(tmp_path):
                            str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2
     assert proc.stderr.strip() == "omnisynth: error: camera.xi: must be >= 0, got -1.0"
+
+
+_IDLE_CPU_AFTER_IMPORTS = """
+import os, sys, time
+if sys.argv[1] == "cli":
+    from omnisynth.cli import quiet_idle_threads
+    quiet_idle_threads()
+import numpy, cv2  # each left an OpenBLAS thread spinning 60-90 ms of a core
+start = time.process_time()
+time.sleep(0.3)
+print(os.environ.get("OPENBLAS_THREAD_TIMEOUT"), (time.process_time() - start) * 1e3)
+"""
+
+
+def test_the_console_script_keeps_openblas_idle_threads_from_spinning():
+    # entry() sets the spin before numpy loads; the process then burns (almost) no CPU while
+    # it sleeps. 20 ms is a fifth of one default spin (2^28 cycles, 60-90 ms measured here),
+    # far above the ~0.1 ms of a quiet process (without it: 141 ms here).
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_THREAD_TIMEOUT"}
+    out = subprocess.run([sys.executable, "-c", _IDLE_CPU_AFTER_IMPORTS, "cli"], check=True,
+                         capture_output=True, text=True, env=env).stdout.split()
+    assert out[0] == "16"
+    assert float(out[1]) < 20.0
