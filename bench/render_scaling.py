@@ -48,24 +48,30 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 SPEC = ROOT / "scenes" / "orifl190_calib.toml"
 
-FLOOR = r"""
+PERSPECTIVE = r"""
+def perspective_sensor(mi, spec, frame):
+    from omnisynth.render.poses import mitsuba_to_world
+    from omnisynth.render.scene import film_dict
+    return mi.load_dict({"type": "perspective", "fov": 90.0, "fov_axis": "x",
+                         "film": film_dict(spec.camera),
+                         "to_world": mi.ScalarTransform4f(
+                             mitsuba_to_world(frame.T_world_cam).tolist()),
+                         "sampler": {"type": "independent", "sample_count": spec.render.spp}})
+"""
+"""The floor's sensor: Mitsuba's perspective camera, 90 degrees, the spec's film and spp."""
+
+FLOOR = PERSPECTIVE + r"""
 import math, sys, time
 start = time.perf_counter()
 import mitsuba as mi
 import numpy as np
 mi.set_variant("llvm_ad_rgb")
-from omnisynth.render.poses import mitsuba_to_world
-from omnisynth.render.scene import build_frames, film_dict, scene_dict
+from omnisynth.render.scene import build_frames, scene_dict
 from omnisynth.render.spec import load_spec
 spec = load_spec(sys.argv[1])
 scene = mi.load_dict(scene_dict(spec))
 for frame in build_frames(spec)[:int(sys.argv[2])]:
-    sensor = mi.load_dict({"type": "perspective", "fov": 90.0, "fov_axis": "x",
-                           "film": film_dict(spec.camera),
-                           "to_world": mi.ScalarTransform4f(
-                               mitsuba_to_world(frame.T_world_cam).tolist()),
-                           "sampler": {"type": "independent",
-                                       "sample_count": spec.render.spp}})
+    sensor = perspective_sensor(mi, spec, frame)
     np.array(mi.render(scene, sensor=sensor, seed=frame.index))
 """
 
@@ -219,15 +225,14 @@ def ray_section(frames: int) -> None:
           "local machines' worth of frames")
 
 
-BUDGET = r"""
+BUDGET = PERSPECTIVE + r"""
 import json, sys, tempfile, time
 import cv2
 import mitsuba as mi
 import numpy as np
 from omnisynth.render.dataset import FrameRenderer
 from omnisynth.render.encode import exr_bytes, png_bytes
-from omnisynth.render.poses import mitsuba_to_world
-from omnisynth.render.scene import build_frames, film_dict
+from omnisynth.render.scene import build_frames
 from omnisynth.render.spec import load_spec
 spec = load_spec(sys.argv[1])
 renderer = FrameRenderer(spec)
@@ -239,12 +244,7 @@ def cpu(name, fn):
     parts.setdefault(name, []).append(time.process_time() - start)
     return out
 def perspective(frame):
-    sensor = mi.load_dict({"type": "perspective", "fov": 90.0, "fov_axis": "x",
-                           "film": film_dict(spec.camera),
-                           "to_world": mi.ScalarTransform4f(
-                               mitsuba_to_world(frame.T_world_cam).tolist()),
-                           "sampler": {"type": "independent",
-                                       "sample_count": spec.render.spp}})
+    sensor = perspective_sensor(mi, spec, frame)
     return np.array(mi.render(renderer.scene, sensor=sensor, seed=frame.index))
 frames = build_frames(spec)[:int(sys.argv[2])]
 perspective(frames[0]); renderer.render(frames[0])  # kernels compiled, memory warm
