@@ -27,18 +27,12 @@ SRGB_LINEAR_LIMIT = 0.0031308
 """IEC 61966-2-1: below this linear value the curve is the line 12.92 x."""
 
 RESPONSE_BLOCK_PX = 1 << 20
-"""Values the curve encodes at a time (its temporaries: about 17 B a value)."""
-
-
-def srgb_encode(linear: np.ndarray) -> np.ndarray:
-    """IEC 61966-2-1: 12.92 x below 0.0031308, else 1.055 x^(1/2.4) - 0.055."""
-    return np.where(linear <= SRGB_LINEAR_LIMIT, 12.92 * linear,
-                    1.055 * np.power(np.maximum(linear, SRGB_LINEAR_LIMIT), 1 / 2.4) - 0.055)
+"""Values the curve encodes at a time (its buffers: 9 B a value, a float64 and a mask)."""
 
 
 def _srgb_encode_into(x: np.ndarray, out: np.ndarray, low: np.ndarray) -> None:
-    """:func:`srgb_encode` of ``x`` into ``out`` (same shape), the same operations value by
-    value, with two temporaries (``out`` and the mask ``low``) instead of five."""
+    """IEC 61966-2-1 of ``x`` into ``out`` (same shape): 12.92 x up to 0.0031308, else
+    1.055 x^(1/2.4) - 0.055, with the mask ``low`` as its only other buffer."""
     np.maximum(x, SRGB_LINEAR_LIMIT, out=out)
     np.power(out, 1 / 2.4, out=out)
     out *= 1.055
@@ -68,7 +62,7 @@ def apply_response(linear: np.ndarray, response: Response, rng: np.random.Genera
     np.clip(signal, 0.0, 1.0, out=signal)
     flat = signal.reshape(-1)
     out = np.empty(flat.shape, dtype=np.uint8)
-    block = min(RESPONSE_BLOCK_PX, flat.size)
+    block = max(1, min(RESPONSE_BLOCK_PX, flat.size))
     encoded = np.empty(block, dtype=np.float64)
     low = np.empty(block, dtype=bool)
     for start in range(0, flat.size, block):

@@ -15,7 +15,7 @@ from omnisynth.render.dataset import (
     write_dataset,
 )
 from omnisynth.render.exr import read_exr
-from omnisynth.render.response import apply_response, srgb_encode
+from omnisynth.render.response import apply_response
 from omnisynth.render.spec import NoiseModel, Response
 
 from .conftest import with_render
@@ -96,6 +96,12 @@ def test_another_spec_is_not_mixed_into_a_dataset(tmp_path, small_spec, room_spe
     write_dataset(with_render(room_spec, spp=1), tmp_path, frame_limit=1, overwrite=True)
 
 
+def _srgb_by_the_formula(linear):
+    """IEC 61966-2-1, written out: 12.92 x up to 0.0031308, else 1.055 x^(1/2.4) - 0.055."""
+    return np.where(linear <= 0.0031308, 12.92 * linear,
+                    1.055 * np.power(np.maximum(linear, 0.0031308), 1 / 2.4) - 0.055)
+
+
 def _response_by_the_formulas(linear, response, rng):
     """render.response's module docstring evaluated naively: numpy's normal(0, read_noise),
     the curve by np.where over the whole image, np.round (the implementation before the
@@ -107,7 +113,7 @@ def _response_by_the_formulas(linear, response, rng):
         signal = (noise + electrons) / response.noise.full_well
     signal = np.clip(signal, 0.0, 1.0)
     if response.curve == "srgb":
-        encoded = srgb_encode(signal)
+        encoded = _srgb_by_the_formula(signal)
     elif response.curve == "gamma":
         encoded = np.power(signal, 1.0 / response.gamma)
     else:
@@ -147,7 +153,7 @@ def test_the_response_gives_the_bytes_of_its_formulas(response, monkeypatch):
 def test_response_curve_and_seeded_noise():
     linear = np.full((200, 200, 3), 0.2)
     clean = apply_response(linear, Response(), np.random.default_rng(0))
-    assert np.all(clean == round(255 * float(srgb_encode(np.array(0.2)))))
+    assert np.all(clean == round(255 * float(_srgb_by_the_formula(np.array(0.2)))))
     noisy_response = Response(noise=NoiseModel(full_well=1000.0, read_noise=5.0), curve="linear")
     a = apply_response(linear, noisy_response, np.random.default_rng(1))
     b = apply_response(linear, noisy_response, np.random.default_rng(1))
