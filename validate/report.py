@@ -31,6 +31,7 @@ from omnisynth.validate.uncertainty import board_aligned_errors, seen_mask
 from omnisynth.validate.uncertainty_report import (
     markdown_section,
     uncertainty_entry,
+    uncertainty_fields,
     uncertainty_figure,
 )
 
@@ -85,8 +86,9 @@ def calibration_entry(result: CalibrationResult, dataset: Dataset,
         "notes": result.notes,
     })
     entry.update(result.details)
-    if (uncertainty := uncertainty_entry(result, dataset, views)) is not None:
-        entry["uncertainty"] = uncertainty
+    if (fields := uncertainty_fields(result, dataset, views)) is not None:
+        entry["uncertainty"] = uncertainty_entry(result, dataset, fields)
+        diff["_uncertainty"] = fields  # for the figure (plots)
     if result.xi_interval is not None:
         entry["xi_profile_interval"] = list(result.xi_interval)
         entry["xi_trusted"] = result.xi_trusted
@@ -403,7 +405,9 @@ def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
     written.append(r_theta_figure(out / "r_theta.png", truth, ok))
     if any(r.profiles for r in ok.values()):
         written.append(xi_profile_figure(out / "xi_profile.png", truth, ok))
-    if (figure := uncertainty_figure(out / "uncertainty.png", dataset, ok, views)) is not None:
+    fields = {n: d["_uncertainty"] for n, d in diffs.items() if "_uncertainty" in d}
+    if (figure := uncertainty_figure(out / "uncertainty.png", dataset, ok, fields,
+                                     views)) is not None:
         written.append(figure)
     return written
 

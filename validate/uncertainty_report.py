@@ -32,9 +32,14 @@ TRUSTED_SIGMA_PX = 0.5
 trustworthy in the report's sentence; half a pixel is about a corner detector's own error."""
 
 
-def _fields(result: CalibrationResult, dataset: Dataset, views: list[View]
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """(sigma (N,), true error vectors (N, 2), seen (N,)) on the map's pixels, or None."""
+UncertaintyFields = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""(sigma (N,), true error vectors (N, 2) px, seen (N,)) on an uncertainty map's pixels."""
+
+
+def uncertainty_fields(result: CalibrationResult, dataset: Dataset, views: list[View]
+                       ) -> UncertaintyFields | None:
+    """The fields the entry and the figure are made of, or None without a map (the true
+    error is :func:`board_aligned_errors`, computed once per calibrator)."""
     um = result.uncertainty
     if um is None or result.camera is None or not len(um.pixels):
         return None
@@ -45,12 +50,10 @@ def _fields(result: CalibrationResult, dataset: Dataset, views: list[View]
     return um.sigma_px(), errors, seen
 
 
-def uncertainty_entry(result: CalibrationResult, dataset: Dataset, views: list[View]
-                      ) -> dict[str, Any] | None:
-    """``calibrations.<name>.uncertainty`` of report.json (pixels), or None."""
-    fields = _fields(result, dataset, views)
-    if fields is None:
-        return None
+def uncertainty_entry(result: CalibrationResult, dataset: Dataset, fields: UncertaintyFields
+                      ) -> dict[str, Any]:
+    """``calibrations.<name>.uncertainty`` of report.json (pixels), from
+    :func:`uncertainty_fields`."""
     um = result.uncertainty
     sigma, errors, seen = fields
     known = np.all(np.isfinite(errors), axis=1)
@@ -115,11 +118,11 @@ def markdown_section(entries: dict[str, Any]) -> list[str]:
 
 
 def uncertainty_figure(path: Path, dataset: Dataset, results: dict[str, CalibrationResult],
-                       views: list[View]) -> str | None:
-    """Predicted sigma and true error (same colour scale, px) per calibrator with a map; the
-    seen region's pixels are outlined by the observed corners (grey dots)."""
-    rows = {n: (r, f) for n, r in results.items()
-            if (f := _fields(r, dataset, views)) is not None}
+                       fields: dict[str, UncertaintyFields], views: list[View]) -> str | None:
+    """Predicted sigma and true error (same colour scale, px) per calibrator with a map
+    (``fields``: :func:`uncertainty_fields` by name); the seen region's pixels are outlined by
+    the observed corners (grey dots)."""
+    rows = {n: (r, fields[n]) for n, r in results.items() if n in fields}
     if not rows:
         return None
     plt = pyplot()
