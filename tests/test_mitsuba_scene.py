@@ -12,7 +12,7 @@ import pytest
 
 from omnisynth.render.dataset import DatasetError, write_dataset
 from omnisynth.render.spec import SpecError, parse_spec
-from tests.test_sensor import MAX_PX, MEAN_PX, _load, _position_errors
+from tests.test_sensor import _load, assert_hits_reproject
 
 SCENE_XML = """<scene version="3.0.0">
   <!-- the user's own camera and integrator: replaced by ours -->
@@ -70,11 +70,7 @@ def xml_dataset(tmp_path_factory, mitsuba_llvm):
 def test_a_mitsuba_scene_files_geometry_reprojects_to_the_pixel_centres(xml_dataset):
     data = _load(xml_dataset)
     for frame in data["frames"]:
-        err, ok, theta, layers, hit, _ = _position_errors(data, frame)
-        assert ok.all()
-        assert hit.sum() == (layers["valid"] > 0).sum()  # the closed box fills the circle
-        assert err.mean() < MEAN_PX and err.max() < MAX_PX
-        assert err[theta > 90].max() < MAX_PX and (theta > 90).sum() > 500
+        assert_hits_reproject(data, frame, beyond_90=500)  # the closed box
     # the user's sensor is gone: our fisheye's size; the box's walls (its texture, found
     # beside the file) and the green block are seen, and our board is on top
     image = cv2.imread(str(xml_dataset / data["frames"][0]["image"]))

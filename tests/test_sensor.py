@@ -48,15 +48,22 @@ def _load(root):
     return data
 
 
+def assert_hits_reproject(data, frame, beyond_90: int) -> None:
+    """A frame's hit points project back to their pixel centres within MEAN_PX / MAX_PX,
+    rays behind the image plane included (more than ``beyond_90`` of them past 90 degrees),
+    and a closed scene's hits fill the valid image circle."""
+    err, ok, theta, layers, hit, _ = _position_errors(data, frame)
+    assert ok.all()
+    assert hit.sum() == (layers["valid"] > 0).sum()
+    assert err.mean() < MEAN_PX and err.max() < MAX_PX
+    assert (theta > 90).sum() > beyond_90
+    assert err[theta > 90].max() < MAX_PX
+
+
 def test_rendered_hit_points_project_to_their_pixel_centres(room_dataset):
     data = _load(room_dataset)
     for frame in data["frames"]:
-        err, ok, theta, layers, hit, _ = _position_errors(data, frame)
-        assert ok.all()
-        assert hit.sum() == (layers["valid"] > 0).sum()  # the closed room fills the circle
-        assert err.mean() < MEAN_PX and err.max() < MAX_PX
-        assert (theta > 90).sum() > 5000  # the test includes rays behind the image plane
-        assert err[theta > 90].max() < MAX_PX
+        assert_hits_reproject(data, frame, beyond_90=5000)  # the closed room
 
 
 def test_geometry_layers_agree_with_each_other(room_dataset, room_spec):
