@@ -39,6 +39,8 @@ from omnisynth.validate.model_jacobian import project_params, project_with_jacob
 LOSS_NAMES = ("linear", "huber", "soft_l1", "cauchy", "arctan")
 MAX_LAMBDA = 1e16
 """Damping beyond which no step can reduce the cost any more: the solver stops."""
+DIAG_FLOOR = 1e-12
+"""Least diagonal entry the damping scales by (a parameter the data do not constrain)."""
 
 
 def loss_rho(name: str, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -131,16 +133,15 @@ class Bundle:
         """(d_i, d_p) of (H + lam diag(H)) d = -g by the Schur complement; any block size
         (c: (V, k, k), b: (V, n_i, k), g_p: (V, k))."""
         n_i = a.shape[0]
-        diag_floor = 1e-12
-        a_d = a + lam * np.diag(np.maximum(np.diag(a), diag_floor))
-        c_diag = np.maximum(np.einsum("vii->vi", c), diag_floor)
+        a_d = a + lam * np.diag(np.maximum(np.diag(a), DIAG_FLOOR))
+        c_diag = np.maximum(np.einsum("vii->vi", c), DIAG_FLOOR)
         c_d = c + lam * c_diag[:, :, None] * np.eye(c.shape[-1])[None]
         c_inv = np.linalg.inv(c_d)
         b_cinv = b @ c_inv  # (V, n_i, 6)
         if n_i:
             s = a_d - np.einsum("vij,vkj->ik", b_cinv, b)
             rhs = -(g_i - np.einsum("vij,vj->i", b_cinv, g_p))
-            scale = 1.0 / np.sqrt(np.maximum(np.diag(s), diag_floor))
+            scale = 1.0 / np.sqrt(np.maximum(np.diag(s), DIAG_FLOOR))
             try:
                 d_i = scale * np.linalg.solve(s * scale[:, None] * scale[None, :], rhs * scale)
             except np.linalg.LinAlgError:
@@ -177,6 +178,8 @@ class Bundle:
             if not np.all(np.isfinite(a)) or not np.all(np.isfinite(c)):
                 break
             improved = False
+            damping = self._damping_diag(a, c)  # the same for every trial of this iteration
+            gradient = np.concatenate([g_i, g_p.ravel()])
             while lam <= MAX_LAMBDA:
                 d_i, d_p = self.damped_step(a, b, c, g_i, g_p, lam)
                 new_params = params.copy()
@@ -185,10 +188,9 @@ class Bundle:
                 new_trans = trans + d_p[:, 3:]
                 new_r = self.residuals(new_params, new_rot, new_trans)
                 new_cost = self.cost(new_r, loss, f_scale)
-                step = np.concatenate([d_i, d_p.ravel()])
-                predicted = 0.5 * float(step @ (lam * self._damping_diag(a, c) * step)
-                                        - step @ np.concatenate([g_i, g_p.ravel()]))
                 if math.isfinite(new_cost) and new_cost < cost:
+                    step = np.concatenate([d_i, d_p.ravel()])
+                    predicted = 0.5 * float(step @ (lam * damping * step) - step @ gradient)
                     gain = (cost - new_cost) / max(predicted, 1e-300)
                     lam *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
                     nu = 2.0
@@ -212,8 +214,8 @@ class Bundle:
 
     @staticmethod
     def _damping_diag(a: np.ndarray, c: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.maximum(np.diag(a), 1e-12),
-                               np.maximum(np.einsum("vii->vi", c), 1e-12).ravel()])
+        return np.concatenate([np.maximum(np.diag(a), DIAG_FLOOR),
+                               np.maximum(np.einsum("vii->vi", c), DIAG_FLOOR).ravel()])
 
     # -- covariance --------------------------------------------------------------------------
 

@@ -1,11 +1,10 @@
 """omnisynth's own calibration solver for the unified model (planar targets).
 
 Unknowns: the intrinsics of :data:`render.camera.INTRINSIC_NAMES` (any group may be fixed)
-and one pose (Rodrigues vector, translation in metres) per view. Cost: the sum of squared
-reprojection errors in pixels, optionally under a robust loss, minimised by scipy's
-Levenberg-Marquardt-type ``least_squares`` (trust region reflective, exact trust-region
-steps, a central-difference Jacobian that steps every view's pose at once since a pose only
-moves its own view's residuals).
+and one pose (rotation, translation in metres) per view. Cost: the sum of squared
+reprojection errors in pixels, optionally under a robust loss, minimised by
+:meth:`omnisynth.validate.bundle.Bundle.solve` (Levenberg-Marquardt with a Schur complement,
+analytic Jacobians, poses updated on the manifold).
 
 Initialisation that does not assume xi near 1: for every (xi, gamma) on a grid, with
 gamma = f / (1 + xi) the focal length at the image centre, the principal point at the image
@@ -17,7 +16,8 @@ Views whose pose converged to a wrong solution (per-view RMS above max(1 px, 5 x
 re-initialised from the plane-to-ray homography with the current intrinsics; a view still
 above the bound is rejected. Both are reported.
 
-Standard deviations: cov = s^2 (J^T J)^-1 at the solution, s^2 = SSR / (m - n).
+Standard deviations: cov = s^2 (J^T J)^-1 at the solution, s^2 = SSR / (m - n)
+(:meth:`omnisynth.validate.bundle.Bundle.covariance`).
 """
 
 from __future__ import annotations
@@ -77,13 +77,6 @@ class Solution:
     translation increment dt); None where H was singular."""
     covariance_views: list[str] = field(default_factory=list)
     residual_variance: float | None = None  # s^2, pixels^2 per residual component
-
-
-# ---------------------------------------------------------------------------------------------
-# the vectorised model
-# ---------------------------------------------------------------------------------------------
-
-
 
 
 # ---------------------------------------------------------------------------------------------
@@ -319,8 +312,7 @@ def refine(views: list[View], camera: UnifiedCamera, poses: dict[str, np.ndarray
             std = {name: float(std_all[k]) for k, name in enumerate(free)}
         except np.linalg.LinAlgError:
             covariance = None
-    per_view = dict(zip((v.id for v in active), _per_view_rms(bundle, residuals).tolist(),
-                        strict=True))
+    per_view = dict(zip((v.id for v in active), rms.tolist(), strict=True))
     return Solution(camera=camera, poses=current,
                     rms_px=float(np.sqrt(np.mean(np.sum(residuals**2, axis=1)))),
                     per_view_rms_px=per_view, std=std, free=free,
