@@ -304,6 +304,7 @@ def solve(views: list[PhotometricView], camera: UnifiedCamera, poses: list[np.nd
     iterations = 0
     n_i, n_v = len(free), len(views)
     std: dict[str, float] = {}
+    last_linearisation: tuple[np.ndarray, np.ndarray, np.ndarray, float, int] | None = None
     while iterations < settings.max_iterations:
         start = time.perf_counter()
         a = np.zeros((n_i, n_i))
@@ -322,16 +323,14 @@ def solve(views: list[PhotometricView], camera: UnifiedCamera, poses: list[np.nd
             c[k] = jb.T @ jb
             g_i += ji.T @ rm
             g_b[k] = jb.T @ rm
-        if not rms_curve:
-            n = sum(int(m.sum()) for m in masks)
-            total = sum(float(np.sum(r[m] ** 2)) for r, m in zip(residuals, masks, strict=True))
-            rms_curve.append(math.sqrt(total / max(n, 1)))
-            pixels_curve.append(n)
-        iterations += 1
-        accepted = None
         n_here = sum(int(m.sum()) for m in masks)
         ssr = sum(float(np.sum(r[m] ** 2)) for r, m in zip(residuals, masks, strict=True))
-        std = _intrinsic_std(a, b, c, ssr, n_here, n_i + N_BLOCK * n_v, free)
+        if not rms_curve:
+            rms_curve.append(math.sqrt(ssr / max(n_here, 1)))
+            pixels_curve.append(n_here)
+        iterations += 1
+        accepted = None
+        last_linearisation = (a, b, c, ssr, n_here)
         # the Gauss-Newton decrement: the chi-square an undamped step would still gain
         d_i, d_b = Bundle.damped_step(a, b, c, g_i, g_b, 0.0)
         decrement = -float(g_i @ d_i + np.sum(g_b * d_b)) / max(ssr / max(n_here, 1), 1e-300)
@@ -374,6 +373,8 @@ def solve(views: list[PhotometricView], camera: UnifiedCamera, poses: list[np.nd
         if progress:
             progress(iterations, rms_curve[-1], n, seconds[-1])
 
+    if last_linearisation is not None:  # the standard deviations at the last one
+        std = _intrinsic_std(*last_linearisation, n_i + N_BLOCK * n_v, free)
     return PhotometricResult(
         camera=camera.with_params(params),
         poses={v.id: rigid(rot[k], trans[k]) for k, v in enumerate(views)},
