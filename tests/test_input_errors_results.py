@@ -87,6 +87,23 @@ def test_calibration_json_written_by_validate_states_its_size(tmp_path):
     assert read_calibration(opencv_only, "--result", (640, 480)) == (BIG, (1280, 960))
 
 
+def test_a_calibration_json_of_another_model_reads_back(tmp_path):
+    # validate's calibration_<name>.json of a registry model that is not unified (an OpenCV
+    # fisheye here) is the camera-file writer's omnisynth JSON: ``camera show`` and
+    # ``--result`` read it back, parameters and size
+    from omnisynth.render.cameras.kannala_brandt import KannalaBrandtCamera
+    from omnisynth.validate.camera_files import read_camera_file
+
+    kb4 = KannalaBrandtCamera(width=640, height=480, fx=222.4, fy=221.9, cx=327.4, cy=231.9,
+                              k1=-0.04, k2=-0.006, k3=-0.001, k4=0.0002)
+    name = _write_calibration(tmp_path, CalibrationResult(name="opencv-fisheye", status="ok",
+                                                          camera=kb4))
+    back = read_camera_file(tmp_path / name).cameras
+    (camera,) = [c.camera for c in back.values()]
+    assert camera.MODEL == "kb4" and camera.size == (640, 480)
+    assert camera.params().tolist() == kb4.params().tolist()
+
+
 def test_kalibr_resolution_is_the_size_and_a_sizeless_file_takes_the_datasets(tmp_path):
     path = tmp_path / "camchain.yaml"
     path.write_text(yaml.safe_dump({"cam0": BIG.to_kalibr()}))

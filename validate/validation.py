@@ -20,6 +20,7 @@ from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.reporting import write_json
 from omnisynth.validate import calibrate as backends
 from omnisynth.validate.calibrate import CalibrationResult
+from omnisynth.validate.camera_files import write_camera_file
 from omnisynth.validate.compare import parameter_errors, projection_difference
 from omnisynth.validate.data import Dataset
 from omnisynth.validate.errors import ValidationError
@@ -145,9 +146,8 @@ def _write_calibration(out: Path, result: CalibrationResult) -> str:
         write_json(path, {"calibrator": result.name, "camera": camera.to_dict(),
                           "opencv": {**camera.to_opencv(), "width": camera.width,
                                      "height": camera.height}})
-    else:
-        write_json(path, {"calibrator": result.name, "model": camera.MODEL,
-                          **camera.to_dict()})
+    else:  # the camera-file writer's own omnisynth JSON, which its reader reads back
+        write_camera_file(path, "json", camera)
     return path.name
 
 
