@@ -36,12 +36,6 @@ from omnisynth.validate.uncertainty_report import (
 )
 
 
-def camera_fields(camera: object) -> dict[str, Any]:
-    """The recovered parameters as report.json lists them, for any model
-    (:func:`omnisynth.validate.model_fields.camera_fields`)."""
-    return model_fields.camera_fields(camera)
-
-
 def residuals(result: CalibrationResult, views: list[View]) -> list[tuple[np.ndarray, ...]]:
     """(observed pixels, residual vectors, camera-frame points) per view with a pose."""
     posed = [v for v in views if v.id in result.poses and result.camera is not None]
@@ -65,7 +59,7 @@ def calibration_entry(result: CalibrationResult, dataset: Dataset,
     per_view = pose_errors(result.poses, truth_poses)
     rot = [p["rotation_deg"] for p in per_view.values()]
     trans = [p["translation_m"] for p in per_view.values()]
-    entry.update(camera_fields(result.camera))
+    entry.update(model_fields.camera_fields(result.camera))
     entry.update({
         "errors": model_fields.parameter_errors(result.camera, truth),
         "std": result.std,

@@ -19,17 +19,19 @@ from typing import Any
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.reporting import write_json
 from omnisynth.validate import calibrate as backends
+from omnisynth.validate import photometric_run
 from omnisynth.validate.calibrate import CalibrationResult
 from omnisynth.validate.camera_files import write_camera_file
 from omnisynth.validate.compare import parameter_errors, projection_difference
 from omnisynth.validate.data import Dataset
 from omnisynth.validate.errors import ValidationError
+from omnisynth.validate.model_fields import camera_fields
 from omnisynth.validate.mrcal_bridge import MrcalCamera
 from omnisynth.validate.observe import observe
 from omnisynth.validate.photometric_run import NAME as PHOTOMETRIC
 from omnisynth.validate.photometric_run import STARTS as PHOTOMETRIC_STARTS
 from omnisynth.validate.photometric_run import comparison, run_photometric
-from omnisynth.validate.report import calibration_entry, camera_fields, plots, write_report
+from omnisynth.validate.report import calibration_entry, plots, write_report
 from omnisynth.validate.results import read_result
 
 DEFAULT_CALIBRATORS = ("omnisynth", "omnisynth-free", "opencv-omnidir", "opencv-omnidir-fixed")
@@ -50,9 +52,9 @@ class ValidationSettings:
     xi_tol: float = 0.05
     check: str | None = None  # the calibrator --expect-xi checks (default: the first)
     scale_calibration: bool = False  # scale --result files of another image size
-    photometric_start: str = "omnisynth"  # the corner-based start of omnisynth-photometric
-    photometric_blur_px: float = 0.35  # its final board blur, pixels
-    photometric_step: int = 2  # its pixel subsampling (photometric_run.DEFAULT_STEP)
+    photometric_start: str = photometric_run.DEFAULT_START  # omnisynth-photometric's start
+    photometric_blur_px: float = photometric_run.DEFAULT_BLUR_PX  # its final board blur, pixels
+    photometric_step: int = photometric_run.DEFAULT_STEP  # its pixel subsampling
 
     def validated(self) -> ValidationSettings:
         """Self, or ValidationError naming the flag that is out of range (all of them are
