@@ -110,7 +110,8 @@ def run(name: str, views: list[View], width: int, height: int, loss: str = "line
     return result
 
 
-def _too_few(name: str, views: list[View]) -> CalibrationResult | None:
+def too_few_views(name: str, views: list[View]) -> CalibrationResult | None:
+    """The failed result of a calibrator given fewer than 3 views, else None."""
     if len(views) < 3:
         return CalibrationResult(name=name, status="failed",
                                  reason=f"only {len(views)} usable view(s); at least 3 needed")
@@ -152,7 +153,7 @@ def _profile_interval(result: CalibrationResult, profile: Profile, n_residuals: 
 @register("omnisynth")
 def omnisynth_fixed(views: list[View], width: int, height: int, loss: str = "linear",
                     f_scale: float = 1.0) -> CalibrationResult:
-    if (failed := _too_few("omnisynth", views)) is not None:
+    if (failed := too_few_views("omnisynth", views)) is not None:
         return failed
     sol = calibrate(views, width, height, PRESETS["fixed-distortion"], loss, f_scale)
     return _from_solution("omnisynth", sol)
@@ -162,7 +163,7 @@ def omnisynth_fixed(views: list[View], width: int, height: int, loss: str = "lin
 def omnisynth_free(views: list[View], width: int, height: int, loss: str = "linear",
                    f_scale: float = 1.0) -> CalibrationResult:
     """All parameters free, started from the global minimum of the xi profile."""
-    if (failed := _too_few("omnisynth-free", views)) is not None:
+    if (failed := too_few_views("omnisynth-free", views)) is not None:
         return failed
     fixed = calibrate(views, width, height, PRESETS["fixed-distortion"])
     used = [v for v in views if v.id in fixed.poses]
@@ -195,7 +196,7 @@ _FIXED_FLAGS = (cv2.omnidir.CALIB_FIX_SKEW | cv2.omnidir.CALIB_FIX_K1 | cv2.omni
 
 def _opencv(name: str, flags: int, views: list[View], width: int, height: int,
             loss: str = "linear") -> CalibrationResult:
-    if (failed := _too_few(name, views)) is not None:
+    if (failed := too_few_views(name, views)) is not None:
         return failed
     obj = [v.object_points.reshape(-1, 1, 3).astype(np.float64) for v in views]
     img = [v.image_points.reshape(-1, 1, 2).astype(np.float64) for v in views]

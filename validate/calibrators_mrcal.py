@@ -29,7 +29,7 @@ import numpy as np
 
 from omnisynth.geometry import pose_matrix
 from omnisynth.render.cameras import PinholeRadtan8Camera
-from omnisynth.validate.calibrate import CalibrationResult, register
+from omnisynth.validate.calibrate import CalibrationResult, register, too_few_views
 from omnisynth.validate.mrcal_bridge import MrcalCamera, MrcalError, MrcalUnavailableError, call
 from omnisynth.validate.solver import View
 from omnisynth.validate.uncertainty import UncertaintyMap
@@ -190,9 +190,8 @@ def uncertainty_pixels(width: int, height: int, step: int = UNCERTAINTY_GRID_STE
 
 def _mrcal(name: str, lensmodel: str, views: list[View], width: int, height: int,
            loss: str) -> CalibrationResult:
-    if len(views) < 3:
-        return CalibrationResult(name=name, status="failed",
-                                 reason=f"only {len(views)} usable view(s); at least 3 needed")
+    if (failed := too_few_views(name, views)) is not None:
+        return failed
     try:
         layout = board_layout(views)
     except ValueError as err:
