@@ -110,7 +110,7 @@ def board_aligned_difference(result: CalibrationResult, dataset: Dataset, diff: 
     errors, ok = board_aligned_errors(result.camera, result.poses, dataset.camera,
                                       truth_poses, pixels)
     d = np.linalg.norm(errors[ok], axis=1)
-    seen = seen_mask(pixels, [v.image_points for v in views if v.id in result.poses])[ok]
+    seen = _seen_pixels(result, diff, views)[ok]
     return {"mean": float(d.mean()) if d.size else None,
             "max": float(d.max()) if d.size else None,
             "seen_mean": float(d[seen].mean()) if seen.any() else None}
@@ -122,11 +122,21 @@ def seen_difference(result: CalibrationResult, diff: dict, views: list[View]
     corners (inside the convex hull of some view's corners it used,
     :func:`omnisynth.validate.uncertainty.seen_mask`), and the share of the difference's
     pixels that are seen: a rich model (mrcal's splined one) is only constrained there."""
-    seen = seen_mask(diff["_pixels"], [v.image_points for v in views if v.id in result.poses])
+    seen = _seen_pixels(result, diff, views)
     d = diff["_displacement"][seen]
     return {"mean": float(d.mean()) if d.size else None,
             "max": float(d.max()) if d.size else None,
             "seen_fraction": float(seen.mean()) if seen.size else None}
+
+
+def _seen_pixels(result: CalibrationResult, diff: dict, views: list[View]) -> np.ndarray:
+    """The seen mask of the difference's pixels for the views the calibration used, made once
+    and kept in the difference record (``_seen``): the board-aligned and the seen differences
+    both need it."""
+    if "_seen" not in diff:
+        diff["_seen"] = seen_mask(diff["_pixels"],
+                                  [v.image_points for v in views if v.id in result.poses])
+    return diff["_seen"]
 
 
 def _detection_section(detection: dict[str, Any]) -> list[str]:
