@@ -279,8 +279,9 @@ def markdown(report: dict[str, Any]) -> str:
 
 
 def residuals_figure(path: Path, truth: UnifiedCamera, results: dict[str, CalibrationResult],
-                     views: list[View]) -> str:
-    """Reprojection residuals over the image (arrows, scaled), one panel per calibrator."""
+                     corner_residuals: dict[str, list[tuple[np.ndarray, ...]]]) -> str:
+    """Reprojection residuals over the image (arrows, scaled), one panel per calibrator
+    (``corner_residuals``: :func:`residuals` by name)."""
     plt = pyplot()
     ncols = min(2, len(results))
     nrows = math.ceil(len(results) / ncols)
@@ -288,7 +289,7 @@ def residuals_figure(path: Path, truth: UnifiedCamera, results: dict[str, Calibr
     for ax in axes.ravel()[len(results):]:
         ax.set_visible(False)
     for ax, (name, result) in zip(axes.ravel(), results.items(), strict=False):
-        data = residuals(result, views)
+        data = corner_residuals[name]
         if data:
             pix = np.concatenate([d[0] for d in data])
             res = np.concatenate([d[1] for d in data])
@@ -306,10 +307,10 @@ def residuals_figure(path: Path, truth: UnifiedCamera, results: dict[str, Calibr
     return save_figure(fig, path)
 
 
-def error_vs_angle_figure(path: Path, truth: UnifiedCamera, results: dict[str, CalibrationResult],
-                          diffs: dict[str, dict], views: list[View]) -> str:
-    """Projection difference (mean per angle bin) and corner residuals against the angle
-    from the optical axis."""
+def error_vs_angle_figure(path: Path, truth: UnifiedCamera, diffs: dict[str, dict],
+                          corner_residuals: dict[str, list[tuple[np.ndarray, ...]]]) -> str:
+    """Projection difference (mean per angle bin) and corner residuals (:func:`residuals` by
+    name) against the angle from the optical axis."""
     plt = pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
     bins = np.linspace(0, math.degrees(truth.max_theta), 23)
@@ -324,8 +325,7 @@ def error_vs_angle_figure(path: Path, truth: UnifiedCamera, results: dict[str, C
     a1.set_title("lift with recovered model, project with the truth")
     a1.grid(True, which="both", alpha=0.3)
     a1.legend(fontsize=8)
-    for name, result in results.items():
-        data = residuals(result, views)
+    for name, data in corner_residuals.items():
         if not data:
             continue
         pts = np.concatenate([d[2] for d in data])
@@ -402,10 +402,13 @@ def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
     truth = dataset.camera
     ok = {n: r for n, r in results.items() if r.status == "ok" and r.camera is not None}
     with_poses = {n: r for n, r in ok.items() if r.poses}
+    corner_residuals = {n: residuals(r, views) for n, r in ok.items()}  # once per calibrator
     written = []
     if with_poses:
-        written.append(residuals_figure(out / "residuals.png", truth, with_poses, views))
-    written.append(error_vs_angle_figure(out / "error_vs_angle.png", truth, ok, diffs, views))
+        written.append(residuals_figure(out / "residuals.png", truth, with_poses,
+                                        corner_residuals))
+    written.append(error_vs_angle_figure(out / "error_vs_angle.png", truth, diffs,
+                                         corner_residuals))
     written.append(r_theta_figure(out / "r_theta.png", truth, ok))
     if any(r.profiles for r in ok.values()):
         written.append(xi_profile_figure(out / "xi_profile.png", truth, ok))
