@@ -48,35 +48,39 @@ MAX_RMS_PX = 1.0
 views OpenCV accepts on a 220-degree lens fold it to 5 px, k1 = 4124)."""
 
 
-def _calibrate(views: list[View], width: int, height: int) -> tuple:
+def _calibrate(views: list[View], width: int, height: int) -> tuple | None:
+    """(rms, K, D, rvecs, tvecs) of cv2.fisheye.calibrate on ``views``, or None where it
+    fails (OpenCV raises)."""
     obj = [v.object_points.reshape(-1, 1, 3).astype(np.float64) for v in views]
     img = [v.image_points.reshape(-1, 1, 2).astype(np.float64) for v in views]
-    return cv2.fisheye.calibrate(obj, img, (width, height), None, None, flags=FLAGS,
-                                 criteria=CRITERIA)
-
-
-def _accepts(views: list[View], width: int, height: int, usable: bool = True) -> bool:
-    """True where cv2.fisheye.calibrate succeeds on ``views``; with ``usable``, also with a
-    usable camera (finite, focal lengths > 0: a point beyond 90 degrees can drive fy negative
-    without an error) that fits them (RMS at most :data:`MAX_RMS_PX`). One view alone is only
-    asked to succeed: its intrinsics are not determined."""
     try:
-        rms, k, d, _, _ = _calibrate(views, width, height)
+        return cv2.fisheye.calibrate(obj, img, (width, height), None, None, flags=FLAGS,
+                                     criteria=CRITERIA)
     except cv2.error:
-        return False
+        return None
+
+
+def _camera(solve: tuple, width: int, height: int) -> KannalaBrandtCamera:
+    """The ``kb4`` camera of a solve's K and D."""
+    _, k, d, _, _ = solve
+    return KannalaBrandtCamera(width, height, float(k[0, 0]), float(k[1, 1]), float(k[0, 2]),
+                               float(k[1, 2]), *np.ravel(d).tolist())
+
+
+def _usable(solve: tuple) -> bool:
+    """A usable camera (finite, focal lengths > 0: a point beyond 90 degrees can drive fy
+    negative without an error) that fits its views (RMS at most :data:`MAX_RMS_PX`)."""
+    rms, k, d, _, _ = solve
     values = np.concatenate([np.ravel(k), np.ravel(d), [rms]])
-    return not usable or bool(np.all(np.isfinite(values)) and k[0, 0] > 0 and k[1, 1] > 0
-                              and rms <= MAX_RMS_PX)
+    return bool(np.all(np.isfinite(values)) and k[0, 0] > 0 and k[1, 1] > 0
+                and rms <= MAX_RMS_PX)
 
 
-def _past_90_degrees(views: list[View], width: int, height: int) -> bool:
-    """True where the calibration of ``views`` lifts a corner of the last one to 90 degrees
-    off-axis or beyond (z <= 0, or not liftable): cv2.fisheye cannot model such a corner (it
-    mirrors it), so a solve that accepts it has folded the lens to fit."""
-    _, k, d, _, _ = _calibrate(views, width, height)
-    camera = KannalaBrandtCamera(width, height, float(k[0, 0]), float(k[1, 1]), float(k[0, 2]),
-                                 float(k[1, 2]), *np.ravel(d).tolist())
-    rays, valid = camera.unproject(views[-1].image_points)
+def _past_90_degrees(camera: KannalaBrandtCamera, view: View) -> bool:
+    """True where ``camera`` lifts a corner of ``view`` to 90 degrees off-axis or beyond
+    (z <= 0, or not liftable): cv2.fisheye cannot model such a corner (it mirrors it), so a
+    solve that accepts it has folded the lens to fit."""
+    rays, valid = camera.unproject(view.image_points)
     return bool(not valid.all() or np.any(rays[:, 2] <= 0.0))
 
 
@@ -93,13 +97,17 @@ def opencv_fisheye(views: list[View], width: int, height: int, loss: str = "line
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)  # a result independent of the machine, as for cv2.omnidir
     try:
-        alone = [v for v in views if _accepts([v], width, height, usable=False)]
+        # one view alone is only asked to succeed: its intrinsics are not determined
+        alone = [v for v in views if _calibrate([v], width, height) is not None]
         at_init = [v.id for v in views if v not in alone]
         kept: list[View] = []
+        final = None  # the solve of the views kept so far
         for view in sorted(alone, key=lambda v: _extent(v, width, height)):
-            if _accepts([*kept, view], width, height) and not _past_90_degrees(
-                    [*kept, view], width, height):
+            solve = _calibrate([*kept, view], width, height)
+            if (solve is not None and _usable(solve)
+                    and not _past_90_degrees(_camera(solve, width, height), view)):
                 kept.append(view)
+                final = solve
         in_solve = [v.id for v in alone if v not in kept]
         if len(kept) < 3:
             return CalibrationResult(
@@ -107,11 +115,10 @@ def opencv_fisheye(views: list[View], width: int, height: int, loss: str = "line
                 reason=f"cv2.fisheye.calibrate accepted {len(kept)} of {len(views)} views "
                        f"({len(at_init)} rejected at initialisation, {len(in_solve)} in the "
                        "solve); at least 3 needed")
-        rms, k, d, rvecs, tvecs = _calibrate(kept, width, height)
     finally:
         cv2.setNumThreads(threads)
-    camera = KannalaBrandtCamera(width, height, float(k[0, 0]), float(k[1, 1]),
-                                 float(k[0, 2]), float(k[1, 2]), *np.ravel(d).tolist())
+    rms, _, _, rvecs, tvecs = final
+    camera = _camera(final, width, height)
     poses = {v.id: pose_matrix(np.ravel(r), np.ravel(t))
              for v, r, t in zip(kept, rvecs, tvecs, strict=True)}
     notes = []
