@@ -17,19 +17,12 @@ textures) must be readable at the same path on every worker.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-if TYPE_CHECKING:
-    from omnisynth.render.spec import DatasetSpec
+from omnisynth.render.spec import DatasetSpec, SpecError
 
 REPLACED = ("sensor", "integrator")
 """Top-level elements of the file that ours replace."""
-
-
-def _error(message: str) -> Exception:
-    from omnisynth.render.spec import SpecError
-
-    return SpecError(message)
 
 
 def check_scene_file(text: str, where: str) -> ET.Element:
@@ -38,9 +31,9 @@ def check_scene_file(text: str, where: str) -> ET.Element:
     try:
         root = ET.fromstring(text)
     except ET.ParseError as err:
-        raise _error(f"{where}: not an XML file ({err})") from None
+        raise SpecError(f"{where}: not an XML file ({err})") from None
     if root.tag != "scene" or "version" not in root.attrib:
-        raise _error(f"{where}: not a Mitsuba 3 scene file (its root must be <scene "
+        raise SpecError(f"{where}: not a Mitsuba 3 scene file (its root must be <scene "
                      f"version=\"3.0.0\">, got <{root.tag}>)")
     return root
 
@@ -70,7 +63,7 @@ def scene_file_objects(spec: DatasetSpec) -> dict[str, Any]:
         loaded = mi.load_string(without_sensors(spec.inputs[name]["text"]))
     except Exception as err:  # Mitsuba reports a missing file or plugin as RuntimeError
         lines = [line for line in str(err).strip().splitlines() if line.strip()]
-        raise _error(f"scene.mitsuba: Mitsuba cannot load {path} "
+        raise SpecError(f"scene.mitsuba: Mitsuba cannot load {path} "
                      f"({lines[-1].strip() if lines else type(err).__name__})") from None
     objects: dict[str, Any] = {}
     for k, shape in enumerate(loaded.shapes()):

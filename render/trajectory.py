@@ -29,26 +29,17 @@ from __future__ import annotations
 
 import math
 from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from omnisynth.geometry import quaternion_to_rotation, rigid
-
-if TYPE_CHECKING:
-    from omnisynth.render.spec import Waypoint
+from omnisynth.render.spec import COORDINATE_LIMIT, SpecError, Waypoint
 
 MAX_FRAMES = 1_000_000
 """Most frames a trajectory may have (a million frames at 640x480 is about 5 TB)."""
 QUATERNION_NORM_TOL = 1e-2
 """How far from 1 a TUM quaternion's norm may be: files print 4 to 9 digits (norms within
 1e-4 of 1); a norm further off is another convention or a broken line."""
-
-
-def _error(message: str) -> Exception:
-    from omnisynth.render.spec import SpecError
-
-    return SpecError(message)
 
 
 def seconds_to_ns(text: str) -> int:
@@ -71,31 +62,31 @@ def read_tum(text: str, where: str) -> tuple[tuple[int, ...], tuple[np.ndarray, 
         at = f"{where} line {number}"
         fields = body.replace(",", " ").split()
         if len(fields) != 8:
-            raise _error(f"{at}: must be 'timestamp tx ty tz qx qy qz qw' (8 numbers), got "
+            raise SpecError(f"{at}: must be 'timestamp tx ty tz qx qy qz qw' (8 numbers), got "
                          f"{len(fields)} field(s)")
         try:
             stamp = seconds_to_ns(fields[0])
             values = [float(v) for v in fields[1:]]
         except (InvalidOperation, ValueError):
-            raise _error(f"{at}: not numbers: {body[:60]!r}") from None
-        if not all(math.isfinite(v) and abs(v) <= 1e6 for v in values):
-            raise _error(f"{at}: coordinates must be finite and within 1e6 m")
+            raise SpecError(f"{at}: not numbers: {body[:60]!r}") from None
+        if not all(math.isfinite(v) and abs(v) <= COORDINATE_LIMIT for v in values):
+            raise SpecError(f"{at}: coordinates must be finite and within 1e6 m")
         if not 0 <= stamp <= 10**19:
-            raise _error(f"{at}: timestamp must be in [0, 1e10] s, got {fields[0]}")
+            raise SpecError(f"{at}: timestamp must be in [0, 1e10] s, got {fields[0]}")
         if stamps and stamp <= stamps[-1]:
-            raise _error(f"{at}: timestamps must increase strictly, {fields[0]} s follows "
+            raise SpecError(f"{at}: timestamps must increase strictly, {fields[0]} s follows "
                          f"{stamps[-1] / 1e9:.9f} s")
         q = np.array([values[6], *values[3:6]])  # (w, x, y, z)
         norm = float(np.linalg.norm(q))
         if abs(norm - 1.0) > QUATERNION_NORM_TOL:
-            raise _error(f"{at}: the quaternion (qx qy qz qw) has norm {norm:.4g}, must be 1 "
+            raise SpecError(f"{at}: the quaternion (qx qy qz qw) has norm {norm:.4g}, must be 1 "
                          f"within {QUATERNION_NORM_TOL:g} (is the order w first?)")
         stamps.append(stamp)
         poses.append(rigid(quaternion_to_rotation(q), np.array(values[:3])))
         if len(stamps) > MAX_FRAMES:
-            raise _error(f"{where}: more than {MAX_FRAMES} poses")
+            raise SpecError(f"{where}: more than {MAX_FRAMES} poses")
     if not stamps:
-        raise _error(f"{where}: no poses (lines 'timestamp tx ty tz qx qy qz qw')")
+        raise SpecError(f"{where}: no poses (lines 'timestamp tx ty tz qx qy qz qw')")
     return tuple(stamps), tuple(poses)
 
 
@@ -148,7 +139,7 @@ def interpolate(waypoints: list[Waypoint], rate_hz: float
         origin, target, up = (c[j] for c in curves)
         forward = target - origin
         if np.linalg.norm(forward) < 1e-9 or np.linalg.norm(np.cross(forward, up)) < 1e-9:
-            raise _error(f"views.waypoints: at {t[j]:.6g} s the interpolated origin, target "
+            raise SpecError(f"views.waypoints: at {t[j]:.6g} s the interpolated origin, target "
                          "and up do not define a frame (move the waypoints' targets or up)")
         poses.append(look_at(LookAt(origin=origin, target=target, up=up)))
     start = round(times[0] * 1e9)
