@@ -260,14 +260,11 @@ class Waypoint:
 
 @dataclass(frozen=True)
 class TrajectoryViews:
-    """A sequence: frame k at ``timestamps_ns[k]`` with pose ``poses[k]`` (T_world_cam).
-
-    ``source`` is the TUM file as the spec names it, or None for waypoints."""
+    """A sequence: frame k at ``timestamps_ns[k]`` with pose ``poses[k]`` (T_world_cam), from
+    a TUM file or from waypoints (the file's text and the spec's fields stay in the spec)."""
 
     timestamps_ns: tuple[int, ...]
     poses: tuple[np.ndarray, ...] = field(repr=False)
-    source: str | None = None
-    rate_hz: float | None = None
 
 
 @dataclass(frozen=True)
@@ -628,7 +625,7 @@ def _parse_trajectory(raw: Mapping[str, Any], files: Inputs) -> TrajectoryViews:
             raise SpecError("views.rate_hz: only with [[views.waypoints]] (a TUM file's "
                             "lines are its frames)")
         stamps, poses = read_tum(files.text(t["file"], "views.file"), "views.file")
-        return TrajectoryViews(timestamps_ns=stamps, poses=poses, source=t["file"])
+        return TrajectoryViews(timestamps_ns=stamps, poses=poses)
     if t["rate_hz"] is None:
         raise SpecError("views.rate_hz: required with [[views.waypoints]] (frames a second)")
     rate = number_field(t["rate_hz"], "views.rate_hz", 1e-3, 1e6)
@@ -651,4 +648,4 @@ def _parse_trajectory(raw: Mapping[str, Any], files: Inputs) -> TrajectoryViews:
         raise SpecError(f"views.rate_hz: {count} frames between the first and last waypoint; "
                         f"at most {MAX_FRAMES}")
     stamps, poses = interpolate(waypoints, rate)
-    return TrajectoryViews(timestamps_ns=stamps, poses=poses, rate_hz=rate)
+    return TrajectoryViews(timestamps_ns=stamps, poses=poses)
