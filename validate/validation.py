@@ -37,6 +37,12 @@ from omnisynth.validate.results import read_result
 DEFAULT_CALIBRATORS = ("omnisynth", "omnisynth-free", "opencv-omnidir", "opencv-omnidir-fixed")
 
 
+def calibrator_names() -> list[str]:
+    """Every calibrator validate runs: the corner back ends' registry, then the photometric
+    refinement (run here, not by the registry: it needs the images and its start's result)."""
+    return [*backends.names(), PHOTOMETRIC]
+
+
 @dataclass
 class ValidationSettings:
     """What to validate and how (the command line's flags, by name)."""
@@ -76,7 +82,7 @@ class ValidationSettings:
         if self.loss not in backends.LOSSES:
             raise ValidationError(f"--loss: must be one of {', '.join(backends.LOSSES)}, "
                                   f"got {self.loss!r}")
-        known = [*backends.names(), PHOTOMETRIC]
+        known = calibrator_names()
         unknown = [c for c in self.calibrators if c not in known]
         if unknown:
             raise ValidationError(f"--calibrator: unknown {', '.join(unknown)}; known: "

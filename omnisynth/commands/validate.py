@@ -17,9 +17,9 @@ from omnisynth.validate.photometric_run import (
     STARTS,
 )
 from omnisynth.validate.photometric_run import NAME as PHOTOMETRIC
-from omnisynth.validate.validation import DEFAULT_CALIBRATORS
+from omnisynth.validate.validation import DEFAULT_CALIBRATORS, calibrator_names
 
-CALIBRATORS = [*backends.names(), PHOTOMETRIC]
+CALIBRATORS = calibrator_names()
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
