@@ -18,9 +18,9 @@ from pathlib import Path
 from omnisynth.render.cameras import ORIFL190
 from omnisynth.render.spec import load_spec
 from omnisynth.render.synthetic import synthetic_corners
-from omnisynth.validate import calibrate as backends
-from omnisynth.validate.compare import projection_difference
-from omnisynth.validate.solver import View
+from omnisynth.validate.calibrators import registry as backends
+from omnisynth.validate.metrics.compare import projection_difference
+from omnisynth.validate.records import View
 
 ROOT = Path(__file__).resolve().parent.parent
 PAIRS = (("opencv-omnidir-fixed", "omnisynth"), ("opencv-omnidir", "omnisynth-free"))

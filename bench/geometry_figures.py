@@ -30,7 +30,7 @@ def hit_errors(root: Path) -> tuple[np.ndarray, np.ndarray]:
     """(pixel errors, angles in degrees) of every valid pixel that hit something."""
     import json
 
-    from omnisynth.geometry import transform_points
+    from omnisynth.core.geometry import transform_points
     from omnisynth.render.cameras import UnifiedCamera
     from omnisynth.render.exr import read_exr
 

@@ -24,15 +24,15 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from omnisynth.render.cameras import ORIFL190  # noqa: E402
-from omnisynth.validate.projection_uncertainty import solver_uncertainty  # noqa: E402
-from omnisynth.validate.solver import PRESETS, calibrate, refine  # noqa: E402
-from omnisynth.validate.uncertainty import (  # noqa: E402
+from omnisynth.validate.metrics.uncertainty import (  # noqa: E402
     GAUSSIAN_WITHIN_1_SIGMA,
     GAUSSIAN_WITHIN_2_SIGMA,
     board_aligned_errors,
     mahalanobis_squared,
     seen_mask,
 )
+from omnisynth.validate.solver.calibration import PRESETS, calibrate, refine  # noqa: E402
+from omnisynth.validate.solver.uncertainty import solver_uncertainty  # noqa: E402
 from tests.synthetic import synthetic_views  # noqa: E402
 
 

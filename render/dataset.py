@@ -38,7 +38,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from omnisynth import __version__, faults, interrupts, locking
+from omnisynth import __version__
+from omnisynth.core import faults, interrupts, locking
+from omnisynth.core.reporting import OutputFolderError, prepare_output_folder
 from omnisynth.render.allocator import retain_freed_memory
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
 from omnisynth.render.encode import EXR_CHANNELS, INTERLEAVED_RGB
@@ -58,7 +60,6 @@ from omnisynth.render.spec import (
     SpecError,
     check_camera_usable,
 )
-from omnisynth.reporting import OutputFolderError, prepare_output_folder
 
 FORMAT_VERSION = 1
 __all__ = ["EXR_CHANNELS", "FORMAT_VERSION", "DatasetError", "FrameRenderer", "write_dataset"]
@@ -488,7 +489,7 @@ def valid_mask(camera: UnifiedCamera) -> np.ndarray:
 class FrameRenderer:
     """Holds the loaded scene and renders one frame's RGB and geometry layers.
 
-    Every call into Mitsuba runs inside :func:`omnisynth.interrupts.native_section`, so a
+    Every call into Mitsuba runs inside :func:`omnisynth.core.interrupts.native_section`, so a
     Ctrl-C waits for the call to return instead of unwinding through native code.
     """
 

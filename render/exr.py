@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
-from omnisynth import faults
+from omnisynth.core import faults
 
 
 def use_all_cores() -> None:

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from omnisynth.geometry import invert, rigid, rotation_about, transform_points
+from omnisynth.core.geometry import invert, rigid, rotation_about, transform_points
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.spec import AroundTargetViews, LookAt, PlacedTarget, SpecError
 from omnisynth.render.targets import Target

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from omnisynth.geometry import invert, rotation_about, transform_points, unit
+from omnisynth.core.geometry import invert, rotation_about, transform_points, unit
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.poses import look_at, mitsuba_to_world, random_views
 from omnisynth.render.spec import (

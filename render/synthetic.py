@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 
-from omnisynth.geometry import transform_points
+from omnisynth.core.geometry import transform_points
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.poses import random_views
 from omnisynth.render.spec import AroundTargetViews, DatasetSpec

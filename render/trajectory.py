@@ -32,7 +32,7 @@ from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 
 import numpy as np
 
-from omnisynth.geometry import quaternion_to_rotation, rigid
+from omnisynth.core.geometry import quaternion_to_rotation, rigid
 from omnisynth.render.spec import COORDINATE_LIMIT, SpecError, Waypoint
 
 MAX_FRAMES = 1_000_000
@@ -92,7 +92,7 @@ def read_tum(text: str, where: str) -> tuple[tuple[int, ...], tuple[np.ndarray, 
 
 def write_tum(stamps_ns: list[int], poses: list[np.ndarray]) -> str:
     """TUM text of T_world_cam poses (seconds with 9 decimals, every digit of the floats)."""
-    from omnisynth.geometry import rotation_to_quaternion
+    from omnisynth.core.geometry import rotation_to_quaternion
 
     lines = ["# timestamp tx ty tz qx qy qz qw (T_world_cam, OpenCV camera axes)"]
     for t, pose in zip(stamps_ns, poses, strict=True):

@@ -7,7 +7,7 @@ import numpy as np
 from omnisynth.render.cameras import ORIFL190, UnifiedCamera
 from omnisynth.render.spec import load_spec
 from omnisynth.render.synthetic import synthetic_corners
-from omnisynth.validate.solver import View
+from omnisynth.validate.records import View
 
 from .conftest import SCENES
 

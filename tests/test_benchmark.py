@@ -14,7 +14,7 @@ from omnisynth.benchmark.suite import parse_suite
 from omnisynth.commands import main
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.spec import read_toml
-from omnisynth.validate import calibrate as backends
+from omnisynth.validate.calibrators import registry as backends
 
 from .conftest import SCENES
 

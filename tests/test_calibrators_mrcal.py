@@ -14,17 +14,17 @@ import pytest
 
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.targets import AprilGrid, Charuco, Checkerboard
-from omnisynth.validate import calibrate as backends
-from omnisynth.validate import mrcal_bridge
-from omnisynth.validate.calibrators_mrcal import (
+from omnisynth.validate.calibrators import registry as backends
+from omnisynth.validate.calibrators.mrcal import (
     SPLINED_LENSMODEL,
     board_layout,
     focal_estimate,
 )
-from omnisynth.validate.compare import pose_errors, projection_difference
-from omnisynth.validate.mrcal_bridge import INSTALL_COMMAND, MrcalCamera
-from omnisynth.validate.report import seen_difference
-from omnisynth.validate.solver import View
+from omnisynth.validate.metrics.compare import pose_errors, projection_difference
+from omnisynth.validate.metrics.entry import seen_difference
+from omnisynth.validate.models import mrcal_bridge
+from omnisynth.validate.models.mrcal_bridge import INSTALL_COMMAND, MrcalCamera
+from omnisynth.validate.records import View
 
 from .synthetic import synthetic_views
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from omnisynth.render.cameras import KannalaBrandtCamera
-from omnisynth.validate import calibrate as backends
-from omnisynth.validate.compare import projection_difference
+from omnisynth.validate.calibrators import registry as backends
+from omnisynth.validate.metrics.compare import projection_difference
 
 from .synthetic import synthetic_views
 

@@ -27,7 +27,7 @@ import pytest
 import yaml
 
 from omnisynth.commands import main
-from omnisynth.geometry import invert, rigid, rodrigues
+from omnisynth.core.geometry import invert, rigid, rodrigues
 from omnisynth.render.cameras import (
     MODELS,
     DoubleSphereCamera,
@@ -37,15 +37,15 @@ from omnisynth.render.cameras import (
     UcmCamera,
     UnifiedCamera,
 )
-from omnisynth.validate import camera_files
-from omnisynth.validate.camera_files import (
+from omnisynth.validate.errors import ValidationError
+from omnisynth.validate.models import camera_files
+from omnisynth.validate.models.camera_files import (
     FORMATS,
     read_camera_file,
     write_camera_file,
 )
-from omnisynth.validate.conversion import convert
-from omnisynth.validate.errors import ValidationError
-from omnisynth.validate.results import read_calibration, read_result
+from omnisynth.validate.models.conversion import convert
+from omnisynth.validate.models.results import read_calibration, read_result
 
 # ---------------------------------------------------------------------------------------------
 # Cameras: one or more per model (realistic values; the distorted Mei camera of the brief)
@@ -673,7 +673,7 @@ def test_a_camera_beyond_90_degrees_does_not_convert_to_a_pinhole():
 
 def test_read_result_converts_another_model_and_logs_the_difference(tmp_path, caplog):
     path = write_camera_file(tmp_path / "calibration.json", "basalt", CAMERAS["eucm"])
-    with caplog.at_level(logging.WARNING, logger="omnisynth.validate.results"):
+    with caplog.at_level(logging.WARNING, logger="omnisynth.validate.models.results"):
         camera = read_result(path, 752, 480)
     assert isinstance(camera, UnifiedCamera) and camera.size == (752, 480)
     assert "eucm camera converted to the unified model (fitted): mean" in caplog.text

@@ -36,7 +36,7 @@ def run_cli(args: list[str], env: dict[str, str] | None = None) -> subprocess.Co
 
 
 def problems(root: Path) -> list[str]:
-    from omnisynth.validate.verify import verify_dataset
+    from omnisynth.validate.dataset.verify import verify_dataset
 
     return verify_dataset(root)
 
@@ -324,7 +324,7 @@ def test_corners_are_valid_only_where_their_pixel_lifts_to_them():
     truth must drop those and keep only corners whose pixel's ray is their own."""
     import numpy as np
 
-    from omnisynth.geometry import rigid, transform_points
+    from omnisynth.core.geometry import rigid, transform_points
     from omnisynth.render.cameras import UnifiedCamera
     from omnisynth.render.scene import target_truth
     from omnisynth.render.spec import PlacedTarget

@@ -9,7 +9,8 @@ import pytest
 from omnisynth.render.response import apply_response
 from omnisynth.render.scene import build_frames
 from omnisynth.render.spec import Response
-from omnisynth.validate.detect import detect_view, grid_orderings, order_against_truth
+from omnisynth.validate.detection.checkerboard import grid_orderings, order_against_truth
+from omnisynth.validate.detection.registry import detect_view
 
 from .conftest import with_render
 
@@ -51,7 +52,7 @@ def test_order_is_resolved_for_every_grid_ordering():
 
 
 def test_a_misplaced_corner_is_flagged_with_its_triples():
-    from omnisynth.validate.detect import grid_is_consistent, inconsistent_corners
+    from omnisynth.validate.detection.checkerboard import grid_is_consistent, inconsistent_corners
 
     ii, jj = np.meshgrid(np.arange(6), np.arange(4))
     grid = np.stack([20.0 * ii.ravel() + 100, 20.0 * jj.ravel() + 50], axis=1)

@@ -10,8 +10,8 @@ import pytest
 
 from omnisynth.commands import main
 from omnisynth.render.cameras import ORIFL190, double_sphere, kannala_brandt
-from omnisynth.validate.conversion import to_double_sphere, to_kannala_brandt, to_ucm
-from omnisynth.validate.equivalence import fit_t1, fit_t2
+from omnisynth.validate.models.conversion import to_double_sphere, to_kannala_brandt, to_ucm
+from omnisynth.validate.models.equivalence import fit_t1, fit_t2
 
 
 @pytest.mark.parametrize("max_deg", [90.0, 95.0])

@@ -136,7 +136,7 @@ def test_ray_with_two_workers_writes_the_local_frames_and_checksums(tmp_path, ra
     assert json.loads((out / "dataset.json").read_text())["executor"] == {
         "name": "ray", "address": "local cluster", "workers": 2}
     assert ray_cluster.is_initialized()  # joined, not started and shut down
-    from omnisynth.validate.verify import verify_dataset
+    from omnisynth.validate.dataset.verify import verify_dataset
 
     assert verify_dataset(out) == []
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from omnisynth.commands import main
-from omnisynth.geometry import quaternion_to_rotation
+from omnisynth.core.geometry import quaternion_to_rotation
 
 
 def gray(dataset, frame) -> np.ndarray:
@@ -150,7 +150,7 @@ def test_a_corrupted_dataset_is_not_exported(room_dataset, tmp_path, capsys):
 def test_the_kalibr_export_gives_kalibrs_target_and_the_true_camchain(calib8_dataset, tmp_path):
     import yaml
 
-    from omnisynth.validate.results import read_result
+    from omnisynth.validate.models.results import read_result
 
     out = tmp_path / "kalibr"
     assert main(["export", str(calib8_dataset), "--format", "kalibr", "--out", str(out)]) == 0
@@ -188,8 +188,8 @@ def test_kalibr_aprilgrid_fields_and_basalt_refuses_a_checkerboard(calib8_datase
 def test_the_basalt_export_of_an_aprilgrid_dataset(tmp_path):
     from omnisynth.render.dataset import write_dataset
     from omnisynth.render.spec import load_spec
-    from omnisynth.validate.camera_files import read_camera_file
-    from omnisynth.validate.data import load_dataset
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.models.camera_files import read_camera_file
     from tests.conftest import SCENES, with_render
 
     data = tmp_path / "ag"
@@ -215,7 +215,7 @@ def test_the_basalt_export_of_an_aprilgrid_dataset(tmp_path):
 
 @pytest.mark.parametrize("truth", [False, True])
 def test_the_mrcal_corners_are_full_grids_in_grid_order(calib8_dataset, tmp_path, truth):
-    from omnisynth.validate.data import load_dataset
+    from omnisynth.validate.dataset.load import load_dataset
 
     out = tmp_path / "mrcal"
     assert main(["export", str(calib8_dataset), "--format", "mrcal", "--out", str(out),

@@ -13,9 +13,9 @@ import yaml
 
 from omnisynth.commands import main, parser
 from omnisynth.render.cameras import ORIFL190
-from omnisynth.validate.calibrate import CalibrationResult
 from omnisynth.validate.errors import ValidationError
-from omnisynth.validate.results import read_calibration, read_result, write_opencv_yaml
+from omnisynth.validate.models.results import read_calibration, read_result, write_opencv_yaml
+from omnisynth.validate.records import CalibrationResult
 from omnisynth.validate.validation import _write_calibration
 
 from .conftest import SCENES
@@ -92,7 +92,7 @@ def test_a_calibration_json_of_another_model_reads_back(tmp_path):
     # fisheye here) is the camera-file writer's omnisynth JSON: ``camera show`` and
     # ``--result`` read it back, parameters and size
     from omnisynth.render.cameras.kannala_brandt import KannalaBrandtCamera
-    from omnisynth.validate.camera_files import read_camera_file
+    from omnisynth.validate.models.camera_files import read_camera_file
 
     kb4 = KannalaBrandtCamera(width=640, height=480, fx=222.4, fy=221.9, cx=327.4, cy=231.9,
                               k1=-0.04, k2=-0.006, k3=-0.001, k4=0.0002)
@@ -339,7 +339,7 @@ def test_fit_camera_without_a_size_needs_resolution(tmp_path, capsys, no_long_wo
 
 
 def test_fit_resolution_gives_a_sizeless_camera_its_size(tmp_path, capsys, monkeypatch):
-    from omnisynth.validate import fit_report
+    from omnisynth.validate.report import fit as fit_report
 
     seen = []
 

@@ -84,7 +84,7 @@ def test_a_mitsuba_scene_files_geometry_reprojects_to_the_pixel_centres(xml_data
 def test_the_dataset_verifies_without_the_scene_file(xml_dataset, tmp_path):
     import shutil
 
-    from omnisynth.validate.verify import verify_dataset
+    from omnisynth.validate.dataset.verify import verify_dataset
 
     shutil.copytree(xml_dataset, tmp_path / "moved")
     assert verify_dataset(tmp_path / "moved") == []

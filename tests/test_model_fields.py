@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from omnisynth.render.cameras import ORIFL190, KannalaBrandtCamera, PinholeRadtan8Camera
-from omnisynth.validate.model_fields import (
+from omnisynth.validate.metrics.model_fields import (
     camera_fields,
     centre_and_slope,
     has_xi,

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from omnisynth.geometry import rodrigues
+from omnisynth.core.geometry import rodrigues
 from omnisynth.render.cameras import INTRINSIC_NAMES
-from omnisynth.validate.bundle import Bundle, loss_rho
-from omnisynth.validate.model_jacobian import project_with_jacobians
-from omnisynth.validate.solver import project_params
+from omnisynth.validate.solver.bundle import Bundle, loss_rho
+from omnisynth.validate.solver.calibration import project_params
+from omnisynth.validate.solver.jacobians import project_with_jacobians
 
 from .synthetic import synthetic_views
 

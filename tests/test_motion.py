@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from omnisynth.commands import main
-from omnisynth.geometry import transform_points
+from omnisynth.core.geometry import transform_points
 from omnisynth.render.scene import build_frames, motion_transform
 from omnisynth.render.spec import load_spec
-from omnisynth.validate.motion import estimate_motion, motion_errors
+from omnisynth.validate.motion.homography import estimate_motion, motion_errors
 
 from .conftest import SCENES
 

@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from omnisynth.geometry import rodrigues
+from omnisynth.core.geometry import rodrigues
 from omnisynth.render.cameras import ORIFL190
 from omnisynth.render.response import apply_response
 from omnisynth.render.spec import Response
 from omnisynth.render.targets import Checkerboard
-from omnisynth.validate.board_albedo import BlurredAlbedo
-from omnisynth.validate.photometric import (
+from omnisynth.validate.calibrators.photometric.board_albedo import BlurredAlbedo
+from omnisynth.validate.calibrators.photometric.fit import (
     Observation,
     PhotometricSettings,
     evaluate,
@@ -20,7 +20,7 @@ from omnisynth.validate.photometric import (
     prepare_views,
     solve,
 )
-from omnisynth.validate.plane_render import board_hits
+from omnisynth.validate.calibrators.photometric.plane_render import board_hits
 
 from .synthetic import synthetic_views
 
@@ -142,11 +142,11 @@ def test_refines_a_rendered_dataset_beyond_its_corner_start(calib8_dataset):
     """8 views rendered by Mitsuba (8 spp, sharp board, sRGB with sensor noise): started from
     omnisynth's corner calibration, the photometric fit maps pixels to rays better (on the
     full dataset: 0.111 -> 0.026 px mean)."""
-    from omnisynth.validate import calibrate as backends
-    from omnisynth.validate.compare import projection_difference
-    from omnisynth.validate.data import load_dataset
-    from omnisynth.validate.observe import observe
-    from omnisynth.validate.photometric_run import run_photometric
+    from omnisynth.validate.calibrators import registry as backends
+    from omnisynth.validate.calibrators.photometric.run import run_photometric
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.detection.observe import observe
+    from omnisynth.validate.metrics.compare import projection_difference
 
     dataset = load_dataset(calib8_dataset)
     views, _ = observe(dataset, "classic")

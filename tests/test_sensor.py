@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from omnisynth.geometry import invert, transform_points
+from omnisynth.core.geometry import invert, transform_points
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.exr import read_exr
 from omnisynth.render.poses import mitsuba_to_world

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from omnisynth.commands import main
-from omnisynth.geometry import quaternion_to_rotation, rigid, rotation_about
+from omnisynth.core.geometry import quaternion_to_rotation, rigid, rotation_about
 from omnisynth.render.poses import look_at
 from omnisynth.render.scene import build_frames
 from omnisynth.render.spec import LookAt, SpecError, load_spec, parse_spec, read_toml
@@ -160,7 +160,7 @@ def tum_dataset(tmp_path_factory, mitsuba_llvm):
 
 @pytest.mark.slow
 def test_a_tum_sequence_keeps_its_timestamps_and_poses_and_verifies(tum_dataset, tmp_path):
-    from omnisynth.validate.verify import verify_dataset
+    from omnisynth.validate.dataset.verify import verify_dataset
 
     out, stamps, poses = tum_dataset
     data = json.loads((out / "dataset.json").read_text())

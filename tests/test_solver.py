@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from omnisynth.render.cameras import ORIFL190
-from omnisynth.validate import calibrate as backends
-from omnisynth.validate.compare import pose_errors
-from omnisynth.validate.solver import PRESETS, initial_guess, refine, xi_profile
+from omnisynth.validate.calibrators import registry as backends
+from omnisynth.validate.metrics.compare import pose_errors
+from omnisynth.validate.solver.calibration import PRESETS, initial_guess, refine, xi_profile
 
 from .synthetic import synthetic_views
 

@@ -492,7 +492,7 @@ def _camera():
 
 
 def opencv_bytes(folder: Path) -> bytes:
-    from omnisynth.validate.results import write_opencv_yaml
+    from omnisynth.validate.models.results import write_opencv_yaml
 
     path = folder / "opencv.yaml"
     write_opencv_yaml(path, _camera())
@@ -531,7 +531,7 @@ def _plain(value: object) -> object:
 
 def _read_repeatedly(path: str, times: int = 3) -> list[tuple]:
     from omnisynth.validate.errors import ValidationError
-    from omnisynth.validate.results import read_result
+    from omnisynth.validate.models.results import read_result
 
     outcomes = []
     for _ in range(times):  # OpenCV's heap corruption shows on a later read or allocation
@@ -690,7 +690,7 @@ def test_byte_mutated_calibration_files_are_read_or_refused_in_one_line(base, da
 READ_IN_A_FRESH_PROCESS = """
 import gc, json, sys
 from omnisynth.validate.errors import ValidationError
-from omnisynth.validate.results import read_result
+from omnisynth.validate.models.results import read_result
 for _ in range(5):
     try:
         print(json.dumps(["camera", list(read_result(sys.argv[1], 640, 480).size)]))

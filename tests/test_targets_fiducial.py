@@ -20,7 +20,7 @@ from omnisynth.render.targets import (
     target_from_record,
 )
 from omnisynth.render.targets.aprilgrid import OPENCV_TO_KALIBR, kalibr_tag_image
-from omnisynth.validate.detect import IdDetection, detect_aprilgrid, detect_charuco
+from omnisynth.validate.detection.fiducial import IdDetection, detect_aprilgrid, detect_charuco
 
 from .conftest import SCENES
 
@@ -237,8 +237,8 @@ def test_target_records_round_trip():
 
 
 def test_detections_are_matched_by_id_not_by_order():
-    from omnisynth.validate.data import TargetView
-    from omnisynth.validate.observe import match_by_id
+    from omnisynth.validate.dataset.load import TargetView
+    from omnisynth.validate.detection.observe import match_by_id
 
     grid = AprilGrid("g", tag_cols=3, tag_rows=3, tag_size=0.05, tag_spacing=0.3)
     n = grid.corner_count
@@ -282,10 +282,10 @@ and markers at a grazing angle are too thin to read)."""
 def test_rendered_frames_detect_where_the_truth_says(tmp_path, mitsuba_llvm, name):
     from omnisynth.render.dataset import write_dataset
     from omnisynth.render.spec import load_spec
-    from omnisynth.validate.data import load_dataset
-    from omnisynth.validate.observe import observe
-    from omnisynth.validate.report import _detection_section
-    from omnisynth.validate.verify import verify_dataset
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.dataset.verify import verify_dataset
+    from omnisynth.validate.detection.observe import observe
+    from omnisynth.validate.report.validation import _detection_section
 
     spec = load_spec(SCENES / f"{name}.toml")
     write_dataset(spec, tmp_path, frame_limit=RENDER_FRAMES)
@@ -324,8 +324,8 @@ def test_calibrators_accept_any_subset_of_ids():
     0.1 px noise): our solver and cv2.omnidir take per-view object points of any length."""
     from omnisynth.render.scene import build_frames
     from omnisynth.render.spec import load_spec
-    from omnisynth.validate.calibrate import run
-    from omnisynth.validate.solver import View
+    from omnisynth.validate.calibrators.registry import run
+    from omnisynth.validate.records import View
 
     spec = load_spec(SCENES / "aprilgrid_calib.toml")
     spec = dataclasses.replace(spec, views=dataclasses.replace(spec.views, count=8))

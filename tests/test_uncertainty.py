@@ -7,17 +7,17 @@ import numpy as np
 import pytest
 
 from omnisynth.render.cameras import ORIFL190
-from omnisynth.validate.projection_uncertainty import solver_uncertainty
-from omnisynth.validate.solver import PRESETS, calibrate, refine
-from omnisynth.validate.uncertainty import (
+from omnisynth.validate.metrics.uncertainty import (
     GAUSSIAN_WITHIN_1_SIGMA,
     GAUSSIAN_WITHIN_2_SIGMA,
-    UncertaintyMap,
     board_aligned_errors,
     honesty,
     mahalanobis_squared,
     seen_mask,
 )
+from omnisynth.validate.records import UncertaintyMap
+from omnisynth.validate.solver.calibration import PRESETS, calibrate, refine
+from omnisynth.validate.solver.uncertainty import solver_uncertainty
 
 from .synthetic import synthetic_views
 

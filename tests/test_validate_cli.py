@@ -9,7 +9,7 @@ import yaml
 
 from omnisynth.commands import main
 from omnisynth.render.cameras import ORIFL190
-from omnisynth.validate.results import read_result, write_opencv_yaml
+from omnisynth.validate.models.results import read_result, write_opencv_yaml
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,8 @@ from PIL import Image
 from omnisynth.commands import main
 from omnisynth.render.dataset import sha256_file
 from omnisynth.render.exr import read_exr, write_exr
+from omnisynth.validate.dataset.verify import verify_dataset, verify_inputs
 from omnisynth.validate.errors import ValidationError
-from omnisynth.validate.verify import verify_dataset, verify_inputs
 
 from .conftest import ROOT
 
@@ -288,7 +288,7 @@ def test_a_folder_being_written_by_another_process(two_frames):
 
 
 def test_verify_never_imports_mitsuba(calib8_dataset):
-    code = ("import sys\nfrom omnisynth.validate.verify import verify_dataset\n"
+    code = ("import sys\nfrom omnisynth.validate.dataset.verify import verify_dataset\n"
             f"assert verify_dataset({str(calib8_dataset)!r}) == []\n"
             "assert 'mitsuba' not in sys.modules and 'drjit' not in sys.modules, 'imported'\n")
     run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,

@@ -1,10 +1,10 @@
 """A dataset's validation, end to end: observe, calibrate, compare with the truth, report.
 
 :func:`validate_dataset` is what ``omnisynth validate`` runs: corners from a detector (or the
-truth plus noise, :mod:`omnisynth.validate.observe`), every requested calibrator
-(:mod:`omnisynth.validate.calibrate`), calibrations made elsewhere (``results``, read by
-:mod:`omnisynth.validate.results`), the comparison with the truth
-(:mod:`omnisynth.validate.compare`), then ``report.json``, ``report.md``, the plots and one
+truth plus noise, :mod:`omnisynth.validate.detection.observe`), every requested calibrator
+(:mod:`omnisynth.validate.calibrators.registry`), calibrations made elsewhere (``results``, read by
+:mod:`omnisynth.validate.models.results`), the comparison with the truth
+(:mod:`omnisynth.validate.metrics.compare`), then ``report.json``, ``report.md``, the plots and one
 ``calibration_<name>.json`` per calibrator in the output folder.
 """
 
@@ -16,31 +16,30 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from omnisynth.core.reporting import write_json
 from omnisynth.render.cameras import UnifiedCamera
-from omnisynth.reporting import write_json
-from omnisynth.validate import calibrate as backends
-from omnisynth.validate import photometric_run
-from omnisynth.validate.calibrate import CalibrationResult
-from omnisynth.validate.camera_files import write_camera_file
-from omnisynth.validate.compare import parameter_errors, projection_difference
-from omnisynth.validate.data import Dataset
+from omnisynth.validate.calibrators import registry as backends
+from omnisynth.validate.calibrators.base import LOSSES, CalibrationInput, IterationProgress
+from omnisynth.validate.calibrators.photometric import run as photometric_run
+from omnisynth.validate.calibrators.photometric.run import STARTS as PHOTOMETRIC_STARTS
+from omnisynth.validate.dataset.load import Dataset
+from omnisynth.validate.detection.observe import observe
 from omnisynth.validate.errors import ValidationError
-from omnisynth.validate.model_fields import camera_fields
-from omnisynth.validate.mrcal_bridge import MrcalCamera
-from omnisynth.validate.observe import observe
-from omnisynth.validate.photometric_run import NAME as PHOTOMETRIC
-from omnisynth.validate.photometric_run import STARTS as PHOTOMETRIC_STARTS
-from omnisynth.validate.photometric_run import comparison, run_photometric
-from omnisynth.validate.report import calibration_entry, plots, write_report
-from omnisynth.validate.results import read_result
+from omnisynth.validate.metrics.compare import parameter_errors, projection_difference
+from omnisynth.validate.metrics.entry import calibration_entry
+from omnisynth.validate.metrics.model_fields import camera_fields
+from omnisynth.validate.models.camera_files import write_camera_file
+from omnisynth.validate.models.mrcal_bridge import MrcalCamera
+from omnisynth.validate.models.results import read_result
+from omnisynth.validate.records import CalibrationResult
+from omnisynth.validate.report.validation import plots, write_report
 
 DEFAULT_CALIBRATORS = ("omnisynth", "omnisynth-free", "opencv-omnidir", "opencv-omnidir-fixed")
 
 
 def calibrator_names() -> list[str]:
-    """Every calibrator validate runs: the corner back ends' registry, then the photometric
-    refinement (run here, not by the registry: it needs the images and its start's result)."""
-    return [*backends.names(), PHOTOMETRIC]
+    """Every calibrator validate can run (the registry's)."""
+    return backends.names()
 
 
 @dataclass
@@ -79,8 +78,8 @@ class ValidationSettings:
                                   f"{self.expect_xi}")
         if self.seed < 0:
             raise ValidationError(f"--seed: must be an integer >= 0, got {self.seed}")
-        if self.loss not in backends.LOSSES:
-            raise ValidationError(f"--loss: must be one of {', '.join(backends.LOSSES)}, "
+        if self.loss not in LOSSES:
+            raise ValidationError(f"--loss: must be one of {', '.join(LOSSES)}, "
                                   f"got {self.loss!r}")
         known = calibrator_names()
         unknown = [c for c in self.calibrators if c not in known]
@@ -98,19 +97,20 @@ class ValidationSettings:
         if not 1 <= self.photometric_step <= 16:
             raise ValidationError(f"--photometric-step: must be an integer 1 to 16, got "
                                   f"{self.photometric_step}")
-        calibrators = self.calibrators
-        if PHOTOMETRIC in calibrators and (
-                self.photometric_start not in calibrators[:calibrators.index(PHOTOMETRIC)]):
-            # the start runs before it (once) and is reported beside it
-            if self.photometric_start in calibrators:
-                calibrators.remove(self.photometric_start)
-            calibrators.insert(calibrators.index(PHOTOMETRIC), self.photometric_start)
+        # a calibrator's start runs before it (once) and is reported beside it
+        self.calibrators = backends.in_run_order(self.calibrators, self.options())
         if self.expect_xi is not None and not (self.check or self.calibrators):
             raise ValidationError("--expect-xi needs a calibrator (--calibrator or --check)")
         if self.check is not None and self.check not in self.calibrators:
             raise ValidationError(f"--check: {self.check!r} is not among the calibrators run "
                                   f"({', '.join(self.calibrators) or 'none: add --calibrator'})")
         return self
+
+    def options(self) -> dict[str, Any]:
+        """The calibrators' settings (:attr:`CalibrationInput.options`)."""
+        return {"photometric_start": self.photometric_start,
+                "photometric_blur_px": self.photometric_blur_px,
+                "photometric_step": self.photometric_step}
 
 
 @dataclass
@@ -120,7 +120,7 @@ class Progress:
     view: Callable[[str], None] | None = None
     calibrator_started: Callable[[str, int], None] | None = None
     calibrator_done: Callable[[CalibrationResult], None] | None = None
-    photometric_iteration: Callable[[int, float, int, float], None] | None = None
+    calibrator_iteration: IterationProgress | None = None  # (iteration, rms, n, seconds)
 
 
 def xi_check(report: dict[str, Any], name: str, expect: float, tol: float) -> dict[str, Any]:
@@ -171,7 +171,7 @@ def _external_entry(camera: UnifiedCamera, truth: UnifiedCamera) -> tuple[dict[s
 def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
                      progress: Progress | None = None) -> dict[str, Any]:
     """Run the validation (see the module docstring) into ``out``; returns report.json's
-    content. ``out`` must exist and be writable (:func:`omnisynth.reporting.prepare_output_folder`).
+    content. ``out`` must exist and be writable (:func:`omnisynth.core.reporting.prepare_output_folder`).
     """
     settings = settings.validated()
     progress = progress or Progress()
@@ -183,25 +183,26 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
     views, stats = observe(dataset, source, noise_sigma=settings.noise or 0.0,
                            seed=settings.seed, progress=progress.view)
 
-    results, entries, diffs = {}, {}, {}
-    for name in settings.calibrators:
+    entries, diffs = {}, {}
+    given = CalibrationInput(views, truth.width, truth.height, loss=settings.loss,
+                             loss_scale=settings.loss_scale, dataset=dataset,
+                             options=settings.options(),
+                             progress=progress.calibrator_iteration)
+
+    def started(name: str) -> None:
         if progress.calibrator_started:
             progress.calibrator_started(name, len(views))
-        if name == PHOTOMETRIC:
-            result = run_photometric(dataset, results[settings.photometric_start],
-                                     settings.photometric_blur_px, settings.photometric_step,
-                                     progress=progress.photometric_iteration, corners=views)
-        else:
-            result = backends.run(name, views, truth.width, truth.height, loss=settings.loss,
-                                  f_scale=settings.loss_scale)
-        results[name] = result
-        entries[name], diff = calibration_entry(result, dataset, views)
+
+    def done(result: CalibrationResult) -> None:
+        entries[result.name], diff = calibration_entry(result, dataset, views)
         if result.camera is not None:
-            entries[name]["file"] = _write_calibration(out, result)
+            entries[result.name]["file"] = _write_calibration(out, result)
         if diff is not None:
-            diffs[name] = diff
+            diffs[result.name] = diff
         if progress.calibrator_done:
             progress.calibrator_done(result)
+
+    results = backends.run_all(settings.calibrators, given, started, done)
 
     external_entries = {}
     for path, camera in external.items():
@@ -219,8 +220,10 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
         "calibrations": entries,
         "results": external_entries,
     }
-    if PHOTOMETRIC in entries:
-        report["photometric"] = comparison(entries, settings.photometric_start)
+    for name in results:
+        calibrator = backends.get(name)
+        if calibrator.summarise is not None:
+            report[calibrator.report_key] = calibrator.summarise(entries, settings.options())
     if settings.expect_xi is not None:
         name = settings.check or settings.calibrators[0]
         report["check"] = xi_check(report, name, settings.expect_xi, settings.xi_tol)

@@ -18,7 +18,7 @@ from omnisynth.benchmark.leaderboard import leaderboard, markdown
 from omnisynth.benchmark.plots import figures
 from omnisynth.benchmark.runner import BenchmarkProgress, external_results, run_suite
 from omnisynth.benchmark.suite import Suite, SuiteError, load_suite
-from omnisynth.reporting import write_json
+from omnisynth.core.reporting import write_json
 
 __all__ = ["BenchmarkProgress", "Suite", "SuiteError", "load_suite", "run_benchmark"]
 

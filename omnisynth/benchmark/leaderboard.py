@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from omnisynth.reporting import fmt, markdown_table
-from omnisynth.validate.uncertainty import GAUSSIAN_WITHIN_1_SIGMA, GAUSSIAN_WITHIN_2_SIGMA
+from omnisynth.core.reporting import fmt, markdown_table
+from omnisynth.validate.metrics.uncertainty import GAUSSIAN_WITHIN_1_SIGMA, GAUSSIAN_WITHIN_2_SIGMA
 
 
 def _mean(values: list[float | None]) -> float | None:

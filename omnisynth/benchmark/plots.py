@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from omnisynth.reporting import pyplot, save_figure
+from omnisynth.core.reporting import pyplot, save_figure
 
 
 def _grid(board: dict[str, Any], key: str) -> tuple[list[str], list[str], np.ndarray]:

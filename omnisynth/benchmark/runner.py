@@ -16,7 +16,7 @@ becomes a failure of that dataset or calibrator with a one-line reason.
 
 ``extra`` results (``--result NAME=DIR``): calibrations made elsewhere, one file per dataset,
 ``DIR/<dataset>.<ext>`` or the one file in ``DIR/<dataset>/``, in any format
-:mod:`omnisynth.validate.camera_files` reads; each becomes a row NAME, judged by the same
+:mod:`omnisynth.validate.models.camera_files` reads; each becomes a row NAME, judged by the same
 projection difference (no poses, no uncertainty); a missing or unreadable file is a failure.
 """
 
@@ -34,7 +34,7 @@ from typing import Any
 
 from omnisynth import __version__
 from omnisynth.benchmark.suite import Scenario, Suite
-from omnisynth.reporting import one_line, write_json
+from omnisynth.core.reporting import one_line, write_json
 
 RESULT_FORMAT = 2
 """Version of the result files' layout (part of their key)."""
@@ -111,12 +111,15 @@ def _render(suite: Suite, scenario: Scenario, seed: int, folder: Path, executor:
 
 def _entry(name: str, views: list, dataset: Any, width: int, height: int) -> dict[str, Any]:
     """Run one calibrator and make its report entry; any exception is a failed entry."""
-    from omnisynth.validate import calibrate as backends
-    from omnisynth.validate.report import calibration_entry
+    from omnisynth.validate.calibrators import registry as backends
+    from omnisynth.validate.calibrators.base import CalibrationInput
+    from omnisynth.validate.metrics.entry import calibration_entry
 
     start = time.perf_counter()
     try:
-        result = backends.run(name, views, width, height)
+        # a calibrator that starts from another runs that one first (its result is not kept)
+        given = CalibrationInput(views, width, height, dataset=dataset)
+        result = backends.run_all([name], given)[name]
         entry, _ = calibration_entry(result, dataset, views)
     except Exception as err:  # the benchmark never stops on one calibrator
         return {"status": "failed", "reason": _reason(err),
@@ -131,8 +134,8 @@ def run_suite(suite: Suite, out: Path, executor: object = None,
               ) -> tuple[list[DatasetOutcome], dict[str, dict[str, dict[str, Any]]]]:
     """Render, detect and calibrate every dataset of ``suite`` under ``out``; returns the
     datasets and ``results[dataset][calibrator]`` (report entries)."""
-    from omnisynth.validate.data import load_dataset
-    from omnisynth.validate.observe import observe
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.detection.observe import observe
 
     progress = progress or BenchmarkProgress()
     pairs = [(s, seed) for s in suite.scenarios for seed in suite.seeds]
@@ -208,10 +211,10 @@ def _result_file(directory: Path, dataset: str) -> Path | None:
 def external_results(extra: dict[str, Path], outcomes: list[DatasetOutcome]
                      ) -> dict[str, dict[str, dict[str, Any]]]:
     """``results[dataset][NAME]`` for each ``--result NAME=DIR`` (module docstring)."""
-    from omnisynth.validate.camera_files import read_camera_file
-    from omnisynth.validate.compare import projection_difference
-    from omnisynth.validate.data import load_dataset
-    from omnisynth.validate.model_fields import camera_fields, parameter_errors
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.metrics.compare import projection_difference
+    from omnisynth.validate.metrics.model_fields import camera_fields, parameter_errors
+    from omnisynth.validate.models.camera_files import read_camera_file
 
     out: dict[str, dict[str, dict[str, Any]]] = {o.name: {} for o in outcomes}
     for label, directory in extra.items():

@@ -42,13 +42,13 @@ from omnisynth.render.spec import (
     read_toml,
     take_table,
 )
+from omnisynth.validate.detection.registry import checkerboard_detectors
 
 MAX_VIEWS = 1000
 """Most views per dataset a suite may ask for (a calibration set of 1000 views is already far
 beyond what a calibrator needs; more is a typo)."""
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 """Scenario, lens and target names: they become folder names."""
-DETECTORS = ("classic", "sb")
 SCENARIO_KEYS = ("lens", "target", "views", "off_axis_deg", "noise")
 
 
@@ -246,8 +246,9 @@ def parse_suite(data: Mapping[str, Any], known_calibrators: list[str]) -> Suite:
                          f"{', '.join(known_calibrators)}")
     if len(set(calibrators)) != len(calibrators):
         raise SuiteError("suite.calibrators: a calibrator is listed twice")
-    if top["detector"] not in DETECTORS:
-        raise SuiteError(f"suite.detector: must be one of {', '.join(DETECTORS)}, got "
+    if top["detector"] not in checkerboard_detectors():
+        raise SuiteError(f"suite.detector: must be one of "
+                         f"{', '.join(checkerboard_detectors())}, got "
                          f"{top['detector']!r}")
     dataset = take_table(top["dataset"], "suite.dataset",
                          {"render": {}, "response": {}, "noise": None, "scene": {},

@@ -15,9 +15,10 @@ from collections.abc import Sequence
 from types import ModuleType
 from typing import NoReturn
 
-from omnisynth import __version__, interrupts
+from omnisynth import __version__
 from omnisynth.commands.common import EXIT_INTERRUPTED, EXIT_USAGE
-from omnisynth.reporting import one_line
+from omnisynth.core import interrupts
+from omnisynth.core.reporting import one_line
 
 SUBCOMMANDS: dict[str, str | ModuleType] = {
     "render": "render", "validate": "validate", "motion": "motion", "fit": "fit",
@@ -56,13 +57,13 @@ def parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def _user_errors() -> tuple[type[Exception], ...]:
-    from omnisynth.locking import FolderLockedError
+    from omnisynth.core.locking import FolderLockedError
+    from omnisynth.core.reporting import OutputFolderError
     from omnisynth.render.cameras import CameraParameterError
     from omnisynth.render.dataset import DatasetError
     from omnisynth.render.executors import ExecutorError
     from omnisynth.render.spec import SpecError
     from omnisynth.render.targets import TargetError
-    from omnisynth.reporting import OutputFolderError
     from omnisynth.validate.errors import ValidationError
 
     return (SpecError, CameraParameterError, TargetError, DatasetError, ValidationError,
@@ -96,7 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _interrupted(args.command)
         raise
     finally:
-        from omnisynth import locking
+        from omnisynth.core import locking
 
         locking.release_all()
         interrupts.uninstall()

@@ -59,8 +59,8 @@ def parse_results(values: list[str], calibrators: list[str]) -> dict[str, Path]:
 def run(args: argparse.Namespace) -> int:
     """Run the suite with progress bars; exit 0 (failed calibrations are rows, not errors)."""
     from omnisynth.benchmark import BenchmarkProgress, load_suite, run_benchmark
-    from omnisynth.reporting import prepare_output_folder
-    from omnisynth.validate import calibrate as backends
+    from omnisynth.core.reporting import prepare_output_folder
+    from omnisynth.validate.calibrators import registry as backends
 
     suite = load_suite(args.suite, backends.names())
     if args.quick:

@@ -1,7 +1,7 @@
 """``omnisynth camera show FILE`` and ``omnisynth camera convert FILE --to FORMAT --out OUT``:
-a camera file of any format (:mod:`omnisynth.validate.camera_files`), shown with its model,
+a camera file of any format (:mod:`omnisynth.validate.models.camera_files`), shown with its model,
 parameters, image size, field of view and its conversion error to every other model, or
-written in another format, converting its model (:mod:`omnisynth.validate.conversion`) when
+written in another format, converting its model (:mod:`omnisynth.validate.models.conversion`) when
 the format cannot hold it or ``--model`` asks."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import Any
 
 from omnisynth.commands.common import resolution
 from omnisynth.render.cameras import MODELS
-from omnisynth.validate.camera_files import FORMATS
+from omnisynth.validate.models.camera_files import FORMATS
 
 MAX_CONVERSION_PX = 0.5
 """Largest pixel difference over the image a conversion may leave (as for --result files)."""
@@ -59,8 +59,8 @@ def _size_flag(p: argparse.ArgumentParser) -> None:
 
 
 def _read(args: argparse.Namespace) -> Any:
-    from omnisynth.validate.camera_files import MAX_IMAGE_SIZE, read_camera_file
     from omnisynth.validate.errors import ValidationError
+    from omnisynth.validate.models.camera_files import MAX_IMAGE_SIZE, read_camera_file
 
     if args.size is not None and not all(1 <= v <= MAX_IMAGE_SIZE for v in args.size):
         raise ValidationError(f"--size: width and height must be in [1, {MAX_IMAGE_SIZE}], "
@@ -95,7 +95,7 @@ def _field_of_view(camera: Any) -> tuple[float, float]:
 
 def show(args: argparse.Namespace) -> int:
     """Print the camera, its field of view and its conversions to every other model."""
-    from omnisynth.validate.conversion import conversions
+    from omnisynth.validate.models.conversion import conversions
 
     cf = _read(args)
     named = cf.camera(args.camera, where=f"FILE {args.file}")
@@ -137,8 +137,8 @@ def show(args: argparse.Namespace) -> int:
 
 def _target(camera: Any, fmt: Any, model: str | None) -> Any:
     """The conversion ``convert`` applies to ``camera`` for ``fmt`` (None: keep it)."""
-    from omnisynth.validate.conversion import closed_form, convert
     from omnisynth.validate.errors import ValidationError
+    from omnisynth.validate.models.conversion import closed_form, convert
 
     targets = dict(fmt.targets)
     if model is not None:
@@ -171,8 +171,8 @@ def _target(camera: Any, fmt: Any, model: str | None) -> Any:
 
 def convert(args: argparse.Namespace) -> int:
     """Write OUT in FORMAT; print each camera's conversion."""
-    from omnisynth.validate.camera_files import NamedCamera, write_camera_file
     from omnisynth.validate.errors import ValidationError
+    from omnisynth.validate.models.camera_files import NamedCamera, write_camera_file
 
     fmt = FORMATS[args.to]
     if args.out.is_dir():

@@ -39,9 +39,9 @@ def run(args: argparse.Namespace) -> int:
     from omnisynth.exports import FORMATS
     from omnisynth.exports.staging import staged_folder
     from omnisynth.exports.timing import Clock, TimingError
-    from omnisynth.validate.data import load_dataset
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.dataset.verify import verify_inputs
     from omnisynth.validate.errors import ValidationError
-    from omnisynth.validate.verify import verify_inputs
 
     try:
         clock = Clock(rate_hz=args.rate, start_ns=args.start_ns)

@@ -36,9 +36,9 @@ def _camera(path: Path | None, size: tuple[int, int] | None) -> tuple[Any, str]:
     """The camera to convert; a file without an image size needs ``size`` (--resolution), and
     one whose size differs from it is refused."""
     from omnisynth.render.cameras import ORIFL190
-    from omnisynth.validate.data import load_dataset
+    from omnisynth.validate.dataset.load import load_dataset
     from omnisynth.validate.errors import ValidationError
-    from omnisynth.validate.results import read_calibration
+    from omnisynth.validate.models.results import read_calibration
 
     if path is None:
         camera, source = ORIFL190, "ORIFL190-3 (the paper's calibration)"
@@ -61,10 +61,10 @@ def _camera(path: Path | None, size: tuple[int, int] | None) -> tuple[Any, str]:
 
 def run(args: argparse.Namespace) -> int:
     """Fit, convert, write fit.json, fit.md and the figures; print fit.md."""
-    from omnisynth.reporting import prepare_output_folder
+    from omnisynth.core.reporting import prepare_output_folder
     from omnisynth.validate.errors import ValidationError
-    from omnisynth.validate.fit_report import fit_report
-    from omnisynth.validate.results import MAX_IMAGE_SIZE
+    from omnisynth.validate.models.results import MAX_IMAGE_SIZE
+    from omnisynth.validate.report.fit import fit_report
 
     if not (math.isfinite(args.max_rp) and 0 < args.max_rp <= MAX_RP):
         raise ValidationError(f"--max-rp: must be a number in (0, {MAX_RP:g}], got "

@@ -9,6 +9,8 @@ from typing import Any
 
 from tqdm import tqdm
 
+from omnisynth.validate.detection.registry import corner_sources
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """The ``motion`` subcommand's arguments."""
@@ -22,7 +24,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--scale-calibration", action="store_true",
                    help="scale a --calibration FILE made for another image size to the "
                         "dataset's (default: refuse it)")
-    m.add_argument("--detector", choices=("classic", "sb", "truth"), default="classic",
+    m.add_argument("--detector", choices=corner_sources(), default="classic",
                    help="corners from a detector, or the exact ground truth")
     m.add_argument("--out", type=Path, metavar="DIR",
                    help="output folder (default: DATASET/motion)")
@@ -31,15 +33,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _calibration(arg: str, dataset: Any, views: list, scale: bool = False) -> tuple[Any, str]:
-    from omnisynth.validate import calibrate as backends
+    from omnisynth.validate.calibrators import registry as backends
+    from omnisynth.validate.calibrators.base import CalibrationInput
     from omnisynth.validate.errors import ValidationError
-    from omnisynth.validate.results import read_result
+    from omnisynth.validate.models.results import read_result
 
     cam = dataset.camera
     if arg == "truth":
         return cam, "ground truth"
     if arg in backends.names():
-        result = backends.run(arg, views, cam.width, cam.height)
+        given = CalibrationInput(views, cam.width, cam.height, dataset=dataset)
+        result = backends.run_all([arg], given)[arg]
         if result.status != "ok":
             raise ValidationError(f"--calibration {arg}: calibration failed ({result.reason})")
         return result.camera, f"{arg} on this dataset's {len(views)} views"
@@ -52,11 +56,11 @@ def _calibration(arg: str, dataset: Any, views: list, scale: bool = False) -> tu
 
 def run(args: argparse.Namespace) -> int:
     """Detect, estimate every pair's motion, write motion.json and motion.md."""
-    from omnisynth.reporting import prepare_output_folder, write_json
-    from omnisynth.validate.calibrate import names
-    from omnisynth.validate.data import load_dataset
-    from omnisynth.validate.observe import observe
-    from omnisynth.validate.table3 import (
+    from omnisynth.core.reporting import prepare_output_folder, write_json
+    from omnisynth.validate.calibrators.registry import names
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.detection.observe import observe
+    from omnisynth.validate.motion.table3 import (
         check_motions,
         corners_by_frame,
         motion_case,
@@ -65,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
 
     dataset = load_dataset(args.dataset)
     if not args.no_verify:
-        from omnisynth.validate.verify import verify_inputs
+        from omnisynth.validate.dataset.verify import verify_inputs
 
         verify_inputs(args.dataset)
     motions = check_motions(dataset.raw.get("motions"), f"{args.dataset}/dataset.json",

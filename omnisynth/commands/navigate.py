@@ -43,13 +43,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Teach (the memory), navigate, report; exit 1 unless the robot arrived."""
+    from omnisynth.core.reporting import prepare_output_folder
     from omnisynth.navigation import DetectingTracker, load_navigation_spec, navigate
     from omnisynth.navigation.report import summary, write_outputs
     from omnisynth.navigation.views import gray_renderer, key_images, teach, view_renderer
     from omnisynth.render.dataset import check_variant
     from omnisynth.render.spec import VARIANTS, SpecError
-    from omnisynth.reporting import prepare_output_folder
-    from omnisynth.validate.results import read_result
+    from omnisynth.validate.models.results import read_result
 
     spec = load_navigation_spec(args.spec, keys=args.keys)
     executor = executor_from(args)  # the teach drive's views (the memory)

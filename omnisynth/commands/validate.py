@@ -9,14 +9,16 @@ from pathlib import Path
 from tqdm import tqdm
 
 from omnisynth.commands.common import EXIT_CHECK_FAILED
-from omnisynth.validate import calibrate as backends
-from omnisynth.validate.photometric_run import (
+from omnisynth.validate.calibrators.base import LOSSES
+from omnisynth.validate.calibrators.photometric.run import (
     DEFAULT_BLUR_PX,
     DEFAULT_START,
     DEFAULT_STEP,
     STARTS,
 )
-from omnisynth.validate.photometric_run import NAME as PHOTOMETRIC
+from omnisynth.validate.calibrators.photometric.run import NAME as PHOTOMETRIC
+from omnisynth.validate.detection.registry import checkerboard_detectors
+from omnisynth.validate.records import CalibrationResult
 from omnisynth.validate.validation import DEFAULT_CALIBRATORS, calibrator_names
 
 CALIBRATORS = calibrator_names()
@@ -39,13 +41,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--scale-calibration", action="store_true",
                    help="scale a --result file calibrated for another image size to the "
                         "dataset's (default: refuse it)")
-    v.add_argument("--detector", choices=("classic", "sb"), default="classic",
+    v.add_argument("--detector", choices=checkerboard_detectors(), default="classic",
                    help="corner detector whose corners are calibrated (both are reported)")
     v.add_argument("--noise", type=float, metavar="SIGMA",
                    help="calibrate ground-truth corners plus Gaussian noise of SIGMA pixels "
                         "instead of detected corners")
     v.add_argument("--seed", type=int, default=0, metavar="N", help="seed of --noise")
-    v.add_argument("--loss", choices=backends.LOSSES, default="linear",
+    v.add_argument("--loss", choices=LOSSES, default="linear",
                    help="robust loss of our solver (scipy names; OpenCV has none)")
     v.add_argument("--loss-scale", type=float, default=1.0, metavar="PX",
                    help="inlier scale of --loss in pixels")
@@ -73,9 +75,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate, showing progress; exit 1 when --expect-xi is given and missed."""
-    from omnisynth.reporting import prepare_output_folder
-    from omnisynth.validate.data import load_dataset
-    from omnisynth.validate.results import read_result
+    from omnisynth.core.reporting import prepare_output_folder
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.models.results import read_result
     from omnisynth.validate.validation import Progress, ValidationSettings, validate_dataset
 
     calibrators = args.calibrator or (list(DEFAULT_CALIBRATORS) if not args.result else [])
@@ -88,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         photometric_step=args.photometric_step).validated()
     dataset = load_dataset(args.dataset)
     if not args.no_verify:
-        from omnisynth.validate.verify import verify_inputs
+        from omnisynth.validate.dataset.verify import verify_inputs
 
         verify_inputs(args.dataset)
     for path in settings.results:  # a bad --result fails before the report folder is made
@@ -104,13 +106,16 @@ def run(args: argparse.Namespace) -> int:
                                      file=sys.stderr)
         bars["detecting"].update(1)
 
+    running = [""]  # the calibrator being run, for its iterations' lines
+
     def started(name: str, n_views: int) -> None:
+        running[0] = name
         if "calibrating" not in bars:
             bars["calibrating"] = tqdm(total=len(settings.calibrators), desc="calibrating",
                                        unit="calibrator", file=sys.stderr)
         bars["calibrating"].set_postfix_str(f"{name} ({n_views} views)")
 
-    def done(result: backends.CalibrationResult) -> None:
+    def done(result: CalibrationResult) -> None:
         bars["calibrating"].update(1)
         xi = getattr(result.camera, "xi", None)
         if result.camera is None:
@@ -121,13 +126,13 @@ def run(args: argparse.Namespace) -> int:
         tqdm.write(f"{result.name}: {result.status}{detail}", file=sys.stderr)
 
     def iterated(iteration: int, rms: float, pixels: int, seconds: float) -> None:
-        tqdm.write(f"{PHOTOMETRIC}: iteration {iteration}, residual RMS {rms:.5f} on "
+        tqdm.write(f"{running[0]}: iteration {iteration}, residual RMS {rms:.5f} on "
                    f"{pixels} pixels, {seconds:.1f} s", file=sys.stderr)
 
     try:
         report = validate_dataset(dataset, out, settings, Progress(
             view=viewed, calibrator_started=started, calibrator_done=done,
-            photometric_iteration=iterated))
+            calibrator_iteration=iterated))
     finally:
         for bar in bars.values():
             bar.close()

@@ -30,8 +30,8 @@ def run(args: argparse.Namespace) -> int:
     A DATASET that is not a folder is bad input (one line, exit 2); a folder that is not a
     sound dataset is a failed check (exit 1), whatever is wrong with it.
     """
+    from omnisynth.validate.dataset.verify import verify_dataset
     from omnisynth.validate.errors import ValidationError
-    from omnisynth.validate.verify import verify_dataset
 
     if not args.dataset.is_dir():
         raise ValidationError(f"DATASET {args.dataset}: "

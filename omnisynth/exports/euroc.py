@@ -38,9 +38,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from omnisynth.core.geometry import rotation_to_quaternion
 from omnisynth.exports.timing import Clock, frame_stamps
-from omnisynth.geometry import rotation_to_quaternion
-from omnisynth.validate.data import Dataset
+from omnisynth.validate.dataset.load import Dataset
 from omnisynth.validate.errors import ValidationError
 
 GROUND_TRUTH_HEADER = (

@@ -18,7 +18,7 @@ import numpy as np
 
 from omnisynth.exports.euroc import frames, gray_image
 from omnisynth.exports.timing import Clock, frame_stamps
-from omnisynth.validate.data import Dataset
+from omnisynth.validate.dataset.load import Dataset
 
 TOPIC = "/cam0/image_raw"
 MSGTYPE = "sensor_msgs/msg/Image"

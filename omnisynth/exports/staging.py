@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from omnisynth.reporting import OutputFolderError
+from omnisynth.core.reporting import OutputFolderError
 
 
 @contextmanager

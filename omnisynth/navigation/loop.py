@@ -9,12 +9,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from omnisynth.geometry import invert, transform_points
+from omnisynth.core.geometry import invert, transform_points
 from omnisynth.navigation.robot import RobotPose, camera_pose, relative_errors, step_unicycle
 from omnisynth.navigation.spec import NavigationSpec
 from omnisynth.navigation.trackers import Corners, SimulatedTracker, Tracker
 from omnisynth.render.cameras import UnifiedCamera
-from omnisynth.validate.motion import MotionEstimate, estimate_motion
+from omnisynth.validate.motion.homography import MotionEstimate, estimate_motion
 
 
 def poster_planes(spec: NavigationSpec, t_world_key: np.ndarray

@@ -9,11 +9,11 @@ from typing import Any
 
 import numpy as np
 
-from omnisynth.geometry import transform_points
+from omnisynth.core.geometry import transform_points
+from omnisynth.core.reporting import pyplot, save_figure, write_json
 from omnisynth.navigation.loop import NavigationResult
 from omnisynth.navigation.robot import path_length, path_pose
 from omnisynth.navigation.spec import NavigationSpec
-from omnisynth.reporting import pyplot, save_figure, write_json
 
 
 def summary(spec: NavigationSpec, result: NavigationResult, calibration_source: str

@@ -17,7 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
-from omnisynth.geometry import invert, transform_points
+from omnisynth.core.geometry import invert, transform_points
 from omnisynth.navigation.spec import NavigationSpec
 from omnisynth.render.scene import target_truth
 
@@ -74,7 +74,8 @@ class DetectingTracker:
     def corners(self, t_world_cam: np.ndarray, gray: np.ndarray | None = None) -> Corners:
         """The posters' corners detected in ``gray`` (rendered from ``t_world_cam`` if None)."""
         from omnisynth.render.poses import checker_outline
-        from omnisynth.validate.detect import find_corners, order_against_truth
+        from omnisynth.validate.detection.checkerboard import order_against_truth
+        from omnisynth.validate.detection.registry import find_corners
 
         gray = self.render_gray(t_world_cam) if gray is None else gray
         t_cam_world = invert(t_world_cam)

@@ -1,0 +1,105 @@
+"""Writing what a command reports: the output folder, JSON, markdown tables, numbers, figures.
+
+Every report of omnisynth (validate, motion, fit, navigate) goes through these helpers, so
+that numbers look the same everywhere and a folder that cannot be written is one clear error.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+
+class OutputFolderError(OSError):
+    """An output folder cannot be created or written; the message names the flag and path."""
+
+
+def prepare_output_folder(path: Path, flag: str = "--out", subfolders: tuple[str, ...] = (),
+                          lock: bool = True) -> Path:
+    """Create ``path`` (and parents, and ``subfolders`` in it), check that it is writable
+    (else OutputFolderError naming ``flag``) and, unless ``lock`` is False, take its writer
+    lock for the rest of the command (:mod:`omnisynth.core.locking`; FolderLockedError when another
+    process is writing it)."""
+    from omnisynth.core import locking
+
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        if lock:
+            locking.acquire(path)
+        for sub in subfolders:
+            (path / sub).mkdir(exist_ok=True)
+        probe = path / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+        if lock:
+            locking.record_writer(path)
+    except locking.FolderLockedError:
+        raise
+    except OSError as err:
+        raise OutputFolderError(f"{flag} {path}: cannot write there ({err.strerror})") from None
+    return path
+
+
+def one_line(err: BaseException) -> str:
+    """An exception's message on one line (line breaks become '; ')."""
+    return "; ".join(part.strip() for part in str(err).splitlines() if part.strip())
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write ``data`` as indented JSON (NumPy scalars as floats) with a final newline."""
+    Path(path).write_text(json.dumps(data, indent=1, default=float) + "\n")
+
+
+def fmt(value: Any, digits: int = 4) -> str:
+    """A value for a table: ``-`` for None or a non-finite float, a float with ``digits``
+    decimals (``digits`` significant digits when 0 < |value| < 1e-3), a list as (a, b, c),
+    anything else (int, bool, str) as str."""
+    if value is None:
+        return "-"
+    if isinstance(value, list | tuple):
+        return "(" + ", ".join(fmt(v, digits) for v in value) + ")"
+    if isinstance(value, bool | int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return "-"
+        if value != 0 and abs(value) < 1e-3:
+            return f"{value:.{digits}g}"
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]], digits: int = 4
+                   ) -> list[str]:
+    """Lines of a markdown table; cells that are not strings go through :func:`fmt`."""
+    lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    for row in rows:
+        lines.append("| " + " | ".join(c if isinstance(c, str) else fmt(c, digits)
+                                        for c in row) + " |")
+    return lines
+
+
+def pyplot():  # noqa: ANN201 (matplotlib.pyplot, imported on demand)
+    """matplotlib.pyplot with the non-interactive Agg backend (no screen needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig: Figure, path: Path, dpi: int = 110) -> str:
+    """Lay out, save and close a figure; returns the file's name."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
+    return Path(path).name

@@ -1,0 +1,1 @@
+"""omnisynth.validate.dataset."""

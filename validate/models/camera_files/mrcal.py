@@ -1,0 +1,160 @@
+"""mrcal .cameramodel: a Python dict literal (read with ``ast.literal_eval``, never eval) with
+'lensmodel', 'intrinsics' ([fx, fy, cx, cy, distortion...]), 'extrinsics' (rt_cam_ref:
+Rodrigues r, then t, reference -> camera) and 'imagersize' ([w, h]).
+
+Checked against: dkogan/mrcal doc/cameramodels.org @01f2e06 and cameramodel.py (_write,
+_read_into_self: the four required keys, the legacy spellings 'distortion_model' /
+'lens_model' and the prefix DISTORTION_), doc/lensmodels.org @d1a57eb (the OPENCV models'
+coefficient order, OpenCV's), doc/conventions.org @01f2e06 (rt), and the example
+doc/data/figueroa-overpass-looking-S/opencv8-0.cameramodel @0a9943b (notes:
+/tmp/research/issue10.md section 6).
+
+Mapping (mrcal lensmodel -> omnisynth registry):
+
+* LENSMODEL_PINHOLE [fx, fy, cx, cy] -> omnidir with xi = 0 (fu = fx, fv = fy, u0 = cx,
+  v0 = cy);
+* LENSMODEL_OPENCV4 [.., k1, k2, p1, p2] -> omnidir with xi = 0 and the same k1 k2 p1 p2 (the
+  unified model's distortion is OpenCV's radtan);
+* LENSMODEL_OPENCV5 [.., k1, k2, p1, p2, k3] and LENSMODEL_OPENCV8 [.., k1 k2 p1 p2 k3 k4 k5
+  k6] -> pinhole_radtan8 (k4 = k5 = k6 = 0 for OPENCV5): the Mei model has no k3, and the
+  rational pinhole is simple enough to be a registry model of its own (a closed-form
+  projection, a Newton lift like the unified model's, cv2.projectPoints as its reference);
+* every other lens model (OPENCV12, CAHVOR, CAHVORE, SPLINED_STEREOGRAPHIC, STEREOGRAPHIC,
+  LONLAT, LATLON) is refused by name.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+from pathlib import Path
+from typing import Any
+
+from omnisynth.core.geometry import invert
+from omnisynth.render.cameras import CameraModelBase, PinholeRadtan8Camera, UnifiedCamera
+from omnisynth.validate.errors import ValidationError
+from omnisynth.validate.models.camera_files.common import (
+    NamedCamera,
+    Parsed,
+    ParsedCamera,
+    from_rt,
+    numbers,
+    shown,
+    size,
+    to_rt,
+)
+
+NAME = "mrcal"
+DESCRIPTION = "mrcal .cameramodel"
+SEVERAL = False
+TARGETS = (("pinhole_radtan8", {}), ("omnidir", {"xi": 0.0, "s": 0.0}))
+
+LENSMODELS = {"LENSMODEL_PINHOLE": 0, "LENSMODEL_OPENCV4": 4, "LENSMODEL_OPENCV5": 5,
+              "LENSMODEL_OPENCV8": 8}
+REQUIRED = ("lensmodel", "intrinsics", "extrinsics", "imagersize")
+
+
+def detect(text: str, path: Path) -> bool:
+    return path.suffix.lower() == ".cameramodel" or (
+        "'lensmodel'" in text or '"lensmodel"' in text or "'distortion_model'" in text
+        or "'lens_model'" in text)
+
+
+def read(text: str, path: Path) -> Parsed:
+    try:
+        data = ast.literal_eval(text)
+    except (ValueError, SyntaxError, TypeError, MemoryError) as err:
+        detail = (str(err).splitlines() or [""])[0]
+        raise ValidationError(f"not a mrcal .cameramodel (a Python dict literal; "
+                              f"{type(err).__name__}: {detail})") from None
+    if not isinstance(data, dict):
+        raise ValidationError(f"not a mrcal .cameramodel (expected a dict, got "
+                              f"{type(data).__name__})")
+    for old in ("distortion_model", "lens_model"):  # mrcal's legacy spellings
+        if old in data and "lensmodel" not in data:
+            data["lensmodel"] = data.pop(old)
+    missing = [k for k in REQUIRED if k not in data]
+    if missing:
+        raise ValidationError(f"missing {', '.join(map(repr, missing))} (mrcal needs "
+                              f"{', '.join(map(repr, REQUIRED))})")
+    lens = data["lensmodel"]
+    if isinstance(lens, str) and lens.startswith("DISTORTION_"):
+        lens = "LENSMODEL_" + lens.removeprefix("DISTORTION_")
+    if lens not in LENSMODELS:
+        named = repr(lens) if isinstance(lens, str) and len(lens) < 200 else shown(lens)
+        raise ValidationError(
+            f"lensmodel: {named} is not supported (omnisynth reads "
+            f"{', '.join(LENSMODELS)}; OPENCV12's thin-prism terms, CAHVOR(E), the splined, "
+            "stereographic and lon/lat models have no registry model)")
+    n = 4 + LENSMODELS[lens]
+    extra = f" and {n - 4} distortion values" if n > 4 else ""
+    values = numbers(data["intrinsics"], "intrinsics", n, f" (fx, fy, cx, cy{extra} for {lens})")
+    rt = numbers(data["extrinsics"], "extrinsics", 6, " (rt_cam_ref: r, then t)")
+    res = data["imagersize"]
+    if not isinstance(res, list) or len(res) != 2:
+        raise ValidationError(f"imagersize: expected [width, height], got {shown(res)}")
+    stated = size(*res, ("imagersize[0]", "imagersize[1]"))
+    fx, fy, cx, cy, *k = values
+
+    def factory(w: int, h: int) -> CameraModelBase:
+        if len(k) in (0, 4):
+            d = k or [0.0, 0.0, 0.0, 0.0]
+            return UnifiedCamera(width=w, height=h, fu=fx, fv=fy, u0=cx, v0=cy, xi=0.0,
+                                 k1=d[0], k2=d[1], p1=d[2], p2=d[3])
+        return PinholeRadtan8Camera(w, h, fx, fy, cx, cy, *k)
+
+    return Parsed([ParsedCamera("camera", factory, stated, invert(from_rt(rt)))], "ref")
+
+
+def holds(camera: CameraModelBase) -> str | None:
+    if isinstance(camera, PinholeRadtan8Camera):
+        return None
+    if isinstance(camera, UnifiedCamera) and camera.xi == 0.0 and camera.s == 0.0:
+        return None
+    if isinstance(camera, UnifiedCamera):
+        return "mrcal's OPENCV models are pinholes: xi and s must be 0"
+    return f"mrcal holds pinholes with OpenCV's distortion here, not {camera.MODEL}"
+
+
+def _literal(value: Any) -> str:
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_literal(v) for v in value) + ",]"
+    return repr(value)
+
+
+def write(cameras: list[NamedCamera], reference: str | None, extras: dict) -> str:
+    named = cameras[0]
+    camera = named.camera
+    reason = holds(camera)
+    if reason is not None:
+        raise ValidationError(reason)
+    p = [float(v) for v in camera.params()]
+    if isinstance(camera, UnifiedCamera):
+        core = [camera.fu, camera.fv, camera.u0, camera.v0]
+        lens, intrinsics = (("LENSMODEL_OPENCV4", core + camera.D.tolist())
+                            if camera.has_distortion else ("LENSMODEL_PINHOLE", core))
+    elif not any(p[9:]):
+        lens, intrinsics = "LENSMODEL_OPENCV5", p[:9]
+    else:
+        lens, intrinsics = "LENSMODEL_OPENCV8", p
+    rt = [0.0] * 6 if named.pose is None else to_rt(invert(named.pose))
+    rt = [0.0 if v == 0.0 else float(v) for v in rt]
+    if not all(math.isfinite(v) for v in rt):
+        raise ValidationError("extrinsics: not finite")
+    return "\n".join([
+        "# written by omnisynth camera convert",
+        "{",
+        f"    'lensmodel':  {lens!r},",
+        "",
+        "    # intrinsics are fx,fy,cx,cy,distortion0,distortion1,....",
+        f"    'intrinsics': {_literal([float(v) for v in intrinsics])},",
+        "",
+        "    # extrinsics are rt_fromref",
+        f"    'extrinsics': {_literal(rt)},",
+        "",
+        f"    'imagersize': {_literal([int(camera.width), int(camera.height)])},",
+        "}",
+        ""])
+
