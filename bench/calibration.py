@@ -19,6 +19,7 @@ from omnisynth.render.cameras import ORIFL190
 from omnisynth.render.spec import load_spec
 from omnisynth.render.synthetic import synthetic_corners
 from omnisynth.validate.calibrators import registry as backends
+from omnisynth.validate.calibrators.base import CalibrationInput
 from omnisynth.validate.metrics.compare import projection_difference
 from omnisynth.validate.records import View
 
@@ -44,8 +45,9 @@ def main() -> None:
     print(f"{'calibrator':<22} {'time s':>8} {'ratio':>7} {'xi':>12} {'xi err':>12} xi ok")
     base_time = None
     for name in PAIRS[1]:
-        runs = [backends.run(name, [View(c.id, c.object_points, c.image_points) for c in exact],
-                             640, 480) for _ in range(args.repeats)]
+        given = CalibrationInput([View(c.id, c.object_points, c.image_points) for c in exact],
+                                 640, 480)
+        runs = [backends.run(name, given) for _ in range(args.repeats)]
         seconds = statistics.median(r.seconds for r in runs)
         base_time = base_time or seconds
         xi = runs[-1].camera.xi if runs[-1].status == "ok" else float("nan")
@@ -60,7 +62,7 @@ def table(views: list[View], pairs: tuple[tuple[str, str], ...], repeats: int) -
     for baseline, ours in pairs:
         base_time = None
         for name in (baseline, ours):
-            runs = [backends.run(name, views, 640, 480) for _ in range(repeats)]
+            runs = [backends.run(name, CalibrationInput(views, 640, 480)) for _ in range(repeats)]
             result = runs[-1]
             seconds = statistics.median(r.seconds for r in runs)
             base_time = base_time or seconds

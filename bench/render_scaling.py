@@ -230,7 +230,7 @@ import json, sys, tempfile, time
 import cv2
 import mitsuba as mi
 import numpy as np
-from omnisynth.render.dataset import FrameRenderer
+from omnisynth.render.frame_renderer import FrameRenderer
 from omnisynth.render.encode import exr_bytes, png_bytes
 from omnisynth.render.scene import build_frames
 from omnisynth.render.spec import load_spec

@@ -17,14 +17,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from omnisynth.render.dataset_format import EXR_CHANNELS
 from omnisynth.render.exr import write_exr_file
 from omnisynth.render.response import apply_response
-from omnisynth.render.spec import DatasetSpec
-
-EXR_CHANNELS = ("R", "G", "B", "distance", "position.X", "position.Y", "position.Z",
-                "normal.X", "normal.Y", "normal.Z", "valid")
-"""The EXR's channels, in the order they are written (dataset.json ``render.exr_channels``)."""
-
+from omnisynth.render.spec_types import DatasetSpec
 
 INTERLEAVED_RGB = "RGB"
 """Optional layer (H, W, 3): R, G, B interleaved, as the renderer has them (its R, G and B

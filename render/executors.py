@@ -13,7 +13,7 @@ rest (response and noise, PNG, EXR compression, checksums) is mostly single-thre
 two overlap; the EXR is written by a second helper thread while the writer makes the PNG, so
 the last frame, which nothing overlaps, takes the longer of the two. At most one frame waits
 for the writer, so memory holds at most three frames' layers (one rendering, one queued, one
-being written); where that would not fit the free memory (render/dataset.py:
+being written); where that would not fit the free memory (render/preflight.py:
 PIPELINE_BYTES_PER_PIXEL) the frames are written in the rendering thread, with the same
 bytes.
 
@@ -36,9 +36,12 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from omnisynth.render.dataset_format import software_versions
 from omnisynth.render.encode import encode_frame
+from omnisynth.render.frame_renderer import FrameRenderer
+from omnisynth.render.preflight import fits_pipelined
 from omnisynth.render.scene import Frame
-from omnisynth.render.spec import DatasetSpec
+from omnisynth.render.spec_types import DatasetSpec
 
 EXECUTORS = ("local", "ray")
 MAX_WORKERS = 4096
@@ -89,8 +92,6 @@ class LocalExecutor(Executor):
         """Render each frame in turn; encode and store it in the writer thread."""
         if not frames:
             return
-        from omnisynth.render.dataset import FrameRenderer, fits_pipelined
-
         renderer = FrameRenderer(spec)
         if not (self.background and fits_pipelined(spec.camera.width, spec.camera.height)):
             for frame in frames:
@@ -156,7 +157,7 @@ class _Writer:
 def import_ray() -> Any:
     """The ``ray`` module, or ExecutorError saying how to install it."""
     try:
-        import ray
+        import ray  # optional and heavy: only when --executor ray asks for it
     except ImportError:
         raise ExecutorError("--executor ray: Ray is not installed here; install the extra "
                             "with: pip install 'omnisynth[ray]'") from None
@@ -167,9 +168,7 @@ class _FrameWorker:
     """A Ray actor's body: the scene loaded once, one frame rendered and encoded per call."""
 
     def __init__(self, spec: DatasetSpec, threads: int) -> None:
-        import drjit as dr
-
-        from omnisynth.render.dataset import FrameRenderer, software_versions
+        import drjit as dr  # heavy: only in a Ray worker, which renders
 
         dr.set_thread_count(threads)
         self.spec = spec
@@ -262,8 +261,6 @@ class RayExecutor(Executor):
                 ray.shutdown()
 
     def _run(self, ray: Any, spec: DatasetSpec, frames: Sequence[Frame], store: Store) -> None:
-        from omnisynth.render.dataset import software_versions
-
         threads = self._threads(ray)
         actor_class = ray.remote(num_cpus=threads)(self.worker_class)
         spec_ref = ray.put(spec)

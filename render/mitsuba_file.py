@@ -19,7 +19,8 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from typing import Any
 
-from omnisynth.render.spec import DatasetSpec, SpecError
+from omnisynth.render.spec_fields import SpecError
+from omnisynth.render.spec_types import DatasetSpec
 
 REPLACED = ("sensor", "integrator")
 """Top-level elements of the file that ours replace."""

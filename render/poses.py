@@ -12,7 +12,8 @@ import numpy as np
 
 from omnisynth.core.geometry import invert, rigid, rotation_about, transform_points
 from omnisynth.render.cameras import UnifiedCamera
-from omnisynth.render.spec import AroundTargetViews, LookAt, PlacedTarget, SpecError
+from omnisynth.render.spec_fields import SpecError
+from omnisynth.render.spec_types import AroundTargetViews, LookAt, PlacedTarget
 from omnisynth.render.targets import Target
 
 MITSUBA_FROM_OPENCV = np.diag([-1.0, -1.0, 1.0, 1.0])

@@ -1,6 +1,6 @@
 """Camera response: linear radiance -> 8-bit image values, with seeded sensor noise.
 
-For linear radiance L (the EXR's R, G, B) and a :class:`render.spec.Response`:
+For linear radiance L (the EXR's R, G, B) and a :class:`render.spec_types.Response`:
 
     e = exposure * L                                  exposed signal, 1.0 = full well
     e' = (Poisson(full_well * e) + N(0, read_noise)) / full_well      if noise is set
@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from omnisynth.render.spec import Response
+from omnisynth.render.spec_types import Response
 
 SRGB_LINEAR_LIMIT = 0.0031308
 """IEC 61966-2-1: below this linear value the curve is the line 12.92 x."""

@@ -12,15 +12,16 @@ import numpy as np
 
 from omnisynth.core.geometry import invert, rotation_about, transform_points, unit
 from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.mitsuba_file import scene_file_objects
 from omnisynth.render.poses import look_at, mitsuba_to_world, random_views
-from omnisynth.render.spec import (
+from omnisynth.render.spec_fields import SpecError
+from omnisynth.render.spec_types import (
     AroundTargetViews,
     DatasetSpec,
     Motion,
     MotionViews,
     PlacedTarget,
     Room,
-    SpecError,
     TrajectoryViews,
 )
 
@@ -221,8 +222,6 @@ def scene_dict(spec: DatasetSpec, integrator: dict | None = None) -> dict:
     scene: dict = {"type": "scene",
                    "integrator": integrator or {"type": "path", "max_depth": spec.render.max_depth}}
     if spec.scene.mitsuba is not None:
-        from omnisynth.render.mitsuba_file import scene_file_objects
-
         scene.update(scene_file_objects(spec))
     if spec.scene.environment > 0:
         scene["environment"] = {"type": "constant",

@@ -38,15 +38,40 @@ import hashlib
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
-from omnisynth.render.targets import AprilGrid, Charuco, Checkerboard, Target, TargetError
+from omnisynth.render.mitsuba_file import check_scene_file
+from omnisynth.render.spec_fields import (
+    SpecError,
+    integer_field,
+    number_field,
+    take_table,
+    vector_field,
+)
+from omnisynth.render.spec_types import (
+    AroundTargetViews,
+    DatasetSpec,
+    Light,
+    ListedViews,
+    LookAt,
+    Motion,
+    MotionViews,
+    NoiseModel,
+    PlacedTarget,
+    RenderSettings,
+    Response,
+    Room,
+    SceneSettings,
+    TrajectoryViews,
+    Waypoint,
+)
+from omnisynth.render.targets import AprilGrid, Charuco, Checkerboard, TargetError
 from omnisynth.render.targets.aprilgrid import FAMILIES as APRILGRID_FAMILIES
+from omnisynth.render.trajectory import MAX_FRAMES, interpolate, read_tum
 
 VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb", "scalar_rgb")
 """Mitsuba variants a dataset can be rendered with: RGB ones (the PNG and the EXR's R, G, B
@@ -60,69 +85,6 @@ CURVES = ("srgb", "gamma", "linear")
 MAX_SPP = 65536
 """Most samples per pixel a spec or --spp may ask for (a 640x480 frame at 65536 spp takes
 hours here; more is a typo)."""
-
-
-class SpecError(ValueError):
-    """A specification value is wrong; the message names the field and the allowed range."""
-
-
-def take_table(table: Any, where: str, allowed: Mapping[str, Any]) -> dict[str, Any]:
-    """Check that ``table`` is a table whose keys are all in ``allowed``; fill defaults.
-
-    ``allowed`` maps a key to its default; ``...`` marks a required key.
-    """
-    if not isinstance(table, Mapping):
-        raise SpecError(f"{where}: expected a table, got {type(table).__name__}")
-    unknown = sorted(map(repr, set(table) - set(allowed)))
-    if unknown:
-        raise SpecError(f"{where}: unknown key(s) {', '.join(unknown)}; "
-                        f"allowed: {', '.join(sorted(allowed))}")
-    out = {}
-    for key, default in allowed.items():
-        if key in table:
-            out[key] = table[key]
-        elif default is ...:
-            raise SpecError(f"{where}.{key}: required")
-        else:
-            out[key] = default
-    return out
-
-
-def number_field(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf,
-            lo_open: bool = False) -> float:
-    ok = isinstance(value, int | float) and not isinstance(value, bool)
-    if ok:
-        try:
-            value = float(value)
-        except OverflowError:  # an integer beyond the float range
-            value, ok = math.inf, False
-        ok = (ok and math.isfinite(value) and (value > lo if lo_open else value >= lo)
-              and value <= hi)
-    if not ok:
-        bracket = "(" if lo_open else "["
-        raise SpecError(f"{where}: must be a number in {bracket}{lo}, {hi}], got {value!r}")
-    return value
-
-
-def integer_field(value: Any, where: str, lo: int, hi: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo or (
-            hi is not None and value > hi):
-        raise SpecError(f"{where}: must be an integer in [{lo}, {hi if hi else 'inf'}], "
-                        f"got {value!r}")
-    return value
-
-
-COORDINATE_LIMIT = 1e6
-"""Largest magnitude of a vector's component in a spec (metres or degrees): a scene a thousand
-kilometres across is a typo, and squaring 1e154 overflows a float."""
-
-
-def vector_field(value: Any, where: str, n: int) -> np.ndarray:
-    """A list of ``n`` numbers, each within +-COORDINATE_LIMIT."""
-    if not isinstance(value, list | tuple) or len(value) != n:
-        raise SpecError(f"{where}: must be a list of {n} numbers, got {value!r}")
-    return np.array([number_field(v, f"{where}[{i}]", -COORDINATE_LIMIT, COORDINATE_LIMIT)
-                     for i, v in enumerate(value)])
 
 
 def _range(value: Any, where: str, lo: float, hi: float) -> tuple[float, float]:
@@ -143,150 +105,6 @@ def rotation_xyz(degrees: np.ndarray) -> np.ndarray:
     return rz @ ry @ rx
 
 
-@dataclass(frozen=True)
-class RenderSettings:
-    spp: int = 32
-    variant: str = "llvm_ad_rgb"
-    max_depth: int = 4
-
-
-@dataclass(frozen=True)
-class NoiseModel:
-    """Poisson-Gaussian sensor noise: electrons = Poisson(full_well * L) + N(0, read_noise)."""
-
-    full_well: float
-    read_noise: float
-
-
-@dataclass(frozen=True)
-class Response:
-    """Camera response applied to the linear radiance L when the PNG is made.
-
-    value = curve(clip(exposure * L [+ noise], 0, 1)), quantised to 8 bits.
-    """
-
-    exposure: float = 1.0
-    curve: str = "srgb"
-    gamma: float = 2.2
-    noise: NoiseModel | None = None
-
-
-@dataclass(frozen=True)
-class Light:
-    type: str  # "sphere"
-    position: tuple[float, float, float]
-    radius: float
-    radiance: float
-
-
-@dataclass(frozen=True)
-class Room:
-    """An axis-aligned box seen from inside, walls textured with seeded procedural patterns."""
-
-    size: tuple[float, float, float]
-    center: tuple[float, float, float]
-    texture_seed: int
-
-
-@dataclass(frozen=True)
-class SceneSettings:
-    environment: float = 0.5
-    room: Room | None = None
-    lights: tuple[Light, ...] = ()
-    mitsuba: str | None = None  # a Mitsuba 3 scene file, as the spec names it
-
-
-@dataclass(frozen=True)
-class PlacedTarget:
-    board: Target
-    T_world_target: np.ndarray = field(repr=False)
-
-
-@dataclass(frozen=True)
-class AroundTargetViews:
-    """Random camera poses looking at a target, seeded; every corner must be visible."""
-
-    target: str
-    count: int
-    distance: tuple[float, float]
-    off_axis_deg: tuple[float, float]
-    tilt_deg: tuple[float, float]
-    margin_px: float
-    max_attempts: int
-
-
-@dataclass(frozen=True)
-class LookAt:
-    origin: np.ndarray
-    target: np.ndarray
-    up: np.ndarray
-
-
-@dataclass(frozen=True)
-class ListedViews:
-    frames: tuple[LookAt, ...]
-
-
-@dataclass(frozen=True)
-class Motion:
-    """A camera displacement expressed in the first camera's frame (OpenCV axes).
-
-    The second camera's centre is at ``distance * direction`` and its axes are the first
-    camera's rotated by ``rotation_deg`` about ``rotation_axis``: T_cam1_cam2 = [R | t].
-    """
-
-    name: str
-    direction: np.ndarray
-    distance: float
-    rotation_axis: np.ndarray
-    rotation_deg: float
-
-
-@dataclass(frozen=True)
-class MotionViews:
-    """Frame 0 at ``base``; frame k the base camera moved by motion k (pairs (0, k))."""
-
-    base: LookAt
-    motions: tuple[Motion, ...]
-
-
-@dataclass(frozen=True)
-class Waypoint:
-    """A look-at pose at ``time`` seconds."""
-
-    time: float
-    view: LookAt
-
-
-@dataclass(frozen=True)
-class TrajectoryViews:
-    """A sequence: frame k at ``timestamps_ns[k]`` with pose ``poses[k]`` (T_world_cam), from
-    a TUM file or from waypoints (the file's text and the spec's fields stay in the spec)."""
-
-    timestamps_ns: tuple[int, ...]
-    poses: tuple[np.ndarray, ...] = field(repr=False)
-
-
-@dataclass(frozen=True)
-class DatasetSpec:
-    name: str
-    description: str
-    seed: int
-    camera: UnifiedCamera
-    render: RenderSettings
-    response: Response
-    scene: SceneSettings
-    targets: tuple[PlacedTarget, ...]
-    views: AroundTargetViews | ListedViews | MotionViews | TrajectoryViews
-    source: dict[str, Any] = field(repr=False, default_factory=dict)
-    inputs: dict[str, dict[str, str]] = field(repr=False, default_factory=dict)
-    """Files the spec names -> {"sha256": hex digest, "text": their text} (see the module)."""
-    base: Path | None = field(repr=False, default=None)
-    """The folder the spec's file names are relative to (None: the current folder)."""
-
-    def input_path(self, name: str) -> Path:
-        """Where the file the spec names ``name`` is (relative to the spec's folder)."""
-        return (self.base or Path()) / name
 
 
 def check_camera_usable(camera: UnifiedCamera, where: str = "camera") -> float:
@@ -424,8 +242,6 @@ def _parse_scene(table: Any, files: Inputs) -> SceneSettings:
     t = take_table(table, "scene", {"environment": 0.5, "room": None, "lights": [],
                                     "mitsuba": None})
     if t["mitsuba"] is not None:
-        from omnisynth.render.mitsuba_file import check_scene_file
-
         check_scene_file(files.text(t["mitsuba"], "scene.mitsuba"), "scene.mitsuba")
     room = None
     if t["room"] is not None:
@@ -613,8 +429,6 @@ def _parse_views(raw: Any, target_ids: set[str], files: Inputs
 
 
 def _parse_trajectory(raw: Mapping[str, Any], files: Inputs) -> TrajectoryViews:
-    from omnisynth.render.trajectory import MAX_FRAMES, interpolate, read_tum
-
     t = take_table(raw, "views", {"mode": ..., "file": None, "waypoints": None,
                                   "rate_hz": None})
     if (t["file"] is None) == (t["waypoints"] is None):

@@ -9,7 +9,7 @@ import numpy as np
 from omnisynth.core.geometry import transform_points
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.poses import random_views
-from omnisynth.render.spec import AroundTargetViews, DatasetSpec
+from omnisynth.render.spec_types import AroundTargetViews, DatasetSpec
 
 
 @dataclasses.dataclass(frozen=True)

@@ -32,8 +32,10 @@ from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 
 import numpy as np
 
-from omnisynth.core.geometry import quaternion_to_rotation, rigid
-from omnisynth.render.spec import COORDINATE_LIMIT, SpecError, Waypoint
+from omnisynth.core.geometry import quaternion_to_rotation, rigid, rotation_to_quaternion
+from omnisynth.render.poses import look_at
+from omnisynth.render.spec_fields import COORDINATE_LIMIT, SpecError
+from omnisynth.render.spec_types import LookAt, Waypoint
 
 MAX_FRAMES = 1_000_000
 """Most frames a trajectory may have (a million frames at 640x480 is about 5 TB)."""
@@ -92,8 +94,6 @@ def read_tum(text: str, where: str) -> tuple[tuple[int, ...], tuple[np.ndarray, 
 
 def write_tum(stamps_ns: list[int], poses: list[np.ndarray]) -> str:
     """TUM text of T_world_cam poses (seconds with 9 decimals, every digit of the floats)."""
-    from omnisynth.core.geometry import rotation_to_quaternion
-
     lines = ["# timestamp tx ty tz qx qy qz qw (T_world_cam, OpenCV camera axes)"]
     for t, pose in zip(stamps_ns, poses, strict=True):
         w, x, y, z = rotation_to_quaternion(pose[:3, :3])
@@ -125,9 +125,6 @@ def hermite(times: np.ndarray, points: np.ndarray, t: np.ndarray) -> np.ndarray:
 def interpolate(waypoints: list[Waypoint], rate_hz: float
                 ) -> tuple[tuple[int, ...], tuple[np.ndarray, ...]]:
     """(timestamps in ns, T_world_cam) of the frames at ``rate_hz`` along the waypoints."""
-    from omnisynth.render.poses import look_at
-    from omnisynth.render.spec import LookAt
-
     times = np.array([w.time for w in waypoints])
     count = math.floor((times[-1] - times[0]) * rate_hz + 1e-9) + 1
     k = np.arange(count)

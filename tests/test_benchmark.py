@@ -15,6 +15,7 @@ from omnisynth.commands import main
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.spec import read_toml
 from omnisynth.validate.calibrators import registry as backends
+from omnisynth.validate.calibrators.base import Calibrator
 
 from .conftest import SCENES
 
@@ -126,17 +127,17 @@ def test_the_quick_suite_end_to_end_then_a_rerun_reuses_everything(tmp_path, cap
 
     # a calibrator that raises something run() does not catch is a failed row, and the others
     # still run (here: their results reused)
-    def broken(views, width, height, loss="linear", f_scale=1.0):
+    def broken(given):
         raise TypeError("broken on purpose")
 
-    backends._REGISTRY["test-broken"] = broken
+    backends.calibrators()["test-broken"] = Calibrator("test-broken", "raises", broken)
     try:
         data = read_toml(QUICK)
         data["calibrators"] = ["test-broken", "omnisynth"]
         small = parse_suite(data, backends.names())
         board = run_benchmark(small, out)
     finally:
-        del backends._REGISTRY["test-broken"]
+        del backends.calibrators()["test-broken"]
     rows = {(r["scenario"], r["calibrator"]): r for r in board["rows"]}
     assert rows["base", "test-broken"]["success_rate"] == 0.0
     assert "TypeError: broken on purpose" in rows["base", "test-broken"]["failures"][0]

@@ -15,6 +15,7 @@ import pytest
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.targets import AprilGrid, Charuco, Checkerboard
 from omnisynth.validate.calibrators import registry as backends
+from omnisynth.validate.calibrators.base import CalibrationInput
 from omnisynth.validate.calibrators.mrcal import (
     SPLINED_LENSMODEL,
     board_layout,
@@ -82,8 +83,8 @@ def test_irregular_object_points_are_refused_by_name():
     points = np.array([[0, 0, 0], [0.1, 0, 0], [0.25, 0, 0], [0, 0.1, 0]], dtype=float)
     with pytest.raises(ValueError, match="x values are not evenly spaced"):
         board_layout(_views_of(points))
-    result = backends.run("mrcal-splined", [View(f"v{k}", points, np.zeros((4, 2)))
-                                            for k in range(3)], 640, 480)
+    views = [View(f"v{k}", points, np.zeros((4, 2))) for k in range(3)]
+    result = backends.run("mrcal-splined", CalibrationInput(views, 640, 480))
     assert result.status == "failed" and "regular grid" in result.reason
 
 
@@ -99,7 +100,7 @@ def test_without_mrcal_the_calibrator_fails_with_the_install_command(monkeypatch
     monkeypatch.setenv("OMNISYNTH_MRCAL_PYTHON", sys.executable)
     views, _ = synthetic_views(4, camera=PINHOLE)
     for name in ("mrcal-opencv8", "mrcal-splined"):
-        result = backends.run(name, views, 640, 480)
+        result = backends.run(name, CalibrationInput(views, 640, 480))
         assert result.status == "failed"
         assert "mrcal is unavailable" in result.reason and INSTALL_COMMAND in result.reason
 
@@ -108,7 +109,7 @@ def test_without_mrcal_the_calibrator_fails_with_the_install_command(monkeypatch
 @pytest.mark.slow
 def test_mrcal_opencv8_recovers_a_pinhole_from_exact_corners():
     views, truth_poses = synthetic_views(12, camera=PINHOLE)
-    result = backends.run("mrcal-opencv8", views, 640, 480)
+    result = backends.run("mrcal-opencv8", CalibrationInput(views, 640, 480))
     assert result.status == "ok", result.reason
     diff = projection_difference(result.camera, PINHOLE)
     # measured 1.3e-4 px where corners were seen (2.9e-3 over the whole image, extrapolated):
@@ -126,7 +127,7 @@ def test_mrcal_opencv8_recovers_a_pinhole_from_exact_corners():
 @pytest.mark.slow
 def test_mrcal_splined_recovers_a_stereographic_lens_and_lifts_through_mrcal():
     views, truth_poses = synthetic_views(15, camera=STEREOGRAPHIC)
-    result = backends.run("mrcal-splined", views, 640, 480)
+    result = backends.run("mrcal-splined", CalibrationInput(views, 640, 480))
     assert result.status == "ok", result.reason
     camera = result.camera
     assert isinstance(camera, MrcalCamera) and camera.lensmodel == SPLINED_LENSMODEL

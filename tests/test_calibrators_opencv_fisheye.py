@@ -8,6 +8,7 @@ import pytest
 
 from omnisynth.render.cameras import KannalaBrandtCamera
 from omnisynth.validate.calibrators import registry as backends
+from omnisynth.validate.calibrators.base import CalibrationInput
 from omnisynth.validate.metrics.compare import projection_difference
 
 from .synthetic import synthetic_views
@@ -24,7 +25,7 @@ def _max_angle_deg(view, pose) -> float:
 
 def test_exact_corners_of_its_own_model_give_the_camera_back():
     views, _ = synthetic_views(12, camera=KB)
-    result = backends.run("opencv-fisheye", views, 640, 480)
+    result = backends.run("opencv-fisheye", CalibrationInput(views, 640, 480))
     assert result.status == "ok", result.reason
     # exact projections: OpenCV's LM converges to rounding (measured rms 5e-14 px)
     assert result.rms_px < 1e-9
@@ -38,7 +39,7 @@ def test_exact_corners_of_its_own_model_give_the_camera_back():
 
 def test_on_the_papers_lens_every_view_past_90_degrees_is_rejected():
     views, poses = synthetic_views(25)
-    result = backends.run("opencv-fisheye", views, 640, 480)
+    result = backends.run("opencv-fisheye", CalibrationInput(views, 640, 480))
     assert result.status == "ok", result.reason
     beyond = [v.id for v in views if _max_angle_deg(v, poses[v.id]) > 90.0]
     assert beyond, "the pose seed should give views past 90 degrees"
@@ -48,7 +49,7 @@ def test_on_the_papers_lens_every_view_past_90_degrees_is_rejected():
 
 def test_too_few_accepted_views_is_a_failure_with_the_counts():
     views, _ = synthetic_views(2, camera=KB)
-    result = backends.run("opencv-fisheye", views, 640, 480)
+    result = backends.run("opencv-fisheye", CalibrationInput(views, 640, 480))
     assert result.status == "failed"
     assert "of 2 views" in result.reason and "at least 3" in result.reason
 
@@ -56,6 +57,6 @@ def test_too_few_accepted_views_is_a_failure_with_the_counts():
 @pytest.mark.parametrize("loss", ["huber"])
 def test_a_robust_loss_is_noted_as_not_applied(loss):
     views, _ = synthetic_views(6, camera=KB)
-    result = backends.run("opencv-fisheye", views, 640, 480, loss=loss)
+    result = backends.run("opencv-fisheye", CalibrationInput(views, 640, 480, loss=loss))
     assert result.status == "ok"
     assert any(f"--loss {loss} was not applied" in note for note in result.notes)

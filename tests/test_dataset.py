@@ -7,16 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from omnisynth.render.dataset import (
-    EXR_CHANNELS,
-    DatasetError,
-    FrameRenderer,
-    sha256_file,
-    write_dataset,
-)
+from omnisynth.render.dataset import write_dataset
+from omnisynth.render.dataset_folder import sha256_file
+from omnisynth.render.dataset_format import EXR_CHANNELS, DatasetError
 from omnisynth.render.exr import read_exr
+from omnisynth.render.frame_renderer import FrameRenderer
 from omnisynth.render.response import apply_response
-from omnisynth.render.spec import NoiseModel, Response
+from omnisynth.render.spec_types import NoiseModel, Response
 
 from .conftest import with_render
 

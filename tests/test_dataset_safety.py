@@ -249,7 +249,7 @@ def test_ctrl_c_while_rendering_exits_130_in_one_line_and_the_rerun_completes(tm
 
 def test_the_run_key_covers_the_navigation_route_and_camera_height(tmp_path):
     from omnisynth.navigation import load_navigation_spec
-    from omnisynth.render.dataset import run_key
+    from omnisynth.render.dataset_format import run_key
 
     text = (SCENES / "navigation.toml").read_text()
     assert "camera_height" in text
@@ -274,7 +274,7 @@ def test_a_memory_of_another_route_is_refused(tmp_path, capsys):
     memory = tmp_path / "memory"
     (memory / "frames").mkdir(parents=True)
     (memory / "frames" / "0000.json").write_text(json.dumps({"run_key": "another route"}))
-    from omnisynth.render.dataset import DatasetError
+    from omnisynth.render.dataset_format import DatasetError
 
     with pytest.raises(DatasetError, match="different spec or settings"):
         teach(spec, memory)
@@ -327,7 +327,7 @@ def test_corners_are_valid_only_where_their_pixel_lifts_to_them():
     from omnisynth.core.geometry import rigid, transform_points
     from omnisynth.render.cameras import UnifiedCamera
     from omnisynth.render.scene import target_truth
-    from omnisynth.render.spec import PlacedTarget
+    from omnisynth.render.spec_types import PlacedTarget
     from omnisynth.render.targets import Checkerboard
 
     camera = UnifiedCamera(width=640, height=480, fu=300, fv=300, u0=320, v0=240, xi=0.8,

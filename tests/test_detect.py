@@ -8,7 +8,7 @@ import pytest
 
 from omnisynth.render.response import apply_response
 from omnisynth.render.scene import build_frames
-from omnisynth.render.spec import Response
+from omnisynth.render.spec_types import Response
 from omnisynth.validate.detection.checkerboard import grid_orderings, order_against_truth
 from omnisynth.validate.detection.registry import detect_view
 
@@ -23,7 +23,7 @@ VIEWS = 10
 
 @pytest.mark.slow
 def test_classic_detector_finds_analytic_corners(mitsuba_llvm, calib_spec):
-    from omnisynth.render.dataset import FrameRenderer
+    from omnisynth.render.frame_renderer import FrameRenderer
 
     spec = with_render(calib_spec, spp=256)
     renderer = FrameRenderer(spec)

@@ -18,9 +18,11 @@ import numpy as np
 import pytest
 
 from omnisynth.commands import main
-from omnisynth.render.dataset import DatasetError, Overrides, apply_overrides, write_dataset
-from omnisynth.render.encode import EXR_CHANNELS, exr_bytes
+from omnisynth.render.dataset import write_dataset
+from omnisynth.render.dataset_format import EXR_CHANNELS, DatasetError
+from omnisynth.render.encode import exr_bytes
 from omnisynth.render.executors import ExecutorError, LocalExecutor, RayExecutor, make_executor
+from omnisynth.render.overrides import Overrides, apply_overrides
 from omnisynth.render.spec import load_spec
 from tests.conftest import SCENES
 
@@ -212,25 +214,25 @@ def test_a_killed_ray_driver_resumes(tmp_path, ray_cluster, local_reference):
 
 
 def test_the_banded_validity_mask_is_the_whole_grids(monkeypatch):
-    from omnisynth.render import dataset
+    from omnisynth.render import dataset_format
     from omnisynth.render.cameras import ORIFL190
 
     camera = ORIFL190.scaled(203, 151).with_params({"k1": -0.1, "p2": 1e-3, "s": 0.5})
     whole = camera.unproject(camera.pixel_grid())[1]
-    monkeypatch.setattr(dataset, "VALID_MASK_BLOCK_PX", 203 * 7)  # 7 rows a band, 21 + a rest
-    banded = dataset.valid_mask(camera)
+    monkeypatch.setattr(dataset_format, "VALID_MASK_BLOCK_PX", 203 * 7)  # 7 rows a band, 21 + rest
+    banded = dataset_format.valid_mask(camera)
     assert banded.shape == whole.shape and np.array_equal(banded, whole)
     assert 0.3 < whole.mean() < 1.0  # the test sees both sides of the boundary
 
 
 def test_without_memory_for_three_frames_the_frames_are_written_in_the_rendering_thread(
         tmp_path, mitsuba_llvm, monkeypatch, local_reference):
-    from omnisynth.render import dataset, executors
+    from omnisynth.render import executors, preflight
 
     pixels = 80 * 60  # enough memory for one frame in flight, not for three
-    free = dataset.BASE_MEMORY + (dataset.BYTES_PER_PIXEL + 1) * pixels
-    assert free < dataset.BASE_MEMORY + dataset.PIPELINE_BYTES_PER_PIXEL * pixels
-    monkeypatch.setattr(dataset, "available_memory", lambda: free)
+    free = preflight.BASE_MEMORY + (preflight.BYTES_PER_PIXEL + 1) * pixels
+    assert free < preflight.BASE_MEMORY + preflight.PIPELINE_BYTES_PER_PIXEL * pixels
+    monkeypatch.setattr(preflight, "available_memory", lambda: free)
 
     def no_thread(*args):
         raise AssertionError("the writer thread was started")

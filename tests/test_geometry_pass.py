@@ -9,8 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
-from omnisynth.render.dataset import FrameRenderer, Overrides, apply_overrides
+from omnisynth.render.frame_renderer import FrameRenderer
 from omnisynth.render.geometry_pass import GEOMETRY_CHANNELS, geometry_layers
+from omnisynth.render.overrides import Overrides, apply_overrides
 from omnisynth.render.scene import build_frames, centre_sampler, omnidir_sensor_dict
 from omnisynth.render.spec import load_spec, parse_spec
 from tests.conftest import SCENES

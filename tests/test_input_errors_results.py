@@ -46,12 +46,14 @@ def _never(name: str):
 def no_long_work(monkeypatch):
     """Detection, calibration, fitting and rendering fail the test if they start."""
     from omnisynth.navigation import views
-    from omnisynth.validate import calibrate, fit_report, observe, validation
+    from omnisynth.validate import validation
+    from omnisynth.validate.calibrators import registry
+    from omnisynth.validate.detection import observe
+    from omnisynth.validate.report import fit as fit_report
 
     monkeypatch.setattr(observe, "observe", _never("detection"))
     monkeypatch.setattr(validation, "observe", _never("detection"))
-    monkeypatch.setattr(calibrate, "run", _never("calibration"))
-    monkeypatch.setattr(validation.backends, "run", _never("calibration"))
+    monkeypatch.setattr(registry, "run", _never("calibration"))
     monkeypatch.setattr(fit_report, "fit_report", _never("fitting"))
     monkeypatch.setattr(views, "teach", _never("rendering"))
     monkeypatch.setattr(views, "view_renderer", _never("rendering"))

@@ -10,8 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from omnisynth.render.dataset import DatasetError, write_dataset
-from omnisynth.render.spec import SpecError, parse_spec
+from omnisynth.render.dataset import write_dataset
+from omnisynth.render.dataset_format import DatasetError
+from omnisynth.render.spec import parse_spec
+from omnisynth.render.spec_fields import SpecError
 from tests.test_sensor import _load, assert_hits_reproject
 
 SCENE_XML = """<scene version="3.0.0">

@@ -9,7 +9,7 @@ import pytest
 from omnisynth.core.geometry import rodrigues
 from omnisynth.render.cameras import ORIFL190
 from omnisynth.render.response import apply_response
-from omnisynth.render.spec import Response
+from omnisynth.render.spec_types import Response
 from omnisynth.render.targets import Checkerboard
 from omnisynth.validate.calibrators.photometric.board_albedo import BlurredAlbedo
 from omnisynth.validate.calibrators.photometric.fit import (
@@ -143,15 +143,18 @@ def test_refines_a_rendered_dataset_beyond_its_corner_start(calib8_dataset):
     omnisynth's corner calibration, the photometric fit maps pixels to rays better (on the
     full dataset: 0.111 -> 0.026 px mean)."""
     from omnisynth.validate.calibrators import registry as backends
-    from omnisynth.validate.calibrators.photometric.run import run_photometric
+    from omnisynth.validate.calibrators.base import CalibrationInput
     from omnisynth.validate.dataset.load import load_dataset
     from omnisynth.validate.detection.observe import observe
     from omnisynth.validate.metrics.compare import projection_difference
 
     dataset = load_dataset(calib8_dataset)
     views, _ = observe(dataset, "classic")
-    start = backends.run("omnisynth", views, 640, 480)
-    result = run_photometric(dataset, start, pixel_step=2, corners=views)
+    # through the registry, as validate, benchmark and motion run it: its start runs first
+    results = backends.run_all(["omnisynth-photometric"], CalibrationInput(
+        views, 640, 480, dataset=dataset, options={"photometric_step": 2}))
+    assert list(results) == ["omnisynth", "omnisynth-photometric"]
+    start, result = results["omnisynth"], results["omnisynth-photometric"]
     assert result.status == "ok", result.reason
     before = projection_difference(start.camera, dataset.camera)["mean"]
     after = projection_difference(result.camera, dataset.camera)["mean"]

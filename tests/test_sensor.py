@@ -169,7 +169,7 @@ def test_intrinsics_change_through_traverse(mitsuba_llvm, room_spec):
 
 def test_printed_squares_are_where_the_model_puts_them(mitsuba_llvm, calib_spec):
     """Square centres of the board project onto dark or light pixels as printed."""
-    from omnisynth.render.dataset import FrameRenderer
+    from omnisynth.render.frame_renderer import FrameRenderer
 
     spec = with_render(calib_spec, spp=8)
     renderer = FrameRenderer(spec)

@@ -13,7 +13,9 @@ from omnisynth.commands import main
 from omnisynth.core.geometry import quaternion_to_rotation, rigid, rotation_about
 from omnisynth.render.poses import look_at
 from omnisynth.render.scene import build_frames
-from omnisynth.render.spec import LookAt, SpecError, load_spec, parse_spec, read_toml
+from omnisynth.render.spec import load_spec, parse_spec, read_toml
+from omnisynth.render.spec_fields import SpecError
+from omnisynth.render.spec_types import LookAt
 from omnisynth.render.trajectory import hermite, read_tum, seconds_to_ns, write_tum
 from tests.conftest import SCENES
 
@@ -180,7 +182,7 @@ def test_a_tum_sequence_keeps_its_timestamps_and_poses_and_verifies(tum_dataset,
 
 
 def test_an_edited_trajectory_changes_the_run_key(tmp_path):
-    from omnisynth.render.dataset import run_key
+    from omnisynth.render.dataset_format import run_key
 
     stamps, poses = walk_poses(3)
     a = parse_spec(tum_spec(tmp_path, write_tum(stamps, poses)), base=tmp_path)

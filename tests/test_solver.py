@@ -7,6 +7,7 @@ import pytest
 
 from omnisynth.render.cameras import ORIFL190
 from omnisynth.validate.calibrators import registry as backends
+from omnisynth.validate.calibrators.base import CalibrationInput
 from omnisynth.validate.metrics.compare import pose_errors
 from omnisynth.validate.solver.calibration import PRESETS, initial_guess, refine, xi_profile
 
@@ -15,7 +16,7 @@ from .synthetic import synthetic_views
 
 def test_exact_data_recovers_every_parameter():
     views, truth = synthetic_views()
-    result = backends.run("omnisynth", views, 640, 480)
+    result = backends.run("omnisynth", CalibrationInput(views, 640, 480))
     assert result.status == "ok"
     est, true = result.camera.params(), ORIFL190.params()
     scale = np.maximum(np.abs(true), 1.0)  # relative, and absolute for the zero terms
@@ -64,9 +65,9 @@ def test_a_view_whose_pose_flipped_is_reinitialised():
 def test_distortion_free_profile_has_the_false_minimum_and_we_avoid_it():
     views, _ = synthetic_views()
     # OpenCV, all free, falls into the false minimum (DESIGN.md §3: near xi = 1.3-1.4)
-    opencv = backends.run("opencv-omnidir", views, 640, 480)
+    opencv = backends.run("opencv-omnidir", CalibrationInput(views, 640, 480))
     assert opencv.status == "ok" and opencv.camera.xi < 2.0
-    ours = backends.run("omnisynth-free", views, 640, 480)
+    ours = backends.run("omnisynth-free", CalibrationInput(views, 640, 480))
     assert ours.status == "ok" and abs(ours.camera.xi - ORIFL190.xi) < 1e-3
     profile = ours.profiles["all-free"]
     assert abs(profile.xi[profile.best()] - ORIFL190.xi) <= 0.125  # grid step 0.25
@@ -78,7 +79,7 @@ def test_distortion_free_profile_has_the_false_minimum_and_we_avoid_it():
 @pytest.mark.slow
 def test_flat_profile_is_reported_as_untrustworthy():
     views, _ = synthetic_views(sigma=0.5, seed=7, n_views=8)
-    result = backends.run("omnisynth-free", views, 640, 480)
+    result = backends.run("omnisynth-free", CalibrationInput(views, 640, 480))
     assert result.status == "ok"
     assert result.xi_trusted is False
     assert any("too flat to trust xi" in note for note in result.notes)
@@ -89,13 +90,13 @@ def test_opencv_failure_is_a_failed_result_not_a_crash():
     rng = np.random.default_rng(0)
     for view in views:  # corners scrambled: no camera explains them
         view.image_points = rng.uniform(0, 480, view.image_points.shape)
-    result = backends.run("opencv-omnidir", views, 640, 480)
+    result = backends.run("opencv-omnidir", CalibrationInput(views, 640, 480))
     assert result.status == "failed" and result.reason
 
 
 def test_too_few_views():
     views, _ = synthetic_views(n_views=2)
-    result = backends.run("omnisynth", views, 640, 480)
+    result = backends.run("omnisynth", CalibrationInput(views, 640, 480))
     assert result.status == "failed" and "at least 3" in result.reason
 
 
@@ -112,8 +113,9 @@ def test_robust_loss_resists_an_outlier_corner():
     views, _ = synthetic_views(sigma=0.1, seed=9)
     for k in range(0, 20, 2):  # a wrong corner in every other view, 4 px off: too small for
         views[k].image_points[7] += np.array([4.0, -3.0])  # the bad-view rejection (1 px RMS)
-    plain = backends.run("omnisynth", views, 640, 480)
-    robust = backends.run("omnisynth", views, 640, 480, loss="huber", f_scale=0.3)
+    plain = backends.run("omnisynth", CalibrationInput(views, 640, 480))
+    robust = backends.run("omnisynth", CalibrationInput(views, 640, 480, loss="huber",
+                                                        loss_scale=0.3))
     assert not plain.dropped_views and not robust.dropped_views
     plain_err = np.abs(plain.camera.params() - ORIFL190.params())[:6]
     robust_err = np.abs(robust.camera.params() - ORIFL190.params())[:6]

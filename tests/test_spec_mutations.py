@@ -451,7 +451,7 @@ def _load_navigation(path: str) -> str:
     from omnisynth.navigation import load_navigation_spec
     from omnisynth.render.cameras import CameraParameterError
     from omnisynth.render.scene import build_frames
-    from omnisynth.render.spec import SpecError
+    from omnisynth.render.spec_fields import SpecError
 
     err = io.StringIO()
     try:
@@ -513,7 +513,7 @@ def json_calibration() -> dict:
 
 
 def json_dataset_camera() -> dict:
-    from omnisynth.render.dataset import camera_record
+    from omnisynth.render.dataset_format import camera_record
 
     return {"camera": camera_record(_camera())}
 

@@ -11,7 +11,8 @@ import cv2
 import numpy as np
 import pytest
 
-from omnisynth.render.spec import SpecError, parse_spec
+from omnisynth.render.spec import parse_spec
+from omnisynth.render.spec_fields import SpecError
 from omnisynth.render.targets import (
     AprilGrid,
     Charuco,
@@ -324,6 +325,7 @@ def test_calibrators_accept_any_subset_of_ids():
     0.1 px noise): our solver and cv2.omnidir take per-view object points of any length."""
     from omnisynth.render.scene import build_frames
     from omnisynth.render.spec import load_spec
+    from omnisynth.validate.calibrators.base import CalibrationInput
     from omnisynth.validate.calibrators.registry import run
     from omnisynth.validate.records import View
 
@@ -339,6 +341,6 @@ def test_calibrators_accept_any_subset_of_ids():
                           + rng.normal(0, 0.1, (len(rows), 2)), corner_ids=rows))
     assert len({len(v.object_points) for v in views}) > 1
     for name in ("omnisynth", "opencv-omnidir-fixed"):
-        result = run(name, views, spec.camera.width, spec.camera.height)
+        result = run(name, CalibrationInput(views, spec.camera.width, spec.camera.height))
         assert result.status == "ok", result.reason
         assert abs(result.camera.xi - spec.camera.xi) < 0.05, (name, result.camera.xi)

@@ -13,7 +13,7 @@ import pytest
 from PIL import Image
 
 from omnisynth.commands import main
-from omnisynth.render.dataset import sha256_file
+from omnisynth.render.dataset_folder import sha256_file
 from omnisynth.render.exr import read_exr, write_exr
 from omnisynth.validate.dataset.verify import verify_dataset, verify_inputs
 from omnisynth.validate.errors import ValidationError

@@ -171,7 +171,8 @@ def _external_entry(camera: UnifiedCamera, truth: UnifiedCamera) -> tuple[dict[s
 def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
                      progress: Progress | None = None) -> dict[str, Any]:
     """Run the validation (see the module docstring) into ``out``; returns report.json's
-    content. ``out`` must exist and be writable (:func:`omnisynth.core.reporting.prepare_output_folder`).
+    content. ``out`` must exist and be writable
+(:func:`omnisynth.core.reporting.prepare_output_folder`).
     """
     settings = settings.validated()
     progress = progress or Progress()
@@ -203,6 +204,7 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
             progress.calibrator_done(result)
 
     results = backends.run_all(settings.calibrators, given, started, done)
+    ran = list(results)
 
     external_entries = {}
     for path, camera in external.items():
@@ -220,7 +222,7 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
         "calibrations": entries,
         "results": external_entries,
     }
-    for name in results:
+    for name in ran:
         calibrator = backends.get(name)
         if calibrator.summarise is not None:
             report[calibrator.report_key] = calibrator.summarise(entries, settings.options())

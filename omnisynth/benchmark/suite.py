@@ -33,15 +33,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from omnisynth.render.spec import (
-    DatasetSpec,
-    SpecError,
-    integer_field,
-    number_field,
-    parse_spec,
-    read_toml,
-    take_table,
-)
+from omnisynth.render.spec import parse_spec, read_toml
+from omnisynth.render.spec_fields import SpecError, integer_field, number_field, take_table
+from omnisynth.render.spec_types import DatasetSpec
 from omnisynth.validate.detection.registry import checkerboard_detectors
 
 MAX_VIEWS = 1000

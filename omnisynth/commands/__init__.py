@@ -60,9 +60,9 @@ def _user_errors() -> tuple[type[Exception], ...]:
     from omnisynth.core.locking import FolderLockedError
     from omnisynth.core.reporting import OutputFolderError
     from omnisynth.render.cameras import CameraParameterError
-    from omnisynth.render.dataset import DatasetError
+    from omnisynth.render.dataset_format import DatasetError
     from omnisynth.render.executors import ExecutorError
-    from omnisynth.render.spec import SpecError
+    from omnisynth.render.spec_fields import SpecError
     from omnisynth.render.targets import TargetError
     from omnisynth.validate.errors import ValidationError
 

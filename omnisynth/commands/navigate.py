@@ -47,8 +47,9 @@ def run(args: argparse.Namespace) -> int:
     from omnisynth.navigation import DetectingTracker, load_navigation_spec, navigate
     from omnisynth.navigation.report import summary, write_outputs
     from omnisynth.navigation.views import gray_renderer, key_images, teach, view_renderer
-    from omnisynth.render.dataset import check_variant
-    from omnisynth.render.spec import VARIANTS, SpecError
+    from omnisynth.render.preflight import check_variant
+    from omnisynth.render.spec import VARIANTS
+    from omnisynth.render.spec_fields import SpecError
     from omnisynth.validate.models.results import read_result
 
     spec = load_navigation_spec(args.spec, keys=args.keys)

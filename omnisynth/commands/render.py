@@ -58,7 +58,8 @@ def executor_from(args: argparse.Namespace) -> object:
 
 def run(args: argparse.Namespace) -> int:
     """Render with a progress bar (frames rendered or skipped as already complete)."""
-    from omnisynth.render.dataset import Overrides, apply_overrides, write_dataset
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.overrides import Overrides, apply_overrides
     from omnisynth.render.spec import load_spec
 
     spec = apply_overrides(load_spec(args.spec), Overrides(

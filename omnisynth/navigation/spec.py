@@ -12,18 +12,15 @@ from pathlib import Path
 import numpy as np
 
 from omnisynth.navigation.robot import RobotPose, Segment, camera_pose, path_length, path_pose
-from omnisynth.render.spec import (
-    DatasetSpec,
-    ListedViews,
-    LookAt,
+from omnisynth.render.spec import parse_spec, read_toml
+from omnisynth.render.spec_fields import (
     SpecError,
     integer_field,
     number_field,
-    parse_spec,
-    read_toml,
     take_table,
     vector_field,
 )
+from omnisynth.render.spec_types import DatasetSpec, ListedViews, LookAt
 
 MAX_TEACH_VIEWS = 10000
 """Most views a teach drive may render (path length / teach_step): a memory of 10,000 frames

@@ -34,7 +34,7 @@ def teach(spec: NavigationSpec, memory: Path, overwrite: bool = False,
 def view_renderer(spec: NavigationSpec, camera: UnifiedCamera) -> ViewRenderer:
     """A renderer of the spec's scene seen by ``camera`` at ``step_spp`` samples per pixel,
     after the spec's camera response (seeded, so a pose always gives the same image)."""
-    from omnisynth.render.dataset import FrameRenderer
+    from omnisynth.render.frame_renderer import FrameRenderer
     from omnisynth.render.response import apply_response
     from omnisynth.render.scene import Frame
 

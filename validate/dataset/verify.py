@@ -182,7 +182,7 @@ def _read_dataset_json(root: Path, problems: list[str]) -> dict[str, Any] | None
         problems.append(f"{DATASET_JSON}: format: expected 'omnisynth-dataset', got "
                         f"{_short(raw.get('format'))}; not an omnisynth dataset")
         return None
-    from omnisynth.render.dataset import FORMAT_VERSION
+    from omnisynth.render.dataset_format import FORMAT_VERSION
 
     version = raw.get("format_version")
     if version != FORMAT_VERSION or isinstance(version, bool):
@@ -345,7 +345,7 @@ def _check_exr_header(path: Path, name: str, size: tuple[int, int], problems: li
 
 
 def _check_layers(name: str, channels: list[str], problems: list[str]) -> bool:
-    from omnisynth.render.dataset import EXR_CHANNELS
+    from omnisynth.render.dataset_format import EXR_CHANNELS
 
     missing = [c for c in EXR_CHANNELS if c not in channels]
     extra = sorted(set(channels) - set(EXR_CHANNELS))
@@ -413,8 +413,9 @@ class _FullCheck:
     # -- spec level ---------------------------------------------------------------------------
 
     def _spec_checks(self, n_frames: int) -> None:
-        from omnisynth.render.dataset import EXR_CHANNELS
-        from omnisynth.render.spec import VARIANTS, RenderSettings, parse_spec
+        from omnisynth.render.dataset_format import EXR_CHANNELS
+        from omnisynth.render.spec import VARIANTS, parse_spec
+        from omnisynth.render.spec_types import RenderSettings
 
         raw, problems = self.raw, self.problems
         render = _get(raw, "render", dict, "render", problems)
@@ -485,7 +486,7 @@ class _FullCheck:
             self.problems.append(f"{DATASET_JSON}: {difference}, unlike {what}")
 
     def _check_run_key(self) -> None:
-        from omnisynth.render.dataset import run_key
+        from omnisynth.render.dataset_format import run_key
 
         raw, problems = self.raw, self.problems
         stored = _get(raw, "run_key", str, "run_key", problems)
@@ -669,7 +670,7 @@ class _FullCheck:
     def _valid_mask(self) -> np.ndarray:
         """The camera's validity mask (H, W), computed once (only for a size an EXR has)."""
         if self._valid is None:  # the writer's rule, lifted in bands of rows (large frames)
-            from omnisynth.render.dataset import valid_mask
+            from omnisynth.render.dataset_format import valid_mask
 
             self._valid = valid_mask(self.camera)
         return self._valid

@@ -1,9 +1,9 @@
 """Observed views of a dataset: detected corners (or noisy ground truth) ready to calibrate.
 
 Checkerboards are found by the grid detectors (``classic``, ``sb``) and put in the truth's
-order (validate.detect). Fiducial targets are found by their own detector, by id:
-``aprilgrid`` (Kalibr's ids, :func:`~omnisynth.validate.detection.checkerboard.detect_aprilgrid`) and
-``charuco`` (OpenCV's ChArUco ids, :func:`~omnisynth.validate.detection.checkerboard.detect_charuco`); a
+order (:mod:`omnisynth.validate.detection.checkerboard`). Fiducial targets are found by their
+own detector, by id: ``aprilgrid`` (Kalibr's ids, :func:`~.fiducial.detect_aprilgrid`) and
+``charuco`` (OpenCV's ChArUco ids, :func:`~.fiducial.detect_charuco`); a
 detected corner is matched to the truth by its id, never by its place in a list, and a view
 calibrates with the object points of the ids found.
 """

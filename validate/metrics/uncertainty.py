@@ -2,8 +2,8 @@
 
 A calibrator that reports an uncertainty gives, for pixels p of a grid, the 2x2 covariance
 Sigma(p) (pixels^2) of where the ray it assigns to p lands in the image when its parameters
-vary within their uncertainty (ours: :mod:`omnisynth.validate.solver.calibration`, linearised covariance
-of the intrinsics marginalised over the poses; mrcal: ``mrcal.projection_uncertainty``).
+vary within their uncertainty (ours: :mod:`omnisynth.validate.solver.uncertainty`, linearised
+covariance of the intrinsics marginalised over the poses; mrcal: ``mrcal.projection_uncertainty``).
 
 The scalar map is the worst-direction standard deviation sigma(p) = sqrt(lambda_max(Sigma(p)))
 in pixels (mrcal's ``worstdirection-stdev``).

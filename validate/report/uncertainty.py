@@ -1,6 +1,6 @@
 """The uncertainty part of the validation report: for every calibrator that reports a
-projection uncertainty (:class:`omnisynth.validate.metrics.uncertainty.UncertaintyMap`), its summary,
-where the calibration is constrained by data and where it extrapolates, whether the
+projection uncertainty (:class:`omnisynth.validate.records.UncertaintyMap`), its summary, where
+ the calibration is constrained by data and where it extrapolates, whether the
 prediction is honest against the true error, a markdown section and ``uncertainty.png``
 (predicted sigma beside the true error, one row per calibrator).
 

@@ -6,16 +6,17 @@ the board is rendered at every usable pixel p with the current estimate:
 
     I(p) = S_v(x, y) a_sigma(x, y) + b_v                       linear radiance
 
-where (x, y) is where p's ray meets the board (:mod:`omnisynth.validate.calibrators.photometric.plane_render`: the
-model's own lift), a_sigma the printed albedo blurred by a Gaussian of ``blur_sigma`` metres
-(:mod:`omnisynth.validate.calibrators.photometric.board_albedo`), S_v = sum_k g_vk phi_k(x, y) a shading field over the
+where (x, y) is where p's ray meets the board (the model's own lift,
+:mod:`~omnisynth.validate.calibrators.photometric.plane_render`), a_sigma the printed albedo blurred by a Gaussian of ``blur_sigma`` metres
+(:mod:`~omnisynth.validate.calibrators.photometric.board_albedo`),
+S_v = sum_k g_vk phi_k(x, y) a shading field over the
 board (phi: 1, x, y, x^2, x y, y^2 in board-normalised coordinates; it absorbs exposure,
 irradiance and its smooth fall-off) and b_v an offset. The observation is the dataset's PNG
 turned back into linear radiance through the dataset's camera response (sRGB or gamma curve
 inverted, divided by the exposure), grey as the mean of R, G, B.
 
-Unknowns: the free intrinsics (the groups of :data:`omnisynth.validate.solver.calibration.GROUPS`), and per
-view its pose (R <- exp([dw]x) R, t <- t + dt) and its 7 photometric terms. The cost
+Unknowns: the free intrinsics (the groups of :data:`omnisynth.validate.solver.calibration.GROUPS`),
+and per view its pose (R <- exp([dw]x) R, t <- t + dt) and its 7 photometric terms. The cost
 0.5 sum (I(p) - I_obs(p))^2 is minimised by Levenberg-Marquardt with analytic Jacobians
 (d I / d(x, y) = S grad a + a grad S, chained with the hit point's derivatives) and the Schur
 complement over the views of :meth:`omnisynth.validate.solver.bundle.Bundle.damped_step`.

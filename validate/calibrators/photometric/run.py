@@ -1,6 +1,7 @@
 """``omnisynth-photometric`` on a dataset: the images and the camera response read from the
 folder, the start taken from a corner-based calibrator's result, the fit of
-:mod:`omnisynth.validate.calibrators.photometric.fit`, and its comparison with the start for the report.
+:mod:`omnisynth.validate.calibrators.photometric.fit`, and the calibrator's entry for the
+registry.
 
 The start's free parameter groups are kept: started from ``omnisynth`` (distortion and skew
 fixed at 0) the photometric fit keeps them fixed; from ``omnisynth-free`` every parameter is

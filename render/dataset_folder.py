@@ -1,0 +1,180 @@
+"""The dataset folder on disk: atomic writes, whether a folder is ours, what a killed run left.
+
+Every file goes to a hidden temporary name (``.NAME.PID.tmp``) and is renamed over its place, so
+a reader never sees a half-written file. A folder is ours when it holds nothing but what the
+writer makes (dataset.json, images/, exr/, frames/ and their frame files, report/, motion/, the
+lock) and, unless ``--overwrite``, no dataset or frames of another run (another run key).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+from omnisynth.core import faults, locking
+from omnisynth.core.reporting import OutputFolderError, prepare_output_folder
+from omnisynth.render.dataset_format import DatasetError
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def temporary_name(path: Path, suffix: str = ".tmp") -> Path:
+    """The hidden temporary file a write of ``path`` goes through (``.NAME.PID.tmp``)."""
+    return path.with_name(f".{path.name}.{os.getpid()}{suffix}")
+
+
+def atomic_write_bytes(path: Path, data: bytes, suffix: str = ".tmp") -> None:
+    """Write ``data`` to ``path`` through a temporary file (``suffix``) and a rename (never
+    half-written)."""
+    tmp = temporary_name(path, suffix)
+    try:
+        faults.checkpoint(f"write {tmp.name}")
+        tmp.write_bytes(data)
+        faults.checkpoint(f"rename {tmp.name} -> {path.name}")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def atomic_write_json(path: Path, obj: Any) -> None:
+    """Write ``obj`` as indented JSON through :func:`atomic_write_bytes`."""
+    atomic_write_bytes(path, (json.dumps(obj, indent=1) + "\n").encode())
+
+
+SUBFOLDERS = ("images", "exr", "frames")
+_OURS_AT_TOP = {"dataset.json", *SUBFOLDERS, "report", "motion", locking.LOCK_NAME}
+_FRAME_FILE = re.compile(r"^\d{4,}\.(png|exr|json)$")
+_TEMPORARY = re.compile(r"^\..+\.\d+\.tmp(\.exr)?$|^\.write-test-\d+$")
+
+
+def _foreign_entries(out: Path) -> list[str]:
+    """Names in ``out`` that omnisynth's dataset writer does not make."""
+    foreign = []
+    for entry in sorted(out.iterdir()):
+        if _TEMPORARY.match(entry.name):
+            continue
+        if entry.name not in _OURS_AT_TOP:
+            foreign.append(entry.name)
+        elif entry.name in SUBFOLDERS:
+            if not entry.is_dir():
+                foreign.append(entry.name)
+                continue
+            foreign += [f"{entry.name}/{f.name}" for f in sorted(entry.iterdir())
+                        if not (_FRAME_FILE.match(f.name) or _TEMPORARY.match(f.name))]
+    return foreign
+
+
+def _finished_key(out: Path) -> tuple[bool, str | None]:
+    """(is there a dataset.json of ours, its run key); a foreign file raises DatasetError."""
+    path = out / "dataset.json"
+    if not path.exists():
+        return False, None
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        data = None
+    if not isinstance(data, dict) or data.get("format") != "omnisynth-dataset":
+        raise DatasetError(f"--out {out}: its dataset.json is not an omnisynth dataset; choose "
+                           "another folder or pass --overwrite to replace it")
+    return True, data.get("run_key")
+
+
+def _sidecar_key(sidecar: Path) -> str | None:
+    try:
+        entry = json.loads(sidecar.read_text())
+    except (OSError, ValueError):
+        return None
+    return entry.get("run_key") if isinstance(entry, dict) else None
+
+
+def check_folder_is_ours(out: Path, key: str, overwrite: bool) -> None:
+    """Refuse, unless ``overwrite``, a folder holding anything but this run's dataset: files
+    omnisynth did not write, a finished dataset of other settings, frames of another run."""
+    if overwrite:
+        return
+    foreign = _foreign_entries(out)
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3
+                                          else "")
+        raise DatasetError(f"--out {out}: holds files omnisynth did not write ({shown}); "
+                           "choose an empty or new folder, or pass --overwrite")
+    finished, other = _finished_key(out)
+    if finished and other != key:
+        raise DatasetError(f"--out {out}: holds a finished dataset of a different spec or "
+                           "settings (dataset.json); choose another folder or pass --overwrite "
+                           "to replace it")
+    for sidecar in sorted((out / "frames").glob("*.json")) if (out / "frames").is_dir() else []:
+        if _sidecar_key(sidecar) != key:
+            raise DatasetError(
+                f"--out {out}: holds frames of a different spec or settings "
+                f"(frames/{sidecar.name}); choose another folder or pass --overwrite to "
+                "replace them")
+
+
+def remove_temporary_files(out: Path) -> int:
+    """Delete temporary files a killed writer left (the folder is locked: none is live)."""
+    removed = 0
+    for folder in (out, *(out / s for s in SUBFOLDERS)):
+        if folder.is_dir():
+            for f in folder.iterdir():
+                if _TEMPORARY.match(f.name) and f.is_file():
+                    f.unlink(missing_ok=True)
+                    removed += 1
+    return removed
+
+
+def remove_stale_frames(out: Path, key: str, frame_ids: set[str]) -> int:
+    """For ``--overwrite``: delete dataset.json unless it is this run's, and every frame file
+    that is not a frame of this run (other key, or beyond this run's frames)."""
+    finished = out / "dataset.json"
+    if finished.exists():
+        try:
+            same = json.loads(finished.read_text()).get("run_key") == key
+        except (OSError, ValueError, AttributeError):
+            same = False
+        if not same:
+            finished.unlink()
+    removed = 0
+    for sub in SUBFOLDERS:
+        for f in sorted((out / sub).iterdir()):
+            if not _FRAME_FILE.match(f.name):
+                continue
+            frame_id = f.name.split(".")[0]
+            sidecar = out / "frames" / f"{frame_id}.json"
+            if frame_id not in frame_ids or _sidecar_key(sidecar) != key:
+                f.unlink(missing_ok=True)
+                removed += 1
+    return removed
+
+
+def open_folder(out: Path, key: str, overwrite: bool) -> bool:
+    """Create ``out``, take its lock, check it is ours, make the subfolders and remove stale
+    temporary files; True if this call took the lock (and must release it)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        took = locking.acquire(out)
+    except locking.FolderLockedError:
+        raise
+    except OSError as err:
+        raise OutputFolderError(f"--out {out}: cannot write there ({err.strerror})") from None
+    try:
+        check_folder_is_ours(out, key, overwrite)
+        prepare_output_folder(out, subfolders=SUBFOLDERS)
+        remove_temporary_files(out)
+    except BaseException:
+        if took:
+            locking.release(out)
+        raise
+    return took
+

@@ -1,0 +1,175 @@
+"""What a dataset folder holds: its layout, dataset.json's records, the run key, the EXR's layers.
+
+Layout of a dataset folder::
+
+    dataset.json          camera (OpenCV and Kalibr forms), frames with poses and target truth,
+                          spec, seed, software versions, sha256 of every file; written last
+    images/NNNN.png       8-bit image after the camera response (render.response)
+    exr/NNNN.exr          linear layers: R, G, B (radiance, box-filtered, ``spp`` samples);
+                          distance (metres along the ray from the projection centre),
+                          position.X/Y/Z (world, metres), normal.X/Y/Z (world, shading normal),
+                          valid (1 inside the model's valid region, else 0). The geometry layers
+                          are the hit of the ray through each pixel's centre (one sample);
+                          0 where the ray hits nothing or the pixel is invalid.
+    frames/NNNN.json      the frame's entry with its files' sha256, written after both files
+
+The writer (render/dataset.py) makes these records and the validators
+(omnisynth.validate.dataset.verify) and the exports read them back, so both sides take the
+format version, the EXR's channels, the run key and the ``valid`` layer from here.
+:class:`DatasetError` is what the writer raises when a dataset cannot be written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import platform
+import sys
+from typing import Any
+
+import cv2
+import numpy as np
+
+from omnisynth import __version__
+from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.scene import Frame, frame_poses, motion_records
+from omnisynth.render.spec_types import DatasetSpec
+
+FORMAT_VERSION = 1
+"""dataset.json's ``format_version`` (``software.omnisynth_format``): the layout and records
+above."""
+
+EXR_CHANNELS = ("R", "G", "B", "distance", "position.X", "position.Y", "position.Z",
+                "normal.X", "normal.Y", "normal.Z", "valid")
+"""The EXR's channels, in the order they are written (dataset.json ``render.exr_channels``)."""
+
+
+class DatasetError(RuntimeError):
+    """The dataset cannot be written (folder, resume conflict); the message says why."""
+
+
+def camera_record(camera: UnifiedCamera) -> dict[str, Any]:
+    """The ``camera`` entry of dataset.json (OpenCV form, parameters by name, Kalibr form)."""
+    record: dict[str, Any] = {
+        "model": UnifiedCamera.MODEL, "width": camera.width, "height": camera.height,
+        "K": camera.K.tolist(), "D": camera.D.tolist(), "xi": camera.xi,
+        "parameters": camera.to_dict(),
+        "pixel_convention": "OpenCV: (0, 0) is the centre of the top-left pixel",
+        "frame_convention": "OpenCV: x right, y down, z forward; metres",
+    }
+    record["kalibr"] = camera.to_kalibr() if camera.s == 0.0 else None
+    return record
+
+
+def frame_record(frame: Frame) -> dict[str, Any]:
+    """A frame's entry in dataset.json (and its sidecar); ``timestamp_ns`` for a sequence."""
+    stamp = {} if frame.timestamp_ns is None else {"timestamp_ns": frame.timestamp_ns}
+    return {
+        "id": frame.id,
+        **stamp,
+        "image": f"images/{frame.id}.png",
+        "exr": f"exr/{frame.id}.exr",
+        "T_cam_world": frame.T_cam_world.tolist(),
+        "T_world_cam": frame.T_world_cam.tolist(),
+        "targets": [
+            {"id": t.id, "T_cam_target": t.T_cam_target.tolist(),
+             "object_points": t.object_points.tolist(),
+             "corners_px": [[None, None] if not ok else p.tolist()
+                            for p, ok in zip(t.corners_px, t.corners_valid, strict=True)],
+             "corners_valid": t.corners_valid.tolist()}
+            for t in frame.targets
+        ],
+    }
+
+
+def software_versions() -> dict[str, str]:
+    import drjit  # heavy: the format's readers (verify, the exports) never import Mitsuba
+    import mitsuba
+
+    return {"python": platform.python_version(), "numpy": np.__version__,
+            "mitsuba": mitsuba.__version__, "drjit": drjit.__version__, "opencv": cv2.__version__,
+            "omnisynth": __version__, "omnisynth_format": str(FORMAT_VERSION)}
+
+
+def _json_safe(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+POSE_KEY_DECIMALS = 6
+"""Poses enter the run key rounded to 1e-6 (m, and rotation-matrix entries): finer than any
+change of route or height that matters, coarse enough that another machine's last-bit
+differences in sin/cos (about 1e-16) flip a rounding with a chance of about 1e-10 per value,
+so a dataset written on one machine keeps its key on another."""
+
+
+def run_key(spec: DatasetSpec, versions: dict[str, str],
+            poses: list[np.ndarray] | None = None) -> str:
+    """Hash of everything that determines a frame: the whole spec as written, the effective
+    settings after command-line overrides (camera, render, seed), every frame's pose (so that a
+    navigation memory's key changes with its route and camera height, which only the poses
+    carry), the sha256 of the files the spec names (a Mitsuba scene, a trajectory; only when
+    it names some, so older keys stay) and the software versions that make the pixels.
+    ``poses``: every frame's T_world_cam where the caller has them (``frame_poses(spec)``)."""
+    if poses is None:
+        poses = frame_poses(spec)
+    payload = {"spec": _json_safe(spec.source), "camera": spec.camera.to_dict(),
+               "render": dataclasses.asdict(spec.render), "seed": spec.seed,
+               "poses": [np.round(p, POSE_KEY_DECIMALS).tolist() for p in poses],
+               "versions": versions}
+    if spec.inputs:
+        payload["inputs"] = {name: entry["sha256"] for name, entry in spec.inputs.items()}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: dict[str, str],
+                   key: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """dataset.json's content from the frames' entries (see the module docstring)."""
+    return {
+        "format": "omnisynth-dataset", "format_version": FORMAT_VERSION,
+        "name": spec.name, "description": spec.description, "seed": spec.seed,
+        "camera": camera_record(spec.camera),
+        "render": {**dataclasses.asdict(spec.render),
+                   "rgb": "path tracer, box pixel filter, independent sampler",
+                   "geometry_layers": "one ray through each pixel centre",
+                   "exr_channels": list(EXR_CHANNELS)},
+        "response": dataclasses.asdict(spec.response),
+        # per target: its type and fields (Target.record(): for an AprilGrid also Kalibr's
+        # numbering and basalt's id of each corner), mirrored by validate/verify.py
+        "targets": [{"id": t.board.id, **t.board.record(),
+                     "T_world_target": t.T_world_target.tolist()} for t in spec.targets],
+        "frames": [{k: v for k, v in r.items() if k not in ("sha256", "run_key")}
+                   for r in records],
+        "motions": [m for m in motion_records(spec)
+                    if {m["first"], m["second"]} <= {r["id"] for r in records}],
+        "files": {name: digest for r in records for name, digest in r["sha256"].items()},
+        "spec": _json_safe(spec.source),
+        **({"inputs": spec.inputs} if spec.inputs else {}),
+        "software": versions,
+        "command": " ".join(sys.argv),
+        "run_key": key,
+        **(extra or {}),
+    }
+
+
+VALID_MASK_BLOCK_PX = 1 << 18
+"""Pixels lifted at a time by :func:`valid_mask`: the lift's float64 temporaries (about 115 B a
+pixel: a full 4096x4096 grid at once peaked at 1.9 GB) stay under 30 MB."""
+
+
+def valid_mask(camera: UnifiedCamera) -> np.ndarray:
+    """The camera's validity mask (H, W): ``camera.unproject(camera.pixel_grid())[1]``,
+    computed in bands of rows (the lift is per pixel, so the mask is the same bit for bit)."""
+    rows = max(1, VALID_MASK_BLOCK_PX // camera.width)
+    us = np.arange(camera.width, dtype=np.float64)
+    out = np.empty((camera.height, camera.width), dtype=bool)
+    for r0 in range(0, camera.height, rows):
+        vs = np.arange(r0, min(camera.height, r0 + rows), dtype=np.float64)
+        uu, vv = np.meshgrid(us, vs)
+        out[r0:r0 + len(vs)] = camera.unproject(np.stack([uu, vv], axis=-1))[1]
+    return out
+

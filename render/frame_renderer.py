@@ -1,0 +1,73 @@
+"""One frame's layers from Mitsuba: the loaded scene, the path-traced RGB and the geometry pass.
+
+The RGB is Mitsuba's path tracer through the ``omnidir`` sensor (render/sensor.py) with
+``spp`` independent samples a pixel, seeded by (spec seed * 100003 + frame index) mod 2^32;
+the geometry layers are one ray through each pixel centre (render/geometry_pass.py), the
+``valid`` layer the model's validity mask (render/dataset_format.py: valid_mask).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from omnisynth import render
+from omnisynth.core import interrupts
+from omnisynth.render.allocator import retain_freed_memory
+from omnisynth.render.dataset_format import valid_mask
+from omnisynth.render.encode import INTERLEAVED_RGB
+from omnisynth.render.geometry_pass import geometry_arrays, schedule_geometry
+from omnisynth.render.preflight import check_memory, check_variant
+from omnisynth.render.scene import Frame, omnidir_sensor_dict, scene_dict
+from omnisynth.render.spec_types import DatasetSpec
+
+
+class FrameRenderer:
+    """Holds the loaded scene and renders one frame's RGB and geometry layers.
+
+    Every call into Mitsuba runs inside :func:`omnisynth.core.interrupts.native_section`, so a
+    Ctrl-C waits for the call to return instead of unwinding through native code.
+    """
+
+    def __init__(self, spec: DatasetSpec) -> None:
+        check_memory(spec.camera.width, spec.camera.height)
+        check_variant(spec.render.variant)
+        retain_freed_memory()  # each frame's arrays reuse the last one's pages (allocator.py)
+        with interrupts.native_section():
+            import mitsuba as mi  # heavy: imported when a renderer is made, not with the module
+
+            render.register()
+            self.mi = mi
+            self.spec = spec
+            self.scene = mi.load_dict(scene_dict(spec))
+        # the validity mask (numpy, float64 lifts) is made beside the first render
+        pool = ThreadPoolExecutor(1, thread_name_prefix="omnisynth-valid")
+        self._valid = pool.submit(lambda: valid_mask(spec.camera).astype(np.float32))
+        pool.shutdown(wait=False)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """The ``valid`` layer (H, W) float32: 1 where the model lifts the pixel, else 0."""
+        return self._valid.result()
+
+    def render(self, frame: Frame, geometry: bool = True) -> dict[str, np.ndarray]:
+        """One frame's layers: R, G, B (float32 (H, W) views of the interleaved (H, W, 3)
+        ``RGB``) and, unless ``geometry`` is False, the geometry layers and ``valid``."""
+        with interrupts.native_section():
+            return self._render(frame, geometry)
+
+    def _render(self, frame: Frame, geometry: bool) -> dict[str, np.ndarray]:
+        mi, spec = self.mi, self.spec
+        sampler = {"type": "independent", "sample_count": spec.render.spp}
+        sensor = mi.load_dict(omnidir_sensor_dict(spec.camera, frame.T_world_cam, sampler))
+        seed = (spec.seed * 100003 + frame.index) % 2**32  # Mitsuba takes a 32-bit seed
+        # the geometry pass, scheduled first, is launched with the render's own kernel
+        scheduled = schedule_geometry(mi, self.scene, sensor) if geometry else None
+        rgb = np.array(mi.render(self.scene, sensor=sensor, seed=seed))
+        layers = {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2], INTERLEAVED_RGB: rgb}
+        if scheduled is None:
+            return layers
+        layers.update(geometry_arrays(scheduled, spec.camera.width, spec.camera.height))
+        layers["valid"] = self.valid
+        return layers

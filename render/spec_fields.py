@@ -1,0 +1,79 @@
+"""Readers of TOML fields that check what they read: tables, numbers, integers, vectors.
+
+Each reader returns the value or raises :class:`SpecError` naming the field (``where``, such as
+``views.distance`` or ``targets[0].position[2]``) and the allowed range: numbers must be finite
+and in [lo, hi] (or (lo, hi] with ``lo_open``), booleans are not numbers, a vector's components
+lie within +-COORDINATE_LIMIT. The spec (render/spec.py), the navigation's and the benchmark's
+settings read their tables with them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+
+class SpecError(ValueError):
+    """A specification value is wrong; the message names the field and the allowed range."""
+
+
+def take_table(table: Any, where: str, allowed: Mapping[str, Any]) -> dict[str, Any]:
+    """Check that ``table`` is a table whose keys are all in ``allowed``; fill defaults.
+
+    ``allowed`` maps a key to its default; ``...`` marks a required key.
+    """
+    if not isinstance(table, Mapping):
+        raise SpecError(f"{where}: expected a table, got {type(table).__name__}")
+    unknown = sorted(map(repr, set(table) - set(allowed)))
+    if unknown:
+        raise SpecError(f"{where}: unknown key(s) {', '.join(unknown)}; "
+                        f"allowed: {', '.join(sorted(allowed))}")
+    out = {}
+    for key, default in allowed.items():
+        if key in table:
+            out[key] = table[key]
+        elif default is ...:
+            raise SpecError(f"{where}.{key}: required")
+        else:
+            out[key] = default
+    return out
+
+
+def number_field(value: Any, where: str, lo: float = -math.inf, hi: float = math.inf,
+            lo_open: bool = False) -> float:
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    if ok:
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond the float range
+            value, ok = math.inf, False
+        ok = (ok and math.isfinite(value) and (value > lo if lo_open else value >= lo)
+              and value <= hi)
+    if not ok:
+        bracket = "(" if lo_open else "["
+        raise SpecError(f"{where}: must be a number in {bracket}{lo}, {hi}], got {value!r}")
+    return value
+
+
+def integer_field(value: Any, where: str, lo: int, hi: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo or (
+            hi is not None and value > hi):
+        raise SpecError(f"{where}: must be an integer in [{lo}, {hi if hi else 'inf'}], "
+                        f"got {value!r}")
+    return value
+
+
+COORDINATE_LIMIT = 1e6
+"""Largest magnitude of a vector's component in a spec (metres or degrees): a scene a thousand
+kilometres across is a typo, and squaring 1e154 overflows a float."""
+
+
+def vector_field(value: Any, where: str, n: int) -> np.ndarray:
+    """A list of ``n`` numbers, each within +-COORDINATE_LIMIT."""
+    if not isinstance(value, list | tuple) or len(value) != n:
+        raise SpecError(f"{where}: must be a list of {n} numbers, got {value!r}")
+    return np.array([number_field(v, f"{where}[{i}]", -COORDINATE_LIMIT, COORDINATE_LIMIT)
+                     for i, v in enumerate(value)])

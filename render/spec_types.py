@@ -1,0 +1,163 @@
+"""The typed settings a dataset spec parses to: render, response, scene, targets, views.
+
+render/spec.py reads and checks a TOML spec into these frozen dataclasses; the renderer, the
+poses, the trajectory and the validators read them. Poses are 4x4 rigid transforms in metres,
+angles are degrees, times seconds (a trajectory's stamps integer nanoseconds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.targets import Target
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    spp: int = 32
+    variant: str = "llvm_ad_rgb"
+    max_depth: int = 4
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Poisson-Gaussian sensor noise: electrons = Poisson(full_well * L) + N(0, read_noise)."""
+
+    full_well: float
+    read_noise: float
+
+
+@dataclass(frozen=True)
+class Response:
+    """Camera response applied to the linear radiance L when the PNG is made.
+
+    value = curve(clip(exposure * L [+ noise], 0, 1)), quantised to 8 bits.
+    """
+
+    exposure: float = 1.0
+    curve: str = "srgb"
+    gamma: float = 2.2
+    noise: NoiseModel | None = None
+
+
+@dataclass(frozen=True)
+class Light:
+    type: str  # "sphere"
+    position: tuple[float, float, float]
+    radius: float
+    radiance: float
+
+
+@dataclass(frozen=True)
+class Room:
+    """An axis-aligned box seen from inside, walls textured with seeded procedural patterns."""
+
+    size: tuple[float, float, float]
+    center: tuple[float, float, float]
+    texture_seed: int
+
+
+@dataclass(frozen=True)
+class SceneSettings:
+    environment: float = 0.5
+    room: Room | None = None
+    lights: tuple[Light, ...] = ()
+    mitsuba: str | None = None  # a Mitsuba 3 scene file, as the spec names it
+
+
+@dataclass(frozen=True)
+class PlacedTarget:
+    board: Target
+    T_world_target: np.ndarray = field(repr=False)
+
+
+@dataclass(frozen=True)
+class AroundTargetViews:
+    """Random camera poses looking at a target, seeded; every corner must be visible."""
+
+    target: str
+    count: int
+    distance: tuple[float, float]
+    off_axis_deg: tuple[float, float]
+    tilt_deg: tuple[float, float]
+    margin_px: float
+    max_attempts: int
+
+
+@dataclass(frozen=True)
+class LookAt:
+    origin: np.ndarray
+    target: np.ndarray
+    up: np.ndarray
+
+
+@dataclass(frozen=True)
+class ListedViews:
+    frames: tuple[LookAt, ...]
+
+
+@dataclass(frozen=True)
+class Motion:
+    """A camera displacement expressed in the first camera's frame (OpenCV axes).
+
+    The second camera's centre is at ``distance * direction`` and its axes are the first
+    camera's rotated by ``rotation_deg`` about ``rotation_axis``: T_cam1_cam2 = [R | t].
+    """
+
+    name: str
+    direction: np.ndarray
+    distance: float
+    rotation_axis: np.ndarray
+    rotation_deg: float
+
+
+@dataclass(frozen=True)
+class MotionViews:
+    """Frame 0 at ``base``; frame k the base camera moved by motion k (pairs (0, k))."""
+
+    base: LookAt
+    motions: tuple[Motion, ...]
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """A look-at pose at ``time`` seconds."""
+
+    time: float
+    view: LookAt
+
+
+@dataclass(frozen=True)
+class TrajectoryViews:
+    """A sequence: frame k at ``timestamps_ns[k]`` with pose ``poses[k]`` (T_world_cam), from
+    a TUM file or from waypoints (the file's text and the spec's fields stay in the spec)."""
+
+    timestamps_ns: tuple[int, ...]
+    poses: tuple[np.ndarray, ...] = field(repr=False)
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    name: str
+    description: str
+    seed: int
+    camera: UnifiedCamera
+    render: RenderSettings
+    response: Response
+    scene: SceneSettings
+    targets: tuple[PlacedTarget, ...]
+    views: AroundTargetViews | ListedViews | MotionViews | TrajectoryViews
+    source: dict[str, Any] = field(repr=False, default_factory=dict)
+    inputs: dict[str, dict[str, str]] = field(repr=False, default_factory=dict)
+    """Files the spec names -> {"sha256": hex digest, "text": their text} (see the module)."""
+    base: Path | None = field(repr=False, default=None)
+    """The folder the spec's file names are relative to (None: the current folder)."""
+
+    def input_path(self, name: str) -> Path:
+        """Where the file the spec names ``name`` is (relative to the spec's folder)."""
+        return (self.base or Path()) / name
