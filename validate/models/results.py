@@ -5,7 +5,8 @@ unified-model camera the commands work with.
 
 A camera of another model is converted to the unified model
 (:mod:`omnisynth.validate.models.conversion`: exact where a closed form exists, else fitted over
-the image) and the conversion's pixel difference is logged; a conversion worse than :data:`MAX_CONVERSION_PX` anywhere over the image
+the image) and the conversion's pixel difference is logged; a conversion worse than
+:data:`MAX_CONVERSION_PX` anywhere over the image
 is refused. A calibration holds for one image size: the file's own (``image_width`` /
 ``image_height``, ``resolution``, ``imagersize``, ``width`` / ``height``) is compared with the
 dataset's (:func:`read_result`), and every file omnisynth writes with a camera states it."""

@@ -7,7 +7,8 @@ the board is rendered at every usable pixel p with the current estimate:
     I(p) = S_v(x, y) a_sigma(x, y) + b_v                       linear radiance
 
 where (x, y) is where p's ray meets the board (the model's own lift,
-:mod:`~omnisynth.validate.calibrators.photometric.plane_render`), a_sigma the printed albedo blurred by a Gaussian of ``blur_sigma`` metres
+:mod:`~omnisynth.validate.calibrators.photometric.plane_render`), a_sigma the printed albedo
+blurred by a Gaussian of ``blur_sigma`` metres
 (:mod:`~omnisynth.validate.calibrators.photometric.board_albedo`),
 S_v = sum_k g_vk phi_k(x, y) a shading field over the
 board (phi: 1, x, y, x^2, x y, y^2 in board-normalised coordinates; it absorbs exposure,
