@@ -12,7 +12,7 @@ from omnisynth.render.cameras import ORIFL190, CameraParameterError, UnifiedCame
 
 def register() -> None:
     """Register the ``omnidir`` sensor plugin with Mitsuba for the active variant."""
-    from omnisynth.render.sensor import register as _register
+    from omnisynth.render.sensor import register as _register  # imports Mitsuba: lazy
 
     _register()
 

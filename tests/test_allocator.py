@@ -34,7 +34,43 @@ def test_a_freed_frame_array_is_reused_without_page_faults():
     assert _faults_of_frames(size_mb) < (size_mb << 20) // 4096 // 2
 
 
-@glibc_only
-def test_retain_freed_memory_is_set_once_and_says_so():
-    assert retain_freed_memory() is True
-    assert retain_freed_memory() is True  # cached: one mallopt per process
+def test_retain_freed_memory_sets_both_thresholds_once_per_process(monkeypatch):
+    """The first call sets M_MMAP_THRESHOLD and M_TRIM_THRESHOLD through mallopt; later calls
+    do not call mallopt again (a fake libc counts the calls), and a failed mallopt says so."""
+    calls = []
+
+    class FakeMallopt:  # a ctypes function: argtypes and restype are set on it
+        def __init__(self, result):
+            self.result = result
+
+        def __call__(self, parameter, value):
+            calls.append((parameter, value))
+            return self.result
+
+    class FakeLibc:
+        def __init__(self, result):
+            self.mallopt = FakeMallopt(result)
+
+    class FakeLibcLoader:
+        def __init__(self, result):
+            self.libc = FakeLibc(result)
+
+        def __call__(self, name):
+            return self.libc
+
+    from omnisynth.render import allocator
+
+    monkeypatch.setattr(allocator.ctypes, "CDLL", FakeLibcLoader(1))
+    retain_freed_memory.cache_clear()
+    try:
+        assert retain_freed_memory() is True
+        assert retain_freed_memory() is True
+        assert calls == [(allocator.M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES),
+                         (allocator.M_TRIM_THRESHOLD, allocator.TRIM_THRESHOLD_BYTES)]
+        monkeypatch.setattr(allocator.ctypes, "CDLL", FakeLibcLoader(0))  # mallopt refuses
+        retain_freed_memory.cache_clear()
+        assert retain_freed_memory() is False
+    finally:
+        monkeypatch.undo()
+        retain_freed_memory.cache_clear()
+        retain_freed_memory()  # the real thresholds again, as the rest of the process expects

@@ -51,7 +51,7 @@ DIR = object()
 """A ``files`` value: make an empty folder at that name."""
 
 HAS_GPU = Path("/dev/nvidia0").exists() or shutil.which("nvidia-smi") is not None
-ONE_LINE = re.compile(r"^omnisynth( [a-z]+)?: error: \S")
+ONE_LINE = re.compile(r"^omnisynth( [a-z]+){0,2}: error: \S")  # "omnisynth camera convert: "
 
 # Safety nets: flags appended to cases whose input must be refused at spec time, so that a
 # case whose refusal is missing renders one tiny frame instead of a whole dataset.
@@ -761,6 +761,38 @@ add(*dataset_cases())
 add(Case("verify-missing-dataset", ("verify",), ("DATASET",), usage=True))
 
 # ---------------------------------------------------------------------------------------------
+# export and camera: bad flags and files (refused before any output is written)
+# ---------------------------------------------------------------------------------------------
+
+EXPORT_OUT = ("--out", "{tmp}/export")
+CAMERA_JSON = '{"camera": {"fu": 800.0}}'
+add(
+    Case("export-missing-out", ("export", "{ds}", "--format", "euroc"), ("--out",),
+         dataset="calib8", usage=True),
+    Case("export-unknown-format", ("export", "{ds}", "--format", "nope", *EXPORT_OUT),
+         ("--format", "nope"), dataset="calib8", usage=True),
+    Case("export-missing-dataset", ("export", "{tmp}/nope", "--format", "euroc", *EXPORT_OUT),
+         ("nope", "dataset.json")),
+    Case("export-rate-negative", ("export", "{ds}", "--format", "euroc", *EXPORT_OUT, "--rate",
+                                  "-5"), ("--rate",), dataset="calib8"),
+    Case("export-start-ns-negative", ("export", "{ds}", "--format", "euroc", *EXPORT_OUT,
+                                      "--start-ns", "-1"), ("--start-ns",), dataset="calib8"),
+    Case("camera-no-action", ("camera",), ("show", "convert"), usage=True),
+    Case("camera-show-missing-file", ("camera", "show", "{tmp}/nope.yaml"), ("nope.yaml",)),
+    Case("camera-show-file-without-size", ("camera", "show", "{tmp}/cam.json"),
+         ("cam.json", "--size"), files=(("cam.json", CAMERA_JSON),)),
+    Case("camera-show-size-zero", ("camera", "show", "{tmp}/cam.json", "--size", "0x480"),
+         ("--size",), files=(("cam.json", CAMERA_JSON),)),
+    Case("camera-convert-unknown-format", ("camera", "convert", "{tmp}/cam.json", "--to", "nope",
+                                           "--out", "{tmp}/out.yaml"), ("--to", "nope"),
+         files=(("cam.json", CAMERA_JSON),), usage=True),
+    Case("camera-convert-unknown-model", ("camera", "convert", "{tmp}/cam.json", "--to",
+                                          "kalibr", "--out", "{tmp}/out.yaml", "--model",
+                                          "nope"), ("--model", "nope"),
+         files=(("cam.json", CAMERA_JSON),), usage=True),
+)
+
+# ---------------------------------------------------------------------------------------------
 # benchmark: broken suites and flags (refused before any folder is made or frame rendered)
 # ---------------------------------------------------------------------------------------------
 
@@ -1003,9 +1035,13 @@ def test_bad_input_is_one_line_exit_2_and_changes_nothing(case, request, tmp_pat
 
 
 def test_the_table_is_large_and_covers_every_command():
+    """Every subcommand the command line has (``SUBCOMMANDS``, read, not listed here) has
+    cases in the table, and the table names no command that does not exist."""
+    from omnisynth.commands import SUBCOMMANDS
+
     commands = {c.argv[0] for c in CASES}
-    assert commands == {"render", "validate", "motion", "fit", "navigate", "verify",
-                        "benchmark"}
+    assert commands == set(SUBCOMMANDS), (f"without cases: {set(SUBCOMMANDS) - commands}; "
+                                          f"unknown: {commands - set(SUBCOMMANDS)}")
     assert len(CASES) >= 100
     assert len({c.id for c in CASES}) == len(CASES), "case ids must be unique"
 

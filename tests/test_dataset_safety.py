@@ -139,7 +139,7 @@ def test_a_second_writer_is_refused_at_once_naming_the_process(tmp_path, capsys)
     out = tmp_path / "ds"
     out.mkdir()
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from omnisynth import locking; "
+        [sys.executable, "-c", "import sys, time; from omnisynth.core import locking; "
          f"locking.acquire({str(out)!r}); locking.record_writer({str(out)!r}); "
          "print('held', flush=True); time.sleep(60)"], stdout=subprocess.PIPE, text=True)
     try:

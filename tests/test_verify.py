@@ -270,7 +270,7 @@ def test_malformed_dataset_json_is_a_problem_line_naming_the_key(two_frames, pat
 
 def test_a_folder_being_written_by_another_process(two_frames):
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time\nfrom omnisynth import locking\n"
+        [sys.executable, "-c", "import sys, time\nfrom omnisynth.core import locking\n"
          "locking.acquire(sys.argv[1]); locking.record_writer(sys.argv[1])\n"
          "print('locked', flush=True); time.sleep(60)", str(two_frames)],
         stdout=subprocess.PIPE, text=True)

@@ -9,6 +9,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from omnisynth.validate.calibrators import registry
 from omnisynth.validate.detection.registry import corner_sources
 
 
@@ -20,7 +21,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--calibration", default="truth", metavar="truth|FILE|CALIBRATOR",
                    help="'truth' (the dataset's camera), a calibration file (any format "
                         "'omnisynth camera show' reads, such as a validate report's "
-                        "calibration_omnisynth.json) or a calibrator name run on this dataset")
+                        "calibration_omnisynth.json) or a calibrator run on this dataset: "
+                        + ", ".join(registry.names()))
     m.add_argument("--scale-calibration", action="store_true",
                    help="scale a --calibration FILE made for another image size to the "
                         "dataset's (default: refuse it)")
