@@ -249,14 +249,15 @@ def strongly_connected(graph: Graph) -> list[list[str]]:
 
 
 def _shortest_path(graph: Graph, start: str, goal: str, within: set[str]) -> list[str]:
-    previous: dict[str, str | None] = {start: None}
+    """The shortest import path start -> ... -> goal through the modules ``within``."""
+    previous = {start: start}
     queue = deque([start])
     while queue:
         node = queue.popleft()
         if node == goal:
             path = [node]
-            while previous[path[-1]] is not None:
-                path.append(previous[path[-1]] or "")
+            while path[-1] != start:
+                path.append(previous[path[-1]])
             return path[::-1]
         for target in sorted(graph.edges.get(node, {})):
             if target in within and target not in previous:
@@ -445,6 +446,29 @@ def test_a_planted_upward_import_fails():
     assert f"{path}:2: {source} (layer 2) imports {target} (layer 7)" in upward
     if reaches_back:
         assert any(" -> ".join([source, target]) in line for line in cycle_report(graph))
+
+
+def test_a_planted_cycle_fails():
+    sources = {  # three modules of a made-up tree: a -> b -> c -> a, and c -> b
+        "omnisynth.core.a": "from omnisynth.core import b\n",
+        "omnisynth.core.b": "def f():\n    from . import c\n",
+        "omnisynth.core.c": "import importlib\n\nimportlib.import_module('omnisynth.core.a')\n"
+                            "PLUGINS = ['omnisynth.core.b']\n",
+    }
+    graph = Graph({name: Module(name, Path(f"core/{name[-1]}.py"), False) for name in sources})
+    for name, source in sources.items():
+        for target, line in imports_of(name, source, set(sources)):
+            graph.add(name, target, f"core/{name[-1]}.py:{line}")
+    assert strongly_connected(graph) == [sorted(sources)]
+    assert cycle_report(graph) == [
+        "omnisynth.core.a -> omnisynth.core.b -> omnisynth.core.c -> omnisynth.core.a",
+        "    omnisynth.core.a -> omnisynth.core.b: core/a.py:1",
+        "    omnisynth.core.b -> omnisynth.core.c: core/b.py:2",
+        "    omnisynth.core.c -> omnisynth.core.a: core/c.py:3",
+        "omnisynth.core.b -> omnisynth.core.c -> omnisynth.core.b",
+        "    omnisynth.core.b -> omnisynth.core.c: core/b.py:2",
+        "    omnisynth.core.c -> omnisynth.core.b: core/c.py:4",
+    ]
 
 
 def _reachable(graph: Graph, start: str) -> set[str]:
