@@ -16,7 +16,7 @@ from omnisynth.core import faults
 def use_all_cores() -> None:
     """Let OpenEXR compress with one thread per core (it defaults to none: the caller's thread
     does all the work). Blocks are compressed independently and written in order, so the
-    file's bytes do not depend on the thread count (tests/test_executors.py checks it)."""
+    file's bytes do not depend on the thread count (tests/render/test_executors.py checks it)."""
     n = os.cpu_count() or 1
     if OpenEXR.global_thread_count() != n:
         OpenEXR.set_global_thread_count(n)

@@ -9,7 +9,7 @@ pixel) is lifted at its centre and the ray's first hit gives
 
 These are, bit for bit, the ``depth``, ``position`` and ``sh_normal`` outputs of Mitsuba's
 ``aov`` integrator rendered at 1 sample per pixel by a stratified sampler without jitter (the
-way omnisynth made them before; tests/test_geometry_pass.py compares the two on four scenes):
+way omnisynth made them before; tests/render/test_geometry_pass.py compares the two on four scenes):
 the same film sample, ``fmadd(pixel + 0.5, 1 / film size, -crop offset / film size)`` (Mitsuba
 3's SamplingIntegrator::render_sample, src/render/integrator.cpp), the same
 ``scene.ray_intersect(ray, RayFlags.All, coherent=True)`` with the interaction zeroed where

@@ -13,7 +13,7 @@ The draws come from the generator in this order: one Poisson draw per value (C o
 then one standard normal per value, scaled by read_noise (numpy's ``normal(0, s)`` is
 ``0 + s z`` of the same standard normal z, so the values are those of ``normal``). Every
 operation is float64, elementwise, in the order of the formulas: the bytes of a PNG depend
-only on L, the response and the seed (tests/test_dataset.py compares them with the formulas
+only on L, the response and the seed (tests/render/test_dataset.py compares them with the formulas
 evaluated naively).
 """
 

@@ -8,8 +8,7 @@ from omnisynth.render.cameras import ORIFL190, UnifiedCamera
 from omnisynth.render.spec import load_spec
 from omnisynth.render.synthetic import synthetic_corners
 from omnisynth.validate.records import View
-
-from .conftest import SCENES
+from tests.conftest import SCENES
 
 
 def synthetic_views(n_views: int = 20, sigma: float = 0.0, seed: int = 0,

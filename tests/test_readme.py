@@ -12,8 +12,7 @@ import sys
 import pytest
 
 from omnisynth.commands import SUBCOMMANDS, parser
-
-from .conftest import ROOT
+from tests.conftest import ROOT
 
 README = (ROOT / "README.md").read_text()
 

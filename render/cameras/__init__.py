@@ -20,7 +20,7 @@ construction (:class:`CameraParameterError` names the field), with ``params()``,
 ``from_params(values, width, height)``, ``project(points) -> (pixels, valid)`` and
 ``unproject(pixels) -> (unit rays, valid)``, invalid entries NaN; each module's docstring
 states the formulas and the valid region. To add a model: write its module with the same
-interface, add it to :data:`MODELS`, and add a case to ``tests/test_camera_models.py``.
+interface, add it to :data:`MODELS`, and add a case to ``tests/render/cameras/test_cameras.py``.
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ Everything here follows Kalibr's own files (ethz-asl/kalibr; see docs/DESIGN.md,
 The codes come from OpenCV's own dictionary, never a table of ours:
 ``cv2.aruco.generateImageMarker(DICT_APRILTAG_36h11, id, 10 n, borderBits=2)`` turned by 180
 degrees is Kalibr's printed tag (checked against Kalibr's t36h11 codes in
-tests/test_targets_fiducial.py). OpenCV's detector (markerBorderBits = 2) returns a tag's
+tests/render/targets/test_fiducial.py). OpenCV's detector (markerBorderBits = 2) returns a tag's
 corners in its own order, OpenCV corner k = Kalibr corner ``OPENCV_TO_KALIBR[k]``.
 """
 

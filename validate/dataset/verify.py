@@ -21,7 +21,7 @@ The quick check (``full=False``), which ``validate`` and ``motion`` run on their
 The full check (``full=True``, the default) adds:
 
 5. every PNG decodes completely; every EXR reads (render.exr.read_exr) with exactly the
-   documented layers (render.dataset.EXR_CHANNELS, also recorded as ``render.exr_channels``),
+   documented layers (render.dataset_format.EXR_CHANNELS, also recorded as ``render.exr_channels``),
    each of the camera's size and finite; its ``valid`` layer is the camera's validity mask
    (``camera.unproject(camera.pixel_grid())[1]``, pixel for pixel) and the geometry layers
    are 0 outside it;
@@ -33,7 +33,7 @@ The full check (``full=True``, the default) adds:
    dataset.json's ``inputs``, which the run key covers); its camera scaled to the dataset's
    size equals the dataset's camera; ``response`` and ``targets`` are the spec's; ``render``
    holds a valid spp, variant and max_depth and ``seed`` an integer >= 0; and ``run_key``
-   reproduces (render.dataset.run_key of the spec with the dataset's camera, render settings
+   reproduces (render.dataset_format.run_key of the spec with the dataset's camera, render settings
    and seed, and the recorded ``software``), so nothing that made the images was edited;
 9. the frames are the spec's (render.scene.build_frames of that effective spec): the same ids
    in order (a dataset may hold only the first N, ``render --frames N``), the same
@@ -64,8 +64,16 @@ from typing import Any
 
 import numpy as np
 
+from omnisynth import __version__
 from omnisynth.core import locking
 from omnisynth.core.reporting import one_line
+from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
+from omnisynth.render.dataset_format import EXR_CHANNELS, FORMAT_VERSION, run_key, valid_mask
+from omnisynth.render.exr import read_exr
+from omnisynth.render.response import apply_response
+from omnisynth.render.scene import build_frames, motion_records
+from omnisynth.render.spec import VARIANTS, parse_spec
+from omnisynth.render.spec_types import RenderSettings
 from omnisynth.validate.errors import ValidationError
 
 DATASET_JSON = "dataset.json"
@@ -182,7 +190,6 @@ def _read_dataset_json(root: Path, problems: list[str]) -> dict[str, Any] | None
         problems.append(f"{DATASET_JSON}: format: expected 'omnisynth-dataset', got "
                         f"{_short(raw.get('format'))}; not an omnisynth dataset")
         return None
-    from omnisynth.render.dataset_format import FORMAT_VERSION
 
     version = raw.get("format_version")
     if version != FORMAT_VERSION or isinstance(version, bool):
@@ -345,7 +352,6 @@ def _check_exr_header(path: Path, name: str, size: tuple[int, int], problems: li
 
 
 def _check_layers(name: str, channels: list[str], problems: list[str]) -> bool:
-    from omnisynth.render.dataset_format import EXR_CHANNELS
 
     missing = [c for c in EXR_CHANNELS if c not in channels]
     extra = sorted(set(channels) - set(EXR_CHANNELS))
@@ -413,9 +419,6 @@ class _FullCheck:
     # -- spec level ---------------------------------------------------------------------------
 
     def _spec_checks(self, n_frames: int) -> None:
-        from omnisynth.render.dataset_format import EXR_CHANNELS
-        from omnisynth.render.spec import VARIANTS, parse_spec
-        from omnisynth.render.spec_types import RenderSettings
 
         raw, problems = self.raw, self.problems
         render = _get(raw, "render", dict, "render", problems)
@@ -464,7 +467,6 @@ class _FullCheck:
         self._reference_frames(n_frames)
 
     def _compare_cameras(self, spec_camera: Any) -> None:
-        from omnisynth.render.cameras import CameraParameterError
 
         try:
             expected = spec_camera.scaled(self.camera.width, self.camera.height)
@@ -486,7 +488,6 @@ class _FullCheck:
             self.problems.append(f"{DATASET_JSON}: {difference}, unlike {what}")
 
     def _check_run_key(self) -> None:
-        from omnisynth.render.dataset_format import run_key
 
         raw, problems = self.raw, self.problems
         stored = _get(raw, "run_key", str, "run_key", problems)
@@ -502,7 +503,6 @@ class _FullCheck:
             problems.append(f"{DATASET_JSON}: run_key: cannot be recomputed ({one_line(err)})")
             return
         if key != stored:
-            from omnisynth import __version__
 
             writer = software.get("omnisynth")
             why = (f"written by omnisynth {writer}, this is {__version__}, whose run key may "
@@ -513,7 +513,6 @@ class _FullCheck:
                             f"({why})")
 
     def _reference_frames(self, n_frames: int) -> None:
-        from omnisynth.render.scene import build_frames, motion_records
 
         try:
             frames = build_frames(self.spec)
@@ -628,7 +627,6 @@ class _FullCheck:
 
     def _check_exr(self, path: Path, name: str) -> np.ndarray | None:
         """Layers, sizes, finiteness, the valid mask; the RGB (H, W, 3) when all is well."""
-        from omnisynth.render.exr import read_exr
 
         if not path.is_file():
             return None
@@ -670,7 +668,6 @@ class _FullCheck:
     def _valid_mask(self) -> np.ndarray:
         """The camera's validity mask (H, W), computed once (only for a size an EXR has)."""
         if self._valid is None:  # the writer's rule, lifted in bands of rows (large frames)
-            from omnisynth.render.dataset_format import valid_mask
 
             self._valid = valid_mask(self.camera)
         return self._valid
@@ -700,7 +697,6 @@ class _FullCheck:
 
     def _check_response(self, png: np.ndarray, rgb: np.ndarray, index: int, name: str,
                         exr: str) -> None:
-        from omnisynth.render.response import apply_response
 
         if png.shape != rgb.shape:
             return
@@ -720,7 +716,6 @@ class _FullCheck:
 def _dataset_camera(raw: dict[str, Any], problems: list[str]) -> Any | None:
     """The camera of dataset.json's ``parameters``, checked against K/D/xi, width/height and
     the Kalibr form (exactly: every form is written from the same float64 values)."""
-    from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
 
     record = raw.get("camera")
     if not isinstance(record, dict):

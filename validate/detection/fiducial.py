@@ -13,6 +13,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from omnisynth.render.targets.aprilgrid import BORDER_BITS, CELLS, OPENCV_TO_KALIBR, tag_dictionary
+
 
 @dataclass(frozen=True)
 class IdDetection:
@@ -62,7 +64,6 @@ tag corner (cornerSubPix ran off to another feature)."""
 
 
 def _tag_detector() -> cv2.aruco.ArucoDetector:
-    from omnisynth.render.targets.aprilgrid import BORDER_BITS, tag_dictionary
 
     params = cv2.aruco.DetectorParameters()
     params.markerBorderBits = BORDER_BITS
@@ -128,7 +129,6 @@ def read_tag(gray: np.ndarray, quad: np.ndarray) -> tuple[int, int] | None:
     dictionary (``Dictionary.identify``, the detector's default error correction rate).
     ``rotation`` is OpenCV's: the corners in OpenCV's order are ``np.roll(quad, rotation)``.
     """
-    from omnisynth.render.targets.aprilgrid import BORDER_BITS, CELLS, tag_dictionary
 
     ppc = TAG_READ_CELL_PX
     side = CELLS * ppc
@@ -194,7 +194,6 @@ def detect_aprilgrid(gray: np.ndarray, grid: Any) -> IdDetection:
     Each tag's OpenCV corner k is Kalibr's corner OPENCV_TO_KALIBR[k] of that tag
     (render/targets/aprilgrid.py); a tag id the grid does not hold is a misread, counted in
     ``unknown_markers``."""
-    from omnisynth.render.targets.aprilgrid import OPENCV_TO_KALIBR
 
     ids, corners, unknown = [], [], 0
     for tag_id, quad in sorted(detect_tags(gray).items()):

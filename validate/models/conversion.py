@@ -18,7 +18,8 @@
 Either way the result states the mean and maximum pixel difference over the whole grid
 (:data:`GRID_PIXELS`), the share of the grid's rays the target cannot project (``uncovered``),
 and for a fit each start's outcome. A fitted result should not depend on its start: on a
-distorted Mei camera (xi 1.7, k1 -0.2, k2 0.05, p1 1e-4, p2 -1e-4; tests/test_camera_files.py)
+distorted Mei camera (xi 1.7, k1 -0.2, k2 0.05, p1 1e-4, p2 -1e-4;
+tests/validate/models/test_camera_files.py)
 every start to kb4 ends at the same fit (mean 0.0161 px, the starts within 1e-9 px of each
 other); to double sphere, whose xi profile has two basins for this camera (xi -0.18 and
 +0.28), four of five starts end in the better one (mean 0.0179 px) and one in the other

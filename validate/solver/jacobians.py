@@ -17,7 +17,8 @@ For a camera-frame point P (metres) and the intrinsics vector of
 
 As in :func:`project_params`, zs is clamped to zs >= 1e-6 - xi so
 that the optimiser never divides by zero; where the clamp acts the derivatives through zs are
-those of the clamped value (zero). tests/test_model_jacobian.py checks every column against
+those of the clamped value (zero). tests/validate/solver/test_jacobians.py checks every column
+against
 central differences.
 """
 

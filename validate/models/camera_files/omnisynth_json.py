@@ -4,7 +4,7 @@ calibration_<name>.json), or a record of the registry's parameters by name,
 ``{"model": NAME, "width": W, "height": H, PARAMETER: value, ...}`` (``model`` defaults to
 omnidir), alone, under ``"camera"``, or several under ``"cameras": {NAME: record}``.
 
-Checked against: this repository's render/dataset.py (camera_record) and
+Checked against: this repository's render/dataset_format.py (camera_record) and
 render/cameras/__init__.py (the model names and parameter names).
 
 Mapping: the registry's own names (render/cameras/__init__.py: MODELS, PARAMETER_NAMES); K, D,

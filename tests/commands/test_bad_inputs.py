@@ -1,0 +1,1100 @@
+"""Every bad input of every command is refused the same way (issue 9): ONE line on stderr,
+``omnisynth: error: ...`` (argparse: ``omnisynth SUB: error: ...``), exit status 2, naming the
+field, the flag or the file; never a traceback; and nothing on disk changed.
+
+One table, :data:`CASES`, each case a command line with placeholders and the files it needs:
+
+    {tmp}     the case's own empty folder (also the working directory while it runs)
+    {ds}      a dataset: the session's ``calib8_dataset`` / ``table3_dataset`` (read-only,
+              every case against it passes ``--out`` inside {tmp}), or a copy in {tmp}/ds
+              when the case lets the command pick its default output folder
+    {scenes}  the shipped specs (scenes/)
+
+The command runs in-process (``omnisynth.commands.main``; argparse errors inside
+``pytest.raises(SystemExit)``), its stderr from capsys plus the Python warnings a shell would
+show (pytest keeps warnings off stderr). Cases marked ``isolate`` run in a forked child with
+its address space limited, because a missing refusal there allocates without bound.
+
+Each case asserts the exit status, that stderr is exactly one non-empty line holding the
+expected substrings, that no "Traceback" is printed, and that a snapshot (relative path, kind,
+size, mtime_ns) of {tmp} and of the dataset read is the same before and after (so the --out
+folder was not created either).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import faulthandler
+import io
+import json
+import os
+import pickle
+import re
+import resource
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from omnisynth.commands import main
+from tests.conftest import SCENES
+from tests.stderr_capture import printed_warnings
+
+DIR = object()
+"""A ``files`` value: make an empty folder at that name."""
+
+HAS_GPU = Path("/dev/nvidia0").exists() or shutil.which("nvidia-smi") is not None
+ONE_LINE = re.compile(r"^omnisynth( [a-z]+){0,2}: error: \S")  # "omnisynth camera convert: "
+
+# Safety nets: flags appended to cases whose input must be refused at spec time, so that a
+# case whose refusal is missing renders one tiny frame instead of a whole dataset.
+RENDER_SAFE = ("--frames", "1", "--spp", "1", "--resolution", "40x30")
+NAV_SAFE = ("--keys", "2")
+
+
+@dataclass(frozen=True)
+class Edit:
+    """A shipped spec with one text replacement (the test fails if ``old`` is not there)."""
+
+    scene: str
+    old: str
+    new: str
+
+    def text(self) -> str:
+        text = (SCENES / f"{self.scene}.toml").read_text()
+        if self.old not in text:
+            pytest.fail(f"stale case: {self.old!r} is not in scenes/{self.scene}.toml")
+        return text.replace(self.old, self.new, 1)
+
+
+@dataclass(frozen=True)
+class Case:
+    id: str
+    argv: tuple[str, ...]
+    expect: tuple[str, ...]
+    files: tuple[tuple[str, object], ...] = ()  # name -> str | bytes | Edit | DIR
+    dataset: str | None = None  # "calib8" | "table3"
+    copy: bool = False  # copy the dataset into {tmp}/ds (the command writes beside it)
+    usage: bool = False  # an argparse error: SystemExit(2) from parse_args
+    gpu_absent: bool = False  # only meaningful on a machine without a GPU
+    isolate: bool = False  # run in a forked child with limited memory (see _run_forked)
+
+    def param(self) -> object:
+        marks = [pytest.mark.skipif(HAS_GPU, reason="a GPU is present")] if self.gpu_absent \
+            else []
+        return pytest.param(self, id=self.id, marks=marks)
+
+
+CASES: list[Case] = []
+
+
+def add(*cases: Case) -> None:
+    CASES.extend(cases)
+
+
+# ---------------------------------------------------------------------------------------------
+# render: broken spec files
+# ---------------------------------------------------------------------------------------------
+
+
+def render_spec(id_: str, scene: str, old: str, new: str, *expect: str,
+                extra: tuple[str, ...] = RENDER_SAFE, gpu_absent: bool = False) -> Case:
+    return Case(f"render-spec-{id_}", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                       *extra), expect,
+                files=(("spec.toml", Edit(scene, old, new)),), gpu_absent=gpu_absent)
+
+
+C, R, T = "orifl190_calib", "room_views", "table3"
+N, W = "navigation", "navigation_wall"
+add(
+    # camera: wrong type, string number, bool, NaN/inf, range, missing / unknown keys
+    render_spec("fu-string", C, "fu = 870.60", 'fu = "870.6"', "camera.fu"),
+    render_spec("fu-bool", C, "fu = 870.60", "fu = true", "camera.fu"),
+    render_spec("fu-nan", C, "fu = 870.60", "fu = nan", "camera.fu"),
+    render_spec("fu-inf", C, "fu = 870.60", "fu = inf", "camera.fu"),
+    render_spec("fu-negative", C, "fu = 870.60", "fu = -870.6", "camera.fu"),
+    render_spec("fu-list", C, "fu = 870.60", "fu = [870.6]", "camera.fu"),
+    render_spec("fu-huge-integer", C, "fu = 870.60", "fu = 1" + "0" * 400, "camera.fu"),
+    render_spec("fu-degenerate", C, "fu = 870.60", "fu = 1e-9", "camera:"),
+    render_spec("xi-degenerate", C, "\nxi = 2.916", "\nxi = 1e6", "camera:"),
+    render_spec("xi-negative", C, "\nxi = 2.916", "\nxi = -0.5", "camera.xi"),
+    render_spec("xi-string", C, "\nxi = 2.916", '\nxi = "2.916"', "camera.xi"),
+    render_spec("width-zero", C, "width = 640", "width = 0", "camera.width"),
+    render_spec("width-float", C, "width = 640", "width = 640.5", "camera.width"),
+    render_spec("height-string", C, "height = 480", 'height = "480"', "camera.height"),
+    render_spec("width-huge", C, "width = 640", "width = 1" + "0" * 30, "camera.width"),
+    render_spec("camera-missing-fu", C, "fu = 870.60\n", "", "camera", "fu"),
+    render_spec("camera-unknown-key", C, "[camera]", "[camera]\nfocal = 3.0", "camera", "focal"),
+    render_spec("camera-not-a-table", C, "[camera]\nwidth = 640", "camera = 3\n[camera_]\n"
+                "width = 640", "spec", "camera_"),
+    # render
+    render_spec("spp-zero", C, "spp = 32", "spp = 0", "render.spp"),
+    render_spec("spp-string", C, "spp = 32", 'spp = "32"', "render.spp"),
+    render_spec("spp-float", C, "spp = 32", "spp = 32.0", "render.spp"),
+    render_spec("spp-too-large", C, "spp = 32", "spp = 100000", "render.spp"),
+    render_spec("variant-mono", C, 'variant = "llvm_ad_rgb"', 'variant = "llvm_ad_mono"',
+                "render.variant"),
+    render_spec("variant-scalar-mono", C, 'variant = "llvm_ad_rgb"', 'variant = "scalar_mono"',
+                "render.variant"),
+    render_spec("variant-number", C, 'variant = "llvm_ad_rgb"', "variant = 3", "render.variant"),
+    render_spec("variant-cuda-without-gpu", C, 'variant = "llvm_ad_rgb"',
+                'variant = "cuda_ad_rgb"', "render.variant", gpu_absent=True),
+    render_spec("max-depth-zero", C, "max_depth = 3", "max_depth = 0", "render.max_depth"),
+    render_spec("render-unknown-key", C, "max_depth = 3", "max_depth = 3\nsamples = 4",
+                "render", "samples"),
+    # response
+    render_spec("exposure-zero", C, "exposure = 1.0", "exposure = 0.0", "response.exposure"),
+    render_spec("exposure-inf", C, "exposure = 1.0", "exposure = inf", "response.exposure"),
+    render_spec("curve-unknown", C, 'curve = "srgb"', 'curve = "log"', "response.curve"),
+    render_spec("full-well-negative", C, "full_well = 4000.0", "full_well = -1.0",
+                "response.noise.full_well"),
+    render_spec("noise-not-a-table", C, "noise = { full_well = 4000.0, read_noise = 3.0 }",
+                "noise = 3", "response.noise"),
+    # scene, targets
+    render_spec("environment-negative", C, "environment = 0.45", "environment = -1.0",
+                "scene.environment"),
+    render_spec("light-radius-zero", C, "radius = 0.2", "radius = 0.0", "scene.lights[0].radius"),
+    render_spec("light-position-2", C, "position = [0.3, -0.9, -1.2]", "position = [0.3, -0.9]",
+                "scene.lights[0].position"),
+    render_spec("light-position-inf", C, "position = [0.3, -0.9, -1.2]",
+                "position = [inf, -0.9, -1.2]", "scene.lights[0].position"),
+    render_spec("inner-corners-1", C, "inner_corners = [8, 6]", "inner_corners = [8]",
+                "targets[0].inner_corners"),
+    render_spec("inner-corners-small", C, "inner_corners = [8, 6]", "inner_corners = [1, 6]",
+                "targets[0].inner_corners"),
+    render_spec("square-size-string", C, "square_size = 0.05", 'square_size = "0.05"',
+                "targets[0].square_size"),
+    render_spec("target-missing-id", C, 'id = "board"\n', "", "targets[0].id"),
+    # views (around_target)
+    render_spec("count-zero", C, "count = 25", "count = 0", "views.count"),
+    render_spec("count-float", C, "count = 25", "count = 2.5", "views.count"),
+    render_spec("distance-one-value", C, "distance = [0.3, 0.75]", "distance = [0.3]",
+                "views.distance"),
+    render_spec("distance-nan", C, "distance = [0.3, 0.75]", "distance = [0.3, nan]",
+                "views.distance"),
+    render_spec("distance-reversed", C, "distance = [0.3, 0.75]", "distance = [0.75, 0.3]",
+                "views.distance"),
+    render_spec("off-axis-200", C, "off_axis_deg = [0.0, 90.0]", "off_axis_deg = [0.0, 200.0]",
+                "views.off_axis_deg"),
+    render_spec("tilt-90", C, "tilt_deg = [0.0, 50.0]", "tilt_deg = [0.0, 90.0]",
+                "views.tilt_deg"),
+    render_spec("margin-negative", C, "margin_px = 6.0", "margin_px = -1.0", "views.margin_px"),
+    render_spec("mode-unknown", C, 'mode = "around_target"', 'mode = "spiral"', "views.mode"),
+    render_spec("target-unknown", C, 'target = "board"', 'target = "nope"', "views.target"),
+    # top level
+    render_spec("seed-negative", C, "seed = 2007", "seed = -1", "spec.seed"),
+    render_spec("seed-float", C, "seed = 2007", "seed = 1.5", "spec.seed"),
+    render_spec("name-number", C, 'name = "orifl190_calib"', "name = 3", "spec.name"),
+    render_spec("top-unknown-key", C, "seed = 2007", "seed = 2007\nframes = 3", "spec",
+                "frames"),
+    render_spec("views-missing", C, "[views]", "[views_gone]", "spec", "views"),
+    # room_views (list mode)
+    render_spec("room-size-negative", R, "size = [5.0, 3.0, 6.0]", "size = [5.0, -3.0, 6.0]",
+                "scene.room.size"),
+    render_spec("room-texture-seed-negative", R, "texture_seed = 5", "texture_seed = -5",
+                "scene.room.texture_seed"),
+    render_spec("frame-origin-2", R, "origin = [0.0, 0.2, 0.0]", "origin = [0.0, 0.2]",
+                "views.frames[0].origin"),
+    render_spec("frame-origin-is-target", R, "target = [0.0, 0.2, 1.0]",
+                "target = [0.0, 0.2, 0.0]", "views.frames[0]"),
+    render_spec("frame-unknown-key", R, "origin = [0.0, 0.2, 0.0]",
+                "origin = [0.0, 0.2, 0.0]\nfov = 90", "views.frames[0]", "fov"),
+    # table3 (motions mode)
+    render_spec("motion-distance-negative", T, "distance = 0.35", "distance = -0.35",
+                "views.motions[0].distance"),
+    render_spec("motion-rotation-400", T, "rotation_deg = -40.0", "rotation_deg = 400.0",
+                "views.motions[1].rotation_deg"),
+    render_spec("motion-direction-zero", T, "direction = [0.843, -0.334, 0.422]",
+                "direction = [0.0, 0.0, 0.0]", "views.motions[0].direction"),
+    render_spec("motion-name-duplicate", T, 'name = "b"', 'name = "a"', "views.motions[1].name"),
+    render_spec("base-origin-1e200", T, "origin = [0.0, 0.0, 0.0]", "origin = [1e200, 0.0, 0.0]",
+                "views.base"),
+    render_spec("base-up-along-view", T, "up = [0.0, -1.0, 0.0]", "up = [0.0, 0.0, 1.0]",
+                "views.base"),
+    # a navigation spec is not a dataset spec
+    render_spec("navigation-spec", "navigation", 'name = "navigation"', 'name = "navigation"',
+                "spec", "robot"),
+)
+
+# Inputs whose refusal, if missing, allocates without bound: run in a forked child whose
+# address space is limited, so that a missing refusal fails the case (as "out of memory")
+# instead of exhausting a machine shared with others. check_camera_usable sizes its grid for
+# moderate aspect ratios: 2^50 x 480 makes it ask for ~20 GB; a teach_step of 1e-9 m asks
+# np.arange for 3e9 arc lengths.
+add(
+    Case("render-spec-width-2^50", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                    *RENDER_SAFE), ("camera.width",),
+         files=(("spec.toml", Edit(C, "width = 640", f"width = {2**50}")),), isolate=True),
+    Case("render-resolution-2^50x480", ("render", "{scenes}/orifl190_calib.toml", "--out",
+                                        "{tmp}/out", "--resolution", f"{2**50}x480"),
+         ("--resolution",), isolate=True),
+    Case("navigate-spec-teach-step-1e-9", ("navigate", "{tmp}/nav.toml", "--out", "{tmp}/nav"),
+         ("route.teach_step",),
+         files=(("nav.toml", Edit(N, "teach_step = 0.25", "teach_step = 1e-9")),),
+         isolate=True),
+)
+
+# render: files that are not spec files
+add(
+    Case("render-empty-file", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out"),
+         ("spec",), files=(("spec.toml", ""),)),
+    Case("render-binary-file", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out"),
+         ("spec.toml", "not a text file"), files=(("spec.toml", bytes(range(256))),)),
+    Case("render-not-utf8", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out"),
+         ("spec.toml",), files=(("spec.toml", b'name = "caf\xe9"\n'),)),
+    Case("render-not-toml", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out"),
+         ("spec.toml", "TOML"), files=(("spec.toml", "name = [\n"),)),
+    Case("render-json-not-toml", ("render", "{tmp}/spec.json", "--out", "{tmp}/out"),
+         ("spec.json",), files=(("spec.json", '{"name": "x"}\n'),)),
+    Case("render-directory", ("render", "{tmp}/specs", "--out", "{tmp}/out"),
+         ("specs",), files=(("specs", DIR),)),
+    Case("render-missing-file", ("render", "{tmp}/none.toml", "--out", "{tmp}/out"),
+         ("none.toml",)),
+)
+
+# render: bad flags (on the shipped calibration spec)
+
+
+def render_flags(id_: str, flags: tuple[str, ...], *expect: str, usage: bool = False,
+                 gpu_absent: bool = False) -> Case:
+    return Case(f"render-{id_}", ("render", "{scenes}/orifl190_calib.toml", "--out",
+                                  "{tmp}/out", *flags), expect, usage=usage,
+                gpu_absent=gpu_absent)
+
+
+add(
+    render_flags("spp-0", ("--spp", "0"), "--spp"),
+    render_flags("spp-negative", ("--spp", "-1"), "--spp"),
+    render_flags("spp-text", ("--spp", "abc"), "--spp", usage=True),
+    render_flags("spp-float", ("--spp", "1.5"), "--spp", usage=True),
+    # render.spp is at most 65536; the flag that overrides it should be too (--dry-run: a
+    # missing refusal costs nothing)
+    render_flags("spp-above-spec-limit", ("--spp", "70000", "--dry-run"), "--spp"),
+    render_flags("frames-0", ("--frames", "0"), "--frames"),
+    render_flags("frames-negative", ("--frames", "-1"), "--frames"),
+    render_flags("frames-text", ("--frames", "abc"), "--frames", usage=True),
+    render_flags("seed-negative", ("--seed", "-1"), "--seed"),
+    render_flags("seed-text", ("--seed", "x"), "--seed", usage=True),
+    render_flags("resolution-0x10", ("--resolution", "0x10"), "--resolution"),
+    render_flags("resolution-10x0", ("--resolution", "10x0"), "--resolution"),
+    render_flags("resolution-negative", ("--resolution", "-640x480"), "--resolution"),
+    render_flags("resolution-abc", ("--resolution", "abc"), "--resolution", usage=True),
+    render_flags("resolution-one-number", ("--resolution", "640"), "--resolution", usage=True),
+    render_flags("resolution-three-numbers", ("--resolution", "640x480x3"), "--resolution",
+                 usage=True),
+    # within the largest image size (65536), beyond this machine's memory
+    render_flags("resolution-too-large-for-memory", ("--resolution", "60000x60000"),
+                 "60000x60000", "GiB of memory"),
+    render_flags("resolution-beyond-image-limit", ("--resolution", "100000x100000"),
+                 "--resolution", "camera.width", "65536"),
+    render_flags("resolution-absurd", ("--resolution", "4611686018427387904x480"),
+                 "--resolution", "camera.width"),
+    render_flags("variant-mono", ("--variant", "llvm_ad_mono"), "--variant"),
+    render_flags("variant-spectral", ("--variant", "scalar_spectral"), "--variant"),
+    render_flags("variant-unknown", ("--variant", "vulkan"), "--variant"),
+    render_flags("variant-empty", ("--variant", ""), "--variant"),
+    render_flags("variant-cuda-without-gpu", ("--variant", "cuda_ad_rgb", *RENDER_SAFE),
+                 "cuda_ad_rgb", gpu_absent=True),
+    render_flags("unknown-flag", ("--bogus",), "--bogus", usage=True),
+    Case("render-missing-out", ("render", "{scenes}/orifl190_calib.toml"), ("--out",),
+         usage=True),
+    Case("render-missing-spec", ("render", "--out", "{tmp}/out"), ("SPEC",), usage=True),
+    Case("render-out-is-a-file", ("render", "{scenes}/orifl190_calib.toml", "--out",
+                                  "{tmp}/afile", *RENDER_SAFE), ("--out", "afile"),
+         files=(("afile", "not a folder\n"),)),
+    Case("render-out-holds-foreign-files", ("render", "{scenes}/orifl190_calib.toml", "--out",
+                                            "{tmp}/mine", *RENDER_SAFE), ("--out", "mine"),
+         files=(("mine", DIR), ("mine/notes.txt", "my notes\n"))),
+    Case("render-out-holds-another-dataset", ("render", "{scenes}/table3.toml", "--out", "{ds}",
+                                              *RENDER_SAFE), ("--out",),
+         dataset="calib8", copy=True),
+)
+
+# render: executors, sequences, Mitsuba scene files (issue 13)
+S = "room_sequence"
+TUM_SPEC = """name = "walk"
+[camera]
+width = 80
+height = 60
+fu = 108.8
+fv = 108.5
+u0 = 40.9
+v0 = 29.0
+xi = 2.916
+[scene]
+environment = 0.5
+[views]
+mode = "trajectory"
+file = "walk.tum"
+"""
+add(
+    render_flags("workers-with-local", ("--workers", "2", *RENDER_SAFE), "--workers",
+                 "--executor ray"),
+    render_flags("ray-address-with-local", ("--ray-address", "10.0.0.1:6379", *RENDER_SAFE),
+                 "--ray-address", "--executor ray"),
+    render_flags("executor-unknown", ("--executor", "dask"), "--executor", usage=True),
+    render_flags("workers-text", ("--executor", "ray", "--workers", "two"), "--workers",
+                 usage=True),
+    render_flags("workers-0", ("--executor", "ray", "--workers", "0", *RENDER_SAFE),
+                 "--workers", "[1, 4096]"),
+    render_flags("ray-address-no-port", ("--executor", "ray", "--ray-address", "headnode",
+                                         *RENDER_SAFE), "--ray-address", "HOST:PORT"),
+    render_flags("ray-address-port-0", ("--executor", "ray", "--ray-address", "10.0.0.1:0",
+                                        *RENDER_SAFE), "--ray-address", "65535"),
+    # nothing listens on port 1 of this machine: refused at once, before the folder exists
+    render_flags("ray-address-nobody-there", ("--executor", "ray", "--ray-address",
+                                              "127.0.0.1:1", *RENDER_SAFE),
+                 "--ray-address 127.0.0.1:1", "no Ray cluster answers"),
+    render_spec("rate-0", S, "rate_hz = 30.0", "rate_hz = 0.0", "views.rate_hz"),
+    render_spec("rate-string", S, "rate_hz = 30.0", 'rate_hz = "30"', "views.rate_hz"),
+    render_spec("rate-missing", S, "rate_hz = 30.0", "", "views.rate_hz", "required"),
+    render_spec("waypoint-time-backwards", S, "time = 10.0", "time = 8.0",
+                "views.waypoints[8].time", "greater than"),
+    render_spec("waypoint-time-negative", S, "time = 0.0", "time = -1.0",
+                "views.waypoints[0].time"),
+    render_spec("waypoint-unknown-key", S, "time = 1.25", "time = 1.25\nspeed = 2",
+                "views.waypoints[1]", "'speed'"),
+    render_spec("waypoint-degenerate", S, "target = [1.0, 0.25, -1.5]",
+                "target = [0.0, 0.2, -1.7]", "views.waypoints[0]", "define a frame"),
+    render_spec("waypoints-and-file", S, "rate_hz = 30.0", 'rate_hz = 30.0\nfile = "x.tum"',
+                "views", "exactly one of views.file"),
+    render_spec("rate-too-many-frames", S, "rate_hz = 30.0", "rate_hz = 1e6",
+                "views.rate_hz", "1000000"),
+    render_spec("mitsuba-missing-file", S, "environment = 0.0",
+                'environment = 0.0\nmitsuba = "none.xml"', "scene.mitsuba", "none.xml"),
+    render_spec("mitsuba-not-a-string", S, "environment = 0.0",
+                "environment = 0.0\nmitsuba = 3", "scene.mitsuba", "file name"),
+    Case("render-spec-mitsuba-not-xml", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                         *RENDER_SAFE), ("scene.mitsuba", "not an XML file"),
+         files=(("spec.toml", Edit(S, "environment = 0.0",
+                                   'environment = 0.0\nmitsuba = "scene.xml"')),
+                ("scene.xml", "<scene version='3.0.0'>\n"))),
+    Case("render-spec-mitsuba-unloadable", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                            *RENDER_SAFE),
+         ("scene.mitsuba", "Mitsuba cannot load"),
+         files=(("spec.toml", Edit(S, "environment = 0.0",
+                                   'environment = 0.0\nmitsuba = "scene.xml"')),
+                ("scene.xml", "<scene version='3.0.0'><shape type='nosuchshape'/></scene>"))),
+    Case("render-spec-tum-missing", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                     *RENDER_SAFE), ("views.file", "walk.tum"),
+         files=(("spec.toml", TUM_SPEC),)),
+    Case("render-spec-tum-seven-numbers", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                           *RENDER_SAFE), ("views.file line 2", "8 numbers"),
+         files=(("spec.toml", TUM_SPEC), ("walk.tum", "# t x y z qx qy qz qw\n1 0 0 0 0 0 1\n"))),
+    Case("render-spec-tum-w-first", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                     *RENDER_SAFE), ("views.file line 1", "quaternion"),
+         files=(("spec.toml", TUM_SPEC), ("walk.tum", "1 0 0 0 1 0.5 0.5 0.5\n"))),
+    Case("render-spec-tum-binary", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                    *RENDER_SAFE), ("views.file", "UTF-8"),
+         files=(("spec.toml", TUM_SPEC), ("walk.tum", bytes(range(256))))),
+)
+
+# ---------------------------------------------------------------------------------------------
+# navigate: broken navigation specs and flags
+# ---------------------------------------------------------------------------------------------
+
+def nav_spec(id_: str, scene: str, old: str, new: str, *expect: str,
+             extra: tuple[str, ...] = NAV_SAFE) -> Case:
+    return Case(f"navigate-spec-{id_}", ("navigate", "{tmp}/nav.toml", "--out", "{tmp}/nav",
+                                         *extra), expect,
+                files=(("nav.toml", Edit(scene, old, new)),))
+
+
+add(
+    nav_spec("camera-height-zero", N, "camera_height = 0.40", "camera_height = 0.0",
+             "robot.camera_height"),
+    nav_spec("camera-height-string", N, "camera_height = 0.40", 'camera_height = "0.40"',
+             "robot.camera_height"),
+    nav_spec("camera-height-nan", N, "camera_height = 0.40", "camera_height = nan",
+             "robot.camera_height"),
+    nav_spec("robot-missing", N, "\n[robot]\ncamera_height = 0.40", "\n", "robot"),
+    nav_spec("robot-unknown-key", N, "\n[robot]\n", "\n[robot]\nwheels = 4\n", "robot",
+             "wheels"),
+    nav_spec("keys-one", N, "keys = 4", "keys = 1", "route.keys", extra=()),
+    nav_spec("keys-too-many", N, "keys = 4", "keys = 100", "route.keys", extra=()),
+    nav_spec("keys-bool", N, "keys = 4", "keys = true", "route.keys", extra=()),
+    nav_spec("segments-empty", N, "segments = [[1.2, 0.0], [1.6, -30.0], [0.6, 0.0]]",
+             "segments = []", "route.segments"),
+    nav_spec("segment-one-value", N, "segments = [[1.2, 0.0], [1.6, -30.0], [0.6, 0.0]]",
+             "segments = [[1.2], [1.6, -30.0], [0.6, 0.0]]", "route.segments[0]"),
+    nav_spec("segment-negative", N, "segments = [[1.2, 0.0], [1.6, -30.0], [0.6, 0.0]]",
+             "segments = [[-1.2, 0.0], [1.6, -30.0], [0.6, 0.0]]", "route.segments[0]"),
+    nav_spec("key-spacing-zero", N, "key_spacing = 1.0", "key_spacing = 0.0",
+             "route.key_spacing"),
+    nav_spec("teach-step-inf", N, "teach_step = 0.25", "teach_step = inf", "route.teach_step"),
+    nav_spec("start-two-values", N, "start = [0.0, 0.0, 0.0]", "start = [0.0, 0.0]",
+             "route.start"),
+    nav_spec("speed-zero", N, "speed = 0.1", "speed = 0.0", "navigation.speed"),
+    nav_spec("dt-minus-inf", N, "dt = 0.2", "dt = -inf", "navigation.dt"),
+    nav_spec("step-resolution-tiny", N, "step_resolution = [320, 240]",
+             "step_resolution = [4, 4]", "navigation.step_resolution"),
+    nav_spec("step-resolution-one", N, "step_resolution = [320, 240]",
+             "step_resolution = [320]", "navigation.step_resolution"),
+    nav_spec("min-points-3", N, "min_points = 12", "min_points = 3", "navigation.min_points"),
+    nav_spec("step-spp-zero", W, "step_spp = 12", "step_spp = 0", "navigation.step_spp"),
+    nav_spec("step-spp-bool", W, "step_spp = 12", "step_spp = true", "navigation.step_spp"),
+    nav_spec("navigation-unknown-key", N, "\n[navigation]\n", "\n[navigation]\nturbo = true\n",
+             "navigation", "turbo"),
+    nav_spec("views-given", N, "\n[robot]\n", '\n[views]\nmode = "list"\n\n[robot]\n', "views"),
+    nav_spec("camera-fu-string", W, "fu = 1741.20", 'fu = "1741.2"', "camera.fu"),
+    nav_spec("camera-degenerate", N, "\nxi = 2.916", "\nxi = 1e6", "camera:"),
+    nav_spec("spec-variant-mono", N, "max_depth = 3", 'max_depth = 3\nvariant = "scalar_mono"',
+             "render.variant"),
+    Case("navigate-dataset-spec", ("navigate", "{scenes}/orifl190_calib.toml", "--out",
+                                   "{tmp}/nav"), ("views",)),
+    Case("navigate-empty-file", ("navigate", "{tmp}/nav.toml", "--out", "{tmp}/nav"),
+         ("robot",), files=(("nav.toml", ""),)),
+    Case("navigate-binary-file", ("navigate", "{tmp}/nav.toml", "--out", "{tmp}/nav"),
+         ("nav.toml", "not a text file"), files=(("nav.toml", b"\x00\xff\xfe" * 50),)),
+    Case("navigate-not-toml", ("navigate", "{tmp}/nav.toml", "--out", "{tmp}/nav"),
+         ("nav.toml", "TOML"), files=(("nav.toml", "[robot\n"),)),
+    Case("navigate-directory", ("navigate", "{tmp}/specs", "--out", "{tmp}/nav"),
+         ("specs",), files=(("specs", DIR),)),
+    Case("navigate-missing-file", ("navigate", "{tmp}/none.toml", "--out", "{tmp}/nav"),
+         ("none.toml",)),
+)
+
+
+def nav_flags(id_: str, flags: tuple[str, ...], *expect: str, usage: bool = False,
+              gpu_absent: bool = False) -> Case:
+    return Case(f"navigate-{id_}", ("navigate", "{scenes}/navigation.toml", "--out",
+                                    "{tmp}/nav", *flags), expect, usage=usage,
+                gpu_absent=gpu_absent)
+
+
+add(
+    nav_flags("keys-1", ("--keys", "1"), "--keys"),
+    nav_flags("keys-0", ("--keys", "0"), "--keys"),
+    nav_flags("keys-1000", ("--keys", "1000"), "--keys"),
+    nav_flags("keys-text", ("--keys", "two"), "--keys", usage=True),
+    nav_flags("variant-mono", ("--variant", "llvm_ad_mono"), "--variant"),
+    nav_flags("variant-cuda-without-gpu", ("--variant", "cuda_ad_rgb", *NAV_SAFE),
+              "cuda_ad_rgb", gpu_absent=True),
+    nav_flags("tracker-unknown", ("--tracker", "magic"), "--tracker", usage=True),
+    nav_flags("calibration-unknown-word", ("--calibration", "opencv"), "--calibration"),
+    Case("navigate-missing-out", ("navigate", "{scenes}/navigation.toml"), ("--out",),
+         usage=True),
+    Case("navigate-out-is-a-file", ("navigate", "{scenes}/navigation.toml", "--out",
+                                    "{tmp}/afile", *NAV_SAFE), ("--out", "afile"),
+         files=(("afile", "x\n"),)),
+)
+
+# ---------------------------------------------------------------------------------------------
+# validate / motion: bad flags
+# ---------------------------------------------------------------------------------------------
+
+
+def validate_flags(id_: str, flags: tuple[str, ...], *expect: str, usage: bool = False
+                   ) -> Case:
+    return Case(f"validate-{id_}", ("validate", "{ds}", "--out", "{tmp}/report", *flags),
+                expect, dataset="calib8", usage=usage)
+
+
+ONE = ("--calibrator", "omnisynth")
+add(
+    validate_flags("noise-negative", ("--noise", "-1", *ONE), "--noise"),
+    validate_flags("noise-nan", ("--noise", "nan", *ONE), "--noise"),
+    validate_flags("noise-inf", ("--noise", "inf", *ONE), "--noise"),
+    validate_flags("noise-text", ("--noise", "lots", *ONE), "--noise", usage=True),
+    validate_flags("xi-tol-0", ("--xi-tol", "0", "--expect-xi", "2.9", *ONE), "--xi-tol"),
+    validate_flags("xi-tol-negative", ("--xi-tol", "-0.1", *ONE), "--xi-tol"),
+    validate_flags("xi-tol-inf", ("--xi-tol", "inf", *ONE), "--xi-tol"),
+    validate_flags("expect-xi-negative", ("--expect-xi", "-1", *ONE), "--expect-xi"),
+    validate_flags("expect-xi-nan", ("--expect-xi", "nan", *ONE), "--expect-xi"),
+    validate_flags("loss-scale-0", ("--loss-scale", "0", *ONE), "--loss-scale"),
+    validate_flags("loss-scale-nan", ("--loss-scale", "nan", *ONE), "--loss-scale"),
+    validate_flags("seed-negative", ("--seed", "-1", "--noise", "0.1", *ONE), "--seed"),
+    validate_flags("seed-float", ("--seed", "1.5", *ONE), "--seed", usage=True),
+    validate_flags("check-unknown", ("--check", "unknown", "--expect-xi", "2.9"), "--check"),
+    validate_flags("check-not-run", ("--check", "opencv-omnidir", "--expect-xi", "2.9", *ONE),
+                   "--check"),
+    validate_flags("calibrator-unknown", ("--calibrator", "kalibr"), "--calibrator",
+                   usage=True),
+    validate_flags("photometric-start-unknown", ("--photometric-start", "opencv-omnidir",
+                                                 "--calibrator", "omnisynth-photometric"),
+                   "--photometric-start", usage=True),
+    validate_flags("photometric-blur-0", ("--photometric-blur", "0",
+                                          "--calibrator", "omnisynth-photometric"),
+                   "--photometric-blur"),
+    validate_flags("photometric-blur-nan", ("--photometric-blur", "nan",
+                                            "--calibrator", "omnisynth-photometric"),
+                   "--photometric-blur"),
+    validate_flags("photometric-blur-huge", ("--photometric-blur", "1e9",
+                                             "--calibrator", "omnisynth-photometric"),
+                   "--photometric-blur"),
+    validate_flags("photometric-step-0", ("--photometric-step", "0",
+                                          "--calibrator", "omnisynth-photometric"),
+                   "--photometric-step"),
+    validate_flags("photometric-step-float", ("--photometric-step", "1.5",
+                                              "--calibrator", "omnisynth-photometric"),
+                   "--photometric-step", usage=True),
+    validate_flags("detector-unknown", ("--detector", "magic", *ONE), "--detector",
+                   usage=True),
+    validate_flags("loss-unknown", ("--loss", "l3", *ONE), "--loss", usage=True),
+    validate_flags("unknown-flag", ("--bogus", *ONE), "--bogus", usage=True),
+    Case("validate-missing-dataset", ("validate",), ("DATASET",), usage=True),
+    Case("validate-out-is-a-file", ("validate", "{ds}", "--out", "{tmp}/afile", *ONE),
+         ("--out", "afile"), files=(("afile", "x\n"),), dataset="calib8"),
+    Case("motion-calibration-unknown-word", ("motion", "{ds}", "--out", "{tmp}/motion",
+                                             "--calibration", "kalibr"), ("--calibration",),
+         dataset="table3"),
+    Case("motion-detector-unknown", ("motion", "{ds}", "--out", "{tmp}/motion",
+                                     "--detector", "magic"), ("--detector",),
+         dataset="table3", usage=True),
+    Case("motion-dataset-without-motions", ("motion", "{ds}", "--out", "{tmp}/motion"),
+         ("dataset.json", "motions"), dataset="calib8"),
+    Case("motion-out-is-a-file", ("motion", "{ds}", "--out", "{tmp}/afile"),
+         ("--out", "afile"), files=(("afile", "x\n"),), dataset="table3"),
+    Case("motion-unknown-flag", ("motion", "{ds}", "--bogus"), ("--bogus",), dataset="table3",
+         copy=True, usage=True),
+    Case("motion-missing-dataset", ("motion",), ("DATASET",), usage=True),
+)
+
+# ---------------------------------------------------------------------------------------------
+# fit: bad flags
+# ---------------------------------------------------------------------------------------------
+
+
+def fit_flags(id_: str, flags: tuple[str, ...], *expect: str, usage: bool = False,
+              files: tuple[tuple[str, object], ...] = (), dataset: str | None = None) -> Case:
+    return Case(f"fit-{id_}", ("fit", "--out", "{tmp}/fit", *flags), expect, usage=usage,
+                files=files, dataset=dataset)
+
+
+add(
+    fit_flags("max-rp-inf", ("--max-rp", "inf"), "--max-rp"),
+    fit_flags("max-rp-nan", ("--max-rp", "nan"), "--max-rp"),
+    fit_flags("max-rp-0", ("--max-rp", "0"), "--max-rp"),
+    fit_flags("max-rp-negative", ("--max-rp", "-1"), "--max-rp"),
+    fit_flags("max-rp-above-100", ("--max-rp", "101"), "--max-rp"),
+    fit_flags("max-rp-overflow", ("--max-rp", "1e309"), "--max-rp"),
+    fit_flags("max-rp-text", ("--max-rp", "big"), "--max-rp", usage=True),
+    fit_flags("resolution-0x10", ("--resolution", "0x10"), "--resolution"),
+    fit_flags("resolution-abc", ("--resolution", "abc"), "--resolution", usage=True),
+    fit_flags("resolution-not-the-datasets", ("--camera", "{ds}", "--resolution", "320x240"),
+              "--resolution", "640x480", dataset="calib8"),
+    fit_flags("camera-without-size", ("--camera", "{tmp}/cam.json"), "--resolution",
+              files=(("cam.json", json.dumps({"fu": 870.6, "fv": 868.34, "u0": 327.37,
+                                              "v0": 231.87, "xi": 2.916})),)),
+    fit_flags("camera-empty-folder", ("--camera", "{tmp}/nothing"), "dataset.json",
+              files=(("nothing", DIR),)),
+    Case("fit-out-is-a-file", ("fit", "--out", "{tmp}/afile"), ("--out", "afile"),
+         files=(("afile", "x\n"),)),
+    fit_flags("unknown-flag", ("--bogus",), "--bogus", usage=True),
+)
+
+# ---------------------------------------------------------------------------------------------
+# calibration files: validate --result, motion --calibration, navigate --calibration,
+# fit --camera
+# ---------------------------------------------------------------------------------------------
+
+K_ROWS = [[870.6, 0.0, 327.37], [0.0, 868.34, 231.87], [0.0, 0.0, 1.0]]
+
+
+def opencv_yaml(width: object = 640, height: object = 480, K: str | None = None,
+                D: str | None = "[ 0., 0., 0., 0. ]", xi: str | None = "2.916") -> str:
+    lines = ["%YAML:1.0", "---"]
+    if width is not None:
+        lines.append(f"image_width: {width}")
+    if height is not None:
+        lines.append(f"image_height: {height}")
+    k = K or "[ 870.6, 0., 327.37, 0., 868.34, 231.87, 0., 0., 1. ]"
+    if K != "":
+        rows, cols = (2, 2) if k.count(",") == 3 else (3, 3)
+        lines += ["K: !!opencv-matrix", f"   rows: {rows}", f"   cols: {cols}", "   dt: d",
+                  f"   data: {k}"]
+    if D is not None:
+        lines += ["D: !!opencv-matrix", "   rows: 1", "   cols: 4", "   dt: d", f"   data: {D}"]
+    if xi is not None:
+        lines.append(f"xi: {xi}")
+    return "\n".join(lines) + "\n"
+
+
+def kalibr_yaml(model: str = "omni", intrinsics: str = "[2.916, 870.6, 868.34, 327.37, 231.87]",
+                resolution: str = "[640, 480]") -> str:
+    return (f"cam0:\n  camera_model: {model}\n  intrinsics: {intrinsics}\n"
+            f"  distortion_model: radtan\n  distortion_coeffs: [0.0, 0.0, 0.0, 0.0]\n"
+            f"  resolution: {resolution}\n")
+
+
+def camera_json(**changes: object) -> str:
+    record: dict[str, object] = {"width": 640, "height": 480, "K": K_ROWS,
+                                 "D": [0.0, 0.0, 0.0, 0.0], "xi": 2.916}
+    record.update(changes)
+    return json.dumps({"camera": {k: v for k, v in record.items() if v is not None}})
+
+
+def parameters_json(**changes: object) -> str:
+    record: dict[str, object] = {"width": 640, "height": 480, "fu": 870.6, "fv": 868.34,
+                                 "u0": 327.37, "v0": 231.87, "xi": 2.916}
+    record.update(changes)
+    return json.dumps(record)
+
+
+# (id, file name, content (None: no file; DIR: a folder), extra substrings, size mismatch)
+CALIBRATION_FILES: list[tuple[str, str, object, tuple[str, ...], bool]] = [
+    ("json-list", "cal.json", "[1, 2, 3]\n", (), False),
+    ("yaml-scalar", "cal.yaml", "42\n", (), False),
+    ("yaml-list", "cal.yaml", "- 1\n- 2\n", (), False),
+    ("opencv-missing-K", "cal.yaml", opencv_yaml(K=""), ("K",), False),
+    ("opencv-K-2x2", "cal.yaml", opencv_yaml(K="[ 870.6, 0., 0., 868.34 ]"), ("K",), False),
+    ("opencv-xi-inf", "cal.yaml", opencv_yaml(xi=".inf"), ("xi",), False),
+    ("opencv-xi-string", "cal.yaml", opencv_yaml(xi='"2.916"'), ("xi",), False),
+    ("opencv-truncated", "cal.yaml", opencv_yaml()[:120], (), False),
+    ("opencv-wrong-size", "cal.yaml", opencv_yaml(width=320, height=240), ("320x240",), True),
+    ("json-xi-string", "cal.json", camera_json(xi="2.916"), ("xi",), False),
+    ("json-xi-bool", "cal.json", camera_json(xi=True), ("xi",), False),
+    ("json-K-nan", "cal.json", camera_json(K=[[float("nan"), 0, 0], [0, 1, 0], [0, 0, 1]]),
+     ("K",), False),
+    ("json-D-three", "cal.json", camera_json(D=[0.0, 0.0, 0.0]), ("D",), False),
+    ("json-missing-xi", "cal.json", camera_json(xi=None), ("xi",), False),
+    ("json-wrong-size", "cal.json", camera_json(width=1280, height=960), ("1280x960",), True),
+    ("json-fu-string", "cal.json", parameters_json(fu="870.6"), ("fu",), False),
+    ("json-fu-negative", "cal.json", parameters_json(fu=-870.6), ("fu",), False),
+    ("json-fu-huge-integer", "cal.json", parameters_json(fu=10**400), ("fu",), False),
+    ("json-unknown-key", "cal.json", parameters_json(zoom=2.0), ("zoom",), False),
+    ("json-invalid", "cal.json", '{"camera": {"K": [', (), False),
+    ("json-nested-deeply", "cal.json", "[" * 100000, (), False),
+    ("kalibr-pinhole", "cal.yaml", kalibr_yaml(model="pinhole"), ("camera_model",), False),
+    ("kalibr-intrinsics-4", "cal.yaml", kalibr_yaml(intrinsics="[2.916, 870.6, 868.34, 327.37]"),
+     ("intrinsics",), False),
+    ("kalibr-xi-string", "cal.yaml",
+     kalibr_yaml(intrinsics='["2.916", 870.6, 868.34, 327.37, 231.87]'), ("intrinsics",), False),
+    ("kalibr-wrong-size", "cal.yaml", kalibr_yaml(resolution="[1280, 960]"), ("1280x960",), True),
+    ("yaml-invalid", "cal.yaml", "cam0: [1, 2\n", (), False),
+    ("empty", "cal.yaml", "", (), False),
+    ("whitespace", "cal.json", "  \n\n", (), False),
+    ("binary", "cal.yaml", bytes(range(256)), (), False),
+    ("not-utf8", "cal.yaml", b"cam0:\n  camera_model: omni\xe9\xff\n", (), False),
+    ("directory", "cal.yaml", DIR, (), False),
+    ("missing-file", "none.yaml", None, (), False),
+]
+
+
+def calibration_cases() -> list[Case]:
+    out = []
+    for id_, name, content, extra, sized in CALIBRATION_FILES:
+        files = () if content is None else ((name, content),)
+        path = "{tmp}/" + name
+        size_names = ("640x480",) if sized else ()
+        out += [
+            Case(f"validate-result-{id_}", ("validate", "{ds}", "--result", path, "--out",
+                                            "{tmp}/report"),
+                 ("--result", name, *extra, *size_names), files=files, dataset="calib8"),
+            Case(f"motion-calibration-{id_}", ("motion", "{ds}", "--calibration", path,
+                                               "--out", "{tmp}/motion"),
+                 ("--calibration", name, *extra, *size_names), files=files, dataset="table3"),
+            Case(f"navigate-calibration-{id_}", ("navigate", "{scenes}/navigation.toml",
+                                                 "--out", "{tmp}/nav", "--calibration", path,
+                                                 *NAV_SAFE),
+                 ("--calibration", name, *extra, *size_names), files=files),
+            # fit takes a camera of any size; a stated size must match --resolution
+            Case(f"fit-camera-{id_}", ("fit", "--out", "{tmp}/fit", "--camera", path,
+                                       *(("--resolution", "640x480") if sized else ())),
+                 (("--resolution",) if sized else () if content is DIR else ("--camera",))
+                 + (name, *extra, *size_names),
+                 files=files),
+        ]
+    return out
+
+
+add(*calibration_cases())
+
+# the default output folder beside the dataset: the dataset is a copy, nothing may appear in it
+add(
+    Case("validate-result-bad-default-out", ("validate", "{ds}", "--result", "{tmp}/cal.json"),
+         ("--result", "cal.json", "xi"), files=(("cal.json", camera_json(xi="2.9")),),
+         dataset="calib8", copy=True),
+    Case("motion-calibration-bad-default-out", ("motion", "{ds}", "--calibration",
+                                                "{tmp}/cal.json"),
+         ("--calibration", "cal.json", "xi"), files=(("cal.json", camera_json(xi="2.9")),),
+         dataset="table3", copy=True),
+    Case("validate-noise-negative-default-out", ("validate", "{ds}", "--noise", "-0.5"),
+         ("--noise",), dataset="calib8", copy=True),
+)
+
+# ---------------------------------------------------------------------------------------------
+# bad datasets: validate, motion, verify (and fit --camera DATASET)
+# ---------------------------------------------------------------------------------------------
+
+BAD_DATASETS: list[tuple[str, tuple[tuple[str, object], ...], str, tuple[str, ...]]] = [
+    ("missing-folder", (), "{tmp}/nowhere", ("nowhere",)),
+    ("a-file-not-a-folder", (("afile", "x\n"),), "{tmp}/afile", ("afile",)),
+    ("no-dataset-json", (("ds", DIR),), "{tmp}/ds", ("dataset.json",)),
+    ("unfinished-render", (("ds", DIR), ("ds/frames", DIR)), "{tmp}/ds", ("dataset.json",)),
+    ("dataset-json-not-json", (("ds", DIR), ("ds/dataset.json", "{not json")), "{tmp}/ds",
+     ("dataset.json",)),
+    ("dataset-json-list", (("ds", DIR), ("ds/dataset.json", "[1, 2]\n")), "{tmp}/ds",
+     ("dataset.json",)),
+    ("dataset-json-empty-object", (("ds", DIR), ("ds/dataset.json", "{}\n")), "{tmp}/ds",
+     ("dataset.json",)),
+    ("dataset-json-binary", (("ds", DIR), ("ds/dataset.json", bytes(range(256)))), "{tmp}/ds",
+     ("dataset.json",)),
+    ("dataset-json-is-a-folder", (("ds", DIR), ("ds/dataset.json", DIR)), "{tmp}/ds",
+     ("dataset.json",)),
+]
+
+
+def dataset_cases() -> list[Case]:
+    out = []
+    for id_, files, path, expect in BAD_DATASETS:
+        out += [Case(f"validate-dataset-{id_}", ("validate", path, *ONE), expect, files=files),
+                Case(f"motion-dataset-{id_}", ("motion", path), expect, files=files)]
+        if id_ in ("missing-folder", "a-file-not-a-folder"):  # a folder that is not a dataset
+            out.append(Case(f"verify-dataset-{id_}", ("verify", path), expect, files=files))
+            # is a failed check (exit 1), not bad input: test_verify_fails_a_broken_folder
+        if id_ not in ("missing-folder", "a-file-not-a-folder"):  # those are calibration files
+            out.append(Case(f"fit-camera-dataset-{id_}", ("fit", "--out", "{tmp}/fit",
+                                                          "--camera", path), expect,
+                            files=files))
+    return out
+
+
+add(*dataset_cases())
+add(Case("verify-missing-dataset", ("verify",), ("DATASET",), usage=True))
+
+# ---------------------------------------------------------------------------------------------
+# export and camera: bad flags and files (refused before any output is written)
+# ---------------------------------------------------------------------------------------------
+
+EXPORT_OUT = ("--out", "{tmp}/export")
+CAMERA_JSON = '{"camera": {"fu": 800.0}}'
+add(
+    Case("export-missing-out", ("export", "{ds}", "--format", "euroc"), ("--out",),
+         dataset="calib8", usage=True),
+    Case("export-unknown-format", ("export", "{ds}", "--format", "nope", *EXPORT_OUT),
+         ("--format", "nope"), dataset="calib8", usage=True),
+    Case("export-missing-dataset", ("export", "{tmp}/nope", "--format", "euroc", *EXPORT_OUT),
+         ("nope", "dataset.json")),
+    Case("export-rate-negative", ("export", "{ds}", "--format", "euroc", *EXPORT_OUT, "--rate",
+                                  "-5"), ("--rate",), dataset="calib8"),
+    Case("export-start-ns-negative", ("export", "{ds}", "--format", "euroc", *EXPORT_OUT,
+                                      "--start-ns", "-1"), ("--start-ns",), dataset="calib8"),
+    Case("camera-no-action", ("camera",), ("show", "convert"), usage=True),
+    Case("camera-show-missing-file", ("camera", "show", "{tmp}/nope.yaml"), ("nope.yaml",)),
+    Case("camera-show-file-without-size", ("camera", "show", "{tmp}/cam.json"),
+         ("cam.json", "--size"), files=(("cam.json", CAMERA_JSON),)),
+    Case("camera-show-size-zero", ("camera", "show", "{tmp}/cam.json", "--size", "0x480"),
+         ("--size",), files=(("cam.json", CAMERA_JSON),)),
+    Case("camera-convert-unknown-format", ("camera", "convert", "{tmp}/cam.json", "--to", "nope",
+                                           "--out", "{tmp}/out.yaml"), ("--to", "nope"),
+         files=(("cam.json", CAMERA_JSON),), usage=True),
+    Case("camera-convert-unknown-model", ("camera", "convert", "{tmp}/cam.json", "--to",
+                                          "kalibr", "--out", "{tmp}/out.yaml", "--model",
+                                          "nope"), ("--model", "nope"),
+         files=(("cam.json", CAMERA_JSON),), usage=True),
+)
+
+# ---------------------------------------------------------------------------------------------
+# benchmark: broken suites and flags (refused before any folder is made or frame rendered)
+# ---------------------------------------------------------------------------------------------
+
+Q = "benchmark/quick"
+BENCH_OUT = ("--out", "{tmp}/out")
+
+
+def suite_case(id_: str, old: str, new: str, *expect: str) -> Case:
+    return Case(f"benchmark-suite-{id_}", ("benchmark", "{tmp}/suite.toml", *BENCH_OUT), expect,
+                files=(("suite.toml", Edit(Q, old, new)),))
+
+
+add(
+    suite_case("seeds-empty", "seeds = [7]", "seeds = []", "suite.seeds"),
+    suite_case("seeds-negative", "seeds = [7]", "seeds = [-1]", "suite.seeds[0]"),
+    suite_case("seeds-twice", "seeds = [7]", "seeds = [7, 7]", "suite.seeds", "differ"),
+    suite_case("calibrator-unknown", "seeds = [7]", 'seeds = [7]\ncalibrators = ["nope"]',
+               "suite.calibrators", "nope"),
+    suite_case("detector-unknown", 'detector = "classic"', 'detector = "sift"',
+               "suite.detector", "classic"),
+    suite_case("base-views-2", "views = 8", "views = 2", "suite.base.views", "[3, 1000]"),
+    suite_case("base-lens-unknown", 'lens = "orifl190"', 'lens = "nope"', "suite.base.lens",
+               "nope"),
+    suite_case("off-axis-zero", "off_axis_deg = 80.0", "off_axis_deg = 0.0",
+               "suite.base.off_axis_deg"),
+    suite_case("noise-string", "noise = true", 'noise = "yes"', "suite.base.noise"),
+    suite_case("scenario-unknown-key", 'lens = "fisheye220"\n', 'lens = "fisheye220"\nfocal = 3\n',
+               "suite.scenarios[1]", "focal"),
+    suite_case("scenario-same-name", 'name = "lens-fisheye220"', 'name = "base"',
+               "suite.scenarios", "base"),
+    suite_case("scenario-name-slash", 'name = "base"', 'name = "a/b"', "suite.scenarios[0].name"),
+    suite_case("lens-fu-negative", "fu = 435.30", "fu = -1.0", "suite.scenarios[0]",
+               "camera.fu"),
+    suite_case("lens-no-camera", "camera = { width = 320, height = 240, fu = 435.30",
+               "kamera = { width = 320, height = 240, fu = 435.30", "suite.lenses.orifl190",
+               "kamera"),
+    suite_case("distance-reversed", "distance = [0.18, 0.35]", "distance = [0.35, 0.18]",
+               "suite.targets.checkerboard.distance[1]"),
+    suite_case("target-with-id", 'target = { type = "checkerboard"',
+               'target = { id = "b", type = "checkerboard"', "suite.targets.checkerboard.target"),
+    suite_case("dataset-spp-zero", "spp = 4", "spp = 0", "render.spp"),
+    suite_case("dataset-views-count", "views = { tilt_deg", "views = { count = 3, tilt_deg",
+               "suite.dataset.views", "count"),
+    suite_case("noise-in-response", 'response = { exposure = 1.0, curve = "srgb" }',
+               'response = { exposure = 1.0, curve = "srgb", noise = { full_well = 1.0 } }',
+               "suite.dataset.response.noise"),
+    suite_case("quick-scenario-unknown", "[base]", '[quick]\nscenarios = ["nope"]\n\n[base]',
+               "suite.quick.scenarios", "nope"),
+    Case("benchmark-suite-not-toml", ("benchmark", "{tmp}/suite.toml", *BENCH_OUT),
+         ("suite", "not valid TOML"), files=(("suite.toml", "[[[ not toml\n"),)),
+    Case("benchmark-suite-binary", ("benchmark", "{tmp}/suite.toml", *BENCH_OUT),
+         ("suite", "not a text file"), files=(("suite.toml", bytes(range(256))),)),
+    Case("benchmark-suite-missing", ("benchmark", "{tmp}/none.toml", *BENCH_OUT),
+         ("suite", "none.toml")),
+    Case("benchmark-result-no-equals", ("benchmark", "{scenes}/benchmark/quick.toml",
+                                        *BENCH_OUT, "--result", "kalibr"),
+         ("--result", "NAME=DIR")),
+    Case("benchmark-result-not-a-folder", ("benchmark", "{scenes}/benchmark/quick.toml",
+                                           *BENCH_OUT, "--result", "kalibr={tmp}/nowhere"),
+         ("--result", "not a folder")),
+    Case("benchmark-result-name-of-a-calibrator", (
+        "benchmark", "{scenes}/benchmark/quick.toml", *BENCH_OUT, "--result",
+        "mrcal-splined={tmp}/r"), ("--result", "already a row"), files=(("r", DIR),)),
+    Case("benchmark-workers-zero", ("benchmark", "{scenes}/benchmark/quick.toml", *BENCH_OUT,
+                                    "--executor", "ray", "--workers", "0"), ("--workers",)),
+    Case("benchmark-missing-out", ("benchmark", "{scenes}/benchmark/quick.toml"), ("--out",),
+         usage=True),
+)
+
+# ---------------------------------------------------------------------------------------------
+# the test
+# ---------------------------------------------------------------------------------------------
+
+
+def snapshot(root: Path) -> dict[str, tuple[str, int, int]]:
+    """Every entry under ``root`` (and ``root`` itself): kind, size, mtime_ns."""
+    if not root.exists():
+        return {}
+    entries = {}
+    for path in [root, *root.rglob("*")]:
+        st = path.lstat()
+        kind = "dir" if path.is_dir() and not path.is_symlink() else "file"
+        entries[str(path.relative_to(root))] = (kind, st.st_size if kind == "file" else 0,
+                                                st.st_mtime_ns)
+    return entries
+
+
+def _write(root: Path, files: tuple[tuple[str, object], ...]) -> None:
+    for name, content in files:
+        path = root / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if content is DIR:
+            path.mkdir(exist_ok=True)
+        elif isinstance(content, Edit):
+            path.write_text(content.text())
+        elif isinstance(content, bytes):
+            path.write_bytes(content)
+        else:
+            path.write_text(str(content))
+
+
+@pytest.fixture(autouse=True)
+def _keep_mitsuba_variant():
+    """A case may make the renderer set a variant; the session's other tests need theirs."""
+    mi = sys.modules.get("mitsuba")
+    before = mi.variant() if mi is not None else None
+    yield
+    mi = sys.modules.get("mitsuba")
+    if before is not None and mi is not None and mi.variant() != before:
+        mi.set_variant(before)
+
+
+
+CHILD_MEMORY = 4 * 2**30
+CHILD_TIMEOUT_S = 60
+
+
+def _run_forked(argv: list[str]) -> tuple[int | None, str, str]:
+    """main(argv) in a forked child whose address space is what it uses plus CHILD_MEMORY:
+    (exit status, stdout, stderr); status None, and the traceback's last line or the signal
+    in stderr, when it raised or died."""
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns
+        os.close(r)
+        faulthandler.disable()  # its crash is reported as an outcome, not dumped on stderr
+        try:
+            out, err = io.StringIO(), io.StringIO()
+            try:
+                for line in Path("/proc/self/status").read_text().splitlines():
+                    if line.startswith("VmSize:"):
+                        limit = int(line.split()[1]) * 1024 + CHILD_MEMORY
+                        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+                with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), \
+                        printed_warnings(err):
+                    try:
+                        code = main(argv)
+                    except SystemExit as exc:
+                        code = exc.code if isinstance(exc.code, int) else 1
+                result = (code, out.getvalue(), err.getvalue())
+            except BaseException as exc:
+                last = traceback.format_exception_only(type(exc), exc)[-1].strip()
+                result = (None, out.getvalue(), err.getvalue() + f"raised: {last}")
+            payload = pickle.dumps(result)
+        except BaseException as exc:
+            payload = pickle.dumps((None, "", f"child failed: {exc!r}"))
+        with os.fdopen(w, "wb") as pipe:
+            pipe.write(payload)
+        os._exit(0)
+    os.close(w)
+    chunks = []
+    with os.fdopen(r, "rb") as pipe:
+        while True:
+            ready, _, _ = select.select([pipe], [], [], CHILD_TIMEOUT_S)
+            if not ready:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                return None, "", f"killed after {CHILD_TIMEOUT_S} s"
+            chunk = pipe.read1(1 << 16)
+            if not chunk:
+                break
+            chunks.append(chunk)
+    _, status = os.waitpid(pid, 0)
+    if os.WIFSIGNALED(status):
+        return None, "", f"crashed: {signal.Signals(os.WTERMSIG(status)).name}"
+    return pickle.loads(b"".join(chunks))
+
+
+def _run(argv: list[str], usage: bool) -> int:
+    if usage:
+        with pytest.raises(SystemExit) as exc, printed_warnings():
+            main(argv)
+        code = exc.value.code
+        return code if isinstance(code, int) else (0 if code is None else 1)
+    try:
+        with printed_warnings():
+            return main(argv)
+    except SystemExit as exc:  # not expected here: reported as the status it carries
+        return exc.code if isinstance(exc.code, int) else 1
+    except BaseException as exc:  # a traceback: report its last line
+        last = traceback.format_exception_only(type(exc), exc)[-1].strip()
+        pytest.fail(f"{' '.join(argv)}\nraised instead of exit 2: {last}")
+
+
+@pytest.mark.parametrize("case", [c.param() for c in CASES])
+def test_bad_input_is_one_line_exit_2_and_changes_nothing(case, request, tmp_path, capsys,
+                                                          monkeypatch):
+    work = tmp_path / "work"
+    work.mkdir()
+    _write(work, case.files)
+    dataset = None
+    if case.dataset is not None:
+        source = Path(request.getfixturevalue(f"{case.dataset}_dataset"))
+        if case.copy:
+            dataset = work / "ds"
+            shutil.copytree(source, dataset)
+        else:
+            dataset = source
+            assert "--out" in case.argv or case.usage, "a case on a shared dataset needs --out"
+    argv = [a.replace("{tmp}", str(work)).replace("{scenes}", str(SCENES))
+            .replace("{ds}", str(dataset)) for a in case.argv]
+    outs = [Path(argv[i + 1]) for i, a in enumerate(argv[:-1]) if a == "--out"]
+    out_existed = {p: p.exists() for p in outs}
+    watched = [work] + ([dataset] if dataset is not None and not case.copy else [])
+    before = {str(p): snapshot(p) for p in watched}
+    monkeypatch.chdir(work)  # relative defaults (fit's outputs/fit) land in the watched folder
+    capsys.readouterr()
+
+    if case.isolate:
+        code, out, err = _run_forked(argv)
+    else:
+        code = _run(argv, case.usage)
+        captured = capsys.readouterr()
+        err, out = captured.err, captured.out
+
+    after = {str(p): snapshot(p) for p in watched}
+
+    problems = []  # every broken promise of the case, reported together
+    if "Traceback" in err + out:
+        problems.append("a traceback was printed")
+    if code != 2:
+        problems.append(f"exit status {code}, expected 2")
+    lines = err.split("\n")
+    if not (len(lines) == 2 and lines[1] == "" and "\r" not in err and lines[0].strip()):
+        problems.append("stderr is not exactly one non-empty line")
+    elif not ONE_LINE.match(lines[0]):
+        problems.append("stderr does not start with 'omnisynth[ SUB]: error: '")
+    for text in case.expect:
+        expected = text.replace("{tmp}", str(work))
+        if expected not in lines[0]:
+            problems.append(f"the first stderr line does not name {expected!r}")
+    problems += [f"--out {p} was created" for p, existed in out_existed.items()
+                 if not existed and p.exists()]
+    for key in before:
+        if before[key] != after[key]:
+            changed = sorted(set(before[key].items()) ^ set(after[key].items()))
+            problems.append(f"{key} changed: {changed[:6]}")
+    assert not problems, "; ".join(problems) + (
+        f"\n  command: omnisynth {' '.join(argv)}\n  exit: {code}\n  stderr: {err!r}")
+
+
+def test_the_table_is_large_and_covers_every_command():
+    """Every subcommand the command line has (``SUBCOMMANDS``, read, not listed here) has
+    cases in the table, and the table names no command that does not exist."""
+    from omnisynth.commands import SUBCOMMANDS
+
+    commands = {c.argv[0] for c in CASES}
+    assert commands == set(SUBCOMMANDS), (f"without cases: {set(SUBCOMMANDS) - commands}; "
+                                          f"unknown: {commands - set(SUBCOMMANDS)}")
+    assert len(CASES) >= 100
+    assert len({c.id for c in CASES}) == len(CASES), "case ids must be unique"
+
+
+
+def test_an_opencv_matrix_without_cols_is_one_line_from_the_shell(tmp_path):
+    """A calibration file whose ``K`` matrix lacks ``cols``: OpenCV corrupts the heap while
+    reading it, and the command then often aborts after its error line (SIGABRT, exit 134,
+    "corrupted size vs. prev_size" on stderr). Run from the shell (a fresh process each time,
+    never in this test process), eight times (about 4 in 10 abort): each must be exit 2 with
+    one line naming the flag and the matrix."""
+    path = tmp_path / "cal.yaml"
+    path.write_text("%YAML:1.0\n---\nK: !!opencv-matrix\n   rows: 3\n   dt: d\n"
+                    "   data: [ 870.6, 0., 327.37, 0., 868.34, 231.87, 0., 0., 1. ]\n"
+                    "D: !!opencv-matrix\n   rows: 1\n   cols: 4\n   dt: d\n"
+                    "   data: [ 0., 0., 0., 0. ]\nxi: 2.916\n")
+    runs = [subprocess.run([sys.executable, "-m", "omnisynth", "fit", "--camera", str(path),
+                            "--out", str(tmp_path / "fit")], capture_output=True, text=True,
+                           timeout=120) for _ in range(8)]
+    shown = "".join(f"\n  exit {p.returncode}: {p.stderr!r}" for p in runs)
+    for p in runs:
+        assert p.returncode == 2 and p.stderr.count("\n") == 1, shown
+        assert ONE_LINE.match(p.stderr) and "--camera" in p.stderr, shown
+        assert re.search(r"\bK\b", p.stderr), "the message must name the matrix K" + shown
+    assert not (tmp_path / "fit").exists(), shown
+
+
+BROKEN_FOLDERS = [d for d in BAD_DATASETS if d[0] not in ("missing-folder", "a-file-not-a-folder")]
+
+
+@pytest.mark.parametrize("broken", BROKEN_FOLDERS, ids=[d[0] for d in BROKEN_FOLDERS])
+def test_verify_fails_a_broken_folder_with_problem_lines(tmp_path, capsys, broken):
+    """verify's contract for a folder that is not a sound dataset: exit 1 (the check failed),
+    one problem line per problem on stdout naming the file, a summary, no traceback."""
+    id_, files, path, expect = broken
+    work = tmp_path / "work"
+    work.mkdir()
+    for name, content in files:
+        target = work / name
+        if content is DIR:
+            target.mkdir(parents=True, exist_ok=True)
+        else:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            if isinstance(content, bytes):
+                target.write_bytes(content)
+            else:
+                target.write_text(content)
+    before = sorted((str(p), p.stat().st_size, p.stat().st_mtime_ns) for p in work.rglob("*"))
+    code = main(["verify", path.replace("{tmp}", str(work))])
+    out, err = capsys.readouterr()
+    assert code == 1
+    lines = out.strip().splitlines()
+    assert len(lines) >= 2 and lines[-1].endswith(")") and "problem" in lines[-1]
+    assert all(text in " ".join(lines[:-1]) for text in expect), lines
+    assert "Traceback" not in out + err
+    after = sorted((str(p), p.stat().st_size, p.stat().st_mtime_ns) for p in work.rglob("*"))
+    assert before == after

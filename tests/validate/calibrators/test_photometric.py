@@ -1,0 +1,161 @@
+"""omnisynth-photometric: its derivatives against central differences, its convergence on a
+small synthetic case, and its effect on a rendered (Mitsuba) dataset."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from omnisynth.core.geometry import rodrigues
+from omnisynth.render.cameras import ORIFL190
+from omnisynth.render.response import apply_response
+from omnisynth.render.spec_types import Response
+from omnisynth.render.targets import Checkerboard
+from omnisynth.validate.calibrators.photometric.board_albedo import BlurredAlbedo
+from omnisynth.validate.calibrators.photometric.fit import (
+    Observation,
+    PhotometricSettings,
+    evaluate,
+    linear_image,
+    prepare_views,
+    solve,
+)
+from omnisynth.validate.calibrators.photometric.plane_render import board_hits
+from tests.synthetic import synthetic_views
+
+DISTORTED = np.array([520.0, 518.0, 0.7, 402.5, 297.3, 1.7, -0.12, 0.03, 4e-4, -3e-4])
+BOARD = Checkerboard(id="board", inner_corners=(8, 6), square_size=0.05, border=0.05)
+
+
+def _central(fun, x: np.ndarray, k: int, h: float) -> np.ndarray:
+    step = np.zeros_like(x)
+    step[k] = h
+    return (fun(x + step) - fun(x - step)) / (2 * h)
+
+
+def test_hit_point_derivatives_match_central_differences():
+    rotation = rodrigues(np.array([0.3, -0.2, 0.1]))
+    translation = np.array([-0.1, 0.05, 0.6])
+    pixels = np.random.default_rng(0).uniform([250, 150], [550, 450], (300, 2))
+    hits = board_hits(DISTORTED, pixels, rotation, translation)
+    assert hits.ok.all()
+    for k in range(10):
+        numeric = _central(lambda p: board_hits(p, pixels, rotation, translation, False).xy,
+                           DISTORTED, k, 1e-6 * max(1.0, abs(DISTORTED[k])))
+        # central differences of smooth closed forms: ~1e-9 relative (measured 1e-12-7e-9)
+        assert np.max(np.abs(numeric - hits.d_params[:, :, k])) < 1e-6 * max(
+            1.0, np.max(np.abs(numeric)))
+    for k in range(6):
+        def moved(delta: np.ndarray) -> np.ndarray:
+            return board_hits(DISTORTED, pixels, rodrigues(delta[:3]) @ rotation,
+                              translation + delta[3:], False).xy
+
+        numeric = _central(moved, np.zeros(6), k, 1e-6)
+        assert np.max(np.abs(numeric - hits.d_pose[:, :, k])) < 1e-6 * max(
+            1.0, np.max(np.abs(numeric)))
+
+
+def test_blurred_albedo_gradient_is_the_interpolants_derivative():
+    albedo = BlurredAlbedo.of(BOARD, 0.004)
+    rng = np.random.default_rng(1)
+    x, y = rng.uniform(-0.05, 0.4, 500), rng.uniform(-0.05, 0.3, 500)
+    a, ax, ay = albedo.evaluate(x, y)
+    h = 1e-7
+    assert np.allclose(ax, (albedo.evaluate(x + h, y)[0] - albedo.evaluate(x - h, y)[0])
+                       / (2 * h), rtol=1e-4, atol=1e-3)
+    assert np.allclose(ay, (albedo.evaluate(x, y + h)[0] - albedo.evaluate(x, y - h)[0])
+                       / (2 * h), rtol=1e-4, atol=1e-3)
+    # far from every edge the blur leaves the printed albedo: the middle of a square
+    sharp = BOARD.albedo_at(np.array([0.025, 0.075]), np.array([0.025, 0.025]))
+    assert np.allclose(albedo.value(np.array([0.025, 0.075]), np.array([0.025, 0.025])),
+                       sharp, atol=1e-6)
+
+
+def test_response_inverse_round_trips_to_the_8_bit_step():
+    linear = np.linspace(0.005, 0.99, 400).reshape(20, 20, 1).repeat(3, axis=2)
+    png = apply_response(linear, Response(exposure=1.0, curve="srgb", gamma=2.2, noise=None),
+                         np.random.default_rng(0))
+    back, usable = linear_image(png, {"exposure": 1.0, "curve": "srgb"})
+    # half an 8-bit step of sRGB, in linear units, is at most 0.5 / 255 * dL/dc <= 0.0047
+    assert usable.all() and np.max(np.abs(back - linear[:, :, 0])) < 0.0047
+
+
+def _synthetic_case(sigma_px: float, noise: float, seed: int = 0):
+    """3 views of the checkerboard by the paper's camera scaled to 160x120, the observations
+    rendered by the photometric model itself at the truth (shading 0.6 plus a gradient,
+    offset 0.02) plus Gaussian noise."""
+    camera = ORIFL190.scaled(160, 120)
+    _, truth = synthetic_views(n_views=3)
+    poses = [truth[k] for k in sorted(truth)]
+    settings = PhotometricSettings(fixed_groups=("skew", "radial", "tangential"),
+                                   blur_sigma_px=sigma_px, circle_erosion_px=4.0)
+    grid = camera.pixel_grid(1)
+    blank = np.zeros(grid.shape[:2])
+    usable = np.ones_like(blank, dtype=bool)
+    observations = [Observation(f"v{k}", "board", BOARD, blank, usable, pose)
+                    for k, pose in enumerate(poses)]
+    views, _ = prepare_views(observations, camera, settings)
+    photo = np.array([0.6, 0.05, -0.03, 0.0, 0.0, 0.0, 0.02])
+    rng = np.random.default_rng(seed)
+    for view, pose in zip(views, poses, strict=True):
+        r, mask, _, _ = evaluate(view, camera.params(), pose[:3, :3], pose[:3, 3], photo, False)
+        view.observed = r + view.observed + rng.normal(0, noise, len(r))  # r = I - 0
+    return camera, poses, views, settings
+
+
+def test_residual_jacobian_matches_central_differences():
+    camera, poses, views, _ = _synthetic_case(1.0, 0.0)
+    view, pose = views[0], poses[0]
+    photo = np.array([0.55, 0.02, 0.01, -0.01, 0.0, 0.02, 0.03])
+    params = camera.params()
+    r, mask, j_params, j_block = evaluate(view, params, pose[:3, :3], pose[:3, 3], photo)
+    for k in (0, 3, 4, 5):  # fu, u0, v0, xi
+        numeric = _central(lambda p: evaluate(view, p, pose[:3, :3], pose[:3, 3], photo,
+                                              False)[0], params, k, 1e-6 * max(1, params[k]))
+        scale = max(1e-3, np.max(np.abs(numeric[mask])))
+        # relative 1e-4: Keys' interpolant is C1, so its second derivative jumps at grid
+        # nodes and a central difference straddling one is O(h) off
+        assert np.max(np.abs(numeric - j_params[:, k])[mask]) < 1e-4 * scale, k
+
+    def block(delta: np.ndarray) -> np.ndarray:
+        return evaluate(view, params, rodrigues(delta[:3]) @ pose[:3, :3],
+                        pose[:3, 3] + delta[3:6], photo + delta[6:], False)[0]
+
+    for k in range(13):
+        numeric = _central(block, np.zeros(13), k, 1e-6)
+        scale = max(1e-3, np.max(np.abs(numeric[mask])))
+        assert np.max(np.abs(numeric - j_block[:, k])[mask]) < 1e-4 * scale, k
+
+
+def test_recovers_a_perturbed_xi_on_a_small_synthetic_case():
+    camera, poses, views, settings = _synthetic_case(1.0, 0.002)
+    start = camera.with_params({"xi": camera.xi + 0.02, "u0": camera.u0 + 0.5})
+    fit = solve(views, start, poses, settings)
+    assert fit.iterations <= 10
+    assert abs(fit.camera.xi - camera.xi) < 1e-3
+    assert abs(fit.camera.u0 - camera.u0) < 0.05
+
+
+@pytest.mark.slow
+def test_refines_a_rendered_dataset_beyond_its_corner_start(calib8_dataset):
+    """8 views rendered by Mitsuba (8 spp, sharp board, sRGB with sensor noise): started from
+    omnisynth's corner calibration, the photometric fit maps pixels to rays better (on the
+    full dataset: 0.111 -> 0.026 px mean)."""
+    from omnisynth.validate.calibrators import registry as backends
+    from omnisynth.validate.calibrators.base import CalibrationInput
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.detection.observe import observe
+    from omnisynth.validate.metrics.compare import projection_difference
+
+    dataset = load_dataset(calib8_dataset)
+    views, _ = observe(dataset, "classic")
+    # through the registry, as validate, benchmark and motion run it: its start runs first
+    results = backends.run_all(["omnisynth-photometric"], CalibrationInput(
+        views, 640, 480, dataset=dataset, options={"photometric_step": 2}))
+    assert list(results) == ["omnisynth", "omnisynth-photometric"]
+    start, result = results["omnisynth"], results["omnisynth-photometric"]
+    assert result.status == "ok", result.reason
+    before = projection_difference(start.camera, dataset.camera)["mean"]
+    after = projection_difference(result.camera, dataset.camera)["mean"]
+    assert after < 0.5 * before, (before, after)
+    assert result.details["photometric"]["iterations"] <= 20

@@ -1,0 +1,388 @@
+"""``omnisynth verify``: every corruption the issue lists is caught with a line naming the file;
+validate and motion refuse a dataset that fails the quick check unless --no-verify."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+
+import pytest
+from PIL import Image
+
+from omnisynth.commands import main
+from omnisynth.render.dataset_folder import sha256_file
+from omnisynth.render.exr import read_exr, write_exr
+from omnisynth.validate.dataset.verify import verify_dataset, verify_inputs
+from omnisynth.validate.errors import ValidationError
+from tests.conftest import ROOT
+
+SHA = "sha256 does not match dataset.json (changed or replaced)"
+
+
+@pytest.fixture
+def dataset(calib8_dataset, tmp_path):
+    """A private copy of the 8-frame calibration dataset (written with --frames 8)."""
+    out = tmp_path / "ds"
+    shutil.copytree(calib8_dataset, out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def two_frames_base(calib8_dataset, tmp_path_factory):
+    """The dataset's first 2 frames, as ``render --frames 2`` writes them (quick to verify)."""
+    out = tmp_path_factory.mktemp("two") / "ds"
+    raw = json.loads((calib8_dataset / "dataset.json").read_text())
+    raw["frames"] = raw["frames"][:2]
+    keep = {f[key] for f in raw["frames"] for key in ("image", "exr")}
+    raw["files"] = {name: digest for name, digest in raw["files"].items() if name in keep}
+    keep |= {f"frames/{f['id']}.json" for f in raw["frames"]}  # the writer's sidecars
+    for name in keep:
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(calib8_dataset / name, out / name)
+    (out / "dataset.json").write_text(json.dumps(raw, indent=1))
+    return out
+
+
+@pytest.fixture
+def two_frames(two_frames_base, tmp_path):
+    out = tmp_path / "two"
+    shutil.copytree(two_frames_base, out)
+    return out
+
+
+def _edit(root, change):
+    """Apply ``change`` to dataset.json's content and write it back."""
+    raw = json.loads((root / "dataset.json").read_text())
+    change(raw)
+    (root / "dataset.json").write_text(json.dumps(raw, indent=1))
+
+
+def _relist(root, *names):
+    """Record the files' current sha256 in dataset.json (so only other checks can fail)."""
+    def change(raw):
+        for name in names:
+            raw["files"][name] = sha256_file(root / name)
+    _edit(root, change)
+
+
+def _first_visible(raw, frame):
+    return raw["frames"][frame]["targets"][0]["corners_valid"].index(True)
+
+
+def test_the_unmodified_dataset_passes_both_checks(calib8_dataset, two_frames):
+    for root in (calib8_dataset, two_frames):  # 8 and 2 of the spec's 25 frames
+        assert verify_dataset(root) == []
+        assert verify_dataset(root, full=False) == []
+        verify_inputs(root)  # does not raise
+
+
+def test_a_zeroed_checksum(two_frames):
+    _edit(two_frames, lambda raw: raw["files"].update({"images/0001.png": "0" * 64}))
+    for full in (True, False):
+        assert verify_dataset(two_frames, full=full) == [f"images/0001.png: {SHA}"]
+
+
+def test_two_swapped_pngs(two_frames):
+    a, b = two_frames / "images/0000.png", two_frames / "images/0001.png"
+    data_a, data_b = a.read_bytes(), b.read_bytes()
+    a.write_bytes(data_b)
+    b.write_bytes(data_a)
+    assert verify_dataset(two_frames, full=False) == [f"images/0000.png: {SHA}",
+                                                      f"images/0001.png: {SHA}"]
+    problems = verify_dataset(two_frames)
+    assert f"images/0000.png: {SHA}" in problems and f"images/0001.png: {SHA}" in problems
+    # each image is also another frame's camera response, not its own EXR's
+    assert any(p.startswith("images/0001.png: is not the camera response of exr/0001.exr")
+               for p in problems)
+    assert all(p.startswith(("images/0000.png", "images/0001.png")) for p in problems)
+
+
+def test_a_png_at_half_size(two_frames):
+    path = two_frames / "images/0001.png"
+    with Image.open(path) as img:
+        img.resize((320, 240)).save(path)
+    _relist(two_frames, "images/0001.png")
+    line = "images/0001.png: 320x240 pixels, the camera's size is 640x480"
+    assert verify_dataset(two_frames, full=False) == [line]
+    assert verify_dataset(two_frames) == [line]
+
+
+def test_a_truncated_exr(two_frames, capfd):
+    path = two_frames / "exr/0001.exr"
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    _relist(two_frames, "exr/0001.exr")
+    capfd.readouterr()
+    problems = verify_dataset(two_frames)
+    assert len(problems) == 1 and problems[0].startswith("exr/0001.exr: not a readable EXR (")
+    assert capfd.readouterr().err == ""  # OpenEXR's own complaints are kept off the terminal
+
+
+def test_an_exr_missing_a_layer(two_frames):
+    path = two_frames / "exr/0000.exr"
+    layers = read_exr(path)
+    del layers["normal.Z"]
+    write_exr(path, layers)
+    _relist(two_frames, "exr/0000.exr")
+    line = "exr/0000.exr: missing layer(s) normal.Z"
+    assert verify_dataset(two_frames, full=False) == [line]
+    assert verify_dataset(two_frames) == [line]
+
+
+def test_an_edited_xi_in_every_camera_form(two_frames):
+    def change(raw):
+        cam = raw["camera"]
+        cam["xi"] = cam["parameters"]["xi"] = cam["kalibr"]["intrinsics"][0] = 2.95
+    _edit(two_frames, change)
+    assert verify_dataset(two_frames, full=False) == []  # checksums and sizes are intact
+    problems = verify_dataset(two_frames)
+    assert "dataset.json: camera.xi: 2.95, but the spec's camera at 640x480 has 2.916" in problems
+    assert any(p.startswith("dataset.json: run_key: does not match") for p in problems)
+    corner_lines = [p for p in problems if ".corners_px[" in p and "from the spec's" in p]
+    assert len(corner_lines) == 2  # every frame's truth moves
+    assert not any("camera.K/D/xi" in p or "camera.kalibr" in p for p in problems)
+
+
+def test_camera_forms_that_disagree(two_frames):
+    _edit(two_frames, lambda raw: raw["camera"]["K"][0].__setitem__(0, 871.0))
+    problems = verify_dataset(two_frames)
+    assert problems == ["dataset.json: camera.K/D/xi: gives fu = 871.0, but "
+                        "camera.parameters.fu is 870.6"]
+
+
+def test_an_edited_pose(two_frames):
+    _edit(two_frames, lambda raw: raw["frames"][1]["T_cam_world"][0].__setitem__(
+        3, raw["frames"][1]["T_cam_world"][0][3] + 0.01))
+    assert verify_dataset(two_frames, full=False) == []
+    problems = verify_dataset(two_frames)
+    assert len(problems) == 1
+    assert problems[0].startswith("dataset.json: frames[1] (0001).T_cam_world: differs from "
+                                  "the spec's pose by 0.01 ")
+
+
+def test_an_edited_corner(two_frames):
+    raw = json.loads((two_frames / "dataset.json").read_text())
+    k = _first_visible(raw, 1)
+    _edit(two_frames, lambda raw: raw["frames"][1]["targets"][0]["corners_px"][k].__setitem__(
+        0, raw["frames"][1]["targets"][0]["corners_px"][k][0] + 0.5))
+    problems = verify_dataset(two_frames)
+    assert len(problems) == 1
+    assert problems[0].startswith(f"dataset.json: frames[1] (0001).targets[0] (board)."
+                                  f"corners_px[{k}]: 0.5 px from the spec's projection")
+
+
+def test_a_corner_moved_by_less_than_the_tolerance_passes(two_frames):
+    raw = json.loads((two_frames / "dataset.json").read_text())
+    k = _first_visible(raw, 1)
+    _edit(two_frames, lambda raw: raw["frames"][1]["targets"][0]["corners_px"][k].__setitem__(
+        0, raw["frames"][1]["targets"][0]["corners_px"][k][0] + 1e-8))
+    assert verify_dataset(two_frames) == []
+
+
+def test_a_missing_file(two_frames):
+    (two_frames / "exr/0001.exr").unlink()
+    line = "exr/0001.exr: missing (dataset.json lists it)"
+    assert verify_dataset(two_frames, full=False) == [line]
+    assert verify_dataset(two_frames) == [line]
+
+
+def test_a_dropped_frame(two_frames):
+    _edit(two_frames, lambda raw: raw["frames"].pop(0))
+    problems = verify_dataset(two_frames)
+    assert problems[0] == ("dataset.json: frames[0] (0001).id: the spec's frame 0 is '0000' "
+                           "(frames missing or out of order)")
+
+
+@pytest.mark.parametrize(("content", "expected"), [
+    ("{not json", "dataset.json: not JSON ("),
+    ("[1, 2, 3]", "dataset.json: not a JSON object (a list); not an omnisynth dataset"),
+    ('{"format": "something-else"}', "dataset.json: format: expected 'omnisynth-dataset'"),
+    ('{"format": "omnisynth-dataset", "format_version": 99}',
+     "dataset.json: format_version: 99 is not a version"),
+])
+def test_dataset_json_that_is_not_a_dataset(two_frames, content, expected):
+    (two_frames / "dataset.json").write_text(content)
+    problems = verify_dataset(two_frames)
+    assert len(problems) == 1 and problems[0].startswith(expected), problems
+
+
+def test_dataset_json_without_frames(two_frames):
+    _edit(two_frames, lambda raw: raw.pop("frames"))
+    problems = verify_dataset(two_frames)
+    assert problems[0] == "dataset.json: frames: missing"
+
+
+def test_an_unfinished_render(two_frames):
+    (two_frames / "dataset.json").unlink()
+    problems = verify_dataset(two_frames)
+    assert len(problems) == 1 and "run the same render command again to resume" in problems[0]
+
+
+def _set(path, value):
+    def change(raw):
+        obj = raw
+        for key in path[:-1]:
+            obj = obj[key]
+        obj[path[-1]] = value
+    return change
+
+
+GARBAGE = [
+    (("camera",), [], "camera"), (("camera", "width"), "640", "camera.width"),
+    (("camera", "parameters", "fu"), "870.6", "camera.parameters.fu"),
+    (("camera", "parameters"), None, "camera.parameters"),
+    (("camera", "K"), [[1, 2], [3]], "camera.K"), (("camera", "kalibr"), 7, "camera.kalibr"),
+    (("files",), ["images/0000.png"], "files"),
+    (("files", "../../etc/passwd"), "0" * 64, "'../../etc/passwd'"),
+    (("files", "images/0000.png"), 12, "files['images/0000.png']"),
+    (("frames",), {"0": {}}, "frames"), (("frames", 0), "0000", "frames[0]"),
+    (("frames", 0, "id"), 0, "frames[0].id"), (("frames", 0, "image"), None, "frames[0].image"),
+    (("frames", 0, "T_cam_world"), [[math.nan] * 4] * 4, "frames[0] (0000).T_cam_world"),
+    (("frames", 0, "T_cam_world"), [["1"] * 4] * 4, "frames[0] (0000).T_cam_world"),
+    (("frames", 0, "targets"), 5, "frames[0] (0000).targets"),
+    (("frames", 0, "targets", 0), [], "frames[0] (0000).targets[0]"),
+    (("frames", 0, "targets", 0, "corners_px"), [[None]], "corners_px"),
+    (("frames", 0, "targets", 0, "corners_valid"), "all", "corners_valid"),
+    (("frames", 0, "targets", 0, "object_points"), {}, "object_points"),
+    (("render",), "fast", "render"), (("render", "spp"), "32", "render.spp"),
+    (("render", "variant"), "cuda_magic", "render.variant"),
+    (("render", "exr_channels"), ["R"], "render.exr_channels"),
+    (("seed",), -1, "seed"), (("seed",), True, "seed"),
+    (("spec",), "a spec", "spec"), (("spec", "views"), [], "spec"),
+    (("spec", "camera", "xi"), math.nan, "spec"),
+    (("response",), None, "response"), (("targets",), [{}], "targets"),
+    (("motions",), [1], "motions"), (("software",), {"numpy": 2}, "software"),
+    (("run_key",), None, "run_key"),
+]
+
+
+@pytest.mark.parametrize(("path", "value", "named"), GARBAGE,
+                         ids=[f"{'.'.join(map(str, p))}={v!r:.12}" for p, v, _ in GARBAGE])
+def test_malformed_dataset_json_is_a_problem_line_naming_the_key(two_frames, path, value, named):
+    _edit(two_frames, _set(path, value))  # unedited it passes (the first test)
+    problems = verify_dataset(two_frames)  # never raises
+    assert problems, "not caught"
+    assert any(p.startswith("dataset.json: ") and named in p for p in problems), problems
+
+
+def test_a_folder_being_written_by_another_process(two_frames):
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time\nfrom omnisynth.core import locking\n"
+         "locking.acquire(sys.argv[1]); locking.record_writer(sys.argv[1])\n"
+         "print('locked', flush=True); time.sleep(60)", str(two_frames)],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        problems = verify_dataset(two_frames)
+        assert problems == [f"{two_frames} is being written by process {holder.pid}: verify "
+                            "it when the writer has finished"]
+        with pytest.raises(ValidationError, match=f"process {holder.pid}"):
+            verify_inputs(two_frames)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert verify_dataset(two_frames) == []  # the lock went with its holder
+
+
+def test_verify_never_imports_mitsuba(calib8_dataset):
+    code = ("import sys\nfrom omnisynth.validate.dataset.verify import verify_dataset\n"
+            f"assert verify_dataset({str(calib8_dataset)!r}) == []\n"
+            "assert 'mitsuba' not in sys.modules and 'drjit' not in sys.modules, 'imported'\n")
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True)
+    assert run.returncode == 0, run.stderr
+
+
+def test_verify_inputs_refuses_with_one_line(two_frames):
+    _edit(two_frames, lambda raw: raw["files"].update({"images/0000.png": "0" * 64}))
+    (two_frames / "exr/0001.exr").unlink()
+    with pytest.raises(ValidationError) as err:
+        verify_inputs(two_frames)
+    message = str(err.value)
+    assert "\n" not in message
+    assert message == (f"{two_frames}: failed verification (2 problems; first: "
+                       f"images/0000.png: {SHA}); run 'omnisynth verify {two_frames}' for all, "
+                       "or pass --no-verify")
+
+
+# -- the command line ---------------------------------------------------------------------------
+
+
+def test_verify_command_ok(two_frames, capsys):
+    assert main(["verify", str(two_frames)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 1
+    assert out[0].startswith(f"{two_frames}: ok (2 frames, 4 files, checked in")
+    assert main(["verify", "--quick", str(two_frames)]) == 0
+    assert "quick check in" in capsys.readouterr().out
+
+
+def test_verify_command_prints_one_line_per_problem_and_exits_1(two_frames, capsys):
+    _edit(two_frames, lambda raw: raw["files"].update({"images/0000.png": "0" * 64}))
+    (two_frames / "exr/0001.exr").unlink()
+    for quick in ([], ["--quick"]):
+        assert main(["verify", *quick, str(two_frames)]) == 1
+        out = capsys.readouterr().out.splitlines()
+        assert out[:2] == [f"images/0000.png: {SHA}",
+                           "exr/0001.exr: missing (dataset.json lists it)"]
+        assert len(out) == 3 and out[2].startswith(f"{two_frames}: 2 problems (checked in")
+
+
+def test_validate_refuses_a_corrupted_dataset(two_frames, tmp_path, capsys):
+    _edit(two_frames, lambda raw: raw["files"].update({"images/0001.png": "0" * 64}))
+    assert main(["validate", str(two_frames), "--calibrator", "omnisynth", "--noise", "0.3",
+                 "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(f"omnisynth: error: {two_frames}: failed "
+                                               "verification (1 problem; first: images/0001.png")
+    assert not (tmp_path / "r").exists()  # refused before the report folder is made
+
+
+@pytest.mark.slow
+def test_validate_with_no_verify_runs_on_a_corrupted_dataset(dataset, tmp_path):
+    _edit(dataset, lambda raw: raw["files"].update({"images/0003.png": "0" * 64}))
+    assert main(["validate", str(dataset), "--calibrator", "omnisynth", "--noise", "0.3",
+                 "--out", str(tmp_path / "r"), "--no-verify"]) == 0
+    assert (tmp_path / "r" / "report.json").is_file()
+
+
+@pytest.mark.slow
+def test_motion_refuses_a_corrupted_dataset_unless_no_verify(table3_dataset, tmp_path, capsys):
+    data = tmp_path / "t3"
+    shutil.copytree(table3_dataset, data)
+    (data / "images/0001.png").write_bytes(b"not a png")
+    assert main(["motion", str(data), "--detector", "truth", "--out", str(tmp_path / "m")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "failed verification" in err[0] and "images/0001.png" in err[0]
+    assert main(["motion", str(data), "--detector", "truth", "--out", str(tmp_path / "m"),
+                 "--no-verify"]) == 0
+    cases = json.loads((tmp_path / "m" / "motion.json").read_text())["cases"]
+    assert set(cases) == {"a", "b", "c"}
+
+
+@pytest.mark.slow
+def test_a_navigation_memory_passes_and_its_truth_is_checked(tmp_path):
+    from omnisynth.navigation import load_navigation_spec
+    from omnisynth.navigation.views import teach
+    from tests.conftest import SCENES
+
+    memory = tmp_path / "memory"
+    teach(load_navigation_spec(SCENES / "navigation.toml", keys=2), memory)
+    assert verify_dataset(memory) == []
+    raw = json.loads((memory / "dataset.json").read_text())
+    frame = next(k for k, f in enumerate(raw["frames"]) if any(
+        t["corners_valid"].count(True) for t in f["targets"]))
+    target = next(k for k, t in enumerate(raw["frames"][frame]["targets"])
+                  if True in t["corners_valid"])
+    corner = raw["frames"][frame]["targets"][target]["corners_valid"].index(True)
+    raw["frames"][frame]["targets"][target]["corners_px"][corner][1] += 0.25
+    (memory / "dataset.json").write_text(json.dumps(raw))
+    problems = verify_dataset(memory)
+    assert len(problems) == 1 and f"corners_px[{corner}]: 0.25 px" in problems[0], problems
+    # the memory's embedded spec holds its teach views: a moved pose is caught as well
+    raw["frames"][frame]["targets"][target]["corners_px"][corner][1] -= 0.25
+    raw["frames"][0]["T_world_cam"][1][3] += 0.01
+    (memory / "dataset.json").write_text(json.dumps(raw))
+    assert any("frames[0]" in p and "T_world_cam" in p for p in verify_dataset(memory))
