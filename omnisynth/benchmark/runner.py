@@ -32,9 +32,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import omnisynth.validate
 from omnisynth import __version__
 from omnisynth.benchmark.suite import Scenario, Suite
 from omnisynth.core.reporting import one_line, write_json
+from omnisynth.render.dataset import write_dataset
+from omnisynth.validate.calibrators import registry as backends
+from omnisynth.validate.calibrators.base import CalibrationInput
+from omnisynth.validate.dataset.load import load_dataset
+from omnisynth.validate.detection.observe import observe
+from omnisynth.validate.metrics.compare import projection_difference
+from omnisynth.validate.metrics.entry import calibration_entry
+from omnisynth.validate.metrics.model_fields import camera_fields, parameter_errors
+from omnisynth.validate.models.camera_files import read_camera_file
 
 RESULT_FORMAT = 2
 """Version of the result files' layout (part of their key)."""
@@ -68,7 +78,6 @@ def code_fingerprint() -> str:
     """sha256 of every source file of omnisynth.validate (the calibrators, the helper run by
     mrcal's Python, the comparison and the report entry): a result made by other code is not
     reused."""
-    import omnisynth.validate
 
     root = Path(omnisynth.validate.__file__).parent
     digest = hashlib.sha256()
@@ -97,7 +106,6 @@ def _read_json(path: Path) -> dict[str, Any] | None:
 
 def _render(suite: Suite, scenario: Scenario, seed: int, folder: Path, executor: object,
             progress: BenchmarkProgress) -> None:
-    from omnisynth.render.dataset import write_dataset
 
     name = suite.dataset_name(scenario, seed)
 
@@ -111,9 +119,6 @@ def _render(suite: Suite, scenario: Scenario, seed: int, folder: Path, executor:
 
 def _entry(name: str, views: list, dataset: Any, width: int, height: int) -> dict[str, Any]:
     """Run one calibrator and make its report entry; any exception is a failed entry."""
-    from omnisynth.validate.calibrators import registry as backends
-    from omnisynth.validate.calibrators.base import CalibrationInput
-    from omnisynth.validate.metrics.entry import calibration_entry
 
     start = time.perf_counter()
     try:
@@ -134,8 +139,6 @@ def run_suite(suite: Suite, out: Path, executor: object = None,
               ) -> tuple[list[DatasetOutcome], dict[str, dict[str, dict[str, Any]]]]:
     """Render, detect and calibrate every dataset of ``suite`` under ``out``; returns the
     datasets and ``results[dataset][calibrator]`` (report entries)."""
-    from omnisynth.validate.dataset.load import load_dataset
-    from omnisynth.validate.detection.observe import observe
 
     progress = progress or BenchmarkProgress()
     pairs = [(s, seed) for s in suite.scenarios for seed in suite.seeds]
@@ -211,10 +214,6 @@ def _result_file(directory: Path, dataset: str) -> Path | None:
 def external_results(extra: dict[str, Path], outcomes: list[DatasetOutcome]
                      ) -> dict[str, dict[str, dict[str, Any]]]:
     """``results[dataset][NAME]`` for each ``--result NAME=DIR`` (module docstring)."""
-    from omnisynth.validate.dataset.load import load_dataset
-    from omnisynth.validate.metrics.compare import projection_difference
-    from omnisynth.validate.metrics.model_fields import camera_fields, parameter_errors
-    from omnisynth.validate.models.camera_files import read_camera_file
 
     out: dict[str, dict[str, dict[str, Any]]] = {o.name: {} for o in outcomes}
     for label, directory in extra.items():

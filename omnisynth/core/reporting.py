@@ -13,6 +13,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from omnisynth.core import locking
+
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
@@ -27,7 +29,6 @@ def prepare_output_folder(path: Path, flag: str = "--out", subfolders: tuple[str
     (else OutputFolderError naming ``flag``) and, unless ``lock`` is False, take its writer
     lock for the rest of the command (:mod:`omnisynth.core.locking`; FolderLockedError when another
     process is writing it)."""
-    from omnisynth.core import locking
 
     path = Path(path)
     try:

@@ -20,12 +20,12 @@ import numpy as np
 
 from omnisynth.exports.tools import _single_target
 from omnisynth.validate.dataset.load import Dataset
+from omnisynth.validate.detection.observe import observe
 
 
 def corner_rows(dataset: Dataset, truth: bool) -> dict[str, np.ndarray | None]:
     """Frame id -> (W*H, 3) rows (x, y, level; NaN level to skip), None where no board was
     found; from the classic detector or, with ``truth``, the exact corners."""
-    from omnisynth.validate.detection.observe import observe
 
     rows: dict[str, np.ndarray | None] = {str(f["id"]): None for f in dataset.raw["frames"]}
     if truth:

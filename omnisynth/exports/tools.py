@@ -27,6 +27,8 @@ import yaml
 
 from omnisynth.validate.dataset.load import Dataset
 from omnisynth.validate.errors import ValidationError
+from omnisynth.validate.models.camera_files import write_camera_file
+from omnisynth.validate.models.conversion import convert
 
 
 def _single_target(dataset: Dataset, tool: str, allowed: tuple[str, ...]) -> dict:
@@ -93,8 +95,6 @@ model for wide lenses (the unified model with distortion has no basalt form; it 
 def export_basalt(dataset: Dataset, out: Path, clock: object) -> dict:
     """Write aprilgrid.json, calibration-truth.json (the true camera as double sphere, fitted
     over the image by validate.conversion) and README.txt."""
-    from omnisynth.validate.models.camera_files import write_camera_file
-    from omnisynth.validate.models.conversion import convert
 
     target = _single_target(dataset, "basalt", ("aprilgrid",))
     grid = kalibr_target(target)

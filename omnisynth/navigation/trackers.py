@@ -19,7 +19,10 @@ import numpy as np
 
 from omnisynth.core.geometry import invert, transform_points
 from omnisynth.navigation.spec import NavigationSpec
+from omnisynth.render.poses import checker_outline
 from omnisynth.render.scene import target_truth
+from omnisynth.validate.detection.checkerboard import order_against_truth
+from omnisynth.validate.detection.registry import find_corners
 
 Corners = dict[tuple[str, int], np.ndarray]
 """(poster id, corner index) -> pixel (2,)."""
@@ -73,9 +76,6 @@ class DetectingTracker:
 
     def corners(self, t_world_cam: np.ndarray, gray: np.ndarray | None = None) -> Corners:
         """The posters' corners detected in ``gray`` (rendered from ``t_world_cam`` if None)."""
-        from omnisynth.render.poses import checker_outline
-        from omnisynth.validate.detection.checkerboard import order_against_truth
-        from omnisynth.validate.detection.registry import find_corners
 
         gray = self.render_gray(t_world_cam) if gray is None else gray
         t_cam_world = invert(t_world_cam)

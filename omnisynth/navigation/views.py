@@ -11,6 +11,10 @@ import numpy as np
 
 from omnisynth.navigation.spec import NavigationSpec
 from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.dataset import write_dataset
+from omnisynth.render.frame_renderer import FrameRenderer
+from omnisynth.render.response import apply_response
+from omnisynth.render.scene import Frame
 
 ViewRenderer = Callable[[np.ndarray], np.ndarray]
 """T_world_cam (4x4) -> 8-bit RGB view (H, W, 3)."""
@@ -22,7 +26,6 @@ def teach(spec: NavigationSpec, memory: Path, overwrite: bool = False,
     """Drive the teach path and write its views as a dataset in ``memory`` (resumable;
     ``executor``: render.executors, local by default); dataset.json's ``key_images`` lists
     the frames kept as key images."""
-    from omnisynth.render.dataset import write_dataset
 
     extra = {"key_images": spec.key_frame_ids(),
              "key_image_rule": f"every {spec.key_spacing} m of the teach path",
@@ -34,9 +37,6 @@ def teach(spec: NavigationSpec, memory: Path, overwrite: bool = False,
 def view_renderer(spec: NavigationSpec, camera: UnifiedCamera) -> ViewRenderer:
     """A renderer of the spec's scene seen by ``camera`` at ``step_spp`` samples per pixel,
     after the spec's camera response (seeded, so a pose always gives the same image)."""
-    from omnisynth.render.frame_renderer import FrameRenderer
-    from omnisynth.render.response import apply_response
-    from omnisynth.render.scene import Frame
 
     renderer = FrameRenderer(dataclasses.replace(
         spec.dataset, camera=camera,
