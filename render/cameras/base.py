@@ -26,6 +26,15 @@ class CameraParameterError(ValueError):
     """A camera parameter is outside its allowed range; the message names the field."""
 
 
+def short_integer(value: Any) -> str:
+    """``repr(value)``, but an integer of 13 digits or more as ``d.dde+N`` (exact digits; a
+    Python int of any size, which float formatting cannot take beyond 1e308)."""
+    if isinstance(value, bool) or not isinstance(value, int) or abs(value) < 10**12:
+        return repr(value)
+    digits = str(abs(value))
+    return f"{'-' if value < 0 else ''}{digits[0]}.{digits[1:3]}e+{len(digits) - 1}"
+
+
 def finite_number(where: str, value: Any) -> float:
     """``value`` as a float, or CameraParameterError naming ``where``. Only numbers (Python or
     NumPy integers and floats) are accepted: never a bool, and never a string, even one that
@@ -37,7 +46,8 @@ def finite_number(where: str, value: Any) -> float:
     except OverflowError:  # an integer beyond the float range
         number = math.inf
     if not math.isfinite(number):
-        raise CameraParameterError(f"{where}: must be a finite number, got {value!r}")
+        raise CameraParameterError(f"{where}: must be a finite number, got "
+                                   f"{short_integer(value)}")
     return number
 
 
@@ -50,9 +60,8 @@ def image_size(where: str, value: Any) -> int:
     """An image dimension: an integer in [1, MAX_IMAGE_SIZE] (pixels)."""
     if (isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer)
             or not 1 <= value <= MAX_IMAGE_SIZE):
-        shown = value if not isinstance(value, int) or abs(value) < 10**12 else f"{value:.3g}"
-        raise CameraParameterError(
-            f"{where}: must be an integer in [1, {MAX_IMAGE_SIZE}] (pixels), got {shown!r}")
+        raise CameraParameterError(f"{where}: must be an integer in [1, {MAX_IMAGE_SIZE}] "
+                                   f"(pixels), got {short_integer(value)}")
     return int(value)
 
 

@@ -11,6 +11,7 @@ add at least two cases below and, where one exists, a reference check.
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass
 
 import cv2
@@ -557,3 +558,15 @@ def test_a_negative_focal_length_is_refused_by_name(case):
     for name in focal:
         with pytest.raises(CameraParameterError, match=rf"camera\.{name}\b"):
             dataclasses.replace(cam, **{name: -getattr(cam, name)})
+
+
+@pytest.mark.parametrize("value, shown", [(10**400, "1.00e+400"), (-(10**30), "-1.00e+30"),
+                                          (123_456_789_012_345, "1.23e+14"), (0, "0"),
+                                          (True, "True"), (640.5, "640.5")])
+def test_an_image_size_out_of_range_is_named_whatever_its_size(value, shown):
+    """A TOML integer has no size limit: 10**400 cannot become a float, and the message must
+    still be one line naming the field (found by tests/render/test_spec.py's hypothesis)."""
+    from omnisynth.render.cameras.base import image_size
+
+    with pytest.raises(CameraParameterError, match=rf"^camera\.width: .* got {re.escape(shown)}$"):
+        image_size("camera.width", value)
