@@ -24,6 +24,7 @@ from omnisynth.validate.calibrators.photometric import run as photometric_run
 from omnisynth.validate.calibrators.photometric.run import STARTS as PHOTOMETRIC_STARTS
 from omnisynth.validate.dataset.load import Dataset
 from omnisynth.validate.detection.observe import observe
+from omnisynth.validate.detection.registry import checkerboard_detectors
 from omnisynth.validate.errors import ValidationError
 from omnisynth.validate.metrics.compare import parameter_errors, projection_difference
 from omnisynth.validate.metrics.entry import calibration_entry
@@ -49,6 +50,7 @@ class ValidationSettings:
     calibrators: list[str] = field(default_factory=lambda: list(DEFAULT_CALIBRATORS))
     results: list[Path] = field(default_factory=list)
     detector: str = "classic"
+    compare_detectors: bool = False  # run every checkerboard detector for the comparison
     noise: float | None = None  # pixels; set: calibrate the truth plus this noise
     seed: int = 0
     loss: str = "linear"
@@ -171,8 +173,8 @@ def _external_entry(camera: UnifiedCamera, truth: UnifiedCamera) -> tuple[dict[s
 def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
                      progress: Progress | None = None) -> dict[str, Any]:
     """Run the validation (see the module docstring) into ``out``; returns report.json's
-    content. ``out`` must exist and be writable
-(:func:`omnisynth.core.reporting.prepare_output_folder`).
+    content. ``out`` must exist and be writable (see
+    :func:`omnisynth.core.reporting.prepare_output_folder`).
     """
     settings = settings.validated()
     progress = progress or Progress()
@@ -181,8 +183,11 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
                                     scale=settings.scale_calibration) for p in settings.results}
 
     source = "truth" if settings.noise is not None else settings.detector
-    views, stats = observe(dataset, source, noise_sigma=settings.noise or 0.0,
-                           seed=settings.seed, progress=progress.view)
+    views, stats = [], {}  # only --result files: nothing to detect
+    if settings.calibrators:
+        views, stats = observe(dataset, source, detectors=detectors_to_run(settings, source),
+                               noise_sigma=settings.noise or 0.0, seed=settings.seed,
+                               progress=progress.view)
 
     entries, diffs = {}, {}
     given = CalibrationInput(views, truth.width, truth.height, loss=settings.loss,
@@ -232,6 +237,17 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
     report["plots"] = plots(out, dataset, results, diffs, views)
     write_report(out, report)
     return report
+
+
+def detectors_to_run(settings: ValidationSettings, source: str) -> tuple[str, ...]:
+    """The image detectors whose statistics the report gives: every checkerboard detector
+    with ``compare_detectors``; else the one whose corners are calibrated, and none when the
+    corners are the truth or nothing is calibrated (only ``--result`` files)."""
+    if settings.compare_detectors:
+        return checkerboard_detectors()
+    if source == "truth" or not settings.calibrators:
+        return ()
+    return (source,)
 
 
 def _source_label(dataset: Dataset, source: str, noise: float | None) -> str:

@@ -1,11 +1,18 @@
 """The leaderboard's plots (matplotlib, Agg), one figure per file:
 
-* ``projection_difference.png``: projection difference mean (px, log scale) per scenario, one
-  marker per calibrator (missing where no seed succeeded);
+* ``projection_difference.png``: the headline, per scenario and calibrator (px, log scale):
+  the board-aligned projection difference over the pixels the corners covered (where the data
+  constrained the model, in the frame the boards' poses give: a splined model's frame is free
+  to turn), and beside it the whole-image difference (which also judges extrapolation);
+  missing where no seed succeeded;
 * ``success.png``: success rate per scenario and calibrator (a grid);
 * ``honesty.png``: for calibrators with an uncertainty, the share of seen pixels within 1 and
-  2 predicted sigmas per scenario beside the Gaussian rates;
+  2 predicted sigmas per scenario beside the Gaussian rates (markers only: the scenarios are
+  unrelated, so no line joins them);
 * ``time.png``: calibration time per scenario and calibrator (s, log scale).
+
+Every figure gives a calibrator the same colour (:func:`colours`: its place in the
+leaderboard's calibrator list).
 """
 
 from __future__ import annotations
@@ -29,22 +36,59 @@ def _grid(board: dict[str, Any], key: str) -> tuple[list[str], list[str], np.nda
     return scenarios, calibrators, values
 
 
-def _per_scenario(path: Path, board: dict[str, Any], key: str, ylabel: str, title: str,
-                  log: bool) -> str:
+def colours(board: dict[str, Any]) -> dict[str, Any]:
+    """One colour per calibrator, the same in every figure: tab10 (tab20 beyond ten) by the
+    calibrator's place in the leaderboard's list."""
     plt = pyplot()
+    names = list(board["calibrators"])
+    cmap = plt.get_cmap("tab10" if len(names) <= 10 else "tab20")
+    return {name: cmap(k % cmap.N) for k, name in enumerate(names)}
+
+
+def _markers(ax: Any, board: dict[str, Any], key: str, colour: dict[str, Any],
+             filled: bool = True, label: bool = True) -> list[str]:
+    """Per scenario, one marker per calibrator (offset side by side); the scenarios."""
     scenarios, calibrators, values = _grid(board, key)
-    fig, ax = plt.subplots(figsize=(max(7.0, 0.8 * len(scenarios) + 3), 4.8))
     x = np.arange(len(scenarios))
     width = 0.8 / max(len(calibrators), 1)
     for k, name in enumerate(calibrators):
-        ax.plot(x + (k - (len(calibrators) - 1) / 2) * width, values[k], "o", label=name)
+        ax.plot(x + (k - (len(calibrators) - 1) / 2) * width, values[k], "o", ls="none",
+                color=colour[name], mfc=colour[name] if filled else "none",
+                label=name if label else None)
+    ax.set_xticks(x, scenarios, rotation=35, ha="right")
+    ax.grid(True, which="both", alpha=0.3)
+    return scenarios
+
+
+def _per_scenario(path: Path, board: dict[str, Any], key: str, ylabel: str, title: str,
+                  log: bool) -> str:
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(max(7.0, 0.8 * len(board["scenarios"]) + 3), 4.8))
+    _markers(ax, board, key, colours(board))
     if log:
         ax.set_yscale("log")
-    ax.set_xticks(x, scenarios, rotation=35, ha="right")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
+    return save_figure(fig, path)
+
+
+def projection_figure(path: Path, board: dict[str, Any]) -> str:
+    """The headline: board-aligned difference over the covered pixels, and the whole-image
+    difference beside it, on one log scale."""
+    plt = pyplot()
+    colour = colours(board)
+    fig, (left, right) = plt.subplots(1, 2, sharey=True, figsize=(
+        2 * max(6.0, 0.7 * len(board["scenarios"]) + 2.5), 5.0))
+    _markers(left, board, "board_aligned_seen_mean_px", colour)
+    _markers(right, board, "projection_diff_mean_px", colour, filled=False, label=False)
+    left.set_yscale("log")
+    left.set_ylabel("projection difference mean (px)")
+    left.set_title("over the covered pixels, board-aligned (where the data constrained it)",
+                   fontsize=9)
+    right.set_title("over the whole image (extrapolation included)", fontsize=9)
+    left.legend(fontsize=7, ncol=2)
+    fig.suptitle("lift with the recovered model, project with the truth")
     return save_figure(fig, path)
 
 
@@ -70,16 +114,21 @@ def honesty_figure(path: Path, board: dict[str, Any]) -> str | None:
     keep = [k for k in range(len(calibrators)) if np.isfinite(one[k]).any()]
     if not keep:
         return None
+    colour = colours(board)
     fig, ax = plt.subplots(figsize=(max(7.0, 0.8 * len(scenarios) + 3), 4.8))
     x = np.arange(len(scenarios))
-    for k in keep:
-        line, = ax.plot(x, 100 * one[k], "o-", label=f"{calibrators[k]}: within 1 sigma")
-        ax.plot(x, 100 * two[k], "s--", color=line.get_color(),
+    width = 0.8 / max(len(keep), 1)
+    for j, k in enumerate(keep):
+        at = x + (j - (len(keep) - 1) / 2) * width
+        c = colour[calibrators[k]]
+        ax.plot(at, 100 * one[k], "o", ls="none", color=c,
+                label=f"{calibrators[k]}: within 1 sigma")
+        ax.plot(at, 100 * two[k], "s", ls="none", color=c, mfc="none",
                 label=f"{calibrators[k]}: within 2 sigma")
     ax.axhline(100 * board["gaussian_within_1_sigma"], color="k", lw=1, ls=":")
     ax.axhline(100 * board["gaussian_within_2_sigma"], color="k", lw=1, ls="-.")
     ax.set_xticks(x, scenarios, rotation=35, ha="right")
-    ax.set_ylim(0, 100)
+    ax.set_ylim(0, 104)  # room for the markers at 100 %
     ax.set_ylabel("seen pixels within k predicted sigmas (%)")
     ax.set_title("is the predicted uncertainty honest? (black: Gaussian rates)")
     ax.grid(True, alpha=0.3)
@@ -90,9 +139,7 @@ def honesty_figure(path: Path, board: dict[str, Any]) -> str | None:
 def figures(out: Path, board: dict[str, Any]) -> list[str]:
     """Write the module docstring's figures into ``out``; returns their file names."""
     written = [
-        _per_scenario(out / "projection_difference.png", board, "projection_diff_mean_px",
-                      "projection difference mean (px)",
-                      "lift with the recovered model, project with the truth", True),
+        projection_figure(out / "projection_difference.png", board),
         success_figure(out / "success.png", board),
         _per_scenario(out / "time.png", board, "seconds", "calibration time (s)",
                       "time per calibration", True),

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from omnisynth.commands.render import add_executor_arguments, executor_from
+from omnisynth.core.progress import progress_bar, say
 
 INTERRUPTED_HINT = ("rendered frames and finished results are kept, run the same command "
                     "again to resume")
@@ -68,13 +66,13 @@ def run(args: argparse.Namespace) -> int:
     extra = parse_results(args.result, list(suite.calibrators))
     executor = executor_from(args)
     out = prepare_output_folder(args.out)
-    bars: dict[str, tqdm] = {}
+    bars: dict[str, Any] = {}
     n_calibrators = len(suite.calibrators)
 
     def total(n: int) -> None:
-        bars["datasets"] = tqdm(total=n, desc="datasets", unit="dataset", file=sys.stderr)
-        bars["calibrations"] = tqdm(total=n * n_calibrators, desc="calibrations",
-                                    unit="run", file=sys.stderr)
+        bars["datasets"] = progress_bar(total=n, desc="datasets", unit="dataset")
+        bars["calibrations"] = progress_bar(total=n * n_calibrators, desc="calibrations",
+                                            unit="run")
 
     def started(name: str) -> None:
         bars["datasets"].set_postfix_str(name)
@@ -84,15 +82,15 @@ def run(args: argparse.Namespace) -> int:
         if bar is None or bar.desc != f"rendering {name}":
             if bar is not None:
                 bar.close()
-            bar = bars["frames"] = tqdm(total=n, desc=f"rendering {name}", unit="frame",
-                                        file=sys.stderr, leave=False)
+            bar = bars["frames"] = progress_bar(total=n, desc=f"rendering {name}",
+                                                unit="frame", leave=False)
         bar.set_postfix_str(status)
         bar.update(done - bar.n)
 
     def dataset_done(name: str, status: str) -> None:
         bars["datasets"].update(1)
         if status != "ok":
-            tqdm.write(f"{name}: {status}", file=sys.stderr)
+            say(f"{name}: {status}")
 
     def calibration_done(name: str, calibrator: str, entry: dict[str, Any],
                          reused: bool) -> None:
@@ -104,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
             detail = f"failed ({entry.get('reason')})"
         seconds = entry.get("seconds")
         when = "reused" if reused else (f"{seconds:.1f} s" if seconds is not None else "")
-        tqdm.write(f"{name} {calibrator}: {detail} [{when}]", file=sys.stderr)
+        say(f"{name} {calibrator}: {detail} [{when}]")
 
     try:
         board = run_benchmark(suite, out, extra, executor=executor, progress=BenchmarkProgress(

@@ -54,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
         verify_inputs(args.dataset)
     with staged_folder(args.out, args.overwrite) as stage:
         options = {"truth": args.truth} if args.format == "mrcal" else {}
-        summary = FORMATS[args.format](dataset, stage, clock, **options)
+        summary = FORMATS[args.format](dataset, stage, clock, named=args.out.absolute(),
+                                       **options)
     print(f"wrote {args.format} export of {summary['frames']} frames to {args.out} "
           f"(see {args.out / 'README.txt'})")
     return 0

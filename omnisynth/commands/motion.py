@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
+from omnisynth.core.progress import progress_bar
 from omnisynth.validate.calibrators import registry
 from omnisynth.validate.detection.registry import corner_sources
 
@@ -29,7 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--detector", choices=corner_sources(), default="classic",
                    help="corners from a detector, or the exact ground truth")
     m.add_argument("--out", type=Path, metavar="DIR",
-                   help="output folder (default: DATASET/motion)")
+                   help="output folder (default: DATASET-motion beside the dataset)")
     m.add_argument("--no-verify", action="store_true",
                    help="skip the dataset's integrity check (checksums, image sizes)")
 
@@ -58,7 +56,7 @@ def _calibration(arg: str, dataset: Any, views: list, scale: bool = False) -> tu
 
 def run(args: argparse.Namespace) -> int:
     """Detect, estimate every pair's motion, write motion.json and motion.md."""
-    from omnisynth.core.reporting import prepare_output_folder, write_json
+    from omnisynth.core.reporting import beside, prepare_output_folder, write_json
     from omnisynth.validate.calibrators.registry import names
     from omnisynth.validate.dataset.load import load_dataset
     from omnisynth.validate.detection.observe import observe
@@ -79,8 +77,8 @@ def run(args: argparse.Namespace) -> int:
     # truth or a file: read (and size-checked) now; a calibrator runs after the detection
     known = None if args.calibration in names() else _calibration(
         args.calibration, dataset, [], scale=args.scale_calibration)
-    out = prepare_output_folder(args.out or args.dataset / "motion")
-    with tqdm(total=len(dataset.views), desc="detecting", unit="view", file=sys.stderr) as bar:
+    out = prepare_output_folder(args.out or beside(args.dataset, "motion"))
+    with progress_bar(total=len(dataset.views), desc="detecting", unit="view") as bar:
         views, _ = observe(dataset, args.detector, detectors=(),
                            progress=lambda _vid: bar.update(1))
     camera, source = known or _calibration(args.calibration, dataset, views)

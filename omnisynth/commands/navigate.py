@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 from pathlib import Path
-
-from tqdm import tqdm
 
 from omnisynth.commands.common import EXIT_CHECK_FAILED
 from omnisynth.commands.render import add_executor_arguments, executor_from
+from omnisynth.core.progress import progress_bar
 
 INTERRUPTED_HINT = "finished frames are kept, run the same command again to resume"
 """What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
@@ -69,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         source = f"file {args.calibration}"
     check_variant(spec.dataset.render.variant)  # a CUDA variant without a GPU: before rendering
     out = prepare_output_folder(args.out)
-    with tqdm(desc="learning: teach path", unit="frame", file=sys.stderr) as bar:
+    with progress_bar(desc="learning: teach path", unit="frame") as bar:
         def learned(done: int, total: int, status: str) -> None:
             bar.total = total
             bar.update(done - bar.n)
@@ -81,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     if args.tracker == "detected":
         tracker = DetectingTracker(spec, gray_renderer(view_renderer(spec, cam)))
         keys = key_images(spec, out / "memory")
-    with tqdm(desc="navigating", unit="step", file=sys.stderr) as bar:
+    with progress_bar(desc="navigating", unit="step") as bar:
         def progress(record: object) -> None:
             bar.set_postfix_str(f"t={record.t:.1f}s key {record.key + 1} y={record.est_y:+.3f}m "
                                 f"{record.points} pts")

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
-
-from tqdm import tqdm
+from typing import Any
 
 from omnisynth.commands.common import resolution
+from omnisynth.core.progress import progress_bar
 
 INTERRUPTED_HINT = "finished frames are kept, run the same command again to resume"
 """What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
@@ -73,12 +72,11 @@ def run(args: argparse.Namespace) -> int:
               f"{args.out}, {plan['frames'] - plan['complete']} to render (dry run: nothing "
               "written)")
         return 0
-    bars: list[tqdm] = []  # opened at the first frame, after every input check
+    bars: list[Any] = []  # opened at the first frame, after every input check
 
     def progress(done: int, total: int, status: str) -> None:
         if not bars:
-            bars.append(tqdm(total=total, desc=f"rendering {spec.name}", unit="frame",
-                             file=sys.stderr))
+            bars.append(progress_bar(total=total, desc=f"rendering {spec.name}", unit="frame"))
         bars[0].set_postfix_str(status)
         bars[0].update(done - bars[0].n)
 

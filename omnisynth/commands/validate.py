@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
-
-from tqdm import tqdm
+from typing import Any
 
 from omnisynth.commands.common import EXIT_CHECK_FAILED
+from omnisynth.core.progress import progress_bar, say
 from omnisynth.validate.calibrators.base import LOSSES
 from omnisynth.validate.calibrators.photometric.run import (
     DEFAULT_BLUR_PX,
@@ -42,7 +41,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="scale a --result file calibrated for another image size to the "
                         "dataset's (default: refuse it)")
     v.add_argument("--detector", choices=checkerboard_detectors(), default="classic",
-                   help="corner detector whose corners are calibrated (both are reported)")
+                   help="corner detector whose corners are calibrated")
+    v.add_argument("--compare-detectors", action="store_true",
+                   help="also run every other checkerboard detector and compare them with the "
+                        "truth in the report (default: only the detector calibrated, none "
+                        "with --noise)")
     v.add_argument("--noise", type=float, metavar="SIGMA",
                    help="calibrate ground-truth corners plus Gaussian noise of SIGMA pixels "
                         "instead of detected corners")
@@ -62,7 +65,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"{PHOTOMETRIC} uses every N-th pixel in x and y (default "
                         f"{DEFAULT_STEP})")
     v.add_argument("--out", type=Path, metavar="DIR",
-                   help="report folder (default: DATASET/report)")
+                   help="report folder (default: DATASET-report beside the dataset)")
     v.add_argument("--no-verify", action="store_true",
                    help="skip the dataset's integrity check (checksums, image sizes)")
     v.add_argument("--expect-xi", type=float, metavar="V", help="exit non-zero unless the "
@@ -75,14 +78,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate, showing progress; exit 1 when --expect-xi is given and missed."""
-    from omnisynth.core.reporting import prepare_output_folder
+    from omnisynth.core.reporting import beside, prepare_output_folder
     from omnisynth.validate.dataset.load import load_dataset
     from omnisynth.validate.models.results import read_result
     from omnisynth.validate.validation import Progress, ValidationSettings, validate_dataset
 
     calibrators = args.calibrator or (list(DEFAULT_CALIBRATORS) if not args.result else [])
     settings = ValidationSettings(
-        calibrators=calibrators, results=args.result, detector=args.detector, noise=args.noise,
+        calibrators=calibrators, results=args.result, detector=args.detector,
+        compare_detectors=args.compare_detectors, noise=args.noise,
         seed=args.seed, loss=args.loss, loss_scale=args.loss_scale, expect_xi=args.expect_xi,
         xi_tol=args.xi_tol, check=args.check,
         scale_calibration=args.scale_calibration, photometric_start=args.photometric_start,
@@ -96,14 +100,14 @@ def run(args: argparse.Namespace) -> int:
     for path in settings.results:  # a bad --result fails before the report folder is made
         read_result(path, dataset.camera.width, dataset.camera.height,
                     scale=settings.scale_calibration)
-    out = prepare_output_folder(args.out or args.dataset / "report")
+    out = prepare_output_folder(args.out or beside(args.dataset, "report"))
 
-    bars: dict[str, tqdm] = {}  # opened when their work starts (after the inputs are read)
+    bars: dict[str, Any] = {}  # opened when their work starts (after the inputs are read)
 
     def viewed(_view_id: str) -> None:
         if "detecting" not in bars:
-            bars["detecting"] = tqdm(total=len(dataset.views), desc="detecting", unit="view",
-                                     file=sys.stderr)
+            bars["detecting"] = progress_bar(total=len(dataset.views), desc="detecting",
+                                             unit="view")
         bars["detecting"].update(1)
 
     running = [""]  # the calibrator being run, for its iterations' lines
@@ -111,23 +115,25 @@ def run(args: argparse.Namespace) -> int:
     def started(name: str, n_views: int) -> None:
         running[0] = name
         if "calibrating" not in bars:
-            bars["calibrating"] = tqdm(total=len(settings.calibrators), desc="calibrating",
-                                       unit="calibrator", file=sys.stderr)
+            if "detecting" in bars:  # detection is over: its bar closes before calibration's
+                bars["detecting"].close()
+            bars["calibrating"] = progress_bar(total=len(settings.calibrators),
+                                               desc="calibrating", unit="calibrator")
         bars["calibrating"].set_postfix_str(f"{name} ({n_views} views)")
 
     def done(result: CalibrationResult) -> None:
-        bars["calibrating"].update(1)
         xi = getattr(result.camera, "xi", None)
         if result.camera is None:
             detail = f" ({result.reason})"
         else:
             detail = (f", xi = {xi:.4f}" if xi is not None else "") + (
                 f", rms {result.rms_px:.3f} px" if result.rms_px is not None else "")
-        tqdm.write(f"{result.name}: {result.status}{detail}", file=sys.stderr)
+        say(f"{result.name}: {result.status}{detail}")
+        bars["calibrating"].update(1)
 
     def iterated(iteration: int, rms: float, pixels: int, seconds: float) -> None:
-        tqdm.write(f"{running[0]}: iteration {iteration}, residual RMS {rms:.5f} on "
-                   f"{pixels} pixels, {seconds:.1f} s", file=sys.stderr)
+        say(f"{running[0]}: iteration {iteration}, residual RMS {rms:.5f} on {pixels} "
+            f"pixels, {seconds:.1f} s")
 
     try:
         report = validate_dataset(dataset, out, settings, Progress(

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
-
-from tqdm import tqdm
+from typing import Any
 
 from omnisynth.commands.common import EXIT_CHECK_FAILED, EXIT_OK
+from omnisynth.core.progress import progress_bar
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -37,12 +36,12 @@ def run(args: argparse.Namespace) -> int:
         raise ValidationError(f"DATASET {args.dataset}: "
                               f"{'not a folder' if args.dataset.exists() else 'no such folder'}")
 
-    bar: tqdm | None = None
+    bar: Any = None
 
     def progress(done: int, total: int) -> None:
         nonlocal bar
         if bar is None:
-            bar = tqdm(total=total, desc="verifying", unit="frame", file=sys.stderr)
+            bar = progress_bar(total=total, desc="verifying", unit="frame")
         bar.update(1)
 
     start = time.perf_counter()

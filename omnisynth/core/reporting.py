@@ -49,6 +49,16 @@ def prepare_output_folder(path: Path, flag: str = "--out", subfolders: tuple[str
     return path
 
 
+def beside(dataset: Path, kind: str) -> Path:
+    """The default output folder of a command reading ``dataset``: ``<dataset>-<kind>`` next
+    to it, never inside it (a dataset folder holds only what ``render`` wrote, so it can be
+    verified, packed and shared as it is)."""
+    dataset = Path(dataset)
+    if dataset.name in ("", ".."):  # "." or "..": name the folder itself
+        dataset = dataset.resolve()
+    return dataset.parent / f"{dataset.name}-{kind}"
+
+
 def one_line(err: BaseException) -> str:
     """An exception's message on one line (line breaks become '; ')."""
     return "; ".join(part.strip() for part in str(err).splitlines() if part.strip())

@@ -95,8 +95,9 @@ def sensor_yaml(dataset: Dataset, rate_hz: float) -> str:
         f"distortion_coefficients: [{cam.k1!r}, {cam.k2!r}, {cam.p1!r}, {cam.p2!r}]\n")
 
 
-def export(dataset: Dataset, out: Path, clock: Clock) -> dict:
-    """Write the EuRoC folder of ``dataset`` into ``out``; returns a summary."""
+def export(dataset: Dataset, out: Path, clock: Clock, named: Path | None = None) -> dict:
+    """Write the EuRoC folder of ``dataset`` into ``out`` (``named``: the folder's final path,
+    which its README names; ``out`` by default); returns a summary."""
     cam0 = out / "mav0" / "cam0"
     (cam0 / "data").mkdir(parents=True)
     stamps, rate_hz = frame_stamps(frames(dataset), clock)
@@ -112,8 +113,21 @@ def export(dataset: Dataset, out: Path, clock: Clock) -> dict:
     truth.mkdir(parents=True)
     (truth / "data.csv").write_text(
         "\n".join([GROUND_TRUTH_HEADER, *ground_truth_rows(dataset, stamps)]) + "\n")
-    (out / "README.txt").write_text(readme(dataset, out))
+    (out / "README.txt").write_text(readme(dataset, named or out))
     return {"frames": len(stamps), "first_ns": stamps[0], "last_ns": stamps[-1]}
+
+
+def basalt_lines(dataset: Dataset, out: Path) -> str:
+    """basalt's command for an AprilGrid dataset; for another target, that basalt calibrates
+    with AprilGrids only (basalt's calibration reads ``--aprilgrid`` alone)."""
+    kinds = [t.get("type", "checkerboard") for t in dataset.raw.get("targets") or []]
+    if kinds == ["aprilgrid"]:
+        return (f"basalt (the target file: omnisynth export --format basalt):\n"
+                f"    basalt_calibrate --dataset-path {out} --dataset-type euroc \\\n"
+                f"        --aprilgrid aprilgrid.json --result-path basalt_result "
+                f"--cam-types ds\n")
+    return (f"basalt calibrates with AprilGrids only; this dataset's target is "
+            f"{', '.join(kinds) or 'none'} (render scenes/aprilgrid_calib.toml for basalt)\n")
 
 
 def readme(dataset: Dataset, out: Path) -> str:
@@ -131,10 +145,7 @@ Kalibr (ROS1): make a bag, then calibrate (the target file: omnisynth export --f
     kalibr_bagcreater --folder {out}/mav0 --output-bag omnisynth.bag
     kalibr_calibrate_cameras --bag omnisynth.bag --topics /cam0/image_raw \\
         --models omni-radtan --target target.yaml
-basalt:
-    basalt_calibrate --dataset-path {out} --dataset-type euroc \\
-        --aprilgrid aprilgrid.json --result-path basalt_result --cam-types ds
-
+{basalt_lines(dataset, out)}
 Bring the result back (image size and model are read from the file):
     omnisynth validate {dataset.root} --result camchain-omnisynth.yaml
 """

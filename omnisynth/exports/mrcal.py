@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from omnisynth.exports.tools import _single_target
+from omnisynth.validate.calibrators.mrcal import SPLINED_LENSMODEL
 from omnisynth.validate.dataset.load import Dataset
 from omnisynth.validate.detection.observe import observe
 
@@ -53,8 +54,10 @@ def vnl_lines(rows: dict[str, np.ndarray | None], names: dict[str, str]) -> list
     return lines
 
 
-def export(dataset: Dataset, out: Path, clock: object, truth: bool = False) -> dict:
-    """Copy the images, write corners.vnl and README.txt."""
+def export(dataset: Dataset, out: Path, clock: object, truth: bool = False,
+           named: Path | None = None) -> dict:
+    """Copy the images, write corners.vnl and README.txt (``named``: the folder's final path;
+    the README's commands run in it)."""
     target = _single_target(dataset, "mrcal", ("checkerboard",))
     (out / "images").mkdir()
     names = {}
@@ -73,9 +76,10 @@ images/NNNN.png   the dataset's images
 corners.vnl       their chessboard corners ({'exact truth' if truth else 'detected'}),
                   {cols} x {rows_n} per image in grid order, '-' where a corner is skipped
 
-In this folder (mrcal runs in Debian's python3: apt install mrcal):
+In {named or out} (mrcal runs in Debian's python3: apt install mrcal), as
+omnisynth's mrcal-splined calibrator runs it:
     mrcal-calibrate-cameras --corners-cache corners.vnl \\
-        --lensmodel LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=16_Ny=12_fov_x_deg=200 \\
+        --lensmodel {SPLINED_LENSMODEL} \\
         --focal {focal:.1f} --object-spacing {target['square_size']!r} \\
         --object-width-n {cols} --object-height-n {rows_n} 'images/*.png'
 (--focal: fu / (1 + xi) of the true camera, its slope at the centre in pixels per radian.)

@@ -44,8 +44,9 @@ def image_message(store, pixels: np.ndarray, stamp_ns: int, seq: int):  # noqa: 
                           data=np.ascontiguousarray(pixels, dtype=np.uint8).ravel())
 
 
-def export(dataset: Dataset, out: Path, clock: Clock) -> dict:
-    """Write ``out/omnisynth.bag`` and its README; returns a summary."""
+def export(dataset: Dataset, out: Path, clock: Clock, named: Path | None = None) -> dict:
+    """Write ``out/omnisynth.bag`` and its README (``named``: the folder's final path, which
+    the README names; ``out`` by default); returns a summary."""
     from rosbags.rosbag1 import Writer
 
     store = typestore()
@@ -55,7 +56,7 @@ def export(dataset: Dataset, out: Path, clock: Clock) -> dict:
         for k, (t, frame) in enumerate(zip(stamps, frames(dataset), strict=True)):
             message = image_message(store, gray_image(dataset.root / frame["image"]), t, k)
             writer.write(connection, t, store.serialize_ros1(message, MSGTYPE))
-    (out / "README.txt").write_text(readme(dataset, out))
+    (out / "README.txt").write_text(readme(dataset, named or out))
     return {"frames": len(stamps), "first_ns": stamps[0], "last_ns": stamps[-1],
             "topic": TOPIC}
 

@@ -66,8 +66,11 @@ def kalibr_camchain(dataset: Dataset) -> dict:
     return {"cam0": cam}
 
 
-def export_kalibr(dataset: Dataset, out: Path, clock: object) -> dict:
-    """Write target.yaml, camchain-truth.yaml and README.txt."""
+def export_kalibr(dataset: Dataset, out: Path, clock: object, named: Path | None = None
+                  ) -> dict:
+    """Write target.yaml, camchain-truth.yaml and README.txt (``named``: the folder's final
+    path, which the README names)."""
+    place = named or out
     target = _single_target(dataset, "Kalibr", ("aprilgrid", "checkerboard"))
     (out / "target.yaml").write_text(yaml.safe_dump(kalibr_target(target), sort_keys=False))
     (out / "camchain-truth.yaml").write_text(
@@ -80,7 +83,7 @@ camchain-truth.yaml   the true camera (omni-radtan), to compare with Kalibr's re
 Make a bag of the images (omnisynth export --format rosbag, or --format euroc and
 kalibr_bagcreater), then:
     kalibr_calibrate_cameras --bag omnisynth.bag --topics /cam0/image_raw \\
-        --models omni-radtan --target {out}/target.yaml
+        --models omni-radtan --target {place}/target.yaml
 and validate Kalibr's result against the truth:
     omnisynth validate {dataset.root} --result camchain-omnisynth.yaml
 """)
@@ -92,7 +95,8 @@ BASALT_MODEL = "ds"
 model for wide lenses (the unified model with distortion has no basalt form; it is fitted)."""
 
 
-def export_basalt(dataset: Dataset, out: Path, clock: object) -> dict:
+def export_basalt(dataset: Dataset, out: Path, clock: object, named: Path | None = None
+                  ) -> dict:
     """Write aprilgrid.json, calibration-truth.json (the true camera as double sphere, fitted
     over the image by validate.conversion) and README.txt."""
 
@@ -111,7 +115,7 @@ calibration-truth.json    the true camera as basalt's double sphere ({fitted.met
 
 Export the images as a EuRoC folder (omnisynth export --format euroc --out EUROC), then:
     basalt_calibrate --dataset-path EUROC --dataset-type euroc \\
-        --aprilgrid {out}/aprilgrid.json --result-path basalt_result --cam-types ds
+        --aprilgrid {named or out}/aprilgrid.json --result-path basalt_result --cam-types ds
 and validate basalt's result against the truth:
     omnisynth validate {dataset.root} --result basalt_result/calibration.json
 """)

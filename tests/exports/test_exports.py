@@ -97,7 +97,7 @@ def test_an_export_is_written_whole_or_not_at_all(room_dataset, tmp_path, capsys
 
     out = tmp_path / "euroc"
 
-    def failing(dataset, folder, clock):
+    def failing(dataset, folder, clock, named=None):
         (folder / "half").write_text("x")
         raise OSError(28, "No space left on device", str(folder / "half"))
 
@@ -245,3 +245,24 @@ def test_the_mrcal_corners_are_full_grids_in_grid_order(calib8_dataset, tmp_path
             assert error < (1e-9 if truth else 1.0)
     assert "mrcal-calibrate-cameras --corners-cache corners.vnl" in (
         out / "README.txt").read_text()
+
+
+@pytest.mark.parametrize("fmt", ["euroc", "rosbag", "kalibr", "mrcal"])
+def test_every_readme_names_the_final_folder_and_our_own_settings(calib8_dataset, tmp_path,
+                                                                   fmt):
+    """A README's commands name the folder where the export ends up, never the staging
+    folder it was written in; the mrcal README's lens model is the one omnisynth's
+    mrcal-splined calibrator uses; the EuRoC README of a checkerboard set does not suggest
+    basalt's AprilGrid calibration."""
+    from omnisynth.validate.calibrators.mrcal import SPLINED_LENSMODEL
+
+    out = tmp_path / "export"
+    assert main(["export", str(calib8_dataset), "--format", fmt, "--out", str(out)]) == 0
+    text = (out / "README.txt").read_text()
+    assert ".partial-" not in text
+    if fmt != "mrcal":
+        assert str(out.absolute()) in text
+    else:
+        assert f"In {out.absolute()}" in text and SPLINED_LENSMODEL in text
+    if fmt == "euroc":
+        assert "--aprilgrid" not in text and "AprilGrids only" in text

@@ -125,3 +125,42 @@ def test_missing_inputs(tmp_path, capsys):
     assert main(["validate", str(tmp_path)]) == 2
     assert "render did not finish" in capsys.readouterr().err
     assert main(["validate", str(tmp_path), "--result", str(tmp_path / "none.yaml")]) == 2
+
+
+@pytest.mark.slow
+def test_the_default_report_goes_beside_the_dataset_and_truth_corners_detect_nothing(
+        small_dataset, tmp_path, capsys, monkeypatch):
+    """Without --out the report is ``DATASET-report`` next to the dataset, which stays what
+    render wrote (it still verifies in full); with --noise (truth corners) no image detector
+    runs, and without --compare-detectors only the calibrated detector does."""
+    import shutil
+
+    from omnisynth.validate.dataset.verify import verify_dataset
+    from omnisynth.validate.detection import observe
+
+    dataset = tmp_path / "calib8"
+    shutil.copytree(small_dataset, dataset)
+    before = sorted(p.relative_to(dataset) for p in dataset.rglob("*"))
+    ran = []
+    real = observe.detect_view
+
+    def counting(gray, truth, cols, rows, detector):
+        ran.append(detector)
+        return real(gray, truth, cols, rows, detector)
+
+    monkeypatch.setattr(observe, "detect_view", counting)
+    assert main(["validate", str(dataset), "--calibrator", "omnisynth", "--noise", "0.3"]) == 0
+    assert ran == []
+    report = _report(tmp_path / "calib8-report")
+    assert report["detection"] == {} and report["calibrations"]["omnisynth"]["status"] == "ok"
+    assert sorted(p.relative_to(dataset) for p in dataset.rglob("*")) == before
+    assert verify_dataset(dataset) == []
+    out = tmp_path / "classic"
+    assert main(["validate", str(dataset), "--calibrator", "omnisynth", "--out", str(out)]) == 0
+    assert set(ran) == {"classic"} and list(_report(out)["detection"]) == ["classic"]
+    ran.clear()
+    assert main(["validate", str(dataset), "--calibrator", "omnisynth", "--out",
+                 str(tmp_path / "both"), "--compare-detectors"]) == 0
+    assert set(ran) == {"classic", "sb"}
+    assert list(_report(tmp_path / "both")["detection"]) == ["classic", "sb"]
+    capsys.readouterr()

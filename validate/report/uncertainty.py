@@ -61,29 +61,43 @@ def markdown_section(entries: dict[str, Any]) -> list[str]:
     return lines
 
 
+CONTOUR_LEVELS_PX = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
+"""Contour levels drawn over both maps (px)."""
+
+
 def uncertainty_figure(path: Path, dataset: Dataset, results: dict[str, CalibrationResult],
                        fields: dict[str, UncertaintyFields], views: list[View]) -> str | None:
     """Predicted sigma and true error (same colour scale, px) per calibrator with a map
-    (``fields``: :func:`uncertainty_fields` by name); the seen region's pixels are outlined by
-    the observed corners (grey dots)."""
+    (``fields``: :func:`uncertainty_fields` by name), with contours at
+    :data:`CONTOUR_LEVELS_PX` and the covered region (the pixels inside some view's corners,
+    where the calibration does not extrapolate) outlined in white; u, v in OpenCV pixels."""
     rows = {n: (r, fields[n]) for n, r in results.items() if n in fields}
     if not rows:
         return None
     plt = pyplot()
     truth = dataset.camera
-    fig, axes = plt.subplots(len(rows), 2, figsize=(11.5, 4.3 * len(rows)), squeeze=False)
-    for (name, (result, (sigma, errors, _seen))), (a1, a2) in zip(rows.items(), axes,
-                                                                  strict=True):
+    fig, axes = plt.subplots(len(rows), 2, figsize=(11.5, 4.4 * len(rows)), squeeze=False)
+    for (name, (result, (sigma, errors, seen))), (a1, a2) in zip(rows.items(), axes,
+                                                                 strict=True):
         pix = result.uncertainty.pixels
         err = np.linalg.norm(errors, axis=1)
         top = float(np.nanpercentile(np.concatenate([sigma, err]), 99))
-        corners = np.concatenate([v.image_points for v in views if v.id in result.poses])
         for ax, values, title in ((a1, sigma, "predicted sigma"), (a2, err, "true error")):
             sc = ax.scatter(pix[:, 0], pix[:, 1], c=values, s=9, marker="s", cmap="magma",
                             vmin=0.0, vmax=max(top, 1e-9))
-            ax.scatter(corners[:, 0], corners[:, 1], s=0.5, c="0.6", alpha=0.5)
-            fig.colorbar(sc, ax=ax, label="px")
-            ax.set_title(f"{name}: {title}")
+            finite = np.isfinite(values)
+            levels = [v for v in CONTOUR_LEVELS_PX if v < np.nanmax(values[finite], initial=0)]
+            if finite.sum() >= 3 and levels:
+                lines = ax.tricontour(pix[finite, 0], pix[finite, 1], values[finite],
+                                      levels=levels, colors="0.75", linewidths=0.6)
+                ax.clabel(lines, fontsize=6, fmt="%g")
+            if seen.any() and not seen.all():
+                ax.tricontour(pix[:, 0], pix[:, 1], seen.astype(float), levels=[0.5],
+                              colors="white", linewidths=1.2, linestyles="--")
+            fig.colorbar(sc, ax=ax, label=f"{title} (px)")
+            ax.set_title(f"{name}: {title}; dashed: covered region", fontsize=9)
+            ax.set_xlabel("u (px)")
+            ax.set_ylabel("v (px)")
             ax.set_xlim(-0.5, truth.width - 0.5)
             ax.set_ylim(truth.height - 0.5, -0.5)
             ax.set_aspect("equal")

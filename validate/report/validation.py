@@ -7,6 +7,8 @@ Plots (matplotlib, Agg):
   reprojection residual against the angle from the optical axis;
 * ``r_theta.png``: the true and recovered radial curves r(theta) = u(theta) - u0 along +x;
 * ``xi_profile.png``: reprojection RMS against xi with the other parameters re-fitted;
+* ``per_view_rms.png``: each view's reprojection RMS per calibrator with poses (a view far
+  above the others is a bad detection or a wrong pose);
 * ``uncertainty.png``: predicted projection uncertainty beside the true error, for the
   calibrators that report one (:mod:`omnisynth.validate.report.uncertainty`).
 """
@@ -297,6 +299,33 @@ def xi_profile_figure(path: Path, truth: UnifiedCamera, results: dict[str, Calib
     return save_figure(fig, path)
 
 
+def per_view_rms(corner_residuals: list[tuple[np.ndarray, ...]]) -> np.ndarray:
+    """RMS of each view's residual lengths (px), from :func:`residuals`."""
+    return np.array([float(np.sqrt(np.nanmean(np.sum(r**2, axis=1)))) if len(r) else np.nan
+                     for _, r, _ in corner_residuals])
+
+
+def per_view_rms_figure(path: Path, results: dict[str, CalibrationResult],
+                        corner_residuals: dict[str, list[tuple[np.ndarray, ...]]],
+                        views: list[View]) -> str:
+    """Per-view reprojection RMS (px), one marker series per calibrator, views in order."""
+    plt = pyplot()
+    ids = [v.id for v in views]
+    fig, ax = plt.subplots(figsize=(max(7.0, 0.28 * len(ids) + 3), 4.2))
+    for name, result in results.items():
+        posed = [v.id for v in views if v.id in result.poses]
+        rms = per_view_rms(corner_residuals[name])
+        ax.plot([ids.index(i) for i in posed], rms, "o", ms=4, ls="none", label=name)
+    ax.set_xticks(range(len(ids)), ids, rotation=90, fontsize=7)
+    ax.set_xlabel("view")
+    ax.set_ylabel("reprojection RMS (px)")
+    ax.set_yscale("log")
+    ax.set_title("reprojection RMS per view")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    return save_figure(fig, path)
+
+
 def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
           diffs: dict[str, dict], views: list[View]) -> list[str]:
     """Write the PNG plots of the module docstring; returns their file names."""
@@ -311,6 +340,9 @@ def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
     written.append(error_vs_angle_figure(out / "error_vs_angle.png", truth, diffs,
                                          corner_residuals))
     written.append(r_theta_figure(out / "r_theta.png", truth, ok))
+    if with_poses:
+        written.append(per_view_rms_figure(out / "per_view_rms.png", with_poses,
+                                           corner_residuals, views))
     if any(r.profiles for r in ok.values()):
         written.append(xi_profile_figure(out / "xi_profile.png", truth, ok))
     fields = {n: d["_uncertainty"] for n, d in diffs.items() if "_uncertainty" in d}
