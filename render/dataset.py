@@ -4,8 +4,9 @@ The folder's layout and records are render/dataset_format.py's; this module is t
 the writes. Every file is written to a temporary name and renamed (render/dataset_folder.py),
 and a frame's JSON is written only after its images, so an interrupted run never leaves a frame
 that looks complete. Running the same command again skips frames whose JSON matches the run's
-key and whose files match their checksums; ``dataset.json`` appears only when every frame is
-done.
+key and whose files match their checksums; the dataset card (README.md, contact_sheet.png:
+render/dataset_card.py) is written when every frame is done, and ``dataset.json``, which lists
+the card's sha256 with every frame's, last.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any
 
 from omnisynth.core import interrupts, locking
 from omnisynth.core.reporting import OutputFolderError
+from omnisynth.render.dataset_card import card_files
 from omnisynth.render.dataset_folder import (
     atomic_write_bytes,
     atomic_write_json,
@@ -130,16 +132,31 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
         records = _write_frames(out, spec, frames, key, progress, executor)
         dataset = dataset_record(spec, records, versions, key,
                                  {"executor": executor.describe(), **(extra or {})})
+        name = "the dataset card"
         try:
+            dataset["files"].update(_write_card(out, spec, dataset))
+            name = "dataset.json"
             atomic_write_json(out / "dataset.json", dataset)
         except OSError as err:
             if err.errno not in (errno.ENOSPC, errno.EDQUOT):
                 raise
-            raise DatasetError(disk_full_message(out, "dataset.json", 0.0, 0)) from None
+            raise DatasetError(disk_full_message(out, name, 0.0, 0)) from None
     finally:
         if took:
             locking.release(out)
     return dataset
+
+
+def _write_card(out: Path, spec: DatasetSpec, dataset: dict[str, Any]) -> dict[str, str]:
+    """Write the dataset card's files (atomically; one already there with the same bytes is
+    left alone, so a no-op rerun rewrites nothing but dataset.json); their sha256 by name."""
+    digests = {}
+    for name, data in card_files(out, dataset, spec.spec_file).items():
+        path = out / name
+        digests[name] = hashlib.sha256(data).hexdigest()
+        if not (path.is_file() and sha256_file(path) == digests[name]):
+            atomic_write_bytes(path, data)
+    return digests
 
 
 def _dry_run(out: Path, frames: list[Frame], key: str, overwrite: bool) -> dict[str, Any]:

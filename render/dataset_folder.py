@@ -3,7 +3,9 @@
 Every file goes to a hidden temporary name (``.NAME.PID.tmp``) and is renamed over its place, so
 a reader never sees a half-written file. A folder is ours when it holds nothing but what the
 writer makes (dataset.json, images/, exr/, frames/ and their frame files, report/, motion/, the
-lock) and, unless ``--overwrite``, no dataset or frames of another run (another run key).
+lock, and the card's README.md and contact_sheet.png when they are the writer's own: see
+render/dataset_card.py) and, unless ``--overwrite``, no dataset or frames of another run
+(another run key).
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from typing import Any
 
 from omnisynth.core import faults, locking
 from omnisynth.core.reporting import OutputFolderError, prepare_output_folder
-from omnisynth.render.dataset_format import DatasetError
+from omnisynth.render.dataset_card import is_card_file
+from omnisynth.render.dataset_format import CARD_FILES, DatasetError
 
 
 def sha256_file(path: Path) -> str:
@@ -64,7 +67,10 @@ def _foreign_entries(out: Path) -> list[str]:
     for entry in sorted(out.iterdir()):
         if _TEMPORARY.match(entry.name):
             continue
-        if entry.name not in _OURS_AT_TOP:
+        if entry.name in CARD_FILES:  # ours only if it is a card we wrote (the user's README)
+            if not (entry.is_file() and is_card_file(entry)):
+                foreign.append(entry.name)
+        elif entry.name not in _OURS_AT_TOP:
             foreign.append(entry.name)
         elif entry.name in SUBFOLDERS:
             if not entry.is_dir():

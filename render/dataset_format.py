@@ -12,6 +12,10 @@ Layout of a dataset folder::
                           are the hit of the ray through each pixel's centre (one sample);
                           0 where the ray hits nothing or the pixel is invalid.
     frames/NNNN.json      the frame's entry with its files' sha256, written after both files
+    README.md             the dataset card (render/dataset_card.py): what the dataset is, its
+                          camera, counts, licence and authors, how to verify and load it
+    contact_sheet.png     thumbnails of the frames, each labelled with its id; both card files
+                          are written just before dataset.json, which lists their sha256
 
 The writer (render/dataset.py) makes these records and the validators
 (omnisynth.validate.dataset.verify) and the exports read them back, so both sides take the
@@ -31,7 +35,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from omnisynth import __version__
+from omnisynth.core.version import __version__
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.scene import Frame, frame_poses, motion_records
 from omnisynth.render.spec_types import DatasetSpec
@@ -43,6 +47,15 @@ above."""
 EXR_CHANNELS = ("R", "G", "B", "distance", "position.X", "position.Y", "position.Z",
                 "normal.X", "normal.Y", "normal.Z", "valid")
 """The EXR's channels, in the order they are written (dataset.json ``render.exr_channels``)."""
+
+CARD_README = "README.md"
+CARD_CONTACT_SHEET = "contact_sheet.png"
+CARD_FILES = (CARD_README, CARD_CONTACT_SHEET)
+"""The dataset card's files, at the top of the folder (listed in dataset.json ``files``; a
+dataset written before the card existed has neither, and verifies as it did)."""
+CARD_TABLE = "dataset"
+"""The spec's table the card's licence, authors and description come from (``[dataset]``):
+left out of the run key, so a spec without it keeps its key and editing it re-renders nothing."""
 
 
 class DatasetError(RuntimeError):
@@ -113,11 +126,14 @@ def run_key(spec: DatasetSpec, versions: dict[str, str],
     settings after command-line overrides (camera, render, seed), every frame's pose (so that a
     navigation memory's key changes with its route and camera height, which only the poses
     carry), the sha256 of the files the spec names (a Mitsuba scene, a trajectory; only when
-    it names some, so older keys stay) and the software versions that make the pixels.
+    it names some, so older keys stay) and the software versions that make the pixels; the
+    spec's ``[dataset]`` table (the card's licence, authors, description) is left out: it makes
+    no pixel, and a spec without it keeps the key it had before the table existed.
     ``poses``: every frame's T_world_cam where the caller has them (``frame_poses(spec)``)."""
     if poses is None:
         poses = frame_poses(spec)
-    payload = {"spec": _json_safe(spec.source), "camera": spec.camera.to_dict(),
+    source = {k: v for k, v in spec.source.items() if k != CARD_TABLE}  # makes no pixel
+    payload = {"spec": _json_safe(source), "camera": spec.camera.to_dict(),
                "render": dataclasses.asdict(spec.render), "seed": spec.seed,
                "poses": [np.round(p, POSE_KEY_DECIMALS).tolist() for p in poses],
                "versions": versions}
@@ -132,6 +148,7 @@ def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: d
     return {
         "format": "omnisynth-dataset", "format_version": FORMAT_VERSION,
         "name": spec.name, "description": spec.description, "seed": spec.seed,
+        **({CARD_TABLE: spec.info.record()} if spec.info is not None else {}),
         "camera": camera_record(spec.camera),
         "render": {**dataclasses.asdict(spec.render),
                    "rgb": "path tracer, box pixel filter, independent sampler",

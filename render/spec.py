@@ -23,6 +23,9 @@ A spec has these tables (see ``scenes/*.toml`` for complete examples)::
                                      "trajectory" (a sequence with timestamps: ``file``, a
                                      TUM trajectory, or [[views.waypoints]] interpolated at
                                      ``rate_hz``; render/trajectory.py)
+    [dataset]                        license (SPDX), authors, description: what the dataset
+                                     card (README.md) says; no pixel depends on it, so the
+                                     run key leaves it out
 
 Files a spec names (``scene.mitsuba``, ``views.file``) are relative to the spec's folder;
 their sha256 (and text) go into :attr:`DatasetSpec.inputs`, so the run key changes with them
@@ -34,8 +37,10 @@ Every value is checked on load; an unknown key or a value outside its range rais
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -54,6 +59,7 @@ from omnisynth.render.spec_fields import (
 )
 from omnisynth.render.spec_types import (
     AroundTargetViews,
+    DatasetInfo,
     DatasetSpec,
     Light,
     ListedViews,
@@ -143,7 +149,8 @@ def read_toml(path: str | Path) -> dict[str, Any]:
 
 def load_spec(path: str | Path) -> DatasetSpec:
     """Read and validate a TOML spec file (the files it names are relative to its folder)."""
-    return parse_spec(read_toml(path), base=Path(path).resolve().parent)  # absolute: workers
+    spec = parse_spec(read_toml(path), base=Path(path).resolve().parent)  # absolute: workers
+    return dataclasses.replace(spec, spec_file=Path(path).name)
 
 
 MAX_INPUT_BYTES = 256 * 2**20
@@ -191,7 +198,7 @@ def parse_spec(data: Mapping[str, Any], base: Path | None = None,
     files = Inputs(base, inputs)
     top = take_table(data, "spec", {"name": ..., "description": "", "seed": 0, "camera": ...,
                                "render": {}, "response": {}, "scene": {}, "targets": [],
-                               "views": ...})
+                               "views": ..., "dataset": None})
     if not isinstance(top["name"], str) or not top["name"]:
         raise SpecError(f"spec.name: must be a non-empty string, got {top['name']!r}")
     if not isinstance(top["description"], str):
@@ -209,7 +216,101 @@ def parse_spec(data: Mapping[str, Any], base: Path | None = None,
         name=top["name"], description=top["description"], seed=seed, camera=camera,
         render=_parse_render(top["render"]), response=_parse_response(top["response"]),
         scene=scene, targets=targets, views=views, source=dict(data),
-        inputs=files.used, base=base)
+        inputs=files.used, base=base,
+        info=None if top["dataset"] is None else parse_dataset_info(top["dataset"]))
+
+
+MAX_CARD_TEXT = 200
+"""Longest licence expression or author name (characters): one line of the dataset card."""
+MAX_AUTHORS = 100
+MAX_DESCRIPTION = 20000
+"""Longest ``dataset.description`` (characters): a few paragraphs of the card."""
+_LICENSE_TOKEN = re.compile(r"\(|\)|[^\s()]+")
+_LICENSE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9.+-]*(:[A-Za-z0-9][A-Za-z0-9.+-]*)?$")
+_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f]")
+
+
+def parse_dataset_info(table: Any) -> DatasetInfo:
+    """The ``[dataset]`` table: ``license`` (an SPDX license expression), ``authors`` (a list
+    of names), ``description`` (text, may span lines); every field checked."""
+    t = take_table(table, "dataset", {"license": None, "authors": [], "description": ""})
+    license_ = t["license"]
+    if license_ is not None:
+        license_ = _one_line_text(license_, "dataset.license", "an SPDX license expression "
+                                  "such as 'CC-BY-4.0' or 'MIT OR Apache-2.0'")
+        if not _is_license_expression(license_):
+            raise SpecError(f"dataset.license: must be an SPDX license expression such as "
+                            f"'CC-BY-4.0', 'CC0-1.0' or 'MIT OR Apache-2.0' (identifiers joined "
+                            f"by AND, OR, WITH and parentheses), got {license_!r}")
+    authors = t["authors"]
+    if not isinstance(authors, list) or len(authors) > MAX_AUTHORS:
+        raise SpecError(f"dataset.authors: must be a list of at most {MAX_AUTHORS} names "
+                        f"(strings), got {_shown(authors)}")
+    names = tuple(_one_line_text(a, f"dataset.authors[{k}]", "a name")
+                  for k, a in enumerate(authors))
+    description = t["description"]
+    if (not isinstance(description, str) or len(description) > MAX_DESCRIPTION
+            or _CONTROL.search(description)):
+        raise SpecError(f"dataset.description: must be text of at most {MAX_DESCRIPTION} "
+                        f"characters (line breaks allowed, no other control characters), got "
+                        f"{_shown(description)}")
+    return DatasetInfo(license=license_, authors=names, description=description.strip())
+
+
+def _one_line_text(value: Any, where: str, what: str) -> str:
+    """A non-empty one-line string of at most MAX_CARD_TEXT characters."""
+    if (not isinstance(value, str) or not value.strip() or len(value) > MAX_CARD_TEXT
+            or "\n" in value or _CONTROL.search(value)):
+        raise SpecError(f"{where}: must be {what}: a non-empty string on one line of at most "
+                        f"{MAX_CARD_TEXT} characters, got {_shown(value)}")
+    return value.strip()
+
+
+def _shown(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a message stays one readable line)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _is_license_expression(text: str) -> bool:
+    """SPDX's grammar, checked loosely: identifiers (``CC-BY-4.0``, ``LicenseRef-mine``, with
+    an optional ``+``) joined by AND / OR, ``WITH`` an exception, in balanced parentheses."""
+    tokens = _LICENSE_TOKEN.findall(text)
+    position = 0
+
+    def term() -> bool:
+        nonlocal position
+        if position < len(tokens) and tokens[position] == "(":
+            position += 1
+            if not expression() or position >= len(tokens) or tokens[position] != ")":
+                return False
+            position += 1
+            return True
+        if position >= len(tokens) or not _identifier(tokens[position]):
+            return False
+        position += 1
+        if position < len(tokens) and tokens[position] == "WITH":
+            position += 1
+            if position >= len(tokens) or not _identifier(tokens[position]):
+                return False
+            position += 1
+        return True
+
+    def expression() -> bool:
+        nonlocal position
+        if not term():
+            return False
+        while position < len(tokens) and tokens[position] in ("AND", "OR"):
+            position += 1
+            if not term():
+                return False
+        return True
+
+    return bool(tokens) and expression() and position == len(tokens)
+
+
+def _identifier(token: str) -> bool:
+    return token not in ("AND", "OR", "WITH") and bool(_LICENSE_ID.match(token))
 
 
 def _parse_render(table: Any) -> RenderSettings:

@@ -142,6 +142,21 @@ class TrajectoryViews:
 
 
 @dataclass(frozen=True)
+class DatasetInfo:
+    """The spec's ``[dataset]`` table: what the dataset card (README.md) says about who made
+    the dataset and how it may be used. It makes no pixel, so the run key leaves it out."""
+
+    license: str | None = None  # an SPDX license expression, "CC-BY-4.0"
+    authors: tuple[str, ...] = ()
+    description: str = ""
+
+    def record(self) -> dict[str, Any]:
+        """dataset.json's ``dataset`` entry."""
+        return {"license": self.license, "authors": list(self.authors),
+                "description": self.description}
+
+
+@dataclass(frozen=True)
 class DatasetSpec:
     name: str
     description: str
@@ -157,6 +172,10 @@ class DatasetSpec:
     """Files the spec names -> {"sha256": hex digest, "text": their text} (see the module)."""
     base: Path | None = field(repr=False, default=None)
     """The folder the spec's file names are relative to (None: the current folder)."""
+    info: DatasetInfo | None = field(repr=False, default=None)
+    """The ``[dataset]`` table (licence, authors, description), None when the spec has none."""
+    spec_file: str | None = field(repr=False, default=None)
+    """The spec file's name when it was read from one (the dataset card names it)."""
 
     def input_path(self, name: str) -> Path:
         """Where the file the spec names ``name`` is (relative to the spec's folder)."""

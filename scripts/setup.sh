@@ -28,6 +28,18 @@ if ! /usr/bin/python3 -c 'import mrcal' 2>/dev/null || ! command -v mrcal-calibr
   fi
 fi
 
+# chromium and its driver: the headless browser tests/viewer/test_site.py opens `omnisynth view`'s
+# page in (through selenium, from the test extra); without them that test is skipped.
+if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; then
+  if [ "$(id -u)" -eq 0 ]; then
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -q
+    apt-get install -y -q chromium chromium-driver
+  else
+    echo "setup: chromium is missing (the viewer's browser test is skipped); install it as root: apt-get install -y chromium chromium-driver" >&2
+  fi
+fi
+
 PYTHON=${PYTHON:-python3}
 if ! "$PYTHON" -c 'import sys, venv, ensurepip; sys.exit(sys.version_info < (3, 11))' 2>/dev/null; then
   if [ "$(id -u)" -eq 0 ]; then

@@ -69,3 +69,18 @@ def table3_dataset(tmp_path_factory, mitsuba_llvm):
     out = tmp_path_factory.mktemp("table3")
     write_dataset(with_render(load_spec(SCENES / "table3.toml"), spp=32), out)
     return out
+
+
+@pytest.fixture(scope="session")
+def sequence5_dataset(tmp_path_factory, mitsuba_llvm):
+    """The first 5 frames of scenes/room_sequence.toml at 160x120 and 1 spp: a sequence with
+    timestamps and no target (as ``--frames 5 --spp 1 --resolution 160x120`` renders it)."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.overrides import Overrides, apply_overrides
+    from omnisynth.render.spec import load_spec
+
+    out = tmp_path_factory.mktemp("sequence5")
+    spec = apply_overrides(load_spec(SCENES / "room_sequence.toml"),
+                           Overrides(spp=1, resolution=(160, 120)))
+    write_dataset(spec, out, frame_limit=5)
+    return out

@@ -3,7 +3,8 @@
 The layers are those of docs/DESIGN.md, section "Layers", lowest first: omnisynth.core, the
 camera models (render.cameras), the renderer (render), then validate in rooms (errors and
 records; dataset, detection, solver, models; calibrators, metrics; report, motion; validation
-and the package's re-exports), then navigation and exports, benchmark, and the command line.
+and the package's re-exports), then navigation, exports and the loader, benchmark, and the
+command line with the package's own ``__init__`` (its lazy public names: ``omnisynth.load``).
 A layer may import from its own layer or from a lower one, never from a higher one: so
 ``omnisynth render`` never pays for the validators' imports, and a calibrator never depends on
 the report that shows it.
@@ -35,7 +36,7 @@ from pathlib import Path
 # most specific (longest) matching entry decides a module's layer. The entries in PACKAGE_ONLY
 # match the package's __init__ only, so that a new module under them must be given a layer.
 LAYERS: list[tuple[str, ...]] = [
-    ("omnisynth", "omnisynth.core"),  # 0: omnisynth is its __init__ only (__version__)
+    ("omnisynth.core",),  # 0: the ground floor, __version__ included (core/version.py)
     ("omnisynth.render.cameras",),  # 1
     ("omnisynth.render",),  # 2: everything else in render/
     ("omnisynth.validate.errors", "omnisynth.validate.records"),  # 3
@@ -44,9 +45,11 @@ LAYERS: list[tuple[str, ...]] = [
     ("omnisynth.validate.calibrators", "omnisynth.validate.metrics"),  # 5
     ("omnisynth.validate.report", "omnisynth.validate.motion"),  # 6
     ("omnisynth.validate.validation", "omnisynth.validate"),  # 7: validate's public re-exports
-    ("omnisynth.navigation", "omnisynth.exports"),  # 8
+    ("omnisynth.navigation", "omnisynth.exports", "omnisynth.loader",  # 8
+     "omnisynth.viewer"),
     ("omnisynth.benchmark",),  # 9
-    ("omnisynth.commands", "omnisynth.cli", "omnisynth.__main__"),  # 10
+    ("omnisynth.commands", "omnisynth.cli", "omnisynth.__main__",  # 10
+     "omnisynth"),  # omnisynth is its __init__ only: the lazy public names (omnisynth.load)
 ]
 PACKAGE_ONLY = frozenset({"omnisynth", "omnisynth.validate"})
 
@@ -403,8 +406,8 @@ def load():
 class Thing:
     def method(self):
         import omnisynth.validate.validation
-        from omnisynth import __version__
-        return omnisynth.validate.validation, __version__
+        from omnisynth import load
+        return omnisynth.validate.validation, load
 '''
     found = imports_of("omnisynth.validate.models.conversion", source, KNOWN)
     assert found == [
@@ -419,7 +422,7 @@ class Thing:
         ("omnisynth.render", 25),  # the name is not a module: its package
         ("omnisynth.render.spec", 27),  # importlib.import_module
         ("omnisynth.validate.validation", 32),  # in a method
-        ("omnisynth", 33),  # from omnisynth import __version__
+        ("omnisynth", 33),  # from omnisynth import load: a name of the package's __init__
     ]
     # In a package's __init__, "." is the package itself; no module imports itself.
     init = "from . import camera_files\nfrom .results import read_result\nNAME = " \

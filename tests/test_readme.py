@@ -61,3 +61,29 @@ def test_the_folders_import_only_as_omnisynth_subpackages():
     ok = subprocess.run([sys.executable, "-c", "from omnisynth import render, validate"],
                         cwd=ROOT, capture_output=True, text=True)
     assert ok.returncode == 0, ok.stderr
+
+
+def _loading_examples() -> list[str]:
+    """The python blocks of the README's section "Loading a dataset"."""
+    section = README.split("\n## Loading a dataset\n", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"```python\n(.*?)```", section, flags=re.S)
+
+
+def test_the_loading_examples_run_as_written(sequence5_dataset, calib8_dataset):
+    """Each example names its folder in one line, ``DATASET = "outputs/..."``; run against a
+    small rendered dataset of the same kind, with only that line changed."""
+    datasets = {"outputs/room_sequence": sequence5_dataset,
+                "outputs/orifl190_calib": calib8_dataset}
+    blocks = _loading_examples()
+    assert len(blocks) == 2
+    for block in blocks:
+        line = re.search(r'^DATASET = "([^"]+)"$', block, flags=re.M)
+        assert line and line.group(1) in datasets, "an example without DATASET = \"...\""
+        code = block.replace(line.group(0), f"DATASET = {str(datasets[line.group(1)])!r}")
+        run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                             text=True)
+        assert run.returncode == 0, f"{line.group(1)}:\n{run.stderr}"
+        assert run.stdout.strip(), "the example prints what it found"
+    found = re.match(r"ok: xi ([0-9.]+) \(true ([0-9.]+)\)", run.stdout)
+    assert found, run.stdout  # 8 views at 0.3 px: xi within 0.1 (measured 0.025 off)
+    assert abs(float(found.group(1)) - float(found.group(2))) < 0.1, run.stdout

@@ -33,9 +33,9 @@ from pathlib import Path
 from typing import Any
 
 import omnisynth.validate
-from omnisynth import __version__
 from omnisynth.benchmark.suite import Scenario, Suite
 from omnisynth.core.reporting import one_line, write_json
+from omnisynth.core.version import __version__
 from omnisynth.render.dataset import write_dataset
 from omnisynth.validate.calibrators import registry as backends
 from omnisynth.validate.calibrators.base import CalibrationInput

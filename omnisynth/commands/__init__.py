@@ -15,15 +15,15 @@ from collections.abc import Sequence
 from types import ModuleType
 from typing import NoReturn
 
-from omnisynth import __version__
 from omnisynth.commands.common import EXIT_INTERRUPTED, EXIT_USAGE
 from omnisynth.core import interrupts
 from omnisynth.core.reporting import one_line
+from omnisynth.core.version import __version__
 
 SUBCOMMANDS: dict[str, str | ModuleType] = {
     "render": "render", "validate": "validate", "motion": "motion", "fit": "fit",
     "navigate": "navigate", "verify": "verify", "export": "export", "camera": "camera",
-    "benchmark": "benchmark"}
+    "benchmark": "benchmark", "view": "view", "pack": "pack"}
 """Subcommand -> its module in omnisynth.commands (a name, imported when needed: ``render``
 does not pay for the validators' imports, 0.3-0.7 s)."""
 

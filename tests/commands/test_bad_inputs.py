@@ -240,6 +240,35 @@ add(
          isolate=True),
 )
 
+# render: the [dataset] table (the dataset card's licence, authors, description)
+
+
+def dataset_table(id_: str, table: str, *expect: str) -> Case:
+    return render_spec(f"dataset-{id_}", C, "seed = 2007\n", f"seed = 2007\n{table}\n",
+                       *expect)
+
+
+add(
+    dataset_table("not-a-table", "dataset = 3", "dataset", "expected a table"),
+    dataset_table("unknown-key", "[dataset]\nlicence = 'MIT'", "dataset", "'licence'"),
+    dataset_table("license-number", "[dataset]\nlicense = 4", "dataset.license"),
+    dataset_table("license-empty", "[dataset]\nlicense = ''", "dataset.license"),
+    dataset_table("license-not-spdx", "[dataset]\nlicense = 'MIT OR'", "dataset.license",
+                  "SPDX"),
+    dataset_table("license-two-words", "[dataset]\nlicense = 'creative commons'",
+                  "dataset.license", "SPDX"),
+    dataset_table("license-two-lines", "[dataset]\nlicense = \"MIT\\nOR Apache-2.0\"",
+                  "dataset.license", "one line"),
+    dataset_table("authors-a-string", "[dataset]\nauthors = 'Ada'", "dataset.authors", "list"),
+    dataset_table("authors-number", "[dataset]\nauthors = ['Ada', 3]", "dataset.authors[1]"),
+    dataset_table("authors-empty-name", "[dataset]\nauthors = ['  ']", "dataset.authors[0]"),
+    dataset_table("authors-long-name", "[dataset]\nauthors = ['" + "a" * 300 + "']",
+                  "dataset.authors[0]", "200 characters"),
+    dataset_table("description-number", "[dataset]\ndescription = 3", "dataset.description"),
+    dataset_table("description-control", "[dataset]\ndescription = \"a\\u0007b\"",
+                  "dataset.description", "control characters"),
+)
+
 # render: files that are not spec files
 add(
     Case("render-empty-file", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out"),
@@ -789,6 +818,87 @@ add(
                                           "kalibr", "--out", "{tmp}/out.yaml", "--model",
                                           "nope"), ("--model", "nope"),
          files=(("cam.json", CAMERA_JSON),), usage=True),
+)
+
+# ---------------------------------------------------------------------------------------------
+# view: the dataset, the site folder, the report folder (refused before any file is written)
+# ---------------------------------------------------------------------------------------------
+
+VIEW_OUT = ("--out", "{tmp}/site")
+REP = ("--report", "{tmp}/rep")
+
+
+def view_report(name: str = "orifl190_calib", views: int = 8) -> str:
+    return json.dumps({"dataset": {"name": name, "views": views},
+                       "observations": {"source": "classic"}, "detection": {},
+                       "calibrations": {}})
+
+
+add(
+    Case("view-missing-out", ("view", "{ds}"), ("--out",), dataset="calib8", usage=True),
+    Case("view-unknown-flag", ("view", "{ds}", *VIEW_OUT, "--format", "html"), ("--format",),
+         dataset="calib8", usage=True),
+    Case("view-missing-dataset", ("view", "{tmp}/nope", *VIEW_OUT), ("nope", "dataset.json")),
+    Case("view-dataset-json-empty-object", ("view", "{tmp}/ds", *VIEW_OUT), ("dataset.json",),
+         files=(("ds", DIR), ("ds/dataset.json", "{}\n"))),
+    Case("view-out-not-empty", ("view", "{ds}", *VIEW_OUT), ("--out", "not empty",
+                                                              "--overwrite"),
+         files=(("site/mine.txt", "mine\n"),), dataset="calib8"),
+    Case("view-out-is-a-file", ("view", "{ds}", *VIEW_OUT, "--overwrite"),
+         ("--out", "not a folder"), files=(("site", "x\n"),), dataset="calib8"),
+    Case("view-out-is-the-dataset", ("view", "{ds}", "--out", "{ds}", "--overwrite"),
+         ("--out", "DATASET"), dataset="calib8"),
+    Case("view-out-inside-the-dataset", ("view", "{ds}", "--out", "{ds}/site"),
+         ("--out", "inside DATASET"), dataset="calib8"),
+    Case("view-out-is-the-report", ("view", "{ds}", "--out", "{tmp}/rep", "--overwrite", *REP),
+         ("--out", "--report"), files=(("rep/report.json", view_report()),), dataset="calib8"),
+    Case("view-report-missing", ("view", "{ds}", *VIEW_OUT, *REP), ("--report", "rep"),
+         dataset="calib8"),
+    Case("view-report-without-report-json", ("view", "{ds}", *VIEW_OUT, *REP),
+         ("--report", "report.json"), files=(("rep", DIR),), dataset="calib8"),
+    Case("view-report-not-json", ("view", "{ds}", *VIEW_OUT, *REP), ("--report", "report.json"),
+         files=(("rep/report.json", "{x"),), dataset="calib8"),
+    Case("view-report-not-a-report", ("view", "{ds}", *VIEW_OUT, *REP),
+         ("--report", "report.json"), files=(("rep/report.json", "[1]"),), dataset="calib8"),
+    Case("view-report-of-another-dataset", ("view", "{ds}", *VIEW_OUT, *REP),
+         ("--report", "another"), files=(("rep/report.json", view_report("another")),),
+         dataset="calib8"),
+)
+
+# ---------------------------------------------------------------------------------------------
+# pack: the dataset, the archive's name, its flags (refused before any file is written)
+# ---------------------------------------------------------------------------------------------
+
+PACK_OUT = ("--out", "{tmp}/ds.tar")
+add(
+    Case("pack-missing-dataset", ("pack", *PACK_OUT), ("DATASET",), usage=True),
+    Case("pack-missing-out", ("pack", "{ds}"), ("--out",), dataset="calib8", usage=True),
+    Case("pack-no-such-folder", ("pack", "{tmp}/nope", *PACK_OUT), ("DATASET", "nope",
+                                                                     "no such folder")),
+    Case("pack-dataset-is-a-file", ("pack", "{tmp}/afile", *PACK_OUT), ("afile", "not a folder"),
+         files=(("afile", "x\n"),)),
+    Case("pack-unfinished-render", ("pack", "{tmp}/ds", *PACK_OUT), ("ds", "dataset.json"),
+         files=(("ds", DIR), ("ds/frames", DIR))),
+    Case("pack-broken-dataset", ("pack", "{tmp}/ds", *PACK_OUT),
+         ("DATASET", "failed verification", "dataset.json"),
+         files=(("ds", DIR), ("ds/dataset.json", "{}\n"))),
+    Case("pack-out-exists", ("pack", "{ds}", *PACK_OUT), ("--out", "ds.tar", "exists",
+                                                          "--overwrite"),
+         files=(("ds.tar", "an older pack\n"),), dataset="calib8"),
+    Case("pack-out-is-a-folder", ("pack", "{ds}", "--out", "{tmp}/x.tar", "--overwrite"),
+         ("--out", "x.tar", "is a folder"), files=(("x.tar", DIR),), dataset="calib8"),
+    Case("pack-out-inside-the-dataset", ("pack", "{ds}", "--out", "{ds}/ds.tar"),
+         ("--out", "inside DATASET"), dataset="calib8", copy=True),
+    Case("pack-out-unknown-ending", ("pack", "{ds}", "--out", "{tmp}/ds.zip"),
+         ("--out", "ds.zip", ".tar.xz"), dataset="calib8"),
+    Case("pack-out-folder-missing", ("pack", "{ds}", "--out", "{tmp}/nowhere/ds.tar"),
+         ("--out", "nowhere", "does not exist"), dataset="calib8"),
+    Case("pack-compress-unknown", ("pack", "{ds}", *PACK_OUT, "--compress", "bz2"),
+         ("--compress", "bz2"), dataset="calib8", usage=True),
+    Case("pack-compress-not-the-endings", ("pack", "{ds}", *PACK_OUT, "--compress", "xz"),
+         ("--compress xz", ".tar"), dataset="calib8"),
+    Case("pack-without-unknown", ("pack", "{ds}", *PACK_OUT, "--without", "png"),
+         ("--without", "png"), dataset="calib8", usage=True),
 )
 
 # ---------------------------------------------------------------------------------------------

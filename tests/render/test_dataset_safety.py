@@ -77,9 +77,12 @@ def checkpoints(tmp_path_factory) -> list[str]:
 
 
 def test_the_small_render_has_a_write_and_a_rename_per_file(checkpoints):
-    # 2 frames x (EXR, PNG, sidecar) + dataset.json, each a temporary write and a rename
-    assert len(checkpoints) == 14
-    assert sum(" rename " in c for c in checkpoints) == 7
+    # 2 frames x (EXR, PNG, sidecar) + the card (README.md, contact_sheet.png) + dataset.json,
+    # each a temporary write and a rename
+    assert len(checkpoints) == 18
+    assert sum(" rename " in c for c in checkpoints) == 9
+    assert [c.split()[-1] for c in checkpoints[-6:] if " rename " in c] == [
+        "README.md", "contact_sheet.png", "dataset.json"]
 
 
 @pytest.mark.slow
@@ -115,7 +118,8 @@ def test_a_killed_no_op_rerun_keeps_the_finished_dataset(tmp_path, reference):
     out = tmp_path / "ds"
     shutil.copytree(reference, out)
     before = (out / "dataset.json").read_bytes()
-    # every frame is complete: the rerun's first write is the new dataset.json
+    # every frame is complete and the card unchanged: the rerun's first write is the new
+    # dataset.json
     killed = run_cli(render_args(out), env={"OMNISYNTH_FAULT": "kill:1"})
     assert killed.returncode == 137
     assert (out / "dataset.json").read_bytes() == before
@@ -206,8 +210,11 @@ def test_a_finished_dataset_without_its_frames_folder_is_not_replaced(tmp_path, 
     assert snapshot(out) == before
 
 
-@pytest.mark.parametrize("content", ["notes.txt", "dataset.json", "images/photo.jpg"])
+@pytest.mark.parametrize("content", ["notes.txt", "dataset.json", "images/photo.jpg",
+                                     "README.md", "contact_sheet.png"])
 def test_a_folder_with_files_that_are_not_ours_is_refused(tmp_path, capsys, content):
+    """Also the user's own README.md or contact_sheet.png: the writer replaces only a card
+    it wrote itself (render/dataset_card.py: is_card_file)."""
     out = tmp_path / "ds"
     (out / content).parent.mkdir(parents=True, exist_ok=True)
     (out / content).write_text('{"intrinsics": [1, 2, 3]}' if content.endswith("json") else "x")

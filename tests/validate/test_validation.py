@@ -26,7 +26,7 @@ def test_validate_writes_report_with_every_field(small_dataset, tmp_path, capsys
     out = tmp_path / "report"
     code = main(["validate", str(small_dataset), "--calibrator", "omnisynth",
                  "--calibrator", "omnisynth-free", "--calibrator", "opencv-omnidir",
-                 "--out", str(out),
+                 "--out", str(out), "--compare-detectors",
                  "--expect-xi", "2.916", "--xi-tol", "0.1"])
     assert code == 0, capsys.readouterr().err
     report = _report(out)
@@ -46,7 +46,7 @@ def test_validate_writes_report_with_every_field(small_dataset, tmp_path, capsys
     free = report["calibrations"]["omnisynth-free"]
     assert set(free["xi_profile"]) == {"all-free", "fixed-distortion"}
     assert isinstance(free["xi_trusted"], bool) and len(free["xi_profile_interval"]) == 2
-    assert set(report["detection"]) == {"classic", "sb"}
+    assert set(report["detection"]) == {"classic", "sb"}  # --compare-detectors
     assert report["check"]["passed"] is True
     for name in ("report.md", "residuals.png", "error_vs_angle.png", "r_theta.png",
                  "xi_profile.png", "uncertainty.png"):

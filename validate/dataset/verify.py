@@ -31,7 +31,8 @@ The full check (``full=True``, the default) adds:
    reads), ``parameters``, ``kalibr`` (None exactly when there is skew), width and height;
 8. the embedded ``spec`` parses (render.spec.parse_spec, the files it names taken from
    dataset.json's ``inputs``, which the run key covers); its camera scaled to the dataset's
-   size equals the dataset's camera; ``response`` and ``targets`` are the spec's; ``render``
+   size equals the dataset's camera; ``response``, ``targets`` and ``dataset`` (the
+   card's licence, authors, description) are the spec's; ``render``
    holds a valid spp, variant and max_depth and ``seed`` an integer >= 0; and ``run_key``
    reproduces (render.dataset_format.run_key of the spec with the dataset's camera, render settings
    and seed, and the recorded ``software``), so nothing that made the images was edited;
@@ -41,6 +42,13 @@ The full check (``full=True``, the default) adds:
    ``object_points``, ``corners_valid`` and ``corners_px``; a sequence's frames the same
    ``timestamp_ns`` (and other frames none); ``motions`` are the spec's motions between the
    frames present.
+
+The card files (README.md, contact_sheet.png) are listed in ``files`` and checked like every
+listed file; a dataset written before them lists neither and verifies as it did. A folder
+unpacked from a PNG-only pack holds ``pack.json`` (validate/dataset/pack_manifest.py): the EXRs
+it names must be exactly every frame's and absent, every other file is checked, and the checks
+that need an EXR are skipped and said to be (``notes``). An archive (``omnisynth pack``) is
+checked by validate/dataset/archive.py through this module.
 
 A navigation memory is a dataset like any other: its embedded spec lists the teach views
 (omnisynth/navigation/spec.py), so the run key and the poses are checked as for a render.
@@ -60,6 +68,7 @@ import numpy as np
 from omnisynth.core import locking
 from omnisynth.core.reporting import one_line
 from omnisynth.render.dataset_format import FORMAT_VERSION
+from omnisynth.validate.dataset.pack_manifest import read_left_out, skipped_notes
 from omnisynth.validate.dataset.problems import (
     DATASET_JSON,
     FrameEntry,
@@ -81,22 +90,27 @@ _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
 
 def verify_dataset(root: Path, full: bool = True,
-                   progress: Callable[[int, int], None] | None = None) -> list[str]:
+                   progress: Callable[[int, int], None] | None = None,
+                   notes: list[str] | None = None) -> list[str]:
     """The problems of the dataset folder ``root``, one line each (see the module docstring);
     ``full=False`` runs the quick check only. ``progress(done, total)`` is called after each
-    frame's checks."""
+    frame's checks. ``notes`` receives a line for each check that could not run (a PNG-only
+    pack's EXR checks), which is no problem but must not pass unsaid."""
     root = Path(root)
     if locking.is_locked(root):
         return [f"{locking.locked_message(root)}: verify it when the writer has finished"]
     with np.errstate(all="ignore"):  # garbage numbers are problem lines, not warnings
-        return _verify(root, full, progress)
+        return _verify(root, full, progress, notes if notes is not None else [])
 
 
-def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None) -> list[str]:
+def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
+            notes: list[str]) -> list[str]:
     problems: list[str] = []
     raw = _read_dataset_json(root, problems)
     if raw is None:
         return problems
+    left_out = read_left_out(root, raw, problems)  # a PNG-only pack's EXRs: not here
+    notes += skipped_notes(left_out, full)
     size = _camera_size(raw, problems)
     files = _listed_files(raw, problems)
     frames = _frame_entries(raw, problems)
@@ -104,9 +118,12 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None)
     hashed: set[str] = set()
     for done, frame in enumerate(frames, start=1):
         names = _frame_files(frame, files, problems)
-        for name in names.values():
-            _check_file(root, name, files[name], problems)
+        for key, name in list(names.items()):
             hashed.add(name)
+            if name in left_out:  # absent by the pack's manifest: nothing to read
+                del names[key]
+                continue
+            _check_file(root, name, files[name], problems)
         if size is not None:
             if "image" in names:
                 _check_png_header(root / names["image"], names["image"], size, problems)
@@ -116,7 +133,7 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None)
             full_check.frame(root, frame, names)
         if progress:
             progress(done, len(frames))
-    for name in sorted(set(files or {}) - hashed):  # listed but no frame's: still checked
+    for name in sorted(set(files or {}) - hashed):  # listed but no frame's (the card): checked
         _check_file(root, name, files[name], problems)
     return problems
 

@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from omnisynth import __version__
 from omnisynth.core.reporting import one_line
+from omnisynth.core.version import __version__
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
-from omnisynth.render.dataset_format import EXR_CHANNELS, run_key, valid_mask
+from omnisynth.render.dataset_format import CARD_TABLE, EXR_CHANNELS, run_key, valid_mask
 from omnisynth.render.exr import read_exr
 from omnisynth.render.response import apply_response
 from omnisynth.render.scene import build_frames, motion_records
@@ -120,6 +120,9 @@ class FullCheck:
                       "the spec's [response]")
         self._compare(raw.get("targets"), _target_records(spec), "targets",
                       "the spec's [[targets]]")
+        info = None if spec.info is None else spec.info.record()  # the card's licence...
+        if raw.get(CARD_TABLE) is not None or info is not None:
+            self._compare(raw.get(CARD_TABLE), info, CARD_TABLE, "the spec's [dataset]")
         if self.camera is None or settings is None or seed is None:
             return  # the effective spec cannot be built; the reasons are reported above
         self.spec = dataclasses.replace(spec, camera=self.camera, render=settings, seed=seed)

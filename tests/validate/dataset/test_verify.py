@@ -386,3 +386,29 @@ def test_a_navigation_memory_passes_and_its_truth_is_checked(tmp_path):
     raw["frames"][0]["T_world_cam"][1][3] += 0.01
     (memory / "dataset.json").write_text(json.dumps(raw))
     assert any("frames[0]" in p and "T_world_cam" in p for p in verify_dataset(memory))
+
+
+# -- the dataset card (README.md, contact_sheet.png) ---------------------------------------------
+
+
+def test_the_card_files_are_checked_like_every_listed_file(dataset, capsys):
+    assert {"README.md", "contact_sheet.png"} <= set(
+        json.loads((dataset / "dataset.json").read_text())["files"])
+    with open(dataset / "README.md", "a") as fh:
+        fh.write("edited\n")
+    (dataset / "contact_sheet.png").unlink()
+    for full in (True, False):
+        assert verify_dataset(dataset, full=full) == [
+            "README.md: sha256 does not match dataset.json (changed or replaced)",
+            "contact_sheet.png: missing (dataset.json lists it)"]
+
+
+def test_a_dataset_written_before_the_card_still_verifies(dataset, capsys):
+    """What an older omnisynth wrote: no card files and none in ``files``."""
+    _edit(dataset, lambda raw: [raw["files"].pop(name) for name in ("README.md",
+                                                                    "contact_sheet.png")])
+    (dataset / "README.md").unlink()
+    (dataset / "contact_sheet.png").unlink()
+    assert verify_dataset(dataset) == []
+    assert main(["verify", str(dataset)]) == 0
+    assert capsys.readouterr().out.startswith(f"{dataset}: ok (8 frames, 16 files, checked")
