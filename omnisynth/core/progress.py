@@ -63,7 +63,9 @@ class PlainProgress:
         self.shown = self.n
 
     def update(self, n: int = 1) -> None:
-        """``n`` more done; a line when another tenth of the total is passed."""
+        """``n`` more done; a line when another tenth of the total is passed (nothing for 0)."""
+        if n <= 0:
+            return
         self.n += n
         if self._due() and self.n != self.shown:
             self._write()
