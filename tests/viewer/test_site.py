@@ -7,6 +7,7 @@ is not blank."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 from pathlib import Path
@@ -146,6 +147,8 @@ def test_a_failure_half_way_leaves_no_site(calib8_dataset, tmp_path):
 @pytest.fixture(scope="module")
 def browser():
     if not (CHROMIUM and CHROMEDRIVER):
+        if os.environ.get("CI"):  # CI's setup installs them: a missing browser is a failure
+            pytest.fail(NO_BROWSER)
         pytest.skip(NO_BROWSER)
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
