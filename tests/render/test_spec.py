@@ -64,7 +64,12 @@ DATASET_SPECS = [n for n in SPECS if n not in NAVIGATION_SPECS]
 ONE_LINE = re.compile(r"^omnisynth( [a-z]+)?: error: \S")
 QUICK_ATTEMPTS = 500
 
-COMMON = {"deadline": None, "database": None,
+FUZZ = os.environ.get("OMNISYNTH_FUZZ") == "1"
+"""The fuzz lane (README, "Tests"): ``OMNISYNTH_FUZZ=1`` draws new examples on every run. By
+default the draws are derandomized (the same examples from the tests' own source every run),
+so the README's test command and CI give one answer; a case the fuzz lane finds is kept as an
+explicit test (tests/render/cameras/test_cameras.py: the 10**400 width)."""
+COMMON = {"deadline": None, "database": None, "derandomize": not FUZZ,
           "suppress_health_check": [HealthCheck.function_scoped_fixture, HealthCheck.too_slow]}
 
 # ---------------------------------------------------------------------------------------------
