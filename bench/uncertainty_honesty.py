@@ -2,8 +2,8 @@
 
 Each trial: the calibration spec's board at 20 random poses seen by the paper's camera,
 exact projections plus N(0, sigma^2) noise, calibrated by our solver (distortion fixed, or
-every parameter free), the uncertainty map computed (validate.projection_uncertainty) and the
-board-aligned true error e(p) compared with it (validate.uncertainty). Printed: the share of
+every parameter free), the uncertainty map computed (validate.solver.uncertainty) and the
+board-aligned true error e(p) compared with it (validate.metrics.uncertainty). Printed: the share of
 pixels within 1 and 2 predicted sigmas (Mahalanobis), over the pixels inside the corners'
 hulls ("seen") and over the whole image circle, as the mean over trials with its standard
 error, beside the Gaussian rates 0.393 and 0.865; and the mean predicted sigma against the

@@ -156,7 +156,7 @@ def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: d
                    "exr_channels": list(EXR_CHANNELS)},
         "response": dataclasses.asdict(spec.response),
         # per target: its type and fields (Target.record(): for an AprilGrid also Kalibr's
-        # numbering and basalt's id of each corner), mirrored by validate/verify.py
+        # numbering and basalt's id of each corner), mirrored by validate/dataset/verify_full.py
         "targets": [{"id": t.board.id, **t.board.record(),
                      "T_world_target": t.T_world_target.tolist()} for t in spec.targets],
         "frames": [{k: v for k, v in r.items() if k not in ("sha256", "run_key")}

@@ -3,7 +3,7 @@
 A spec has these tables (see ``scenes/*.toml`` for complete examples)::
 
     name, description, seed          top-level keys
-    [camera]                         UnifiedCamera fields (render.camera)
+    [camera]                         UnifiedCamera fields (render.cameras)
     [render]                         spp, variant, max_depth
     [response]                       exposure, curve ("srgb" | "gamma" | "linear"), gamma,
                                      [response.noise] full_well, read_noise

@@ -17,7 +17,7 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libLLVM-19\|libLLVM.so.19'; then
 fi
 
 # mrcal (the mrcal-opencv8 / mrcal-splined calibrators) runs in Debian's own python3, not in
-# .venv (validate/mrcal_bridge.py); without it those calibrators report themselves unavailable.
+# .venv (validate/models/mrcal_bridge.py); without it those calibrators report themselves unavailable.
 if ! /usr/bin/python3 -c 'import mrcal' 2>/dev/null || ! command -v mrcal-calibrate-cameras >/dev/null; then
   if [ "$(id -u)" -eq 0 ]; then
     export DEBIAN_FRONTEND=noninteractive

@@ -6,7 +6,7 @@ Folders under ``out``::
     datasets/<scenario>-seed<N>/        the dataset (render/dataset.py: resumable; a rerun
                                         keeps every frame whose run key and checksums match)
     results/<dataset>/<calibrator>.json  the calibration's report entry
-                                        (validate/report.py: calibration_entry) and its key
+                                        (validate/metrics/entry.py: calibration_entry) and its key
 
 A result is reused when its key, sha256 of (the dataset's run key, the calibrator, the
 detector, omnisynth's version and :func:`code_fingerprint`, the validators' source), is the

@@ -15,7 +15,7 @@ Kalibr (``kalibr``): ``target.yaml`` and ``camchain-truth.yaml``.
 basalt (``basalt``): ``aprilgrid.json`` (``tagCols``, ``tagRows``, ``tagSize``,
 ``tagSpacing``, the keys of basalt's ``data/aprilgrid_6x6.json``; basalt has only AprilGrid
 targets) and ``calibration-truth.json``, the true camera in basalt's calibration.json
-(validate/camera_files/basalt.py) as double sphere.
+(validate/models/camera_files/basalt.py) as double sphere.
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ model for wide lenses (the unified model with distortion has no basalt form; it 
 def export_basalt(dataset: Dataset, out: Path, clock: object, named: Path | None = None
                   ) -> dict:
     """Write aprilgrid.json, calibration-truth.json (the true camera as double sphere, fitted
-    over the image by validate.conversion) and README.txt."""
+    over the image by validate.models.conversion) and README.txt."""
 
     target = _single_target(dataset, "basalt", ("aprilgrid",))
     grid = kalibr_target(target)

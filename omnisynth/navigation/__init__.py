@@ -1,6 +1,6 @@
 """Teach and repeat along a visual route (Courbon et al. 2007, Section V), in simulation.
 
-Learning: the teach path (render.route segments) is driven and a view rendered every
+Learning: the teach path (navigation.robot segments) is driven and a view rendered every
 ``teach_step`` metres; a key image is kept every ``key_spacing`` metres of it (the rule). The
 views are written as an omnisynth dataset (``memory/``, with their poses and the posters'
 corners); dataset.json's ``key_images`` lists the frames kept as key images.
@@ -15,12 +15,12 @@ key image) and drives at constant speed V towards key image 2, 3, ... At every c
 3. both sets are lifted to the sphere with the calibration (the truth or a file), the corners
    on the plane holding most of them are kept (posters on the floor, or on one wall), and the
    homography between them is estimated and decomposed (validate.motion); that plane's normal
-   and distance from the key camera are known from the learning step (:func:`poster_planes`),
+   and distance from the key camera are known from the learning step (:func:`.loop.poster_planes`),
    so the decomposition's t / d gives the current camera's centre c in the key frame;
 4. lateral error y = c_x (positive to the right of the key's line), angular error
    theta = heading of the current camera relative to the key's, from R;
 5. control law (the paper's): omega = -V cos^3(theta) Kp y - |V cos^3(theta)| Kd tan(theta);
-   the unicycle moves exactly (render.route.step_unicycle) for dt seconds.
+   the unicycle moves exactly (navigation.robot.step_unicycle) for dt seconds.
 
 Switching rule: the next key image is taken when the estimated longitudinal position of the
 robot in the current key's frame reaches -V dt / 2 (the key is reached within half a step).

@@ -61,7 +61,7 @@ class SimulatedTracker:
 
 
 class DetectingTracker:
-    """Corners found by OpenCV in rendered views (validate.detect, classic detector with our
+    """Corners found by OpenCV in rendered views (validate.detection, classic detector with our
     rectified refinement), one poster at a time in a window around where it projects; the
     grid's order is resolved against that projection, as everywhere in omnisynth. A poster whose
     squares are not all inside the image, or span fewer than ``min_size_px``, is not tried."""

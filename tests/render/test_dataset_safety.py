@@ -1,6 +1,6 @@
 """A dataset is never mixed, overwritten without consent, left half-written or lost.
 
-Faults are injected through the ``OMNISYNTH_FAULT`` hook (omnisynth/faults.py) in a child
+Faults are injected through the ``OMNISYNTH_FAULT`` hook (omnisynth/core/faults.py) in a child
 process, so a "kill" is ``os._exit`` at an exact write or rename, not a timing guess; every
 case ends with ``omnisynth verify`` passing and, where a reference exists, the same files as an
 uninterrupted render (renders are deterministic: same spec and seed, same bytes).

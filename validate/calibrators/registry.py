@@ -3,7 +3,7 @@
 Every module or package of :mod:`omnisynth.validate.calibrators` other than this one and
 :mod:`~omnisynth.validate.calibrators.base` is imported once, on first use, and its
 ``CALIBRATORS`` tuple read (as Mitsuba's plugin folders are scanned): adding a back end is
-adding one file (docs/DESIGN.md, "Adding a calibrator"). :func:`run` times one calibrator and
+adding one file (docs/DESIGN.md §5, "A calibrator"). :func:`run` times one calibrator and
 turns the numerical errors of its libraries into a failed result; :func:`run_all` runs several,
 each after the calibrator it starts from.
 """

@@ -1,1 +1,2 @@
-"""omnisynth.validate.motion.homography."""
+"""omnisynth.validate.motion: camera motion from two views of a plane (homography) and the
+paper's Table III (table3)."""

@@ -1,1 +1,2 @@
-"""omnisynth.validate.report.validation."""
+"""omnisynth.validate.report: the reports a person reads (validation, uncertainty, fit), as
+markdown and figures."""

@@ -68,7 +68,8 @@ CONTOUR_LEVELS_PX = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
 def uncertainty_figure(path: Path, dataset: Dataset, results: dict[str, CalibrationResult],
                        fields: dict[str, UncertaintyFields], views: list[View]) -> str | None:
     """Predicted sigma and true error (same colour scale, px) per calibrator with a map
-    (``fields``: :func:`uncertainty_fields` by name), with contours at
+    (``fields``: :func:`~omnisynth.validate.metrics.uncertainty.uncertainty_fields` by name),
+    with contours at
     :data:`CONTOUR_LEVELS_PX` and the covered region (the pixels inside some view's corners,
     where the calibration does not extrapolate) outlined in white; u, v in OpenCV pixels."""
     rows = {n: (r, fields[n]) for n, r in results.items() if n in fields}

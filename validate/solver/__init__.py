@@ -1,1 +1,2 @@
-"""omnisynth.validate.solver.calibration."""
+"""omnisynth.validate.solver: our bundle adjustment (jacobians, bundle, calibration) and its
+projection uncertainty."""

@@ -1,6 +1,7 @@
 """omnisynth's own calibration solver for the unified model (planar targets).
 
-Unknowns: the intrinsics of :data:`render.camera.INTRINSIC_NAMES` (any group may be fixed)
+Unknowns: the intrinsics of :data:`omnisynth.render.cameras.INTRINSIC_NAMES` (any group may be
+fixed)
 and one pose (rotation, translation in metres) per view. Cost: the sum of squared
 reprojection errors in pixels, optionally under a robust loss, minimised by
 :meth:`omnisynth.validate.solver.bundle.Bundle.solve` (Levenberg-Marquardt with a Schur complement,

@@ -1,4 +1,5 @@
-"""mrcal as calibrator (validate/calibrators_mrcal.py, mrcal_bridge.py, mrcal_tool.py).
+"""mrcal as calibrator (validate/calibrators/mrcal.py, validate/models/mrcal_bridge.py and
+mrcal_tool.py).
 
 The tests that run mrcal skip where Debian's /usr/bin/python3 lacks it (``apt-get install -y
 mrcal python3-mrcal``; scripts/setup.sh installs it as root, so CI has it). The grid layout, the

@@ -1,4 +1,4 @@
-"""opencv-fisheye (validate/calibrators_opencv_fisheye.py): cv2.fisheye.calibrate on the views
+"""opencv-fisheye (validate/calibrators/opencv_fisheye.py): cv2.fisheye.calibrate on the views
 it accepts, the rejected ones listed."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""validate/model_fields.py: parameters and errors of recovered cameras of any model."""
+"""validate/metrics/model_fields.py: parameters and errors of recovered cameras of any model."""
 
 from __future__ import annotations
 

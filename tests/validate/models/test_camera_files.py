@@ -1,4 +1,5 @@
-"""Camera files (validate/camera_files) and conversions between models (validate/conversion):
+"""Camera files (validate/models/camera_files) and conversions between models
+(validate/models/conversion):
 
 * every format x every model it holds: written, read back, the same parameters exactly;
 * files as each tool writes them (parameter names and order from its source, cited in each

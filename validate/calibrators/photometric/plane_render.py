@@ -19,7 +19,7 @@ runs along e = R^T d; it meets the board (z = 0) at
 and, with P = [[1, 0, -e_x / e_z], [0, 1, -e_y / e_z]],
 
     d(x, y)/d theta = lambda P R^T dd/dtheta
-    d(x, y)/d dw    = P R^T (lambda [d]x - [t]x)      (R <- exp([dw]x) R, as in bundle.py)
+    d(x, y)/d dw    = P R^T (lambda [d]x - [t]x)      (R <- exp([dw]x) R, as in solver/bundle.py)
     d(x, y)/d dt    = -P R^T                           (t <- t + dt)
 """
 
