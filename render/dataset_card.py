@@ -117,12 +117,10 @@ def card_text(dataset: dict[str, Any], spec_file: str | None = None) -> str:
 
 def field_of_view_text(camera: UnifiedCamera) -> str:
     """The field of view the image sees over the lens' image circle (its valid region)."""
-    step = max(1, math.ceil(math.sqrt(camera.width * camera.height / 200_000)))
-    rays, valid = camera.unproject(camera.pixel_grid(step))
-    if not valid.any():
+    seen, share = camera.seen_field_of_view()  # as `omnisynth camera show` gives it
+    if share == 0.0:
         return "none: no pixel lifts to a ray"
-    theta = np.degrees(np.arccos(np.clip(rays[valid][:, 2], -1.0, 1.0)))
-    seen, share = 2.0 * float(theta.max()), 100.0 * float(valid.mean())
+    share *= 100.0
     circle = 2.0 * math.degrees(camera.max_theta)
     us, vs = np.arange(camera.width, dtype=float), np.arange(camera.height, dtype=float)
     edges = np.concatenate([np.stack([us, np.zeros_like(us)], -1),

@@ -80,19 +80,6 @@ def _number(value: float) -> str:
     return repr(float(value))
 
 
-def _field_of_view(camera: Any) -> tuple[float, float]:
-    """(full field of view in degrees: twice the largest ray angle of a valid pixel, share of
-    the image's pixels that lift validly)."""
-    import numpy as np
-
-    step = max(1, round(math.sqrt(camera.width * camera.height / 200_000)))
-    rays, valid = camera.unproject(camera.pixel_grid(step).reshape(-1, 2))
-    if not valid.any():
-        return 0.0, 0.0
-    theta = np.degrees(np.arccos(np.clip(rays[valid, 2], -1.0, 1.0)))
-    return 2.0 * float(theta.max()), float(valid.mean())
-
-
 def show(args: argparse.Namespace) -> int:
     """Print the camera, its field of view and its conversions to every other model."""
     from omnisynth.validate.models.conversion import conversions
@@ -112,7 +99,7 @@ def show(args: argparse.Namespace) -> int:
     width = max(len(n) for n in camera.PARAMETER_NAMES)
     for name in camera.PARAMETER_NAMES:
         print(f"  {name:<{width}}  {_number(getattr(camera, name))}")
-    fov, share = _field_of_view(camera)
+    fov, share = camera.seen_field_of_view()
     print(f"field of view: {fov:.2f} degrees (twice the widest valid pixel's ray angle; "
           f"{100 * share:.1f} % of the pixels lift validly; the model projects up to "
           f"{math.degrees(camera.max_theta):.2f} degrees off axis)")

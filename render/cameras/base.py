@@ -172,6 +172,17 @@ class CameraModelBase:
         uu, vv = np.meshgrid(us, vs)
         return np.stack([uu, vv], axis=-1)
 
+    def seen_field_of_view(self, max_pixels: int = 200_000) -> tuple[float, float]:
+        """(full field of view in degrees: twice the largest ray angle of a valid pixel, share
+        of the image's pixels that lift validly), on a grid of about ``max_pixels`` pixels
+        (every ``round(sqrt(W H / max_pixels))``-th); (0, 0) where no pixel lifts."""
+        step = max(1, round(math.sqrt(self.width * self.height / max_pixels)))
+        rays, valid = self.unproject(self.pixel_grid(step).reshape(-1, 2))
+        if not valid.any():
+            return 0.0, 0.0
+        theta = np.degrees(np.arccos(np.clip(rays[valid, 2], -1.0, 1.0)))
+        return 2.0 * float(theta.max()), float(valid.mean())
+
 
 def unit_rows(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Points (..., 3) -> (unit vectors, norms); zero vectors stay zero (norm 0)."""

@@ -62,9 +62,10 @@ def test_the_card_states_the_dataset(calib8_dataset):
     assert rows["lens parameters"].startswith("xi = 2.916, fu = 870.6, fv = 868.34, s = 0, "
                                               "u0 = 327.37, v0 = 231.87, k1 = 0")
     assert rows["image size"] == "640 x 480 pixels"
-    # the image sees rays up to 109.6 degrees off the axis (the model's circle: 220.1 degrees,
-    # cut by the image's edges; 88.6 % of the pixels inside it)
-    assert rows["field of view"].startswith("219.3 degrees over the image")
+    # the image sees rays up to 109.9 degrees off the axis (the model's circle: 220.1 degrees,
+    # cut by the image's edges; 88.6 % of the pixels inside it): camera show's figure, on
+    # every pixel of the 640 x 480 image
+    assert rows["field of view"].startswith("219.9 degrees over the image")
     assert "220.1 degrees" in rows["field of view"] and "88.6 %" in rows["field of view"]
     assert rows["frames"].startswith("8: `images/NNNN.png`")
     assert rows["targets"] == ("1: `board`, checkerboard, 8 x 6 inner corners (48 corners), "
