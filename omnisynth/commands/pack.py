@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
-from omnisynth.core.progress import progress_bar
+from omnisynth.core.progress import ProgressCallback
+from omnisynth.exports.pack import COMPRESSIONS, pack_dataset
+from omnisynth.validate.dataset.pack_manifest import LEAVABLE
 
-COMPRESSIONS = ("none", "gz", "xz")  # omnisynth.exports.pack.COMPRESSIONS (not imported here)
-LEAVABLE = ("exr",)  # omnisynth.validate.dataset.pack_manifest.LEAVABLE
 INTERRUPTED_HINT = "nothing was written (the archive is renamed into place only when complete)"
 """What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
 
@@ -31,16 +30,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Verify, pack with progress bars (frames verified, frames packed), print the archive."""
-    from omnisynth.exports.pack import pack_dataset
-
-    bars: dict[str, Any] = {}
+    bars = {"verifying": ProgressCallback("verifying", "frame"),
+            "packing": ProgressCallback("packing", "frame")}
 
     def progress(stage: str, done: int, total: int) -> None:
-        if stage not in bars:
-            for bar in bars.values():
-                bar.close()
-            bars[stage] = progress_bar(total=total, desc=stage, unit="frame")
-        bars[stage].update(done - bars[stage].n)
+        if stage == "packing":
+            bars["verifying"].close()  # verification is over
+        bars[stage](done, total)
 
     try:
         summary = pack_dataset(args.dataset, args.out, tuple(args.without), args.compress,

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
 from omnisynth.commands.common import resolution
-from omnisynth.core.progress import progress_bar
+from omnisynth.core.progress import ProgressCallback
 
 INTERRUPTED_HINT = "finished frames are kept, run the same command again to resume"
 """What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
@@ -72,19 +71,8 @@ def run(args: argparse.Namespace) -> int:
               f"{args.out}, {plan['frames'] - plan['complete']} to render (dry run: nothing "
               "written)")
         return 0
-    bars: list[Any] = []  # opened at the first frame, after every input check
-
-    def progress(done: int, total: int, status: str) -> None:
-        if not bars:
-            bars.append(progress_bar(total=total, desc=f"rendering {spec.name}", unit="frame"))
-        bars[0].set_postfix_str(status)
-        bars[0].update(done - bars[0].n)
-
-    try:
+    with ProgressCallback(f"rendering {spec.name}", "frame") as progress:  # opens at frame 1
         dataset = write_dataset(spec, args.out, frame_limit=args.frames,
                                 overwrite=args.overwrite, progress=progress, executor=executor)
-    finally:
-        for bar in bars:
-            bar.close()
     print(f"wrote {len(dataset['frames'])} frames to {args.out}")
     return 0

@@ -7,10 +7,9 @@ import argparse
 import json
 import time
 from pathlib import Path
-from typing import Any
 
 from omnisynth.commands.common import EXIT_CHECK_FAILED, EXIT_OK
-from omnisynth.core.progress import progress_bar
+from omnisynth.core.progress import ProgressCallback
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -43,13 +42,7 @@ def run(args: argparse.Namespace) -> int:
             "neither a folder nor a tar archive" if args.dataset.exists() else
             "no such folder or file"))
 
-    bar: Any = None
-
-    def progress(done: int, total: int) -> None:
-        nonlocal bar
-        if bar is None:
-            bar = progress_bar(total=total, desc="verifying", unit="frame")
-        bar.update(1)
+    progress = ProgressCallback("verifying", "frame")
 
     start = time.perf_counter()
     notes: list[str] = []
@@ -62,8 +55,7 @@ def run(args: argparse.Namespace) -> int:
             problems = verify_dataset(args.dataset, full=not args.quick, progress=progress,
                                       notes=notes)
     finally:
-        if bar is not None:
-            bar.close()
+        progress.close()
     seconds = time.perf_counter() - start
     for line in problems + notes:
         print(line)

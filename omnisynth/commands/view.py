@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
-from omnisynth.core.progress import progress_bar
+from omnisynth.core.progress import ProgressCallback
 
 INTERRUPTED_HINT = "nothing was written (the site is staged and renamed only when complete)"
 """What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
@@ -45,20 +44,9 @@ def run(args: argparse.Namespace) -> int:
     report = read_report(args.report, dataset) if args.report is not None else None
     check_out(args.out, args.dataset, args.report, args.overwrite)  # before any work
 
-    bar: Any = None
-
-    def progress(done: int, total: int) -> None:
-        nonlocal bar
-        if bar is None:
-            bar = progress_bar(total=total, desc="writing", unit="frame")
-        bar.update(1)
-
-    try:
+    with ProgressCallback("writing", "frame") as progress:
         summary = build_site(dataset, args.out, report=report, overwrite=args.overwrite,
                              progress=progress)
-    finally:
-        if bar is not None:
-            bar.close()
     print(f"wrote the viewer of {summary['frames']} frames to {args.out} "
           f"({summary['files']} files, {summary['seconds']:.1f} s; open "
           f"{(args.out / 'index.html').resolve().as_uri()})")

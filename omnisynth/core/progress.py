@@ -97,6 +97,35 @@ def progress_bar(total: int | None = None, desc: str = "", unit: str = "it",
     return PlainProgress(total=total, desc=desc, unit=unit, file=stream)
 
 
+class ProgressCallback:
+    """A ``progress(done, total[, status])`` callback for library code that reports counts:
+    its bar (:func:`progress_bar`) opens at the first call, so nothing is shown before the work
+    starts, moves to ``done`` and shows ``status``; :meth:`close` ends it (a context manager
+    closes it on exit)."""
+
+    def __init__(self, desc: str, unit: str = "it") -> None:
+        self.desc, self.unit = desc, unit
+        self.bar: tqdm | PlainProgress | None = None
+
+    def __call__(self, done: int, total: int | None, status: str | None = None) -> None:
+        if self.bar is None:
+            self.bar = progress_bar(total=total, desc=self.desc, unit=self.unit)
+        if status is not None:
+            self.bar.set_postfix_str(status)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        """End the bar, if it opened."""
+        if self.bar is not None:
+            self.bar.close()
+
+    def __enter__(self) -> ProgressCallback:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def say(message: str, file: IO[str] | None = None) -> None:
     """``message`` on its own line: above any live bar on a terminal, else plainly."""
     stream = file if file is not None else sys.stderr

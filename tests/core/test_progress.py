@@ -48,3 +48,19 @@ def test_a_terminal_gets_tqdm_and_say_writes_plain_lines_to_a_file():
     out = io.StringIO()
     say("omnisynth: ok, xi = 2.9154", file=out)
     assert out.getvalue() == "omnisynth: ok, xi = 2.9154\n"
+
+
+def test_a_callback_opens_its_bar_at_the_first_call_and_moves_it_to_done(monkeypatch):
+    import omnisynth.core.progress as progress
+
+    out = io.StringIO()
+    monkeypatch.setattr(progress.sys, "stderr", out)
+    with progress.ProgressCallback("rendering x", "frame") as callback:
+        assert callback.bar is None and out.getvalue() == ""  # nothing before the work
+        callback(0, 3, "started")
+        callback(2, 3, "rendered")  # two frames at once: the bar moves to done
+        callback(3, 3, "rendered")
+    lines = out.getvalue().splitlines()
+    assert lines == [line for line in lines if line.startswith("rendering x: ")]
+    assert [line.split(": ")[1].split()[0] for line in lines] == ["2/3", "3/3"]
+    assert lines[-1].endswith(", rendered")
