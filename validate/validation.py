@@ -38,11 +38,6 @@ from omnisynth.validate.report.validation import plots, write_report
 DEFAULT_CALIBRATORS = ("omnisynth", "omnisynth-free", "opencv-omnidir", "opencv-omnidir-fixed")
 
 
-def calibrator_names() -> list[str]:
-    """Every calibrator validate can run (the registry's)."""
-    return backends.names()
-
-
 @dataclass
 class ValidationSettings:
     """What to validate and how (the command line's flags, by name)."""
@@ -83,7 +78,7 @@ class ValidationSettings:
         if self.loss not in LOSSES:
             raise ValidationError(f"--loss: must be one of {', '.join(LOSSES)}, "
                                   f"got {self.loss!r}")
-        known = calibrator_names()
+        known = backends.names()
         unknown = [c for c in self.calibrators if c not in known]
         if unknown:
             raise ValidationError(f"--calibrator: unknown {', '.join(unknown)}; known: "

@@ -8,6 +8,7 @@ from typing import Any
 
 from omnisynth.commands.common import EXIT_CHECK_FAILED
 from omnisynth.core.progress import progress_bar, say
+from omnisynth.validate.calibrators import registry
 from omnisynth.validate.calibrators.base import LOSSES
 from omnisynth.validate.calibrators.photometric.run import (
     DEFAULT_BLUR_PX,
@@ -18,9 +19,9 @@ from omnisynth.validate.calibrators.photometric.run import (
 from omnisynth.validate.calibrators.photometric.run import NAME as PHOTOMETRIC
 from omnisynth.validate.detection.registry import checkerboard_detectors
 from omnisynth.validate.records import CalibrationResult
-from omnisynth.validate.validation import DEFAULT_CALIBRATORS, calibrator_names
+from omnisynth.validate.validation import DEFAULT_CALIBRATORS
 
-CALIBRATORS = calibrator_names()
+CALIBRATORS = registry.names()
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
