@@ -209,7 +209,7 @@ def parse_spec(data: Mapping[str, Any], base: Path | None = None,
     except CameraParameterError as err:
         raise SpecError(str(err)) from None
     check_camera_usable(camera)
-    targets = _parse_targets(top["targets"])
+    targets = parse_targets(top["targets"])
     views = _parse_views(top["views"], {t.board.id for t in targets}, files)
     scene = _parse_scene(top["scene"], files)
     return DatasetSpec(
@@ -381,7 +381,9 @@ _TARGET_FIELDS: dict[str, dict[str, Any]] = {
 """The fields of each target type besides id, type, border, position and rotation_deg."""
 
 
-def _parse_targets(raw: Any) -> tuple[PlacedTarget, ...]:
+def parse_targets(raw: Any) -> tuple[PlacedTarget, ...]:
+    """A spec's ``[[targets]]`` array -> placed targets, or SpecError naming
+    ``targets[k].<field>`` (also what a real session's TOML target file holds)."""
     if not isinstance(raw, list):
         raise SpecError("targets: must be an array of tables ([[targets]])")
     out, seen = [], set()

@@ -44,7 +44,8 @@ LAYERS: list[tuple[str, ...]] = [
      "omnisynth.validate.solver", "omnisynth.validate.models"),
     ("omnisynth.validate.calibrators", "omnisynth.validate.metrics"),  # 5
     ("omnisynth.validate.report", "omnisynth.validate.motion"),  # 6
-    ("omnisynth.validate.validation", "omnisynth.validate"),  # 7: validate's public re-exports
+    ("omnisynth.validate.validation", "omnisynth.validate.photos",  # 7: and the re-exports
+     "omnisynth.validate"),
     ("omnisynth.navigation", "omnisynth.exports", "omnisynth.loader",  # 8
      "omnisynth.viewer"),
     ("omnisynth.benchmark",),  # 9

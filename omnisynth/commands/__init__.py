@@ -23,7 +23,7 @@ from omnisynth.core.version import __version__
 SUBCOMMANDS: dict[str, str | ModuleType] = {
     "render": "render", "validate": "validate", "motion": "motion", "fit": "fit",
     "navigate": "navigate", "verify": "verify", "export": "export", "camera": "camera",
-    "benchmark": "benchmark", "view": "view", "pack": "pack"}
+    "benchmark": "benchmark", "view": "view", "pack": "pack", "calibrate": "calibrate"}
 """Subcommand -> its module in omnisynth.commands (a name, imported when needed: ``render``
 does not pay for the validators' imports, 0.3-0.7 s)."""
 

@@ -282,15 +282,17 @@ def r_theta_figure(path: Path, truth: UnifiedCamera, results: dict[str, Calibrat
     return save_figure(fig, path)
 
 
-def xi_profile_figure(path: Path, truth: UnifiedCamera, results: dict[str, CalibrationResult]
-                      ) -> str:
-    """Reprojection RMS against a fixed xi, the other parameters re-fitted."""
+def xi_profile_figure(path: Path, truth: UnifiedCamera | None,
+                      results: dict[str, CalibrationResult]) -> str:
+    """Reprojection RMS against a fixed xi, the other parameters re-fitted (the true xi
+    marked where there is a truth)."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     for name, result in results.items():
         for kind, p in result.profiles.items():
             ax.semilogy(p.xi, p.rms_px, marker="o", ms=3, label=f"{name}: {kind}")
-    ax.axvline(truth.xi, color="k", lw=1, ls=":", label="true xi")
+    if truth is not None:
+        ax.axvline(truth.xi, color="k", lw=1, ls=":", label="true xi")
     ax.set_xlabel("xi (fixed)")
     ax.set_ylabel("reprojection RMS (px), other parameters re-fitted")
     ax.set_title("how well is xi determined?")

@@ -1,0 +1,118 @@
+"""``omnisynth calibrate IMAGES... --target TARGET --out DIR``: calibrate a camera from real
+photographs of a board, and report what can be known without a truth."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from omnisynth.core.progress import progress_bar, say
+from omnisynth.validate.calibrators.base import LOSSES
+from omnisynth.validate.models.camera_files import FORMATS
+from omnisynth.validate.records import CalibrationResult
+
+INTERRUPTED_HINT = "nothing was written (the report folder appears only when complete)"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``calibrate`` subcommand's arguments."""
+    from omnisynth.validate.photos.session import DEFAULT_DETECTOR, applicable_calibrators
+
+    names = applicable_calibrators()
+    c = sub.add_parser("calibrate", help="calibrate a camera from real photographs of a board "
+                                         "and report what needs no truth")
+    c.add_argument("images", nargs="+", metavar="IMAGES",
+                   help="PNG or JPEG files, folders of them or glob patterns (8 or 16 bit, "
+                        "mono or colour, one size)")
+    c.add_argument("--target", required=True, type=Path, metavar="TARGET",
+                   help="the board: a Kalibr target YAML (checkerboard, aprilgrid) or a TOML "
+                        "file with one [[targets]] table (checkerboard, aprilgrid, charuco)")
+    c.add_argument("--out", required=True, type=Path, metavar="DIR",
+                   help="report folder (written whole, or not at all)")
+    c.add_argument("--overwrite", action="store_true",
+                   help="replace an existing --out folder")
+    c.add_argument("--calibrator", action="append", choices=names, metavar="NAME",
+                   help="calibration back end, one of " + ", ".join(names)
+                        + " (repeat the flag for several; default: all of them)")
+    c.add_argument("--detector", default=DEFAULT_DETECTOR, metavar="NAME",
+                   help=f"checkerboard detector whose corners are calibrated (classic, sb; "
+                        f"default {DEFAULT_DETECTOR}); a fiducial target is read by its own")
+    c.add_argument("--format", action="append", choices=list(FORMATS), metavar="FORMAT",
+                   help="camera file format of each calibration: " + ", ".join(FORMATS)
+                        + " (repeatable; default json)")
+    c.add_argument("--mask", default="auto", metavar="auto|none|FILE",
+                   help="the image circle: found from the images (auto, the default), the "
+                        "whole image (none) or a mask image (non-zero inside)")
+    c.add_argument("--reference", type=Path, metavar="FILE",
+                   help="a published calibration of the camera (any format 'omnisynth camera "
+                        "show' reads) to compare with over the covered pixels")
+    c.add_argument("--loss", choices=LOSSES, default="linear",
+                   help="robust loss of our solver (scipy names; OpenCV has none)")
+    c.add_argument("--loss-scale", type=float, default=1.0, metavar="PX",
+                   help="inlier scale of --loss in pixels")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Calibrate, showing progress; the report folder is staged and renamed when complete."""
+    from omnisynth.exports.staging import staged_folder
+    from omnisynth.validate.photos.report import write_report
+    from omnisynth.validate.photos.session import (
+        CalibrateSettings,
+        Progress,
+        run_session,
+        write_session,
+    )
+
+    settings = CalibrateSettings(images=list(args.images), target=args.target,
+                                 detector=args.detector, mask=args.mask,
+                                 reference=args.reference, loss=args.loss,
+                                 loss_scale=args.loss_scale)
+    if args.calibrator:
+        settings.calibrators = list(dict.fromkeys(args.calibrator))
+    if args.format:
+        settings.formats = list(dict.fromkeys(args.format))
+    if args.out.exists() and not args.overwrite:  # before any image is read
+        from omnisynth.core.reporting import OutputFolderError
+
+        raise OutputFolderError(f"--out {args.out}: exists; choose a new folder or pass "
+                                f"--overwrite")
+    bars: dict[str, Any] = {}
+
+    def image_done(_name: str) -> None:
+        bars["detecting"].update(1)
+
+    def skipped(message: str) -> None:
+        say(f"skipped: {message}")
+
+    def started(name: str, n_views: int) -> None:
+        if "calibrating" not in bars:
+            bars["detecting"].close()
+            bars["calibrating"] = progress_bar(total=len(settings.calibrators),
+                                               desc="calibrating", unit="calibrator")
+        bars["calibrating"].set_postfix_str(f"{name} ({n_views} views)")
+
+    def done(result: CalibrationResult) -> None:
+        xi = getattr(result.camera, "xi", None)
+        detail = (f" ({result.reason})" if result.camera is None else
+                  (f", xi = {xi:.4f}" if xi is not None else "")
+                  + (f", rms {result.rms_px:.3f} px" if result.rms_px is not None else ""))
+        say(f"{result.name}: {result.status}{detail}")
+        bars["calibrating"].update(1)
+
+    from omnisynth.validate.photos.images import collect_images
+
+    bars["detecting"] = progress_bar(total=len(collect_images(settings.images)),
+                                     desc="detecting", unit="image")
+    try:
+        session = run_session(settings, Progress(image=image_done, skipped=skipped,
+                                                 calibrator_started=started,
+                                                 calibrator_done=done))
+        with staged_folder(args.out, args.overwrite) as stage:
+            report = write_session(stage, session, settings)
+            write_report(stage, session, report)
+    finally:
+        for bar in bars.values():
+            bar.close()
+    print(f"report: {args.out / 'report.md'}")
+    return 0
