@@ -23,7 +23,8 @@ from omnisynth.core.version import __version__
 SUBCOMMANDS: dict[str, str | ModuleType] = {
     "render": "render", "validate": "validate", "motion": "motion", "fit": "fit",
     "navigate": "navigate", "verify": "verify", "export": "export", "camera": "camera",
-    "benchmark": "benchmark", "view": "view", "pack": "pack", "calibrate": "calibrate"}
+    "benchmark": "benchmark", "view": "view", "pack": "pack", "calibrate": "calibrate",
+    "twin": "twin"}
 """Subcommand -> its module in omnisynth.commands (a name, imported when needed: ``render``
 does not pay for the validators' imports, 0.3-0.7 s)."""
 

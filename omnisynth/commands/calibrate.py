@@ -78,9 +78,16 @@ def run(args: argparse.Namespace) -> int:
         raise OutputFolderError(f"--out {args.out}: exists; choose a new folder or pass "
                                 f"--overwrite")
     bars: dict[str, Any] = {}
+    seen = [0]  # images detected before the bar opens: it opens when a view is found, so a
+    # folder without a board ends in the one error line alone
 
-    def image_done(_name: str) -> None:
-        bars["detecting"].update(1)
+    def image_done(_name: str, found: bool) -> None:
+        seen[0] += 1
+        if "detecting" not in bars and found:
+            bars["detecting"] = progress_bar(total=total, desc="detecting", unit="image")
+            bars["detecting"].update(seen[0])
+        elif "detecting" in bars:
+            bars["detecting"].update(1)
 
     def skipped(message: str) -> None:
         say(f"skipped: {message}")
@@ -102,8 +109,7 @@ def run(args: argparse.Namespace) -> int:
 
     from omnisynth.validate.photos.images import collect_images
 
-    bars["detecting"] = progress_bar(total=len(collect_images(settings.images)),
-                                     desc="detecting", unit="image")
+    total = len(collect_images(settings.images))
     try:
         session = run_session(settings, Progress(image=image_done, skipped=skipped,
                                                  calibrator_started=started,

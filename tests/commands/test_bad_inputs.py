@@ -749,6 +749,80 @@ add(
 )
 
 # ---------------------------------------------------------------------------------------------
+# calibrate (real photographs) and twin
+# ---------------------------------------------------------------------------------------------
+
+
+def _png(width: int, height: int, value: int = 128) -> bytes:
+    import cv2
+    import numpy as np
+
+    return cv2.imencode(".png", np.full((height, width), value, np.uint8))[1].tobytes()
+
+
+def _jpeg(width: int, height: int) -> bytes:
+    import cv2
+    import numpy as np
+
+    return cv2.imencode(".jpg", np.full((height, width), 90, np.uint8))[1].tobytes()
+
+
+KALIBR_BOARD = ("target_type: 'checkerboard'\ntargetCols: 4\ntargetRows: 6\n"
+                "rowSpacingMeters: 0.03\ncolSpacingMeters: 0.03\n")
+CALIBRATE = ("calibrate", "{tmp}/imgs", "--target", "{tmp}/target.yaml", "--out", "{tmp}/cal")
+TARGET = (("target.yaml", KALIBR_BOARD),)
+add(
+    Case("calibrate-empty-folder", CALIBRATE, ("imgs", "no PNG or JPEG"),
+         files=(("imgs", DIR), *TARGET)),
+    Case("calibrate-no-such-images", CALIBRATE, ("imgs", "no such file"), files=TARGET),
+    Case("calibrate-no-board", CALIBRATE, ("imgs", "no usable board", "2 images"),
+         files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)), ("imgs/b.png", _png(64, 48, 30)),
+                *TARGET)),
+    Case("calibrate-mixed-sizes", CALIBRATE, ("mixed sizes", "64x48", "80x60", "b.png"),
+         files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)), ("imgs/c.png", _png(64, 48)),
+                ("imgs/b.png", _png(80, 60)), *TARGET)),
+    Case("calibrate-only-a-truncated-jpeg", CALIBRATE, ("a.jpg", "truncated JPEG"),
+         files=(("imgs", DIR), ("imgs/a.jpg", _jpeg(64, 48)[:-200]), *TARGET)),
+    Case("calibrate-not-an-image", CALIBRATE, ("a.png", "not a readable"),
+         files=(("imgs", DIR), ("imgs/a.png", b"no image here"), *TARGET)),
+    Case("calibrate-target-wrong-field", CALIBRATE, ("target.yaml", "targetCols"),
+         files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)),
+                ("target.yaml", KALIBR_BOARD.replace("targetCols: 4", "targetCols: four")))),
+    Case("calibrate-target-missing-field", CALIBRATE, ("target.yaml", "rowSpacingMeters",
+                                                       "missing"),
+         files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)),
+                ("target.yaml", KALIBR_BOARD.replace("rowSpacingMeters: 0.03\n", "")))),
+    Case("calibrate-target-unknown-field", CALIBRATE, ("target.yaml", "tagSize", "unknown"),
+         files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)),
+                ("target.yaml", KALIBR_BOARD + "tagSize: 0.03\n"))),
+    Case("calibrate-target-circlegrid", CALIBRATE, ("target.yaml", "target_type",
+                                                    "checkerboard, aprilgrid"),
+         files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)),
+                ("target.yaml", "target_type: 'circlegrid'\n"))),
+    Case("calibrate-target-toml-bad", CALIBRATE[:3] + ("{tmp}/t.toml",) + CALIBRATE[4:],
+         ("t.toml", "square_size"),
+         files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)),
+                ("t.toml", "type = 'checkerboard'\ninner_corners = [4, 6]\n"
+                           "square_size = -1.0\n"))),
+    Case("calibrate-target-missing", CALIBRATE, ("target.yaml", "cannot be read"),
+         files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)))),
+    Case("calibrate-out-exists", CALIBRATE, ("--out", "exists", "--overwrite"),
+         files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)), ("cal", DIR), *TARGET)),
+    Case("calibrate-photometric-refused", (*CALIBRATE, "--calibrator", "omnisynth-photometric"),
+         ("--calibrator",), files=(("imgs", DIR), *TARGET), usage=True),
+    Case("calibrate-detector-unknown", (*CALIBRATE, "--detector", "magic"),
+         ("--detector", "classic, sb"), files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)),
+                                               *TARGET)),
+    Case("calibrate-mask-missing", (*CALIBRATE, "--mask", "{tmp}/nomask.png"),
+         ("--mask", "nomask.png"), files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)),
+                                          *TARGET)),
+    Case("twin-no-session", ("twin", "{tmp}/cal", "--out", "{tmp}/twin"),
+         ("cal", "session.json"), files=(("cal", DIR),)),
+    Case("twin-spp-zero", ("twin", "{tmp}/cal", "--out", "{tmp}/twin", "--spp", "0"),
+         ("--spp",), files=(("cal", DIR),)),
+)
+
+# ---------------------------------------------------------------------------------------------
 # bad datasets: validate, motion, verify (and fit --camera DATASET)
 # ---------------------------------------------------------------------------------------------
 
@@ -794,6 +868,22 @@ add(Case("verify-missing-dataset", ("verify",), ("DATASET",), usage=True))
 
 EXPORT_OUT = ("--out", "{tmp}/export")
 CAMERA_JSON = '{"camera": {"fu": 800.0}}'
+
+
+def opencv_matrix(name: str, rows: int, cols: int, data: list[float]) -> str:
+    """One FileStorage YAML matrix, as cv2.FileStorage writes it."""
+    return (f"{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n"
+            f"   data: [ {', '.join(map(repr, data))} ]\n")
+
+
+STEREO_K = [286.2, 0.0, 421.6, 0.0, 285.9, 402.3, 0.0, 0.0, 1.0]
+STEREO_D = [-0.0089, 0.0461, -0.0433, 0.0081]
+STEREO = ("%YAML:1.0\n---\nimage_width: 848\nimage_height: 800\n"
+          + opencv_matrix("K1", 3, 3, STEREO_K) + opencv_matrix("D1", 1, 4, STEREO_D)
+          + opencv_matrix("K2", 3, 3, STEREO_K) + opencv_matrix("D2", 1, 4, STEREO_D))
+SPLINED_MODEL = repr({"lensmodel": "LENSMODEL_SPLINED_STEREOGRAPHIC_order=4_Nx=8_Ny=6_"
+                                    "fov_x_deg=200", "intrinsics": [200.0] * 100,
+                      "extrinsics": [0.0] * 6, "imagersize": [640, 480]})
 add(
     Case("export-missing-out", ("export", "{ds}", "--format", "euroc"), ("--out",),
          dataset="calib8", usage=True),
@@ -818,6 +908,36 @@ add(
                                           "kalibr", "--out", "{tmp}/out.yaml", "--model",
                                           "nope"), ("--model", "nope"),
          files=(("cam.json", CAMERA_JSON),), usage=True),
+    # an OpenCV stereo pair: its cameras by name or number; its keys named when wrong
+    Case("camera-show-stereo-without-camera", ("camera", "show", "{tmp}/stereo.yaml"),
+         ("holds 2 cameras (left (or 1), right (or 2))", "--camera NAME"),
+         files=(("stereo.yaml", STEREO),)),
+    Case("camera-show-stereo-unknown-camera", ("camera", "show", "{tmp}/stereo.yaml",
+                                               "--camera", "3"),
+         ("--camera 3: no such camera", "left (or 1), right (or 2)"),
+         files=(("stereo.yaml", STEREO),)),
+    Case("camera-show-stereo-missing-D2", ("camera", "show", "{tmp}/stereo.yaml", "--camera",
+                                           "1"), ("D2: missing", "K1, D1, K2, D2"),
+         files=(("stereo.yaml", STEREO.split("D2:")[0]),)),
+    Case("camera-show-stereo-R-without-T", ("camera", "show", "{tmp}/stereo.yaml", "--camera",
+                                            "1"), ("T: missing (R is given",),
+         files=(("stereo.yaml", STEREO + opencv_matrix("R", 3, 3, [1.0, 0.0, 0.0, 0.0, 1.0,
+                                                                   0.0, 0.0, 0.0, 1.0])),)),
+    Case("camera-show-stereo-R-not-a-rotation", ("camera", "show", "{tmp}/stereo.yaml",
+                                                 "--camera", "left"), ("R: not a rotation",),
+         files=(("stereo.yaml", STEREO + opencv_matrix("R", 3, 3, [2.0] * 9)
+                 + opencv_matrix("T", 3, 1, [-0.064, 0.0, 0.0])),)),
+    Case("camera-convert-stereo-unknown-camera", ("camera", "convert", "{tmp}/stereo.yaml",
+                                                  "--to", "opencv", "--out", "{tmp}/out.yaml",
+                                                  "--camera", "4"),
+         ("--camera 4: no such camera", "left (or 1)"), files=(("stereo.yaml", STEREO),)),
+    # mrcal's splined model: a configuration mrcal would abort on is refused by name
+    Case("camera-show-splined-order-4", ("camera", "show", "{tmp}/splined.cameramodel"),
+         ("lensmodel: order=4", "order 2 or 3"),
+         files=(("splined.cameramodel", SPLINED_MODEL),)),
+    Case("camera-show-json-unknown-model", ("camera", "show", "{tmp}/cam.json"),
+         ("model: expected one of", "pinhole_radtan8 or mrcal"),
+         files=(("cam.json", '{"model": "fisheye", "width": 640, "height": 480}'),)),
 )
 
 # ---------------------------------------------------------------------------------------------

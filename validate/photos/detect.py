@@ -150,10 +150,10 @@ def view_of(record: ImageRecord, target: Target) -> View:
 
 def detect_photos(photos: list[Photo], target: Target, detector: str, circle: ImageCircle,
                   compare: tuple[str, ...] = (),
-                  progress: Callable[[str], None] | None = None
+                  progress: Callable[[str, bool], None] | None = None
                   ) -> tuple[list[View], dict[str, list[ImageRecord]]]:
     """Views from ``detector`` and every image's record per detector run (``detector`` and
-    those in ``compare``)."""
+    those in ``compare``); ``progress(image, gave a view)`` after each image."""
     names = [detector, *[d for d in compare if d != detector]]
     records: dict[str, list[ImageRecord]] = {d: [] for d in names}
     views = []
@@ -164,5 +164,5 @@ def detect_photos(photos: list[Photo], target: Target, detector: str, circle: Im
             if name == detector and rec.used:
                 views.append(view_of(rec, target))
         if progress:
-            progress(photo.name)
+            progress(photo.name, records[detector][-1].used)
     return views, records

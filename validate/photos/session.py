@@ -123,7 +123,7 @@ class CalibrateSettings:
 class Progress:
     """Callbacks for long work (all optional)."""
 
-    image: Callable[[str], None] | None = None
+    image: Callable[[str, bool], None] | None = None  # (image, it gave a view)
     skipped: Callable[[str], None] | None = None  # an unreadable image's message
     calibrator_started: Callable[[str, int], None] | None = None
     calibrator_done: Callable[[CalibrationResult], None] | None = None
@@ -158,11 +158,12 @@ def read_photos(arguments: list[str], progress: Progress) -> tuple[list[Photo], 
             photos.append(read_photo(path))
         except UnreadableImageError as err:
             skipped.append({"image": str(path), "reason": str(err)})
-            if progress.skipped:
-                progress.skipped(str(err))
     if not photos:
         raise ValidationError(f"IMAGES: none of the {len(paths)} files is a readable image "
                               f"({skipped[0]['reason']})")
+    for s in skipped:  # said once some image is readable (else the error above says it)
+        if progress.skipped:
+            progress.skipped(s["reason"])
     names = [p.name for p in photos]
     if len(set(names)) != len(names):
         twice = next(n for n in names if names.count(n) > 1)
@@ -181,10 +182,12 @@ def image_circle(mask: str, photos: list[Photo], width: int, height: int) -> Ima
     return read_mask(Path(mask), width, height)
 
 
-def run_session(settings: CalibrateSettings, progress: Progress | None = None) -> Session:
-    """Detect and calibrate (module docstring); nothing is written."""
+def run_session(settings: CalibrateSettings, progress: Progress | None = None,
+                target: Target | None = None) -> Session:
+    """Detect and calibrate (module docstring); nothing is written. ``target``: the board
+    when it is known already (the twin's run), else read from ``settings.target``."""
     progress = progress or Progress()
-    target = read_target(settings.target)
+    target = target if target is not None else read_target(settings.target)
     settings = settings.validated(target)
     reference = None
     if settings.reference is not None:
@@ -279,7 +282,26 @@ def session_record(session: Session, settings: CalibrateSettings) -> dict[str, A
             "images": {p.name: str(p.path.resolve()) for p in session.photos},
             "target": {"id": session.target.id, **session.target.record()},
             "circle": session.circle.record(), "detector": session.detector,
-            "views": views, "poses": poses, "calibrators": list(session.results)}
+            "views": views, "poses": poses, "calibrators": list(session.results),
+            "settings": {"images": [str(p.path.resolve()) for p in session.photos],
+                         "target": str(Path(settings.target).resolve()),
+                         "calibrators": settings.calibrators, "detector": settings.detector,
+                         "formats": settings.formats,
+                         "mask": settings.mask if settings.mask in ("auto", "none")
+                         else str(Path(settings.mask).resolve()),
+                         "reference": None if settings.reference is None
+                         else str(Path(settings.reference).resolve()),
+                         "loss": settings.loss, "loss_scale": settings.loss_scale}}
+
+
+def settings_of(record: dict[str, Any]) -> CalibrateSettings:
+    """The settings a session.json was made with (to run the same session again)."""
+    s = record["settings"]
+    return CalibrateSettings(images=list(s["images"]), target=Path(s["target"]),
+                             calibrators=list(s["calibrators"]), detector=s["detector"],
+                             formats=list(s["formats"]), mask=s["mask"],
+                             reference=None if s["reference"] is None else Path(s["reference"]),
+                             loss=s["loss"], loss_scale=float(s["loss_scale"]))
 
 
 def write_session(out: Path, session: Session, settings: CalibrateSettings) -> dict[str, Any]:
