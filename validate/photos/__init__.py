@@ -9,7 +9,8 @@ setup can be measured where the truth is known.
 
 ``images`` (which files, read as 8-bit grey), ``target_file`` (the board: a Kalibr target
 YAML or our ``[[targets]]`` TOML), ``image_circle`` (the fisheye's lit disc), ``detect``
-(corners without a truth to order them by), ``session`` (the calibration, end to end),
+(corners without a truth to order them by), ``records`` (what a session produced),
+``session`` (the calibration, end to end),
 ``agreement`` (calibrators compared where the corners were), ``report`` (report.md, plots),
 ``twin`` (the rendered twin and its true error).
 """

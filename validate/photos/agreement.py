@@ -21,16 +21,14 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from omnisynth.validate.metrics.uncertainty import board_aligned_errors, seen_mask
+from omnisynth.validate.photos.records import Session
 from omnisynth.validate.records import CalibrationResult, View
 from omnisynth.validate.report.validation import residuals
-
-if TYPE_CHECKING:
-    from omnisynth.validate.photos.session import Session
 
 OUTLIER_SIGMAS = 4.0
 GRID_STEP_PX = 8

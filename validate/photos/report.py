@@ -22,7 +22,7 @@ import numpy as np
 
 from omnisynth.core.reporting import fmt, markdown_table, pyplot, save_figure, write_json
 from omnisynth.validate.photos import agreement
-from omnisynth.validate.photos.session import Session
+from omnisynth.validate.photos.records import Session
 from omnisynth.validate.report.validation import (
     per_view_rms_figure,
     residuals,

@@ -52,6 +52,7 @@ from omnisynth.validate.photos.images import (
     common_size,
     read_photo,
 )
+from omnisynth.validate.photos.records import Session
 from omnisynth.validate.photos.target_file import read_target
 from omnisynth.validate.records import CalibrationResult, View
 
@@ -128,24 +129,6 @@ class Progress:
     calibrator_started: Callable[[str, int], None] | None = None
     calibrator_done: Callable[[CalibrationResult], None] | None = None
     calibrator_iteration: IterationProgress | None = None
-
-
-@dataclass
-class Session:
-    """Everything a calibration of photographs produced, for the report and the twin."""
-
-    photos: list[Photo]
-    skipped: list[dict[str, str]]
-    target: Target
-    circle: ImageCircle
-    width: int
-    height: int
-    detector: str
-    views: list[View]
-    records: dict[str, list[ImageRecord]]
-    results: dict[str, CalibrationResult]
-    reference: Any | None = None
-    reference_file: str | None = None
 
 
 def read_photos(arguments: list[str], progress: Progress) -> tuple[list[Photo], list[dict]]:

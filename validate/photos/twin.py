@@ -16,7 +16,9 @@ recovered board poses and the same board, so that its calibration's error is kno
    Immerkaer's estimator (:func:`image_noise`). The twin's image is gain(x, y) G_b(Y) +
    offset + N(0, noise^2) on the board
    (blended into the real photograph outside it by the blurred board mask: the surroundings
-   are the real ones), rounded to 8 bits, black outside the image circle.
+   are the real ones), rounded to 8 bits, black outside the image circle, and compressed as
+   the photograph was where it is a JPEG (its quality read from its quantisation table,
+   :func:`jpeg_quality`).
 3. **Calibrate it** with the same detector and calibrators; the truth is the render's
    (dataset.json: the camera and every T_cam_board), so the twin's calibration error is
    known at every pixel: the board-aligned error e(p) of
@@ -46,7 +48,8 @@ from omnisynth.validate.metrics.uncertainty import board_aligned_errors
 from omnisynth.validate.photos import agreement
 from omnisynth.validate.photos.detect import detect_photos
 from omnisynth.validate.photos.images import Photo
-from omnisynth.validate.photos.session import SESSION_FILE, Session
+from omnisynth.validate.photos.records import Session
+from omnisynth.validate.photos.session import SESSION_FILE
 from omnisynth.validate.records import CalibrationResult
 
 BLUR_GRID_PX = (0.0, 0.4, 0.6, 0.8, 1.0, 1.3, 1.6, 2.0, 2.5, 3.0)
@@ -175,22 +178,61 @@ def match_view(real: np.ndarray, rgb: np.ndarray, distance: np.ndarray, circle: 
     return Match(image, float(coef[0]), float(coef[-1]), blur, noise, residual)
 
 
+JPEG_LUMINANCE = np.array([
+    16, 11, 10, 16, 24, 40, 51, 61, 12, 12, 14, 19, 26, 58, 60, 55,
+    14, 13, 16, 24, 40, 57, 69, 56, 14, 17, 22, 29, 51, 87, 80, 62,
+    18, 22, 37, 56, 68, 109, 103, 77, 24, 35, 55, 64, 81, 104, 113, 92,
+    49, 64, 78, 87, 103, 121, 120, 101, 72, 92, 95, 98, 112, 100, 103, 99])
+"""The JPEG standard's luminance quantisation table (ITU-T T.81, Annex K.1), row by row."""
+
+
+def jpeg_quality(path: Path) -> int | None:
+    """The IJG quality (1-100) whose scaled standard luminance table is closest to the
+    JPEG's own (scale 5000 / q below 50, 200 - 2 q from 50; entries (t scale + 50) // 100,
+    clipped to 1..255), or None for a file that is not a JPEG. A table's order (zigzag or
+    row by row) does not matter to the sum of absolute differences of sorted entries."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as image:
+            tables = getattr(image, "quantization", None)
+    except OSError:
+        return None
+    if not tables or 0 not in tables:
+        return None
+    own = np.sort(np.asarray(tables[0], dtype=int))
+    best, best_err = None, np.inf
+    for q in range(1, 101):
+        scale = 5000 // q if q < 50 else 200 - 2 * q
+        table = np.clip((JPEG_LUMINANCE * scale + 50) // 100, 1, 255)
+        err = np.abs(np.sort(table) - own).sum()
+        if err < best_err:
+            best, best_err = q, err
+    return best
+
+
 def match_images(render_dir: Path, session: Session, order: list[str], seed: int,
                  progress: Callable[[str], None] | None = None
                  ) -> tuple[list[Photo], dict[str, dict[str, float]]]:
     """Every twin image (as photos named like the real ones) and its match parameters."""
     dataset = json.loads((render_dir / "dataset.json").read_text())
     real = {p.name: p.gray for p in session.photos}
+    paths = {p.name: p.path for p in session.photos}
     rng = np.random.default_rng(seed)
     photos, params = [], {}
     for view, frame in zip(order, dataset["frames"], strict=True):
         layers = read_exr(render_dir / frame["exr"])
         rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
         m = match_view(real[view], rgb, layers["distance"], session.circle.mask, rng)
-        photos.append(Photo(path=Path(IMAGES_FOLDER) / view, name=view, gray=m.image))
+        quality = jpeg_quality(paths[view])
+        image = m.image
+        if quality is not None:  # the photograph's compression, at its own quality
+            encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1]
+            image = cv2.imdecode(encoded, cv2.IMREAD_GRAYSCALE)
+        photos.append(Photo(path=Path(IMAGES_FOLDER) / view, name=view, gray=image))
         params[view] = {"frame": frame["id"], "gain": m.gain, "offset": m.offset,
                         "blur_px": m.blur_px, "noise_levels": m.noise,
-                        "fit_rms_levels": m.residual}
+                        "fit_rms_levels": m.residual, "jpeg_quality": quality}
         if progress:
             progress(view)
     return photos, params
