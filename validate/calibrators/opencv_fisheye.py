@@ -11,17 +11,41 @@ cv2.fisheye is the Kannala-Brandt equidistant polynomial (our ``kb4``,
 so corners beyond 90 degrees off-axis cannot be fitted. Flags: CALIB_RECOMPUTE_EXTRINSIC,
 CALIB_FIX_SKEW (OpenCV 5.1 ``modules/calib/src/fisheye.cpp``, ``cv::fisheye::calibrate``;
 since OpenCV 5.0 the fisheye flags are the unified cv::CALIB_* values and CALIB_FIX_INTRINSIC
-is refused). OpenCV 5.1 gives no view index when a view breaks its initialisation or its
-solve (an assertion: "validImagePoints.rows ... minimumHomographyPoints", or a failed
-rowRange), so the views it accepts are found by trying:
+is refused).
 
-1. each view alone: a view that fails by itself is *rejected at initialisation*;
-2. the rest one at a time, nearest the image centre first (the largest distance of a view's
-   corners from ((W - 1) / 2, (H - 1) / 2), which needs no calibration): a view is kept
-   when the calibration of the kept views with it still succeeds with finite parameters,
-   positive focal lengths and an RMS of at most 1 px, and lifts none of its corners to 90
-   degrees or beyond (which cv2.fisheye would mirror: a solve that accepts one has folded
-   the lens to fit it), else it is *rejected in the solve*.
+Every solve starts from the documented start, and from OpenCV's own where that one gives no
+accepted solve (:func:`_calibrate`):
+
+* the documented start (:func:`documented_start`): CALIB_USE_INTRINSIC_GUESS with
+  fx = fy = max(W, H) / pi, (cx, cy) = (W / 2 - 0.5, H / 2 - 0.5), D = 0: the start that
+  ``cv::fisheye::calibrate`` itself sets without a guess in OpenCV's source
+  (opencv/opencv ``modules/calib/src/fisheye.cpp``, read at commits 0fbd58be and fb0f5a5c:
+  ``finalParam.Init(Vec2d(max(image_size.width, image_size.height) / CV_PI, ...),
+  Vec2d(image_size.width / 2.0 - 0.5, image_size.height / 2.0 - 0.5))``). An equidistant lens
+  of that focal length maps 90 degrees to max(W, H) / 2 pixels: a fisheye's image circle;
+* OpenCV 5.1's own start (no guess), which its docstring gives as fx = fy = max(W, H) / 2
+  (measured: a guess of max(W, H) / 2 and the centre above reproduces its solves bit for bit):
+  the focal length of a 90-degree lens, twice too long for a 180-200 degree one. On BoofCV's
+  200-degree chessboard photographs (640 x 720, 25 boards found by sb) it fails on 24 views
+  by themselves (OpenCV raises "Too few image points can be undistorted", or the solve ends
+  with f < 0 or an RMS of 6-305 px), and the view search below accepted 3 of the 25 from it;
+  from the documented start it accepts the 23 whose corners stay below 90 degrees. It is
+  kept as the fallback: on that set and on the rendered paper's lens it never gave an
+  accepted solve of lower RMS than the documented start (0 of 83 solves), so running it
+  always would double the time for nothing.
+
+OpenCV 5.1 gives no view index when a view breaks its initialisation or its solve (an
+assertion: "validImagePoints.rows ... minimumHomographyPoints", or a failed rowRange), so the
+views it accepts are found by trying them one at a time, nearest the image centre first (the
+largest distance of a view's corners from ((W - 1) / 2, (H - 1) / 2), which needs no
+calibration): a view is kept when the calibration of the kept views with it succeeds (from
+either start) with finite parameters, positive focal lengths and an RMS of at most 1 px, and
+lifts no corner of those views to 90 degrees or beyond (which cv2.fisheye would mirror: a solve
+that accepts one has folded the lens to fit it). A rejected view is reported as *rejected at
+initialisation* where it also fails by itself from both starts (OpenCV raises), else as
+*rejected in the solve*. A view is not rejected for failing alone: one view does not
+determine the intrinsics, and on BoofCV's set a view that fails alone calibrates with the
+others.
 
 The result lists every rejected view (on the paper's lens, those whose corners pass 90
 degrees). The recovered camera is a ``kb4`` model whose projection difference is judged like
@@ -31,6 +55,8 @@ difference there measures how well the polynomial fitted below 90 degrees extrap
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -48,16 +74,42 @@ MAX_RMS_PX = 1.0
 views OpenCV accepts on a 220-degree lens fold it to 5 px, k1 = 4124)."""
 
 
-def _calibrate(views: list[View], width: int, height: int) -> tuple | None:
-    """(rms, K, D, rvecs, tvecs) of cv2.fisheye.calibrate on ``views``, or None where it
-    fails (OpenCV raises)."""
-    obj = [v.object_points.reshape(-1, 1, 3).astype(np.float64) for v in views]
-    img = [v.image_points.reshape(-1, 1, 2).astype(np.float64) for v in views]
+def documented_start(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """(K, D) of the start ``cv::fisheye::calibrate`` sets in OpenCV's source (module
+    docstring): fx = fy = max(W, H) / pi, (cx, cy) = (W / 2 - 0.5, H / 2 - 0.5), no skew,
+    D = 0."""
+    f = max(width, height) / np.pi
+    k = np.array([[f, 0.0, width / 2.0 - 0.5], [0.0, f, height / 2.0 - 0.5], [0.0, 0.0, 1.0]])
+    return k, np.zeros((4, 1))
+
+
+def _solve(obj: list[np.ndarray], img: list[np.ndarray], width: int, height: int,
+           start: tuple[np.ndarray, np.ndarray] | None) -> tuple | None:
+    """One cv2.fisheye.calibrate from ``start`` (K, D; None: OpenCV's own), or None where
+    OpenCV raises."""
+    flags, k, d = FLAGS, None, None
+    if start is not None:
+        flags |= cv2.CALIB_USE_INTRINSIC_GUESS
+        k, d = start[0].copy(), start[1].copy()
     try:
-        return cv2.fisheye.calibrate(obj, img, (width, height), None, None, flags=FLAGS,
+        return cv2.fisheye.calibrate(obj, img, (width, height), k, d, flags=flags,
                                      criteria=CRITERIA)
     except cv2.error:
         return None
+
+
+def _calibrate(views: list[View], width: int, height: int,
+               accept: Callable[[tuple], bool] | None = None) -> tuple | None:
+    """(rms, K, D, rvecs, tvecs) of cv2.fisheye.calibrate on ``views`` from the documented
+    start, else from OpenCV's own (module docstring): the first that succeeds and passes
+    ``accept``; None where neither does."""
+    obj = [v.object_points.reshape(-1, 1, 3).astype(np.float64) for v in views]
+    img = [v.image_points.reshape(-1, 1, 2).astype(np.float64) for v in views]
+    for start in (documented_start(width, height), None):
+        solve = _solve(obj, img, width, height, start)
+        if solve is not None and (accept is None or accept(solve)):
+            return solve
+    return None
 
 
 def _camera(solve: tuple, width: int, height: int) -> KannalaBrandtCamera:
@@ -96,18 +148,23 @@ def opencv_fisheye(given: CalibrationInput) -> CalibrationResult:
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)  # a result independent of the machine, as for cv2.omnidir
     try:
-        # one view alone is only asked to succeed: its intrinsics are not determined
-        alone = [v for v in views if _calibrate([v], width, height) is not None]
-        at_init = [v.id for v in views if v not in alone]
         kept: list[View] = []
         final = None  # the solve of the views kept so far
-        for view in sorted(alone, key=lambda v: _extent(v, width, height)):
-            solve = _calibrate([*kept, view], width, height)
-            if (solve is not None and _usable(solve)
-                    and not _past_90_degrees(_camera(solve, width, height), view)):
+        rejected: list[View] = []
+        for view in sorted(views, key=lambda v: _extent(v, width, height)):
+            trial = [*kept, view]
+            solve = _calibrate(trial, width, height, accept=lambda s, trial=trial: (
+                _usable(s) and not any(_past_90_degrees(_camera(s, width, height), v)
+                                       for v in trial)))
+            if solve is not None:
                 kept.append(view)
                 final = solve
-        in_solve = [v.id for v in alone if v not in kept]
+            else:
+                rejected.append(view)
+        # one view alone is only asked to succeed: its intrinsics are not determined
+        failing_alone = {v.id for v in rejected if _calibrate([v], width, height) is None}
+        at_init = [v.id for v in rejected if v.id in failing_alone]
+        in_solve = [v.id for v in rejected if v.id not in failing_alone]
         if len(kept) < 3:
             return CalibrationResult(
                 name=name, status="failed", dropped_views=at_init + in_solve,
@@ -123,7 +180,7 @@ def opencv_fisheye(given: CalibrationInput) -> CalibrationResult:
     notes = []
     if at_init:
         notes.append(f"cv2.fisheye.calibrate rejected view(s) {', '.join(at_init)} at "
-                     "initialisation (each fails on its own)")
+                     "initialisation (each fails on its own and with the accepted views)")
     if in_solve:
         notes.append(f"cv2.fisheye.calibrate rejected view(s) {', '.join(in_solve)} in the "
                      "solve (adding each to the accepted views breaks it)")

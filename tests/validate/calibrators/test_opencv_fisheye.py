@@ -59,3 +59,36 @@ def test_a_robust_loss_is_noted_as_not_applied(loss):
     result = backends.run("opencv-fisheye", CalibrationInput(views, 640, 480, loss=loss))
     assert result.status == "ok"
     assert any(f"--loss {loss} was not applied" in note for note in result.notes)
+
+
+def _max_lifted_angle_deg(camera, view) -> float:
+    rays, _ = camera.unproject(view.image_points)
+    return float(np.degrees(np.arctan2(np.linalg.norm(rays[:, :2], axis=1), rays[:, 2])).max())
+
+
+@pytest.mark.slow
+def test_on_a_real_200_degree_lens_it_keeps_the_views_below_90_degrees():
+    """BoofCV's photographs: OpenCV 5.1's own start (f = max(W, H) / 2) fails on them and the
+    view search accepted 3 of the 25 boards sb finds; from the documented start (f = max(W, H)
+    / pi) it keeps all but the 2 whose corners pass 90 degrees."""
+    from tests.validate.detection import boofcv_photos as photos
+
+    views = photos.views("sb")
+    given = CalibrationInput(views, photos.WIDTH, photos.HEIGHT)
+    fisheye = backends.run("opencv-fisheye", given)
+    unified = {name: backends.run(name, given) for name in ("omnisynth", "opencv-omnidir")}
+    assert fisheye.status == "ok", fisheye.reason
+    assert all(r.status == "ok" for r in unified.values())
+    # the issue's target: at least 90 % of the views the unified calibrators use
+    # (measured: 23 of omnisynth's 25, opencv-omnidir's 22)
+    assert len(fisheye.poses) >= 0.9 * max(len(r.poses) for r in unified.values())
+    # what it leaves out is what its model cannot fit: corners the unified camera lifts to 90
+    # degrees or beyond (measured 90.9 and 91.5; omnisynth and opencv-omnidir differ by at
+    # most 0.4 degrees on a corner of this set, so 89 leaves them a degree)
+    camera = unified["omnisynth"].camera
+    by_id = {v.id: v for v in views}
+    assert fisheye.dropped_views
+    for view_id in fisheye.dropped_views:
+        assert _max_lifted_angle_deg(camera, by_id[view_id]) > 89.0, view_id
+    # and its camera's centre is the unified one's (measured 0.5 px apart)
+    assert np.hypot(fisheye.camera.cx - camera.u0, fisheye.camera.cy - camera.v0) < 2.0
