@@ -1,15 +1,19 @@
 """``omnisynth camera show FILE`` and ``omnisynth camera convert FILE --to FORMAT --out OUT``:
-a camera file of any format (:mod:`omnisynth.validate.models.camera_files`), shown with its model,
-parameters, image size, field of view and its conversion error to every other model, or
-written in another format, converting its model (:mod:`omnisynth.validate.models.conversion`) when
-the format cannot hold it or ``--model`` asks."""
+a camera file of any format (:mod:`omnisynth.validate.models.camera_files`), shown with what
+the file holds, its model, parameters, image size, field of view over the image circle
+(:func:`circle_field_of_view`) and its conversion error to every other model, or written in
+another format, converting its model (:mod:`omnisynth.validate.models.conversion`) when the
+format cannot hold it or ``--model`` asks."""
 
 from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from omnisynth.commands.common import resolution
 from omnisynth.render.cameras import MODELS
@@ -17,6 +21,71 @@ from omnisynth.validate.models.camera_files import FORMATS
 
 MAX_CONVERSION_PX = 0.5
 """Largest pixel difference over the image a conversion may leave (as for --result files)."""
+FOV_PIXELS = 200_000
+"""About how many pixels the field of view is measured on (every ``round(sqrt(W H /
+FOV_PIXELS))``-th pixel, as ``CameraModelBase.seen_field_of_view``), plus every border pixel."""
+
+
+@dataclass(frozen=True)
+class FieldOfView:
+    """A camera's field of view over its image circle and over the whole image (degrees)."""
+
+    circle_deg: float  # 2 max theta over the valid pixels inside the image circle
+    over: str  # what the image circle was taken to be, in words
+    whole_deg: float  # 2 max theta over every valid pixel of the image
+    share: float  # share of the image's pixels that lift validly
+
+
+def circle_field_of_view(camera: Any, max_pixels: int = FOV_PIXELS) -> FieldOfView:
+    """The field of view over the image circle: twice the largest off-axis angle theta =
+    acos(z) of the unit ray of a valid pixel inside the circle, where the circle is
+
+    * the model's own valid region, where it ends inside the image (some border pixel does not
+      lift: a unified camera with xi > 1, ucm / eucm / ds with their circle; the image's edges
+      may cut it), so that pixels beyond it, black in the image, never count;
+    * else, since every pixel lifts and the model does not say where the lens's circle ends
+      (kb4, the pinhole models), the largest circle about the principal point c = project((0,
+      0, 1)) inside the image, |p - c| <= min(c_u + 0.5, W - 0.5 - c_u, c_v + 0.5, H - 0.5 -
+      c_v) pixels: the circle of a fisheye whose circle fits inside the image, without the
+      corners it leaves black;
+    * the whole image where the optical axis does not project into it.
+
+    Also the whole image's figure (every valid pixel, corners included: what
+    ``CameraModelBase.seen_field_of_view`` gives). Any camera with ``width``, ``height``,
+    ``project`` and ``unproject`` (an mrcal model's run mrcal once each)."""
+    from omnisynth.validate.metrics.compare import pixel_grid
+
+    w, h = camera.width, camera.height
+    step = max(1, round(math.sqrt(w * h / max_pixels)))
+    grid = pixel_grid(camera, step)
+    us, vs = np.arange(w, dtype=float), np.arange(h, dtype=float)
+    border = np.concatenate([np.stack([us, np.zeros_like(us)], -1),
+                             np.stack([us, np.full_like(us, h - 1)], -1),
+                             np.stack([np.zeros_like(vs), vs], -1),
+                             np.stack([np.full_like(vs, w - 1), vs], -1)])
+    rays, valid = camera.unproject(np.concatenate([grid, border]))
+    theta = np.degrees(np.arccos(np.clip(np.nan_to_num(rays[:, 2], nan=1.0), -1.0, 1.0)))
+    grid_valid, border_valid = valid[:len(grid)], valid[len(grid):]
+    theta = theta[:len(grid)]
+    if not grid_valid.any():
+        return FieldOfView(0.0, "no pixel lifts to a ray", 0.0, 0.0)
+    whole = 2.0 * float(theta[grid_valid].max())
+    share = float(grid_valid.mean())
+    if not border_valid.all():
+        where = "cut by the image's edges" if border_valid.any() else "wholly inside the image"
+        return FieldOfView(whole, f"the pixels the model lifts, {where}", whole, share)
+    centre, ok = camera.project(np.array([[0.0, 0.0, 1.0]]))
+    cu, cv = (float(v) for v in centre[0])
+    radius = min(cu + 0.5, w - 0.5 - cu, cv + 0.5, h - 0.5 - cv) if ok[0] else -1.0
+    inside = grid_valid & (np.hypot(grid[:, 0] - cu, grid[:, 1] - cv) <= radius)
+    if not inside.any():
+        return FieldOfView(whole, "the whole image: every pixel lifts and the optical axis "
+                                  "projects outside it", whole, share)
+    return FieldOfView(2.0 * float(theta[inside].max()),
+                       f"the largest circle about the principal point ({cu:.1f}, {cv:.1f}) "
+                       f"inside the image, radius {radius:.1f} px: every pixel lifts, so the "
+                       "model does not bound the lens's circle; corners outside it excluded",
+                       whole, share)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -49,7 +118,8 @@ def _formats() -> str:
 
 def _camera_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument("--camera", metavar="NAME",
-                   help="the camera of a file holding several (Kalibr cam1, basalt cam1, ...)")
+                   help="the camera of a file holding several (Kalibr cam1, basalt cam1, an "
+                        "OpenCV stereo pair's left or right, also called 1 or 2, ...)")
 
 
 def _size_flag(p: argparse.ArgumentParser) -> None:
@@ -80,29 +150,72 @@ def _number(value: float) -> str:
     return repr(float(value))
 
 
+def _held(named: Any) -> str:
+    """What the file holds for the camera: the reader's words, else the model's parameter
+    names (an mrcal model: its lens model)."""
+    if named.held:
+        return named.held
+    camera = named.camera
+    names = getattr(camera, "PARAMETER_NAMES", None)
+    if names is None:
+        return f"model {camera.MODEL}, lensmodel {camera.lensmodel}"
+    return f"model {camera.MODEL}: {', '.join(names)}"
+
+
+def _parameters(camera: Any) -> list[tuple[str, str]]:
+    """(name, value) of the camera's parameters; an mrcal model's lens model, core fx, fy,
+    cx, cy and the number of the values that follow (a spline's hundreds are not listed)."""
+    names = getattr(camera, "PARAMETER_NAMES", None)
+    if names is not None:
+        return [(name, _number(getattr(camera, name))) for name in names]
+    rest = len(camera.intrinsics) - 4
+    return [("lensmodel", camera.lensmodel),
+            *((k, _number(v)) for k, v in camera.core.items()),
+            ("others", f"{rest} values (not listed)")]
+
+
 def show(args: argparse.Namespace) -> int:
-    """Print the camera, its field of view and its conversions to every other model."""
-    from omnisynth.validate.models.conversion import conversions
+    """Print what the file holds, the camera, its field of view and its conversions to every
+    other model."""
+    from omnisynth.validate.errors import ValidationError
+    from omnisynth.validate.models.mrcal_bridge import MrcalError, MrcalUnavailableError
 
     cf = _read(args)
     named = cf.camera(args.camera, where=f"FILE {args.file}")
+    try:
+        _show(cf, named)
+    except (MrcalError, MrcalUnavailableError) as err:
+        raise ValidationError(f"FILE {args.file}: mrcal failed to project {named.name} "
+                              f"({err})") from None
+    return 0
+
+
+def _show(cf: Any, named: Any) -> None:
+    from omnisynth.validate.models.conversion import conversions
+
     camera = named.camera
     others = [n for n in cf.names if n != named.name]
     fmt = FORMATS[cf.format]
     print(f"file: {cf.path} ({fmt.description})")
-    print(f"camera: {named.name}" + (f" (the file also holds {', '.join(others)})"
+    print(f"camera: {named.name}" + (f" (the file also holds {cf.choices(others)})"
                                      if others else ""))
+    print(f"holds: {_held(named)}")
     print(f"model: {camera.MODEL} ({type(camera).__name__})")
     how = "stated in the file" if named.stated_size is not None else "from --size"
     print(f"image size: {camera.width}x{camera.height} ({how})")
     print("parameters:")
-    width = max(len(n) for n in camera.PARAMETER_NAMES)
-    for name in camera.PARAMETER_NAMES:
-        print(f"  {name:<{width}}  {_number(getattr(camera, name))}")
-    fov, share = camera.seen_field_of_view()
-    print(f"field of view: {fov:.2f} degrees (twice the widest valid pixel's ray angle; "
-          f"{100 * share:.1f} % of the pixels lift validly; the model projects up to "
-          f"{math.degrees(camera.max_theta):.2f} degrees off axis)")
+    rows = _parameters(camera)
+    width = max(len(n) for n, _ in rows)
+    for name, value in rows:
+        print(f"  {name:<{width}}  {value}")
+    fov = circle_field_of_view(camera)
+    limit = (f"; the model projects up to {math.degrees(camera.max_theta):.2f} degrees off "
+             "axis" if hasattr(camera, "max_theta") else "")
+    print(f"field of view: {fov.circle_deg:.2f} degrees over the image circle (twice the "
+          f"widest ray angle of a valid pixel inside it; the circle: {fov.over})")
+    print(f"field of view over the whole image: {fov.whole_deg:.2f} degrees (every valid "
+          f"pixel, corners included; {100 * fov.share:.1f} % of the pixels lift validly"
+          f"{limit})")
     if named.pose is not None:
         t = named.pose[:3, 3]
         print(f"pose in the {cf.reference} frame: translation [{t[0]:.6g}, {t[1]:.6g}, "
@@ -119,7 +232,6 @@ def show(args: argparse.Namespace) -> int:
                  if conv.uncovered else "")
         print(f"  {name:<{width}}  {how}: mean {conv.mean_px:.3g} px, max {conv.max_px:.3g} px"
               f"{extra}")
-    return 0
 
 
 def _target(camera: Any, fmt: Any, model: str | None) -> Any:

@@ -8,12 +8,16 @@
   inside the true model's valid region, d(p) = |project_true(lift_recovered(p)) - p| in
   pixels. xi, the focal lengths and k1 trade off, so a calibration with a wrong xi can still
   map pixels to the right rays: this figure says whether it does. Pixels the recovered model
-  cannot lift are counted, not hidden (``uncovered_fraction``).
+  cannot lift are counted, not hidden (``uncovered_fraction``). Either camera may be of any
+  model with ``width``, ``height``, ``project`` and ``unproject`` (:class:`Camera`): a registry
+  model or an mrcal one (:class:`~omnisynth.validate.models.mrcal_bridge.MrcalCamera`, whose
+  maps run mrcal: one ``unproject`` of the grid and one ``project`` per camera).
 """
 
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
 
@@ -21,6 +25,28 @@ from omnisynth.core.geometry import rotation_error_deg
 from omnisynth.render.cameras import UnifiedCamera
 
 PARAMETERS = ("xi", "fu", "fv", "u0", "v0", "s", "k1", "k2", "p1", "p2")
+
+
+class Camera(Protocol):
+    """A camera of any model: image size (pixels), ``project(points (N, 3)) -> (pixels (N, 2),
+    valid (N,))`` and ``unproject(pixels (N, 2)) -> (unit rays (N, 3), valid (N,))``."""
+
+    width: int
+    height: int
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def unproject(self, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def pixel_grid(camera: Camera, step: int) -> np.ndarray:
+    """Pixel centres (N, 2) every ``step`` pixels of the camera's image, row by row: u = 0,
+    step, ... < width and v likewise (OpenCV's convention, (0, 0) the top-left pixel's
+    centre), from the image size alone, so that a camera of any model has one."""
+    us = np.arange(0, camera.width, step, dtype=np.float64)
+    vs = np.arange(0, camera.height, step, dtype=np.float64)
+    uu, vv = np.meshgrid(us, vs)
+    return np.stack([uu.ravel(), vv.ravel()], axis=-1)
 
 
 def parameter_errors(est: UnifiedCamera, truth: UnifiedCamera) -> dict[str, float]:
@@ -37,10 +63,10 @@ def pose_errors(est: dict[str, np.ndarray], truth: dict[str, np.ndarray]
             for vid, pose in est.items() if vid in truth}
 
 
-def projection_difference(est: UnifiedCamera, truth: UnifiedCamera, step: int = 4
-                          ) -> dict[str, object]:
-    """Pixel displacement field d(p) over the true valid region (see the module docstring)."""
-    grid = truth.pixel_grid(step).reshape(-1, 2)
+def projection_difference(est: Camera, truth: Camera, step: int = 4) -> dict[str, object]:
+    """Pixel displacement field d(p) = |project_truth(lift_est(p)) - p| (pixels) over the
+    truth's valid region on a grid every ``step`` pixels (see the module docstring)."""
+    grid = pixel_grid(truth, step)
     true_rays, inside = truth.unproject(grid)
     pixels = grid[inside]
     rays, lifted = est.unproject(pixels)

@@ -7,7 +7,8 @@
   tool's closed form does, within 1e-9 px;
 * several cameras: Kalibr and basalt chosen by name, poses carried between them;
 * camodocal (``%YAML:1.0``, upper-case model_type, the k2..k5 / mu mv mapping), mrcal
-  (a Python literal, never evaluated; OPENCV4/5/8; other lens models refused by name);
+  (a Python literal, never evaluated; OPENCV4/5/8; other lens models but the splined one
+  refused by name);
 * conversions: exact closed forms, and a fitted result that does not depend on its start;
 * ``omnisynth camera show`` / ``convert``, and bad files as one-line errors;
 * read_result (every command's --result / --calibration / --camera) takes every format,
@@ -618,12 +619,12 @@ def test_mrcal_files_are_never_evaluated_and_other_lens_models_are_named(tmp_pat
     with pytest.raises(ValidationError, match="not a mrcal .cameramodel"):
         read_camera_file(evil)
     assert not marker.exists()
-    splined = _write(tmp_path, "splined.cameramodel", MRCAL_OPENCV8.replace(
-        "LENSMODEL_OPENCV8", "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=30_Ny=20_fov_x_deg=170"))
-    with pytest.raises(ValidationError, match=r"lensmodel: 'LENSMODEL_SPLINED_STEREOGRAPHIC_"
-                                              r"order=3_Nx=30_Ny=20_fov_x_deg=170' is not "
-                                              r"supported"):
-        read_camera_file(splined)
+    # (a splined model is read, projected by mrcal: tests/validate/models/test_camera_files_
+    # stereo_mrcal.py)
+    cahvor = _write(tmp_path, "cahvor.cameramodel", MRCAL_OPENCV8.replace(
+        "LENSMODEL_OPENCV8", "LENSMODEL_CAHVOR"))
+    with pytest.raises(ValidationError, match=r"lensmodel: 'LENSMODEL_CAHVOR' is not supported"):
+        read_camera_file(cahvor)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -772,8 +773,8 @@ def test_camera_convert_refuses_in_one_line(tmp_path, capsys):
     chain = _kalibr_chain(tmp_path)
     out = tmp_path / "out.yaml"
     _one_line_error(capsys, main(["camera", "convert", str(chain), "--to", "opencv", "--out",
-                                  str(out)]), f"FILE {chain}: holds 2 cameras (cam0, cam1)",
-                    "--camera NAME")
+                                  str(out)]), "OpenCV FileStorage holds one camera or a stereo "
+                    "pair of one image size; cam0 is 752x480 and cam1 640x480", "--camera NAME")
     _one_line_error(capsys, main(["camera", "convert", str(chain), "--camera", "cam1", "--to",
                                   "mrcal", "--out", str(out)]),
                     "--to mrcal: cam1's omnidir camera converts to pinhole_radtan8 leaving ",
@@ -837,7 +838,8 @@ BAD_FILES = [
     ("mrcal-cahvor.cameramodel", MRCAL_OPENCV8.replace("LENSMODEL_OPENCV8", "LENSMODEL_CAHVOR"),
      "lensmodel: 'LENSMODEL_CAHVOR' is not supported"),
     ("json-model.json", json.dumps({"model": "fisheye", "width": 640, "height": 480}),
-     "model: expected one of omnidir, ucm, ds, kb4, eucm, pinhole_radtan8, got 'fisheye'"),
+     "model: expected one of omnidir, ucm, ds, kb4, eucm, pinhole_radtan8 or mrcal, got "
+     "'fisheye'"),
     ("json-missing.json", json.dumps({"model": "ds", "width": 752, "height": 480,
                                       **{k: v for k, v in BASALT_DS.items() if k != "alpha"}}),
      "camera: missing required key(s) alpha"),

@@ -5,19 +5,21 @@ format          file                                     registry models it hold
 ==============  =======================================  =======================================
 ``kalibr``      Kalibr camchain YAML (several cameras)   omnidir (omni / pinhole + radtan, no
                                                          skew), ds, eucm, kb4 (pinhole-equi)
-``opencv``      OpenCV FileStorage YAML                  omnidir (K, D, xi), kb4 (cv2.fisheye
-``opencv-xml``  OpenCV FileStorage XML                   K, D), pinhole_radtan8 (K, D 5 or 8)
+``opencv``      OpenCV FileStorage YAML (one camera or   omnidir (K, D, xi), kb4 (cv2.fisheye
+``opencv-xml``  OpenCV FileStorage XML   a stereo pair)  K, D), pinhole_radtan8 (K, D 5 or 8)
 ``basalt``      basalt calibration.json (several)        ucm, eucm, ds, kb4, omnidir as pinhole
 ``camodocal``   camodocal / VINS YAML (%YAML:1.0)        omnidir (MEI, PINHOLE; no skew), kb4
 ``mrcal``       mrcal .cameramodel                       omnidir with xi = 0 (OPENCV4, PINHOLE),
-                                                         pinhole_radtan8 (OPENCV5, OPENCV8)
-``json``        omnisynth JSON (several)                 every model
+                                                         pinhole_radtan8 (OPENCV5, OPENCV8),
+                                                         mrcal's splined model (through mrcal)
+``json``        omnisynth JSON (several)                 every model, mrcal's splined model
 ==============  =======================================  =======================================
 
 :data:`FORMATS` maps a name to its :class:`Format` (detect, read, write and what it holds).
 :func:`read_camera_file` reads any of them (the format is recognised from the content, the
 ``.json`` / ``.cameramodel`` suffix breaking ties) into a :class:`CameraFile` of one or several
-named cameras; :func:`write_camera_file` writes one. A written file read back gives the same
+named cameras (a camera may also answer to an alias: an OpenCV stereo pair's ``left`` is
+``1``); :func:`write_camera_file` writes one. A written file read back gives the same
 parameters exactly (floats are written with all their digits). Every problem is a one-line
 ValidationError naming the file and the field.
 """
@@ -51,6 +53,7 @@ from omnisynth.validate.models.camera_files.common import (
     last_line,
     load_yaml,
 )
+from omnisynth.validate.models.mrcal_bridge import MrcalCamera
 
 FORMAT_NAMES = ("OpenCV FileStorage YAML or XML, a Kalibr camchain, basalt calibration.json, "
                 "camodocal YAML, a mrcal .cameramodel or omnisynth JSON")
@@ -98,24 +101,41 @@ class CameraFile:
     path: Path | None
     format: str
     cameras: dict[str, NamedCamera]
-    reference: str | None = None  # the frame of the cameras' poses: "imu", "cam0" or "ref"
+    reference: str | None = None  # the poses' frame: "imu", "cam0", "ref" or "left"
     extras: dict[str, Any] = field(default_factory=dict)
     names: tuple[str, ...] = ()  # every camera of the file (``cameras`` may hold one of them)
+    aliases: dict[str, str] = field(default_factory=dict)  # alias -> camera name ("1": "left")
 
     def camera(self, name: str | None = None, flag: str = "--camera", where: str | None = None
                ) -> NamedCamera:
-        """The camera called ``name``; without a name the only one (several are refused,
-        naming the choices). Errors start with ``where`` (default: the file's path)."""
+        """The camera called ``name`` (or aliased so); without a name the only one (several
+        are refused, naming the choices). Errors start with ``where`` (default: the file's
+        path)."""
         where = where or str(self.path)
         if name is not None:
+            name = self.aliases.get(name, name)
             if name not in self.cameras:
                 raise ValidationError(f"{where}: {flag} {name}: no such camera (the file has "
-                                      f"{', '.join(self.cameras)})")
+                                      f"{self.choices(self.cameras)})")
             return self.cameras[name]
         if len(self.cameras) > 1:
             raise ValidationError(f"{where}: holds {len(self.cameras)} cameras "
-                                  f"({', '.join(self.cameras)}); choose one with {flag} NAME")
+                                  f"({self.choices(self.cameras)}); choose one with {flag} NAME")
         return next(iter(self.cameras.values()))
+
+    def choices(self, names: Any = None) -> str:
+        """``names`` (default: every camera of the file) with their aliases: "left (or 1),
+        right (or 2)"."""
+        return choices(self.names if names is None else names, self.aliases)
+
+
+def choices(names: Any, aliases: dict[str, str]) -> str:
+    """The camera names --camera takes, each with its aliases ("left (or 1), right (or 2)")."""
+    out = []
+    for name in names:
+        others = [a for a, n in aliases.items() if n == name]
+        out.append(f"{name} (or {' or '.join(others)})" if others else str(name))
+    return ", ".join(out)
 
 
 def detect_format(text: str, path: Path) -> str:
@@ -187,10 +207,12 @@ def read_camera_file(path: str | Path, camera: str | None = None,
     try:
         name = detect_format(text, path)
         parsed = FORMATS[name].read(text, path)
-        chosen = [c for c in parsed.cameras if camera is None or c.name == camera]
+        aliases = {a: c.name for c in parsed.cameras for a in c.aliases}
+        chosen = [c for c in parsed.cameras
+                  if camera is None or c.name == camera or camera in c.aliases]
         if camera is not None and not chosen:
             raise ValidationError(f"{camera_flag} {camera}: no such camera (the file has "
-                                  f"{', '.join(c.name for c in parsed.cameras)})")
+                                  f"{choices((c.name for c in parsed.cameras), aliases)})")
         names = [c.name for c in chosen]
         if len(set(names)) != len(names):
             raise ValidationError(f"two cameras are called {max(names, key=names.count)!r}")
@@ -200,7 +222,8 @@ def read_camera_file(path: str | Path, camera: str | None = None,
             if at is None:
                 raise ValidationError(f"{'camera ' + c.name + ' ' if len(chosen) > 1 else ''}"
                                       f"has no image size; pass {size_flag} WxH")
-            cameras[c.name] = NamedCamera(c.name, c.factory(*at), c.stated_size, c.pose)
+            cameras[c.name] = NamedCamera(c.name, c.factory(*at), c.stated_size, c.pose,
+                                          c.held)
     except ValidationError as err:
         raise ValidationError(f"{where}: {err}") from None
     except CameraParameterError as err:
@@ -213,7 +236,7 @@ def read_camera_file(path: str | Path, camera: str | None = None,
         raise ValidationError(f"{where}: malformed ({type(err).__name__}: {last_line(err)})"
                               ) from None
     return CameraFile(path, name, cameras, parsed.reference, parsed.extras,
-                      tuple(c.name for c in parsed.cameras))
+                      tuple(c.name for c in parsed.cameras), aliases)
 
 
 def format_of(name: str, flag: str = "--to") -> Format:
@@ -242,15 +265,16 @@ def render_camera_file(format: str, cameras: list[NamedCamera], reference: str |
 
 
 def write_camera_file(path: str | Path, format: str,
-                      cameras: list[NamedCamera] | CameraModelBase | CameraFile,
+                      cameras: list[NamedCamera] | CameraModelBase | MrcalCamera | CameraFile,
                       reference: str | None = None, extras: dict | None = None) -> Path:
-    """Write ``cameras`` (named cameras, one camera, or a CameraFile's cameras with their
-    reference and extras) to ``path`` in ``format``, atomically (a temporary file renamed)."""
+    """Write ``cameras`` (named cameras, one camera of the registry or of mrcal, or a
+    CameraFile's cameras with their reference and extras) to ``path`` in ``format``,
+    atomically (a temporary file renamed)."""
     if isinstance(cameras, CameraFile):
         reference, extras = cameras.reference, cameras.extras
         cameras = list(cameras.cameras.values())
-    elif isinstance(cameras, CameraModelBase):
-        cameras = [NamedCamera("cam0", cameras, cameras.size)]
+    elif isinstance(cameras, CameraModelBase | MrcalCamera):
+        cameras = [NamedCamera("cam0", cameras, (cameras.width, cameras.height))]
     text = render_camera_file(format, list(cameras), reference, extras)
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}.", suffix=".tmp")

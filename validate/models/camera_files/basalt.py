@@ -128,7 +128,8 @@ def read(text: str, path: Path) -> Parsed:
             pose = from_quaternion(*fields_of(poses[i], f"value0.T_imu_cam[{i}]",
                                               ("px", "py", "pz", "qx", "qy", "qz", "qw")),
                                    name=f"value0.T_imu_cam[{i}]")
-        parsed.append(ParsedCamera(f"cam{i}", _factory(cls, values), stated, pose))
+        held = f"camera_type {kind}: intrinsics {', '.join(keys)}"
+        parsed.append(ParsedCamera(f"cam{i}", _factory(cls, values), stated, pose, held))
     extras = {k: v for k, v in root.items() if k not in ("T_imu_cam", "intrinsics",
                                                          "resolution", "vignette")}
     if isinstance(root.get("vignette"), list) and len(root["vignette"]) == len(cams):

@@ -89,7 +89,9 @@ def read(text: str, path: Path) -> Parsed:
         return KannalaBrandtCamera(w, h, v["mu"], v["mv"], v["u0"], v["v0"], v["k2"], v["k3"],
                                    v["k4"], v["k5"])
 
-    return Parsed([ParsedCamera(name, factory, stated)])
+    held = f"model_type {kind}: " + "; ".join(f"{block} {', '.join(keys)}"
+                                             for block, keys in MAPS[kind])
+    return Parsed([ParsedCamera(name, factory, stated, held=held)])
 
 
 def holds(camera: CameraModelBase) -> str | None:

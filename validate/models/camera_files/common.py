@@ -196,7 +196,6 @@ def to_rt(m: np.ndarray) -> list[float]:
     return [*rotation_to_rvec(m[:3, :3]).tolist(), *m[:3, 3].tolist()]
 
 
-
 # ---------------------------------------------------------------------------------------------
 # What a format's reader returns
 # ---------------------------------------------------------------------------------------------
@@ -213,18 +212,23 @@ class ParsedCamera:
     factory: Factory
     stated_size: tuple[int, int] | None
     pose: np.ndarray | None = None  # T_ref_cam: this camera's frame -> the file's reference
+    held: str | None = None  # what the file states for it, in the file's names (see NamedCamera)
+    aliases: tuple[str, ...] = ()  # other names --camera takes for it (an OpenCV pair's "1")
 
 
 @dataclass(frozen=True)
 class NamedCamera:
     """One camera of a camera file: its name, the model's camera (at the file's image size, or
-    at the size the reader was given when the file states none) and its pose in the file's
-    reference frame, where the format has one."""
+    at the size the reader was given when the file states none), its pose in the file's
+    reference frame, where the format has one, and ``held``: what the file states for it, in
+    the file's own names (``"K, D (Kannala-Brandt k1..k4), no xi"``; None where the reader
+    says nothing more than the model's parameter names)."""
 
     name: str
     camera: CameraModelBase
     stated_size: tuple[int, int] | None  # the file's own image size; None: it states none
     pose: np.ndarray | None = None  # T_ref_cam
+    held: str | None = None
 
 
 @dataclass(frozen=True)

@@ -131,7 +131,10 @@ def _camera(name: str, cam: dict) -> tuple[ParsedCamera, dict[str, np.ndarray]]:
         stated = size(*resolution, (f"{name}.resolution[0]", f"{name}.resolution[1]"))
     poses = {key: transform(cam[key], f"{name}.{key}") for key in ("T_cam_imu", "T_cn_cnm1")
              if key in cam}
-    return ParsedCamera(str(name), _factory(model, distortion, values, coeffs), stated), poses
+    held = (f"camera_model {model}, distortion_model {distortion}: intrinsics "
+            f"[{', '.join(INTRINSICS[model])}], distortion_coeffs [{', '.join(names)}]")
+    return ParsedCamera(str(name), _factory(model, distortion, values, coeffs), stated,
+                        held=held), poses
 
 
 def read(text: str, path: Path) -> Parsed:
@@ -157,7 +160,7 @@ def read(text: str, path: Path) -> Parsed:
         for p in poses[1:]:
             chain.append(chain[-1] @ invert(p["T_cn_cnm1"]))
     if chain is not None:
-        parsed = [ParsedCamera(c.name, c.factory, c.stated_size, pose)
+        parsed = [ParsedCamera(c.name, c.factory, c.stated_size, pose, c.held)
                   for c, pose in zip(parsed, chain, strict=True)]
     return Parsed(parsed, reference)
 

@@ -19,14 +19,22 @@ Mapping (mrcal lensmodel -> omnisynth registry):
   k6] -> pinhole_radtan8 (k4 = k5 = k6 = 0 for OPENCV5): the Mei model has no k3, and the
   rational pinhole is simple enough to be a registry model of its own (a closed-form
   projection, a Newton lift like the unified model's, cv2.projectPoints as its reference);
-* every other lens model (OPENCV12, CAHVOR, CAHVORE, SPLINED_STEREOGRAPHIC, STEREOGRAPHIC,
-  LONLAT, LATLON) is refused by name.
+* LENSMODEL_SPLINED_STEREOGRAPHIC_order=O_Nx=X_Ny=Y_fov_x_deg=F [fx, fy, cx, cy, then 2 X Y
+  spline values] -> :class:`MrcalFileCamera`, mrcal's own model: no registry model has it, so
+  its ``project`` / ``unproject`` run mrcal (:mod:`omnisynth.validate.models.mrcal_bridge`;
+  reading one where mrcal cannot run is refused, naming the install command). The
+  configuration is checked first, since Debian's mrcal 2.2 aborts on an assertion otherwise
+  (mrcal.c, _mrcal_precompute_lensmodel_data; measured): order 2 or 3, Nx and Ny at least 3
+  for order 2 and 4 for order 3, and fov_x_deg > 0 (0 projects NaN);
+* every other lens model (OPENCV12, CAHVOR, CAHVORE, STEREOGRAPHIC, LONLAT, LATLON) is refused
+  by name.
 """
 
 from __future__ import annotations
 
 import ast
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +51,7 @@ from omnisynth.validate.models.camera_files.common import (
     size,
     to_rt,
 )
+from omnisynth.validate.models.mrcal_bridge import MrcalCamera, unavailable_reason
 
 NAME = "mrcal"
 DESCRIPTION = "mrcal .cameramodel"
@@ -52,6 +61,59 @@ TARGETS = (("pinhole_radtan8", {}), ("omnidir", {"xi": 0.0, "s": 0.0}))
 LENSMODELS = {"LENSMODEL_PINHOLE": 0, "LENSMODEL_OPENCV4": 4, "LENSMODEL_OPENCV5": 5,
               "LENSMODEL_OPENCV8": 8}
 REQUIRED = ("lensmodel", "intrinsics", "extrinsics", "imagersize")
+SPLINED = re.compile(r"LENSMODEL_SPLINED_STEREOGRAPHIC_order=(\d+)_Nx=(\d+)_Ny=(\d+)"
+                     r"_fov_x_deg=(\d+)")
+SPLINED_MIN_KNOTS = {2: 3, 3: 4}
+"""Spline order -> the fewest knots mrcal takes along x and along y."""
+SPLINED_MAX_VALUES = 1_000_000
+"""Most spline values a splined model may have (2 Nx Ny; mrcal's own are a few hundred)."""
+
+
+class MrcalFileCamera(MrcalCamera):
+    """A camera of one of mrcal's own lens models read from a file (a .cameramodel or
+    omnisynth JSON): :class:`~omnisynth.validate.models.mrcal_bridge.MrcalCamera`, whose
+    ``project`` / ``unproject`` run mrcal, with the image helpers of the registry's cameras
+    (``size``, ``pixel_grid``, ``in_image``: :class:`~omnisynth.render.cameras.CameraModelBase`'s
+    own), so that the conversions, the projection difference and the field of view take it
+    like any other camera."""
+
+    size = CameraModelBase.size
+    pixel_grid = CameraModelBase.pixel_grid
+    in_image = CameraModelBase.in_image
+
+
+def splined_values(lens: str) -> int:
+    """How many intrinsics a splined lens model has: fx, fy, cx, cy and 2 Nx Ny spline values;
+    a configuration mrcal refuses (or aborts on) is a ValidationError naming ``lensmodel``."""
+    match = SPLINED.fullmatch(lens)
+    if match is None:
+        raise ValidationError(f"lensmodel: {shown(lens)} is not a splined model (expected "
+                              "LENSMODEL_SPLINED_STEREOGRAPHIC_order=O_Nx=X_Ny=Y_fov_x_deg=F)")
+    order, nx, ny, fov = map(int, match.groups())
+    if order not in SPLINED_MIN_KNOTS:
+        raise ValidationError(f"lensmodel: order={order}; mrcal's splines have order 2 or 3")
+    least = SPLINED_MIN_KNOTS[order]
+    if nx < least or ny < least:
+        raise ValidationError(f"lensmodel: Nx={nx}, Ny={ny}; an order-{order} spline needs at "
+                              f"least {least} knots along x and along y")
+    if fov <= 0:
+        raise ValidationError(f"lensmodel: fov_x_deg={fov}; must be > 0 degrees")
+    if 2 * nx * ny > SPLINED_MAX_VALUES:
+        raise ValidationError(f"lensmodel: Nx={nx}, Ny={ny}; at most {SPLINED_MAX_VALUES} "
+                              "spline values (2 Nx Ny)")
+    return 4 + 2 * nx * ny
+
+
+def mrcal_camera(lens: str, intrinsics: list[float], width: int, height: int,
+                 rt: list[float] | None = None) -> MrcalFileCamera:
+    """The :class:`MrcalFileCamera` of a splined lens model, its .cameramodel text written
+    here (:func:`cameramodel_text`); refused where mrcal cannot run (one line with the install
+    command)."""
+    reason = unavailable_reason()
+    if reason is not None:
+        raise ValidationError(f"lensmodel {lens}: its projection needs mrcal ({reason})")
+    text = cameramodel_text(lens, intrinsics, rt or [0.0] * 6, (width, height))
+    return MrcalFileCamera(width, height, lens, tuple(float(v) for v in intrinsics), text)
 
 
 def detect(text: str, path: Path) -> bool:
@@ -80,14 +142,17 @@ def read(text: str, path: Path) -> Parsed:
     lens = data["lensmodel"]
     if isinstance(lens, str) and lens.startswith("DISTORTION_"):
         lens = "LENSMODEL_" + lens.removeprefix("DISTORTION_")
-    if lens not in LENSMODELS:
+    splined = isinstance(lens, str) and lens.startswith("LENSMODEL_SPLINED_STEREOGRAPHIC")
+    if lens not in LENSMODELS and not splined:
         named = repr(lens) if isinstance(lens, str) and len(lens) < 200 else shown(lens)
         raise ValidationError(
             f"lensmodel: {named} is not supported (omnisynth reads "
-            f"{', '.join(LENSMODELS)}; OPENCV12's thin-prism terms, CAHVOR(E), the splined, "
-            "stereographic and lon/lat models have no registry model)")
-    n = 4 + LENSMODELS[lens]
-    extra = f" and {n - 4} distortion values" if n > 4 else ""
+            f"{', '.join(LENSMODELS)} and LENSMODEL_SPLINED_STEREOGRAPHIC_...; OPENCV12's "
+            "thin-prism terms, CAHVOR(E), the stereographic and lon/lat models have no "
+            "registry model)")
+    n = splined_values(lens) if splined else 4 + LENSMODELS[lens]
+    extra = (f" and {n - 4} spline values" if splined else
+             f" and {n - 4} distortion values" if n > 4 else "")
     values = numbers(data["intrinsics"], "intrinsics", n, f" (fx, fy, cx, cy{extra} for {lens})")
     rt = numbers(data["extrinsics"], "extrinsics", 6, " (rt_cam_ref: r, then t)")
     res = data["imagersize"]
@@ -95,19 +160,28 @@ def read(text: str, path: Path) -> Parsed:
         raise ValidationError(f"imagersize: expected [width, height], got {shown(res)}")
     stated = size(*res, ("imagersize[0]", "imagersize[1]"))
     fx, fy, cx, cy, *k = values
+    held = f"lensmodel {lens}: intrinsics fx, fy, cx, cy" + (
+        f" and {n - 4} spline values" if splined else
+        f", {', '.join(OPENCV_NAMES[:len(k)])}" if k else "")
 
     def factory(w: int, h: int) -> CameraModelBase:
+        if splined:
+            return mrcal_camera(lens, values, w, h, rt)
         if len(k) in (0, 4):
             d = k or [0.0, 0.0, 0.0, 0.0]
             return UnifiedCamera(width=w, height=h, fu=fx, fv=fy, u0=cx, v0=cy, xi=0.0,
                                  k1=d[0], k2=d[1], p1=d[2], p2=d[3])
         return PinholeRadtan8Camera(w, h, fx, fy, cx, cy, *k)
 
-    return Parsed([ParsedCamera("camera", factory, stated, invert(from_rt(rt)))], "ref")
+    return Parsed([ParsedCamera("camera", factory, stated, invert(from_rt(rt)), held)], "ref")
 
 
-def holds(camera: CameraModelBase) -> str | None:
-    if isinstance(camera, PinholeRadtan8Camera):
+OPENCV_NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+"""mrcal's OPENCV distortion values in their order (OpenCV's)."""
+
+
+def holds(camera: CameraModelBase | MrcalCamera) -> str | None:
+    if isinstance(camera, PinholeRadtan8Camera | MrcalCamera):
         return None
     if isinstance(camera, UnifiedCamera) and camera.xi == 0.0 and camera.s == 0.0:
         return None
@@ -124,22 +198,11 @@ def _literal(value: Any) -> str:
     return repr(value)
 
 
-def write(cameras: list[NamedCamera], reference: str | None, extras: dict) -> str:
-    named = cameras[0]
-    camera = named.camera
-    reason = holds(camera)
-    if reason is not None:
-        raise ValidationError(reason)
-    p = [float(v) for v in camera.params()]
-    if isinstance(camera, UnifiedCamera):
-        core = [camera.fu, camera.fv, camera.u0, camera.v0]
-        lens, intrinsics = (("LENSMODEL_OPENCV4", core + camera.D.tolist())
-                            if camera.has_distortion else ("LENSMODEL_PINHOLE", core))
-    elif not any(p[9:]):
-        lens, intrinsics = "LENSMODEL_OPENCV5", p[:9]
-    else:
-        lens, intrinsics = "LENSMODEL_OPENCV8", p
-    rt = [0.0] * 6 if named.pose is None else to_rt(invert(named.pose))
+def cameramodel_text(lens: str, intrinsics: list[float], rt: list[float],
+                     imagersize: tuple[int, int]) -> str:
+    """A .cameramodel (a Python dict literal, as mrcal writes it) of a lens model, its
+    intrinsics, rt_cam_ref and image size; floats with all their digits (read back
+    exactly)."""
     rt = [0.0 if v == 0.0 else float(v) for v in rt]
     if not all(math.isfinite(v) for v in rt):
         raise ValidationError("extrinsics: not finite")
@@ -154,7 +217,29 @@ def write(cameras: list[NamedCamera], reference: str | None, extras: dict) -> st
         "    # extrinsics are rt_fromref",
         f"    'extrinsics': {_literal(rt)},",
         "",
-        f"    'imagersize': {_literal([int(camera.width), int(camera.height)])},",
+        f"    'imagersize': {_literal([int(imagersize[0]), int(imagersize[1])])},",
         "}",
         ""])
+
+
+def write(cameras: list[NamedCamera], reference: str | None, extras: dict) -> str:
+    named = cameras[0]
+    camera = named.camera
+    reason = holds(camera)
+    if reason is not None:
+        raise ValidationError(reason)
+    rt = [0.0] * 6 if named.pose is None else to_rt(invert(named.pose))
+    if isinstance(camera, MrcalCamera):  # mrcal's own model: its lens model and intrinsics
+        return cameramodel_text(camera.lensmodel, list(camera.intrinsics), rt,
+                                (camera.width, camera.height))
+    p = [float(v) for v in camera.params()]
+    if isinstance(camera, UnifiedCamera):
+        core = [camera.fu, camera.fv, camera.u0, camera.v0]
+        lens, intrinsics = (("LENSMODEL_OPENCV4", core + camera.D.tolist())
+                            if camera.has_distortion else ("LENSMODEL_PINHOLE", core))
+    elif not any(p[9:]):
+        lens, intrinsics = "LENSMODEL_OPENCV5", p[:9]
+    else:
+        lens, intrinsics = "LENSMODEL_OPENCV8", p
+    return cameramodel_text(lens, intrinsics, rt, (camera.width, camera.height))
 
