@@ -60,3 +60,115 @@ def test_a_misplaced_corner_is_flagged_with_its_triples():
     bad = inconsistent_corners(grid, 6, 4)
     assert bad[23] and not grid_is_consistent(grid, 6, 4)
     assert bad.sum() <= 5 and not bad[0]  # its row and column triples only
+
+
+def _board_image(cols: int, rows: int, square: float = 32.0, origin=(40.3, 30.7),
+                 size=(320, 240)) -> tuple[np.ndarray, np.ndarray]:
+    """A sharp synthetic checkerboard (4 x 4 samples a pixel, OpenCV's pixel centres) and its
+    inner corners (N, 2), row-major."""
+    sub = 4
+    w, h = size
+    offsets = (np.arange(sub) + 0.5) / sub - 0.5
+    x = (np.arange(w)[:, None] + offsets[None, :]).ravel()
+    y = (np.arange(h)[:, None] + offsets[None, :]).ravel()
+    u, v = (x - origin[0]) / square, (y - origin[1]) / square
+    inside = ((u >= 0) & (u < cols + 1))[None, :] & ((v >= 0) & (v < rows + 1))[:, None]
+    dark = ((np.floor(u)[None, :] + np.floor(v)[:, None]) % 2 == 0) & inside
+    value = np.where(dark, 30.0, 220.0).reshape(h, sub, w, sub).mean(axis=(1, 3))
+    jj, ii = np.mgrid[0:rows, 0:cols]
+    truth = np.stack([origin[0] + square * (ii.ravel() + 1),
+                      origin[1] + square * (jj.ravel() + 1)], axis=1)
+    return np.clip(value, 0, 255).astype(np.uint8), truth
+
+
+def test_a_corner_refinement_cannot_move_is_dropped_never_kept_unrefined():
+    """OpenCV's cornerSubPix returns its start unchanged where it does not converge (a flat
+    window, or a result beyond the window): such a corner used to be passed on as found
+    (here 22.7 px from the truth)."""
+    from omnisynth.validate.detection import checkerboard
+
+    gray, truth = _board_image(5, 4)
+    start = truth + np.random.default_rng(1).normal(0.0, 0.3, truth.shape)
+    start[7] += [16.0, 16.0]  # half a square off: in the middle of a flat square
+    refined = checkerboard.refine_corners(gray, start, 5, 4)
+    assert not np.any(np.all(refined == start, axis=1)), "a corner came back unrefined"
+    from omnisynth.validate.detection.checkerboard import DROPPED, REFINED_IN_PATCH
+
+    result = checkerboard.refine_corners_with_status(gray, start, 5, 4)
+    assert result.status[7] == DROPPED and np.isnan(result.corners[7]).all()
+    others = np.arange(20) != 7
+    assert np.all(result.status[others] == REFINED_IN_PATCH)
+    # a sharp synthetic board, starts 0.3 px off: within 0.1 px of the truth (measured 0.04;
+    # the detectors' floor on rendered boards is 0.05-0.1 px, DESIGN.md)
+    err = np.linalg.norm(result.corners[others] - truth[others], axis=1)
+    assert err.max() < 0.1
+    assert result.counts() == {"patch": 19, "image": 0, "dropped": 1}
+    assert not result.complete
+
+
+def test_where_the_patch_refinement_fails_the_corner_is_refined_in_the_image(monkeypatch):
+    from omnisynth.validate.detection import checkerboard
+
+    gray, truth = _board_image(5, 4)
+    start = truth + np.random.default_rng(2).normal(0.0, 0.3, truth.shape)
+    monkeypatch.setattr(checkerboard, "_refine_in_patch", lambda *args: None)
+    result = checkerboard.refine_corners_with_status(gray, start, 5, 4)
+    assert np.all(result.status == checkerboard.REFINED_IN_IMAGE)
+    # squares seen square-on: cornerSubPix in the image is as good as in the patch (measured
+    # 0.03 px)
+    assert np.linalg.norm(result.corners - truth, axis=1).max() < 0.1
+
+
+def test_find_classic_gives_no_board_with_a_dropped_corner(monkeypatch):
+    from omnisynth.validate.detection import checkerboard
+
+    gray, _ = _board_image(5, 4)
+    found = checkerboard.detect_classic(gray, 5, 4)
+    assert found is not None and found.complete
+    assert checkerboard.find_classic(gray, 5, 4) is not None
+    status = found.status.copy()
+    status[3] = checkerboard.DROPPED
+    corners = found.corners.copy()
+    corners[3] = np.nan
+    monkeypatch.setattr(checkerboard, "refine_corners_with_status",
+                        lambda *args: checkerboard.Refinement(corners, status))
+    assert checkerboard.find_classic(gray, 5, 4) is None
+    assert checkerboard.detect_classic(gray, 5, 4).counts()["dropped"] == 1
+
+
+CONSENSUS_PX = 0.3
+"""Where the sb detector and OpenCV's own corner (findChessboardCorners, before our
+refinement) agree within this, the corner is taken as known (419 of BoofCV's 600 corners)."""
+CONSENSUS_BOUND_PX = 1.5
+"""The classic corner's largest distance from sb there: measured 1.07 px; 3.25 px before the
+patch stopped shrinking large squares (21.jpg, a square of 68 px refined in a 24-px patch);
+the rest is room for another libjpeg's or OpenCV's decoding."""
+
+
+@pytest.mark.slow
+def test_on_real_fisheye_photographs_classic_corners_stay_where_the_detectors_agree():
+    import cv2
+
+    from omnisynth.validate.detection.checkerboard import find_classic, find_sb
+    from tests.validate.detection import boofcv_photos as photos
+
+    cols, rows = photos.COLS, photos.ROWS
+    distances = []
+    for path in photos.images():
+        gray = photos.gray(path)
+        sb = find_sb(gray, cols, rows)
+        found, own = cv2.findChessboardCorners(
+            gray, (cols, rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        classic = find_classic(gray, cols, rows)
+        if sb is None or not found:
+            continue
+        assert classic is not None, path.name  # every corner refined (measured: all 624)
+        own = own.reshape(-1, 2).astype(np.float64)
+        sb = order_against_truth(sb.reshape(-1, 2).astype(np.float64), own, cols, rows)
+        agreed = np.linalg.norm(own - sb, axis=1) <= CONSENSUS_PX
+        distances.append(np.linalg.norm(classic - sb, axis=1)[agreed])
+    distances = np.concatenate(distances)
+    assert len(distances) > 300
+    assert distances.max() < CONSENSUS_BOUND_PX
+    # and on the whole the classic corners moved towards them (mean 0.30 -> 0.22 px)
+    assert distances.mean() < 0.26
