@@ -236,36 +236,9 @@ def _show(cf: Any, named: Any) -> None:
 
 def _target(camera: Any, fmt: Any, model: str | None) -> Any:
     """The conversion ``convert`` applies to ``camera`` for ``fmt`` (None: keep it)."""
-    from omnisynth.validate.errors import ValidationError
-    from omnisynth.validate.models.conversion import closed_form, convert
+    from omnisynth.validate.models.format_conversion import conversion_for
 
-    targets = dict(fmt.targets)
-    if model is not None:
-        if model not in targets:
-            raise ValidationError(f"--model {model}: {fmt.description} cannot hold {model} "
-                                  f"(it holds {', '.join(targets)})")
-        if model == camera.MODEL and fmt.holds(camera) is None:
-            return None
-        return convert(camera, model, fixed=targets[model])
-    if fmt.holds(camera) is None:
-        return None
-    for name, fixed in fmt.targets:  # a closed form first: exact
-        exact = closed_form(camera, name)
-        if exact is not None and all(getattr(exact, k) == v for k, v in fixed.items()) \
-                and fmt.holds(exact) is None:
-            return convert(camera, name, fixed=fixed)
-    best = None
-    for name, fixed in fmt.targets:
-        try:
-            conv = convert(camera, name, fixed=fixed)
-        except ValueError:
-            continue
-        if best is None or (conv.worst_px, conv.mean_px) < (best.worst_px, best.mean_px):
-            best = conv
-    if best is None:
-        raise ValidationError(f"--to {fmt.name}: the {camera.MODEL} camera converts to none of "
-                              f"the models {fmt.description} holds ({', '.join(targets)})")
-    return best
+    return conversion_for(camera, fmt, model)
 
 
 def convert(args: argparse.Namespace) -> int:
