@@ -5,7 +5,6 @@ error of this setup (in DATASET and in the calibration's own report)."""
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -99,9 +98,10 @@ def run(args: argparse.Namespace) -> int:
         write_report(stage, real, report, twin_errors=fields)
     (out / "report.md").write_text(_twin_markdown(twin_entry))
     for calibrator, c in twin_entry["comparison"].items():
+        true = c["true_error_covered_mean_px"]
         print(f"{calibrator}: real rms {c['real_rms_px']:.3f} px, twin rms "
-              f"{c['twin_rms_px']:.3f} px; twin true error {c['true_error_covered_mean_px']} "
-              f"px (covered)")
+              f"{c['twin_rms_px']:.3f} px; twin true error "
+              f"{'-' if true is None else format(true, '.3f')} px (covered pixels)")
     print(f"twin: {out}; report: {args.calibration / 'report.md'} (the twin's section added)")
     return 0
 
@@ -121,12 +121,13 @@ def _twin_markdown(entry: dict[str, Any]) -> str:
     from omnisynth.core.reporting import markdown_table
 
     rows = [[n, c["real_rms_px"], c["twin_rms_px"], c["ratio"], c["true_error_covered_mean_px"],
-             c["true_error_uncovered_mean_px"], c["predicted_sigma_covered_px"]]
+             c["true_error_uncovered_mean_px"], c["predicted_sigma_covered_px"],
+             c["twin_predicted_sigma_covered_px"]]
             for n, c in entry["comparison"].items()]
     return "\n".join([f"# Twin of a real session ({entry['views']} views, {entry['calibrator']})",
                       "", *markdown_table(["calibrator", "real rms px", "twin rms px",
                                            "twin / real", "true error covered px",
                                            "true error uncovered px",
-                                           "predicted sigma covered px"], rows), "",
-                      *[f"- {n}" for n in entry["notes"]], "",
-                      json.dumps({k: v for k, v in entry.items() if k == "matching"})[:0]])
+                                           "real predicted sigma covered px",
+                                           "twin predicted sigma covered px"], rows), "",
+                      *[f"- {n}" for n in entry["notes"]], ""])

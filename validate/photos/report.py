@@ -221,7 +221,9 @@ def _residual_lines(report: dict[str, Any]) -> list[str]:
                      for o in s["outliers"][:20]]
     lines = ["## Residuals", "",
              f"An outlier corner's residual exceeds {agreement.OUTLIER_SIGMAS:g} robust sigmas "
-             "(median |r| / 1.1774).", "",
+             "(median |r| / 1.1774). Residuals are every corner's, against a flat board; "
+             "mrcal's own RMS (the calibrations table) is over its inliers, with the board "
+             "warp it solves for, so it is lower.", "",
              *markdown_table(["calibrator", "rms px", "robust sigma px", "outlier corners",
                               "worst view (rms px)"], rows), ""]
     return lines + (["Outlier corners (first 20 per calibrator):", "", *outliers, ""]
@@ -266,11 +268,17 @@ def _twin_lines(report: dict[str, Any]) -> list[str]:
              "ran on it. Its truth is the real calibration, so its errors are this setup's "
              "true errors.", "",
              *markdown_table(["calibrator", "real rms px", "twin rms px", "twin / real",
-                              "twin true error mean px (covered)", "predicted sigma mean px "
-                              "(covered)"],
+                              "twin true error mean px (covered)", "real predicted sigma px "
+                              "(covered)", "twin predicted sigma px (covered)"],
                              [[n, t["real_rms_px"], t["twin_rms_px"], t["ratio"],
-                               t["true_error_covered_mean_px"], t["predicted_sigma_covered_px"]]
-                              for n, t in twin["comparison"].items()]), ""]
+                               t["true_error_covered_mean_px"], t["predicted_sigma_covered_px"],
+                               t.get("twin_predicted_sigma_covered_px")]
+                              for n, t in twin["comparison"].items()]), "",
+             "The twin's truth is a unified camera: a calibrator of another model is judged "
+             "against it, so its true error includes the difference between the models. The "
+             "real calibration's predicted sigma is scaled by the real residuals; the twin's "
+             "by the twin's, which lack what the twin does not render (a bent board, print "
+             "errors, the lens's departure from the model).", ""]
     return lines + [f"- {line}" for line in twin.get("notes", [])] + [""]
 
 

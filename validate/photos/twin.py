@@ -118,7 +118,7 @@ class Match:
     """One view's photometric match: the image and its fitted parameters."""
 
     image: np.ndarray  # (H, W) uint8
-    gain: float
+    gain: float  # the gain field's mean over the board (8-bit levels per unit of radiance)
     offset: float
     blur_px: float
     noise: float  # 8-bit levels
@@ -175,7 +175,9 @@ def match_view(real: np.ndarray, rgb: np.ndarray, distance: np.ndarray, circle: 
     alpha = cv2.GaussianBlur(board.astype(np.float64), (0, 0), max(blur, 0.5))
     image = alpha * model + (1 - alpha) * real.astype(np.float64)
     image = np.where(circle, np.clip(np.rint(image), 0, 255), 0).astype(np.uint8)
-    return Match(image, float(coef[0]), float(coef[-1]), blur, noise, residual)
+    gain_field = (_design(blurred, interior)[:, :6] @ coef[:6]) / np.maximum(
+        blurred[interior], 1e-12)
+    return Match(image, float(np.mean(gain_field)), float(coef[-1]), blur, noise, residual)
 
 
 JPEG_LUMINANCE = np.array([
@@ -286,6 +288,7 @@ def comparison(real: Session, twin: Session, truth: UnifiedCamera,
         err = np.where(ok, np.linalg.norm(np.nan_to_num(errors), axis=1), np.nan)
         fields[name] = (pixels, err)
         sigma = agreement.uncertainty_section(r, real)
+        twin_sigma = agreement.uncertainty_section(t, twin)
         real_rms = agreement.residual_section(r, real.views).get("rms_px")
         twin_rms = agreement.residual_section(t, twin.views).get("rms_px")
         residual_sections[name] = agreement.residual_section(t, twin.views)
@@ -297,7 +300,10 @@ def comparison(real: Session, twin: Session, truth: UnifiedCamera,
                      "true_error_max_px": float(np.nanmax(err)) if np.isfinite(err).any()
                      else None,
                      "predicted_sigma_covered_px": None if sigma is None
-                     else sigma["sigma_mean_px"]["covered"]}
+                     else sigma["sigma_mean_px"]["covered"],
+                     "twin_predicted_sigma_covered_px": None if twin_sigma is None
+                     else twin_sigma["sigma_mean_px"]["covered"],
+                     "model": getattr(t.camera, "MODEL", None)}
     return {"comparison": out, "residuals": residual_sections}, fields
 
 
