@@ -232,7 +232,11 @@ def _mrcal(name: str, lensmodel: str, views: list[View], width: int, height: int
     dropped = [v.id for v in views if v.id not in poses]
     covariance = arrays["covariance"]
     finite = np.all(np.isfinite(covariance.reshape(len(covariance), -1)), axis=1)
-    notes = [f"--focal {focal:.1f} px (stereographic seed estimated from the corners); "
+    notes = [] if reply.get("seed", 0) == 0 else [
+        f"mrcal's solve ended in a failed factorisation with numpy seeds 0 to "
+        f"{reply['seed'] - 1}; seed {reply['seed']} solved (its initial distortions are drawn "
+        f"at random)"]
+    notes += [f"--focal {focal:.1f} px (stereographic seed estimated from the corners); "
              f"{layout.width_n} x {layout.height_n} board, spacing {layout.spacing:g} m"]
     if len(layout.origins) > 1:
         notes.append(f"the target's corners are {len(layout.origins)} interleaved grids; each "

@@ -55,6 +55,12 @@ unproject solves by Newton and returns garbage, not NaN, where it does not conve
 LOG_TAIL_LINES = 8
 RANDOM_SEED = 0
 """numpy's seed inside mrcal-calibrate-cameras (see calibrate)."""
+RETRY_SEEDS = (1, 2, 3)
+"""Seeds tried, in order, when a solve ends in mrcal's "Cannot compute the uncertainty:
+factorization computation failed" (its final Hessian not positive definite). The initial
+distortions it draws (uniform in +-1e-6) decide it: on BoofCV's 26 photographs with the
+classic detector's corners, seeds 0 and 1 end there and seed 2 solves."""
+FACTORISATION_FAILED = "factorization computation failed"
 
 
 def _write_vnl(path: str, names: list, grid: np.ndarray) -> None:
@@ -96,17 +102,22 @@ def calibrate(req: dict, arrays: dict, workdir: str) -> tuple:
     # the tool itself, in this interpreter, with numpy's generator seeded: it draws the initial
     # distortions at random (expand_intrinsics: uniform in +-1e-6, unseeded), so two runs on
     # the same corners otherwise end in different solves
-    runner = ("import runpy, sys, numpy; numpy.random.seed(RANDOM_SEED); "
-              "sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')"
-              ).replace("RANDOM_SEED", str(RANDOM_SEED))
-    proc = subprocess.run([sys.executable, "-I", "-c", runner, _tool(), *args],
-                          capture_output=True, text=True, cwd=workdir,
-                          timeout=float(req.get("timeout_s", 600)))
-    log = (proc.stdout + proc.stderr).strip().splitlines()
     model_path = os.path.join(outdir, "camera-0.cameramodel")
-    if proc.returncode != 0 or not os.path.exists(model_path):
+    for seed in (RANDOM_SEED, *RETRY_SEEDS):
+        runner = ("import runpy, sys, numpy; numpy.random.seed(RANDOM_SEED); "
+                  "sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')"
+                  ).replace("RANDOM_SEED", str(seed))
+        proc = subprocess.run([sys.executable, "-I", "-c", runner, _tool(), *args],
+                              capture_output=True, text=True, cwd=workdir,
+                              timeout=float(req.get("timeout_s", 600)))
+        log = (proc.stdout + proc.stderr).strip().splitlines()
         last = [line for line in log if line.strip()][-1:] or ["no output"]
-        raise RuntimeError(f"mrcal-calibrate-cameras exited {proc.returncode}: {last[0]}")
+        if proc.returncode == 0 or FACTORISATION_FAILED not in last[0]:
+            break
+    if proc.returncode != 0 or not os.path.exists(model_path):
+        raise RuntimeError(f"mrcal-calibrate-cameras exited {proc.returncode}: {last[0]}"
+                           + (f" (seeds {RANDOM_SEED} to {seed} tried)" if seed != RANDOM_SEED
+                              else ""))
     model = mrcal.cameramodel(model_path)
     oi = model.optimization_inputs()
     residuals = mrcal.residuals_chessboard(oi).reshape(-1, 2)
@@ -134,7 +145,7 @@ def calibrate(req: dict, arrays: dict, workdir: str) -> tuple:
              "intrinsics": [float(v) for v in intrinsics], "rms_px": rms,
              "outliers": int(np.sum(observed & ~used)) if used.shape == observed.shape else None,
              "points": int(np.sum(observed)), "frames": frames,
-             "log": log[-LOG_TAIL_LINES:]}
+             "log": log[-LOG_TAIL_LINES:], "seed": seed}
     return reply, {"covariance": covariance}
 
 
