@@ -192,6 +192,16 @@ def uncertainty_pixels(width: int, height: int, step: int = UNCERTAINTY_GRID_STE
     return np.column_stack([u.ravel(), v.ravel()])
 
 
+FOCAL_SEED_FACTORS = (1.0, 1.3, 1.7, 0.75)
+"""Multiples of :func:`focal_estimate` tried as ``--focal`` until mrcal solves: a pinhole
+model's focal length at the centre is not the stereographic one, and from a seed too short
+mrcal can end in a failed factorisation or a wrong minimum (BoofCV's 200-degree photographs,
+LENSMODEL_OPENCV8: an RMS of 240 px from the estimate, 152 px; 0.317 px from 200 or 250)."""
+MAX_SOLVED_RMS_PX = 3.0
+"""mrcal's RMS over its inliers above which a solve is taken for a wrong minimum and the
+next seed is tried (a calibration of detected corners reaches under 1 px)."""
+
+
 def _mrcal(name: str, lensmodel: str, views: list[View], width: int, height: int,
            loss: str) -> CalibrationResult:
     if (failed := too_few_views(name, views)) is not None:
@@ -202,18 +212,31 @@ def _mrcal(name: str, lensmodel: str, views: list[View], width: int, height: int
         return CalibrationResult(name=name, status="failed", reason=str(err))
     grid, owners = _observations(views, layout)
     names = [f"obs{k:05d}.png" for k in range(len(owners))]
-    focal = focal_estimate(views, width, height)
+    estimate = focal_estimate(views, width, height)
     pixels = uncertainty_pixels(width, height)
-    request = {"lensmodel": lensmodel, "focal": focal, "spacing": layout.spacing,
-               "width_n": layout.width_n, "height_n": layout.height_n, "width": width,
-               "height": height, "names": names, "glob": "obs*.png"}
-    try:
-        reply, arrays = call("calibrate", request, {"grid": grid,
-                                                     "uncertainty_pixels": pixels})
-    except MrcalUnavailableError as err:
-        return CalibrationResult(name=name, status="failed", reason=str(err))
-    except MrcalError as err:
-        return CalibrationResult(name=name, status="failed", reason=f"mrcal failed: {err}")
+    tried: list[str] = []
+    reply = arrays = None
+    for factor in FOCAL_SEED_FACTORS:
+        focal = factor * estimate
+        request = {"lensmodel": lensmodel, "focal": focal, "spacing": layout.spacing,
+                   "width_n": layout.width_n, "height_n": layout.height_n, "width": width,
+                   "height": height, "names": names, "glob": "obs*.png"}
+        try:
+            reply, arrays = call("calibrate", request, {"grid": grid,
+                                                         "uncertainty_pixels": pixels})
+        except MrcalUnavailableError as err:
+            return CalibrationResult(name=name, status="failed", reason=str(err))
+        except MrcalError as err:
+            reply = None
+            tried.append(f"--focal {focal:.1f}: {err}")
+            continue
+        if reply["rms_px"] is not None and reply["rms_px"] <= MAX_SOLVED_RMS_PX:
+            break
+        tried.append(f"--focal {focal:.1f}: a solve of RMS {reply['rms_px']:.3g} px")
+        reply = None
+    if reply is None:
+        return CalibrationResult(name=name, status="failed",
+                                 reason="mrcal failed from every focal seed: " + "; ".join(tried))
     intrinsics = reply["intrinsics"]
     if lensmodel == "LENSMODEL_OPENCV8":
         camera = PinholeRadtan8Camera(width, height, *intrinsics)
@@ -232,11 +255,14 @@ def _mrcal(name: str, lensmodel: str, views: list[View], width: int, height: int
     dropped = [v.id for v in views if v.id not in poses]
     covariance = arrays["covariance"]
     finite = np.all(np.isfinite(covariance.reshape(len(covariance), -1)), axis=1)
-    notes = [] if reply.get("seed", 0) == 0 else [
+    notes = [f"first tried {t}" for t in tried]
+    notes += [] if reply.get("seed", 0) == 0 else [
         f"mrcal's solve ended in a failed factorisation with numpy seeds 0 to "
         f"{reply['seed'] - 1}; seed {reply['seed']} solved (its initial distortions are drawn "
         f"at random)"]
-    notes += [f"--focal {focal:.1f} px (stereographic seed estimated from the corners); "
+    seed_text = "" if factor == 1.0 else f"{factor:g} x "
+    notes += [f"--focal {focal:.1f} px ({seed_text}the stereographic seed estimated from the "
+              f"corners); "
              f"{layout.width_n} x {layout.height_n} board, spacing {layout.spacing:g} m"]
     if len(layout.origins) > 1:
         notes.append(f"the target's corners are {len(layout.origins)} interleaved grids; each "

@@ -146,3 +146,28 @@ def test_mrcal_splined_recovers_a_stereographic_lens_and_lifts_through_mrcal():
     assert lifted.all() and projected.all()
     assert np.max(np.linalg.norm(back - pixels, axis=1)) < 0.01
     assert np.allclose(np.linalg.norm(rays, axis=1), 1.0)
+
+
+@needs_mrcal
+@pytest.mark.slow
+def test_a_focal_seed_too_short_is_tried_again_on_a_real_200_degree_lens():
+    """BoofCV's photographs, corners as ``omnisynth calibrate`` finds them (classic, in the
+    printed board's order): from the stereographic focal estimate (152 px)
+    mrcal-calibrate-cameras ends LENSMODEL_OPENCV8 in a failed factorisation (numpy seeds 0
+    and 1) or a wrong minimum (RMS 240 px); from 1.3 x the estimate it solves (0.317 px)."""
+    from omnisynth.validate.calibrators import registry
+    from omnisynth.validate.photos.detect import detect_photos
+    from omnisynth.validate.photos.image_circle import find_image_circle
+    from omnisynth.validate.photos.images import read_photo
+    from omnisynth.validate.photos.target_file import read_target
+    from tests.validate.detection import boofcv_photos as photos
+
+    read = [read_photo(p) for p in photos.images()]
+    board = read_target(photos.ROOT / "tests" / "data" / "real" / "boofcv_chessboard"
+                        / "target.yaml")
+    views, _ = detect_photos(read, board, "classic", find_image_circle([p.gray for p in read]))
+    result = registry.run("mrcal-opencv8", CalibrationInput(views, photos.WIDTH,
+                                                             photos.HEIGHT))
+    assert result.status == "ok", result.reason
+    assert result.rms_px < 1.0  # a calibration of detected corners: under a pixel
+    assert any(n.startswith("first tried --focal") for n in result.notes)
