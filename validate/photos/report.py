@@ -103,14 +103,20 @@ def uncertainty_figure(path: Path, session: Session, twin_errors: dict[str, Any]
         if twin_errors and name in twin_errors:
             px, err = twin_errors[name]
             panels.append((None, f"{name}: the twin's true error (px)"))
+        inside_err = None
+        if len(panels) > 1:
+            inside_err = np.where(session.circle.contains(px), err, np.nan)
+        # one colour scale per row, so that prediction and true error compare by eye
+        vmax = float(np.nanpercentile(np.concatenate([sigma[np.isfinite(sigma)], [] if
+                     inside_err is None else inside_err[np.isfinite(inside_err)]]), 98))
         for col, (values, title) in enumerate(panels):
             ax = axes[row, col]
             if values is None:
-                sc = ax.scatter(px[:, 0], px[:, 1], c=err, s=6, cmap="magma", marker="s",
-                                vmin=0, vmax=np.nanpercentile(err, 98))
+                sc = ax.scatter(px[:, 0], px[:, 1], c=inside_err, s=6, cmap="magma",
+                                marker="s", vmin=0, vmax=vmax)
             else:
                 sc = ax.scatter(um.pixels[:, 0], um.pixels[:, 1], c=values, s=6, cmap="magma",
-                                marker="s", vmin=0, vmax=np.nanpercentile(values, 98))
+                                marker="s", vmin=0, vmax=vmax)
             fig.colorbar(sc, ax=ax)
             if outline is not None:
                 ax.contour(*outline, levels=[0.5], colors="c", linewidths=1)
@@ -244,7 +250,9 @@ def _agreement_lines(report: dict[str, Any]) -> list[str]:
         ref = report["reference"]
         lines += [f"### Against the reference calibration {Path(ref['file']).name}", "",
                   "Plain projection difference (lift with the calibrator, project with the "
-                  "reference) over the covered pixels:", "",
+                  "reference) over the covered pixels; a reference has no poses, so the "
+                  "frames are not aligned: a model whose frame is free to turn (mrcal's "
+                  "splined one) shows that turn here, not only its error.", "",
                   *markdown_table(["calibrator", "mean px", "95 % px", "max px"],
                                   [[n, d["mean_px"], d["p95_px"], d["max_px"]]
                                    for n, d in ref["differences"].items()]), ""]
