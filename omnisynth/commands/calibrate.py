@@ -4,6 +4,7 @@ photographs of a board, and report what can be known without a truth."""
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +54,33 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="inlier scale of --loss in pixels")
 
 
+def check_output_folder(out: Path, overwrite: bool, inputs: list[Path],
+                        folders: list[Path] = ()) -> None:
+    """Refuse an ``--out`` that is not a folder, exists without ``overwrite``, holds an input
+    (``--overwrite`` would delete it) or lies inside a folder of inputs; before any work."""
+    from omnisynth.core.reporting import OutputFolderError
+
+    where = out.resolve()
+    if out.exists() and not out.is_dir():
+        raise OutputFolderError(f"--out {out}: exists and is not a folder")
+    if out.exists() and not overwrite:
+        raise OutputFolderError(f"--out {out}: exists; choose a new folder or pass --overwrite")
+    for path in inputs:
+        if Path(path).resolve().is_relative_to(where):
+            raise OutputFolderError(f"--out {out}: holds an input ({path}); the report folder "
+                                    f"is replaced whole, so it must lie outside the inputs")
+    for folder in folders:
+        if where.is_relative_to(folder.resolve()):
+            raise OutputFolderError(f"--out {out}: inside the images folder {folder}; choose a "
+                                    f"folder outside it")
+    ancestor = where.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir() or not os.access(ancestor, os.W_OK | os.X_OK):
+        raise OutputFolderError(f"--out {out}: cannot be created ({ancestor} is not a writable "
+                                f"folder)")
+
+
 def run(args: argparse.Namespace) -> int:
     """Calibrate, showing progress; the report folder is staged and renamed when complete."""
     from omnisynth.exports.staging import staged_folder
@@ -72,11 +100,13 @@ def run(args: argparse.Namespace) -> int:
         settings.calibrators = list(dict.fromkeys(args.calibrator))
     if args.format:
         settings.formats = list(dict.fromkeys(args.format))
-    if args.out.exists() and not args.overwrite:  # before any image is read
-        from omnisynth.core.reporting import OutputFolderError
+    from omnisynth.validate.photos.images import collect_images
 
-        raise OutputFolderError(f"--out {args.out}: exists; choose a new folder or pass "
-                                f"--overwrite")
+    images = collect_images(settings.images)
+    inputs = [*images, args.target, *([args.reference] if args.reference else []),
+              *([Path(args.mask)] if args.mask not in ("auto", "none") else [])]
+    check_output_folder(args.out, args.overwrite, inputs,
+                        [Path(a) for a in settings.images if Path(a).is_dir()])
     bars: dict[str, Any] = {}
     seen = [0]  # images detected before the bar opens: it opens when a view is found, so a
     # folder without a board ends in the one error line alone
@@ -104,12 +134,10 @@ def run(args: argparse.Namespace) -> int:
         detail = (f" ({result.reason})" if result.camera is None else
                   (f", xi = {xi:.4f}" if xi is not None else "")
                   + (f", rms {result.rms_px:.3f} px" if result.rms_px is not None else ""))
-        say(f"{result.name}: {result.status}{detail}")
+        say(f"calibrator {result.name}: {result.status}{detail}")
         bars["calibrating"].update(1)
 
-    from omnisynth.validate.photos.images import collect_images
-
-    total = len(collect_images(settings.images))
+    total = len(images)
     try:
         session = run_session(settings, Progress(image=image_done, skipped=skipped,
                                                  calibrator_started=started,

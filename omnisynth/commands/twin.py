@@ -5,6 +5,7 @@ error of this setup (in DATASET and in the calibration's own report)."""
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"samples per pixel of the render (default {DEFAULT_SPP})")
     t.add_argument("--seed", type=int, default=0, metavar="N",
                    help="seed of the render and of the matched images' noise")
+    t.add_argument("--overwrite", action="store_true",
+                   help="replace a twin of another run (other settings or calibration) in --out")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,14 +59,20 @@ def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise ValidationError(f"--seed: must be an integer >= 0, got {args.seed}")
     record = twin.read_session(args.calibration)
+    where = args.calibration / "session.json"
+    check_twin_folder(args.out, args.calibration, record)
+    check_calibrator(args.calibration, args.calibrator)
     try:
         settings = settings_of(record)
         target = target_from_record(record["target"])
-    except (KeyError, TypeError, ValueError) as err:
-        raise ValidationError(f"{args.calibration / 'session.json'}: malformed ({err})"
-                              ) from None
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
+        raise ValidationError(f"{where}: malformed ({type(err).__name__}: {err})") from None
+    twin.check_images(record, where)
     say("running the real session again (its detections and calibrations)")
-    real = run_session(settings, Progress(), target=target)
+    try:
+        real = run_session(settings, Progress(), target=target)
+    except ValidationError as err:
+        raise ValidationError(f"{where} (the session's settings): {err}") from None
     name, chosen = twin.chosen_calibration(real, args.calibrator)
     order = [v.id for v in real.views if v.id in chosen.poses]
     spec = parse_spec(twin.twin_spec(chosen.camera, target, chosen.poses, order, args.spp,
@@ -71,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
     out = prepare_output_folder(args.out)
     started = time.perf_counter()
     with ProgressCallback("rendering the twin", "frame") as progress:
-        write_dataset(spec, out / twin.RENDER_FOLDER, progress=progress)
+        write_dataset(spec, out / twin.RENDER_FOLDER, progress=progress,
+                      overwrite=args.overwrite)
     render_seconds = time.perf_counter() - started
     bar = progress_bar(total=len(order), desc="matching", unit="image")
     try:
@@ -81,11 +91,11 @@ def run(args: argparse.Namespace) -> int:
         bar.close()
     hashes = twin.write_images(out / twin.IMAGES_FOLDER, photos)
     say(f"calibrating the twin with {', '.join(real.results)}")
-    calibrated = twin.calibrate_twin(photos, real)
+    calibrated = twin.calibrate_twin(photos, real, settings.loss, settings.loss_scale)
     truth_poses = twin.truth_poses(out / twin.RENDER_FOLDER, order, target.id)
     sections, fields = twin.comparison(real, calibrated, chosen.camera, truth_poses)
     twin_entry: dict[str, Any] = {
-        "dataset": str(out), "calibrator": name, "views": len(order),
+        "dataset": str(out.resolve()), "calibrator": name, "views": len(order),
         "detector": real.detector, "render_seconds": render_seconds, "spp": args.spp,
         "seed": args.seed, "matching": params, **sections,
         "notes": _notes(params, sections)}
@@ -104,6 +114,46 @@ def run(args: argparse.Namespace) -> int:
               f"{'-' if true is None else format(true, '.3f')} px (covered pixels)")
     print(f"twin: {out}; report: {args.calibration / 'report.md'} (the twin's section added)")
     return 0
+
+
+def check_twin_folder(out: Path, calibration: Path, record: dict[str, Any]) -> None:
+    """Refuse a twin folder that is, holds or lies inside the calibration folder, or holds
+    the session's photographs (the calibration's report is rewritten whole)."""
+    from omnisynth.core.reporting import OutputFolderError
+
+    there, cal = out.resolve(), calibration.resolve()
+    if there == cal or there.is_relative_to(cal) or cal.is_relative_to(there):
+        raise OutputFolderError(f"--out {out}: the twin's folder must lie outside the "
+                                f"calibration folder {calibration} (and not hold it): the "
+                                f"calibration's report is rewritten whole")
+    images = record.get("images") if isinstance(record, dict) else None
+    for path in (images.values() if isinstance(images, dict) else ()):
+        if isinstance(path, str) and Path(path).resolve().is_relative_to(there):
+            raise OutputFolderError(f"--out {out}: holds the session's photograph {path}")
+    if out.exists() and not out.is_dir():
+        raise OutputFolderError(f"--out {out}: exists and is not a folder")
+
+
+def check_calibrator(calibration: Path, name: str | None) -> None:
+    """Refuse, before the session runs again, a --calibrator the twin cannot render: not in
+    the session, failed, or not of the unified model (report.json says)."""
+    if name is None:
+        return
+    from omnisynth.validate.errors import ValidationError
+
+    try:
+        entries = json.loads((calibration / "report.json").read_text())["calibrations"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return  # the session's own checks will say what is wrong
+    entry = entries.get(name) if isinstance(entries, dict) else None
+    unified = sorted(n for n, e in entries.items() if isinstance(e, dict)
+                     and e.get("status") == "ok" and e.get("model") == "omnidir")
+    if entry is None or entry.get("status") != "ok" or entry.get("model") != "omnidir":
+        why = ("not among the session's calibrators" if entry is None else
+               f"failed ({entry.get('reason')})" if entry.get("status") != "ok" else
+               f"its model ({entry.get('model')}) is not the unified one omnisynth renders")
+        raise ValidationError(f"--calibrator {name}: {why}; choose one of "
+                              f"{', '.join(unified) or 'none'}")
 
 
 def _notes(params: dict[str, dict[str, float]], sections: dict[str, Any]) -> list[str]:

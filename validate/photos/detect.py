@@ -1,7 +1,8 @@
 """Corners in real photographs, where no truth orders them.
 
 A checkerboard detector lists a board's corners in one of the four orders of its grid
-(:func:`omnisynth.validate.detection.checkerboard.grid_orderings`). Without a truth, the order
+(:func:`omnisynth.validate.detection.checkerboard.grid_orderings`; eight for a square grid,
+whose transposes OpenCV also returns: :func:`orderings`). Without a truth, the order
 is made canonical so that the object points describe the board as it is printed
 (render/targets/checkerboard.py): +x along a row, +y down a column, the face towards the
 camera, which in the image makes the row direction turn clockwise into the column direction,
@@ -70,11 +71,22 @@ def _square_value(gray: np.ndarray, quad: np.ndarray) -> float:
     return float(gray[ij[:, 1], ij[:, 0]].mean())
 
 
+def orderings(cols: int, rows: int) -> list[np.ndarray]:
+    """Every order a detector may list a cols x rows grid in: the four of
+    :func:`~omnisynth.validate.detection.checkerboard.grid_orderings`, and for a square grid
+    the four transposed ones too (OpenCV returns those when cols == rows)."""
+    out = list(grid_orderings(cols, rows))
+    if cols == rows:
+        transposed = np.arange(cols * rows).reshape(rows, cols).T.ravel()
+        out += [transposed[perm] for perm in grid_orderings(cols, rows)]
+    return out
+
+
 def canonical_order(corners: np.ndarray, gray: np.ndarray, cols: int, rows: int
                     ) -> np.ndarray:
     """A full board's corners (N, 2) in the printed board's order (module docstring)."""
     best = None
-    for perm in grid_orderings(cols, rows):
+    for perm in orderings(cols, rows):
         grid = np.empty_like(corners)
         grid[perm] = corners
         g = grid.reshape(rows, cols, 2)

@@ -4,8 +4,8 @@ Found from the images themselves (:func:`find_image_circle`): the per-pixel maxi
 images (the disc is lit in some image everywhere; outside it the sensor sees nothing in any),
 thresholded at 10 % of the way from the dark level (the median of M in the four corner
 patches) to the lit level (the median of M in the central quarter); the largest connected lit
-region's boundary pixels, those not on the image's own border, are fitted with a circle by linear
-least squares (Kasa: x^2 + y^2 + a x + b y + c = 0, centre (-a/2, -b/2), radius
+region's outer contour's pixels, those not on the image's own border, are fitted with a circle
+by linear least squares (Kasa: x^2 + y^2 + a x + b y + c = 0, centre (-a/2, -b/2), radius
 sqrt(a^2/4 + b^2/4 - c)). An image lit to its corners (a lens whose circle covers the sensor)
 has no circle: the mask is the whole image.
 
@@ -95,8 +95,11 @@ def find_image_circle(grays: list[np.ndarray]) -> ImageCircle:
     region = (labels == largest).astype(np.uint8)
     if region.mean() > LIT_TO_CORNERS:
         return whole_image(w, h, "none: the images are lit to their corners")
-    edge = region & ~cv2.erode(region, np.ones((3, 3), np.uint8))
-    ys, xs = np.nonzero(edge)
+    # the region's outer contour only: the outlines of dark holes inside the disc (a black
+    # square, a shadow) are not its rim
+    contours, _ = cv2.findContours(region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    rim = max(contours, key=len).reshape(-1, 2)
+    xs, ys = rim[:, 0], rim[:, 1]
     inner = (xs > 1) & (xs < w - 2) & (ys > 1) & (ys < h - 2)
     if inner.sum() < 20:
         return whole_image(w, h, "none: no dark rim to fit a circle to")

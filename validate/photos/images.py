@@ -13,6 +13,7 @@ A file that cannot be read as a whole image (truncated, not an image, too large)
 from __future__ import annotations
 
 import glob
+import hashlib
 import os
 import re
 import stat
@@ -37,11 +38,13 @@ class UnreadableImageError(ValueError):
 
 @dataclass(frozen=True)
 class Photo:
-    """One image: ``path``, ``name`` (its file name, the view id) and ``gray`` (H, W) uint8."""
+    """One image: ``path``, ``name`` (its file name, the view id), ``gray`` (H, W) uint8 and
+    ``sha256``, the file's (empty for an image made in memory: the twin's)."""
 
     path: Path
     name: str
     gray: np.ndarray
+    sha256: str = ""
 
 
 def natural_key(path: Path) -> list:
@@ -123,7 +126,7 @@ def read_photo(path: Path) -> Photo:
         gray = to_gray8(image)
     except UnreadableImageError as err:
         raise UnreadableImageError(f"{path}: {err}") from None
-    return Photo(path=path, name=path.name, gray=gray)
+    return Photo(path=path, name=path.name, gray=gray, sha256=hashlib.sha256(data).hexdigest())
 
 
 def common_size(photos: list[Photo]) -> tuple[int, int]:

@@ -106,17 +106,24 @@ def uncertainty_figure(path: Path, session: Session, twin_errors: dict[str, Any]
         inside_err = None
         if len(panels) > 1:
             inside_err = np.where(session.circle.contains(px), err, np.nan)
-        # one colour scale per row, so that prediction and true error compare by eye
-        vmax = float(np.nanpercentile(np.concatenate([sigma[np.isfinite(sigma)], [] if
-                     inside_err is None else inside_err[np.isfinite(inside_err)]]), 98))
+        # one colour scale per row, so that prediction and true error compare by eye: the 98th
+        # percentile over the covered pixels (the uncovered rim extrapolates and would
+        # darken the rest)
+        seen_sigma = sigma[agreement.covered(session, um.pixels) & np.isfinite(sigma)]
+        seen_err = np.array([]) if inside_err is None else inside_err[
+            agreement.covered(session, px) & np.isfinite(inside_err)]
+        both = np.concatenate([seen_sigma, seen_err])
+        vmax = float(np.percentile(both, 98)) if both.size else 1.0
+        size_u = _marker_size(fig, axes[row, 0], um.grid_step_px, session)
+        size_t = _marker_size(fig, axes[row, 0], agreement.GRID_STEP_PX, session)
         for col, (values, title) in enumerate(panels):
             ax = axes[row, col]
             if values is None:
-                sc = ax.scatter(px[:, 0], px[:, 1], c=inside_err, s=6, cmap="magma",
-                                marker="s", vmin=0, vmax=vmax)
+                sc = ax.scatter(px[:, 0], px[:, 1], c=inside_err, s=size_t, cmap="magma",
+                                marker="s", vmin=0, vmax=vmax, linewidths=0)
             else:
-                sc = ax.scatter(um.pixels[:, 0], um.pixels[:, 1], c=values, s=6, cmap="magma",
-                                marker="s", vmin=0, vmax=vmax)
+                sc = ax.scatter(um.pixels[:, 0], um.pixels[:, 1], c=values, s=size_u,
+                                cmap="magma", marker="s", vmin=0, vmax=vmax, linewidths=0)
             fig.colorbar(sc, ax=ax)
             if outline is not None:
                 ax.contour(*outline, levels=[0.5], colors="c", linewidths=1)
@@ -124,6 +131,14 @@ def uncertainty_figure(path: Path, session: Session, twin_errors: dict[str, Any]
             _image_axes(ax, session.width, session.height)
             ax.set_title(title, fontsize=9)
     return save_figure(fig, path)
+
+
+def _marker_size(fig: Any, ax: Any, step_px: float, session: Session) -> float:
+    """A square marker's area (points^2) that tiles a grid of ``step_px`` image pixels in
+    ``ax`` (its width in inches over the image's width)."""
+    width_in = fig.get_size_inches()[0] * ax.get_position().width
+    side_pt = 72.0 * width_in * step_px / session.width
+    return float(side_pt ** 2)
 
 
 def _covered_outline(session: Session) -> tuple[np.ndarray, ...] | None:
@@ -290,12 +305,22 @@ def _twin_lines(report: dict[str, Any]) -> list[str]:
     return lines + [f"- {line}" for line in twin.get("notes", [])] + [""]
 
 
+def _target_text(target: dict[str, Any]) -> str:
+    """The board in words: its type and fields."""
+    def shown(v: Any) -> str:
+        return "x".join(map(str, v)) if isinstance(v, list) else fmt(v)
+
+    fields = ", ".join(f"{k.replace('_', ' ')} {shown(v)}" for k, v in target.items()
+                       if k not in ("id", "type"))
+    return f"{target.get('type')} `{target.get('id')}` ({fields})"
+
+
 def markdown(report: dict[str, Any]) -> str:
     images = report["images"]
     circle = report["image_circle"]
     head = [f"# Calibration of {images['read']} photographs ({images['width']}x"
             f"{images['height']})", "",
-            f"Target: {report['target']}.", "",
+            f"Target: {_target_text(report['target'])}.", "",
             f"Image circle: {circle['method']}"
             + (f", centre ({circle['centre_px'][0]:.1f}, {circle['centre_px'][1]:.1f}) px, "
                f"radius {circle['radius_px']:.1f} px" if circle["centre_px"] else "") + ".", ""]

@@ -37,6 +37,7 @@ from omnisynth.validate.models.camera_files import (
 )
 from omnisynth.validate.models.format_conversion import conversion_for
 from omnisynth.validate.models.mrcal_bridge import MrcalCamera
+from omnisynth.validate.models.results import MAX_CONVERSION_PX
 from omnisynth.validate.photos import agreement
 from omnisynth.validate.photos.detect import ImageRecord, detect_photos, detectors_for
 from omnisynth.validate.photos.image_circle import (
@@ -194,6 +195,10 @@ def run_session(settings: CalibrateSettings, progress: Progress | None = None,
             progress.calibrator_started(name, len(views))
 
     results = backends.run_all(settings.calibrators, given, started, progress.calibrator_done)
+    if not any(r.status == "ok" for r in results.values()):
+        first = next(iter(results.values()))
+        raise ValidationError(f"IMAGES: no calibration succeeded on the {len(views)} view(s) "
+                              f"found ({first.name}: {first.reason}); nothing written")
     ref_camera = None
     if reference is not None:
         ref_camera = next(iter(reference.cameras.values())).camera
@@ -223,6 +228,11 @@ def write_calibration(out: Path, result: CalibrationResult, formats: list[str]
             conv = None if isinstance(camera, MrcalCamera) else conversion_for(camera, fmt,
                                                                                flag="--format")
             if conv is not None:
+                if conv.worst_px > MAX_CONVERSION_PX:
+                    raise ValidationError(f"{fmt.description} holds no model within "
+                                          f"{MAX_CONVERSION_PX} px of it: the closest, "
+                                          f"{conv.camera.MODEL}, "
+                                          f"{conv.shortfall(MAX_CONVERSION_PX)}")
                 camera = conv.camera
                 entry["converted"] = {"model": camera.MODEL, "method": conv.method,
                                       "mean_px": conv.mean_px, "max_px": conv.max_px}
@@ -263,6 +273,7 @@ def session_record(session: Session, settings: CalibrateSettings) -> dict[str, A
     return {"kind": "omnisynth calibrate session", "width": session.width,
             "height": session.height,
             "images": {p.name: str(p.path.resolve()) for p in session.photos},
+            "image_sha256": {p.name: p.sha256 for p in session.photos},
             "target": {"id": session.target.id, **session.target.record()},
             "circle": session.circle.record(), "detector": session.detector,
             "views": views, "poses": poses, "calibrators": list(session.results),
@@ -278,8 +289,15 @@ def session_record(session: Session, settings: CalibrateSettings) -> dict[str, A
 
 
 def settings_of(record: dict[str, Any]) -> CalibrateSettings:
-    """The settings a session.json was made with (to run the same session again)."""
+    """The settings a session.json was made with (to run the same session again); KeyError,
+    TypeError or ValueError naming the field where it is malformed."""
     s = record["settings"]
+    for key, kind in (("images", list), ("calibrators", list), ("formats", list),
+                      ("target", str), ("detector", str), ("mask", str), ("loss", str)):
+        if not isinstance(s.get(key), kind) or (kind is list and not s[key]):
+            raise ValueError(f"settings.{key}: must be a non-empty {kind.__name__}")
+    if not all(isinstance(v, str) for v in (*s["images"], *s["calibrators"], *s["formats"])):
+        raise ValueError("settings: images, calibrators and formats must hold strings")
     return CalibrateSettings(images=list(s["images"]), target=Path(s["target"]),
                              calibrators=list(s["calibrators"]), detector=s["detector"],
                              formats=list(s["formats"]), mask=s["mask"],

@@ -13,8 +13,10 @@ recovered board poses and the same board, so that its calibration's error is kno
    with a quadratic gain field (the light falls off across a real board), for each b of
    :data:`BLUR_GRID_PX`; the b with the smallest residual is kept. The real noise is measured
    on the photograph's flat board pixels (gradient of G_b(Y) under 2 % of its range) by
-   Immerkaer's estimator (:func:`image_noise`). The twin's image is gain(x, y) G_b(Y) +
-   offset + N(0, noise^2) on the board
+   Immerkaer's estimator (:func:`image_noise`), and so is the render's own Monte Carlo noise
+   after the fit, r; the twin's image is gain(x, y) G_b(Y) + offset + N(0, noise^2 - r^2)
+   (nothing added where r already exceeds the photograph's: more samples per pixel lower it)
+   on the board
    (blended into the real photograph outside it by the blurred board mask: the surroundings
    are the real ones), rounded to 8 bits, black outside the image circle, and compressed as
    the photograph was where it is a JPEG (its quality read from its quantisation table,
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -69,6 +72,23 @@ def read_session(cal_dir: Path) -> dict[str, Any]:
         return json.loads(path.read_text())
     except ValueError as err:
         raise ValidationError(f"{path}: not readable JSON ({err})") from None
+
+
+def check_images(record: dict[str, Any], where: Path) -> None:
+    """Every photograph of the session still at its path with the bytes it had (sha256), or
+    ValidationError: the twin runs the session again and must see what calibrate saw."""
+    images, hashes = record.get("images"), record.get("image_sha256")
+    if not isinstance(images, dict) or not isinstance(hashes, dict) or not images:
+        raise ValidationError(f"{where}: images, image_sha256: missing or malformed")
+    for name, path in images.items():
+        try:
+            data = Path(path).read_bytes()
+        except (OSError, TypeError, ValueError):
+            raise ValidationError(f"{where}: image {name}: {path} cannot be read (moved?); "
+                                  f"calibrate again") from None
+        if hashlib.sha256(data).hexdigest() != hashes.get(name):
+            raise ValidationError(f"{where}: image {name}: {path} changed since calibrate "
+                                  f"(its sha256 differs); calibrate again")
 
 
 def chosen_calibration(session: Session, name: str | None) -> tuple[str, CalibrationResult]:
@@ -121,8 +141,9 @@ class Match:
     gain: float  # the gain field's mean over the board (8-bit levels per unit of radiance)
     offset: float
     blur_px: float
-    noise: float  # 8-bit levels
+    noise: float  # the photograph's, 8-bit levels
     residual: float  # RMS of the fit on the board, 8-bit levels
+    render_noise: float  # the render's own (Monte Carlo) noise after the fit, 8-bit levels
 
 
 def _design(blurred: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -171,13 +192,16 @@ def match_view(real: np.ndarray, rgb: np.ndarray, distance: np.ndarray, circle: 
     noise = image_noise(real, flat)
     everywhere = np.ones_like(board, bool)
     model = (_design(blurred, everywhere) @ coef).reshape(blurred.shape)
-    model += rng.normal(0.0, noise, size=blurred.shape)
+    render_noise = image_noise(model, flat)  # the render's own Monte Carlo noise, scaled
+    added = math.sqrt(max(noise ** 2 - render_noise ** 2, 0.0))
+    model += rng.normal(0.0, added, size=blurred.shape)
     alpha = cv2.GaussianBlur(board.astype(np.float64), (0, 0), max(blur, 0.5))
     image = alpha * model + (1 - alpha) * real.astype(np.float64)
     image = np.where(circle, np.clip(np.rint(image), 0, 255), 0).astype(np.uint8)
     gain_field = (_design(blurred, interior)[:, :6] @ coef[:6]) / np.maximum(
         blurred[interior], 1e-12)
-    return Match(image, float(np.mean(gain_field)), float(coef[-1]), blur, noise, residual)
+    return Match(image, float(np.mean(gain_field)), float(coef[-1]), blur, noise, residual,
+                 render_noise)
 
 
 JPEG_LUMINANCE = np.array([
@@ -234,7 +258,8 @@ def match_images(render_dir: Path, session: Session, order: list[str], seed: int
         photos.append(Photo(path=Path(IMAGES_FOLDER) / view, name=view, gray=image))
         params[view] = {"frame": frame["id"], "gain": m.gain, "offset": m.offset,
                         "blur_px": m.blur_px, "noise_levels": m.noise,
-                        "fit_rms_levels": m.residual, "jpeg_quality": quality}
+                        "fit_rms_levels": m.residual, "render_noise_levels": m.render_noise,
+                        "jpeg_quality": quality}
         if progress:
             progress(view)
     return photos, params
@@ -250,7 +275,7 @@ def truth_poses(render_dir: Path, order: list[str], target_id: str) -> dict[str,
     return out
 
 
-def calibrate_twin(photos: list[Photo], session: Session,
+def calibrate_twin(photos: list[Photo], session: Session, loss: str, loss_scale: float,
                    started: Callable[[str, int], None] | None = None,
                    done: Callable[[CalibrationResult], None] | None = None) -> Session:
     """The twin's images through the real session's detector and calibrators."""
@@ -261,7 +286,8 @@ def calibrate_twin(photos: list[Photo], session: Session,
         for v in views:
             if v.id in real:
                 v.image_points = order_against_truth(v.image_points, real[v.id], cols, rows)
-    given = CalibrationInput(views, session.width, session.height)
+    given = CalibrationInput(views, session.width, session.height, loss=loss,
+                             loss_scale=loss_scale)
     names = [n for n in session.results if not backends.get(n).needs_images]
 
     def start(name: str) -> None:
@@ -279,6 +305,7 @@ def comparison(real: Session, twin: Session, truth: UnifiedCamera,
     (pixels, |e|) per calibrator for the figure."""
     pixels = agreement.grid_pixels(real)
     seen = agreement.covered(real, pixels)
+    rendered = [v for v in real.views if v.id in poses]  # the real RMS over the same views
     out, fields, residual_sections = {}, {}, {}
     for name, t in agreement.ok_results(twin).items():
         r = real.results.get(name)
@@ -289,7 +316,7 @@ def comparison(real: Session, twin: Session, truth: UnifiedCamera,
         fields[name] = (pixels, err)
         sigma = agreement.uncertainty_section(r, real)
         twin_sigma = agreement.uncertainty_section(t, twin)
-        real_rms = agreement.residual_section(r, real.views).get("rms_px")
+        real_rms = agreement.residual_section(r, rendered).get("rms_px")
         twin_rms = agreement.residual_section(t, twin.views).get("rms_px")
         residual_sections[name] = agreement.residual_section(t, twin.views)
         out[name] = {"real_rms_px": real_rms, "twin_rms_px": twin_rms,

@@ -32,3 +32,16 @@ def test_an_image_lit_to_its_corners_has_no_circle():
     grays = [np.full((40, 50), 120, np.uint8)]
     c = find_image_circle(grays)
     assert c.centre is None and c.mask.all()
+
+
+def test_one_image_with_dark_squares_inside_the_disc():
+    """The rim is the lit region's outer contour: the outlines of a board's black squares
+    inside the disc (which a single image leaves dark) are not part of it."""
+    h, w = 360, 320
+    yy, xx = np.mgrid[0:h, 0:w]
+    image = np.where((xx - 160.0) ** 2 + (yy - 170.0) ** 2 <= 150 ** 2, 200, 2).astype(np.uint8)
+    for k in range(6):  # black squares well inside the disc
+        image[120 + 20 * (k % 2): 140 + 20 * (k % 2), 100 + 20 * k: 120 + 20 * k] = 2
+    c = find_image_circle([image])
+    assert abs(c.centre[0] - 160) < 1.0 and abs(c.centre[1] - 170) < 1.0
+    assert abs(c.radius - 150) < 1.0

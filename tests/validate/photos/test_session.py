@@ -35,7 +35,7 @@ def session(photos, tmp_path_factory):
     out = tmp_path_factory.mktemp("cal") / "cal"
     code = main(["calibrate", str(root), "--target", str(target), "--out", str(out),
                  "--calibrator", "omnisynth", "--calibrator", "opencv-fisheye",
-                 "--format", "kalibr", "--format", "opencv"])
+                 "--format", "kalibr", "--format", "opencv", "--format", "mrcal"])
     assert code == 0
     return out
 
@@ -57,8 +57,13 @@ def test_calibrations_in_every_format_and_the_truth_recovered(session, calib8_da
     assert abs(ours["u0"] - truth["K"][0][2]) < 2 and abs(ours["v0"] - truth["K"][1][2]) < 2
     for name in ("omnisynth", "opencv-fisheye"):
         files = {f["format"]: f["file"] for f in report["calibrations"][name]["files"]}
-        assert set(files) == {"kalibr", "opencv"} and all((session / f).is_file()
-                                                          for f in files.values())
+        assert set(files) == {"kalibr", "opencv", "mrcal"}
+        assert (session / files["kalibr"]).is_file() and (session / files["opencv"]).is_file()
+    # the paper's 220-degree lens is no pinhole: mrcal's models it holds without a splined
+    # one (OPENCV4/5/8) miss it by far more than 0.5 px, so no mrcal file is written for it
+    mrcal = next(f for f in report["calibrations"]["omnisynth"]["files"]
+                 if f["format"] == "mrcal")
+    assert mrcal["file"] is None and "within 0.5 px" in mrcal["reason"]
     pair = report["agreement"][0]
     assert {pair["a"], pair["b"]} == {"omnisynth", "opencv-fisheye"}
     assert pair["mean_px"] < 1.0  # both fit the same corners: they agree where they were
@@ -80,6 +85,47 @@ def test_the_twin_knows_its_true_error(session, tmp_path):
     assert json.loads((session / "report.json").read_text())["twin"]["calibrator"] == \
         "omnisynth"
     assert main(["verify", str(out / "render")]) == 0  # the twin's render is a dataset
+
+
+def test_the_twin_refuses_a_changed_photograph_and_its_own_folder(session, photos, tmp_path,
+                                                                   capsys):
+    root, _ = photos
+    cal = tmp_path / "cal"
+    shutil.copytree(session, cal)
+    assert main(["twin", str(cal), "--out", str(cal / "twin")]) == 2
+    assert "outside the calibration folder" in capsys.readouterr().err
+    first = sorted(root.glob("*.png"))[0]
+    kept = first.read_bytes()
+    try:
+        first.write_bytes(kept + b"\0")  # the same picture, other bytes: not what was seen
+        assert main(["twin", str(cal), "--out", str(tmp_path / "twin")]) == 2
+        assert "changed since calibrate" in capsys.readouterr().err
+    finally:
+        first.write_bytes(kept)
+    assert not (tmp_path / "twin").exists()
+
+
+def test_out_never_holds_or_sits_in_the_inputs(photos, tmp_path, capsys):
+    root, target = photos
+    before = sorted(p.name for p in root.iterdir())
+    for out in (root, root / "report", target.parent):
+        assert main(["calibrate", str(root), "--target", str(target), "--out", str(out),
+                     "--overwrite"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("omnisynth: error: --out") and len(err.splitlines()) == 1
+    assert sorted(p.name for p in root.iterdir()) == before
+
+
+def test_every_calibration_failing_is_an_error(photos, tmp_path, capsys):
+    root, target = photos
+    two = tmp_path / "two"
+    two.mkdir()
+    for png in sorted(root.glob("*.png"))[:2]:
+        shutil.copy(png, two / png.name)
+    assert main(["calibrate", str(two), "--target", str(target), "--out",
+                 str(tmp_path / "cal"), "--calibrator", "omnisynth"]) == 2
+    assert "no calibration succeeded" in capsys.readouterr().err
+    assert not (tmp_path / "cal").exists()
 
 
 @pytest.mark.skipif(not BOOFCV.is_dir(), reason="BoofCV's photographs (../shared) absent")
