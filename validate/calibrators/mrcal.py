@@ -197,6 +197,9 @@ FOCAL_SEED_FACTORS = (1.0, 1.3, 1.7, 0.75)
 model's focal length at the centre is not the stereographic one, and from a seed too short
 mrcal can end in a failed factorisation or a wrong minimum (BoofCV's 200-degree photographs,
 LENSMODEL_OPENCV8: an RMS of 240 px from the estimate, 152 px; 0.317 px from 200 or 250)."""
+MIN_INLIER_CORNERS = 4
+"""Fewest corners mrcal must keep in a view for its pose to count (a plane's pose needs 4): its
+outlier rejection can reject a whole view that it posed wrongly, and keep the pose."""
 MAX_SOLVED_RMS_PX = 3.0
 """mrcal's RMS over its inliers above which a solve is taken for a wrong minimum and the
 next seed is tried (a calibration of detected corners reaches under 1 px)."""
@@ -253,6 +256,14 @@ def _mrcal(name: str, lensmodel: str, views: list[View], width: int, height: int
         shift[:2, 3] = (-ox, -oy)
         poses[view_id] = pose_matrix(np.array(rt[:3]), np.array(rt[3:])) @ shift
     dropped = [v.id for v in views if v.id not in poses]
+    inliers = reply.get("inliers", {})
+    kept: dict[str, int] = {}  # a view's corners mrcal kept, over its observations
+    for file_name, (view_id, _) in zip(names, owners, strict=True):
+        if file_name in inliers:
+            kept[view_id] = kept.get(view_id, 0) + inliers[file_name]
+    rejected = sorted(v for v, n in kept.items() if v in poses and n < MIN_INLIER_CORNERS)
+    for view_id in rejected:  # its pose rests on no corner: not a pose
+        del poses[view_id]
     covariance = arrays["covariance"]
     finite = np.all(np.isfinite(covariance.reshape(len(covariance), -1)), axis=1)
     notes = [f"first tried {t}" for t in tried]
@@ -273,6 +284,10 @@ def _mrcal(name: str, lensmodel: str, views: list[View], width: int, height: int
                      "outliers")
     if dropped:
         notes.append(f"mrcal dropped view(s) {', '.join(dropped)} (3 or fewer corners)")
+    if rejected:
+        notes.append(f"mrcal's outlier rejection left view(s) {', '.join(rejected)} with "
+                     f"fewer than {MIN_INLIER_CORNERS} corners: their poses are left out")
+        dropped = dropped + rejected
     if loss != "linear":
         notes.append(f"mrcal-calibrate-cameras has its own outlier rejection; --loss {loss} "
                      "was not applied")

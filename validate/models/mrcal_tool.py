@@ -130,6 +130,9 @@ def calibrate(req: dict, arrays: dict, workdir: str) -> tuple:
     used = oi["observations_board"][..., 2] > 0
     frames = {name: [float(v) for v in rt]
               for name, rt in zip(paths, oi["frames_rt_toref"], strict=True)}
+    inliers = {}  # per image: corners mrcal kept (its outlier rejection can drop a whole view)
+    if used.shape[0] == len(paths):
+        inliers = {name: int(np.sum(u)) for name, u in zip(paths, used, strict=True)}
     pixels = arrays["uncertainty_pixels"].astype(float)
     covariance = np.full((len(pixels), 2, 2), np.nan)
     if len(pixels):
@@ -145,7 +148,7 @@ def calibrate(req: dict, arrays: dict, workdir: str) -> tuple:
              "intrinsics": [float(v) for v in intrinsics], "rms_px": rms,
              "outliers": int(np.sum(observed & ~used)) if used.shape == observed.shape else None,
              "points": int(np.sum(observed)), "frames": frames,
-             "log": log[-LOG_TAIL_LINES:], "seed": seed}
+             "log": log[-LOG_TAIL_LINES:], "seed": seed, "inliers": inliers}
     return reply, {"covariance": covariance}
 
 

@@ -290,10 +290,14 @@ def _twin_lines(report: dict[str, Any]) -> list[str]:
              f"in {twin['dataset']}; the same detector ({twin['detector']}) and calibrators "
              "ran on it. Its truth is the real calibration, so its errors are this setup's "
              "true errors.", "",
+             "RMS over every corner against a flat board, the calibrator's own in brackets "
+             "(mrcal's: over its inliers, with the board warp it solves for).", "",
              *markdown_table(["calibrator", "real rms px", "twin rms px", "twin / real",
                               "twin true error mean px (covered)", "real predicted sigma px "
                               "(covered)", "twin predicted sigma px (covered)"],
-                             [[n, t["real_rms_px"], t["twin_rms_px"], t["ratio"],
+                             [[n, f"{fmt(t['real_rms_px'])} ({fmt(t.get('real_own_rms_px'))})",
+                               f"{fmt(t['twin_rms_px'])} ({fmt(t.get('twin_own_rms_px'))})",
+                               t["ratio"],
                                t["true_error_covered_mean_px"], t["predicted_sigma_covered_px"],
                                t.get("twin_predicted_sigma_covered_px")]
                               for n, t in twin["comparison"].items()]), "",

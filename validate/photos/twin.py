@@ -320,6 +320,7 @@ def comparison(real: Session, twin: Session, truth: UnifiedCamera,
         twin_rms = agreement.residual_section(t, twin.views).get("rms_px")
         residual_sections[name] = agreement.residual_section(t, twin.views)
         out[name] = {"real_rms_px": real_rms, "twin_rms_px": twin_rms,
+                     "real_own_rms_px": r.rms_px, "twin_own_rms_px": t.rms_px,
                      "ratio": None if not real_rms or twin_rms is None else twin_rms / real_rms,
                      "views": len(t.poses),
                      "true_error_covered_mean_px": _mean(err, seen),

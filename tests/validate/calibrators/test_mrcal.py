@@ -171,3 +171,23 @@ def test_a_focal_seed_too_short_is_tried_again_on_a_real_200_degree_lens():
     assert result.status == "ok", result.reason
     assert result.rms_px < 1.0  # a calibration of detected corners: under a pixel
     assert any(n.startswith("first tried --focal") for n in result.notes)
+
+
+@needs_mrcal
+@pytest.mark.slow
+def test_a_view_mrcal_rejects_whole_loses_its_pose():
+    """mrcal's outlier rejection can drop every corner of a view and keep the view's pose; a
+    pose that rests on no corner is left out (and said). BoofCV's photographs plus one view
+    whose corners are shuffled: mrcal rejects all 24 of them (measured)."""
+    from omnisynth.validate.calibrators import registry
+    from omnisynth.validate.records import View
+    from tests.validate.detection import boofcv_photos as photos
+
+    views = photos.views("sb")
+    shuffled = np.random.default_rng(0).permutation(len(views[3].image_points))
+    bad = View("shuffled", views[3].object_points, views[3].image_points[shuffled])
+    result = registry.run("mrcal-splined", CalibrationInput([*views, bad], photos.WIDTH,
+                                                             photos.HEIGHT))
+    assert result.status == "ok", result.reason
+    assert "shuffled" not in result.poses and "shuffled" in result.dropped_views
+    assert any("outlier rejection left view(s) shuffled" in n for n in result.notes)
