@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from omnisynth.commands.common import calibration_line
 from omnisynth.core.progress import progress_bar, say
 from omnisynth.validate.calibrators.base import LOSSES
 from omnisynth.validate.models.camera_files import FORMATS
@@ -130,11 +131,7 @@ def run(args: argparse.Namespace) -> int:
         bars["calibrating"].set_postfix_str(f"{name} ({n_views} views)")
 
     def done(result: CalibrationResult) -> None:
-        xi = getattr(result.camera, "xi", None)
-        detail = (f" ({result.reason})" if result.camera is None else
-                  (f", xi = {xi:.4f}" if xi is not None else "")
-                  + (f", rms {result.rms_px:.3f} px" if result.rms_px is not None else ""))
-        say(f"calibrator {result.name}: {result.status}{detail}")
+        say(calibration_line(result))
         bars["calibrating"].update(1)
 
     total = len(images)

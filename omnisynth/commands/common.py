@@ -19,3 +19,17 @@ def resolution(text: str) -> tuple[int, int]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
     return w, h
+
+
+def calibration_line(result: object) -> str:
+    """One line for a calibration that has finished: ``calibrator NAME: ok, xi = ..., rms ...``
+    or ``calibrator NAME: failed (reason)`` (validate's and calibrate's progress)."""
+    camera = getattr(result, "camera", None)
+    xi = getattr(camera, "xi", None)
+    if camera is None:
+        detail = f" ({result.reason})"
+    else:
+        detail = (f", xi = {xi:.4f}" if xi is not None else "") + (
+            f", rms {result.rms_px:.3f} px" if result.rms_px is not None else "")
+    return f"calibrator {result.name}: {result.status}{detail}"
+

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from omnisynth.commands.common import EXIT_CHECK_FAILED
+from omnisynth.commands.common import EXIT_CHECK_FAILED, calibration_line
 from omnisynth.core.progress import progress_bar, say
 from omnisynth.validate.calibrators import registry
 from omnisynth.validate.calibrators.base import LOSSES
@@ -123,13 +123,7 @@ def run(args: argparse.Namespace) -> int:
         bars["calibrating"].set_postfix_str(f"{name} ({n_views} views)")
 
     def done(result: CalibrationResult) -> None:
-        xi = getattr(result.camera, "xi", None)
-        if result.camera is None:
-            detail = f" ({result.reason})"
-        else:
-            detail = (f", xi = {xi:.4f}" if xi is not None else "") + (
-                f", rms {result.rms_px:.3f} px" if result.rms_px is not None else "")
-        say(f"{result.name}: {result.status}{detail}")
+        say(calibration_line(result))
         bars["calibrating"].update(1)
 
     def iterated(iteration: int, rms: float, pixels: int, seconds: float) -> None:

@@ -120,7 +120,7 @@ def match_by_id(view: TargetView, detection: IdDetection) -> dict:
             "_matched": (rows[good], errors, good)}
 
 
-def _usable(object_points: np.ndarray) -> bool:
+def usable(object_points: np.ndarray) -> bool:
     """Enough corners, not all on one line, to calibrate with."""
     if len(object_points) < MIN_VIEW_CORNERS:
         return False
@@ -143,7 +143,7 @@ def _fiducial_view(tv: TargetView, detection: IdDetection | None, source: str,
                                                      strict=True) if int(i) in row_of]
         rows = np.array([r for r, _ in pairs], dtype=int)
         pixels = np.array([p for _, p in pairs], dtype=float).reshape(-1, 2)
-    if not _usable(tv.object_points[rows]):
+    if not usable(tv.object_points[rows]):
         return None
     return View(tv.view_id, tv.object_points[rows], pixels, corner_ids=tv.ids[rows])
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from omnisynth.render.targets import Checkerboard, Target
 from omnisynth.validate.detection.checkerboard import checked_grid, grid_orderings
-from omnisynth.validate.detection.observe import MIN_VIEW_CORNERS
+from omnisynth.validate.detection.observe import MIN_VIEW_CORNERS, usable
 from omnisynth.validate.detection.registry import (
     checkerboard_detector,
     checkerboard_detectors,
@@ -131,19 +131,11 @@ def detect_photo(photo: Photo, target: Target, detector: str, circle: ImageCircl
     inside = circle.contains(found.corners)
     ids, points = found.ids[inside], found.corners[inside]
     n = len(found.ids)
-    if not _usable(target.object_points()[ids]):
+    if not usable(target.object_points()[ids]):
         return ImageRecord(photo.name, detector, corners=n,
                            reason=f"{len(ids)} corner(s) inside the image circle: at least "
                                   f"{MIN_VIEW_CORNERS}, not on one line, needed")
     return ImageRecord(photo.name, detector, corners=n, points=points, ids=ids)
-
-
-def _usable(object_points: np.ndarray) -> bool:
-    if len(object_points) < MIN_VIEW_CORNERS:
-        return False
-    xy = object_points[:, :2] - object_points[:, :2].mean(axis=0)
-    s = np.linalg.svd(xy, compute_uv=False)
-    return bool(s[-1] > 1e-6 * s[0])
 
 
 def detectors_for(target: Target) -> tuple[str, ...]:

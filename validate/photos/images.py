@@ -16,13 +16,13 @@ import glob
 import hashlib
 import os
 import re
-import stat
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from omnisynth.core.files import UnreadableFileError, read_capped
 from omnisynth.validate.errors import ValidationError
 
 SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -84,19 +84,9 @@ def collect_images(arguments: list[str | Path]) -> list[Path]:
 def _bytes(path: Path) -> bytes:
     """The file's bytes: a regular file of at most MAX_IMAGE_BYTES, read with a bound."""
     try:
-        info = os.stat(path)
-    except OSError as err:
-        raise UnreadableImageError(f"{path}: cannot be read ({err.strerror})") from None
-    if not stat.S_ISREG(info.st_mode):
-        raise UnreadableImageError(f"{path}: not a regular file")
-    if info.st_size > MAX_IMAGE_BYTES:
-        raise UnreadableImageError(f"{path}: {info.st_size} bytes, more than the "
-                              f"{MAX_IMAGE_BYTES >> 20} MiB an image may have")
-    with open(path, "rb") as f:
-        data = f.read(MAX_IMAGE_BYTES + 1)
-    if len(data) > MAX_IMAGE_BYTES:
-        raise UnreadableImageError(f"{path}: more than {MAX_IMAGE_BYTES >> 20} MiB")
-    return data
+        return read_capped(path, MAX_IMAGE_BYTES)
+    except UnreadableFileError as err:
+        raise UnreadableImageError(f"{path}: {err}") from None
 
 
 def to_gray8(image: np.ndarray) -> np.ndarray:

@@ -19,12 +19,11 @@ taken as one square (it matters only to the twin's render, never to detection).
 
 from __future__ import annotations
 
-import os
-import stat
 import tomllib
 from pathlib import Path
 from typing import Any
 
+from omnisynth.core.files import UnreadableFileError, read_capped
 from omnisynth.render.spec import parse_targets
 from omnisynth.render.spec_fields import SpecError
 from omnisynth.render.targets import Target
@@ -38,15 +37,9 @@ KALIBR_TYPES = ("checkerboard", "aprilgrid")
 
 def _text(path: Path) -> str:
     try:
-        info = os.stat(path)
-    except OSError as err:
-        raise ValidationError(f"--target {path}: cannot be read ({err.strerror})") from None
-    if not stat.S_ISREG(info.st_mode):
-        raise ValidationError(f"--target {path}: not a regular file")
-    with open(path, "rb") as f:
-        data = f.read(MAX_TARGET_BYTES + 1)
-    if len(data) > MAX_TARGET_BYTES:
-        raise ValidationError(f"--target {path}: larger than {MAX_TARGET_BYTES >> 10} KiB")
+        data = read_capped(path, MAX_TARGET_BYTES)
+    except UnreadableFileError as err:
+        raise ValidationError(f"--target {path}: {err}") from None
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError:
