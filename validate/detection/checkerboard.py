@@ -206,7 +206,7 @@ def refine_corners(gray: np.ndarray, corners: np.ndarray, cols: int, rows: int,
 GRID_TOLERANCE = 0.4
 """Largest distance of a corner from where its grid neighbours put it, in local square
 spacings (:func:`inconsistent_corners`). What a correct detection leaves is the lens's
-curvature over two squares: at most 0.27 on BoofCV's 200-degree photographs (26 boards
+curvature over two squares: at most 0.30 on BoofCV's 200-degree photographs (26 boards
 found by sb and classic, boards up to the image circle's rim); a detector's slip onto
 another feature is a sizeable fraction of a square or more."""
 
@@ -215,7 +215,7 @@ def _predicted(pixels: np.ndarray, ii: np.ndarray, jj: np.ndarray, k: int, usabl
                ) -> tuple[np.ndarray, float] | None:
     """Where corner k lies by the homography (grid -> image) of its usable neighbours
     within one square (two where one gives fewer than 6), and the local spacing (the median
-    distance to its 4-neighbours); None where fewer than 4 neighbours remain."""
+    distance from there to its 4-neighbours); None where fewer than 4 neighbours remain."""
     for reach in (1, 2):
         near = (np.abs(ii - ii[k]) <= reach) & (np.abs(jj - jj[k]) <= reach) & usable
         near[k] = False
@@ -228,10 +228,12 @@ def _predicted(pixels: np.ndarray, ii: np.ndarray, jj: np.ndarray, k: int, usabl
     if homography is None:
         return None
     q = homography @ np.array([ii[k], jj[k], 1.0])
+    predicted = q[:2] / q[2]
     adjacent = near & (np.abs(ii - ii[k]) + np.abs(jj - jj[k]) == 1)
-    steps = np.linalg.norm(pixels[adjacent] - pixels[k], axis=1)
+    # from where the corner should be: a slipped corner must not stretch its own yardstick
+    steps = np.linalg.norm(pixels[adjacent] - predicted, axis=1)
     spacing = float(np.median(steps)) if len(steps) else float("inf")
-    return q[:2] / q[2], spacing
+    return predicted, spacing
 
 
 def inconsistent_corners(corners: np.ndarray, cols: int, rows: int,
@@ -245,10 +247,11 @@ def inconsistent_corners(corners: np.ndarray, cols: int, rows: int,
     row of a tilted board), which a second difference of the positions reads as an error.
     The worst offending corner is flagged and left out of its neighbours' fits, and the test
     runs again until none exceeds the tolerance: one slip does not drag its neighbours in.
+    A missing corner (NaN, one the refinement dropped) is flagged and fits no neighbour.
     """
     pixels = corners.reshape(-1, 2).astype(np.float64)
     jj, ii = np.divmod(np.arange(cols * rows), cols)
-    bad = np.zeros(cols * rows, bool)
+    bad = ~np.isfinite(pixels).all(axis=1)
     while not bad.all():
         error = np.zeros(cols * rows)
         for k in np.flatnonzero(~bad):
@@ -284,6 +287,13 @@ def detect_classic(gray: np.ndarray, cols: int, rows: int) -> Refinement | None:
     if not found:
         return None
     return refine_corners_with_status(gray, corners.reshape(-1, 2), cols, rows)
+
+
+def find_classic_partial(gray: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
+    """The corners (N, 2) of :func:`detect_classic`, NaN where the refinement dropped one (a
+    tracker can do with fewer corners), or None where OpenCV finds no board."""
+    detection = detect_classic(gray, cols, rows)
+    return None if detection is None else detection.corners
 
 
 def find_classic(gray: np.ndarray, cols: int, rows: int) -> np.ndarray | None:

@@ -29,6 +29,7 @@ from omnisynth.validate.detection.checkerboard import (
     checked_grid,
     compare_with_truth,
     find_classic,
+    find_classic_partial,
     find_sb,
 )
 from omnisynth.validate.detection.fiducial import IdDetection, detect_aprilgrid, detect_charuco
@@ -47,10 +48,12 @@ class Detector:
     name: str
     target: str
     find: Callable[..., np.ndarray | None] | Callable[..., IdDetection]
+    find_partial: Callable[..., np.ndarray | None] | None = None
+    """A checkerboard detector's corners with NaN where it lost some (None: ``find``)."""
 
 
 DETECTORS: dict[str, Detector] = {d.name: d for d in (
-    Detector("classic", CHECKERBOARD, find_classic),
+    Detector("classic", CHECKERBOARD, find_classic, find_classic_partial),
     Detector("sb", CHECKERBOARD, find_sb),
     Detector("aprilgrid", "aprilgrid", detect_aprilgrid),
     Detector("charuco", "charuco", detect_charuco),
@@ -86,9 +89,12 @@ def find_corners(gray: np.ndarray, cols: int, rows: int, detector: str,
                  drop_inconsistent: bool = False) -> np.ndarray | None:
     """Checkerboard ``detector`` on an 8-bit image: corners (N, 2) in its own order, or None
     where it finds none or their grid is not consistent
-    (:func:`~omnisynth.validate.detection.checkerboard.checked_grid`)."""
-    found = checkerboard_detector(detector).find(gray, cols, rows)
-    return checked_grid(found, cols, rows, drop_inconsistent)
+    (:func:`~omnisynth.validate.detection.checkerboard.checked_grid`); with
+    ``drop_inconsistent`` a corner the detector lost or the grid check refuses is NaN and the
+    others are kept (a tracker's board)."""
+    chosen = checkerboard_detector(detector)
+    finder = chosen.find_partial if drop_inconsistent and chosen.find_partial else chosen.find
+    return checked_grid(finder(gray, cols, rows), cols, rows, drop_inconsistent)
 
 
 def detect_view(gray: np.ndarray, truth_px: np.ndarray, cols: int, rows: int, detector: str

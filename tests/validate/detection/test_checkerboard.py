@@ -172,3 +172,20 @@ def test_on_real_fisheye_photographs_classic_corners_stay_where_the_detectors_ag
     assert distances.max() < CONSENSUS_BOUND_PX
     # and on the whole the classic corners moved towards them (mean 0.30 -> 0.22 px)
     assert distances.mean() < 0.26
+
+
+def test_a_missing_corner_is_flagged_and_fits_no_neighbour():
+    """A corner the refinement dropped (NaN) is off the grid by definition; its neighbours
+    are still judged (a tracker keeps them) and a slip elsewhere is still found."""
+    from omnisynth.validate.detection.checkerboard import checked_grid, inconsistent_corners
+
+    ii, jj = np.meshgrid(np.arange(6), np.arange(4))
+    grid = np.stack([20.0 * ii.ravel() + 100, 20.0 * jj.ravel() + 50], axis=1)
+    grid[7] = np.nan
+    bad = inconsistent_corners(grid, 6, 4)
+    assert bad[7] and bad.sum() == 1
+    kept = checked_grid(grid.copy(), 6, 4, drop_inconsistent=True)
+    assert np.isnan(kept[7]).all() and np.isfinite(np.delete(kept, 7, axis=0)).all()
+    assert checked_grid(grid.copy(), 6, 4) is None  # a calibration wants every corner
+    grid[20] += [-8.0, 3.0]
+    assert inconsistent_corners(grid, 6, 4)[20]
