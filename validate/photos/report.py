@@ -311,10 +311,13 @@ def _twin_lines(report: dict[str, Any]) -> list[str]:
 
 def _target_text(target: dict[str, Any]) -> str:
     """The board in words: its type and fields."""
-    def shown(v: Any) -> str:
-        return "x".join(map(str, v)) if isinstance(v, list) else fmt(v)
+    metres = {"square_size", "border", "tag_size", "marker_size"}
 
-    fields = ", ".join(f"{k.replace('_', ' ')} {shown(v)}" for k, v in target.items()
+    def shown(k: str, v: Any) -> str:
+        text = "x".join(map(str, v)) if isinstance(v, list) else fmt(v)
+        return f"{text} m" if k in metres else text
+
+    fields = ", ".join(f"{k.replace('_', ' ')} {shown(k, v)}" for k, v in target.items()
                        if k not in ("id", "type"))
     return f"{target.get('type')} `{target.get('id')}` ({fields})"
 
