@@ -6,13 +6,11 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
-from typing import Any
 
-from omnisynth.commands.common import calibration_line
-from omnisynth.core.progress import progress_bar, say
+from omnisynth.commands.common import CalibrationProgress
+from omnisynth.core.progress import say
 from omnisynth.validate.calibrators.base import LOSSES
 from omnisynth.validate.models.camera_files import FORMATS
-from omnisynth.validate.records import CalibrationResult
 
 INTERRUPTED_HINT = "nothing was written (the report folder appears only when complete)"
 
@@ -108,42 +106,26 @@ def run(args: argparse.Namespace) -> int:
               *([Path(args.mask)] if args.mask not in ("auto", "none") else [])]
     check_output_folder(args.out, args.overwrite, inputs,
                         [Path(a) for a in settings.images if Path(a).is_dir()])
-    bars: dict[str, Any] = {}
+    shown = CalibrationProgress(len(settings.calibrators))
     seen = [0]  # images detected before the bar opens: it opens when a view is found, so a
     # folder without a board ends in the one error line alone
 
     def image_done(_name: str, found: bool) -> None:
         seen[0] += 1
-        if "detecting" not in bars and found:
-            bars["detecting"] = progress_bar(total=total, desc="detecting", unit="image")
-            bars["detecting"].update(seen[0])
-        elif "detecting" in bars:
-            bars["detecting"].update(1)
+        if shown.detecting or found:
+            shown.detected(len(images), "image", 1 if shown.detecting else seen[0])
 
     def skipped(message: str) -> None:
         say(f"skipped: {message}")
 
-    def started(name: str, n_views: int) -> None:
-        if "calibrating" not in bars:
-            bars["detecting"].close()
-            bars["calibrating"] = progress_bar(total=len(settings.calibrators),
-                                               desc="calibrating", unit="calibrator")
-        bars["calibrating"].set_postfix_str(f"{name} ({n_views} views)")
-
-    def done(result: CalibrationResult) -> None:
-        say(calibration_line(result))
-        bars["calibrating"].update(1)
-
-    total = len(images)
     try:
         session = run_session(settings, Progress(image=image_done, skipped=skipped,
-                                                 calibrator_started=started,
-                                                 calibrator_done=done))
+                                                 calibrator_started=shown.started,
+                                                 calibrator_done=shown.done))
         with staged_folder(args.out, args.overwrite) as stage:
             report = write_session(stage, session, settings)
             write_report(stage, session, report)
     finally:
-        for bar in bars.values():
-            bar.close()
+        shown.close()
     print(f"report: {args.out / 'report.md'}")
     return 0

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
-from omnisynth.commands.common import EXIT_CHECK_FAILED, calibration_line
-from omnisynth.core.progress import progress_bar, say
+from omnisynth.commands.common import EXIT_CHECK_FAILED, CalibrationProgress
+from omnisynth.core.progress import say
 from omnisynth.validate.calibrators import registry
 from omnisynth.validate.calibrators.base import LOSSES
 from omnisynth.validate.calibrators.photometric.run import (
@@ -18,7 +17,6 @@ from omnisynth.validate.calibrators.photometric.run import (
 )
 from omnisynth.validate.calibrators.photometric.run import NAME as PHOTOMETRIC
 from omnisynth.validate.detection.registry import checkerboard_detectors
-from omnisynth.validate.records import CalibrationResult
 from omnisynth.validate.validation import DEFAULT_CALIBRATORS
 
 CALIBRATORS = registry.names()
@@ -103,40 +101,19 @@ def run(args: argparse.Namespace) -> int:
                     scale=settings.scale_calibration)
     out = prepare_output_folder(args.out or beside(args.dataset, "report"))
 
-    bars: dict[str, Any] = {}  # opened when their work starts (after the inputs are read)
-
-    def viewed(_view_id: str) -> None:
-        if "detecting" not in bars:
-            bars["detecting"] = progress_bar(total=len(dataset.views), desc="detecting",
-                                             unit="view")
-        bars["detecting"].update(1)
-
-    running = [""]  # the calibrator being run, for its iterations' lines
-
-    def started(name: str, n_views: int) -> None:
-        running[0] = name
-        if "calibrating" not in bars:
-            if "detecting" in bars:  # detection is over: its bar closes before calibration's
-                bars["detecting"].close()
-            bars["calibrating"] = progress_bar(total=len(settings.calibrators),
-                                               desc="calibrating", unit="calibrator")
-        bars["calibrating"].set_postfix_str(f"{name} ({n_views} views)")
-
-    def done(result: CalibrationResult) -> None:
-        say(calibration_line(result))
-        bars["calibrating"].update(1)
+    shown = CalibrationProgress(len(settings.calibrators))  # bars open when work starts
 
     def iterated(iteration: int, rms: float, pixels: int, seconds: float) -> None:
-        say(f"{running[0]}: iteration {iteration}, residual RMS {rms:.5f} on {pixels} "
+        say(f"{shown.running}: iteration {iteration}, residual RMS {rms:.5f} on {pixels} "
             f"pixels, {seconds:.1f} s")
 
     try:
         report = validate_dataset(dataset, out, settings, Progress(
-            view=viewed, calibrator_started=started, calibrator_done=done,
+            view=lambda _view_id: shown.detected(len(dataset.views), "view"),
+            calibrator_started=shown.started, calibrator_done=shown.done,
             calibrator_iteration=iterated))
     finally:
-        for bar in bars.values():
-            bar.close()
+        shown.close()
     print(f"report: {out / 'report.md'}")
     if "check" in report:
         c = report["check"]

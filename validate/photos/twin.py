@@ -317,8 +317,8 @@ def comparison(real: Session, twin: Session, truth: UnifiedCamera,
         sigma = agreement.uncertainty_section(r, real)
         twin_sigma = agreement.uncertainty_section(t, twin)
         real_rms = agreement.residual_section(r, rendered).get("rms_px")
-        twin_rms = agreement.residual_section(t, twin.views).get("rms_px")
         residual_sections[name] = agreement.residual_section(t, twin.views)
+        twin_rms = residual_sections[name].get("rms_px")
         out[name] = {"real_rms_px": real_rms, "twin_rms_px": twin_rms,
                      "real_own_rms_px": r.rms_px, "twin_own_rms_px": t.rms_px,
                      "ratio": None if not real_rms or twin_rms is None else twin_rms / real_rms,
