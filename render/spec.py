@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from omnisynth.core.reporting import shown
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
 from omnisynth.render.mitsuba_file import check_scene_file
 from omnisynth.render.spec_fields import (
@@ -245,7 +246,7 @@ def parse_dataset_info(table: Any) -> DatasetInfo:
     authors = t["authors"]
     if not isinstance(authors, list) or len(authors) > MAX_AUTHORS:
         raise SpecError(f"dataset.authors: must be a list of at most {MAX_AUTHORS} names "
-                        f"(strings), got {_shown(authors)}")
+                        f"(strings), got {shown(authors)}")
     names = tuple(_one_line_text(a, f"dataset.authors[{k}]", "a name")
                   for k, a in enumerate(authors))
     description = t["description"]
@@ -253,7 +254,7 @@ def parse_dataset_info(table: Any) -> DatasetInfo:
             or _CONTROL.search(description)):
         raise SpecError(f"dataset.description: must be text of at most {MAX_DESCRIPTION} "
                         f"characters (line breaks allowed, no other control characters), got "
-                        f"{_shown(description)}")
+                        f"{shown(description)}")
     return DatasetInfo(license=license_, authors=names, description=description.strip())
 
 
@@ -262,14 +263,8 @@ def _one_line_text(value: Any, where: str, what: str) -> str:
     if (not isinstance(value, str) or not value.strip() or len(value) > MAX_CARD_TEXT
             or "\n" in value or _CONTROL.search(value)):
         raise SpecError(f"{where}: must be {what}: a non-empty string on one line of at most "
-                        f"{MAX_CARD_TEXT} characters, got {_shown(value)}")
+                        f"{MAX_CARD_TEXT} characters, got {shown(value)}")
     return value.strip()
-
-
-def _shown(value: Any, limit: int = 60) -> str:
-    """``repr(value)``, cut to ``limit`` characters (a message stays one readable line)."""
-    text = repr(value)
-    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def _is_license_expression(text: str) -> bool:

@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from omnisynth.core.reporting import shown
+
 
 class SpecError(ValueError):
     """A specification value is wrong; the message names the field and the allowed range."""
@@ -54,7 +56,7 @@ def number_field(value: Any, where: str, lo: float = -math.inf, hi: float = math
               and value <= hi)
     if not ok:
         bracket = "(" if lo_open else "["
-        raise SpecError(f"{where}: must be a number in {bracket}{lo}, {hi}], got {value!r}")
+        raise SpecError(f"{where}: must be a number in {bracket}{lo}, {hi}], got {shown(value)}")
     return value
 
 
@@ -62,7 +64,7 @@ def integer_field(value: Any, where: str, lo: int, hi: int | None = None) -> int
     if isinstance(value, bool) or not isinstance(value, int) or value < lo or (
             hi is not None and value > hi):
         raise SpecError(f"{where}: must be an integer in [{lo}, {hi if hi else 'inf'}], "
-                        f"got {value!r}")
+                        f"got {shown(value)}")
     return value
 
 
@@ -74,6 +76,6 @@ kilometres across is a typo, and squaring 1e154 overflows a float."""
 def vector_field(value: Any, where: str, n: int) -> np.ndarray:
     """A list of ``n`` numbers, each within +-COORDINATE_LIMIT."""
     if not isinstance(value, list | tuple) or len(value) != n:
-        raise SpecError(f"{where}: must be a list of {n} numbers, got {value!r}")
+        raise SpecError(f"{where}: must be a list of {n} numbers, got {shown(value)}")
     return np.array([number_field(v, f"{where}[{i}]", -COORDINATE_LIMIT, COORDINATE_LIMIT)
                      for i, v in enumerate(value)])

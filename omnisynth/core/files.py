@@ -1,15 +1,28 @@
 """Reading a file a user names, bounded: a regular file of at most a stated size.
 
 ``st_size`` is 0 for a FIFO or a device, so a size check alone would read ``/dev/zero`` until
-memory runs out; the kind of file is checked first, and the read itself stops one byte past
-the cap.
+memory runs out; the kind of file is checked first, on the descriptor that is then read (opened
+non-blocking, so opening a FIFO with no writer does not hang, and ``fstat`` so a file swapped
+between the check and the read is still the one checked), and the read itself stops one byte
+past the cap.
+
+Text and JSON readers on top refuse what the parsers behind them would turn into a hang or a
+traceback: bytes that are not UTF-8, NUL characters (``ValueError: embedded null byte`` from
+every path a NUL reaches) and nesting deeper than a stated depth (``RecursionError`` in
+``json``).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import stat
 from pathlib import Path
+from typing import Any
+
+MAX_NESTING = 64
+"""Deepest nesting of lists and objects a JSON file omnisynth reads may have (a dataset.json
+is 5 deep); deeper is refused before any caller walks it."""
 
 
 class UnreadableFileError(ValueError):
@@ -20,22 +33,86 @@ class UnreadableFileError(ValueError):
 def read_capped(path: str | Path, cap: int) -> bytes:
     """The bytes of regular file ``path`` if it holds at most ``cap`` bytes, else
     UnreadableFileError (missing, not a regular file, or too large)."""
+    if "\x00" in str(path):
+        raise UnreadableFileError("its name holds a NUL byte")
     try:
-        info = os.stat(path)
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as err:
         raise UnreadableFileError(f"cannot be read ({err.strerror})") from None
-    if not stat.S_ISREG(info.st_mode):
-        raise UnreadableFileError("not a regular file")
-    if info.st_size > cap:
-        raise UnreadableFileError(f"{info.st_size} bytes, more than {_size(cap)}")
     try:
-        with open(path, "rb") as f:
-            data = f.read(cap + 1)
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise UnreadableFileError("not a regular file")
+        if info.st_size > cap:
+            raise UnreadableFileError(f"{info.st_size} bytes, more than {_size(cap)}")
+        chunks: list[bytes] = []
+        left = cap + 1
+        while left > 0:
+            chunk = os.read(fd, min(left, 1 << 20))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
     except OSError as err:
         raise UnreadableFileError(f"cannot be read ({err.strerror})") from None
+    finally:
+        os.close(fd)
+    data = b"".join(chunks)
     if len(data) > cap:
         raise UnreadableFileError(f"more than {_size(cap)}")
     return data
+
+
+def read_text_capped(path: str | Path, cap: int) -> str:
+    """The UTF-8 text of regular file ``path`` (at most ``cap`` bytes), refusing NUL bytes."""
+    data = read_capped(path, cap)
+    nul = data.find(b"\x00")
+    if nul >= 0:
+        raise UnreadableFileError(f"holds a NUL byte (at byte {nul})")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise UnreadableFileError(f"not UTF-8 text (byte {err.start})") from None
+
+
+def load_json_capped(path: str | Path, cap: int, max_depth: int = MAX_NESTING) -> Any:
+    """The JSON value of regular file ``path`` (at most ``cap`` bytes, nesting at most
+    ``max_depth`` deep), else UnreadableFileError saying which rule it breaks."""
+    return parse_json_bounded(read_text_capped(path, cap), max_depth)
+
+
+def parse_json_bounded(text: str, max_depth: int = MAX_NESTING) -> Any:
+    """``json.loads(text)`` refusing nesting deeper than ``max_depth`` (checked on the text
+    before parsing, so the parser never recurses that far) and a NUL character."""
+    if "\x00" in text:
+        raise UnreadableFileError("holds a NUL character")
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:  # brackets outside strings; a malformed text is the parser's to refuse
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+                if deepest > max_depth:
+                    raise UnreadableFileError(f"nested more than {max_depth} deep")
+        elif ch in "]}":
+            depth -= 1
+    try:
+        return json.loads(text)
+    except RecursionError:  # not reached after the depth check; kept as the last guard
+        raise UnreadableFileError(f"nested more than {max_depth} deep") from None
+    except json.JSONDecodeError as err:
+        raise UnreadableFileError(
+            f"not JSON (line {err.lineno}, column {err.colno}: {err.msg})") from None
 
 
 def _size(n: int) -> str:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import reprlib
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -62,6 +63,40 @@ def beside(dataset: Path, kind: str) -> Path:
 def one_line(err: BaseException) -> str:
     """An exception's message on one line (line breaks become '; ')."""
     return "; ".join(part.strip() for part in str(err).splitlines() if part.strip())
+
+
+class _BoundedRepr(reprlib.Repr):
+    """reprlib's bounded repr (a few items per container, a few levels deep: an aliased YAML
+    list of lists stays cheap), with integers shown as ``d.dde+N`` past 12 digits (Python
+    refuses ``str`` of an integer beyond 4300 digits, and building one of 10**400000 digits is
+    slow)."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__()
+        self.maxlevel = 3
+        self.maxtuple = self.maxlist = self.maxarray = self.maxdict = 4
+        self.maxset = self.maxfrozenset = self.maxdeque = 4
+        self.maxstring = self.maxlong = self.maxother = limit
+
+    def repr_int(self, x: int, level: int) -> str:
+        if abs(x) < 10**12:
+            return repr(x)
+        shift = max(abs(x).bit_length() - 60, 0)  # the top 60 bits carry the leading digits
+        log10 = math.log10(abs(x) >> shift) + shift * math.log10(2)
+        exponent = math.floor(log10)
+        mantissa = 10 ** (log10 - exponent)
+        return f"{'-' if x < 0 else ''}{mantissa:.2f}e+{exponent}"
+
+
+def shown(value: Any, limit: int = 60) -> str:
+    """A value as an error message shows it: its repr, bounded in the work done as well as in
+    the text (at most ``limit`` characters, ``...`` where cut), whatever the value: a
+    container of a million items, an aliased structure, an integer of 10**6 digits."""
+    try:
+        text = _BoundedRepr(limit).repr(value)
+    except Exception:
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def write_json(path: Path, data: Any) -> None:

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from omnisynth.core.reporting import one_line
+from omnisynth.core.reporting import one_line, shown
 from omnisynth.render.dataset_format import EXR_CHANNELS
 
 DATASET_JSON = "dataset.json"
@@ -173,6 +173,5 @@ def inside_folder(name: Any) -> bool:
     return not path.is_absolute() and ".." not in path.parts and name == str(path)
 
 
-def short(value: Any, limit: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+short = shown
+"""A value as a problem's message shows it (:func:`omnisynth.core.reporting.shown`)."""

@@ -19,6 +19,7 @@ from omnisynth.core.geometry import (
     rotation_to_quaternion,
     rotation_to_rvec,
 )
+from omnisynth.core.reporting import shown
 from omnisynth.render.cameras import CameraModelBase
 from omnisynth.validate.errors import ValidationError
 
@@ -68,11 +69,6 @@ def dump_yaml(data: Any) -> str:
     """Block-style YAML with lists of numbers in flow style, keys in the given order; Python
     floats are written with repr's digits (they read back exactly)."""
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
-
-
-def shown(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def last_line(err: BaseException) -> str:
