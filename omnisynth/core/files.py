@@ -117,3 +117,38 @@ def parse_json_bounded(text: str, max_depth: int = MAX_NESTING) -> Any:
 
 def _size(n: int) -> str:
     return f"{n >> 20} MiB" if n >= 1 << 20 else f"{n >> 10} KiB"
+
+
+def sha256_capped(path: str | Path, cap: int) -> tuple[str, int]:
+    """(sha256 hex digest, size in bytes) of regular file ``path`` if it holds at most ``cap``
+    bytes, else UnreadableFileError; the same checks as :func:`read_capped` (kind and size on
+    the descriptor read, opened non-blocking), but streamed in 1 MiB blocks, so a file of
+    gigabytes (a mesh, a texture) is hashed without being held in memory."""
+    import hashlib
+
+    if "\x00" in str(path):
+        raise UnreadableFileError("its name holds a NUL byte")
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as err:
+        raise UnreadableFileError(f"cannot be read ({err.strerror})") from None
+    digest, size = hashlib.sha256(), 0
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise UnreadableFileError("not a regular file")
+        if info.st_size > cap:
+            raise UnreadableFileError(f"{info.st_size} bytes, more than {_size(cap)}")
+        while True:
+            chunk = os.read(fd, min(cap + 1 - size, 1 << 20))
+            if not chunk:
+                break
+            digest.update(chunk)
+            size += len(chunk)
+            if size > cap:
+                raise UnreadableFileError(f"more than {_size(cap)}")
+    except OSError as err:
+        raise UnreadableFileError(f"cannot be read ({err.strerror})") from None
+    finally:
+        os.close(fd)
+    return digest.hexdigest(), size

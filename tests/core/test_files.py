@@ -60,3 +60,22 @@ def test_json_nesting_is_refused_before_the_parser_recurses(tmp_path):
         parse_json_bounded('{"b": [[1]]}', max_depth=2)
     with pytest.raises(UnreadableFileError, match=r"not JSON \(line 1, column 7"):
         parse_json_bounded('{"a": }')
+
+
+def test_a_file_is_hashed_streamed_within_its_cap_and_a_fifo_is_refused(tmp_path):
+    import hashlib
+
+    from omnisynth.core.files import sha256_capped
+
+    data = os.urandom(3 << 20)  # three blocks of the stream
+    (tmp_path / "mesh").write_bytes(data)
+    assert sha256_capped(tmp_path / "mesh", len(data)) == (hashlib.sha256(data).hexdigest(),
+                                                           len(data))
+    with pytest.raises(UnreadableFileError, match="more than"):
+        sha256_capped(tmp_path / "mesh", len(data) - 1)
+    os.mkfifo(tmp_path / "fifo")
+    for path, why in ((tmp_path / "fifo", "not a regular file"),
+                      ("/dev/zero", "not a regular file"), (tmp_path / "none", "cannot be read"),
+                      (f"{tmp_path}/a\x00b", "NUL")):
+        with pytest.raises(UnreadableFileError, match=why):
+            sha256_capped(path, 1 << 20)
