@@ -30,14 +30,20 @@ import hashlib
 import json
 import platform
 import sys
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
+from omnisynth.core.files import UnreadableFileError, sha256_capped
 from omnisynth.core.version import __version__
 from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.mitsuba_file import read_scene_inputs
 from omnisynth.render.scene import Frame, frame_poses, motion_records
+from omnisynth.render.spec import MAX_ASSET_BYTES
+from omnisynth.render.spec_fields import SpecError
 from omnisynth.render.spec_types import DatasetSpec
 
 FORMAT_VERSION = 1
@@ -190,3 +196,95 @@ def valid_mask(camera: UnifiedCamera) -> np.ndarray:
         out[r0:r0 + len(vs)] = camera.unproject(np.stack([uu, vv], axis=-1))[1]
     return out
 
+
+
+@dataclass(frozen=True)
+class InputFile:
+    """One file a dataset was made from, as dataset.json's ``inputs`` records it."""
+
+    name: str
+    """Its name relative to the spec's folder (``scene.xml``, ``parts/mesh.obj``)."""
+    sha256: str | None
+    """The recorded digest (None where the entry is malformed or there is none)."""
+    embedded: bool
+    """Whether its text is in dataset.json (spec-named text files and included scene files);
+    otherwise only its sha256 (and size) is (meshes, textures)."""
+    checkable: bool
+    """Whether these bytes can be checked against ``sha256``: embedded text can, a hashed file
+    only where it is found (``base``) with the same digest."""
+    note: str
+    """One line saying what was or cannot be checked."""
+
+
+def input_files(record: Any, base: Path | None = None) -> list[InputFile]:
+    """The files dataset.json's ``record`` says it was made from, and what of each can be
+    checked (never raises: the record is untrusted). ``base``: a folder to look for the hashed
+    files in (the spec's folder, where the user has it); without it a hashed file is listed as
+    not checkable. A Mitsuba scene's files that the record does not list (a dataset rendered
+    before omnisynth recorded them) are listed with ``sha256`` None."""
+    inputs = record.get("inputs") if isinstance(record, dict) else None
+    inputs = inputs if isinstance(inputs, dict) else {}
+    out = []
+    for name, entry in inputs.items():
+        digest = entry.get("sha256") if isinstance(entry, dict) else None
+        if not isinstance(digest, str) or not isinstance(name, str):
+            out.append(InputFile(str(name)[:200], None, False, False,
+                                 "malformed inputs entry (no sha256)"))
+            continue
+        text = entry.get("text")
+        if isinstance(text, str):
+            same = hashlib.sha256(text.encode()).hexdigest() == digest
+            out.append(InputFile(name, digest, True, same,
+                                 "text embedded in dataset.json" if same else
+                                 "text embedded in dataset.json does not match its sha256"))
+            continue
+        what = entry.get("what") if isinstance(entry.get("what"), str) else "a file"
+        checkable, note = False, (f"{what[:80]}: only its sha256 is in dataset.json (the run key "
+                                  "covers it); the file itself is not, so it cannot be checked")
+        if base is not None:
+            try:
+                now = sha256_capped(base / name, MAX_ASSET_BYTES)[0]
+            except (UnreadableFileError, OSError) as err:
+                note = f"{what[:80]}: not checked ({base / name}: {err})"
+            else:
+                checkable = now == digest
+                note = (f"{what[:80]}: {base / name} matches its sha256" if checkable else
+                        f"{what[:80]}: {base / name} differs from the file the dataset was made "
+                        "from")
+        out.append(InputFile(name, digest, False, checkable, note))
+    out.extend(InputFile(name, None, False, False, "named by the scene file but not recorded "
+                         "(rendered before omnisynth recorded a scene's files): not checked")
+               for name in _unrecorded_scene_files(record, inputs))
+    return out
+
+
+def _unrecorded_scene_files(record: Any, inputs: dict[str, Any]) -> list[str]:
+    """Files the embedded Mitsuba scene names that ``inputs`` does not list."""
+    spec = record.get("spec") if isinstance(record, dict) else None
+    scene = spec.get("scene") if isinstance(spec, dict) else None
+    name = scene.get("mitsuba") if isinstance(scene, dict) else None
+    if not isinstance(name, str):
+        return []
+    missing: list[str] = []
+
+    class Collect:
+        def text(self, key: Any, where: str) -> str:
+            entry = inputs.get(key)
+            if not isinstance(entry, dict) or not isinstance(entry.get("text"), str):
+                if key != name:
+                    missing.append(key)
+                raise SpecError(f"{where}: {key} not recorded")
+            return entry["text"]
+
+        def asset(self, key: str, where: str, what: str, magic: tuple[bytes, ...] = ()) -> None:
+            if key not in inputs:
+                missing.append(key)
+
+        def confined(self, key: str, folder: str, where: str) -> None:
+            pass
+
+    try:
+        read_scene_inputs(Collect(), name, "scene.mitsuba")
+    except (SpecError, ValueError, RecursionError):
+        pass  # verify reports a spec that does not parse; what was found is listed
+    return missing

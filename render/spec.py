@@ -48,9 +48,10 @@ from typing import Any
 
 import numpy as np
 
+from omnisynth.core.files import UnreadableFileError, read_text_capped, sha256_capped
 from omnisynth.core.reporting import shown
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
-from omnisynth.render.mitsuba_file import check_scene_file
+from omnisynth.render.mitsuba_file import file_head, read_scene_inputs
 from omnisynth.render.spec_fields import (
     SpecError,
     integer_field,
@@ -133,19 +134,27 @@ def check_camera_usable(camera: UnifiedCamera, where: str = "camera") -> float:
     return fraction
 
 
+MAX_SPEC_BYTES = 64 * 2**20
+"""Largest spec file (TOML): a list of 100,000 look-at views is about 15 MB."""
+
+
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """A spec file's tables; SpecError when it cannot be read, is not text or not TOML."""
+    """A spec file's tables; SpecError when it cannot be read (a regular file of at most
+    MAX_SPEC_BYTES, read bounded: omnisynth.core.files), is not text or not TOML."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise SpecError(f"spec {path}: cannot read ({err.strerror})") from None
-    except UnicodeDecodeError:
-        raise SpecError(f"spec {path}: not a text file (TOML is UTF-8 text)") from None
+        text = read_text_capped(path, MAX_SPEC_BYTES)
+    except UnreadableFileError as err:
+        if "UTF-8" in str(err) or "NUL" in str(err):
+            raise SpecError(f"spec {_display(path)}: not a text file ({err}; TOML is UTF-8 "
+                            "text)") from None
+        raise SpecError(f"spec: {_unreadable(path, err)}") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise SpecError(f"spec {path}: not valid TOML ({err})") from None
+        raise SpecError(f"spec {_display(path)}: not valid TOML ({err})") from None
+    except RecursionError:  # tomllib recurses into nested inline tables and arrays
+        raise SpecError(f"spec {_display(path)}: not valid TOML (nested too deep)") from None
 
 
 def load_spec(path: str | Path) -> DatasetSpec:
@@ -155,41 +164,119 @@ def load_spec(path: str | Path) -> DatasetSpec:
 
 
 MAX_INPUT_BYTES = 256 * 2**20
-"""Largest file a spec may name (a Mitsuba scene file or a trajectory): it is kept, with its
-text, in dataset.json."""
+"""Largest text file a spec names (a Mitsuba scene file, a file it includes, a trajectory: a
+million TUM lines are about 80 MB), and most text all of them may hold together: each is kept,
+with its text, in dataset.json."""
+MAX_ASSET_BYTES = 4 * 2**30
+"""Largest file a Mitsuba scene loads (a mesh, a texture): hashed (streamed, never held in
+memory here), while Mitsuba holds it whole, so a larger one would not fit a render machine."""
+MAX_ASSETS_BYTES = 16 * 2**30
+"""Most bytes all the files a scene loads may hold together (hashing 16 GiB takes about a
+minute; Mitsuba would need more memory than the machines omnisynth renders on have)."""
+
+
+def _unreadable(path: Path | str, err: UnreadableFileError) -> str:
+    """``cannot read PATH (why)`` or ``cannot read PATH: why`` for a bounded reader's error."""
+    why = str(err)
+    if why.startswith("cannot be read "):
+        return f"cannot read {_display(path)} {why.removeprefix('cannot be read ')}"
+    return f"cannot read {_display(path)}: {why}"
+
+
+def _display(path: Path | str) -> str:
+    """A path for a message: as it is, or bounded (a name can be megabytes long)."""
+    text = str(path)
+    return text if len(text) <= 200 and text.isprintable() else shown(text, 200)
 
 
 class Inputs:
     """The files a spec names: read from ``base`` (or taken from ``given``, a dataset's record
-    of them, when a dataset is verified elsewhere) and recorded with their sha256."""
+    of them, when a dataset is verified elsewhere) and recorded under their name relative to
+    ``base``: text files with their text and sha256, the files a Mitsuba scene loads with their
+    sha256, size and what names them (render/mitsuba_file.py)."""
 
     def __init__(self, base: Path | None, given: Mapping[str, Any] | None = None) -> None:
         self.base, self.given = base, given
-        self.used: dict[str, dict[str, str]] = {}
+        self.used: dict[str, dict[str, Any]] = {}
+        self.text_bytes = self.asset_bytes = 0
+
+    def _path(self, name: Any, where: str) -> Path:
+        if not isinstance(name, str) or not name or "\x00" in name:
+            raise SpecError(f"{where}: must be a file name (relative to the spec's folder, "
+                            f"no NUL byte), got {shown(name)}")
+        return (self.base or Path()) / name
 
     def text(self, name: Any, where: str) -> str:
-        """The text of the file the spec names ``name`` at field ``where``."""
-        if not isinstance(name, str) or not name:
-            raise SpecError(f"{where}: must be a file name (relative to the spec's folder), "
-                            f"got {name!r}")
+        """The text of the file the spec names ``name`` at field ``where`` (a regular file of
+        at most MAX_INPUT_BYTES, UTF-8, no NUL byte; all of them together at most
+        MAX_INPUT_BYTES)."""
+        path = self._path(name, where)
+        if name in self.used and "text" in self.used[name]:
+            return self.used[name]["text"]
         if self.given is not None:
             entry = self.given.get(name)
             if not isinstance(entry, Mapping) or not isinstance(entry.get("text"), str):
-                raise SpecError(f"{where}: {name!r} is not among the dataset's inputs")
+                raise SpecError(f"{where}: {shown(name)} is not among the dataset's inputs")
             text = entry["text"]
         else:
-            path = (self.base or Path()) / name
             try:
-                if path.stat().st_size > MAX_INPUT_BYTES:
-                    raise SpecError(f"{where}: {path} is larger than "
-                                    f"{MAX_INPUT_BYTES // 2**20} MiB")
-                text = path.read_text(encoding="utf-8")
-            except OSError as err:
-                raise SpecError(f"{where}: cannot read {path} ({err.strerror})") from None
-            except UnicodeDecodeError:
-                raise SpecError(f"{where}: {path} is not a UTF-8 text file") from None
+                text = read_text_capped(path, MAX_INPUT_BYTES - self.text_bytes)
+            except UnreadableFileError as err:
+                left = "" if not self.text_bytes else " (with the spec's other text files)"
+                raise SpecError(f"{where}: {_unreadable(path, err)}{left}") from None
+        self.text_bytes += len(text.encode())
         self.used[name] = {"sha256": hashlib.sha256(text.encode()).hexdigest(), "text": text}
         return text
+
+    def asset(self, name: str, where: str, what: str, magic: tuple[bytes, ...] = ()) -> None:
+        """Hash and record the file ``name`` a scene loads (a regular file of at most
+        MAX_ASSET_BYTES, all of them at most MAX_ASSETS_BYTES; its first bytes one of
+        ``magic`` when given). From a dataset's record: its entry, if it has one (a dataset
+        rendered before scenes' files were recorded has none, and keeps its run key)."""
+        path = self._path(name, where)
+        if name in self.used:
+            return
+        if self.given is not None:
+            entry = self.given.get(name)
+            if entry is None:
+                return
+            if not (isinstance(entry, Mapping) and isinstance(entry.get("sha256"), str)
+                    and re.fullmatch(r"[0-9a-f]{64}", entry["sha256"])):
+                raise SpecError(f"{where}: the dataset's inputs entry for {shown(name)} must "
+                                "hold its sha256")
+            self.used[name] = dict(entry)
+            return
+        left = MAX_ASSETS_BYTES - self.asset_bytes
+        try:
+            digest, size = sha256_capped(path, min(MAX_ASSET_BYTES, left))
+            if magic and not file_head(path, max(map(len, magic))).startswith(magic):
+                kind = re.search(r'type="([^"]*)"', what)
+                raise UnreadableFileError(
+                    f"not a {kind.group(1) if kind else 'mesh'} file (it does not start with "
+                    f"{magic[0]!r}); the file's bytes are not shown")
+        except OSError as err:
+            raise SpecError(f"{where}: cannot read {_display(path)} ({err.strerror})"
+                            ) from None
+        except UnreadableFileError as err:
+            both = " (with the scene's other files)" if left < MAX_ASSET_BYTES else ""
+            raise SpecError(f"{where}: {_unreadable(path, err)}{both}") from None
+        self.asset_bytes += size
+        self.used[name] = {"sha256": digest, "size": size, "what": what}
+
+    def confined(self, name: str, folder: str, where: str) -> None:
+        """SpecError unless file ``name`` resolves (symlinks followed) inside ``folder``
+        (both relative to the spec's folder); a dataset's record is not checked on disk."""
+        if self.given is not None:
+            return
+        root = ((self.base or Path()) / folder).resolve()
+        try:
+            target = self._path(name, where).resolve()
+        except (OSError, RuntimeError) as err:  # a symlink loop
+            raise SpecError(f"{where}: {_display(name)}: cannot be resolved ({err})") from None
+        if not target.is_relative_to(root):
+            raise SpecError(f"{where}: {_display(name)} resolves to {_display(target)}, "
+                            f"outside the scene file's folder {_display(root)} (a symlink?); "
+                            "every file a scene names must lie inside it")
 
 
 def parse_spec(data: Mapping[str, Any], base: Path | None = None,
@@ -338,7 +425,7 @@ def _parse_scene(table: Any, files: Inputs) -> SceneSettings:
     t = take_table(table, "scene", {"environment": 0.5, "room": None, "lights": [],
                                     "mitsuba": None})
     if t["mitsuba"] is not None:
-        check_scene_file(files.text(t["mitsuba"], "scene.mitsuba"), "scene.mitsuba")
+        read_scene_inputs(files, t["mitsuba"], "scene.mitsuba")
     room = None
     if t["room"] is not None:
         r = take_table(t["room"], "scene.room", {"size": ..., "center": [0, 0, 0],

@@ -33,6 +33,7 @@ from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 import numpy as np
 
 from omnisynth.core.geometry import quaternion_to_rotation, rigid, rotation_to_quaternion
+from omnisynth.core.reporting import shown
 from omnisynth.render.poses import look_at
 from omnisynth.render.spec_fields import COORDINATE_LIMIT, SpecError
 from omnisynth.render.spec_types import LookAt, Waypoint
@@ -44,11 +45,31 @@ QUATERNION_NORM_TOL = 1e-2
 1e-4 of 1); a norm further off is another convention or a broken line."""
 
 
+MAX_STAMP_S = 1e10
+"""Latest TUM timestamp, seconds (the year 2286 as Unix time; 1e19 ns fits an int64's 9.2e18
+only just not, so stamps past 2**63 ns are refused again where they are written)."""
+MAX_STAMP_DIGITS = 64
+"""Longest TUM timestamp, characters: a stamp in ns with every digit is 20."""
+
+
 def seconds_to_ns(text: str) -> int:
-    """A decimal number of seconds as integer nanoseconds, exactly (half to even)."""
-    value = Decimal(text) * 1_000_000_000
-    if not value.is_finite():
-        raise InvalidOperation(text)
+    """A decimal number of seconds in [0, MAX_STAMP_S] as integer nanoseconds, exactly (half
+    to even); ValueError for anything else.
+
+    The range is checked on the text's float value first: the exact value of ``1e999990``
+    is an integer of a million digits (a hang) and ``1e10000000`` overflows Decimal's
+    context, so neither is ever built."""
+    if len(text) > MAX_STAMP_DIGITS:
+        raise ValueError(f"more than {MAX_STAMP_DIGITS} characters")
+    seconds = float(text)  # ValueError when not a number
+    if not (math.isfinite(seconds) and 0.0 <= seconds <= MAX_STAMP_S):
+        raise ValueError("out of range")
+    try:
+        value = Decimal(text) * 1_000_000_000
+    except InvalidOperation:
+        raise ValueError("not a decimal number") from None
+    if not value.is_finite() or not 0 <= value <= Decimal(int(MAX_STAMP_S)) * 10**9:
+        raise ValueError("out of range")
     return int(value.to_integral_value(rounding=ROUND_HALF_EVEN))
 
 
@@ -67,17 +88,20 @@ def read_tum(text: str, where: str) -> tuple[tuple[int, ...], tuple[np.ndarray, 
             raise SpecError(f"{at}: must be 'timestamp tx ty tz qx qy qz qw' (8 numbers), got "
                          f"{len(fields)} field(s)")
         try:
-            stamp = seconds_to_ns(fields[0])
-            values = [float(v) for v in fields[1:]]
-        except (InvalidOperation, ValueError):
-            raise SpecError(f"{at}: not numbers: {body[:60]!r}") from None
-        if not all(math.isfinite(v) and abs(v) <= COORDINATE_LIMIT for v in values):
+            values = [float(v) for v in fields]
+        except ValueError:
+            raise SpecError(f"{at}: not numbers: {shown(body, 60)}") from None
+        if not all(math.isfinite(v) and abs(v) <= COORDINATE_LIMIT for v in values[1:]):
             raise SpecError(f"{at}: coordinates must be finite and within 1e6 m")
-        if not 0 <= stamp <= 10**19:
-            raise SpecError(f"{at}: timestamp must be in [0, 1e10] s, got {fields[0]}")
+        values = values[1:]
+        try:
+            stamp = seconds_to_ns(fields[0])
+        except ValueError:
+            raise SpecError(f"{at}: timestamp must be a number of seconds in [0, "
+                            f"{MAX_STAMP_S:g}], got {shown(fields[0], 40)}") from None
         if stamps and stamp <= stamps[-1]:
-            raise SpecError(f"{at}: timestamps must increase strictly, {fields[0]} s follows "
-                         f"{stamps[-1] / 1e9:.9f} s")
+            raise SpecError(f"{at}: timestamps must increase strictly, {shown(fields[0], 40)} "
+                            f"s follows {stamps[-1] / 1e9:.9f} s")
         q = np.array([values[6], *values[3:6]])  # (w, x, y, z)
         norm = float(np.linalg.norm(q))
         if abs(norm - 1.0) > QUATERNION_NORM_TOL:

@@ -112,10 +112,180 @@ def test_a_file_that_is_not_a_scene_is_refused_at_spec_time(tmp_path, text, mess
 def test_a_scene_mitsuba_cannot_load_is_refused_before_the_folder_is_touched(tmp_path,
                                                                              mitsuba_llvm):
     (tmp_path / "scene.xml").write_text(
-        '<scene version="3.0.0"><shape type="obj"><string name="filename" '
-        'value="missing.obj"/></shape></scene>')
+        '<scene version="3.0.0"><shape type="no_such_plugin"/></scene>')
     spec = parse_spec(spec_dict(), base=tmp_path)
     with pytest.raises((SpecError, DatasetError)) as err:
         write_dataset(spec, tmp_path / "ds")
     assert str(err.value).startswith("scene.mitsuba: Mitsuba cannot load")
     assert not (tmp_path / "ds").exists()
+
+
+def _scene(tmp_path, body: str, name: str = "scene.xml") -> None:
+    (tmp_path / name).write_text(f'<scene version="3.0.0">{body}</scene>')
+
+
+def _spec_error(tmp_path, **scene) -> str:
+    with pytest.raises(SpecError) as err:
+        parse_spec(spec_dict(**scene), base=tmp_path)
+    assert "\n" not in str(err.value)
+    return str(err.value)
+
+
+MESH = '<shape type="{kind}"><string name="filename" value="{name}"/></shape>'
+TRIANGLE = "v -1 -1 3\nv 1 -1 3\nv 0 1 3\nf 1 2 3\n"
+
+
+def test_a_mesh_outside_the_scene_folder_is_refused_and_no_file_is_echoed(tmp_path):
+    """A ply shape named /etc/passwd made Mitsuba print the file's first line in the error;
+    now a name outside the scene's folder is refused before any file is opened, and a file
+    inside it that is no PLY file is refused without showing its bytes."""
+    secret = "root:x:0:0:secret-line"
+    (tmp_path / "outside").mkdir()
+    (tmp_path / "outside" / "passwd").write_text(secret + "\n")
+    (tmp_path / "scenes").mkdir()
+    (tmp_path / "scenes" / "link.ply").symlink_to(tmp_path / "outside" / "passwd")
+    (tmp_path / "scenes" / "fake.ply").write_text(secret + "\n")
+    cases = {"/etc/passwd": "must name a file inside the scene file's folder (a relative path "
+                            "without '..')",
+             "../outside/passwd": "must name a file inside the scene file's folder",
+             "$mesh": "a $parameter in a file name is not supported",
+             "link.ply": "outside the scene file's folder",
+             "fake.ply": "not a ply file (it does not start with b'ply\\n'); the file's bytes "
+                         "are not shown"}
+    for name, why in cases.items():
+        _scene(tmp_path / "scenes", MESH.format(kind="ply", name=name))
+        message = _spec_error(tmp_path, mitsuba="scenes/scene.xml")
+        assert message.startswith('scene.mitsuba: scenes/scene.xml: <shape type="ply"> <string '
+                                  'name="filename">: '), message
+        assert why in message and "secret" not in message and "root:" not in message, message
+
+
+@pytest.mark.parametrize("body, why", [
+    ('<path value="/etc"/>', "<path> elements are not supported"),
+    ('<shape type="obj"><string name="$n" value="m.obj"/></shape>',
+     "a $parameter in a property's name is not supported"),
+    ('<include filename="scene.xml"/>', "includes nested more than 15 deep"),
+    ('<shape type="obj"><string name="filename" value="fifo.obj"/></shape>',
+     "fifo.obj: not a regular file"),
+    ('<shape type="obj"><string name="filename" value="m\x01.obj"/></shape>', ""),
+])
+def test_what_a_scene_may_name_is_checked_at_spec_time(tmp_path, body, why):
+    import os
+
+    os.mkfifo(tmp_path / "fifo.obj")
+    (tmp_path / "scene.xml").write_text(f'<scene version="3.0.0">{body}</scene>')
+    message = _spec_error(tmp_path)
+    assert message.startswith("scene.mitsuba: ") and why in message, message
+
+
+def test_a_fifo_a_device_or_a_nul_as_the_scene_file_is_one_line(tmp_path):
+    """A FIFO hung the spec's reading and /dev/zero read until memory ran out; a NUL in the
+    name raised ValueError: embedded null byte."""
+    import os
+
+    from tests.render.test_trajectory import in_child
+
+    os.mkfifo(tmp_path / "fifo.xml")
+    for name, why in (("fifo.xml", "not a regular file"), ("/dev/zero", "not a regular file"),
+                      ("a\x00b.xml", "no NUL byte")):
+        code = ("from pathlib import Path\nfrom omnisynth.render.spec import parse_spec\n"
+                "from omnisynth.render.spec_fields import SpecError\n"
+                "from tests.render.test_mitsuba_file import spec_dict\n"
+                f"try:\n    parse_spec(spec_dict(mitsuba={name!r}), base=Path({str(tmp_path)!r}))\n"
+                "except SpecError as err:\n    print(err)\n")
+        line = in_child(code, timeout=30).strip()
+        assert line.startswith("scene.mitsuba: ") and why in line, line
+
+
+def _mesh_scene(root) -> None:
+    """A scene that includes a file holding an obj mesh and a bitmap texture."""
+    (root / "parts").mkdir(exist_ok=True)
+    (root / "parts" / "mesh.obj").write_text(TRIANGLE)
+    cv2.imwrite(str(root / "parts" / "wall.png"), np.full((8, 8, 3), 128, np.uint8))
+    (root / "parts" / "shapes.xml").write_text(
+        '<scene version="3.0.0"><sensor type="perspective"/>'
+        '<shape type="obj"><string name="filename" value="parts/mesh.obj"/>'
+        '<bsdf type="diffuse"><texture type="bitmap" name="reflectance">'
+        '<string name="filename" value="parts/wall.png"/></texture></bsdf></shape></scene>')
+    _scene(root, '<include filename="parts/shapes.xml"/>')
+
+
+def test_the_files_a_scene_includes_and_loads_are_inputs_of_the_run_key(tmp_path):
+    """An included file and an obj mesh were not in the run key: with the mesh changed between
+    two runs the dataset mixed frames of both and verify said ok. Now the included text is
+    embedded, the mesh and the texture are hashed, and any change is another key; a dataset's
+    own record reproduces the key (what verify parses)."""
+    import hashlib
+
+    from omnisynth.render.dataset_format import run_key
+
+    _mesh_scene(tmp_path)
+    spec = parse_spec(spec_dict(), base=tmp_path)
+    mesh = spec.inputs["parts/mesh.obj"]
+    assert mesh == {"sha256": hashlib.sha256(TRIANGLE.encode()).hexdigest(),
+                    "size": len(TRIANGLE), "what": '<shape type="obj">'}
+    assert spec.inputs["parts/wall.png"]["what"] == '<texture type="bitmap">'
+    assert "text" in spec.inputs["parts/shapes.xml"]
+    versions = {"mitsuba": "x"}
+    key = run_key(spec, versions)
+    again = parse_spec(spec.source, inputs=json.loads(json.dumps(spec.inputs)))  # verify's way
+    assert run_key(again, versions) == key
+    for name, change in (("parts/mesh.obj", TRIANGLE.replace("v 0 1 3", "v 0 2 3")),
+                         ("parts/shapes.xml", (tmp_path / "parts" / "shapes.xml").read_text()
+                          .replace("perspective", "thinlens"))):
+        before = (tmp_path / name).read_text()
+        (tmp_path / name).write_text(change)
+        assert run_key(parse_spec(spec_dict(), base=tmp_path), versions) != key, name
+        (tmp_path / name).write_text(before)
+    assert run_key(parse_spec(spec_dict(), base=tmp_path), versions) == key
+
+
+def test_mitsuba_loads_the_checked_scene_and_refuses_a_file_changed_since(tmp_path,
+                                                                          mitsuba_llvm):
+    """The include is spliced in from its recorded text and every name made absolute; a mesh
+    changed after the spec was read (a run's frames would mix two meshes) is refused."""
+    from omnisynth.render.mitsuba_file import scene_file_objects, scene_xml
+
+    _mesh_scene(tmp_path)
+    spec = parse_spec(spec_dict(), base=tmp_path)
+    xml = scene_xml(spec)
+    assert "<include" not in xml and "<sensor" not in xml
+    assert f'value="{(tmp_path / "parts" / "mesh.obj").resolve()}"' in xml
+    assert len([k for k in scene_file_objects(spec) if "shape" in k]) == 1
+    (tmp_path / "parts" / "mesh.obj").write_text(TRIANGLE.replace("v 0 1 3", "v 0 2 3"))
+    with pytest.raises(SpecError, match=r"^scene.mitsuba: parts/mesh.obj changed since the "
+                                        r"spec was read .*a changed file is a new run$"):
+        scene_file_objects(spec)
+
+
+def test_mitsubas_own_error_never_quotes_a_files_bytes(tmp_path, mitsuba_llvm):
+    """A file that starts as a PLY file and is not one: Mitsuba quotes the token it cannot
+    parse; the message keeps the file's name and drops the token."""
+    (tmp_path / "bad.ply").write_text("ply\nsecret-token here\n")
+    _scene(tmp_path, MESH.format(kind="ply", name="bad.ply"))
+    spec = parse_spec(spec_dict(), base=tmp_path)
+    with pytest.raises(SpecError) as err:
+        write_dataset(spec, tmp_path / "ds", dry_run=True)
+    assert str(err.value).startswith("scene.mitsuba: Mitsuba cannot load")
+    assert "secret" not in str(err.value) and "bad.ply" in str(err.value), err.value
+
+
+@pytest.mark.slow
+def test_a_changed_mesh_is_a_new_run_not_a_resumed_one(tmp_path, mitsuba_llvm):
+    """Rendering again after the mesh changed: the finished dataset is not taken as this
+    run's (the run-key mismatch: refused without --overwrite), and it lists the mesh's sha256
+    as an input that verify cannot re-read from the dataset."""
+    from omnisynth.render.dataset_format import input_files
+
+    _mesh_scene(tmp_path)
+    small = spec_dict()
+    small["camera"] = {"width": 64, "height": 48, "fu": 87.1, "fv": 86.8, "u0": 32.7,
+                       "v0": 23.2, "xi": 2.916}
+    small["render"] = {"spp": 1, "max_depth": 2}
+    small["views"]["frames"] = small["views"]["frames"][:1]
+    data = write_dataset(parse_spec(small, base=tmp_path), tmp_path / "ds")
+    listed = {f.name: f for f in input_files(data)}
+    assert listed["parts/mesh.obj"].embedded is False and listed["scene.xml"].embedded
+    (tmp_path / "parts" / "mesh.obj").write_text(TRIANGLE.replace("v 0 1 3", "v 0 2 3"))
+    with pytest.raises(DatasetError, match="different spec or settings"):
+        write_dataset(parse_spec(small, base=tmp_path), tmp_path / "ds")

@@ -140,6 +140,8 @@ def test_waypoints_are_sampled_at_the_rate_and_pass_through_the_waypoints():
     ({"mode": "trajectory", "waypoints": [{"time": 0, "origin": [0, 0, 0],
                                            "target": [0, 0, 1]}]}, "views.rate_hz: required"),
     ({"mode": "trajectory", "file": "missing.tum"}, "views.file: cannot read"),
+    ({"mode": "trajectory", "file": "a\x00b"}, "views.file: must be a file name (relative to the "
+                                               "spec's folder, no NUL byte), got 'a\\x00b'"),
 ])
 def test_bad_trajectory_fields_name_the_field(tmp_path, views, message):
     spec = tum_spec(tmp_path, "1 0 0 0 0 0 0 1\n")
@@ -212,3 +214,66 @@ def test_the_euroc_export_stamps_images_and_ground_truth_with_the_sequence(tum_d
         np.testing.assert_allclose(rotation, pose[:3, :3], atol=1e-15)
     rate = float((cam0 / "sensor.yaml").read_text().split("rate_hz: ")[1].split()[0])
     assert rate == pytest.approx(1e9 / np.median(np.diff(stamps)))
+
+
+def in_child(code: str, timeout: float = 60.0) -> str:
+    """The stdout of ``code`` run by this Python in a child with at most 2 GiB of address
+    space and ``timeout`` seconds: a hang or a runaway allocation fails the test instead of
+    stopping the test run (a hang raises subprocess.TimeoutExpired, the child is killed)."""
+    import resource
+    import subprocess
+    import sys
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))
+
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=timeout, preexec_fn=limit, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout
+
+
+READ_TUM_IN_CHILD = """
+from omnisynth.render.spec_fields import SpecError
+from omnisynth.render.trajectory import read_tum
+try:
+    read_tum({text!r}, "views.file")
+    print("accepted")
+except SpecError as err:
+    print(err)
+"""
+
+
+@pytest.mark.parametrize("stamp", ["1e999990", "1e10000000", "1e-999999999", "-1", "inf",
+                                   "nan", "1" * 100, "10000000000.000000001"])
+def test_a_timestamp_out_of_range_is_refused_before_its_exact_value_is_built(stamp):
+    """1e999990 hung (its exact nanoseconds, a million-digit integer, were built before the
+    range check) and 1e10000000 raised decimal.Overflow; both are now one line at once (the
+    child's 20 s are far above the milliseconds it takes). 1e-999999999 is 0 s (in range),
+    and the next stamp, 1 s, follows it."""
+    text = f"{stamp} 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n"
+    line = in_child(READ_TUM_IN_CHILD.format(text=text), timeout=20).strip()
+    if stamp == "1e-999999999":
+        assert line == "accepted"
+    else:
+        assert line.startswith("views.file line 1: timestamp must be a number of seconds in "
+                               "[0, 1e+10], got "), line
+        assert len(line) < 200
+
+
+def test_a_fifo_or_a_device_as_the_trajectory_is_refused_without_reading_it(tmp_path):
+    """A FIFO hung the spec's reading (open blocks for a writer) and /dev/zero read until the
+    memory ran out (its st_size is 0); both are one line naming views.file."""
+    import os
+
+    os.mkfifo(tmp_path / "fifo.tum")
+    for name in ("fifo.tum", "/dev/zero"):
+        spec = tum_spec(tmp_path, "1 0 0 0 0 0 0 1\n")
+        spec["views"]["file"] = name
+        code = ("from pathlib import Path\nfrom omnisynth.render.spec import parse_spec\n"
+                "from omnisynth.render.spec_fields import SpecError\n"
+                f"try:\n    parse_spec({spec!r}, base=Path({str(tmp_path)!r}))\n"
+                "except SpecError as err:\n    print(err)\n")
+        line = in_child(code, timeout=30).strip()
+        assert line.startswith("views.file: cannot read ") and line.endswith(
+            ": not a regular file"), line
