@@ -863,3 +863,38 @@ def test_every_format_module_cites_what_it_was_checked_against():
     for module in (camera_files.kalibr, camera_files.opencv, camera_files.basalt,
                    camera_files.camodocal, camera_files.mrcal, camera_files.omnisynth_json):
         assert "Checked against:" in module.__doc__ and "Mapping" in module.__doc__
+
+
+# ---------------------------------------------------------------------------------------------
+# Untrusted files: regular files only, a size cap, no NUL (issue 26, item 3)
+# ---------------------------------------------------------------------------------------------
+
+
+def test_a_fifo_or_a_device_is_refused_without_reading(tmp_path):
+    """A FIFO without a writer would block a plain open; /dev/zero would be read until memory
+    runs out (st_size is 0): both refused before reading, naming the file."""
+    import os
+
+    fifo = tmp_path / "camchain.yaml"
+    os.mkfifo(fifo)
+    for path in (fifo, Path("/dev/zero")):
+        with pytest.raises(ValidationError, match="not a regular file") as err:
+            read_camera_file(path, flag="--result")
+        assert str(err.value).startswith(f"--result {path}:")
+
+
+def test_a_camera_file_past_the_cap_is_refused(tmp_path):
+    from omnisynth.validate.models.camera_files import MAX_FILE_BYTES
+
+    path = tmp_path / "big.yaml"
+    with open(path, "wb") as fh:  # sparse: the cap is checked before any byte is read
+        fh.truncate(MAX_FILE_BYTES + 1)
+    with pytest.raises(ValidationError, match=f"more than {MAX_FILE_BYTES >> 20} MiB"):
+        read_camera_file(path)
+
+
+def test_a_nul_byte_in_a_camera_file_is_refused(tmp_path):
+    path = tmp_path / "cam.yaml"
+    path.write_bytes(b"cam0:\n  camera_model: omni\x00\n")
+    with pytest.raises(ValidationError, match="not a text file"):
+        read_camera_file(path)

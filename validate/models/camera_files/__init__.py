@@ -26,7 +26,6 @@ ValidationError naming the file and the field.
 
 from __future__ import annotations
 
-import json
 import os
 import tempfile
 from collections.abc import Callable
@@ -36,6 +35,7 @@ from typing import Any
 
 import cv2
 
+from omnisynth.core.files import UnreadableFileError, parse_json_bounded, read_capped
 from omnisynth.render.cameras import CameraModelBase, CameraParameterError
 from omnisynth.validate.errors import ValidationError
 from omnisynth.validate.models.camera_files import (
@@ -47,6 +47,7 @@ from omnisynth.validate.models.camera_files import (
     opencv,
 )
 from omnisynth.validate.models.camera_files.common import (
+    MAX_FILE_BYTES,
     MAX_IMAGE_SIZE,
     NamedCamera,
     Parsed,
@@ -168,20 +169,24 @@ def _is_json(stripped: str) -> bool:
     if not stripped.startswith("{"):
         return False
     try:
-        json.loads(stripped)
-    except (ValueError, RecursionError):
+        parse_json_bounded(stripped)
+    except UnreadableFileError:
         return False
     return True
 
 
 def _text(path: Path, where: str) -> str:
-    if not path.is_file():
-        what = "a folder, not a camera file" if path.is_dir() else "no such file"
-        raise ValidationError(f"{where}: {what}")
+    """The text of a camera file: a regular file of at most :data:`MAX_FILE_BYTES` (a FIFO or
+    a device is refused, never read), UTF-8 without NUL bytes."""
+    if path.is_dir():
+        raise ValidationError(f"{where}: a folder, not a camera file")
+    if not path.exists() and not path.is_symlink():
+        raise ValidationError(f"{where}: no such file")
     try:
-        raw = path.read_bytes()
-    except OSError as err:
-        raise ValidationError(f"{where}: cannot read ({err.strerror})") from None
+        raw = read_capped(path, MAX_FILE_BYTES)
+    except UnreadableFileError as err:
+        raise ValidationError(f"{where}: {err} (a camera file is a regular file of at most "
+                              f"{MAX_FILE_BYTES >> 20} MiB)") from None
     if not raw.strip():
         raise ValidationError(f"{where}: empty file (expected {FORMAT_NAMES})")
     try:
@@ -288,6 +293,6 @@ def write_camera_file(path: str | Path, format: str,
     return path
 
 
-__all__ = ["FORMATS", "FORMAT_NAMES", "MAX_IMAGE_SIZE", "CameraFile", "Format", "NamedCamera",
-           "detect_format", "format_of", "read_camera_file", "render_camera_file",
+__all__ = ["FORMATS", "FORMAT_NAMES", "MAX_FILE_BYTES", "MAX_IMAGE_SIZE", "CameraFile", "Format",
+           "NamedCamera", "detect_format", "format_of", "read_camera_file", "render_camera_file",
            "write_camera_file"]

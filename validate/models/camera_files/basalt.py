@@ -47,6 +47,7 @@ from omnisynth.validate.models.camera_files.common import (
     ParsedCamera,
     fields_of,
     from_quaternion,
+    load_json,
     mapping,
     shown,
     size,
@@ -88,10 +89,7 @@ def _factory(cls: type[CameraModelBase], values: list[float]):
 
 
 def read(text: str, path: Path) -> Parsed:
-    try:
-        data = json.loads(text)
-    except ValueError as err:
-        raise ValidationError(f"not valid JSON ({err})") from None
+    data = load_json(text)
     root = mapping(mapping(data, "the file").get("value0"), "value0")
     cams = root.get("intrinsics")
     if not isinstance(cams, list) or not cams:

@@ -30,9 +30,11 @@ from pathlib import Path
 from omnisynth.render.cameras import CameraModelBase, KannalaBrandtCamera, UnifiedCamera
 from omnisynth.validate.errors import ValidationError
 from omnisynth.validate.models.camera_files.common import (
+    FileStorageYamlLoader,
     NamedCamera,
     Parsed,
     ParsedCamera,
+    camera_name,
     fields_of,
     load_yaml,
     shown,
@@ -59,7 +61,7 @@ def detect(text: str, path: Path) -> bool:
 
 
 def read(text: str, path: Path) -> Parsed:
-    data = load_yaml(text)
+    data = load_yaml(text, FileStorageYamlLoader)  # written and read by cv::FileStorage
     if not isinstance(data, dict):
         raise ValidationError(f"not a calibration (expected a mapping, got "
                               f"{type(data).__name__})")
@@ -72,7 +74,7 @@ def read(text: str, path: Path) -> Parsed:
     for block, keys in MAPS[kind]:
         values |= dict(zip(keys, fields_of(data.get(block), block, keys), strict=True))
     name = data.get("camera_name", "camera")
-    name = name if isinstance(name, str) and name else "camera"
+    name = camera_name(name, "camera_name") if isinstance(name, str) and name else "camera"
     stated = size(data.get("image_width"), data.get("image_height"),
                   ("image_width", "image_height"))
     v = values

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from omnisynth.core.files import UnreadableFileError, parse_json_bounded
 from omnisynth.core.geometry import (
     quaternion_to_rotation,
     rigid,
@@ -26,10 +27,91 @@ from omnisynth.validate.errors import ValidationError
 MAX_IMAGE_SIZE = 65536
 """Largest image width or height a camera file may state (pixels)."""
 
+MAX_FILE_BYTES = 16 << 20
+"""Largest camera file read (16 MiB). A Kalibr camchain, an OpenCV FileStorage, a camodocal or
+basalt file is a few KB; the largest legitimate ones are a mrcal .cameramodel carrying its
+``optimization_inputs`` (base85 of the whole solve: mrcal's own
+doc/data/figueroa-overpass-looking-S/splined-0.cameramodel is 398 KB) and a dataset.json read as
+omnisynth JSON (7 to 20 KB per calibration view, measured: 16 MiB holds about 800 views). The
+cap bounds what a FIFO, a device or a huge file can make a command read and hold."""
+
+MAX_YAML_NODES = 100_000
+"""Most YAML nodes a camera file may expand to, aliases counted as often as they are used
+(a camchain has about 50 per camera). A 600-byte file of nested aliases (nine aliases of nine
+aliases ... eight deep) expands to 43 million; any walk of the loaded value (a repr, a
+comparison, numpy) would then take minutes and gigabytes, so it is refused while composing."""
+
+MAX_YAML_DEPTH = 32
+"""Deepest nesting of YAML collections in a camera file (a camchain is 4 deep): PyYAML's
+composer recurses once per level."""
+
 
 class YamlLoader(yaml.SafeLoader):
     """PyYAML's safe loader, also reading ``1e-05`` (no dot) as a number, as YAML 1.2 and the
-    C++ writers do (YAML 1.1, PyYAML's default, reads it as a string)."""
+    C++ writers do (YAML 1.1, PyYAML's default, reads it as a string); bounded while composing:
+    at most :data:`MAX_YAML_NODES` nodes once aliases are expanded, :data:`MAX_YAML_DEPTH`
+    levels, no alias of a collection inside itself (a recursive value, which every walk of it
+    would follow forever). ``ALIASES`` False refuses aliases altogether (OpenCV's FileStorage
+    dialect, whose reader has none: see :class:`FileStorageYamlLoader`)."""
+
+    ALIASES = True
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._weights: dict[int, int] = {}  # id(node) -> its node count, aliases expanded
+        self._expanded = 0
+        self._depth = 0
+
+    def _count(self, n: int, mark: Any) -> None:
+        self._expanded += n
+        if self._expanded > MAX_YAML_NODES:
+            raise yaml.composer.ComposerError(
+                None, None, f"more than {MAX_YAML_NODES} values once its aliases are expanded",
+                mark)
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        """PyYAML's compose_node, each node weighed as it is made: 1 plus its children's
+        weights, an alias adding its anchor's whole weight (see the class)."""
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            if not self.ALIASES:
+                raise yaml.composer.ComposerError(
+                    None, None, "an alias (*NAME), which OpenCV's FileStorage does not read",
+                    event.start_mark)
+            node = super().compose_node(parent, index)
+            weight = self._weights.get(id(node))
+            if weight is None:  # its anchor's collection is still being composed
+                raise yaml.composer.ComposerError(
+                    None, None, "an alias of a collection inside itself (a recursive value)",
+                    event.start_mark)
+            self._count(weight, event.start_mark)
+            return node
+        self._depth += 1
+        if self._depth > MAX_YAML_DEPTH:
+            raise yaml.composer.ComposerError(
+                None, None, f"nested more than {MAX_YAML_DEPTH} deep", self.peek_event().start_mark)
+        try:
+            node = super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+        if isinstance(node, yaml.SequenceNode):
+            weight = 1 + sum(self._weights[id(c)] for c in node.value)
+        elif isinstance(node, yaml.MappingNode):
+            weight = 1 + sum(self._weights[id(k)] + self._weights[id(v)] for k, v in node.value)
+        else:
+            weight = 1
+        self._weights[id(node)] = weight
+        self._count(1, node.start_mark)
+        return node
+
+
+class FileStorageYamlLoader(YamlLoader):
+    """:class:`YamlLoader` for OpenCV's FileStorage dialect (OpenCV FileStorage, camodocal and
+    VINS files): no aliases. OpenCV's reader has none (it reads ``*a`` as the string "*a"
+    (OpenCV 5.1, measured), and camodocal, VINS and OpenCV itself write with it), so a file
+    with aliases would mean one thing here and another to the tools it is for."""
+
+    ALIASES = False
 
 
 YamlLoader.add_implicit_resolver(
@@ -47,22 +129,45 @@ def _opencv_matrix(loader: yaml.SafeLoader, node: yaml.Node) -> Any:
 YamlLoader.add_constructor("tag:yaml.org,2002:opencv-matrix", _opencv_matrix)
 
 
+def brief(text: str, limit: int = 80) -> str:
+    """A parser's message on one line and at most ``limit`` characters: parsers quote what
+    they read (an alias's name, a tag, a token), which must not bring a file's contents into
+    an error."""
+    line = " ".join(text.split())
+    return line if len(line) <= limit else line[:limit - 3] + "..."
+
+
 def without_yaml_directive(text: str) -> str:
     """``text`` without OpenCV's ``%YAML:1.0`` directive line, which PyYAML refuses."""
-    return "\n".join(line for line in text.splitlines() if not line.startswith("%YAML"))
+    return "\n".join("" if line.startswith("%YAML") else line for line in text.splitlines())
 
 
-def load_yaml(text: str) -> Any:
-    """A YAML document read safely (:func:`without_yaml_directive` first). Errors are one-line
+def load_yaml(text: str, loader: type[YamlLoader] = YamlLoader) -> Any:
+    """A YAML document read safely and bounded (:func:`without_yaml_directive` first;
+    ``loader``: :class:`YamlLoader` or :class:`FileStorageYamlLoader`). Errors are one-line
     ValidationErrors."""
     body = without_yaml_directive(text)
     try:
-        return yaml.load(body, Loader=YamlLoader)  # a SafeLoader subclass
+        return yaml.load(body, Loader=loader)  # a SafeLoader subclass
     except yaml.YAMLError as err:
-        problem = getattr(err, "problem", None) or str(err).strip().splitlines()[0]
-        mark = getattr(err, "problem_mark", None)
-        raise ValidationError(f"not valid YAML ({problem}"
-                              f"{f', line {mark.line + 1}' if mark else ''})") from None
+        raise ValidationError(f"not valid YAML ({yaml_problem(err)})") from None
+
+
+def yaml_problem(err: yaml.YAMLError) -> str:
+    """What PyYAML found wrong and the line, without the lines of the file it quotes."""
+    problem = getattr(err, "problem", None) or (str(err).strip().splitlines() or ["?"])[0]
+    mark = getattr(err, "problem_mark", None)
+    return brief(str(problem)) + (f", line {mark.line + 1}" if mark else "")
+
+
+def load_json(text: str) -> Any:
+    """A JSON document, nesting bounded (:func:`omnisynth.core.files.parse_json_bounded`).
+    Errors are one-line ValidationErrors."""
+    try:
+        return parse_json_bounded(text)
+    except UnreadableFileError as err:
+        detail = str(err).removeprefix("not JSON (").removesuffix(")")
+        raise ValidationError(f"not valid JSON ({detail})") from None
 
 
 def dump_yaml(data: Any) -> str:
@@ -72,9 +177,10 @@ def dump_yaml(data: Any) -> str:
 
 
 def last_line(err: BaseException) -> str:
+    """An exception's last line, OpenCV's source location dropped, cut by :func:`brief`."""
     lines = [line.strip() for line in str(err).splitlines() if line.strip()]
     line = lines[-1] if lines else type(err).__name__
-    return re.sub(r"^OpenCV\([^)]*\) \S+: error: ", "", line)  # drop OpenCV's source line
+    return brief(re.sub(r"^OpenCV\([^)]*\) \S+: error: ", "", line))  # drop OpenCV's source
 
 
 def number(value: Any, name: str) -> float:
@@ -112,6 +218,21 @@ def size(width: Any, height: Any, names: tuple[str, str]) -> tuple[int, int] | N
         if value is None:
             raise ValidationError(f"{name}: missing ({other} is given)")
     return pixels(width, names[0]), pixels(height, names[1])
+
+
+MAX_NAME_LENGTH = 100
+"""Longest camera name a file may give (characters): names are printed and compared, and a
+camchain's ``cam0`` or camodocal's ``camera_name`` is a word."""
+
+
+def camera_name(value: Any, field: str) -> str:
+    """A camera's name as the file gives it (a mapping key, ``camera_name``): a string of at
+    most :data:`MAX_NAME_LENGTH` characters; other keys (a number) by their bounded repr."""
+    name = value if isinstance(value, str) else shown(value)
+    if len(name) > MAX_NAME_LENGTH:
+        raise ValidationError(f"{field}: a camera name of {len(name)} characters (at most "
+                              f"{MAX_NAME_LENGTH}): {shown(name)}")
+    return name
 
 
 def mapping(value: Any, name: str) -> dict:

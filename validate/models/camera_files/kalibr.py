@@ -47,6 +47,7 @@ from omnisynth.validate.models.camera_files.common import (
     NamedCamera,
     Parsed,
     ParsedCamera,
+    camera_name,
     dump_yaml,
     floats,
     load_yaml,
@@ -149,7 +150,7 @@ def read(text: str, path: Path) -> Parsed:
         cams = {"cam": data}
     parsed, poses = [], []
     for name, cam in cams.items():
-        camera, pose = _camera(str(name), cam)
+        camera, pose = _camera(camera_name(name, "a camera's key"), cam)
         parsed.append(camera)
         poses.append(pose)
     reference, chain = None, None

@@ -1,4 +1,6 @@
-"""mrcal .cameramodel: a Python dict literal (read with ``ast.literal_eval``, never eval) with
+"""mrcal .cameramodel: a Python dict literal (read by :func:`parse_literal`, a bounded reader of
+Python literals: never eval, and never ``ast.literal_eval`` on the whole text, whose syntax
+tree of a 4 MiB list took 2.1 GB) with
 'lensmodel', 'intrinsics' ([fx, fy, cx, cy, distortion...]), 'extrinsics' (rt_cam_ref:
 Rodrigues r, then t, reference -> camera) and 'imagersize' ([w, h]).
 
@@ -45,6 +47,7 @@ from omnisynth.validate.models.camera_files.common import (
     NamedCamera,
     Parsed,
     ParsedCamera,
+    brief,
     from_rt,
     numbers,
     shown,
@@ -67,6 +70,13 @@ SPLINED_MIN_KNOTS = {2: 3, 3: 4}
 """Spline order -> the fewest knots mrcal takes along x and along y."""
 SPLINED_MAX_VALUES = 1_000_000
 """Most spline values a splined model may have (2 Nx Ny; mrcal's own are a few hundred)."""
+MAX_LITERAL_VALUES = SPLINED_MAX_VALUES + 100_000
+"""Most values (numbers, strings, lists, dicts) a .cameramodel may hold: the largest splined
+model's intrinsics and room for the rest (a valid_intrinsics_region contour, the extrinsics;
+``optimization_inputs`` is one bytes value)."""
+MAX_LITERAL_DEPTH = 8
+"""Deepest nesting of a .cameramodel's dicts and lists (mrcal writes 3: the dict, a list of
+contour points, a point)."""
 
 
 class MrcalFileCamera(MrcalCamera):
@@ -122,13 +132,180 @@ def detect(text: str, path: Path) -> bool:
         or "'lens_model'" in text)
 
 
+class LiteralError(ValueError):
+    """Text that :func:`parse_literal` does not read; the message says where and why."""
+
+
+_TOKEN = re.compile(r"""
+    (?P<skip>(?:[ \t\r\n\f]+|\#[^\n]*|\\\n)+)
+  | (?P<string>(?:[rRbBuU]|[bB][rR]|[rR][bB])?
+        (?:'{3}[^\\]*?(?:\\.[^\\]*?)*?'{3}|"{3}[^\\]*?(?:\\.[^\\]*?)*?"{3}
+          |'[^\\'\n]*(?:\\.[^\\'\n]*)*'|"[^\\"\n]*(?:\\.[^\\"\n]*)*"))
+  | (?P<number>0[xXoObB][0-9a-fA-F_]+
+        |(?:[0-9][0-9_]*\.?[0-9_]*|\.[0-9][0-9_]*)(?:[eE][+-]?[0-9][0-9_]*)?[jJ]?)
+  | (?P<name>[A-Za-z_][A-Za-z_0-9]*)
+  | (?P<op>[\[\](){}:,+-])
+""", re.VERBOSE | re.DOTALL)
+"""One token of a Python literal: blanks and comments (skipped), a string or bytes literal
+(prefix, quotes, escapes), a number, a name, an operator."""
+_CLOSE = {"[": "]", "(": ")", "{": "}"}
+_NAMES = {"True": True, "False": False, "None": None}
+_END = ("end", "", 0)
+Token = tuple[str, str, int]
+"""(kind: a group of :data:`_TOKEN` or "end", its text, its offset in the text)."""
+
+
+def parse_literal(text: str, max_values: int = MAX_LITERAL_VALUES,
+                  max_depth: int = MAX_LITERAL_DEPTH) -> Any:
+    """The Python literal of ``text`` (dicts, lists, tuples, strings and bytes, numbers with a
+    sign, True, False, None: what ``ast.literal_eval`` reads, less sets and complex numbers),
+    read token by token (:data:`_TOKEN`), so the work and memory are those of the value
+    itself: at most ``max_values`` values, ``max_depth`` levels, else LiteralError."""
+    return _LiteralReader(text, max_values, max_depth).document()
+
+
+class _LiteralReader:
+    """The recursive descent of :func:`parse_literal` over one text's tokens."""
+
+    def __init__(self, text: str, max_values: int, max_depth: int) -> None:
+        self._text = text
+        self._pos = 0
+        self._ahead: Token | None = None
+        self._count = 0
+        self._max_values = max_values
+        self._max_depth = max_depth
+
+    def document(self) -> Any:
+        """The text's one value, nothing after it."""
+        result = self._value(self._next(), 0)
+        rest = self._next()
+        if rest[0] != "end":
+            raise LiteralError(f"more after the value ({self._line(rest)})")
+        return result
+
+    def _next(self) -> Token:
+        if self._ahead is not None:
+            tok, self._ahead = self._ahead, None
+            return tok
+        while True:
+            if self._pos >= len(self._text):
+                return _END
+            match = _TOKEN.match(self._text, self._pos)
+            if match is None:
+                raise LiteralError(f"unexpected {shown(self._text[self._pos:self._pos + 10])} "
+                                   f"({self._line(('', '', self._pos))})")
+            self._pos = match.end()
+            if match.lastgroup != "skip":
+                return match.lastgroup, match.group(), match.start()
+
+    def _peek(self) -> Token:
+        if self._ahead is None:
+            self._ahead = self._next()
+        return self._ahead
+
+    def _line(self, tok: Token) -> str:
+        return f"line {self._text.count(chr(10), 0, tok[2]) + 1}"
+
+    def _value(self, tok: Token, depth: int) -> Any:
+        kind, word, _ = tok
+        self._count += 1
+        if self._count > self._max_values:
+            raise LiteralError(f"more than {self._max_values} values ({self._line(tok)})")
+        if kind == "op" and word in _CLOSE:
+            if depth >= self._max_depth:
+                raise LiteralError(f"nested more than {self._max_depth} deep "
+                                   f"({self._line(tok)})")
+            return self._collection(word, depth + 1)
+        if kind == "op" and word in ("+", "-"):
+            tok = self._next()
+            if tok[0] != "number":
+                raise LiteralError(f"a sign {word!r} before no number ({self._line(tok)})")
+            number = self._number(tok)
+            return -number if word == "-" else number
+        if kind == "number":
+            return self._number(tok)
+        if kind == "string":
+            out = self._string(tok)
+            while self._peek()[0] == "string":  # 'a' 'b': implicit concatenation
+                more = self._string(self._next())
+                if type(more) is not type(out):
+                    raise LiteralError(f"bytes beside a string ({self._line(tok)})")
+                out += more
+            return out
+        if kind == "name" and word in _NAMES:
+            return _NAMES[word]
+        if kind == "end":
+            raise LiteralError("the text ends inside the value")
+        raise LiteralError(f"unexpected {shown(word, 20)} ({self._line(tok)})")
+
+    def _collection(self, opening: str, depth: int) -> Any:
+        closing = _CLOSE[opening]
+        items: list[Any] = []
+        pairs: dict[Any, Any] = {}
+        comma = False
+        while True:
+            tok = self._next()
+            if tok[:2] == ("op", closing):
+                break
+            item = self._value(tok, depth)
+            if opening == "{":
+                colon = self._next()
+                if colon[0] == "end":
+                    raise LiteralError("the text ends inside the value")
+                if colon[:2] != ("op", ":"):
+                    raise LiteralError(f"expected ':' after a dict key ({self._line(colon)})")
+                if isinstance(item, list | dict):
+                    raise LiteralError(f"a dict key that is a list or dict ({self._line(tok)})")
+                pairs[item] = self._value(self._next(), depth)
+            else:
+                items.append(item)
+            sep = self._next()
+            if sep[:2] == ("op", closing):
+                break
+            if sep[0] == "end":
+                raise LiteralError("the text ends inside the value")
+            if sep[:2] != ("op", ","):
+                raise LiteralError(f"expected ',' or {closing!r}, got {shown(sep[1], 20)} "
+                                   f"({self._line(sep)})")
+            comma = True
+        if opening == "{":
+            return pairs
+        if opening == "(":
+            return items[0] if len(items) == 1 and not comma else tuple(items)
+        return items
+
+    def _number(self, tok: Token) -> int | float:
+        """A number token's value (int() refuses more than 4300 digits: Python's own
+        limit)."""
+        digits = tok[1].replace("_", "").lower()
+        try:
+            if digits.endswith("j"):
+                raise ValueError("a complex number")
+            if digits[:2] in ("0x", "0o", "0b"):
+                return int(digits, 0)
+            return float(digits) if "." in digits or "e" in digits else int(digits)
+        except ValueError as err:
+            raise LiteralError(f"not a number ({brief(str(err), 50)}, {self._line(tok)})"
+                               ) from None
+
+    def _string(self, tok: Token) -> str | bytes:
+        """A string token's value: ``ast.literal_eval`` of that one token (its size, no
+        more)."""
+        try:
+            out = ast.literal_eval(tok[1])
+        except (ValueError, SyntaxError):  # a bad escape
+            raise LiteralError(f"not a plain string ({self._line(tok)})") from None
+        if not isinstance(out, str | bytes):
+            raise LiteralError(f"not a plain string ({self._line(tok)})")
+        return out
+
+
 def read(text: str, path: Path) -> Parsed:
     try:
-        data = ast.literal_eval(text)
-    except (ValueError, SyntaxError, TypeError, MemoryError) as err:
-        detail = (str(err).splitlines() or [""])[0]
-        raise ValidationError(f"not a mrcal .cameramodel (a Python dict literal; "
-                              f"{type(err).__name__}: {detail})") from None
+        data = parse_literal(text)
+    except LiteralError as err:
+        raise ValidationError(f"not a mrcal .cameramodel (a Python dict literal; {err})"
+                              ) from None
     if not isinstance(data, dict):
         raise ValidationError(f"not a mrcal .cameramodel (expected a dict, got "
                               f"{type(data).__name__})")

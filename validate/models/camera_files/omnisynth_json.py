@@ -29,6 +29,8 @@ from omnisynth.validate.models.camera_files.common import (
     NamedCamera,
     Parsed,
     ParsedCamera,
+    camera_name,
+    load_json,
     number,
     numbers,
     shown,
@@ -121,10 +123,7 @@ def _record(record: Any, where: str) -> tuple[Any, tuple[int, int] | None, str |
 
 
 def read(text: str, path: Path) -> Parsed:
-    try:
-        data = json.loads(text)
-    except ValueError as err:
-        raise ValidationError(f"not valid JSON ({err})") from None
+    data = load_json(text)
     if not isinstance(data, dict):
         raise ValidationError(f"not a calibration (expected a JSON object, got "
                               f"{type(data).__name__})")
@@ -134,9 +133,10 @@ def read(text: str, path: Path) -> Parsed:
             raise ValidationError(f"cameras: expected an object of named cameras, got "
                                   f"{shown(cams)}")
         parsed = []
-        for name, record in cams.items():
+        for key, record in cams.items():
+            name = camera_name(key, "cameras")
             factory, stated, held = _record(record, f"cameras.{name}.")
-            parsed.append(ParsedCamera(str(name), factory, stated, held=held))
+            parsed.append(ParsedCamera(name, factory, stated, held=held))
         return Parsed(parsed)
     where = "camera." if "camera" in data else ""
     factory, stated, held = _record(data.get("camera", data), where)

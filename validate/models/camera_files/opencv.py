@@ -54,15 +54,18 @@ from omnisynth.render.cameras import (
 from omnisynth.validate.errors import ValidationError
 from omnisynth.validate.models.camera_files.common import (
     MAX_IMAGE_SIZE,
+    FileStorageYamlLoader,
     NamedCamera,
     Parsed,
     ParsedCamera,
-    YamlLoader,
+    brief,
     last_line,
     number,
     rigid_checked,
+    shown,
     size,
     without_yaml_directive,
+    yaml_problem,
 )
 
 SINGLE = {"K": ("K", "camera_matrix"), "D": ("D", "distortion_coefficients"), "xi": ("xi",)}
@@ -111,13 +114,14 @@ def _matrix_shapes(text: str) -> list[tuple[str, Any, Any, Any, Any]]:
         try:
             root = ElementTree.fromstring(text.encode())
         except ElementTree.ParseError as err:
-            raise ValidationError(f"not valid OpenCV FileStorage XML ({err})") from None
+            raise ValidationError(f"not valid OpenCV FileStorage XML ({brief(str(err))})"
+                                  ) from None
         return [(node.tag, *(node.findtext(k) for k in ("rows", "cols", "dt")),
                  len((node.findtext("data") or "").split()))
                 for node in root.iter() if node.get("type_id") == "opencv-matrix"]
     matrices: list[dict] = []
 
-    class MatrixLoader(YamlLoader):  # the readers' loader, recording every matrix it builds
+    class MatrixLoader(FileStorageYamlLoader):  # the readers' loader, recording each matrix
         pass
 
     def matrix(loader: yaml.SafeLoader, node: yaml.Node) -> dict:
@@ -130,9 +134,10 @@ def _matrix_shapes(text: str) -> list[tuple[str, Any, Any, Any, Any]]:
     try:
         doc = yaml.load(without_yaml_directive(text), Loader=MatrixLoader)  # a SafeLoader
     except yaml.YAMLError as err:
-        raise ValidationError(f"not valid OpenCV FileStorage YAML "
-                              f"({str(err).strip().splitlines()[0]})") from None
-    names = {id(v): str(k) for k, v in doc.items()} if isinstance(doc, dict) else {}
+        raise ValidationError(f"not valid OpenCV FileStorage YAML ({yaml_problem(err)})"
+                              ) from None
+    names = {id(v): brief(k, 60) if isinstance(k, str) else shown(k)
+             for k, v in doc.items()} if isinstance(doc, dict) else {}
     return [(names.get(id(m), "an opencv-matrix"), m.get("rows"), m.get("cols"), m.get("dt"),
              len(m["data"]) if isinstance(m.get("data"), list) else None) for m in matrices]
 
@@ -146,10 +151,11 @@ def check_matrices(text: str) -> None:
             r, c = int(rows), int(cols)
         except (TypeError, ValueError):
             raise ValidationError(f"{name}: an opencv-matrix needs integer rows and cols, got "
-                                  f"rows={rows!r}, cols={cols!r}") from None
+                                  f"rows={shown(rows)}, cols={shown(cols)}") from None
         depth = _DEPTH.match(str(dt or ""))
         if depth is None:
-            raise ValidationError(f"{name}: an opencv-matrix needs dt (such as d), got {dt!r}")
+            raise ValidationError(f"{name}: an opencv-matrix needs dt (such as d), got "
+                                  f"{shown(dt)}")
         channels = int(depth.group(1) or 1)
         if r < 0 or c < 0 or count != r * c * channels:
             raise ValidationError(f"{name}: an opencv-matrix of {r}x{c}x{channels} needs "
@@ -195,9 +201,9 @@ def _node_size(fs: cv2.FileStorage) -> tuple[int, int] | None:
         elif node.isInt():
             values.append(int(node.real()))
         else:
-            shown = node.string() if node.isString() else node.real() if node.isReal() else "?"
+            value = node.string() if node.isString() else node.real() if node.isReal() else "?"
             raise ValidationError(f"{name}: expected an integer in [1, {MAX_IMAGE_SIZE}] "
-                                  f"(pixels), got {shown!r}")
+                                  f"(pixels), got {shown(value)}")
     return size(*values, ("image_width", "image_height"))
 
 
