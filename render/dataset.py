@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import errno
 import hashlib
-import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -25,7 +24,9 @@ from omnisynth.render.dataset_folder import (
     atomic_write_bytes,
     atomic_write_json,
     check_folder_is_ours,
+    complete_frame,
     open_folder,
+    remove_empty_skeleton,
     remove_stale_frames,
     sha256_file,
 )
@@ -47,23 +48,6 @@ from omnisynth.render.preflight import (
 from omnisynth.render.scene import Frame, build_frames
 from omnisynth.render.spec_fields import SpecError
 from omnisynth.render.spec_types import DatasetSpec
-
-
-def _complete_frame(out: Path, frame_id: str, key: str) -> dict[str, Any] | None:
-    """The frame's sidecar entry if it belongs to this run and its files match their sha256;
-    None for anything else (missing, malformed, another run, changed files)."""
-    sidecar = out / "frames" / f"{frame_id}.json"
-    try:
-        entry = json.loads(sidecar.read_text())
-        if not isinstance(entry, dict) or entry.get("run_key") != key:
-            return None
-        for name in ("image", "exr"):
-            path = out / entry[name]
-            if not path.is_file() or sha256_file(path) != entry["sha256"][entry[name]]:
-                return None
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    return entry
 
 
 def store_frame(out: Path, frame: Frame, files: dict[str, bytes], key: str
@@ -100,7 +84,8 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     until its replacement is complete. ``progress(done, total, status)`` is called once with
     done = 0 (status "started") when the checks are over, then after each frame (status:
     rendered/skipped); ``extra`` entries are added to dataset.json (a
-    navigation memory's key images, say).
+    navigation memory's key images, say). A run that made ``out`` and fails before its first
+    frame (a Ray cluster that cannot be reached, say) removes it again: no empty skeleton.
 
     ``executor`` renders the frames that are not complete (render.executors: ``LocalExecutor``
     by default, ``RayExecutor`` on a cluster); whichever renders them, this process writes
@@ -125,6 +110,7 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     out = Path(out)
     if dry_run:
         return _dry_run(out, frames, key, overwrite)
+    fresh = not (out.exists() or out.is_symlink())
     took = open_folder(out, key, overwrite)
     try:
         if overwrite:
@@ -141,6 +127,10 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
             if err.errno not in (errno.ENOSPC, errno.EDQUOT):
                 raise
             raise DatasetError(disk_full_message(out, name, 0.0, 0)) from None
+    except BaseException:
+        if fresh:  # a check that failed before the first frame leaves no empty skeleton
+            remove_empty_skeleton(out)
+        raise
     finally:
         if took:
             locking.release(out)
@@ -168,7 +158,7 @@ def _dry_run(out: Path, frames: list[Frame], key: str, overwrite: bool) -> dict[
         if locking.is_locked(out):
             raise locking.FolderLockedError(locking.locked_message(out))
         check_folder_is_ours(out, key, overwrite)
-        complete = sum(_complete_frame(out, f.id, key) is not None for f in frames)
+        complete = sum(complete_frame(out, f.id, key) is not None for f in frames)
     return {"frames": len(frames), "complete": complete, "run_key": key}
 
 
@@ -181,7 +171,7 @@ def _write_frames(out: Path, spec: DatasetSpec, frames: list[Frame], key: str,
     if progress:
         progress(0, len(frames), "started")
     for frame in frames:
-        entry = _complete_frame(out, frame.id, key)
+        entry = complete_frame(out, frame.id, key)
         if entry is None:
             todo.append(frame)
             continue

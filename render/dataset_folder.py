@@ -1,7 +1,13 @@
 """The dataset folder on disk: atomic writes, whether a folder is ours, what a killed run left.
 
-Every file goes to a hidden temporary name (``.NAME.PID.tmp``) and is renamed over its place, so
-a reader never sees a half-written file. A folder is ours when it holds nothing but what the
+Every file goes to a hidden temporary name (``.NAME.PID.tmp``, created fresh: ``O_EXCL`` and
+``O_NOFOLLOW``, so a link planted under that name is never written through) and is renamed
+over its place, so a reader never sees a half-written file. The subfolders are the writer's
+own: a symbolic link in their place is refused, ``--overwrite`` or not (writing or removing
+through it would change the folder it points to), and a frame file that is a link is never
+taken for a complete frame. What the writer reads back to resume (dataset.json, the frames'
+sidecars) is read bounded (:mod:`omnisynth.core.files`: a FIFO or a device there is a file
+that is not ours, never a hang). A folder is ours when it holds nothing but what the
 writer makes (dataset.json, images/, exr/, frames/ and their frame files, report/, motion/, the
 lock, and the card's README.md and contact_sheet.png when they are the writer's own: see
 render/dataset_card.py) and, unless ``--overwrite``, no dataset or frames of another run
@@ -14,22 +20,45 @@ import hashlib
 import json
 import os
 import re
+import stat
 from pathlib import Path
 from typing import Any
 
 from omnisynth.core import faults, locking
-from omnisynth.core.reporting import OutputFolderError, prepare_output_folder
+from omnisynth.core.files import UnreadableFileError, load_json_capped
+from omnisynth.core.reporting import OutputFolderError, own_subfolder, prepare_output_folder
 from omnisynth.render.dataset_card import is_card_file
 from omnisynth.render.dataset_format import CARD_FILES, DatasetError
 
+MAX_DATASET_JSON_BYTES = 1 << 30
+"""Largest dataset.json the writer reads back (a million frames with their corners)."""
+MAX_SIDECAR_BYTES = 64 << 20
+"""Largest frame sidecar the writer reads back (a frame's record with its targets' corners)."""
+
 
 def sha256_file(path: Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
+    """Hex sha256 of a regular file's bytes (OSError for a link, a FIFO or a device: opened
+    without following a link and without blocking, its kind checked on the descriptor)."""
+    fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    with os.fdopen(fd, "rb") as fh:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError(f"{path}: not a regular file")
+        h = hashlib.sha256()
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def read_record(path: Path, cap: int = MAX_SIDECAR_BYTES) -> object:
+    """The JSON value of a file the writer made before (dataset.json, a sidecar), read
+    bounded; None when it is missing, not a regular file (a link, a FIFO, a device), too
+    large, too deeply nested or not JSON."""
+    try:
+        if stat.S_ISLNK(os.lstat(path).st_mode):
+            return None
+        return load_json_capped(path, cap)
+    except (OSError, UnreadableFileError):
+        return None
 
 
 def temporary_name(path: Path, suffix: str = ".tmp") -> Path:
@@ -43,7 +72,10 @@ def atomic_write_bytes(path: Path, data: bytes, suffix: str = ".tmp") -> None:
     tmp = temporary_name(path, suffix)
     try:
         faults.checkpoint(f"write {tmp.name}")
-        tmp.write_bytes(data)
+        tmp.unlink(missing_ok=True)  # a killed run's (the folder is locked: none is live)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
         faults.checkpoint(f"rename {tmp.name} -> {path.name}")
         os.replace(tmp, path)
     finally:
@@ -65,6 +97,9 @@ def _foreign_entries(out: Path) -> list[str]:
     """Names in ``out`` that omnisynth's dataset writer does not make."""
     foreign = []
     for entry in sorted(out.iterdir()):
+        if entry.is_symlink():  # nothing the writer makes is a link
+            foreign.append(f"{entry.name} (a symbolic link)")
+            continue
         if _TEMPORARY.match(entry.name):
             continue
         if entry.name in CARD_FILES:  # ours only if it is a card we wrote (the user's README)
@@ -77,19 +112,17 @@ def _foreign_entries(out: Path) -> list[str]:
                 foreign.append(entry.name)
                 continue
             foreign += [f"{entry.name}/{f.name}" for f in sorted(entry.iterdir())
-                        if not (_FRAME_FILE.match(f.name) or _TEMPORARY.match(f.name))]
+                        if f.is_symlink() or not (f.is_file() and (
+                            _FRAME_FILE.match(f.name) or _TEMPORARY.match(f.name)))]
     return foreign
 
 
 def _finished_key(out: Path) -> tuple[bool, str | None]:
     """(is there a dataset.json of ours, its run key); a foreign file raises DatasetError."""
     path = out / "dataset.json"
-    if not path.exists():
+    if not (path.exists() or path.is_symlink()):
         return False, None
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        data = None
+    data = read_record(path, MAX_DATASET_JSON_BYTES)
     if not isinstance(data, dict) or data.get("format") != "omnisynth-dataset":
         raise DatasetError(f"--out {out}: its dataset.json is not an omnisynth dataset; choose "
                            "another folder or pass --overwrite to replace it")
@@ -97,16 +130,39 @@ def _finished_key(out: Path) -> tuple[bool, str | None]:
 
 
 def _sidecar_key(sidecar: Path) -> str | None:
-    try:
-        entry = json.loads(sidecar.read_text())
-    except (OSError, ValueError):
-        return None
+    entry = read_record(sidecar)
     return entry.get("run_key") if isinstance(entry, dict) else None
+
+
+def complete_frame(out: Path, frame_id: str, key: str) -> dict[str, Any] | None:
+    """The frame's sidecar entry if it belongs to this run, names the frame's own files
+    (``images/ID.png``, ``exr/ID.exr``) and they are regular files matching their sha256; None
+    for anything else (missing, malformed, unreadable, another run, changed files, a link)."""
+    entry = read_record(out / "frames" / f"{frame_id}.json")
+    if not isinstance(entry, dict) or entry.get("run_key") != key:
+        return None
+    own = {"image": f"images/{frame_id}.png", "exr": f"exr/{frame_id}.exr"}
+    try:
+        for name, path in own.items():
+            if entry.get(name) != path or sha256_file(out / path) != entry["sha256"][path]:
+                return None
+    except (OSError, KeyError, TypeError):
+        return None
+    return entry
+
+
+def refuse_linked_subfolders(out: Path) -> None:
+    """OutputFolderError when a subfolder the writer makes is a symbolic link (whatever
+    ``--overwrite`` says: writing or removing through it changes the folder it points to)."""
+    for sub in SUBFOLDERS:
+        if (out / sub).is_symlink():
+            own_subfolder(out, sub)
 
 
 def check_folder_is_ours(out: Path, key: str, overwrite: bool) -> None:
     """Refuse, unless ``overwrite``, a folder holding anything but this run's dataset: files
     omnisynth did not write, a finished dataset of other settings, frames of another run."""
+    refuse_linked_subfolders(out)
     if overwrite:
         return
     foreign = _foreign_entries(out)
@@ -140,17 +196,33 @@ def remove_temporary_files(out: Path) -> int:
     return removed
 
 
+def remove_empty_skeleton(out: Path) -> bool:
+    """Remove ``out`` if it holds nothing but the writer's empty subfolders (and its lock
+    file): what a run that failed before its first frame made; True if removed."""
+    try:
+        names = {entry.name for entry in out.iterdir()}
+        if not names <= {*SUBFOLDERS, locking.LOCK_NAME}:
+            return False
+        subfolders = [out / s for s in SUBFOLDERS if s in names]
+        if any(p.is_symlink() or not p.is_dir() or any(p.iterdir()) for p in subfolders):
+            return False
+        for folder in subfolders:
+            folder.rmdir()
+        (out / locking.LOCK_NAME).unlink(missing_ok=True)
+        out.rmdir()
+    except OSError:
+        return False
+    return True
+
+
 def remove_stale_frames(out: Path, key: str, frame_ids: set[str]) -> int:
     """For ``--overwrite``: delete dataset.json unless it is this run's, and every frame file
     that is not a frame of this run (other key, or beyond this run's frames)."""
     finished = out / "dataset.json"
-    if finished.exists():
-        try:
-            same = json.loads(finished.read_text()).get("run_key") == key
-        except (OSError, ValueError, AttributeError):
-            same = False
-        if not same:
-            finished.unlink()
+    if finished.exists() or finished.is_symlink():
+        record = read_record(finished, MAX_DATASET_JSON_BYTES)
+        if not (isinstance(record, dict) and record.get("run_key") == key):
+            finished.unlink()  # a link itself, never what it points to
     removed = 0
     for sub in SUBFOLDERS:
         for f in sorted((out / sub).iterdir()):

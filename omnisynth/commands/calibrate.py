@@ -57,21 +57,13 @@ def check_output_folder(out: Path, overwrite: bool, inputs: list[Path],
                         folders: list[Path] = ()) -> None:
     """Refuse an ``--out`` that is not a folder, exists without ``overwrite``, holds an input
     (``--overwrite`` would delete it) or lies inside a folder of inputs; before any work."""
-    from omnisynth.core.reporting import OutputFolderError
+    from omnisynth.core.reporting import OutputFolderError, check_apart
+    from omnisynth.exports.staging import check_destination
 
     where = out.resolve()
-    if out.exists() and not out.is_dir():
-        raise OutputFolderError(f"--out {out}: exists and is not a folder")
-    if out.exists() and not overwrite:
-        raise OutputFolderError(f"--out {out}: exists; choose a new folder or pass --overwrite")
-    for path in inputs:
-        if Path(path).resolve().is_relative_to(where):
-            raise OutputFolderError(f"--out {out}: holds an input ({path}); the report folder "
-                                    f"is replaced whole, so it must lie outside the inputs")
-    for folder in folders:
-        if where.is_relative_to(folder.resolve()):
-            raise OutputFolderError(f"--out {out}: inside the images folder {folder}; choose a "
-                                    f"folder outside it")
+    check_destination(out, overwrite)
+    check_apart(out, [*(("an input", path) for path in inputs),
+                      *(("the images folder", folder) for folder in folders)])
     ancestor = where.parent
     while not ancestor.exists():
         ancestor = ancestor.parent

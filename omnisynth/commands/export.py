@@ -36,8 +36,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Verify the dataset, export it, print where."""
+    from omnisynth.core.reporting import check_apart
     from omnisynth.exports import FORMATS
-    from omnisynth.exports.staging import staged_folder
+    from omnisynth.exports.staging import check_destination, staged_folder
     from omnisynth.exports.timing import Clock, TimingError
     from omnisynth.validate.dataset.load import load_dataset
     from omnisynth.validate.dataset.verify import verify_inputs
@@ -49,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValidationError(str(err)) from None
     if args.truth and args.format != "mrcal":
         raise ValidationError(f"--truth: only for --format mrcal, not {args.format}")
+    check_apart(args.out, [("DATASET", args.dataset)])
+    check_destination(args.out, args.overwrite)  # before the dataset is read and verified
     dataset = load_dataset(args.dataset)
     if not args.no_verify:
         verify_inputs(args.dataset)

@@ -20,7 +20,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     f = sub.add_parser("fit", help="fit the unified model to other fisheye mappings; convert "
                                    "a camera to ucm / Kannala-Brandt / double sphere")
     f.add_argument("--out", type=Path, default=Path("outputs/fit"), metavar="DIR",
-                   help="output folder (default: outputs/fit)")
+                   help="output folder (default: outputs/fit; written whole: staged, then "
+                        "renamed)")
+    f.add_argument("--overwrite", action="store_true",
+                   help="replace an existing output folder that is not empty")
     f.add_argument("--camera", type=Path, metavar="FILE",
                    help="camera to convert (a calibration file as for validate --result, or a "
                         "dataset folder or its dataset.json); default: the paper's ORIFL190-3")
@@ -61,7 +64,8 @@ def _camera(path: Path | None, size: tuple[int, int] | None) -> tuple[Any, str]:
 
 def run(args: argparse.Namespace) -> int:
     """Fit, convert, write fit.json, fit.md and the figures; print fit.md."""
-    from omnisynth.core.reporting import prepare_output_folder
+    from omnisynth.core.reporting import check_apart
+    from omnisynth.exports.staging import check_destination, staged_folder
     from omnisynth.validate.errors import ValidationError
     from omnisynth.validate.models.results import MAX_IMAGE_SIZE
     from omnisynth.validate.report.fit import fit_report
@@ -72,8 +76,11 @@ def run(args: argparse.Namespace) -> int:
     if args.resolution is not None and not all(1 <= v <= MAX_IMAGE_SIZE for v in args.resolution):
         raise ValidationError(f"--resolution: width and height must be in [1, {MAX_IMAGE_SIZE}], "
                               f"got {args.resolution[0]}x{args.resolution[1]}")
+    check_apart(args.out, [("--camera", args.camera)])
+    check_destination(args.out, args.overwrite)
     camera, source = _camera(args.camera, args.resolution)  # every input checked: then fit
-    out = prepare_output_folder(args.out)
-    fit_report(out, camera, source, args.max_rp)
-    print((out / "fit.md").read_text())
+    with staged_folder(args.out, args.overwrite) as stage:
+        fit_report(stage, camera, source, args.max_rp)
+        text = (stage / "fit.md").read_text()
+    print(text)
     return 0

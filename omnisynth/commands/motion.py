@@ -27,7 +27,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--detector", choices=corner_sources(), default="classic",
                    help="corners from a detector, or the exact ground truth")
     m.add_argument("--out", type=Path, metavar="DIR",
-                   help="output folder (default: DATASET-motion beside the dataset)")
+                   help="output folder (default: DATASET-motion beside the dataset; written "
+                        "whole: staged, then renamed)")
+    m.add_argument("--overwrite", action="store_true",
+                   help="replace an existing output folder that is not empty")
     m.add_argument("--no-verify", action="store_true",
                    help="skip the dataset's integrity check (checksums, image sizes)")
 
@@ -56,7 +59,8 @@ def _calibration(arg: str, dataset: Any, views: list, scale: bool = False) -> tu
 
 def run(args: argparse.Namespace) -> int:
     """Detect, estimate every pair's motion, write motion.json and motion.md."""
-    from omnisynth.core.reporting import beside, prepare_output_folder, write_json
+    from omnisynth.core.reporting import beside, check_apart, write_json
+    from omnisynth.exports.staging import check_destination, staged_folder
     from omnisynth.validate.calibrators.registry import names
     from omnisynth.validate.dataset.load import load_dataset
     from omnisynth.validate.detection.observe import observe
@@ -67,6 +71,11 @@ def run(args: argparse.Namespace) -> int:
         table3_markdown,
     )
 
+    out = args.out or beside(args.dataset, "motion")
+    file = args.calibration not in ("truth", *names()) and Path(args.calibration).exists()
+    check_apart(out, [("DATASET", args.dataset),
+                      ("--calibration", Path(args.calibration) if file else None)])
+    check_destination(out, args.overwrite)  # before any work
     dataset = load_dataset(args.dataset)
     if not args.no_verify:
         from omnisynth.validate.dataset.verify import verify_inputs
@@ -77,7 +86,6 @@ def run(args: argparse.Namespace) -> int:
     # truth or a file: read (and size-checked) now; a calibrator runs after the detection
     known = None if args.calibration in names() else _calibration(
         args.calibration, dataset, [], scale=args.scale_calibration)
-    out = prepare_output_folder(args.out or beside(args.dataset, "motion"))
     with progress_bar(total=len(dataset.views), desc="detecting", unit="view") as bar:
         views, _ = observe(dataset, args.detector, detectors=(),
                            progress=lambda _vid: bar.update(1))
@@ -86,8 +94,9 @@ def run(args: argparse.Namespace) -> int:
     cases = {m["name"]: motion_case(m, camera, corners) for m in motions}
     report = {"dataset": str(args.dataset), "calibration": source,
               "camera": camera.to_dict(), "detector": args.detector, "cases": cases}
-    write_json(out / "motion.json", report)
     text = table3_markdown(report)
-    (out / "motion.md").write_text(text)
+    with staged_folder(out, args.overwrite) as stage:
+        write_json(stage / "motion.json", report)
+        (stage / "motion.md").write_text(text)
     print(text)
     return 0

@@ -12,6 +12,9 @@ from omnisynth.core.progress import progress_bar
 
 INTERRUPTED_HINT = "finished frames are kept, run the same command again to resume"
 """What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
+REPORT_FILES = ("navigation.json", "trajectory.png", "errors.png", "views.gif")
+"""The report files beside navigation.md (omnisynth.navigation.report.write_outputs), removed
+before a new report is renamed in so that none of an earlier run stays beside it."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -41,7 +44,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Teach (the memory), navigate, report; exit 1 unless the robot arrived."""
-    from omnisynth.core.reporting import prepare_output_folder
+    from omnisynth.commands.render import spec_inputs
+    from omnisynth.core.reporting import check_apart, own_subfolder, prepare_output_folder
+    from omnisynth.exports.staging import staged_files
     from omnisynth.navigation import DetectingTracker, load_navigation_spec, navigate
     from omnisynth.navigation.report import summary, write_outputs
     from omnisynth.navigation.views import gray_renderer, key_images, teach, view_renderer
@@ -51,6 +56,10 @@ def run(args: argparse.Namespace) -> int:
     from omnisynth.validate.models.results import read_result
 
     spec = load_navigation_spec(args.spec, keys=args.keys)
+    reads = [*spec_inputs(args.spec, spec.dataset), ("--calibration", None if args.calibration
+                                                      == "truth" else Path(args.calibration))]
+    check_apart(args.out, reads)
+    own_subfolder(args.out, "memory", create=False)  # never a link to another dataset
     executor = executor_from(args)  # the teach drive's views (the memory)
     if args.variant is not None:
         if args.variant not in VARIANTS:
@@ -90,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
                           progress=progress, tracker=tracker, key_images=keys)
     report = summary(spec, result, source)
     report["tracker"] = args.tracker
-    write_outputs(out, spec, result, report)
+    with staged_files(out, REPORT_FILES, last="navigation.md") as stage:
+        write_outputs(stage, spec, result, report)
     print(f"{result.status}: {result.message}; report: {out / 'navigation.md'}")
     return 0 if result.status == "arrived" else EXIT_CHECK_FAILED

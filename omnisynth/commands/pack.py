@@ -30,6 +30,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Verify, pack with progress bars (frames verified, frames packed), print the archive."""
+    from omnisynth.core.reporting import check_apart
+
+    check_apart(args.out, [("DATASET", args.dataset)])
     bars = {"verifying": ProgressCallback("verifying", "frame"),
             "packing": ProgressCallback("packing", "frame")}
 

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 from omnisynth.commands.common import resolution
 from omnisynth.core.progress import ProgressCallback
@@ -47,6 +49,14 @@ def add_executor_arguments(r: argparse.ArgumentParser) -> None:
                    help="Ray workers, each holding the scene (default 1); --executor ray")
 
 
+def spec_inputs(spec_file: Path, spec: Any) -> Iterator[tuple[str, Path]]:
+    """What a render of ``spec`` reads (for core.reporting.check_apart): the spec file and
+    every file the spec names (its ``inputs``: a scene file, a TUM file, what they load)."""
+    yield "SPEC", Path(spec_file)
+    for name in getattr(spec, "inputs", {}) or {}:
+        yield "the spec's file", spec.input_path(name)
+
+
 def executor_from(args: argparse.Namespace) -> object:
     """The executor the flags ask for (render.executors.make_executor)."""
     from omnisynth.render.executors import make_executor
@@ -56,6 +66,7 @@ def executor_from(args: argparse.Namespace) -> object:
 
 def run(args: argparse.Namespace) -> int:
     """Render with a progress bar (frames rendered or skipped as already complete)."""
+    from omnisynth.core.reporting import check_apart
     from omnisynth.render.dataset import write_dataset
     from omnisynth.render.overrides import Overrides, apply_overrides
     from omnisynth.render.spec import load_spec
@@ -63,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
     spec = apply_overrides(load_spec(args.spec), Overrides(
         frames=args.frames, spp=args.spp, seed=args.seed, resolution=args.resolution,
         variant=args.variant))
+    check_apart(args.out, spec_inputs(args.spec, spec))  # --out never holds what it reads
     executor = executor_from(args)
     if args.dry_run:
         plan = write_dataset(spec, args.out, frame_limit=args.frames, overwrite=args.overwrite,

@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     order = [v.id for v in real.views if v.id in chosen.poses]
     spec = parse_spec(twin.twin_spec(chosen.camera, target, chosen.poses, order, args.spp,
                                      args.seed))
-    out = prepare_output_folder(args.out)
+    out = prepare_output_folder(args.out, subfolders=(twin.RENDER_FOLDER, twin.IMAGES_FOLDER))
     started = time.perf_counter()
     with ProgressCallback("rendering the twin", "frame") as progress:
         write_dataset(spec, out / twin.RENDER_FOLDER, progress=progress,
@@ -119,17 +119,13 @@ def run(args: argparse.Namespace) -> int:
 def check_twin_folder(out: Path, calibration: Path, record: dict[str, Any]) -> None:
     """Refuse a twin folder that is, holds or lies inside the calibration folder, or holds
     the session's photographs (the calibration's report is rewritten whole)."""
-    from omnisynth.core.reporting import OutputFolderError
+    from omnisynth.core.reporting import OutputFolderError, check_apart
 
-    there, cal = out.resolve(), calibration.resolve()
-    if there == cal or there.is_relative_to(cal) or cal.is_relative_to(there):
-        raise OutputFolderError(f"--out {out}: the twin's folder must lie outside the "
-                                f"calibration folder {calibration} (and not hold it): the "
-                                f"calibration's report is rewritten whole")
     images = record.get("images") if isinstance(record, dict) else None
-    for path in (images.values() if isinstance(images, dict) else ()):
-        if isinstance(path, str) and Path(path).resolve().is_relative_to(there):
-            raise OutputFolderError(f"--out {out}: holds the session's photograph {path}")
+    photos = [p for p in (images.values() if isinstance(images, dict) else ())
+              if isinstance(p, str) and "\x00" not in p]
+    check_apart(out, [("the calibration folder", calibration),
+                      *(("the session's photograph", Path(p)) for p in photos)])
     if out.exists() and not out.is_dir():
         raise OutputFolderError(f"--out {out}: exists and is not a folder")
 

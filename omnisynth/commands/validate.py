@@ -20,6 +20,8 @@ from omnisynth.validate.detection.registry import checkerboard_detectors
 from omnisynth.validate.validation import DEFAULT_CALIBRATORS
 
 CALIBRATORS = registry.names()
+INTERRUPTED_HINT = "nothing was written (the report folder appears only when complete)"
+"""What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -64,7 +66,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"{PHOTOMETRIC} uses every N-th pixel in x and y (default "
                         f"{DEFAULT_STEP})")
     v.add_argument("--out", type=Path, metavar="DIR",
-                   help="report folder (default: DATASET-report beside the dataset)")
+                   help="report folder (default: DATASET-report beside the dataset; written "
+                        "whole: staged, then renamed)")
+    v.add_argument("--overwrite", action="store_true",
+                   help="replace an existing report folder that is not empty")
     v.add_argument("--no-verify", action="store_true",
                    help="skip the dataset's integrity check (checksums, image sizes)")
     v.add_argument("--expect-xi", type=float, metavar="V", help="exit non-zero unless the "
@@ -77,7 +82,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate, showing progress; exit 1 when --expect-xi is given and missed."""
-    from omnisynth.core.reporting import beside, prepare_output_folder
+    from omnisynth.core.reporting import beside, check_apart
+    from omnisynth.exports.staging import check_destination, staged_folder
     from omnisynth.validate.dataset.load import load_dataset
     from omnisynth.validate.models.results import read_result
     from omnisynth.validate.validation import Progress, ValidationSettings, validate_dataset
@@ -91,6 +97,9 @@ def run(args: argparse.Namespace) -> int:
         scale_calibration=args.scale_calibration, photometric_start=args.photometric_start,
         photometric_blur_px=args.photometric_blur,
         photometric_step=args.photometric_step).validated()
+    out = args.out or beside(args.dataset, "report")
+    check_apart(out, [("DATASET", args.dataset), *(("--result", p) for p in settings.results)])
+    check_destination(out, args.overwrite)  # before any work
     dataset = load_dataset(args.dataset)
     if not args.no_verify:
         from omnisynth.validate.dataset.verify import verify_inputs
@@ -99,8 +108,6 @@ def run(args: argparse.Namespace) -> int:
     for path in settings.results:  # a bad --result fails before the report folder is made
         read_result(path, dataset.camera.width, dataset.camera.height,
                     scale=settings.scale_calibration)
-    out = prepare_output_folder(args.out or beside(args.dataset, "report"))
-
     shown = CalibrationProgress(len(settings.calibrators))  # bars open when work starts
 
     def iterated(iteration: int, rms: float, pixels: int, seconds: float) -> None:
@@ -108,10 +115,11 @@ def run(args: argparse.Namespace) -> int:
             f"pixels, {seconds:.1f} s")
 
     try:
-        report = validate_dataset(dataset, out, settings, Progress(
-            view=lambda _view_id: shown.detected(len(dataset.views), "view"),
-            calibrator_started=shown.started, calibrator_done=shown.done,
-            calibrator_iteration=iterated))
+        with staged_folder(out, args.overwrite) as stage:  # the report whole, or nothing
+            report = validate_dataset(dataset, stage, settings, Progress(
+                view=lambda _view_id: shown.detected(len(dataset.views), "view"),
+                calibrator_started=shown.started, calibrator_done=shown.done,
+                calibrator_iteration=iterated))
     finally:
         shown.close()
     print(f"report: {out / 'report.md'}")

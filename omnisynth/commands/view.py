@@ -33,11 +33,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Verify the dataset, read the report, write the site; print where."""
+    from omnisynth.core.reporting import check_apart
     from omnisynth.validate.dataset.load import load_dataset
     from omnisynth.validate.dataset.verify import verify_inputs
     from omnisynth.viewer.report import read_report
     from omnisynth.viewer.site import build_site, check_out
 
+    check_apart(args.out, [("DATASET", args.dataset), ("--report", args.report)])
     dataset = load_dataset(args.dataset)
     if not args.no_verify:
         verify_inputs(args.dataset)

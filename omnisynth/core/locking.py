@@ -109,6 +109,27 @@ def release_all() -> None:
         release(folder)
 
 
+def hold(folder: Path) -> int:
+    """Lock ``folder`` through a descriptor of its own, not registered as :func:`acquire`'s
+    are (a staging folder that is renamed while held: the lock follows the folder); the
+    descriptor is returned, closing it releases the lock; FolderLockedError when another
+    process holds it."""
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as err:
+        os.close(fd)
+        if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+            raise FolderLockedError(f"{folder} is being written by another process") from None
+        raise
+    return fd
+
+
+def held_by_this_process(folder: Path) -> bool:
+    """True when this process holds ``folder``'s lock through :func:`acquire`."""
+    return _key(folder) in _HELD
+
+
 @contextmanager
 def writing(folder: Path) -> Iterator[Path]:
     """Hold ``folder``'s lock for the ``with`` block (re-entrant within a process)."""

@@ -10,6 +10,7 @@ import json
 import math
 import os
 import reprlib
+import stat
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -29,7 +30,9 @@ def prepare_output_folder(path: Path, flag: str = "--out", subfolders: tuple[str
     """Create ``path`` (and parents, and ``subfolders`` in it), check that it is writable
     (else OutputFolderError naming ``flag``) and, unless ``lock`` is False, take its writer
     lock for the rest of the command (:mod:`omnisynth.core.locking`; FolderLockedError when another
-    process is writing it)."""
+    process is writing it). A subfolder is omnisynth's own or refused: an existing one must be
+    a real folder, never a symbolic link (writing through it would change the folder it points
+    to), see :func:`own_subfolder`."""
 
     path = Path(path)
     try:
@@ -37,17 +40,99 @@ def prepare_output_folder(path: Path, flag: str = "--out", subfolders: tuple[str
         if lock:
             locking.acquire(path)
         for sub in subfolders:
-            (path / sub).mkdir(exist_ok=True)
+            own_subfolder(path, sub, flag)
         probe = path / f".write-test-{os.getpid()}"
-        probe.write_bytes(b"")
+        probe.unlink(missing_ok=True)
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644))
         probe.unlink()
         if lock:
             locking.record_writer(path)
-    except locking.FolderLockedError:
+    except (locking.FolderLockedError, OutputFolderError):
         raise
     except OSError as err:
         raise OutputFolderError(f"{flag} {path}: cannot write there ({err.strerror})") from None
     return path
+
+
+def own_subfolder(folder: Path, name: str, flag: str = "--out", create: bool = True) -> Path:
+    """``folder/name`` as a folder of omnisynth's own: created when missing (unless not
+    ``create``), accepted when it is a real folder, refused (OutputFolderError naming
+    ``flag``) when it is a symbolic link or anything else (checked with ``lstat``: a link is
+    never followed)."""
+    path = Path(folder) / name
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        if create:
+            os.mkdir(path)
+        return path
+    except NotADirectoryError:
+        raise OutputFolderError(f"{flag} {folder}: exists and is not a folder") from None
+    if stat.S_ISLNK(mode):
+        raise OutputFolderError(f"{flag} {folder}: {name} is a symbolic link (to "
+                                f"{shown(os.readlink(path))}); omnisynth writes only into "
+                                "folders of its own: remove the link or choose another folder")
+    if not stat.S_ISDIR(mode):
+        raise OutputFolderError(f"{flag} {folder}: {name} exists and is not a folder; remove "
+                                "it or choose another folder")
+    return path
+
+
+def _resolved(path: Path) -> Path:
+    """``path`` with every symbolic link followed (as far as it exists)."""
+    try:
+        return Path(path).resolve()
+    except (OSError, RuntimeError, ValueError):  # a link loop, a NUL: compare it as written
+        return Path(path).absolute()
+
+
+def _identities(path: Path) -> set[tuple[int, int]]:
+    """(device, inode) of ``path`` and of every existing folder above it: a bind mount or a
+    second name of one folder is the same folder."""
+    found = set()
+    for where in (path, *path.parents):
+        try:
+            info = os.stat(where)
+        except (OSError, ValueError):
+            continue
+        found.add((info.st_dev, info.st_ino))
+    return found
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    try:
+        info = os.stat(path)
+    except (OSError, ValueError):
+        return None
+    return info.st_dev, info.st_ino
+
+
+def check_apart(out: Path, inputs: Iterable[tuple[str, Path | str | None]],
+                flag: str = "--out") -> None:
+    """Refuse an output that touches what the command reads: ``out`` must not be an input,
+    lie inside a folder the command reads, or hold an input (its writes, an ``--overwrite``
+    or a staged rename would change or delete it). ``inputs`` are (the flag or argument that
+    names it, path) pairs; None paths are skipped. Paths are compared resolved (symbolic
+    links followed) and by (device, inode), in both directions, before anything is written;
+    OutputFolderError names ``flag``, the input's name and its path."""
+    out = Path(out)
+    where = _resolved(out)
+    out_id, out_chain = _identity(where), _identities(where)
+    for name, path in inputs:
+        if path is None:
+            continue
+        there = _resolved(Path(path))
+        there_id = _identity(there)
+        if where == there or (out_id is not None and out_id == there_id):
+            raise OutputFolderError(f"{flag} {out}: is {name} {path}, which this command "
+                                    "reads; choose a folder of its own")
+        if where.is_relative_to(there) or (there_id is not None and there_id in out_chain):
+            raise OutputFolderError(f"{flag} {out}: inside {name} {path}, which this command "
+                                    "reads; choose a folder outside it")
+        if there.is_relative_to(where) or (out_id is not None
+                                           and out_id in _identities(there)):
+            raise OutputFolderError(f"{flag} {out}: holds {name} {path}, which this command "
+                                    "reads; choose a folder that does not contain it")
 
 
 def beside(dataset: Path, kind: str) -> Path:

@@ -806,8 +806,9 @@ add(
                            "square_size = -1.0\n"))),
     Case("calibrate-target-missing", CALIBRATE, ("target.yaml", "cannot be read"),
          files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)))),
-    Case("calibrate-out-exists", CALIBRATE, ("--out", "exists", "--overwrite"),
-         files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)), ("cal", DIR), *TARGET)),
+    Case("calibrate-out-exists", CALIBRATE, ("--out", "not empty", "--overwrite"),
+         files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)), ("cal/report.md", "earlier\n"),
+                *TARGET)),
     Case("calibrate-photometric-refused", (*CALIBRATE, "--calibrator", "omnisynth-photometric"),
          ("--calibrator",), files=(("imgs", DIR), *TARGET), usage=True),
     Case("calibrate-detector-unknown", (*CALIBRATE, "--detector", "magic"),
@@ -826,7 +827,7 @@ add(
          ("--out", "not a folder"), files=(("imgs", DIR), ("imgs/a.png", _png(64, 48)),
                                            *TARGET)),
     Case("twin-out-is-the-calibration", ("twin", "{tmp}/cal", "--out", "{tmp}/cal"),
-         ("--out", "outside the calibration folder"),
+         ("--out", "the calibration folder"),
          files=(("cal", DIR), ("cal/session.json", '{"images": {}}'))),
     Case("twin-session-without-hashes", ("twin", "{tmp}/cal", "--out", "{tmp}/twin"),
          ("session.json", "image_sha256"),
@@ -881,6 +882,72 @@ def dataset_cases() -> list[Case]:
 
 add(*dataset_cases())
 add(Case("verify-missing-dataset", ("verify",), ("DATASET",), usage=True))
+
+# ---------------------------------------------------------------------------------------------
+# outputs never touch inputs (issue 26): an --out that is, lies inside or holds what the
+# command reads is refused before any work, --overwrite or not; a report folder that is not
+# empty needs --overwrite (a dataset copied into {tmp}/ds: the snapshot sees any change)
+# ---------------------------------------------------------------------------------------------
+
+SAME = Edit("table3", "[", "[")  # a shipped spec, unchanged, at a path of the case's choosing
+NAV_SAME = Edit("navigation", "[", "[")
+add(
+    Case("export-out-is-the-dataset", ("export", "{ds}", "--format", "euroc", "--out", "{ds}",
+                                       "--overwrite"), ("--out", "is DATASET"),
+         dataset="calib8", copy=True),
+    Case("export-mrcal-out-is-the-images", ("export", "{ds}", "--format", "mrcal", "--out",
+                                            "{ds}/images", "--overwrite"),
+         ("--out", "inside DATASET"), dataset="calib8", copy=True),
+    Case("export-out-inside-the-dataset", ("export", "{ds}", "--format", "euroc", "--out",
+                                           "{ds}/euroc"), ("--out", "inside DATASET"),
+         dataset="calib8", copy=True),
+    Case("export-out-holds-the-dataset", ("export", "{ds}", "--format", "kalibr", "--out",
+                                          "{tmp}", "--overwrite"), ("--out", "holds DATASET"),
+         dataset="calib8", copy=True),
+    Case("export-out-not-empty", ("export", "{ds}", "--format", "kalibr", "--out",
+                                  "{tmp}/export"),
+         ("--out", "not empty", "--overwrite"), files=(("export/mine.txt", "mine\n"),),
+         dataset="calib8"),
+    Case("validate-out-is-the-dataset", ("validate", "{ds}", "--out", "{ds}", "--calibrator",
+                                         "omnisynth"), ("--out", "is DATASET"),
+         dataset="calib8", copy=True),
+    Case("validate-out-inside-the-dataset", ("validate", "{ds}", "--out", "{ds}/report",
+                                             "--calibrator", "omnisynth"),
+         ("--out", "inside DATASET"), dataset="calib8", copy=True),
+    Case("validate-out-holds-a-result", ("validate", "{ds}", "--result", "{tmp}/rep/cal.json",
+                                         "--out", "{tmp}/rep", "--overwrite"),
+         ("--out", "holds --result", "cal.json"), files=(("rep/cal.json", "{}"),),
+         dataset="calib8"),
+    Case("validate-out-not-empty", ("validate", "{ds}", "--out", "{tmp}/report",
+                                    "--calibrator", "omnisynth"),
+         ("--out", "not empty", "--overwrite"), files=(("report/report.md", "earlier\n"),),
+         dataset="calib8"),
+    Case("motion-out-is-the-dataset", ("motion", "{ds}", "--out", "{ds}"),
+         ("--out", "is DATASET"), dataset="table3", copy=True),
+    Case("motion-out-not-empty", ("motion", "{ds}", "--out", "{tmp}/motion"),
+         ("--out", "not empty", "--overwrite"), files=(("motion/motion.md", "earlier\n"),),
+         dataset="table3"),
+    Case("fit-out-inside-the-camera-dataset", ("fit", "--camera", "{ds}", "--out", "{ds}/fit"),
+         ("--out", "inside --camera"), dataset="calib8", copy=True),
+    Case("fit-out-not-empty", ("fit", "--out", "{tmp}/fit"), ("--out", "not empty",
+                                                            "--overwrite"),
+         files=(("fit/fit.md", "earlier\n"),)),
+    Case("render-out-holds-the-spec", ("render", "{tmp}/out/spec.toml", "--out", "{tmp}/out",
+                                       *RENDER_SAFE), ("--out", "holds SPEC", "spec.toml"),
+         files=(("out/spec.toml", SAME),)),
+    Case("render-out-holds-the-spec-overwrite", ("render", "{tmp}/spec.toml", "--out", "{tmp}",
+                                                 "--overwrite", *RENDER_SAFE),
+         ("--out", "holds SPEC"), files=(("spec.toml", SAME),)),
+    Case("navigate-out-holds-the-spec", ("navigate", "{tmp}/out/nav.toml", "--out", "{tmp}/out",
+                                         *NAV_SAFE), ("--out", "holds SPEC", "nav.toml"),
+         files=(("out/nav.toml", NAV_SAME),)),
+    Case("view-out-holds-the-dataset", ("view", "{ds}", "--out", "{tmp}", "--overwrite"),
+         ("--out", "DATASET"), dataset="calib8", copy=True),
+    Case("pack-out-is-the-dataset-json", ("pack", "{ds}", "--out", "{ds}/dataset.json.tar",
+                                          "--overwrite"), ("--out", "inside DATASET"),
+         dataset="calib8", copy=True),
+)
+
 
 # ---------------------------------------------------------------------------------------------
 # export and camera: bad flags and files (refused before any output is written)
