@@ -23,17 +23,43 @@ rendering a frame per call, two calls in flight per actor so that the per-task o
 reserves ``cpus`` of its node and gives Dr.Jit that many threads. A failed call (an exception,
 a worker or node that died) is retried up to ``retries`` times on a live actor (a dead actor is
 replaced); a frame that still fails is reported by id after the other frames are written.
+
+Before any file is touched, ``--ray-address`` must answer as Ray within
+:data:`CONNECT_TIMEOUT_S` (:func:`check_ray_address`: Ray's own GCS client, in a child process
+that is killed at the timeout, since Ray itself waits 40 s or more; it also resolves ``auto``
+and compares the cluster's Ray version with ours): a port that only accepts TCP connections
+is refused in one line, as is ``auto`` with no cluster to find.
+
+A local cluster (no ``--ray-address``) is a Ray head of our own (:class:`LocalRayHead`):
+``ray start --head --block`` in a new session (its own process group, which Ray's helper
+processes inherit; the raylet's DashboardAgent and RuntimeEnvAgent do not end when the raylet
+is killed) under its own temporary folder, and a watchdog process that waits on a pipe only
+this process holds open. However this process ends, SIGKILL included, the pipe closes and the
+watchdog ends the head's process group (SIGTERM, then SIGKILL after
+:data:`HEAD_GRACE_S`), every process still holding a file of the head's folder (Ray's
+workers, which take process groups of their own), and removes the folder.
+``RayExecutor.session()`` joins or starts the cluster once for many runs (the benchmark's
+datasets); ``run`` alone does so for one.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import json
 import os
 import queue
+import shutil
+import signal
 import socket
+import subprocess
+import sys
+import tempfile
 import threading
-from collections.abc import Callable, Sequence
+import time
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import Any
 
 from omnisynth.render.dataset_format import software_versions
@@ -69,6 +95,11 @@ class Executor:
 
     def check(self) -> None:
         """Cheap checks before any file is touched (write_dataset's step 1): ExecutorError."""
+
+    @contextlib.contextmanager
+    def session(self) -> Iterator[Any]:
+        """What many runs share (nothing here; a Ray cluster for RayExecutor)."""
+        yield None
 
     def run(self, spec: DatasetSpec, frames: Sequence[Frame], store: Store) -> None:
         """Render every frame of ``frames`` and store it; raise after the others are stored
@@ -196,6 +227,8 @@ class RayExecutor(Executor):
     in_flight: int = 2
     worker_class: type = _FrameWorker
     name = "ray"
+    _head: LocalRayHead | None = dataclasses.field(default=None, init=False, repr=False)
+    _checked: bool = dataclasses.field(default=False, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not 1 <= self.workers <= MAX_WORKERS:
@@ -212,17 +245,12 @@ class RayExecutor(Executor):
                 "workers": self.workers}
 
     def check(self) -> None:
-        """Ray is installed and ``address`` (host:port) answers within CONNECT_TIMEOUT_S."""
+        """Ray is installed and ``address`` answers as a Ray cluster within
+        CONNECT_TIMEOUT_S (check_ray_address); checked once per executor."""
         import_ray()
-        if self.address and self.address != "auto":
-            host, port = parse_address(self.address)
-            try:
-                socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
-            except OSError as err:
-                reason = err.strerror or type(err).__name__
-                raise ExecutorError(f"--ray-address {self.address}: no Ray cluster answers "
-                                    f"there ({reason}); start one with 'ray start --head' or "
-                                    "leave the flag out for a local one") from None
+        if self.address and not self._checked:
+            check_ray_address(self.address)
+            self._checked = True
 
     def _connect(self, ray: Any) -> bool:
         """Join the cluster at ``address`` or start a local one; True if we started it."""
@@ -234,13 +262,39 @@ class RayExecutor(Executor):
             else:
                 cpus = self.workers * (self.cpus or max(1, (os.cpu_count() or 1)
                                                         // self.workers))
-                ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=False,
+                self._head = LocalRayHead(cpus)
+                ray.init(address=self._head.address, log_to_driver=False,
                          logging_level="ERROR")
         except Exception as err:  # ConnectionError and Ray's own exceptions
+            self._stop_head()
             where = f"--ray-address {self.address}" if self.address else "--executor ray"
             raise ExecutorError(f"{where}: cannot start or reach a Ray cluster "
                                 f"({_first_line(err)})") from None
         return True
+
+    def _stop_head(self) -> None:
+        head, self._head = self._head, None
+        if head is not None:
+            head.stop()
+
+    def _disconnect(self, ray: Any) -> None:
+        try:
+            ray.shutdown()
+        finally:
+            self._stop_head()
+
+    @contextlib.contextmanager
+    def session(self) -> Iterator[Any]:
+        """The ``ray`` module, joined to the cluster (started if none) for the duration;
+        runs inside it reuse it (ray.is_initialized())."""
+        ray = import_ray()
+        self.check()
+        started = self._connect(ray)
+        try:
+            yield ray
+        finally:
+            if started:
+                self._disconnect(ray)
 
     def _threads(self, ray: Any) -> int:
         if self.cpus is not None:
@@ -258,7 +312,7 @@ class RayExecutor(Executor):
             self._run(ray, spec, frames, store)
         finally:
             if started:
-                ray.shutdown()
+                self._disconnect(ray)
 
     def _run(self, ray: Any, spec: DatasetSpec, frames: Sequence[Frame], store: Store) -> None:
         threads = self._threads(ray)
@@ -330,7 +384,188 @@ def _check_versions(ray: Any, actors: list[Any], driver: dict[str, str]) -> None
 
 
 CONNECT_TIMEOUT_S = 5.0
-"""How long --ray-address's host may take to accept a connection (Ray itself waits minutes)."""
+"""How long --ray-address may take to answer as Ray (Ray's own client waits 40 s or more; a
+Ray head answers in well under a second, Ray's import in the checking process included)."""
+HEAD_START_TIMEOUT_S = 120.0
+"""How long a local Ray head may take to start (about 5 s on an idle 2-core machine)."""
+HEAD_GRACE_S = 1.0
+"""How long the watchdog lets a local head end on SIGTERM before SIGKILL."""
+
+_CHECK_SCRIPT = r"""
+import json, sys
+import ray, ray._raylet
+from ray._private import services
+address = services.canonicalize_bootstrap_address_or_die(sys.argv[1])
+client = ray._raylet.GcsClient(address=address)
+version = None
+try:
+    from ray._common.usage import usage_lib
+    version = (usage_lib.get_cluster_metadata(client) or {}).get("ray_version")
+except Exception:
+    pass
+print(json.dumps({"address": address, "ray_version": version}))
+"""
+
+
+def check_ray_address(address: str, timeout: float = CONNECT_TIMEOUT_S) -> str:
+    """The GCS address ``address`` (HOST:PORT, ray://HOST:PORT or auto) resolves to, once it
+    answers as Ray within ``timeout`` s with our Ray version; ExecutorError otherwise.
+
+    HOST:PORT and auto are asked by Ray's own GCS client in a child process killed at the
+    timeout; ray:// (a Ray Client server, another protocol) only has to accept a TCP
+    connection."""
+    ray = import_ray()
+    hint = ("start one with 'ray start --head' (its address is HOST:6379 by default) or leave "
+            "the flag out for a local one")
+    if address != "auto":
+        host, port = parse_address(address)
+        try:  # a refused or unreachable port: said at once
+            socket.create_connection((host, port), timeout=timeout).close()
+        except OSError as err:
+            raise ExecutorError(f"--ray-address {address}: no Ray cluster answers there "
+                                f"({err.strerror or type(err).__name__}); {hint}") from None
+        if address.startswith("ray://"):
+            return address
+    try:
+        done = subprocess.run([sys.executable, "-c", _CHECK_SCRIPT, address], timeout=timeout,
+                              capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        raise ExecutorError(f"--ray-address {address}: nothing answered as a Ray cluster "
+                            f"within {timeout:g} s; {hint}") from None
+    lines = [ln for ln in done.stdout.splitlines() if ln.startswith("{")]
+    if done.returncode != 0 or not lines:
+        why = _first_line(RuntimeError(done.stderr)) if done.stderr.strip() else "no answer"
+        raise ExecutorError(f"--ray-address {address}: not a Ray cluster that answers "
+                            f"({why[:200]}); {hint}")
+    found = json.loads(lines[-1])
+    theirs = found.get("ray_version")
+    if theirs is not None and theirs != ray.__version__:
+        raise ExecutorError(f"--ray-address {address}: the cluster runs Ray {theirs}, this "
+                            f"process Ray {ray.__version__}; install the same version")
+    return str(found["address"])
+
+
+_WATCHDOG_SCRIPT = r"""
+import os, shutil, signal, sys, time
+pgid, folder, grace, driver = int(sys.argv[1]), sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
+while sys.stdin.buffer.read(65536):
+    pass  # EOF: the driver ended, however it ended
+
+def live(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return None if fields[0] in "ZX" else int(fields[2])  # state, then ppid, pgrp
+
+def members():
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit() or int(pid) in (os.getpid(), driver):
+            continue
+        if live(pid) == pgid:
+            found.append(int(pid))
+            continue
+        try:
+            fds = os.listdir(f"/proc/{pid}/fd")
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                if os.readlink(f"/proc/{pid}/fd/{fd}").startswith(folder + "/"):
+                    found.append(int(pid))
+                    break
+            except OSError:
+                pass
+    return found
+
+def kill(sig):
+    for pid in members():
+        try:
+            os.kill(pid, sig)
+        except OSError:
+            pass
+
+kill(signal.SIGTERM)
+end = time.monotonic() + grace
+while time.monotonic() < end and members():
+    time.sleep(0.1)
+kill(signal.SIGKILL)
+time.sleep(0.2)
+shutil.rmtree(folder, ignore_errors=True)
+"""
+
+
+def _die_with_parent() -> None:
+    """preexec_fn: PR_SET_PDEATHSIG(SIGKILL) on Linux (the child ends when we do)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(Exception):
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)
+
+
+class LocalRayHead:
+    """A Ray head of this process's own that ends with it however it ends (module docstring).
+
+    ``address``: the head's GCS address (HOST:PORT); ``folder``: its temporary folder;
+    ``pgid``: its process group; :meth:`stop` ends it now."""
+
+    def __init__(self, cpus: int, timeout: float = HEAD_START_TIMEOUT_S) -> None:
+        # short: Ray's unix socket paths under it must stay within 107 bytes
+        self.folder = Path(tempfile.mkdtemp(prefix="osray-", dir="/tmp"))
+        log = open(self.folder / "head.log", "wb")
+        read_end, self._pipe = os.pipe()  # the write end: only this process holds it
+        try:
+            self.head = subprocess.Popen(
+                [sys.executable, "-m", "ray.scripts.scripts", "start", "--head", "--port=0",
+                 f"--num-cpus={cpus}", "--num-gpus=0", "--include-dashboard=false",
+                 "--disable-usage-stats", f"--temp-dir={self.folder}", "--block"],
+                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                start_new_session=True, preexec_fn=_die_with_parent)
+            self.pgid = self.head.pid
+            self.watchdog = subprocess.Popen(
+                [sys.executable, "-c", _WATCHDOG_SCRIPT, str(self.pgid), str(self.folder),
+                 str(HEAD_GRACE_S), str(os.getpid())], stdin=read_end, stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL, start_new_session=True)
+        except BaseException:
+            os.close(self._pipe)
+            raise
+        finally:
+            os.close(read_end)
+            log.close()
+        try:
+            self.address = self._wait_for_address(timeout)
+        except BaseException:
+            self.stop()
+            raise
+
+    def _wait_for_address(self, timeout: float) -> str:
+        """The GCS address the head writes into its folder once it runs."""
+        marker = self.folder / "ray_current_cluster"
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if marker.is_file() and (text := marker.read_text().strip()):
+                return text.splitlines()[0]
+            if self.head.poll() is not None:
+                log = (self.folder / "head.log").read_text(errors="replace")
+                raise ExecutorError("--executor ray: the local Ray head did not start ("
+                                    f"{_first_line(RuntimeError(log or 'no output'))})")
+            time.sleep(0.1)
+        raise ExecutorError(f"--executor ray: the local Ray head did not start within "
+                            f"{timeout:g} s")
+
+    def stop(self, timeout: float = 30.0) -> None:
+        """End the head now (the watchdog does it) and wait for the watchdog."""
+        if self._pipe is not None:
+            os.close(self._pipe)
+            self._pipe = None
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.watchdog.wait(timeout)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.head.wait(1.0)
+        shutil.rmtree(self.folder, ignore_errors=True)
 
 
 def parse_address(address: str) -> tuple[str, int]:

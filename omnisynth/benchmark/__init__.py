@@ -5,11 +5,18 @@
 every dataset and result already there), :mod:`~omnisynth.benchmark.leaderboard` aggregates
 over the seeds and :mod:`~omnisynth.benchmark.plots` draws the figures. :func:`run_benchmark`
 is what ``omnisynth benchmark`` runs; it writes ``leaderboard.json``, ``leaderboard.md`` and
-the plots into ``out``.
+the plots into ``out``, staged: the previous run's leaderboard files are removed before any
+work (``leaderboard.md`` first), the new ones are written into ``out/.leaderboard-staging``
+and renamed into ``out`` only when all of them are complete (``leaderboard.md`` last). So a
+run that fails or is interrupted leaves no leaderboard rather than an older one looking
+current, and a leaderboard.md is always beside its own JSON and plots; the datasets and
+results it was made from stay, and the next run makes it again from them.
 """
 
 from __future__ import annotations
 
+import os
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -22,6 +29,34 @@ from omnisynth.core.reporting import write_json
 
 __all__ = ["BenchmarkProgress", "Suite", "SuiteError", "load_suite", "run_benchmark"]
 
+LEADERBOARD = "leaderboard.md"
+LEADERBOARD_FILES = ("leaderboard.json", "projection_difference.png", "success.png",
+                     "time.png", "honesty.png", LEADERBOARD)
+"""Every file of a leaderboard, leaderboard.md (what a reader opens) last."""
+STAGING = ".leaderboard-staging"
+
+
+def withdraw_leaderboard(out: Path) -> None:
+    """Remove the leaderboard files of an earlier run (leaderboard.md first) and a staging
+    folder an interrupted run left: from here until the new one is complete, none is shown."""
+    for name in (LEADERBOARD, *LEADERBOARD_FILES[:-1]):
+        path = out / name
+        if path.is_symlink() or path.is_file():
+            path.unlink()
+    staging = out / STAGING
+    if staging.is_symlink():
+        staging.unlink()
+    elif staging.exists():
+        shutil.rmtree(staging)
+
+
+def publish_leaderboard(out: Path, staging: Path, names: list[str]) -> None:
+    """Rename the complete files of ``staging`` into ``out``, leaderboard.md last, then remove
+    the staging folder."""
+    for name in sorted(names, key=lambda n: n == LEADERBOARD):
+        os.replace(staging / name, out / name)
+    shutil.rmtree(staging, ignore_errors=True)
+
 
 def run_benchmark(suite: Suite, out: Path, extra: dict[str, Path] | None = None,
                   executor: object = None, progress: BenchmarkProgress | None = None
@@ -30,6 +65,7 @@ def run_benchmark(suite: Suite, out: Path, extra: dict[str, Path] | None = None,
     content. ``extra``: NAME -> folder of results made elsewhere (extra rows)."""
     start = time.perf_counter()
     extra = extra or {}
+    withdraw_leaderboard(out)
     outcomes, results = run_suite(suite, out, executor=executor, progress=progress)
     for dataset, rows in external_results(extra, outcomes).items():
         results[dataset].update(rows)
@@ -40,10 +76,13 @@ def run_benchmark(suite: Suite, out: Path, extra: dict[str, Path] | None = None,
     board = leaderboard(suite.name, scenarios, [*suite.calibrators, *extra], results)
     board["datasets"] = [{"name": o.name, "status": o.status, "reason": o.reason,
                           "views_observed": o.views_observed} for o in outcomes]
-    plots = figures(out, board)
+    staging = out / STAGING
+    staging.mkdir()
+    plots = figures(staging, board)
     wall = time.perf_counter() - start
     board["wall_seconds"] = wall
     board["plots"] = plots
-    write_json(out / "leaderboard.json", board)
-    (out / "leaderboard.md").write_text(markdown(board, wall, plots))
+    write_json(staging / "leaderboard.json", board)
+    (staging / LEADERBOARD).write_text(markdown(board, wall, plots))
+    publish_leaderboard(out, staging, ["leaderboard.json", *plots, LEADERBOARD])
     return board

@@ -60,13 +60,21 @@ def _markers(ax: Any, board: dict[str, Any], key: str, colour: dict[str, Any],
     return scenarios
 
 
+def _log_scale(ax: Any, board: dict[str, Any], keys: tuple[str, ...]) -> None:
+    """A log y axis where some value to plot is positive (matplotlib refuses a log axis with
+    none: a suite whose every calibration failed); a linear one otherwise."""
+    values = np.concatenate([_grid(board, key)[2].ravel() for key in keys])
+    if np.any(np.isfinite(values) & (values > 0)):
+        ax.set_yscale("log")
+
+
 def _per_scenario(path: Path, board: dict[str, Any], key: str, ylabel: str, title: str,
                   log: bool) -> str:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(max(7.0, 0.8 * len(board["scenarios"]) + 3), 4.8))
     _markers(ax, board, key, colours(board))
     if log:
-        ax.set_yscale("log")
+        _log_scale(ax, board, (key,))
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend(fontsize=7, ncol=2)
@@ -82,7 +90,7 @@ def projection_figure(path: Path, board: dict[str, Any]) -> str:
         2 * max(6.0, 0.7 * len(board["scenarios"]) + 2.5), 5.0))
     _markers(left, board, "board_aligned_seen_mean_px", colour)
     _markers(right, board, "projection_diff_mean_px", colour, filled=False, label=False)
-    left.set_yscale("log")
+    _log_scale(left, board, ("board_aligned_seen_mean_px", "projection_diff_mean_px"))
     left.set_ylabel("projection difference mean (px)")
     left.set_title("over the covered pixels, board-aligned (where the data constrained it)",
                    fontsize=9)

@@ -6,13 +6,32 @@ Folders under ``out``::
     datasets/<scenario>-seed<N>/        the dataset (render/dataset.py: resumable; a rerun
                                         keeps every frame whose run key and checksums match)
     results/<dataset>/<calibrator>.json  the calibration's report entry
-                                        (validate/metrics/entry.py: calibration_entry) and its key
+                                        (validate/metrics/entry.py: calibration_entry), what it
+                                        was made from, and a checksum over both
 
-A result is reused when its key, sha256 of (the dataset's run key, the calibrator, the
-detector, omnisynth's version and :func:`code_fingerprint`, the validators' source), is the
-one this run would write; a failed calibration is a result too (its reason is kept). Any
-exception of a dataset (render, detection) or of a calibrator (its run and its report entry)
-becomes a failure of that dataset or calibrator with a one-line reason.
+A result file is a cache that cannot lie: it holds ``inputs`` (the dataset's run key and the
+sha256 of its manifest, dataset.json's ``files``; the calibrator's settings: its name, its
+function, the calibrator it starts from and the options the benchmark gives it; the detector;
+omnisynth's version and :func:`code_fingerprint`, the sha256 of the validators' and this
+module's source), ``key`` (sha256 of ``inputs``) and ``checksum``, sha256 of the canonical JSON
+(sorted keys, no spaces) of everything else in the file. It is reused only when it is a
+regular file under :data:`RESULT_CAP_BYTES` of bounded JSON (omnisynth.core.files), its
+checksum matches, its key is the one this run would write and its entry has a status; an
+edited, malformed or stale file is computed again and the run says so in one line
+(``BenchmarkProgress.cache_refused``), never shown. A failed calibration is a result too (its
+reason is kept). Any exception of a dataset (render, detection) or of a calibrator (its run
+and its report entry) becomes a failure of that dataset or calibrator with a one-line reason.
+
+Where the work runs: with the local executor (or none) everything runs in this process, one
+dataset after the other. With a :class:`~omnisynth.render.executors.RayExecutor` the frames
+render on its actors and each dataset's detection and every calibration run as Ray tasks
+(:func:`detect_task`, :func:`calibrate_task`), submitted as soon as the dataset is written and
+collected while the next datasets render: the driver only writes files. A task gets the
+dataset's bundle (dataset.json and the images its views name, the bytes the calibrators read;
+not the EXRs), unpacks it in a temporary folder on its node and runs the same functions as the
+local run on the same bytes, so its entries are the local run's (times aside). A task that
+returns another :func:`code_fingerprint` than the driver's stops the run (its results would be
+another code's).
 
 ``extra`` results (``--result NAME=DIR``): calibrations made elsewhere, one file per dataset,
 ``DIR/<dataset>.<ext>`` or the one file in ``DIR/<dataset>/``, in any format
@@ -22,32 +41,41 @@ projection difference (no poses, no uncertainty); a missing or unreadable file i
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
+import tempfile
 import time
 import traceback
-from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import omnisynth.validate
 from omnisynth.benchmark.suite import Scenario, Suite
-from omnisynth.core.reporting import one_line, write_json
+from omnisynth.core.files import UnreadableFileError, load_json_capped, read_capped
+from omnisynth.core.reporting import one_line
 from omnisynth.core.version import __version__
 from omnisynth.render.dataset import write_dataset
+from omnisynth.render.dataset_folder import atomic_write_json
+from omnisynth.render.dataset_format import DatasetError
 from omnisynth.validate.calibrators import registry as backends
 from omnisynth.validate.calibrators.base import CalibrationInput
-from omnisynth.validate.dataset.load import load_dataset
+from omnisynth.validate.dataset.load import Dataset, load_dataset
 from omnisynth.validate.detection.observe import observe
 from omnisynth.validate.metrics.compare import projection_difference
 from omnisynth.validate.metrics.entry import calibration_entry
 from omnisynth.validate.metrics.model_fields import camera_fields, parameter_errors
 from omnisynth.validate.models.camera_files import read_camera_file
 
-RESULT_FORMAT = 2
-"""Version of the result files' layout (part of their key)."""
+RESULT_FORMAT = 3
+"""Version of the result files' layout (part of their key). 3: inputs and a checksum."""
+RESULT_CAP_BYTES = 8 << 20
+"""Largest result file read back (an entry is a few KiB; a splined model's some 100 KiB)."""
+BUNDLE_CAP_BYTES = 256 << 20
+"""Largest file of a dataset put in a Ray task's bundle (a 4K PNG is some 30 MiB)."""
 
 
 @dataclass
@@ -59,6 +87,7 @@ class BenchmarkProgress:
     frame: Callable[[str, int, int, str], None] | None = None  # dataset, done, total, status
     dataset_done: Callable[[str, str], None] | None = None  # dataset, status line
     calibration_done: Callable[[str, str, dict[str, Any], bool], None] | None = None
+    cache_refused: Callable[[str, str, str], None] | None = None  # dataset, calibrator, why
 
 
 @dataclass
@@ -76,36 +105,95 @@ class DatasetOutcome:
 @functools.cache
 def code_fingerprint() -> str:
     """sha256 of every source file of omnisynth.validate (the calibrators, the helper run by
-    mrcal's Python, the comparison and the report entry): a result made by other code is not
-    reused."""
+    mrcal's Python, the comparison and the report entry) and of this module (which trims the
+    entry): a result made by other code is not reused."""
 
     root = Path(omnisynth.validate.__file__).parent
     digest = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
         digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
+    digest.update(b"benchmark/runner.py\0" + Path(__file__).read_bytes())
     return digest.hexdigest()
 
 
-def result_key(run_key: str, calibrator: str, detector: str) -> str:
-    """sha256 of what makes a result valid for reuse."""
-    text = json.dumps([RESULT_FORMAT, run_key, calibrator, detector, __version__,
-                       code_fingerprint()])
+def canonical_sha256(value: Any) -> str:
+    """sha256 of ``value``'s canonical JSON (sorted keys, no spaces, NumPy scalars as floats;
+    NaN and infinities as JSON's NaN/Infinity, as write_json writes them)."""
+    text = json.dumps(value, sort_keys=True, separators=(",", ":"), default=float)
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def calibrator_settings(name: str) -> dict[str, Any]:
+    """What a calibrator's result depends on beside the data and the code: its function, the
+    calibrator it starts from and the options the benchmark gives it (CalibrationInput's
+    defaults)."""
+    calibrator = backends.calibrators()[name]
+    given = CalibrationInput([], 1, 1)
+    return {"name": name,
+            "function": f"{calibrator.calibrate.__module__}.{calibrator.calibrate.__qualname__}",
+            "start": calibrator.start_of(given.options), "loss": given.loss,
+            "loss_scale": given.loss_scale, "options": dict(given.options)}
+
+
+def manifest_sha256(dataset: Dataset) -> str:
+    """sha256 of the dataset's manifest (dataset.json's ``files``: every file's sha256)."""
+    return canonical_sha256(dataset.raw.get("files"))
+
+
+def result_inputs(dataset: Dataset, calibrator: str, detector: str) -> dict[str, Any]:
+    """What a result is made from (a result of other inputs is stale)."""
+    return {"format": RESULT_FORMAT, "run_key": dataset.raw.get("run_key"),
+            "manifest_sha256": manifest_sha256(dataset), "detector": detector,
+            "calibrator": calibrator_settings(calibrator), "omnisynth": __version__,
+            "code": code_fingerprint()}
+
+
+def result_record(dataset: Dataset, name: str, calibrator: str, detector: str,
+                  entry: dict[str, Any]) -> dict[str, Any]:
+    """A result file's content: inputs, key, entry and the checksum over the rest."""
+    inputs = result_inputs(dataset, calibrator, detector)
+    record = {"format": RESULT_FORMAT, "dataset": name, "calibrator": calibrator,
+              "inputs": inputs, "key": canonical_sha256(inputs), "entry": entry}
+    record = json.loads(json.dumps(record, default=float))  # what the file will hold
+    record["checksum"] = canonical_sha256(record)
+    return record
+
+
+def cached_entry(path: Path, inputs: dict[str, Any]
+                 ) -> tuple[dict[str, Any] | None, str | None]:
+    """(the entry of result file ``path`` if it may be reused, why not): (None, None) when
+    there is no file; otherwise exactly one of the two is None. ``inputs``: what this run
+    would make it from (result_inputs); the file's own inputs and key must be those."""
+    if not path.exists() and not path.is_symlink():
+        return None, None
+    try:
+        record = load_json_capped(path, RESULT_CAP_BYTES)
+    except UnreadableFileError as err:
+        return None, f"malformed ({err})"
+    if not isinstance(record, dict) or not isinstance(record.get("checksum"), str):
+        return None, "malformed (not a result file with a checksum)"
+    body = {k: v for k, v in record.items() if k != "checksum"}
+    if canonical_sha256(body) != record["checksum"]:
+        return None, "edited (its checksum does not match its content)"
+    key = canonical_sha256(json.loads(json.dumps(inputs, default=float)))
+    if (record.get("format") != RESULT_FORMAT or record.get("key") != key
+            or not isinstance(record.get("inputs"), dict)
+            or canonical_sha256(record["inputs"]) != key):
+        return None, "stale (made from another dataset, code or calibrator settings)"
+    entry = record.get("entry")
+    if not (isinstance(entry, dict) and entry.get("status") in ("ok", "failed")):
+        return None, "malformed (its entry has no status)"
+    return entry, None
 
 
 def _reason(err: BaseException) -> str:
     return f"{type(err).__name__}: {one_line(err)}"
 
 
-def _read_json(path: Path) -> dict[str, Any] | None:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-
-
 def _render(suite: Suite, scenario: Scenario, seed: int, folder: Path, executor: object,
             progress: BenchmarkProgress) -> None:
+    """Write (or resume) one dataset; a folder of other settings is a DatasetError saying
+    what to do (render's own message names a flag benchmark does not have)."""
 
     name = suite.dataset_name(scenario, seed)
 
@@ -114,7 +202,16 @@ def _render(suite: Suite, scenario: Scenario, seed: int, folder: Path, executor:
             progress.frame(name, done, total, status)
 
     kwargs = {"executor": executor} if executor is not None else {}
-    write_dataset(suite.spec(scenario, seed), folder, progress=frame, **kwargs)
+    existed = folder.exists()
+    try:
+        write_dataset(suite.spec(scenario, seed), folder, progress=frame, **kwargs)
+    except DatasetError as err:
+        if existed and str(err).startswith(f"--out {folder}: holds"):
+            raise DatasetError(
+                f"datasets/{name} holds a dataset or files of other settings than this "
+                "suite's (was the suite changed, or files added there?); delete that folder "
+                "to render it again, or give another --out") from None
+        raise
 
 
 def _entry(name: str, views: list, dataset: Any, width: int, height: int) -> dict[str, Any]:
@@ -134,6 +231,173 @@ def _entry(name: str, views: list, dataset: Any, width: int, height: int) -> dic
     return entry
 
 
+def detect(dataset: Dataset, detector: str) -> tuple[list | None, str | None]:
+    """(views, None) or (None, the one-line reason detection failed)."""
+    try:
+        views, _ = observe(dataset, detector, detectors=())
+    except Exception as err:  # one dataset's detection fails that dataset only
+        return None, f"detection: {_reason(err)}"
+    return views, None
+
+
+def calibrate(dataset: Dataset, detection: tuple[list | None, str | None], calibrator: str
+              ) -> dict[str, Any]:
+    """The entry of ``calibrator`` on the detected views (a failed entry where detection
+    failed), with views_observed."""
+    views, failed = detection
+    if failed is not None:
+        return {"status": "failed", "reason": failed, "views_observed": 0}
+    entry = _entry(calibrator, views, dataset, dataset.camera.width, dataset.camera.height)
+    entry["views_observed"] = len(views)
+    return entry
+
+
+# ---------------------------------------------------------------------------------------------
+# Ray tasks: the same functions on a dataset's bundle
+# ---------------------------------------------------------------------------------------------
+
+
+def dataset_bundle(dataset: Dataset) -> dict[str, bytes]:
+    """dataset.json and every image its views name, by path in the folder (bounded reads;
+    a name that leaves the folder is left out, and loading or detection then fails on it)."""
+    root = dataset.root
+    names = {"dataset.json"} | {str(PurePosixPath(f["image"])) for f in dataset.raw["frames"]
+                                if isinstance(f, dict) and isinstance(f.get("image"), str)}
+    bundle = {}
+    for name in sorted(names):
+        path = PurePosixPath(name)
+        if path.is_absolute() or ".." in path.parts:
+            continue
+        bundle[name] = read_capped(root / name, BUNDLE_CAP_BYTES)
+    return bundle
+
+
+@contextlib.contextmanager
+def unpacked(bundle: dict[str, bytes]) -> Iterator[Dataset]:
+    """The dataset of ``bundle``, written into a temporary folder for the duration."""
+    with tempfile.TemporaryDirectory(prefix="omnisynth-bench-") as folder:
+        root = Path(folder)
+        for name, data in bundle.items():
+            (root / name).parent.mkdir(parents=True, exist_ok=True)
+            (root / name).write_bytes(data)
+        yield load_dataset(root)
+
+
+def detect_task(bundle: dict[str, bytes], detector: str
+                ) -> tuple[str, tuple[list | None, str | None]]:
+    """A Ray task: (code_fingerprint(), detect(...)) on the bundle's dataset."""
+    try:
+        with unpacked(bundle) as dataset:
+            return code_fingerprint(), detect(dataset, detector)
+    except Exception as err:
+        return code_fingerprint(), (None, f"detection: {_reason(err)}")
+
+
+def calibrate_task(bundle: dict[str, bytes],
+                   detected: tuple[str, tuple[list | None, str | None]], calibrator: str
+                   ) -> tuple[str, dict[str, Any]]:
+    """A Ray task: (code_fingerprint(), calibrate(...)) on the bundle's dataset."""
+    with unpacked(bundle) as dataset:
+        return code_fingerprint(), calibrate(dataset, detected[1], calibrator)
+
+
+@dataclass
+class _Job:
+    """One dataset's calibrations to do, and where their results go."""
+
+    outcome: DatasetOutcome
+    dataset: Dataset
+    todo: list[str]
+    finish: Callable[[_Job, str, dict[str, Any]], None]
+    left: set[str] = field(default_factory=set)
+
+
+class _LocalWork:
+    """Detection and calibrations in this process, at once."""
+
+    def submit(self, job: _Job, detector: str) -> None:
+        """Detect, then run every calibrator of the job, finishing each."""
+        detection = detect(job.dataset, detector)
+        job.outcome.views_observed = len(detection[0] or [])
+        if detection[1] is not None:
+            job.outcome.status, job.outcome.reason = "failed", detection[1]
+        for calibrator in job.todo:
+            job.finish(job, calibrator, calibrate(job.dataset, detection, calibrator))
+
+    def poll(self) -> None:
+        """Nothing runs in the background."""
+
+    def drain(self) -> None:
+        """Nothing runs in the background."""
+
+    def cancel(self) -> None:
+        """Nothing runs in the background."""
+
+
+class _RayWork:
+    """Detection and calibrations as Ray tasks (see the module docstring)."""
+
+    def __init__(self, ray: Any) -> None:
+        self.ray = ray
+        self.detect = ray.remote(num_cpus=1)(detect_task)
+        self.calibrate = ray.remote(num_cpus=1)(calibrate_task)
+        self.running: dict[Any, tuple[_Job, str, Any]] = {}  # ref -> (job, calibrator, det)
+        self.driver = code_fingerprint()
+
+    def submit(self, job: _Job, detector: str) -> None:
+        """Put the bundle, submit detection and the calibrations that wait for it."""
+        bundle = self.ray.put(dataset_bundle(job.dataset))
+        detected = self.detect.remote(bundle, detector)
+        for calibrator in job.todo:
+            ref = self.calibrate.remote(bundle, detected, calibrator)
+            self.running[ref] = (job, calibrator, detected)
+
+    def _collect(self, ref: Any) -> None:
+        from omnisynth.render.executors import ExecutorError
+
+        job, calibrator, detected = self.running.pop(ref)
+        try:
+            code, entry = self.ray.get(ref)
+        except Exception as err:  # a task or its worker that died: that calibration fails
+            code, entry = self.driver, {"status": "failed", "views_observed": 0,
+                                        "reason": f"ray task: {_reason(err)}"}
+        if code != self.driver:
+            raise ExecutorError("--executor ray: a worker's omnisynth code differs from the "
+                                "driver's; its results would not be this run's: install the "
+                                "same version there")
+        if entry.get("reason", "").startswith("detection: "):
+            job.outcome.status, job.outcome.reason = "failed", entry["reason"]
+        job.outcome.views_observed = entry.get("views_observed")
+        job.finish(job, calibrator, entry)
+
+    def poll(self) -> None:
+        """Collect every task that has finished."""
+        while self.running:
+            ready, _ = self.ray.wait(list(self.running), num_returns=1, timeout=0)
+            if not ready:
+                return
+            self._collect(ready[0])
+
+    def drain(self) -> None:
+        """Wait for every task, collecting each as it finishes."""
+        while self.running:
+            ready, _ = self.ray.wait(list(self.running), num_returns=1)
+            self._collect(ready[0])
+
+    def cancel(self) -> None:
+        """Cancel what still runs (after an error or Ctrl-C)."""
+        for ref in self.running:
+            with contextlib.suppress(Exception):
+                self.ray.cancel(ref, force=True)
+        self.running.clear()
+
+
+def _is_ray(executor: object) -> bool:
+    from omnisynth.render.executors import RayExecutor
+
+    return isinstance(executor, RayExecutor)
+
+
 def run_suite(suite: Suite, out: Path, executor: object = None,
               progress: BenchmarkProgress | None = None
               ) -> tuple[list[DatasetOutcome], dict[str, dict[str, dict[str, Any]]]]:
@@ -141,65 +405,83 @@ def run_suite(suite: Suite, out: Path, executor: object = None,
     datasets and ``results[dataset][calibrator]`` (report entries)."""
 
     progress = progress or BenchmarkProgress()
+    if _is_ray(executor):
+        with executor.session() as ray:
+            return _run_suite(suite, out, executor, progress, _RayWork(ray))
+    return _run_suite(suite, out, executor, progress, _LocalWork())
+
+
+def _run_suite(suite: Suite, out: Path, executor: object, progress: BenchmarkProgress,
+               work: _LocalWork | _RayWork
+               ) -> tuple[list[DatasetOutcome], dict[str, dict[str, dict[str, Any]]]]:
     pairs = [(s, seed) for s in suite.scenarios for seed in suite.seeds]
     if progress.datasets_total:
         progress.datasets_total(len(pairs))
     outcomes: list[DatasetOutcome] = []
     results: dict[str, dict[str, dict[str, Any]]] = {}
-    for scenario, seed in pairs:
-        name = suite.dataset_name(scenario, seed)
-        folder = out / "datasets" / name
-        outcome = DatasetOutcome(name, scenario, seed, folder, "ok")
-        outcomes.append(outcome)
-        results[name] = {}
-        if progress.dataset_started:
-            progress.dataset_started(name)
-        start = time.perf_counter()
-        try:
-            _render(suite, scenario, seed, folder, executor, progress)
-            dataset = load_dataset(folder)
-        except Exception as err:  # one dataset's failure fails its calibrations, no more
-            outcome.status, outcome.reason = "failed", f"dataset: {_reason(err)}"
-            for calibrator in suite.calibrators:
-                results[name][calibrator] = {"status": "failed", "reason": outcome.reason}
-            if progress.dataset_done:
-                progress.dataset_done(name, f"failed ({outcome.reason})")
-            continue
-        outcome.seconds_render = time.perf_counter() - start
-        run_key = dataset.raw["run_key"]
-        result_dir = out / "results" / name
-        result_dir.mkdir(parents=True, exist_ok=True)
-        todo = []
-        for calibrator in suite.calibrators:
-            cached = _read_json(result_dir / f"{calibrator}.json")
-            if cached and cached.get("key") == result_key(run_key, calibrator, suite.detector):
-                results[name][calibrator] = cached["entry"]
-                if progress.calibration_done:
-                    progress.calibration_done(name, calibrator, cached["entry"], True)
-            else:
-                todo.append(calibrator)
-        views: list = []
-        if todo:
-            try:
-                views, _ = observe(dataset, suite.detector, detectors=())
-            except Exception as err:
-                outcome.status, outcome.reason = "failed", f"detection: {_reason(err)}"
-        outcome.views_observed = len(views) if todo else None
-        for calibrator in todo:
-            if outcome.status == "failed":
-                entry = {"status": "failed", "reason": outcome.reason}
-            else:
-                entry = _entry(calibrator, views, dataset, dataset.camera.width,
-                               dataset.camera.height)
-            entry["views_observed"] = len(views)
-            write_json(result_dir / f"{calibrator}.json",
-                       {"key": result_key(run_key, calibrator, suite.detector),
-                        "dataset": name, "calibrator": calibrator, "entry": entry})
-            results[name][calibrator] = entry
-            if progress.calibration_done:
-                progress.calibration_done(name, calibrator, entry, False)
+
+    def done(outcome: DatasetOutcome) -> None:
         if progress.dataset_done:
-            progress.dataset_done(name, outcome.status)
+            progress.dataset_done(outcome.name, outcome.status if outcome.status == "ok"
+                                  else f"failed ({outcome.reason})")
+
+    def finish(job: _Job, calibrator: str, entry: dict[str, Any]) -> None:
+        name = job.outcome.name
+        atomic_write_json(out / "results" / name / f"{calibrator}.json",
+                          result_record(job.dataset, name, calibrator, suite.detector, entry))
+        results[name][calibrator] = entry
+        if progress.calibration_done:
+            progress.calibration_done(name, calibrator, entry, False)
+        job.left.discard(calibrator)
+        if not job.left:
+            done(job.outcome)
+
+    try:
+        for scenario, seed in pairs:
+            name = suite.dataset_name(scenario, seed)
+            folder = out / "datasets" / name
+            outcome = DatasetOutcome(name, scenario, seed, folder, "ok")
+            outcomes.append(outcome)
+            results[name] = {}
+            if progress.dataset_started:
+                progress.dataset_started(name)
+            start = time.perf_counter()
+            try:
+                _render(suite, scenario, seed, folder, executor, progress)
+                dataset = load_dataset(folder)
+            except Exception as err:  # one dataset's failure fails its calibrations, no more
+                outcome.status, outcome.reason = "failed", f"dataset: {_reason(err)}"
+                for calibrator in suite.calibrators:
+                    results[name][calibrator] = {"status": "failed", "reason": outcome.reason}
+                done(outcome)
+                work.poll()
+                continue
+            outcome.seconds_render = time.perf_counter() - start
+            result_dir = out / "results" / name
+            result_dir.mkdir(parents=True, exist_ok=True)
+            todo = []
+            for calibrator in suite.calibrators:
+                path = result_dir / f"{calibrator}.json"
+                inputs = result_inputs(dataset, calibrator, suite.detector)
+                entry, why = cached_entry(path, inputs)
+                if entry is not None:
+                    results[name][calibrator] = entry
+                    if progress.calibration_done:
+                        progress.calibration_done(name, calibrator, entry, True)
+                    continue
+                if why is not None and progress.cache_refused:
+                    progress.cache_refused(name, calibrator, why)
+                if path.is_symlink():
+                    path.unlink()  # never written through; a regular file is replaced whole
+                todo.append(calibrator)
+            if not todo:
+                done(outcome)
+            else:
+                work.submit(_Job(outcome, dataset, todo, finish, set(todo)), suite.detector)
+            work.poll()
+        work.drain()
+    finally:
+        work.cancel()
     return outcomes, results
 
 

@@ -104,10 +104,14 @@ def run(args: argparse.Namespace) -> int:
         when = "reused" if reused else (f"{seconds:.1f} s" if seconds is not None else "")
         say(f"{name} {calibrator}: {detail} [{when}]")
 
+    def cache_refused(name: str, calibrator: str, why: str) -> None:
+        say(f"results/{name}/{calibrator}.json: {why}; computing it again")
+
     try:
         board = run_benchmark(suite, out, extra, executor=executor, progress=BenchmarkProgress(
             datasets_total=total, dataset_started=started, frame=frame,
-            dataset_done=dataset_done, calibration_done=calibration_done))
+            dataset_done=dataset_done, calibration_done=calibration_done,
+            cache_refused=cache_refused))
     finally:
         for bar in bars.values():
             bar.close()

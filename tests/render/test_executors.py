@@ -89,7 +89,7 @@ def test_a_png_error_waits_for_the_exr_and_leaves_no_temporary_file(tmp_path, mo
 
     from omnisynth.render import encode
 
-    def broken_png(spec, frame_index, layers):
+    def broken_png(spec, frame_index, *rest):  # (layers, and what encode adds)
         raise encode.EncodeError(f"frame {frame_index:04d}: PNG encoding failed")
 
     monkeypatch.setattr(encode, "png_bytes", broken_png)

@@ -1,0 +1,195 @@
+"""The benchmark's result cache (omnisynth/benchmark/runner.py) cannot lie: an edited,
+malformed or stale result file is computed again and the run says so; and the failures a
+benchmark run can meet (a dataset of other settings, every calibration failing, a run that
+stops) leave no leaderboard that is not this run's.
+
+One small suite (quick.toml's base scenario, the omnisynth calibrator alone: a dataset of 8
+views at 320x240 and a 0.1 s calibration) is run once per module; each test works on a copy.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+
+import pytest
+
+from omnisynth.benchmark import BenchmarkProgress, run_benchmark
+from omnisynth.benchmark.runner import canonical_sha256
+from omnisynth.benchmark.suite import parse_suite
+from omnisynth.commands import main
+from omnisynth.render.spec import read_toml
+from omnisynth.validate.calibrators import registry as backends
+from omnisynth.validate.calibrators.base import Calibrator
+from tests.conftest import SCENES
+
+QUICK = SCENES / "benchmark" / "quick.toml"
+LEADERBOARD = ("leaderboard.md", "leaderboard.json", "projection_difference.png",
+               "success.png", "time.png")
+
+
+def small_table(**changes):
+    data = read_toml(QUICK)
+    data["calibrators"] = ["omnisynth"]
+    data["scenarios"] = [data["scenarios"][0]]
+    data.update(changes)
+    return data
+
+
+def small_suite(**changes):
+    return parse_suite(small_table(**changes), backends.names())
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory, mitsuba_llvm):
+    out = tmp_path_factory.mktemp("bench") / "out"
+    out.mkdir()
+    board = run_benchmark(small_suite(), out)
+    return out, board
+
+
+@pytest.fixture
+def run(first_run, tmp_path):
+    """A copy of the first run's folder, and its leaderboard row."""
+    out = tmp_path / "out"
+    shutil.copytree(first_run[0], out)
+    return out, first_run[1]["rows"][0]
+
+
+def result_file(out):
+    return out / "results" / "base-seed7" / "omnisynth.json"
+
+
+def rerun(out):
+    said, reused = [], []
+    progress = BenchmarkProgress(
+        cache_refused=lambda d, c, why: said.append((d, c, why)),
+        calibration_done=lambda d, c, entry, again: reused.append(again))
+    board = run_benchmark(small_suite(), out, progress=progress)
+    return board, said, reused
+
+
+def test_an_untouched_result_is_reused_silently(run):
+    out, row = run
+    board, said, reused = rerun(out)
+    assert said == [] and reused == [True]
+    assert board["rows"][0]["projection_diff_mean_px"] == row["projection_diff_mean_px"]
+
+
+def test_an_edited_mean_is_computed_again_and_said_never_shown(run):
+    out, row = run
+    record = json.loads(result_file(out).read_text())
+    true_mean = record["entry"]["projection_diff_px"]["mean"]
+    assert true_mean > 0.01  # measured 0.23 px: the edit below is visible
+    record["entry"]["projection_diff_px"]["mean"] = 0.001
+    result_file(out).write_text(json.dumps(record))
+    board, said, reused = rerun(out)
+    assert said == [("base-seed7", "omnisynth",
+                     "edited (its checksum does not match its content)")]
+    assert reused == [False]
+    assert board["rows"][0]["projection_diff_mean_px"] == true_mean
+    assert "0.001" not in (out / "leaderboard.md").read_text()
+    fresh = json.loads(result_file(out).read_text())
+    assert fresh["entry"]["projection_diff_px"]["mean"] == true_mean
+
+
+def test_an_edit_with_its_checksum_made_again_is_still_caught_by_the_key(run):
+    out, _ = run
+    record = json.loads(result_file(out).read_text())
+    record["inputs"]["manifest_sha256"] = "0" * 64  # made from another dataset
+    body = {k: v for k, v in record.items() if k != "checksum"}
+    record["checksum"] = canonical_sha256(body)
+    result_file(out).write_text(json.dumps(record))
+    _, said, reused = rerun(out)
+    assert [why for *_, why in said] == [
+        "stale (made from another dataset, code or calibrator settings)"]
+    assert reused == [False]
+
+
+@pytest.mark.parametrize(("content", "why"), [
+    (b'{"key": ', "malformed (not JSON (line 1, column 9: Expecting value))"),
+    (b'{"key": "x", "entry": 5}', "malformed (not a result file with a checksum)"),
+    (b"[" * 100 + b"]" * 100, "malformed (nested more than 64 deep)"),
+    (b'{"a": "\x00"}', "malformed (holds a NUL byte (at byte 7))"),
+    (b" " * (9 << 20), "malformed (9437184 bytes, more than 8 MiB)"),
+])
+def test_a_malformed_result_is_computed_again_and_said(run, content, why):
+    out, row = run
+    result_file(out).write_bytes(content)
+    board, said, reused = rerun(out)
+    assert said == [("base-seed7", "omnisynth", why)] and reused == [False]
+    assert board["rows"][0]["projection_diff_mean_px"] == row["projection_diff_mean_px"]
+
+
+def test_a_result_that_is_a_fifo_is_refused_without_blocking_and_replaced(run):
+    out, _ = run
+    result_file(out).unlink()
+    os.mkfifo(result_file(out))
+    _, said, reused = rerun(out)
+    assert said == [("base-seed7", "omnisynth", "malformed (not a regular file)")]
+    assert reused == [False] and result_file(out).is_file()
+
+
+def test_the_command_says_so_in_one_line(run, tmp_path, capsys):
+    out, _ = run
+    result_file(out).write_text('{"key": ')
+    suite_file = tmp_path / "small.toml"  # small_table() as a file
+    text = QUICK.read_text().replace('detector = "classic"',
+                                     'detector = "classic"\ncalibrators = ["omnisynth"]')
+    suite_file.write_text(text[:text.index('[[scenarios]]\nname = "lens-fisheye220"')])
+    assert read_toml(suite_file) == small_table()
+    assert main(["benchmark", str(suite_file), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if "computing it again" in ln]
+    assert lines == ["results/base-seed7/omnisynth.json: malformed (not JSON (line 1, column "
+                     "9: Expecting value)); computing it again"]
+    assert "Traceback" not in err
+
+
+def test_a_failed_run_leaves_no_older_leaderboard_looking_current(run, monkeypatch):
+    out, _ = run
+    for name in LEADERBOARD:
+        assert (out / name).is_file()
+    import omnisynth.benchmark as bench
+
+    def broken(folder, board):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(bench, "figures", broken)
+    with pytest.raises(OSError):
+        run_benchmark(small_suite(), out)
+    assert [name for name in LEADERBOARD if (out / name).exists()] == []
+    assert result_file(out).is_file()  # the results it is made from stay
+    monkeypatch.undo()
+    run_benchmark(small_suite(), out)  # the next run makes it again
+    assert all((out / name).is_file() for name in LEADERBOARD)
+    assert not (out / ".leaderboard-staging").exists()
+
+
+def test_a_run_whose_every_calibration_fails_still_writes_its_leaderboard(run):
+    out, _ = run
+
+    def broken(given):
+        raise TypeError("broken on purpose")
+
+    backends.calibrators()["test-broken"] = Calibrator("test-broken", "raises", broken)
+    try:
+        suite = parse_suite(small_table(calibrators=["test-broken"]), backends.names())
+        board = run_benchmark(suite, out)
+    finally:
+        del backends.calibrators()["test-broken"]
+    assert board["rows"][0]["success_rate"] == 0.0
+    assert (out / "leaderboard.md").is_file() and (out / "projection_difference.png").is_file()
+    assert not (out / "honesty.png").exists()  # the earlier run's, not this one's
+
+
+def test_a_dataset_of_other_settings_names_what_the_user_can_do(run):
+    out, _ = run
+    table = small_table()
+    table["dataset"]["render"]["spp"] = 3  # the suite changed since the dataset was rendered
+    board = run_benchmark(parse_suite(table, backends.names()), out)
+    reason = board["rows"][0]["failures"][0]
+    assert "--overwrite" not in reason
+    assert "datasets/base-seed7 holds a dataset or files of other settings" in reason
+    assert "delete that folder to render it again, or give another --out" in reason
