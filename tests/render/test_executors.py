@@ -240,3 +240,166 @@ def test_without_memory_for_three_frames_the_frames_are_written_in_the_rendering
     monkeypatch.setattr(executors, "_Writer", no_thread)
     write_dataset(small_spec(), tmp_path, frame_limit=4)
     assert frames_and_files(tmp_path) == frames_and_files(local_reference)
+
+
+@pytest.fixture
+def silent_listener():
+    """A port that accepts TCP connections and never says a word (not Ray)."""
+    import socket
+    import threading
+
+    server = socket.create_server(("127.0.0.1", 0))
+    accepted = []
+
+    def accept():
+        while True:
+            try:
+                accepted.append(server.accept()[0])
+            except OSError:
+                return
+
+    threading.Thread(target=accept, daemon=True).start()
+    yield f"127.0.0.1:{server.getsockname()[1]}"
+    server.close()
+    for conn in accepted:
+        conn.close()
+
+
+@pytest.mark.slow
+def test_a_port_that_is_not_ray_is_refused_in_one_line_within_the_timeout(
+        tmp_path, silent_listener, capsys):
+    """Before: the TCP check passed and Ray then waited over 200 s."""
+    import time
+
+    from omnisynth.render.executors import CONNECT_TIMEOUT_S
+
+    pytest.importorskip("ray")
+    out = tmp_path / "ds"
+    start = time.monotonic()
+    code = main(["render", str(SCENES / "orifl190_calib.toml"), "--out", str(out), *SMALL,
+                 "--executor", "ray", "--ray-address", silent_listener])
+    took = time.monotonic() - start
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert err[0] == (f"omnisynth: error: --ray-address {silent_listener}: nothing answered "
+                      f"as a Ray cluster within {CONNECT_TIMEOUT_S:g} s; start one with 'ray "
+                      "start --head' (its address is HOST:6379 by default) or leave the flag "
+                      "out for a local one")
+    assert took < CONNECT_TIMEOUT_S + 10  # the timeout, plus the spec's own checks
+    assert not out.exists()  # nothing created before the check failed
+
+
+def test_a_refused_port_is_said_at_once():
+    import socket
+
+    pytest.importorskip("ray")
+    with socket.create_server(("127.0.0.1", 0)) as server:
+        port = server.getsockname()[1]
+    with pytest.raises(ExecutorError, match=f"--ray-address 127.0.0.1:{port}: no Ray cluster "
+                                            r"answers there \(Connection refused\)"):
+        RayExecutor(address=f"127.0.0.1:{port}").check()
+
+
+def _ray_clusters_running() -> bool:
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            if b"gcs_server" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                return True
+        except OSError:
+            pass
+    return False
+
+
+@pytest.mark.slow
+def test_auto_with_no_cluster_is_refused_before_anything_is_created(tmp_path, capsys,
+                                                                    monkeypatch):
+    pytest.importorskip("ray")
+    if _ray_clusters_running():
+        pytest.skip("a Ray cluster runs on this machine: 'auto' would find it")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setenv("TMPDIR", str(tmp_path))  # no ray_current_cluster of an earlier head
+    out = tmp_path / "ds"
+    code = main(["render", str(SCENES / "orifl190_calib.toml"), "--out", str(out), *SMALL,
+                 "--executor", "ray", "--ray-address", "auto"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--ray-address auto: not a Ray cluster" in err[0]
+    assert not out.exists()
+
+
+def _session_processes(head_pgid: int, folder: str) -> list[str]:
+    """Live (not zombie) processes of a local head: in its process group or holding a file
+    of its folder."""
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            name = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")[:80]
+            if stat[0] in "ZX":
+                continue
+            if int(stat[2]) == head_pgid:
+                found.append(f"{pid} {name.decode(errors='replace')}")
+                continue
+            for fd in os.listdir(f"/proc/{pid}/fd"):
+                if os.readlink(f"/proc/{pid}/fd/{fd}").startswith(folder + "/"):
+                    found.append(f"{pid} {name.decode(errors='replace')}")
+                    break
+        except (OSError, IndexError):
+            pass
+    return found
+
+
+DRIVER = """
+import os, sys, time
+import ray
+from omnisynth.render.executors import RayExecutor
+executor = RayExecutor(workers=1)
+with executor.session():
+    @ray.remote
+    def pid():
+        return os.getpid()
+    worker = ray.get(pid.remote())
+    print(executor._head.pgid, executor._head.folder, worker, flush=True)
+    time.sleep(600)
+"""
+
+
+@pytest.mark.slow
+def test_a_driver_killed_with_sigkill_leaves_no_ray_process(tmp_path):
+    """Before: ray::DashboardAgent and ray::RuntimeEnvAgent of ray.init's local cluster ran
+    on after the driver's kill -9 (reparented to init)."""
+    import signal
+    import time
+
+    pytest.importorskip("ray")
+    driver = subprocess.Popen([sys.executable, "-c", DRIVER], stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        pgid, folder, worker = driver.stdout.readline().split()
+        before = _session_processes(int(pgid), folder)
+        names = " ".join(before)
+        assert "raylet" in names and "gcs_server" in names, before
+        assert any(p.startswith(worker + " ") for p in before)  # a worker counts too
+    finally:
+        driver.send_signal(signal.SIGKILL)
+        driver.wait()
+    left = before
+    for _ in range(100):  # the watchdog: SIGTERM, then SIGKILL after HEAD_GRACE_S
+        left = _session_processes(int(pgid), folder)
+        if not left and not Path(folder).exists():  # then the folder is removed
+            break
+        time.sleep(0.1)
+    assert left == []
+    assert not Path(folder).exists()
+
+
+@pytest.mark.slow
+def test_a_session_starts_one_local_head_and_ends_it(tmp_path):
+    ray = pytest.importorskip("ray")
+    if ray.is_initialized():
+        pytest.skip("this process already joined a cluster (the module's)")
+    executor = RayExecutor(workers=1)
+    with executor.session():
+        head = executor._head
+        assert ray.is_initialized() and _session_processes(head.pgid, str(head.folder))
+    assert not ray.is_initialized() and executor._head is None
+    assert _session_processes(head.pgid, str(head.folder)) == []
