@@ -12,7 +12,7 @@ import numpy as np
 
 from omnisynth.core.geometry import invert, rigid, rotation_about, transform_points
 from omnisynth.render.cameras import UnifiedCamera
-from omnisynth.render.spec_fields import SpecError
+from omnisynth.render.spec_fields import LoopProgress, SpecError
 from omnisynth.render.spec_types import AroundTargetViews, LookAt, PlacedTarget
 from omnisynth.render.targets import Target
 
@@ -75,32 +75,41 @@ def random_views(camera: UnifiedCamera, placed: PlacedTarget, views: AroundTarge
     x0, x1, y0, y1 = board.bounds()
     centre_target = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
     poses: list[np.ndarray] = []
-    for _ in range(views.max_attempts):
-        theta = math.radians(rng.uniform(*views.off_axis_deg))
-        phi = rng.uniform(0.0, 2 * math.pi)
-        direction = np.array([math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi),
-                              math.cos(theta)])
-        distance = rng.uniform(*views.distance)
-        # target z axis (away from the camera, the face looks along -z) along the line of sight
-        helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0, 1.0, 0])
-        tilt_axis = np.cross(direction, helper)
-        tilt_axis /= np.linalg.norm(tilt_axis)
-        tilt_axis = rotation_about(direction, rng.uniform(0, 2 * math.pi)) @ tilt_axis
-        z_t = rotation_about(tilt_axis, math.radians(rng.uniform(*views.tilt_deg))) @ direction
-        x_t = np.cross(helper, z_t)
-        x_t /= np.linalg.norm(x_t)
-        x_t = rotation_about(z_t, rng.uniform(0, 2 * math.pi)) @ x_t
-        y_t = np.cross(z_t, x_t)
-        rotation = np.stack([x_t, y_t, z_t], axis=1)
-        if board.face_normal()[2] > 0:  # a face towards +z (Kalibr's frame): turn over about x
-            rotation = rotation @ np.diag([1.0, -1.0, -1.0])
-        pose = rigid(rotation, distance * direction - rotation @ centre_target)
-        if board_fully_visible(camera, board, pose, views.margin_px):
-            poses.append(pose)
-            if len(poses) == views.count:
-                return poses
+    with LoopProgress("views", "placing views", views.count, "view") as progress:
+        for attempt in range(1, views.max_attempts + 1):
+            pose = _draw_view(board, centre_target, views, rng)
+            if board_fully_visible(camera, board, pose, views.margin_px):
+                poses.append(pose)
+                if len(poses) == views.count:
+                    progress.update(len(poses), f"{attempt} attempts")
+                    return poses
+            progress.update(len(poses), f"{attempt} attempts")
     raise SpecError(
         f"views: only {len(poses)} of {views.count} poses see the whole board "
         f"'{board.id}' after {views.max_attempts} attempts; allowed ranges to relax: "
         "views.distance (further away), views.off_axis_deg, views.tilt_deg, views.margin_px"
     )
+
+
+def _draw_view(board: Target, centre_target: np.ndarray, views: AroundTargetViews,
+               rng: np.random.Generator) -> np.ndarray:
+    """One random T_cam_target of :func:`random_views` (its draws, in this order)."""
+    theta = math.radians(rng.uniform(*views.off_axis_deg))
+    phi = rng.uniform(0.0, 2 * math.pi)
+    direction = np.array([math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi),
+                          math.cos(theta)])
+    distance = rng.uniform(*views.distance)
+    # target z axis (away from the camera, the face looks along -z) along the line of sight
+    helper = np.array([1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.array([0, 1.0, 0])
+    tilt_axis = np.cross(direction, helper)
+    tilt_axis /= np.linalg.norm(tilt_axis)
+    tilt_axis = rotation_about(direction, rng.uniform(0, 2 * math.pi)) @ tilt_axis
+    z_t = rotation_about(tilt_axis, math.radians(rng.uniform(*views.tilt_deg))) @ direction
+    x_t = np.cross(helper, z_t)
+    x_t /= np.linalg.norm(x_t)
+    x_t = rotation_about(z_t, rng.uniform(0, 2 * math.pi)) @ x_t
+    y_t = np.cross(z_t, x_t)
+    rotation = np.stack([x_t, y_t, z_t], axis=1)
+    if board.face_normal()[2] > 0:  # a face towards +z (Kalibr's frame): turn over about x
+        rotation = rotation @ np.diag([1.0, -1.0, -1.0])
+    return rigid(rotation, distance * direction - rotation @ centre_target)

@@ -14,7 +14,7 @@ from omnisynth.core.geometry import invert, rotation_about, transform_points, un
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.mitsuba_file import scene_file_objects
 from omnisynth.render.poses import look_at, mitsuba_to_world, random_views
-from omnisynth.render.spec_fields import SpecError
+from omnisynth.render.spec_fields import LoopProgress, SpecError
 from omnisynth.render.spec_types import (
     AroundTargetViews,
     DatasetSpec,
@@ -129,11 +129,14 @@ def build_frames(spec: DatasetSpec) -> list[Frame]:
     """Poses and target truth of every frame; a target that no frame sees is an error."""
     frames = []
     stamps = spec.views.timestamps_ns if isinstance(spec.views, TrajectoryViews) else None
-    for index, t_world_cam in enumerate(frame_poses(spec)):
-        t_cam_world = invert(t_world_cam)
-        truths = tuple(target_truth(spec.camera, p, t_cam_world) for p in spec.targets)
-        frames.append(Frame(index=index, T_world_cam=t_world_cam, targets=truths,
-                            timestamp_ns=None if stamps is None else stamps[index]))
+    poses = frame_poses(spec)
+    with LoopProgress("truth", "computing the frames' truth", len(poses), "frame") as progress:
+        for index, t_world_cam in enumerate(poses):
+            t_cam_world = invert(t_world_cam)
+            truths = tuple(target_truth(spec.camera, p, t_cam_world) for p in spec.targets)
+            frames.append(Frame(index=index, T_world_cam=t_world_cam, targets=truths,
+                                timestamp_ns=None if stamps is None else stamps[index]))
+            progress.update(index + 1)
     for k, placed in enumerate(spec.targets):
         if not any(f.targets[k].corners_valid.any() for f in frames):
             raise SpecError(f"targets[{k}] '{placed.board.id}': no view sees any of its corners "

@@ -29,7 +29,16 @@ A spec has these tables (see ``scenes/*.toml`` for complete examples)::
 
 Files a spec names (``scene.mitsuba``, ``views.file``) are relative to the spec's folder;
 their sha256 (and text) go into :attr:`DatasetSpec.inputs`, so the run key changes with them
-and a dataset carries what it was made from (``verify`` parses the spec with them).
+and a dataset carries what it was made from (``verify`` parses the spec with them). So do the
+files a Mitsuba scene includes (text) or loads (meshes, textures: sha256 and size), under the
+rules of render/mitsuba_file.py. Every one is read bounded (omnisynth.core.files: a regular
+file, opened non-blocking, under a cap: MAX_SPEC_BYTES for the spec, MAX_INPUT_BYTES for text,
+MAX_ASSET_BYTES and MAX_ASSETS_BYTES for what a scene loads), so a FIFO or a device is one
+line naming the field, never a hang.
+
+The loops a spec sets are bounded (views.count at most MAX_RANDOM_VIEWS, views.max_attempts
+at most MAX_ATTEMPTS, a trajectory at most render.trajectory.MAX_FRAMES frames) and show
+progress past a second or so of work (render.spec_fields.LoopProgress).
 
 Every value is checked on load; an unknown key or a value outside its range raises
 :class:`SpecError` naming the field (``views.distance``) and the allowed range.
@@ -90,6 +99,13 @@ MIN_VALID_FRACTION = 0.01
 but black (a focal length of 1e-9 px or xi = 1e6 shrink the image circle to under a pixel);
 1 % is a disc of radius 31 px on a 640x480 image, far below any real lens."""
 CURVES = ("srgb", "gamma", "linear")
+MAX_RANDOM_VIEWS = 10_000
+"""Most views ``views.mode = "around_target"`` may ask for: placing a view and computing its
+truth take about 1 ms each here (10,000 views: about 12 s before the first frame, with
+progress); a calibration uses 20 to 500 (before, 100,000 took a 171 s dry run)."""
+MAX_ATTEMPTS = 1_000_000
+"""Most ``views.max_attempts``: an attempt that fails costs about 0.3 ms here, so a spec whose
+views can never fit gives up within about 5 minutes, with progress (1e12 spun for ever)."""
 MAX_SPP = 65536
 """Most samples per pixel a spec or --spp may ask for (a 640x480 frame at 65536 spp takes
 hours here; more is a typo)."""
@@ -593,12 +609,14 @@ def _parse_views(raw: Any, target_ids: set[str], files: Inputs
             raise SpecError(f"views.target: {t['target']!r} is not a target id; targets: "
                             f"{', '.join(sorted(target_ids)) or 'none'}")
         return AroundTargetViews(
-            target=t["target"], count=integer_field(t["count"], "views.count", 1, 100000),
+            target=t["target"], count=integer_field(t["count"], "views.count", 1,
+                                                    MAX_RANDOM_VIEWS),
             distance=_range(t["distance"], "views.distance", 1e-3, 1e3),
             off_axis_deg=_range(t["off_axis_deg"], "views.off_axis_deg", 0.0, 180.0),
             tilt_deg=_range(t["tilt_deg"], "views.tilt_deg", 0.0, 89.0),
             margin_px=number_field(t["margin_px"], "views.margin_px", 0.0),
-            max_attempts=integer_field(t["max_attempts"], "views.max_attempts", 1))
+            max_attempts=integer_field(t["max_attempts"], "views.max_attempts", 1,
+                                       MAX_ATTEMPTS))
     if mode == "list":
         t = take_table(raw, "views", {"mode": ..., "frames": ...})
         if not isinstance(t["frames"], list) or not t["frames"]:

@@ -79,3 +79,48 @@ def vector_field(value: Any, where: str, n: int) -> np.ndarray:
         raise SpecError(f"{where}: must be a list of {n} numbers, got {shown(value)}")
     return np.array([number_field(v, f"{where}[{i}]", -COORDINATE_LIMIT, COORDINATE_LIMIT)
                      for i, v in enumerate(value)])
+
+
+PROGRESS_AFTER = {"views": 3000, "tum": 50_000, "waypoints": 20_000, "truth": 1500}
+"""Steps after which a loop a spec makes long shows progress, by loop: attempts at placing a
+random view (about 0.3 ms each here), TUM lines read (about 15 us), waypoint frames
+interpolated (about 20 us), frames whose truth is computed (about 0.6 ms): about a second of
+work each. A count, not a time, so what a spec prints does not depend on the machine's load
+(the tests compare stderr)."""
+
+
+class LoopProgress:
+    """Progress of a loop whose length a spec sets: nothing for its first
+    ``PROGRESS_AFTER[loop]`` steps, then omnisynth.core.progress's bar (a live bar on a
+    terminal, a plain line a tenth of the way in a file) on stderr. ``update(done, status)``
+    after each step (``done``: the count shown, of ``total``); ``close()`` at the end (a
+    context manager closes it)."""
+
+    def __init__(self, loop: str, desc: str, total: int | None, unit: str) -> None:
+        self.after, self.desc, self.total, self.unit = PROGRESS_AFTER[loop], desc, total, unit
+        self.steps = 0
+        self.bar: Any = None
+
+    def update(self, done: int, status: str | None = None) -> None:
+        """One more step, ``done`` of ``total`` so far (``status`` shown after the count)."""
+        self.steps += 1
+        if self.bar is None:
+            if self.steps <= self.after:
+                return
+            from omnisynth.core.progress import progress_bar
+
+            self.bar = progress_bar(total=self.total, desc=self.desc, unit=self.unit)
+        if status is not None:
+            self.bar.set_postfix_str(status)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        """End the bar, if it opened."""
+        if self.bar is not None:
+            self.bar.close()
+
+    def __enter__(self) -> LoopProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -35,7 +35,7 @@ import numpy as np
 from omnisynth.core.geometry import quaternion_to_rotation, rigid, rotation_to_quaternion
 from omnisynth.core.reporting import shown
 from omnisynth.render.poses import look_at
-from omnisynth.render.spec_fields import COORDINATE_LIMIT, SpecError
+from omnisynth.render.spec_fields import COORDINATE_LIMIT, LoopProgress, SpecError
 from omnisynth.render.spec_types import LookAt, Waypoint
 
 MAX_FRAMES = 1_000_000
@@ -78,7 +78,10 @@ def read_tum(text: str, where: str) -> tuple[tuple[int, ...], tuple[np.ndarray, 
     SpecError naming ``where`` and the line for anything else."""
     stamps: list[int] = []
     poses: list[np.ndarray] = []
-    for number, line in enumerate(text.splitlines(), start=1):
+    lines = text.splitlines()
+    progress = LoopProgress("tum", f"reading {where}", len(lines), "line")
+    for number, line in enumerate(lines, start=1):
+        progress.update(number - 1)
         body = line.split("#", 1)[0].strip()
         if not body:
             continue
@@ -111,6 +114,8 @@ def read_tum(text: str, where: str) -> tuple[tuple[int, ...], tuple[np.ndarray, 
         poses.append(rigid(quaternion_to_rotation(q), np.array(values[:3])))
         if len(stamps) > MAX_FRAMES:
             raise SpecError(f"{where}: more than {MAX_FRAMES} poses")
+    progress.update(len(lines))
+    progress.close()
     if not stamps:
         raise SpecError(f"{where}: no poses (lines 'timestamp tx ty tz qx qy qz qw')")
     return tuple(stamps), tuple(poses)
@@ -156,13 +161,17 @@ def interpolate(waypoints: list[Waypoint], rate_hz: float
     curves = [hermite(times, np.array([getattr(w.view, name) for w in waypoints]), t)
               for name in ("origin", "target", "up")]
     poses = []
+    progress = LoopProgress("waypoints", "interpolating views.waypoints", count, "frame")
     for j in range(count):
+        progress.update(j)
         origin, target, up = (c[j] for c in curves)
         forward = target - origin
         if np.linalg.norm(forward) < 1e-9 or np.linalg.norm(np.cross(forward, up)) < 1e-9:
             raise SpecError(f"views.waypoints: at {t[j]:.6g} s the interpolated origin, target "
                          "and up do not define a frame (move the waypoints' targets or up)")
         poses.append(look_at(LookAt(origin=origin, target=target, up=up)))
+    progress.update(count)
+    progress.close()
     start = round(times[0] * 1e9)
     stamps = tuple(start + round(int(j) * 1e9 / rate_hz) for j in k)
     return stamps, tuple(poses)

@@ -733,3 +733,48 @@ def test_the_children_report_crashes_and_allocations():
     assert isolated(os.abort)[0] == "crashed"
     assert isolated(bytearray, 64 * 2**30)[:2] == ("raised", "MemoryError")
     assert isolated(sum, [1, 2]) == ("ok", 3)
+
+
+# ---------------------------------------------------------------------------------------------
+# one answer: derandomized draws, and the fuzz lane's findings kept as examples
+# ---------------------------------------------------------------------------------------------
+
+
+def test_every_hypothesis_test_in_the_repository_draws_derandomized_by_default():
+    """Each ``@given`` test's settings hold COMMON (derandomize unless OMNISYNTH_FUZZ=1, no
+    example database), so the README's test command and CI give the same answer every run:
+    a hypothesis test elsewhere, or one without COMMON, fails this test."""
+    assert COMMON["derandomize"] is not FUZZ and COMMON["database"] is None
+    root = Path(__file__).resolve().parents[1]
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        text = path.read_text()
+        if "@given" not in text:
+            continue
+        for match in re.finditer(r"((?:^@.*\n)+)^def (\w+)", text, flags=re.MULTILINE):
+            decorators, name = match.groups()
+            if "@given" in decorators:
+                found.append(name)
+                assert path == Path(__file__).resolve(), f"{path}: {name}: move it here"
+                assert re.search(r"@settings\([^)]*\*\*COMMON\)", decorators), \
+                    f"{name}: its @settings must include **COMMON"
+    assert len(found) >= 6, found  # the spec, navigation and calibration-file tests
+
+
+@pytest.mark.parametrize("value", [10**400, -(10**400), 10**19])
+def test_a_huge_integer_in_a_spec_is_one_line_as_the_fuzz_lane_found(tmp_path, value):
+    """The hypothesis test once drew camera.width = 10**400: formatting the value for the
+    error raised OverflowError (int too large to convert to float), a traceback that made the
+    README's test command fail once. Kept as explicit examples, for the camera and a view."""
+    spec = tomllib.loads((SCENES / "orifl190_calib.toml").read_text())
+    for table, key in (("camera", "width"), ("views", "count"), ("views", "max_attempts")):
+        mutated = copy.deepcopy(spec)
+        mutated[table][key] = value
+        (tmp_path / "spec.toml").write_text(dumps_toml(mutated))
+        code, _, err = run_main(["render", str(tmp_path / "spec.toml"), "--out",
+                                 str(tmp_path / "out"), "--dry-run"])
+        shown = f"\n  {table}.{key} = {value}\n  stderr: {err!r}"
+        assert code == 2, shown
+        assert_one_line_refusal(err, shown)
+        assert f"{table}.{key}: " in err and len(err) < 300, shown
+        assert not (tmp_path / "out").exists()

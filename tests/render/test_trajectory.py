@@ -277,3 +277,21 @@ def test_a_fifo_or_a_device_as_the_trajectory_is_refused_without_reading_it(tmp_
         line = in_child(code, timeout=30).strip()
         assert line.startswith("views.file: cannot read ") and line.endswith(
             ": not a regular file"), line
+
+
+def test_a_long_trajectory_reports_progress_while_it_is_read_and_interpolated(monkeypatch,
+                                                                              capsys):
+    """A million-frame trajectory was silent for over a minute; past PROGRESS_AFTER (here 0 steps)
+    reading the TUM file, interpolating waypoints and computing the truth each report."""
+    from omnisynth.render import spec_fields
+
+    for loop in spec_fields.PROGRESS_AFTER:
+        monkeypatch.setitem(spec_fields.PROGRESS_AFTER, loop, 0)
+    stamps, poses = walk_poses(50)
+    read_tum(write_tum(stamps, poses), "views.file")
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[-1].startswith("reading views.file: 51/51 line (100 %)"), lines  # + header
+    build_frames(load_spec(SCENES / "room_sequence.toml"))
+    lines = capsys.readouterr().err.splitlines()
+    assert any(x.startswith("interpolating views.waypoints: 301/301 frame") for x in lines)
+    assert lines[-1].startswith("computing the frames' truth: 301/301 frame"), lines
