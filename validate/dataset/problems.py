@@ -1,8 +1,8 @@
 """How verify finds and says a problem: the values of dataset.json read without raising
 (:func:`get_field`, :func:`matrix_of`), a stored value against the expected one
 (:func:`first_difference`, numbers within :data:`POSE_ATOL`), file names inside the folder
-(:func:`inside_folder`), an EXR's layers and OpenEXR's own error text. Every problem is one line
-that starts with the file it concerns, as a path inside the dataset.
+(:func:`inside_folder`, :func:`safe_name`), an EXR's layers and OpenEXR's own error text.
+Every problem is one line that starts with the file it concerns, as a path inside the dataset.
 """
 
 from __future__ import annotations
@@ -171,6 +171,13 @@ def inside_folder(name: Any) -> bool:
         return False
     path = PurePosixPath(name)
     return not path.is_absolute() and ".." not in path.parts and name == str(path)
+
+
+def safe_name(name: Any) -> bool:
+    """True for one file name (a frame id, which names ``images/<id>.png``): a non-empty
+    string that :func:`inside_folder` accepts and that holds no ``/`` (so not ``.`` or
+    ``..`` either)."""
+    return inside_folder(name) and "/" not in name and name not in (".", "..")
 
 
 short = shown
