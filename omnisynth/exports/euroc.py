@@ -40,7 +40,7 @@ import numpy as np
 
 from omnisynth.core.geometry import rotation_to_quaternion
 from omnisynth.exports.timing import Clock, frame_stamps
-from omnisynth.validate.dataset.load import Dataset
+from omnisynth.validate.dataset.load import Dataset, dataset_file
 from omnisynth.validate.errors import ValidationError
 
 GROUND_TRUTH_HEADER = (
@@ -64,6 +64,13 @@ def gray_image(path: Path) -> np.ndarray:
 def frames(dataset: Dataset) -> list[dict]:
     """The dataset's frame entries (id, image, T_world_cam), in order."""
     return list(dataset.raw["frames"])
+
+
+def image_path(dataset: Dataset, index: int, frame: dict) -> Path:
+    """Frame ``index``'s image, its name checked again where it is read: inside the dataset,
+    symbolic links included (:func:`omnisynth.validate.dataset.load.dataset_file`), whatever
+    ``--no-verify`` skipped."""
+    return dataset_file(dataset.root, frame["image"], f"frames[{index}].image")
 
 
 def ground_truth_rows(dataset: Dataset, stamps: list[int]) -> list[str]:
@@ -102,9 +109,9 @@ def export(dataset: Dataset, out: Path, clock: Clock, named: Path | None = None)
     (cam0 / "data").mkdir(parents=True)
     stamps, rate_hz = frame_stamps(frames(dataset), clock)
     lines = ["#timestamp [ns],filename"]
-    for t, frame in zip(stamps, frames(dataset), strict=True):
+    for k, (t, frame) in enumerate(zip(stamps, frames(dataset), strict=True)):
         if not cv2.imwrite(str(cam0 / "data" / f"{t}.png"),
-                           gray_image(dataset.root / frame["image"])):
+                           gray_image(image_path(dataset, k, frame))):
             raise ValidationError(f"{cam0 / 'data'}: cannot write {t}.png")
         lines.append(f"{t},{t}.png")
     (cam0 / "data.csv").write_text("\n".join(lines) + "\n")

@@ -20,15 +20,18 @@ import numpy as np
 
 from omnisynth.exports.tools import _single_target
 from omnisynth.validate.calibrators.mrcal import SPLINED_LENSMODEL
-from omnisynth.validate.dataset.load import Dataset
+from omnisynth.validate.dataset.load import Dataset, check_frame_id, dataset_file
 from omnisynth.validate.detection.observe import observe
+from omnisynth.validate.errors import ValidationError
 
 
 def corner_rows(dataset: Dataset, truth: bool) -> dict[str, np.ndarray | None]:
     """Frame id -> (W*H, 3) rows (x, y, level; NaN level to skip), None where no board was
     found; from the classic detector or, with ``truth``, the exact corners."""
 
-    rows: dict[str, np.ndarray | None] = {str(f["id"]): None for f in dataset.raw["frames"]}
+    rows: dict[str, np.ndarray | None] = {
+        check_frame_id(f["id"], f"frames[{k}].id", dataset.root): None
+        for k, f in enumerate(dataset.raw["frames"])}
     if truth:
         for tv in dataset.views:
             level = np.where(tv.corners_valid, 0.0, np.nan)
@@ -61,10 +64,16 @@ def export(dataset: Dataset, out: Path, clock: object, truth: bool = False,
     target = _single_target(dataset, "mrcal", ("checkerboard",))
     (out / "images").mkdir()
     names = {}
-    for frame in dataset.raw["frames"]:
-        name = f"images/{frame['id']}.png"
-        shutil.copyfile(dataset.root / frame["image"], out / name)
-        names[str(frame["id"])] = name
+    for k, frame in enumerate(dataset.raw["frames"]):
+        # the file is named after the frame id: one file name, checked here again (--no-verify
+        # skips verify, whose ids could otherwise be ../../outside)
+        frame_id = check_frame_id(frame["id"], f"frames[{k}].id", dataset.root)
+        name = f"images/{frame_id}.png"
+        copy = out / name
+        if copy.parent != out / "images":
+            raise ValidationError(f"frames[{k}].id: {frame_id!r} names no file in images/")
+        shutil.copyfile(dataset_file(dataset.root, frame["image"], f"frames[{k}].image"), copy)
+        names[frame_id] = name
     rows = corner_rows(dataset, truth)
     (out / "corners.vnl").write_text("\n".join(vnl_lines(rows, names)) + "\n")
     cols, rows_n = target["inner_corners"]

@@ -16,13 +16,38 @@ from pathlib import Path
 
 import numpy as np
 
-from omnisynth.exports.euroc import frames, gray_image
-from omnisynth.exports.timing import Clock, frame_stamps
+from omnisynth.exports.euroc import frames, gray_image, image_path
+from omnisynth.exports.timing import MIN_START_NS, Clock, frame_stamps
 from omnisynth.validate.dataset.load import Dataset
+from omnisynth.validate.errors import ValidationError
 
 TOPIC = "/cam0/image_raw"
 MSGTYPE = "sensor_msgs/msg/Image"
 BAG_NAME = "omnisynth.bag"
+LATEST_STAMP_NS = (2**31 - 1) * 10**9 + 999_999_999
+"""Latest stamp the bag holds, 2038-01-19 03:14:07.999999999 UTC: rosbags' ROS1 types take the
+Image header's stamp from builtin_interfaces/msg/Time, whose ``sec`` is an int32
+(rosbags.typesys.stores.empty FIELDDEFS; struct.error past 2**31 - 1 s), while the bag's own
+record time is two uint32 (rosbag1.writer.serialize_time, '<LL'): the int32 is the bound."""
+
+
+def check_stamps(dataset: Dataset, stamps: list[int], clock: Clock) -> None:
+    """ValidationError, before anything is written, when a frame's stamp is before 0 or past
+    :data:`LATEST_STAMP_NS`, naming where it comes from: the sequence's own ``timestamp_ns``
+    or the fixed clock's ``--start-ns`` and ``--rate``."""
+    bad = next((k for k, t in enumerate(stamps) if not 0 <= t <= LATEST_STAMP_NS), None)
+    if bad is None:
+        return
+    own = [f.get("timestamp_ns") for f in frames(dataset)]
+    if own and all(isinstance(t, int) and not isinstance(t, bool) for t in own):
+        shifted = "" if own[0] >= MIN_START_NS else f" + --start-ns {clock.start_ns}"
+        source = f"{dataset.root / 'dataset.json'}: frames[{bad}].timestamp_ns{shifted}"
+    else:
+        source = f"--start-ns {clock.start_ns} (--rate {clock.rate_hz:g})"
+    raise ValidationError(f"{source}: frame {bad} is stamped {stamps[bad]} ns; a ROS1 bag holds "
+                          f"stamps from 0 to {LATEST_STAMP_NS} ns (2**31 s, 2038-01-19: the "
+                          "header stamp's seconds are an int32); export --format euroc has no "
+                          "such limit")
 
 
 def typestore():  # noqa: ANN201 (a rosbags Typestore)
@@ -49,12 +74,13 @@ def export(dataset: Dataset, out: Path, clock: Clock, named: Path | None = None)
     the README names; ``out`` by default); returns a summary."""
     from rosbags.rosbag1 import Writer
 
-    store = typestore()
     stamps = frame_stamps(frames(dataset), clock)[0]  # a sequence keeps its own stamps
+    check_stamps(dataset, stamps, clock)
+    store = typestore()
     with Writer(out / BAG_NAME) as writer:
         connection = writer.add_connection(TOPIC, MSGTYPE, typestore=store)
         for k, (t, frame) in enumerate(zip(stamps, frames(dataset), strict=True)):
-            message = image_message(store, gray_image(dataset.root / frame["image"]), t, k)
+            message = image_message(store, gray_image(image_path(dataset, k, frame)), t, k)
             writer.write(connection, t, store.serialize_ros1(message, MSGTYPE))
     (out / "README.txt").write_text(readme(dataset, named or out))
     return {"frames": len(stamps), "first_ns": stamps[0], "last_ns": stamps[-1],

@@ -27,12 +27,18 @@ import cv2
 import numpy as np
 
 from omnisynth.core.geometry import invert
+from omnisynth.core.reporting import shown
 from omnisynth.render.cameras import CameraModelBase
 from omnisynth.render.dataset_format import EXR_CHANNELS
 from omnisynth.render.exr import read_exr
 from omnisynth.render.targets import Target, target_from_record
 from omnisynth.validate.dataset.load import Dataset as ValidationDataset
-from omnisynth.validate.dataset.load import TargetView, load_dataset
+from omnisynth.validate.dataset.load import (
+    TargetView,
+    check_frame_id,
+    dataset_file,
+    load_dataset,
+)
 from omnisynth.validate.errors import ValidationError
 
 CAMERA_NAME = "cam0"
@@ -77,10 +83,11 @@ class Dataset:
         where = self.root / "dataset.json"
         if raw.get("format") != "omnisynth-dataset":
             raise ValidationError(f"{where}: not an omnisynth dataset (format: expected "
-                                  f"'omnisynth-dataset', got {raw.get('format')!r})")
+                                  f"'omnisynth-dataset', got {shown(raw.get('format'))})")
         try:
             records = list(raw["frames"])
-            ids = [str(r["id"]) for r in records]
+            ids = [check_frame_id(r["id"], f"frames[{k}].id", self.root)
+                   for k, r in enumerate(records)]
             stamps = [r.get("timestamp_ns") for r in records]
             stamps = [None if s is None else int(s) for s in stamps]
             cam_world = np.array([r["T_cam_world"] for r in records], dtype=np.float64)
@@ -90,13 +97,19 @@ class Dataset:
             for poses in (cam_world, world_cam):
                 if records and poses.shape[1:] != (4, 4):
                     raise ValueError(f"a frame's pose has shape {poses.shape[1:]}, not 4x4")
-            files = [(r["image"], r.get("exr")) for r in records]
+            real_root = self.root.resolve()
+            files = [(dataset_file(self.root, r["image"], f"frames[{k}].image", real_root),
+                      None if r.get("exr") is None else
+                      dataset_file(self.root, r["exr"], f"frames[{k}].exr", real_root))
+                     for k, r in enumerate(records)]  # inside the folder, links included
             targets = {t["id"]: target_from_record(t) for t in raw["targets"]}
             world_target = {t["id"]: np.asarray(t["T_world_target"], dtype=np.float64)
                             for t in raw["targets"]}
+        except ValidationError:
+            raise
         except (KeyError, TypeError, IndexError, ValueError) as err:
             raise ValidationError(f"{where}: not an omnisynth dataset ({type(err).__name__}: "
-                                  f"{err})") from None
+                                  f"{shown(str(err), 120)})") from None
         self._by_id = {fid: k for k, fid in enumerate(ids)}
         if len(self._by_id) != len(ids):
             twice = sorted({fid for fid in ids if ids.count(fid) > 1})
@@ -237,9 +250,9 @@ class Frame:
         self.timestamp_ns: int | None = dataset._stamps[index]
         self.camera_name: str = CAMERA_NAME
         self.targets: dict[str, TargetView] = dict(dataset._views[self.id])
-        image, exr = dataset._files[index]
-        self.image_path: Path = dataset.root / image
-        self.exr_path: Path | None = None if exr is None else dataset.root / exr
+        self.image_path: Path
+        self.exr_path: Path | None
+        self.image_path, self.exr_path = dataset._files[index]  # checked: inside the folder
 
     def __repr__(self) -> str:
         stamp = "" if self.timestamp_ns is None else f", t={self.timestamp_ns} ns"

@@ -219,3 +219,35 @@ def test_import_omnisynth_is_cheap_and_load_is_lazy():
     assert "load" in dir(omnisynth)
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):
         _ = omnisynth.nothing
+
+
+@pytest.mark.parametrize("key, name", [("exr", "../../etc/passwd"), ("exr", "/etc/passwd"),
+                                       ("image", "../secret.png"), ("exr", "exr/0\x00.exr")])
+def test_file_names_that_leave_the_folder_are_refused(tmp_path, key, name):
+    """A frame's image and EXR are read only inside the dataset (Frame.image / .layers opened
+    root / name before)."""
+    from tests.validate.dataset.test_load import rewrite, write_tiny_dataset
+
+    root = tmp_path / "ds"
+    write_tiny_dataset(root)
+    def change(raw: dict) -> None:
+        for frame in raw["frames"]:
+            frame["exr"] = f"exr/{frame['id']}.exr"
+        raw["frames"][1][key] = name
+
+    rewrite(root, change)
+    with pytest.raises(ValidationError, match=rf"frames\[1\]\.{key}: ") as caught:
+        omnisynth.load(root)
+    assert "\n" not in str(caught.value)
+
+
+def test_an_exr_linked_out_of_the_folder_is_refused(tmp_path):
+    from tests.validate.dataset.test_load import rewrite, write_tiny_dataset
+
+    root = tmp_path / "ds"
+    write_tiny_dataset(root)
+    (root / "exr").mkdir()
+    (root / "exr" / "0000.exr").symlink_to("/etc/passwd")
+    rewrite(root, lambda raw: raw["frames"][0].update(exr="exr/0000.exr"))
+    with pytest.raises(ValidationError, match=r"frames\[0\]\.exr: 'exr/0000.exr' leads outside"):
+        omnisynth.load(root)
