@@ -141,3 +141,34 @@ def test_the_quick_suite_end_to_end_then_a_rerun_reuses_everything(tmp_path, cap
     assert rows["base", "test-broken"]["success_rate"] == 0.0
     assert "TypeError: broken on purpose" in rows["base", "test-broken"]["failures"][0]
     assert rows["base", "omnisynth"]["success_rate"] == 1.0
+
+
+def _without_times(value):
+    """leaderboard.json as compared: every ``seconds`` and ``wall_seconds`` left out."""
+    if isinstance(value, dict):
+        return {k: _without_times(v) for k, v in value.items()
+                if k not in ("seconds", "wall_seconds")}
+    if isinstance(value, list):
+        return [_without_times(v) for v in value]
+    return value
+
+
+@pytest.mark.slow
+def test_on_ray_the_leaderboard_is_the_local_runs_times_aside(tmp_path, capsys):
+    """issue 27, item 4: renders, detection and every calibration as Ray tasks (2 workers of
+    a local head) give the local run's leaderboard.json, exactly, but for the times (NaN
+    compared as NaN: json.loads gives nan for both, and their text is the same)."""
+    pytest.importorskip("ray")
+    local, ray = tmp_path / "local", tmp_path / "ray"
+    assert main(["benchmark", str(QUICK), "--out", str(local)]) == 0
+    assert main(["benchmark", str(QUICK), "--out", str(ray), "--executor", "ray",
+                 "--workers", "2"]) == 0
+    boards = [json.loads((out / "leaderboard.json").read_text()) for out in (local, ray)]
+    assert json.dumps(_without_times(boards[0])) == json.dumps(_without_times(boards[1]))
+    assert any(row["succeeded"] for row in boards[0]["rows"])  # not two empty boards
+    for name in ("base-seed7", "lens-fisheye220-seed7"):  # the same renders, too
+        files = [json.loads((out / "datasets" / name / "dataset.json").read_text())["files"]
+                 for out in (local, ray)]
+        frames = [{k: v for k, v in f.items() if k.startswith(("images/", "exr/"))}
+                  for f in files]
+        assert frames[0] and frames[0] == frames[1]
