@@ -21,10 +21,13 @@ of a chosen sigma (pixels), so that calibration can be studied apart from detect
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from omnisynth.validate.detection.homographies import fit_homographies, transform
 
 
 @dataclass(frozen=True)
@@ -123,34 +126,107 @@ def _neighbour_distances(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return small, large
 
 
-def _refine_in_patch(image: np.ndarray, grid: np.ndarray, j: int, i: int, spacing: int,
-                     iterations: int) -> np.ndarray | None:
-    """Corner (j, i) refined in its rectified patch of ``spacing`` pixels a square, or None
-    where the homography or any pass's cornerSubPix fails."""
+MAX_MOSAIC_ROWS = 30000
+"""Rows of one resampled mosaic of patches: ``cv2.remap`` takes maps below SHRT_MAX (32767)
+rows (modules/imgproc/src/imgwarp.cpp)."""
+
+
+def _neighbourhood_homographies(grid: np.ndarray, spacing: np.ndarray
+                                ) -> tuple[np.ndarray, np.ndarray]:
+    """For each corner (j, i) of ``grid`` (rows, cols, 2), the homography (rows * cols, 3, 3)
+    taking its up to 3 x 3 grid neighbourhood onto a regular grid of ``spacing[j, i]``
+    pixels, corner (j + dj, i + di) at (s (di + 1.5), s (dj + 1.5)); and where it exists."""
     rows, cols = grid.shape[:2]
+    src = np.full((rows, cols, 9, 2), np.nan)
+    dst = np.zeros((rows, cols, 9, 2))
+    offsets = [(dj, di) for dj in (-1, 0, 1) for di in (-1, 0, 1)]
+    padded = np.full((rows + 2, cols + 2, 2), np.nan)
+    padded[1:-1, 1:-1] = grid
+    for k, (dj, di) in enumerate(offsets):
+        src[:, :, k] = padded[1 + dj:rows + 1 + dj, 1 + di:cols + 1 + di]
+        dst[:, :, k, 0] = spacing * (di + 1.5)
+        dst[:, :, k, 1] = spacing * (dj + 1.5)
+    src, dst = src.reshape(-1, 9, 2), dst.reshape(-1, 9, 2)
+    return fit_homographies(src, dst, np.isfinite(src).all(axis=2))
+
+
+def _window_margin(half_window: np.ndarray) -> np.ndarray:
+    """Pixels around a patch's centre that cornerSubPix can read: a start moves at most a
+    half-window before it counts as not converged, and the window around it reaches another
+    half-window plus the one-pixel border of its gradients; one more for the interpolation."""
+    return 2 * half_window + 3
+
+
+CELL_STEP = 16
+"""Cell sizes of the mosaic are rounded up to a multiple of this (pixels): patches of many
+sizes share a few mosaics, each wasting at most this many rows and columns per cell."""
+
+
+def _refine_cells(image: np.ndarray, inverse: np.ndarray, size: np.ndarray,
+                  half_window: np.ndarray, cell: int) -> tuple[np.ndarray, np.ndarray]:
+    """cornerSubPix in the central ``cell`` x ``cell`` pixels of n patches (patch size
+    ``size``, patch-to-image homographies ``inverse`` (n, 3, 3)), resampled into one mosaic of
+    n cells stacked in rows; returns the refined points in the image and where cornerSubPix
+    converged."""
+    n = len(inverse)
+    offset = (size // 2 - cell // 2).astype(np.float32)  # cell pixel x is patch x + offset
+    axis = np.arange(cell, dtype=np.float32)
+    px = axis[None, None, :] + offset[:, None, None]  # (n, 1, cell): patch x of each cell x
+    py = axis[None, :, None] + offset[:, None, None]  # (n, cell, 1)
+    h = inverse.astype(np.float32)  # maps in float32, as remap takes them (1/32 px steps)
+    w = h[:, 2, 0, None, None] * px + h[:, 2, 1, None, None] * py + h[:, 2, 2, None, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        map_x = ((h[:, 0, 0, None, None] * px + h[:, 0, 1, None, None] * py
+                  + h[:, 0, 2, None, None]) / w).reshape(-1, cell)
+        map_y = ((h[:, 1, 0, None, None] * px + h[:, 1, 1, None, None] * py
+                  + h[:, 1, 2, None, None]) / w).reshape(-1, cell)
+    mosaic = cv2.remap(image, map_x, map_y, cv2.INTER_CUBIC, borderMode=cv2.BORDER_CONSTANT,
+                       borderValue=0)
+    stack = cell * np.arange(n)
+    centre = size / 2 - offset  # the patch centre in its cell
+    begin = np.stack([centre, centre + stack], axis=1).astype(np.float32)
+    moved = np.full_like(begin, np.nan)
+    for hw in np.unique(half_window):
+        these = half_window == hw
+        moved[these] = cv2.cornerSubPix(mosaic, begin[these].reshape(-1, 1, 2).copy(),
+                                        (int(hw), int(hw)), (-1, -1),
+                                        _SUBPIX_CRITERIA).reshape(-1, 2)
+    ok = ~(moved == begin).all(axis=1) & np.isfinite(moved).all(axis=1)
+    local = moved.astype(np.float64) + np.stack([offset, offset - stack], axis=1)
+    refined = transform(inverse, local)
+    return refined, ok & np.isfinite(refined).all(axis=1)
+
+
+def _refine_in_patches(image: np.ndarray, points: np.ndarray, homographies: np.ndarray,
+                       spacing: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One pass of cornerSubPix in each corner's rectified patch, all corners at once.
+
+    Corner k's patch (3 s_k pixels a side, s_k = ``spacing[k]``) is the image resampled
+    (bicubic, black outside the image) through its homography shifted to put the corner at
+    the patch centre, exactly as ``cv2.warpPerspective`` would write it; cornerSubPix runs
+    there from the centre with a half-window of 0.4 s_k. Only the part of each patch that
+    cornerSubPix can read (:func:`_window_margin` around the centre) is resampled, into one
+    cell of a mosaic (one ``cv2.remap`` for all corners, cells on the patches' own integer
+    pixels), and cornerSubPix runs once per half-window over the mosaic. Returns the
+    refined points mapped back (N, 2) and where cornerSubPix converged (:func:`_subpix`'s
+    rule)."""
     size = 3 * spacing
-    half_window = int(round(0.4 * spacing))
-    src, dst = [], []
-    for dj in (-1, 0, 1):
-        for di in (-1, 0, 1):
-            if 0 <= j + dj < rows and 0 <= i + di < cols:
-                src.append(grid[j + dj, i + di])
-                dst.append((spacing * (di + 1.5), spacing * (dj + 1.5)))
-    homography, _ = cv2.findHomography(np.array(src), np.array(dst), 0)
-    if homography is None or not np.isfinite(homography).all():
-        return None
-    point = grid[j, i]
-    centre = np.array([size / 2, size / 2])
-    for _ in range(iterations):
-        q = cv2.perspectiveTransform(point.reshape(1, 1, 2), homography).reshape(2)
-        shift = np.array([[1.0, 0, size / 2 - q[0]], [0, 1.0, size / 2 - q[1]], [0, 0, 1]])
-        h = shift @ homography
-        patch = cv2.warpPerspective(image, h, (size, size), flags=cv2.INTER_CUBIC)
-        refined = _subpix(patch, centre, half_window)
-        if refined is None:
-            return None
-        point = cv2.perspectiveTransform(refined.reshape(1, 1, 2), np.linalg.inv(h)).reshape(2)
-    return point if np.isfinite(point).all() else None
+    half_window = np.rint(0.4 * spacing).astype(int)
+    margin = _window_margin(half_window)
+    q = transform(homographies, points)
+    shifted = homographies.copy()
+    shifted[:, :2] += (size[:, None] / 2 - q)[:, :, None] * homographies[:, 2:3, :]
+    inverse = np.linalg.inv(shifted)
+    refined = np.full_like(points, np.nan)
+    converged = np.zeros(len(points), dtype=bool)
+    cells = CELL_STEP * -(-(2 * margin + 1) // CELL_STEP)  # a few cell sizes, not one each
+    for cell in np.unique(cells):
+        members = np.flatnonzero(cells == cell)
+        for first in range(0, len(members), max(1, MAX_MOSAIC_ROWS // int(cell))):
+            chosen = members[first:first + MAX_MOSAIC_ROWS // int(cell)]
+            refined[chosen], converged[chosen] = _refine_cells(
+                image, inverse[chosen], size[chosen], half_window[chosen], int(cell))
+    return refined, converged
 
 
 def refine_corners_with_status(gray: np.ndarray, corners: np.ndarray, cols: int, rows: int,
@@ -172,6 +248,10 @@ def refine_corners_with_status(gray: np.ndarray, corners: np.ndarray, cols: int,
     shrunk, 2, at most 1.07 px; on the rendered paper's lens the error against the truth
     went from mean 0.089 / max 0.299 px to 0.086 / 0.299).
 
+    The homographies are fitted as one batch (:mod:`.homographies`) and the patches of one
+    size resampled and refined as one mosaic (:func:`_refine_in_patches`): the same
+    operations as one OpenCV call per corner, without the calls' cost.
+
     No corner is kept unrefined. Where the patch refinement fails (no homography, or a pass
     whose cornerSubPix does not converge, :func:`_subpix`), the corner is refined in the image
     from OpenCV's corner with a half-window of 0.4 x its smallest distance to a 4-neighbour
@@ -181,20 +261,23 @@ def refine_corners_with_status(gray: np.ndarray, corners: np.ndarray, cols: int,
     grid = corners.reshape(rows, cols, 2).astype(np.float64)
     image = gray.astype(np.float32)
     smallest, largest = _neighbour_distances(grid)
-    out = np.full_like(grid, np.nan)
-    status = np.full((rows, cols), DROPPED)
-    for j in range(rows):
-        for i in range(cols):
-            size = max(spacing, int(np.ceil(largest[j, i])))
-            point = _refine_in_patch(image, grid, j, i, size, iterations)
-            if point is not None:
-                out[j, i], status[j, i] = point, REFINED_IN_PATCH
-                continue
-            half_window = max(2, int(round(0.4 * smallest[j, i])))
-            point = _subpix(image, grid[j, i], half_window)
-            if point is not None:
-                out[j, i], status[j, i] = point, REFINED_IN_IMAGE
-    return Refinement(out.reshape(-1, 2), status.ravel())
+    sizes = np.maximum(spacing, np.ceil(largest)).astype(int)
+    homographies, in_patch = _neighbourhood_homographies(grid, sizes)
+    sizes, points = sizes.ravel(), grid.reshape(-1, 2).copy()
+    for _ in range(iterations):
+        chosen = np.flatnonzero(in_patch)
+        refined, converged = _refine_in_patches(image, points[chosen], homographies[chosen],
+                                                sizes[chosen])
+        points[chosen] = refined
+        in_patch[chosen[~converged]] = False
+    out = np.where(in_patch[:, None], points, np.nan)
+    status = np.where(in_patch, REFINED_IN_PATCH, DROPPED)
+    for k in np.flatnonzero(~in_patch):
+        half_window = max(2, int(round(0.4 * smallest.ravel()[k])))
+        point = _subpix(image, grid.reshape(-1, 2)[k], half_window)
+        if point is not None:
+            out[k], status[k] = point, REFINED_IN_IMAGE
+    return Refinement(out, status)
 
 
 def refine_corners(gray: np.ndarray, corners: np.ndarray, cols: int, rows: int,
@@ -211,28 +294,52 @@ found by sb and classic, boards up to the image circle's rim); a detector's slip
 another feature is a sizeable fraction of a square or more."""
 
 
-def _predicted(pixels: np.ndarray, ii: np.ndarray, jj: np.ndarray, k: int, usable: np.ndarray
-               ) -> tuple[np.ndarray, float] | None:
-    """Where corner k lies by the homography (grid -> image) of its usable neighbours
-    within one square (two where one gives fewer than 6), and the local spacing (the median
-    distance from there to its 4-neighbours); None where fewer than 4 neighbours remain."""
-    for reach in (1, 2):
-        near = (np.abs(ii - ii[k]) <= reach) & (np.abs(jj - jj[k]) <= reach) & usable
-        near[k] = False
-        if near.sum() >= 6:
-            break
-    if near.sum() < 4:
-        return None
-    grid = np.stack([ii[near], jj[near]], axis=1).astype(np.float64)
-    homography, _ = cv2.findHomography(grid, pixels[near], 0)
-    if homography is None:
-        return None
-    q = homography @ np.array([ii[k], jj[k], 1.0])
-    predicted = q[:2] / q[2]
-    adjacent = near & (np.abs(ii - ii[k]) + np.abs(jj - jj[k]) == 1)
-    # from where the corner should be: a slipped corner must not stretch its own yardstick
-    steps = np.linalg.norm(pixels[adjacent] - predicted, axis=1)
-    spacing = float(np.median(steps)) if len(steps) else float("inf")
+def _neighbour_sets(ii: np.ndarray, jj: np.ndarray, usable: np.ndarray, reach: int
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """For every corner, the indices (N, (2 reach + 1)^2 - 1) of its grid neighbours within
+    ``reach`` squares (-1 outside the grid) and which of them are usable."""
+    cols, rows = int(ii.max()) + 1, int(jj.max()) + 1
+    offsets = [(dj, di) for dj in range(-reach, reach + 1) for di in range(-reach, reach + 1)
+               if (dj, di) != (0, 0)]
+    index = np.full((len(ii), len(offsets)), -1)
+    for k, (dj, di) in enumerate(offsets):
+        j, i = jj + dj, ii + di
+        inside = (j >= 0) & (j < rows) & (i >= 0) & (i < cols)
+        index[inside, k] = (j * cols + i)[inside]
+    return index, (index >= 0) & usable[np.maximum(index, 0)]
+
+
+def _predicted_all(pixels: np.ndarray, ii: np.ndarray, jj: np.ndarray, usable: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Where each usable corner lies by the homography (grid -> image) of its usable
+    neighbours within one square (two where one gives fewer than 6), and the local spacing
+    (the median distance from there to its usable 4-neighbours); NaN where fewer than 4
+    neighbours remain (the homographies fitted as one batch, :mod:`.homographies`)."""
+    predicted = np.full_like(pixels, np.nan)
+    spacing = np.full(len(pixels), np.nan)
+    grid = np.stack([ii, jj], axis=1).astype(np.float64)
+    near_1, use_1 = _neighbour_sets(ii, jj, usable, 1)
+    wide = use_1.sum(axis=1) < 6
+    for reach, corners in ((1, np.flatnonzero(usable & ~wide)),
+                           (2, np.flatnonzero(usable & wide))):
+        if not len(corners):
+            continue
+        near, use = _neighbour_sets(ii, jj, usable, reach) if reach == 2 else (near_1, use_1)
+        near, use = near[corners], use[corners]
+        homography, ok = fit_homographies(grid[np.maximum(near, 0)],
+                                          pixels[np.maximum(near, 0)], use)
+        ok &= use.sum(axis=1) >= 4
+        where = transform(homography, grid[corners])
+        predicted[corners[ok]] = where[ok]
+        step = np.abs(ii[np.maximum(near, 0)] - ii[corners, None]) + np.abs(
+            jj[np.maximum(near, 0)] - jj[corners, None])
+        adjacent = use & (step == 1)
+        distance = np.linalg.norm(pixels[np.maximum(near, 0)] - where[:, None, :], axis=2)
+        distance[~adjacent] = np.nan
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: no 4-neighbour
+            median = np.nanmedian(distance, axis=1)
+        spacing[corners[ok]] = np.where(np.isfinite(median), median, np.inf)[ok]
     return predicted, spacing
 
 
@@ -253,11 +360,9 @@ def inconsistent_corners(corners: np.ndarray, cols: int, rows: int,
     jj, ii = np.divmod(np.arange(cols * rows), cols)
     bad = ~np.isfinite(pixels).all(axis=1)
     while not bad.all():
-        error = np.zeros(cols * rows)
-        for k in np.flatnonzero(~bad):
-            found = _predicted(pixels, ii, jj, k, ~bad)
-            if found is not None:
-                error[k] = np.linalg.norm(found[0] - pixels[k]) / found[1]
+        predicted, spacing = _predicted_all(pixels, ii, jj, ~bad)
+        error = np.linalg.norm(predicted - pixels, axis=1) / spacing
+        error = np.where(np.isfinite(error), error, 0.0)
         worst = int(np.argmax(error))
         if not error[worst] > tolerance:
             break

@@ -10,14 +10,17 @@ calibrates with the object points of the ids found.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
 
 from omnisynth.validate.dataset.load import Dataset, TargetView
-from omnisynth.validate.detection.checkerboard import noisy_truth
+from omnisynth.validate.detection.checkerboard import Detection, noisy_truth
 from omnisynth.validate.detection.fiducial import IdDetection
 from omnisynth.validate.detection.registry import (
     checkerboard_detectors,
@@ -148,16 +151,34 @@ def _fiducial_view(tv: TargetView, detection: IdDetection | None, source: str,
     return View(tv.view_id, tv.object_points[rows], pixels, corner_ids=tv.ids[rows])
 
 
+def detection_workers() -> int:
+    """Threads that detect views side by side: the cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def observe(dataset: Dataset, source: str, detectors: tuple[str, ...] | None = None,
             noise_sigma: float = 0.0, seed: int = 0,
-            progress: Callable[[str], None] | None = None
+            progress: Callable[[str], None] | None = None, workers: int | None = None
             ) -> tuple[list[View], dict[str, DetectorStats]]:
     """Views for calibration from ``source`` ('classic', 'sb' or 'truth'), and the statistics
     of every image detector in ``detectors`` against the analytic corners.
 
     ``source`` and ``detectors`` name the checkerboard detectors; a fiducial target is always
     found by its own detector (its type's name in the statistics), which runs whenever the
-    views come from the images or ``detectors`` asks for statistics."""
+    views come from the images or ``detectors`` asks for statistics.
+
+    The images are read and searched in ``workers`` threads (default: one per core,
+    :func:`detection_workers`), views in any order; the results are then taken in the
+    dataset's order, so views, statistics, progress and the noise drawn for ``truth`` are
+    those of one thread. Threads, not processes: OpenCV releases the GIL in its calls (the
+    PNG decoding, the corner search, the resampling and cornerSubPix, most of a view's time),
+    and a forked process hangs in OpenCV's first parallel call once the parent has used
+    OpenCV's thread pool (measured here with OpenCV 5.1, pthreads back end), while a spawned
+    one pays Python's and OpenCV's imports again (about 0.5 s, a view costs about 10 ms).
+    """
     if detectors is None:
         detectors = checkerboard_detectors()
     if source == "truth" and not noise_sigma >= 0:
@@ -165,47 +186,67 @@ def observe(dataset: Dataset, source: str, detectors: tuple[str, ...] | None = N
     stats = {d: DetectorStats(d) for d in detectors}
     rng = np.random.default_rng(seed)
     views: list[View] = []
-    for tv in dataset.views:
-        if fiducial_detector(tv.target_type) is not None:
-            view = _observe_fiducial(tv, source, detectors, noise_sigma, rng, stats)
-        else:
-            view = _observe_checkerboard(tv, source, detectors, noise_sigma, rng, stats)
-        if view is not None:
-            views.append(view)
-        if progress:
-            progress(tv.view_id)
+
+    def found(tv: TargetView) -> Any:
+        return _find(tv, source, detectors)
+
+    workers = workers or detection_workers()
+    with ThreadPoolExecutor(max(1, min(workers, len(dataset.views))),
+                            thread_name_prefix="omnisynth-detect") as pool:
+        for tv, raw in zip(dataset.views, pool.map(found, dataset.views), strict=True):
+            if fiducial_detector(tv.target_type) is not None:
+                view = _observe_fiducial(tv, raw, source, detectors, noise_sigma, rng, stats)
+            else:
+                view = _observe_checkerboard(tv, raw, source, detectors, noise_sigma, rng,
+                                             stats)
+            if view is not None:
+                views.append(view)
+            if progress:
+                progress(tv.view_id)
     if all(fiducial_detector(tv.target_type) is not None for tv in dataset.views):
         stats = {k: v for k, v in stats.items() if v.fiducial}  # no checkerboard to report
     return views, stats
 
 
-def _observe_checkerboard(tv: TargetView, source: str, detectors: tuple[str, ...],
-                          noise_sigma: float, rng: np.random.Generator,
-                          stats: dict[str, DetectorStats]) -> View | None:
+def _find(tv: TargetView, source: str, detectors: tuple[str, ...]) -> Any:
+    """The image work of one view (thread-safe: it reads only the view): a fiducial
+    target's IdDetection, or a checkerboard's Detection by detector name (the ones of
+    ``detectors``, and ``source`` unless it is the truth); None where no image is needed."""
+    if fiducial_detector(tv.target_type) is not None:
+        if not detectors and source == "truth":
+            return None
+        return fiducial_detector(tv.target_type).find(_gray(tv), tv.target)
+    names = list(detectors) + ([source] if source != "truth" and source not in detectors
+                               else [])
+    if not names:
+        return None
+    gray = _gray(tv)
     cols, rows = tv.inner_corners
-    gray = _gray(tv) if detectors or source != "truth" else None
-    chosen = None
+    return {name: detect_view(gray, tv.corners_px, cols, rows, name) for name in names}
+
+
+def _observe_checkerboard(tv: TargetView, detected: dict[str, Detection] | None, source: str,
+                          detectors: tuple[str, ...], noise_sigma: float,
+                          rng: np.random.Generator, stats: dict[str, DetectorStats]
+                          ) -> View | None:
     for name in detectors:
-        det = detect_view(gray, tv.corners_px, cols, rows, name)
+        det = detected[name]
         stats[name].per_view[tv.view_id] = {
             "found": det.found, "error_mean_px": det.error_mean_px,
             "error_max_px": det.error_max_px}
-        if name == source:
-            chosen = det
     if source == "truth":
         chosen = noisy_truth(tv.corners_px, noise_sigma, rng)
-    elif chosen is None:
-        chosen = detect_view(gray, tv.corners_px, cols, rows, source)
+    else:
+        chosen = detected[source]
     return View(tv.view_id, tv.object_points, chosen.corners) if chosen.found else None
 
 
-def _observe_fiducial(tv: TargetView, source: str, detectors: tuple[str, ...],
-                      noise_sigma: float, rng: np.random.Generator,
-                      stats: dict[str, DetectorStats]) -> View | None:
+def _observe_fiducial(tv: TargetView, detection: IdDetection | None, source: str,
+                      detectors: tuple[str, ...], noise_sigma: float,
+                      rng: np.random.Generator, stats: dict[str, DetectorStats]
+                      ) -> View | None:
     name = tv.target_type
-    detection = None
-    if detectors or source != "truth":
-        detection = fiducial_detector(name).find(_gray(tv), tv.target)
+    if detection is not None:
         entry = match_by_id(tv, detection)
         rows, errors, _ = entry.pop("_matched")
         if detectors:

@@ -111,7 +111,8 @@ def test_where_the_patch_refinement_fails_the_corner_is_refined_in_the_image(mon
 
     gray, truth = _board_image(5, 4)
     start = truth + np.random.default_rng(2).normal(0.0, 0.3, truth.shape)
-    monkeypatch.setattr(checkerboard, "_refine_in_patch", lambda *args: None)
+    monkeypatch.setattr(checkerboard, "_refine_in_patches", lambda image, points, *args: (
+        np.full_like(points, np.nan), np.zeros(len(points), dtype=bool)))
     result = checkerboard.refine_corners_with_status(gray, start, 5, 4)
     assert np.all(result.status == checkerboard.REFINED_IN_IMAGE)
     # squares seen square-on: cornerSubPix in the image is as good as in the patch (measured
@@ -189,3 +190,69 @@ def test_a_missing_corner_is_flagged_and_fits_no_neighbour():
     assert checked_grid(grid.copy(), 6, 4) is None  # a calibration wants every corner
     grid[20] += [-8.0, 3.0]
     assert inconsistent_corners(grid, 6, 4)[20]
+
+
+def _refine_one_at_a_time(gray: np.ndarray, corners: np.ndarray, cols: int, rows: int
+                          ) -> np.ndarray:
+    """The refinement as first written, one OpenCV call per corner: findHomography of the
+    3x3 neighbourhood, warpPerspective (bicubic) of the whole 3 s patch, cornerSubPix, twice
+    (the reference the batched mosaic must reproduce; NaN where a pass fails)."""
+    from omnisynth.validate.detection.checkerboard import (
+        RECTIFIED_SPACING_PX,
+        _neighbour_distances,
+        _subpix,
+    )
+
+    grid = corners.reshape(rows, cols, 2).astype(np.float64)
+    image = gray.astype(np.float32)
+    _, largest = _neighbour_distances(grid)
+    out = np.full_like(grid, np.nan)
+    for j in range(rows):
+        for i in range(cols):
+            s = max(RECTIFIED_SPACING_PX, int(np.ceil(largest[j, i])))
+            size, hw = 3 * s, int(round(0.4 * s))
+            src = [grid[j + dj, i + di] for dj in (-1, 0, 1) for di in (-1, 0, 1)
+                   if 0 <= j + dj < rows and 0 <= i + di < cols]
+            dst = [(s * (di + 1.5), s * (dj + 1.5)) for dj in (-1, 0, 1) for di in (-1, 0, 1)
+                   if 0 <= j + dj < rows and 0 <= i + di < cols]
+            h0, _ = cv2.findHomography(np.array(src), np.array(dst), 0)
+            point = grid[j, i]
+            for _ in range(2):
+                q = cv2.perspectiveTransform(point.reshape(1, 1, 2), h0).reshape(2)
+                h = np.array([[1.0, 0, size / 2 - q[0]], [0, 1.0, size / 2 - q[1]],
+                              [0, 0, 1]]) @ h0
+                patch = cv2.warpPerspective(image, h, (size, size), flags=cv2.INTER_CUBIC)
+                refined = _subpix(patch, np.array([size / 2, size / 2]), hw)
+                if refined is None:
+                    point = np.full(2, np.nan)
+                    break
+                point = cv2.perspectiveTransform(refined.reshape(1, 1, 2),
+                                                 np.linalg.inv(h)).reshape(2)
+            out[j, i] = point
+    return out.reshape(-1, 2)
+
+
+def test_the_batched_refinement_is_the_one_corner_at_a_time_refinement():
+    """One mosaic per pass (only the window cornerSubPix reads resampled) against one
+    warpPerspective and one cornerSubPix per corner: the same corners within 1e-3 px (what is
+    left is remap's float32 maps against warpPerspective's double ones, both quantised to
+    1/32 px; measured 2e-4 px on the rendered paper's lens), on the sharp board and on the
+    board seen in perspective, its squares growing from about 60 to 80 px across (several
+    patch sizes and half-windows in one pass)."""
+    from omnisynth.validate.detection import checkerboard
+
+    gray, truth = _board_image(7, 5)
+    tilt = np.array([[1.6, 0.1, 0.0], [0.0, 1.4, 10.0], [-0.8e-3, 0.0, 1.0]])
+    seen = cv2.warpPerspective(gray, tilt, (640, 480), flags=cv2.INTER_CUBIC)
+    seen_truth = cv2.perspectiveTransform(truth.reshape(-1, 1, 2), tilt).reshape(-1, 2)
+    rng = np.random.default_rng(3)
+    for image, corners in ((gray, truth), (seen, seen_truth)):
+        start = corners + rng.normal(0.0, 0.3, corners.shape)
+        batched = checkerboard.refine_corners_with_status(image, start, 7, 5)
+        reference = _refine_one_at_a_time(image, start, 7, 5)
+        in_patch = batched.status == checkerboard.REFINED_IN_PATCH
+        assert in_patch.sum() >= 30
+        assert np.array_equal(in_patch, np.isfinite(reference).all(axis=1))
+        assert np.abs(batched.corners[in_patch] - reference[in_patch]).max() < 1e-3
+    _, largest = checkerboard._neighbour_distances(seen_truth.reshape(5, 7, 2))
+    assert len(np.unique(np.rint(0.4 * np.maximum(24, np.ceil(largest))))) >= 3
