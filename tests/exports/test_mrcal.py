@@ -32,12 +32,13 @@ def test_a_frame_id_that_is_a_path_writes_nothing_outside(tmp_path, capsys):
     write_tiny_dataset(root)
     rewrite(root, lambda raw: raw["frames"][1].update(id=ESCAPE))
     out = tmp_path / "a" / "b" / "c" / "out"
+    (tmp_path / "a" / "outside").mkdir()  # where out.partial-N/images/../../../../ leads
     assert main(["export", str(root), "--format", "mrcal", "--truth", "--no-verify", "--out",
                  str(out)]) == 2
     said = capsys.readouterr().err.strip().splitlines()
     assert len(said) == 1 and "frames[1].id" in said[0] and "is not a frame id" in said[0]
     assert not out.exists()
-    assert not any(tmp_path.rglob("pwned*")) and not (tmp_path / "outside").exists()
+    assert not any(tmp_path.rglob("pwned*"))
 
 
 def test_the_export_checks_the_ids_it_is_given(tmp_path):
