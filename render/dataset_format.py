@@ -46,9 +46,13 @@ from omnisynth.render.spec import MAX_ASSET_BYTES
 from omnisynth.render.spec_fields import SpecError
 from omnisynth.render.spec_types import DatasetSpec
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 """dataset.json's ``format_version`` (``software.omnisynth_format``): the layout and records
-above."""
+above. 2: the PNG's noise is one normal draw per value from a table (render/response.py,
+about a fifth of the cost of format 1's Poisson and normal draws); 1: Poisson and normal."""
+FORMAT_VERSIONS = (1, 2)
+"""The versions this omnisynth reads and verifies (each by its own rules: the camera response
+of its PNGs is render.response's rule of the same number); it writes FORMAT_VERSION."""
 
 EXR_CHANNELS = ("R", "G", "B", "distance", "position.X", "position.Y", "position.Z",
                 "normal.X", "normal.Y", "normal.Z", "valid")
