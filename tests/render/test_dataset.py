@@ -136,13 +136,14 @@ def test_the_response_gives_the_bytes_of_its_formulas(response, monkeypatch):
         linear = g.random((h, w, 3)) ** 3 * 1.3 - 0.05
         linear[g.random((h, w, 3)) < 0.1] = 0.0
         linear = linear.astype(np.float32 if trial % 2 == 0 else np.float64)
-        assert np.array_equal(apply_response(linear, response, np.random.default_rng(trial)),
+        assert np.array_equal(apply_response(linear, response, np.random.default_rng(trial),
+                                             version=1),  # format 1's rule: formulas above
                               _response_by_the_formulas(linear, response,
                                                         np.random.default_rng(trial)))
     # every 8-bit threshold of the curve, densely (no noise: the signal is the radiance)
     sweep = np.linspace(0.0, 1.0, 600_000).reshape(-1, 1, 3)
     clean = Response(exposure=1.0, curve=response.curve, gamma=response.gamma)
-    assert np.array_equal(apply_response(sweep, clean, None),
+    assert np.array_equal(apply_response(sweep, clean, None, version=1),
                           _response_by_the_formulas(sweep, clean, None))
 
 

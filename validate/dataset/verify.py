@@ -6,11 +6,12 @@ list means the folder is what render/dataset.py wrote. Nothing here raises on a 
 folder: a missing key, a wrong type, NaN or a file that is not what it claims is a problem
 line. Mitsuba is never imported.
 
-The quick check (``full=False``), which ``validate`` and ``motion`` run on their input:
+The quick check (``full=False``):
 
 1. ``dataset.json`` exists (absent beside a ``frames/`` folder: an unfinished render, rerun
    the same command to resume), is a JSON object with ``format = "omnisynth-dataset"`` and a
-   ``format_version`` this omnisynth knows, and its ``camera`` gives the image size;
+   ``format_version`` this omnisynth knows (render.dataset_format.FORMAT_VERSIONS: each is
+   checked by its own rules), and its ``camera`` gives the image size;
 2. the folder is not being written now (another process holds its lock, omnisynth.core.locking);
 3. ``files`` maps paths inside the folder to sha256 digests: every listed file exists and
    matches its digest, and every frame's ``image`` and ``exr`` is listed under the names the
@@ -18,7 +19,11 @@ The quick check (``full=False``), which ``validate`` and ``motion`` run on their
 4. image sizes, from the file headers: every PNG is 8-bit RGB of the camera's width x height;
    every EXR has the camera's size and exactly the layers of ``render.exr_channels``.
 
-The full check (``full=True``, the default) adds:
+The records' check (``full=False, records=True``: :func:`verify_inputs`, which ``validate``,
+``motion`` and every command that compares with the truth run on their input) is the quick
+check and items 7 to 9 below, which decode no file: about 0.1 s for 25 frames, so the truth a
+validation compares with is the one the embedded spec makes (an edited ``camera.xi``, corner
+or pose is refused). The full check (``full=True``, the default) adds the rest:
 
 5. every PNG decodes completely; every EXR reads (render.exr.read_exr) with exactly the
    documented layers (render.dataset_format.EXR_CHANNELS, also recorded as ``render.exr_channels``),
@@ -52,14 +57,22 @@ checked by validate/dataset/archive.py through this module.
 
 A navigation memory is a dataset like any other: its embedded spec lists the teach views
 (omnisynth/navigation/spec.py), so the run key and the poses are checked as for a render.
+
+Frames are checked in parallel, in threads (:func:`check_threads`: one per core, fewer where
+their frames' layers would not fit :data:`VERIFY_MEMORY_BYTES`): the work of a frame (sha256,
+OpenEXR's and Pillow's decoders, numpy) runs outside the GIL, threads share the spec's frames
+and the validity mask without copies or a start-up, and each frame's lines are kept in its own
+list and printed in frame order, so the output is that of one thread.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -67,7 +80,7 @@ import numpy as np
 
 from omnisynth.core import locking
 from omnisynth.core.reporting import one_line
-from omnisynth.render.dataset_format import FORMAT_VERSION
+from omnisynth.render.dataset_format import FORMAT_VERSION, FORMAT_VERSIONS
 from omnisynth.validate.dataset.pack_manifest import read_left_out, skipped_notes
 from omnisynth.validate.dataset.problems import (
     DATASET_JSON,
@@ -88,23 +101,45 @@ PNG_RGB = 2
 """PNG colour type of truecolour RGB without alpha (PNG specification, IHDR)."""
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
+VERIFY_MEMORY_BYTES = 2 << 30
+"""Memory the frames checked at once may hold: a frame's EXR layers, its PNG and the response's
+buffers are about :data:`FRAME_BYTES_PER_PIXEL` bytes a pixel (a 640x480 frame: 33 MB, a
+4096x4096 frame 1.5 GB, checked one at a time)."""
+FRAME_BYTES_PER_PIXEL = 110
+"""11 float32 layers (44 B), their RGB stacked (12 B), the noisy signal and its draws (12 +
+6 B), the curve's float64 band, the decoded PNG (3 B) and the difference (6 B), with slack."""
+
+
+def check_threads(frames: int, width: int | None, height: int | None) -> int:
+    """Threads that check frames at once: one per core, at most one per frame, and no more
+    than :data:`VERIFY_MEMORY_BYTES` / (``FRAME_BYTES_PER_PIXEL`` x pixels) (at least 1)."""
+    threads = min(os.cpu_count() or 1, max(frames, 1))
+    if width and height:
+        threads = min(threads, max(1, VERIFY_MEMORY_BYTES // (FRAME_BYTES_PER_PIXEL * width
+                                                               * height)))
+    return threads
+
 
 def verify_dataset(root: Path, full: bool = True,
                    progress: Callable[[int, int], None] | None = None,
-                   notes: list[str] | None = None) -> list[str]:
+                   notes: list[str] | None = None, records: bool = False,
+                   threads: int | None = None) -> list[str]:
     """The problems of the dataset folder ``root``, one line each (see the module docstring);
-    ``full=False`` runs the quick check only. ``progress(done, total)`` is called after each
-    frame's checks. ``notes`` receives a line for each check that could not run (a PNG-only
-    pack's EXR checks), which is no problem but must not pass unsaid."""
+    ``full=False`` runs the quick check only, with ``records=True`` also the records' checks
+    (items 7 to 9). ``progress(done, total)`` is called after each frame's checks, in frame
+    order. ``notes`` receives a line for each check that could not run (a PNG-only pack's EXR
+    checks), which is no problem but must not pass unsaid. ``threads``: frames checked at
+    once (default :func:`check_threads`; the lines are the same for any number)."""
     root = Path(root)
     if locking.is_locked(root):
         return [f"{locking.locked_message(root)}: verify it when the writer has finished"]
     with np.errstate(all="ignore"):  # garbage numbers are problem lines, not warnings
-        return _verify(root, full, progress, notes if notes is not None else [])
+        return _verify(root, full, progress, notes if notes is not None else [],
+                       records or full, threads)
 
 
 def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
-            notes: list[str]) -> list[str]:
+            notes: list[str], records: bool, threads: int | None) -> list[str]:
     problems: list[str] = []
     raw = _read_dataset_json(root, problems)
     if raw is None:
@@ -114,34 +149,65 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
     size = _camera_size(raw, problems)
     files = _listed_files(raw, problems)
     frames = _frame_entries(raw, problems)
-    full_check = FullCheck(raw, size, problems, len(frames)) if full else None
+    full_check = (FullCheck(raw, size, problems, len(frames), raw["format_version"],
+                            images=full) if records else None)
     hashed: set[str] = set()
-    for done, frame in enumerate(frames, start=1):
-        names = _frame_files(frame, files, problems)
+
+    def check(frame: FrameEntry) -> list[str]:
+        """One frame's lines, in the order one thread gives them (its files, then contents)."""
+        lines: list[str] = []
+        names = _frame_files(frame, files, lines)
         for key, name in list(names.items()):
-            hashed.add(name)
             if name in left_out:  # absent by the pack's manifest: nothing to read
                 del names[key]
                 continue
-            _check_file(root, name, files[name], problems)
+            _check_file(root, name, files[name], lines)
         if size is not None:
             if "image" in names:
-                _check_png_header(root / names["image"], names["image"], size, problems)
+                _check_png_header(root / names["image"], names["image"], size, lines)
             if "exr" in names and not full:
-                _check_exr_header(root / names["exr"], names["exr"], size, problems)
+                _check_exr_header(root / names["exr"], names["exr"], size, lines)
         if full_check is not None:
-            full_check.frame(root, frame, names)
-        if progress:
-            progress(done, len(frames))
+            lines += full_check.frame(root, frame, names)
+        return lines
+
+    for frame in frames:  # the names the frames list, checked or not (the rest are the card's)
+        for key in ("image", "exr"):
+            name = frame.raw.get(key)
+            if isinstance(name, str) and name in (files or {}):
+                hashed.add(name)
+    n = threads or check_threads(len(frames), *(size or (None, None)))
+    with ThreadPoolExecutor(n, thread_name_prefix="omnisynth-verify") if n > 1 else _Serial(
+            ) as pool:
+        for done, lines in enumerate(pool.map(check, frames), start=1):
+            problems += lines
+            if progress:
+                progress(done, len(frames))
     for name in sorted(set(files or {}) - hashed):  # listed but no frame's (the card): checked
         _check_file(root, name, files[name], problems)
     return problems
 
 
+class _Serial:
+    """``ThreadPoolExecutor``'s ``map`` in the calling thread (one thread: no pool)."""
+
+    def __enter__(self) -> _Serial:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def map(self, fn: Callable[[Any], Any], items: list[Any]) -> Any:
+        """``fn`` of each item, lazily, in order."""
+        return map(fn, items)
+
+
 def verify_inputs(root: Path) -> None:
-    """Refuse a dataset that fails the quick check, with ONE line: the count and the first
-    problem (``omnisynth verify`` lists them all)."""
-    problems = verify_dataset(root, full=False)
+    """Refuse a dataset that fails the quick check or the records' checks (the camera's forms
+    agree, the spec reproduces the camera, the run key, every pose and corner: the truth a
+    validation compares with), with ONE line: the count and the first problem (``omnisynth
+    verify`` lists them all). Only the checks that decode the images stay behind ``verify``."""
+    problems = verify_dataset(root, full=False, records=True)
     if problems:
         n = len(problems)
         raise ValidationError(
@@ -185,9 +251,11 @@ def _read_dataset_json(root: Path, problems: list[str]) -> dict[str, Any] | None
         return None
 
     version = raw.get("format_version")
-    if version != FORMAT_VERSION or isinstance(version, bool):
+    if isinstance(version, bool) or not isinstance(version, int) or version not in \
+            FORMAT_VERSIONS:
         problems.append(f"{DATASET_JSON}: format_version: {short(version)} is not a version "
-                        f"this omnisynth reads (it reads {FORMAT_VERSION})")
+                        f"this omnisynth reads (it reads {', '.join(map(str, FORMAT_VERSIONS))}"
+                        f"; it writes {FORMAT_VERSION})")
         return None
     return raw
 

@@ -2,10 +2,16 @@
 :mod:`omnisynth.validate.dataset.verify`):
 every EXR and PNG decoded and checked against the camera and the response, the camera record
 against itself, and the embedded spec against everything it made (run key, poses, truth).
+
+:class:`FullCheck` with ``images=False`` runs the records' checks only (items 7 to 9: no file
+is decoded), which every validation runs before it compares with the truth; its per-frame
+checks (:meth:`FullCheck.frame`) keep no state but what construction made, so verify runs them
+for several frames at once (each frame's lines come back in its own list).
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import io
 import math
@@ -20,7 +26,7 @@ from omnisynth.core.version import __version__
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
 from omnisynth.render.dataset_format import CARD_TABLE, EXR_CHANNELS, run_key, valid_mask
 from omnisynth.render.exr import read_exr
-from omnisynth.render.response import apply_response
+from omnisynth.render.response import RESPONSE_VERSIONS, apply_response
 from omnisynth.render.scene import build_frames, motion_records
 from omnisynth.render.spec import VARIANTS, parse_spec
 from omnisynth.render.spec_types import RenderSettings
@@ -53,8 +59,9 @@ intrinsic moves corners by far more."""
 
 
 RESPONSE_TOL_LEVELS = 1
-"""The PNG may differ from the recomputed camera response by one 8-bit level: pow and exp
-are vectorised differently on other CPUs (a few ulps), enough to cross a rounding boundary."""
+"""The PNG may differ from the recomputed camera response by one 8-bit level: pow, exp and
+log (the curve, and format 1's Poisson and normal draws) are vectorised differently on other
+CPUs (a few ulps), enough to cross a rounding boundary."""
 
 
 GEOMETRY_LAYERS = ("distance", "position.X", "position.Y", "position.Z", "normal.X",
@@ -63,18 +70,24 @@ GEOMETRY_LAYERS = ("distance", "position.X", "position.Y", "position.Z", "normal
 
 
 class FullCheck:
-    """Spec-level checks on construction, then :meth:`frame` for each frame's contents."""
+    """Spec-level checks on construction, then :meth:`frame` for each frame's contents
+    (``images`` False: the records only, no file decoded). ``version``: the dataset's format
+    version, whose response rule its PNGs follow (render.response)."""
 
     def __init__(self, raw: dict[str, Any], size: tuple[int, int] | None, problems: list[str],
-                 n_frames: int) -> None:
+                 n_frames: int, version: int = 1, images: bool = True) -> None:
         self.raw = raw
         self.size = size
         self.problems = problems
+        self.version = version if version in RESPONSE_VERSIONS else RESPONSE_VERSIONS[-1]
+        self.images = images
         self.camera = _dataset_camera(raw, problems)
         self.spec = None  # the effective spec (dataset's camera, render settings and seed)
         self.reference: list[Any] | None = None  # frames the spec makes, None if unknown
         self._valid: np.ndarray | None = None
         self._spec_checks(n_frames)
+        if images and self.camera is not None and self.camera.size == size:
+            self._valid = valid_mask(self.camera)  # made once, before frames run in parallel
 
     # -- spec level ---------------------------------------------------------------------------
 
@@ -126,8 +139,8 @@ class FullCheck:
         if self.camera is None or settings is None or seed is None:
             return  # the effective spec cannot be built; the reasons are reported above
         self.spec = dataclasses.replace(spec, camera=self.camera, render=settings, seed=seed)
-        self._check_run_key()
         self._reference_frames(n_frames)
+        self._check_run_key()
 
     def _compare_cameras(self, spec_camera: Any) -> None:
 
@@ -160,8 +173,9 @@ class FullCheck:
         if not all(isinstance(v, str) for v in software.values()):
             problems.append(f"{DATASET_JSON}: software: every version must be a string")
             return
+        poses = None if self.reference is None else [f.T_world_cam for f in self.reference]
         try:
-            key = run_key(self.spec, software)
+            key = run_key(self.spec, software, poses)  # poses: the frames just built
         except Exception as err:  # the spec's views may fail to generate
             problems.append(f"{DATASET_JSON}: run_key: cannot be recomputed ({one_line(err)})")
             return
@@ -195,11 +209,21 @@ class FullCheck:
 
     # -- frame level --------------------------------------------------------------------------
 
-    def frame(self, root: Path, frame: FrameEntry, names: dict[str, str]) -> None:
-        """The frame's truth against the spec and its files' contents."""
+    def frame(self, root: Path, frame: FrameEntry, names: dict[str, str]) -> list[str]:
+        """The frame's problems: its truth against the spec and (``images``) its files'
+        contents. Safe to call for several frames at once: the lines go to a list of this
+        call's own, returned (the constructor's list is left alone)."""
+        own = copy.copy(self)
+        own.problems = []
+        own._frame(root, frame, names)
+        return own.problems
+
+    def _frame(self, root: Path, frame: FrameEntry, names: dict[str, str]) -> None:
         reference = self._reference_frame(frame)
         if reference is not None:
             self._check_truth(frame, reference)
+        if not self.images:
+            return
         rgb = None
         if "exr" in names:
             rgb = self._check_exr(root / names["exr"], names["exr"])
@@ -331,7 +355,6 @@ class FullCheck:
     def _valid_mask(self) -> np.ndarray:
         """The camera's validity mask (H, W), computed once (only for a size an EXR has)."""
         if self._valid is None:  # the writer's rule, lifted in bands of rows (large frames)
-
             self._valid = valid_mask(self.camera)
         return self._valid
 
@@ -365,7 +388,8 @@ class FullCheck:
             return
         try:
             expected = apply_response(rgb, self.spec.response,
-                                      np.random.default_rng([self.spec.seed, index]))
+                                      np.random.default_rng([self.spec.seed, index]),
+                                      self.version)  # the rule of the dataset's format
         except ValueError as err:  # an absurd noise model (numpy refuses the Poisson mean)
             self.problems.append(f"{name}: the spec's camera response cannot be applied to "
                                  f"{exr} ({one_line(err)})")

@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from PIL import Image
 
@@ -412,3 +413,126 @@ def test_a_dataset_written_before_the_card_still_verifies(dataset, capsys):
     assert verify_dataset(dataset) == []
     assert main(["verify", str(dataset)]) == 0
     assert capsys.readouterr().out.startswith(f"{dataset}: ok (8 frames, 16 files, checked")
+
+
+# -- the records' check before every validation (issue 26, item 6) ------------------------------
+
+
+def _edit_xi(raw):
+    raw["camera"]["xi"] += 0.1  # the form validate reads (K, D, xi), the others left alone
+
+
+def _edit_corner(raw):
+    k = _first_visible(raw, 1)
+    raw["frames"][1]["targets"][0]["corners_px"][k][0] += 0.5
+
+
+def _edit_pose(raw):
+    raw["frames"][1]["T_cam_world"][0][3] += 0.01
+
+
+@pytest.mark.parametrize(("change", "field"), [
+    (_edit_xi, "camera.K/D/xi: gives xi = "),
+    (_edit_corner, "frames[1] (0001).targets[0] (board).corners_px["),
+    (_edit_pose, "frames[1] (0001).T_cam_world: differs from the spec's pose"),
+])
+def test_validate_refuses_a_dataset_whose_truth_was_edited(two_frames, tmp_path, capsys, change,
+                                                           field):
+    # checksums and sizes are intact (dataset.json lists no digest of itself): the quick check
+    # passes, the records' check that validate runs first does not
+    _edit(two_frames, change)
+    assert verify_dataset(two_frames, full=False) == []
+    assert main(["validate", str(two_frames), "--calibrator", "omnisynth", "--noise", "0.3",
+                 "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith(f"omnisynth: error: {two_frames}: failed verification (")
+    assert f"first: dataset.json: {field}" in err[0]
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_records_check_decodes_no_image(two_frames):
+    # a PNG whose pixels are not the response of its EXR (relisted, so the checksum holds) is
+    # found by the full check only: the records' check reads no pixel
+    image = Image.open(two_frames / "images/0000.png")
+    pixels = np.asarray(image).copy()
+    pixels[10:20, 10:20] = 255 - pixels[10:20, 10:20]
+    Image.fromarray(pixels).save(two_frames / "images/0000.png")
+    _relist(two_frames, "images/0000.png")
+    assert verify_dataset(two_frames, full=False, records=True) == []
+    verify_inputs(two_frames)  # does not raise
+    assert any("is not the camera response" in p for p in verify_dataset(two_frames))
+
+
+def test_frames_checked_in_parallel_give_the_lines_of_one_thread(dataset):
+    # problems in several frames, of several kinds: the same lines, in the same order
+    shutil.copy(dataset / "images/0001.png", dataset / "images/0002.png")  # a checksum
+    (dataset / "exr/0004.exr").unlink()
+    _edit(dataset, _edit_corner)
+    _edit(dataset, lambda raw: raw["frames"][6]["T_cam_world"][1].__setitem__(3, 9.0))
+    one = verify_dataset(dataset, threads=1)
+    assert len(one) >= 4
+    for threads in (2, 3, 8):
+        done: list[int] = []
+        assert verify_dataset(dataset, threads=threads,
+                              progress=lambda d, t, done=done: done.append(d)) == one
+        assert done == list(range(1, 9))
+
+
+# -- datasets of format 1 (Poisson noise) still verify under their own rule ---------------------
+
+
+def _as_format_1(root):
+    """Turn a format-2 dataset into what format 1's writer made of the same frames: each PNG
+    re-made from its EXR by format 1's response, format_version and software.omnisynth_format
+    1, the run key of that software, the PNGs' new sha256."""
+    import dataclasses
+
+    from omnisynth.render.cameras import UnifiedCamera
+    from omnisynth.render.dataset_format import run_key
+    from omnisynth.render.encode import png_bytes
+    from omnisynth.render.spec import parse_spec
+    from omnisynth.render.spec_types import RenderSettings
+
+    raw = json.loads((root / "dataset.json").read_text())
+    render = RenderSettings(**{k: raw["render"][k] for k in ("spp", "variant", "max_depth")})
+    spec = dataclasses.replace(parse_spec(raw["spec"]), render=render, seed=raw["seed"],
+                               camera=UnifiedCamera.from_dict(raw["camera"]["parameters"]))
+    for k, frame in enumerate(raw["frames"]):
+        layers = read_exr(root / frame["exr"])
+        (root / frame["image"]).write_bytes(png_bytes(spec, k, layers, version=1))
+        raw["files"][frame["image"]] = sha256_file(root / frame["image"])
+    raw["format_version"] = 1
+    raw["software"]["omnisynth_format"] = "1"
+    raw["run_key"] = run_key(spec, raw["software"])
+    (root / "dataset.json").write_text(json.dumps(raw, indent=1))
+
+
+def test_a_format_1_dataset_verifies_by_its_own_rule(two_frames):
+    assert json.loads((two_frames / "dataset.json").read_text())["format_version"] == 2
+    _as_format_1(two_frames)
+    assert verify_dataset(two_frames) == []
+    verify_inputs(two_frames)
+    # the same PNGs called format 2: the response check finds the other noise
+    _edit(two_frames, lambda raw: raw.__setitem__("format_version", 2))
+    problems = verify_dataset(two_frames)
+    assert any(p.startswith("images/0000.png: is not the camera response of exr/0000.exr")
+               for p in problems), problems
+
+
+def test_a_format_2_dataset_called_format_1_fails_the_response_check(two_frames):
+    _edit(two_frames, lambda raw: raw.__setitem__("format_version", 1))
+    problems = verify_dataset(two_frames)
+    assert [p.split(" (")[0] for p in problems] == [
+        "images/0000.png: is not the camera response of exr/0000.exr's R, G, B",
+        "images/0001.png: is not the camera response of exr/0001.exr's R, G, B"]
+
+
+@pytest.mark.parametrize("version", [0, 3, "2", 2.0, True])
+def test_an_unknown_format_version_is_refused(two_frames, version):
+    _edit(two_frames, lambda raw: raw.__setitem__("format_version", version))
+    problems = verify_dataset(two_frames, full=False)
+    assert len(problems) == 1
+    assert problems[0].startswith("dataset.json: format_version: ")
+    assert problems[0].endswith("is not a version this omnisynth reads (it reads 1, 2; it "
+                                "writes 2)")
