@@ -13,6 +13,8 @@ from omnisynth.commands.common import resolution
 
 MAX_RP = 100.0
 """Largest accepted --max-rp (theta up to 89.4 degrees; beyond, the T1 mappings overflow)."""
+INTERRUPTED_HINT = "nothing was written (the output folder appears only when complete)"
+"""What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -76,9 +78,9 @@ def run(args: argparse.Namespace) -> int:
     if args.resolution is not None and not all(1 <= v <= MAX_IMAGE_SIZE for v in args.resolution):
         raise ValidationError(f"--resolution: width and height must be in [1, {MAX_IMAGE_SIZE}], "
                               f"got {args.resolution[0]}x{args.resolution[1]}")
+    camera, source = _camera(args.camera, args.resolution)  # every input checked: then fit
     check_apart(args.out, [("--camera", args.camera)])
     check_destination(args.out, args.overwrite)
-    camera, source = _camera(args.camera, args.resolution)  # every input checked: then fit
     with staged_folder(args.out, args.overwrite) as stage:
         fit_report(stage, camera, source, args.max_rp)
         text = (stage / "fit.md").read_text()

@@ -10,6 +10,9 @@ from omnisynth.core.progress import progress_bar
 from omnisynth.validate.calibrators import registry
 from omnisynth.validate.detection.registry import corner_sources
 
+INTERRUPTED_HINT = "nothing was written (the output folder appears only when complete)"
+"""What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """The ``motion`` subcommand's arguments."""

@@ -124,8 +124,13 @@ def check_twin_folder(out: Path, calibration: Path, record: dict[str, Any]) -> N
     images = record.get("images") if isinstance(record, dict) else None
     photos = [p for p in (images.values() if isinstance(images, dict) else ())
               if isinstance(p, str) and "\x00" not in p]
-    check_apart(out, [("the calibration folder", calibration),
-                      *(("the session's photograph", Path(p)) for p in photos)])
+    try:
+        check_apart(out, [("the calibration folder", calibration),
+                          *(("the session's photograph", Path(p)) for p in photos)])
+    except OutputFolderError as err:
+        raise OutputFolderError(f"{err}; the twin's folder must lie outside the calibration "
+                                "folder (and not hold it): its report is rewritten whole"
+                                ) from None
     if out.exists() and not out.is_dir():
         raise OutputFolderError(f"--out {out}: exists and is not a folder")
 

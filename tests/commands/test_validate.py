@@ -1,0 +1,57 @@
+"""``omnisynth validate --out``: the report folder is one run's, whole, or the earlier one
+untouched (it was written in place: a rerun left stale calibrations beside the new report, a
+full disk a new calibration beside the old report.md)."""
+
+from __future__ import annotations
+
+import errno
+import os
+
+import pytest
+
+from omnisynth.commands import main
+
+FAST = ("--noise", "0.2", "--calibrator", "opencv-omnidir-fixed")
+"""Truth corners plus noise (no detector) and OpenCV's fixed-distortion solve: a few seconds."""
+
+
+@pytest.mark.slow
+def test_a_rerun_with_fewer_calibrators_leaves_no_earlier_file(calib8_dataset, tmp_path,
+                                                               capsys):
+    out = tmp_path / "report"
+    assert main(["validate", str(calib8_dataset), *FAST, "--calibrator", "omnisynth",
+                 "--out", str(out)]) == 0
+    assert (out / "calibration_omnisynth.json").is_file()
+    capsys.readouterr()
+    assert main(["validate", str(calib8_dataset), *FAST, "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err  # an existing report is not replaced
+    assert (out / "calibration_omnisynth.json").is_file()
+    assert main(["validate", str(calib8_dataset), *FAST, "--out", str(out),
+                 "--overwrite"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert "calibration_omnisynth.json" not in names
+    assert "calibration_opencv-omnidir-fixed.json" in names and "report.md" in names
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # no stage left
+
+
+@pytest.mark.slow
+def test_a_full_disk_keeps_the_earlier_report_whole_and_adds_nothing(calib8_dataset, tmp_path,
+                                                                      capsys, monkeypatch):
+    from matplotlib.figure import Figure
+
+    out = tmp_path / "report"
+    out.mkdir()
+    (out / "report.md").write_text("the earlier report")
+    before = sorted(p.name for p in out.iterdir())
+
+    def full(*_args, **_kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), "residuals.png")
+
+    monkeypatch.setattr(Figure, "savefig", full)  # after the calibrations are written
+    assert main(["validate", str(calib8_dataset), *FAST, "--out", str(out),
+                 "--overwrite"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "disk is full" in err[-1] and "nothing was left behind" in err[-1]
+    assert sorted(p.name for p in out.iterdir()) == before
+    assert (out / "report.md").read_text() == "the earlier report"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
