@@ -761,7 +761,7 @@ def test_every_hypothesis_test_in_the_repository_draws_derandomized_by_default()
     assert len(found) >= 6, found  # the spec, navigation and calibration-file tests
 
 
-@pytest.mark.parametrize("value", [10**400, -(10**400), 10**19])
+@pytest.mark.parametrize("value", [10**400, -(10**400), 10**19], ids=["1e400", "-1e400", "1e19"])
 def test_a_huge_integer_in_a_spec_is_one_line_as_the_fuzz_lane_found(tmp_path, value):
     """The hypothesis test once drew camera.width = 10**400: formatting the value for the
     error raised OverflowError (int too large to convert to float), a traceback that made the
