@@ -11,11 +11,13 @@ truth plus noise, :mod:`omnisynth.validate.detection.observe`), every requested 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from omnisynth.core import workers
 from omnisynth.core.reporting import write_json
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.validate.calibrators import registry as backends
@@ -33,9 +35,11 @@ from omnisynth.validate.models.camera_files import write_camera_file
 from omnisynth.validate.models.mrcal_bridge import MrcalCamera
 from omnisynth.validate.models.results import read_result
 from omnisynth.validate.records import CalibrationResult
-from omnisynth.validate.report.validation import plots, write_report
+from omnisynth.validate.report.validation import FIGURE_PRELOAD, plots, write_report
 
 DEFAULT_CALIBRATORS = ("omnisynth", "omnisynth-free", "opencv-omnidir", "opencv-omnidir-fixed")
+WORKER_PRELOAD = tuple(dict.fromkeys(backends.WORKER_PRELOAD + FIGURE_PRELOAD))
+"""What the worker processes import once: the calibrators' and the figures' modules."""
 
 
 @dataclass
@@ -173,6 +177,9 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
     """
     settings = settings.validated()
     progress = progress or Progress()
+    timings: dict[str, Any] = {}
+    if settings.calibrators:  # the workers start while the views are detected
+        workers.warm(WORKER_PRELOAD)
     truth = dataset.camera
     external = {str(p): read_result(p, truth.width, truth.height,
                                     scale=settings.scale_calibration) for p in settings.results}
@@ -180,9 +187,11 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
     source = "truth" if settings.noise is not None else settings.detector
     views, stats = [], {}  # only --result files: nothing to detect
     if settings.calibrators:
+        start = time.perf_counter()
         views, stats = observe(dataset, source, detectors=detectors_to_run(settings, source),
                                noise_sigma=settings.noise or 0.0, seed=settings.seed,
                                progress=progress.view)
+        timings["detection_s"] = round(time.perf_counter() - start, 3)
 
     entries, diffs = {}, {}
     given = CalibrationInput(views, truth.width, truth.height, loss=settings.loss,
@@ -203,7 +212,9 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
         if progress.calibrator_done:
             progress.calibrator_done(result)
 
-    results = backends.run_all(settings.calibrators, given, started, done)
+    start = time.perf_counter()
+    results = backends.run_all(settings.calibrators, given, started, done, parallel=True)
+    timings["calibration_s"] = round(time.perf_counter() - start, 3)
     ran = list(results)
 
     external_entries = {}
@@ -230,7 +241,10 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
     if settings.expect_xi is not None:
         name = settings.check or settings.calibrators[0]
         report["check"] = xi_check(report, name, settings.expect_xi, settings.xi_tol)
-    report["plots"] = plots(out, dataset, results, diffs, views)
+    start = time.perf_counter()
+    report["plots"], timings["figures_s"] = plots(out, dataset, results, diffs, views)
+    timings["figures_wall_s"] = round(time.perf_counter() - start, 3)
+    report["timings"] = timings
     write_report(out, report)
     return report
 

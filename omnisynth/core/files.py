@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import stat
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 MAX_NESTING = 64
 """Deepest nesting of lists and objects a JSON file omnisynth reads may have (a dataset.json
@@ -86,26 +89,8 @@ def parse_json_bounded(text: str, max_depth: int = MAX_NESTING) -> Any:
     before parsing, so the parser never recurses that far) and a NUL character."""
     if "\x00" in text:
         raise UnreadableFileError("holds a NUL character")
-    depth = deepest = 0
-    in_string = escaped = False
-    for ch in text:  # brackets outside strings; a malformed text is the parser's to refuse
-        if in_string:
-            if escaped:
-                escaped = False
-            elif ch == "\\":
-                escaped = True
-            elif ch == '"':
-                in_string = False
-        elif ch == '"':
-            in_string = True
-        elif ch in "[{":
-            depth += 1
-            if depth > deepest:
-                deepest = depth
-                if deepest > max_depth:
-                    raise UnreadableFileError(f"nested more than {max_depth} deep")
-        elif ch in "]}":
-            depth -= 1
+    if nesting_depth(text) > max_depth:
+        raise UnreadableFileError(f"nested more than {max_depth} deep")
     try:
         return json.loads(text)
     except RecursionError:  # not reached after the depth check; kept as the last guard
@@ -113,6 +98,22 @@ def parse_json_bounded(text: str, max_depth: int = MAX_NESTING) -> Any:
     except json.JSONDecodeError as err:
         raise UnreadableFileError(
             f"not JSON (line {err.lineno}, column {err.colno}: {err.msg})") from None
+
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+
+
+def nesting_depth(text: str) -> int:
+    """The deepest nesting of ``[`` and ``{`` in JSON text, strings left out: the strings are
+    cut by one regular expression and the brackets counted by a cumulative sum (NumPy), so
+    a file of hundreds of MiB is measured in about a second, not a Python loop's minutes. A
+    malformed text gets some number; its parser refuses it."""
+    code = np.frombuffer(_JSON_STRING.sub("", text).encode("utf-8"), dtype=np.uint8)
+    if not len(code):
+        return 0
+    step = (np.isin(code, (ord("["), ord("{"))).astype(np.int64)
+            - np.isin(code, (ord("]"), ord("}"))))
+    return int(max(0, np.cumsum(step).max()))
 
 
 def _size(n: int) -> str:

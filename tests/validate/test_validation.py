@@ -164,3 +164,45 @@ def test_the_default_report_goes_beside_the_dataset_and_truth_corners_detect_not
     assert set(ran) == {"classic", "sb"}
     assert list(_report(tmp_path / "both")["detection"]) == ["classic", "sb"]
     capsys.readouterr()
+
+
+def _numbers_alike(a, b, path=""):
+    """Equal structures; floats equal to 1e-9 relative (a worker adds with one BLAS and one
+    OpenCV thread: the registry measured 1e-13); run times left out."""
+    if isinstance(a, dict):
+        keys = set(a) - {"seconds", "timings"}
+        assert keys == set(b) - {"seconds", "timings"}, path
+        for k in keys:
+            _numbers_alike(a[k], b[k], f"{path}/{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _numbers_alike(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert b == pytest.approx(a, rel=1e-9, abs=1e-12), path
+    else:
+        assert a == b, path
+
+
+@pytest.mark.slow
+def test_calibrators_and_figures_side_by_side_give_the_serial_report(small_dataset, tmp_path,
+                                                                    monkeypatch):
+    """The worker processes (calibrators in waves, figures side by side) against everything
+    inline in one process (``OMNISYNTH_WORKERS=0``): the same report and the same figures,
+    and where the time went."""
+    names = ["--calibrator", "omnisynth", "--calibrator", "omnisynth-free",
+             "--calibrator", "opencv-omnidir-fixed"]
+    assert main(["validate", str(small_dataset), *names, "--out", str(tmp_path / "pool"),
+                 "--no-verify"]) == 0
+    monkeypatch.setenv("OMNISYNTH_WORKERS", "0")
+    assert main(["validate", str(small_dataset), *names, "--out", str(tmp_path / "inline"),
+                 "--no-verify"]) == 0
+    pooled, inline = _report(tmp_path / "pool"), _report(tmp_path / "inline")
+    _numbers_alike(inline, pooled)
+    assert pooled["plots"] == inline["plots"] and len(pooled["plots"]) >= 5
+    for name in pooled["plots"]:
+        assert (tmp_path / "pool" / name).stat().st_size > 10_000
+    times = pooled["timings"]
+    assert set(times) == {"detection_s", "calibration_s", "figures_s", "figures_wall_s"}
+    assert set(times["figures_s"]) == set(pooled["plots"])
+    assert "Times (wall): detection" in (tmp_path / "pool" / "report.md").read_text()

@@ -21,6 +21,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from omnisynth.core import workers
 from omnisynth.validate.calibrators.base import LOSSES, CalibrationInput, Calibrator
 from omnisynth.validate.records import CalibrationResult
 
@@ -107,16 +108,49 @@ def in_run_order(requested: list[str], options: Mapping[str, Any]) -> list[str]:
 
 def run_all(requested: list[str], given: CalibrationInput,
             started: Callable[[str], None] | None = None,
-            done: Callable[[CalibrationResult], None] | None = None
-            ) -> dict[str, CalibrationResult]:
+            done: Callable[[CalibrationResult], None] | None = None,
+            parallel: bool = False) -> dict[str, CalibrationResult]:
     """Every calibrator of ``requested`` and the ones they start from
     (:func:`in_run_order`), each given the results before it; ``started(name)`` and
-    ``done(result)`` report progress."""
+    ``done(result)`` report progress (in the caller's thread, in run order).
+
+    With ``parallel``, calibrators whose starts are done run side by side in the shared
+    worker processes (:mod:`omnisynth.core.workers`), in waves: first those that start from
+    none, then those that start from the first wave's, and so on. A calibrator that reads
+    the images or reports its iterations (``given.progress``, which cannot cross to another
+    process) runs in the caller, beside its wave. The results are a serial run's to
+    rounding: each calibrator gets the same input and none depends on another's timing, but
+    a worker adds with one BLAS and one OpenCV thread (measured: parameters within 1e-13
+    relative on the default calibration dataset)."""
+    order = in_run_order(requested, given.options)
     results: dict[str, CalibrationResult] = {}
-    for name in in_run_order(requested, given.options):
-        if started:
-            started(name)
-        results[name] = run(name, replace(given, starts={**given.starts, **results}))
-        if done:
-            done(results[name])
-    return results
+    if not parallel or len(order) < 2:
+        for name in order:
+            if started:
+                started(name)
+            results[name] = run(name, replace(given, starts={**given.starts, **results}))
+            if done:
+                done(results[name])
+        return results
+    pending = list(order)
+    while pending:
+        wave = [n for n in pending if get(n).start_of(given.options) not in pending]
+        pending = [n for n in pending if n not in wave]
+        wave_input = replace(given, starts={**given.starts, **results})
+        inline = [n for n in wave if get(n).needs_images and given.progress is not None]
+        remote = [n for n in wave if n not in inline]
+        for name in wave:
+            if started:
+                started(name)
+        pool = workers.executor(WORKER_PRELOAD)
+        futures = {n: pool.submit(run, n, replace(wave_input, progress=None)) for n in remote}
+        finished = {n: run(n, wave_input) for n in inline}
+        for name in wave:
+            results[name] = finished[name] if name in finished else futures[name].result()
+            if done:
+                done(results[name])
+    return {name: results[name] for name in order}
+
+
+WORKER_PRELOAD = ("numpy", "scipy.optimize", "cv2", "omnisynth.validate.calibrators.registry")
+"""Modules the worker processes' server imports once (:func:`omnisynth.core.workers.executor`)."""

@@ -23,13 +23,14 @@ target) inside the image circle; every image gets a record saying what was found
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from omnisynth.render.targets import Checkerboard, Target
 from omnisynth.validate.detection.checkerboard import checked_grid, grid_orderings
-from omnisynth.validate.detection.observe import MIN_VIEW_CORNERS, usable
+from omnisynth.validate.detection.observe import MIN_VIEW_CORNERS, detection_workers, usable
 from omnisynth.validate.detection.registry import (
     checkerboard_detector,
     checkerboard_detectors,
@@ -157,16 +158,24 @@ def detect_photos(photos: list[Photo], target: Target, detector: str, circle: Im
                   progress: Callable[[str, bool], None] | None = None
                   ) -> tuple[list[View], dict[str, list[ImageRecord]]]:
     """Views from ``detector`` and every image's record per detector run (``detector`` and
-    those in ``compare``); ``progress(image, gave a view)`` after each image."""
+    those in ``compare``); ``progress(image, gave a view)`` after each image, in the images'
+    order. The images are searched in threads, one per core
+    (:func:`omnisynth.validate.detection.observe.detection_workers`: OpenCV releases the GIL
+    in its calls), their results taken in order, as one thread would give them."""
     names = [detector, *[d for d in compare if d != detector]]
     records: dict[str, list[ImageRecord]] = {d: [] for d in names}
     views = []
-    for photo in photos:
-        for name in names:
-            rec = detect_photo(photo, target, name, circle)
-            records[name].append(rec)
-            if name == detector and rec.used:
-                views.append(view_of(rec, target))
-        if progress:
-            progress(photo.name, records[detector][-1].used)
+
+    def found(photo: Photo) -> list[ImageRecord]:
+        return [detect_photo(photo, target, name, circle) for name in names]
+
+    threads = max(1, min(detection_workers(), len(photos)))
+    with ThreadPoolExecutor(threads, thread_name_prefix="omnisynth-detect") as pool:
+        for photo, per_detector in zip(photos, pool.map(found, photos), strict=True):
+            for name, rec in zip(names, per_detector, strict=True):
+                records[name].append(rec)
+                if name == detector and rec.used:
+                    views.append(view_of(rec, target))
+            if progress:
+                progress(photo.name, records[detector][-1].used)
     return views, records

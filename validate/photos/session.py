@@ -194,7 +194,8 @@ def run_session(settings: CalibrateSettings, progress: Progress | None = None,
         if progress.calibrator_started:
             progress.calibrator_started(name, len(views))
 
-    results = backends.run_all(settings.calibrators, given, started, progress.calibrator_done)
+    results = backends.run_all(settings.calibrators, given, started, progress.calibrator_done,
+                               parallel=True)
     if not any(r.status == "ok" for r in results.values()):
         first = next(iter(results.values()))
         raise ValidationError(f"IMAGES: no calibration succeeded on the {len(views)} view(s) "

@@ -294,7 +294,7 @@ def calibrate_twin(photos: list[Photo], session: Session, loss: str, loss_scale:
         if started:
             started(name, len(views))
 
-    results = backends.run_all(names, given, start, done)
+    results = backends.run_all(names, given, start, done, parallel=True)
     return Session(photos, [], session.target, session.circle, session.width, session.height,
                    session.detector, views, records, results)
 

@@ -16,11 +16,13 @@ Plots (matplotlib, Agg):
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from omnisynth.core import workers
 from omnisynth.core.reporting import fmt, markdown_table, pyplot, save_figure, write_json
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.validate.calibrators import registry
@@ -178,7 +180,20 @@ def markdown(report: dict[str, Any]) -> str:
     if "check" in report:
         lines += ["", *_check_section(report["check"])]
     lines += ["", "Plots: " + ", ".join(f"`{p}`" for p in report.get("plots", [])), ""]
+    if timings := report.get("timings"):
+        lines += [_times_line(timings), ""]
     return "\n".join(lines)
+
+
+def _times_line(timings: dict[str, Any]) -> str:
+    """Where the validation's time went (seconds, wall; each figure's own drawing time)."""
+    parts = [f"{label} {timings[key]:.2f} s" for key, label in (
+        ("detection_s", "detection"), ("calibration_s", "calibration"),
+        ("figures_wall_s", "figures")) if key in timings]
+    each = ", ".join(f"{name} {seconds:.2f} s" for name, seconds in
+                     timings.get("figures_s", {}).items())
+    return "Times (wall): " + ", ".join(parts) + (f" (drawn side by side: {each})" if each
+                                                  else "") + "."
 
 
 def residuals_figure(path: Path, truth: UnifiedCamera, results: dict[str, CalibrationResult],
@@ -328,30 +343,56 @@ def per_view_rms_figure(path: Path, results: dict[str, CalibrationResult],
     return save_figure(fig, path)
 
 
-def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
-          diffs: dict[str, dict], views: list[View]) -> list[str]:
-    """Write the PNG plots of the module docstring; returns their file names."""
+FIGURE_PRELOAD = ("numpy", "matplotlib.pyplot", "omnisynth.validate.report.validation")
+"""Modules the figure workers' server imports once (:mod:`omnisynth.core.workers`)."""
+
+
+def _timed(draw: Any, *args: Any) -> tuple[str | None, float]:
+    """``draw(*args)`` (a figure function: the file name written, or None) and its seconds."""
+    start = time.perf_counter()
+    name = draw(*args)
+    return name, time.perf_counter() - start
+
+
+def figure_jobs(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
+                diffs: dict[str, dict], views: list[View]) -> list[tuple[Any, tuple]]:
+    """The figures of the module docstring as (function, arguments) pairs, in the report's
+    order, their inputs computed once (the corner residuals of each calibrator)."""
     truth = dataset.camera
     ok = {n: r for n, r in results.items() if r.status == "ok" and r.camera is not None}
     with_poses = {n: r for n, r in ok.items() if r.poses}
     corner_residuals = {n: residuals(r, views) for n, r in ok.items()}  # once per calibrator
-    written = []
+    jobs: list[tuple[Any, tuple]] = []
     if with_poses:
-        written.append(residuals_figure(out / "residuals.png", truth, with_poses,
-                                        corner_residuals))
-    written.append(error_vs_angle_figure(out / "error_vs_angle.png", truth, diffs,
-                                         corner_residuals))
-    written.append(r_theta_figure(out / "r_theta.png", truth, ok))
+        jobs.append((residuals_figure, (out / "residuals.png", truth, with_poses,
+                                        {n: corner_residuals[n] for n in with_poses})))
+    jobs.append((error_vs_angle_figure, (out / "error_vs_angle.png", truth, diffs,
+                                         corner_residuals)))
+    jobs.append((r_theta_figure, (out / "r_theta.png", truth, ok)))
     if with_poses:
-        written.append(per_view_rms_figure(out / "per_view_rms.png", with_poses,
-                                           corner_residuals, views))
+        jobs.append((per_view_rms_figure, (out / "per_view_rms.png", with_poses,
+                                           {n: corner_residuals[n] for n in with_poses},
+                                           views)))
     if any(r.profiles for r in ok.values()):
-        written.append(xi_profile_figure(out / "xi_profile.png", truth, ok))
+        jobs.append((xi_profile_figure, (out / "xi_profile.png", truth, ok)))
     fields = {n: d["_uncertainty"] for n, d in diffs.items() if "_uncertainty" in d}
-    if (figure := uncertainty_figure(out / "uncertainty.png", dataset, ok, fields,
-                                     views)) is not None:
-        written.append(figure)
-    return written
+    if fields:
+        jobs.append((uncertainty_figure, (out / "uncertainty.png", dataset, ok, fields,
+                                          views)))
+    return jobs
+
+
+def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
+          diffs: dict[str, dict], views: list[View]) -> tuple[list[str], dict[str, float]]:
+    """Write the PNG plots of the module docstring, side by side in the shared worker
+    processes (:mod:`omnisynth.core.workers`: matplotlib holds the GIL, so threads would
+    draw one at a time); returns their file names, in the report's order, and each one's
+    drawing time in seconds (computing its data included)."""
+    jobs = [(_timed, (draw, *args)) for draw, args in figure_jobs(out, dataset, results,
+                                                                  diffs, views)]
+    drawn = workers.run_all(jobs, preload=FIGURE_PRELOAD)
+    return ([name for name, _ in drawn if name is not None],
+            {name: round(seconds, 3) for name, seconds in drawn if name is not None})
 
 
 def write_report(out: Path, report: dict[str, Any]) -> None:

@@ -1,0 +1,143 @@
+"""Work beside the calling process: one pool of worker processes, started once and reused.
+
+``validate`` draws its figures and runs its calibrators side by side in these workers (one per
+core). They come from a ``forkserver``: a clean process, started on first use, that imports
+the modules named by the first caller and then forks each worker. Neither of the two
+obvious alternatives works here:
+
+* ``fork`` of the calling process: once the caller has used OpenCV's thread pool (detection
+  does), a forked child hangs in its first parallel OpenCV call (measured: OpenCV 5.1,
+  pthreads back end, ``cv2.remap`` in the child never returns);
+* ``spawn`` of each worker: every worker pays Python's, NumPy's, OpenCV's and matplotlib's
+  imports again (about a second), more than a figure costs.
+
+The forkserver's own start runs while the caller goes on (:func:`warm`), and its workers are
+kept for the process's lifetime, so a benchmark or a test session pays the start once. The
+workers ignore Ctrl-C (the caller handles it and shuts the pool down) and use one BLAS and
+one OpenCV thread each (the parallelism is the pool's), and matplotlib's Agg backend.
+
+``OMNISYNTH_WORKERS=0`` runs every task inline in the caller (same results; the fallback when
+the pool cannot start, and the reference the tests compare the pool with).
+"""
+
+from __future__ import annotations
+
+import atexit
+import multiprocessing
+import os
+import signal
+import threading
+from collections.abc import Callable, Iterable
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+              "MPLBACKEND": "Agg"}
+"""Set in the forkserver's environment before it imports its modules: one BLAS thread a
+worker, and matplotlib's non-interactive backend (no screen needed)."""
+
+_lock = threading.Lock()
+_pool: ProcessPoolExecutor | None = None
+_failed = False
+
+
+def worker_count() -> int:
+    """Workers the pool holds: ``OMNISYNTH_WORKERS`` if set (0: none, run inline), else the
+    cores this process may use."""
+    text = os.environ.get("OMNISYNTH_WORKERS")
+    if text is not None:
+        try:
+            return max(0, int(text))
+        except ValueError:
+            raise ValueError(f"OMNISYNTH_WORKERS: must be an integer >= 0, got {text!r}"
+                             ) from None
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class InlineExecutor(Executor):
+    """An Executor that runs each task at once in the caller (``OMNISYNTH_WORKERS=0``)."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as err:  # handed to the caller, as a pool does
+            future.set_exception(err)
+        return future
+
+
+def _initialise_worker() -> None:
+    """In each worker: Ctrl-C is the caller's to handle; OpenCV runs single-threaded."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        import cv2
+
+        cv2.setNumThreads(1)
+    except ImportError:  # pragma: no cover (cv2 is a dependency)
+        pass
+
+
+def _nothing() -> int:
+    return os.getpid()
+
+
+def executor(preload: Iterable[str] = ()) -> Executor:
+    """The shared pool (started on the first call, its server importing ``preload``), or an
+    :class:`InlineExecutor` where ``OMNISYNTH_WORKERS=0`` or the pool cannot start."""
+    global _pool, _failed
+    count = worker_count()
+    if count == 0 or _failed:
+        return InlineExecutor()
+    with _lock:
+        if _pool is None:
+            try:
+                context = multiprocessing.get_context("forkserver")
+                context.set_forkserver_preload(list(preload))
+                saved = {k: os.environ.get(k) for k in WORKER_ENV}
+                os.environ.update(WORKER_ENV)  # read by the server as it starts
+                try:
+                    _pool = ProcessPoolExecutor(count, mp_context=context,
+                                                initializer=_initialise_worker)
+                    for _ in range(count):  # start the server and every worker now
+                        _pool.submit(_nothing)
+                finally:
+                    for k, v in saved.items():
+                        if v is None:
+                            os.environ.pop(k, None)
+                        else:
+                            os.environ[k] = v
+            except (OSError, ValueError, BrokenProcessPool):
+                _failed, _pool = True, None
+                return InlineExecutor()
+        return _pool
+
+
+def warm(preload: Iterable[str] = ()) -> None:
+    """Start the pool now (its server's imports then overlap with the caller's work)."""
+    executor(preload)
+
+
+def run_all(tasks: list[tuple[Callable[..., Any], tuple]], preload: Iterable[str] = ()
+            ) -> list[Any]:
+    """``fn(*args)`` of every task, side by side in the pool, results in the tasks' order
+    (an exception of a task is raised here). A pool that breaks (a worker killed) is given
+    up for this process and the tasks rerun inline."""
+    global _failed, _pool
+    pool = executor(preload)
+    try:
+        futures = [pool.submit(fn, *args) for fn, args in tasks]
+        return [f.result() for f in futures]
+    except BrokenProcessPool:
+        with _lock:
+            _failed, _pool = True, None
+        return [fn(*args) for fn, args in tasks]
+
+
+@atexit.register
+def _shutdown() -> None:
+    if _pool is not None:
+        _pool.shutdown(wait=False, cancel_futures=True)
