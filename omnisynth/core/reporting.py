@@ -152,7 +152,7 @@ def one_line(err: BaseException) -> str:
 
 class _BoundedRepr(reprlib.Repr):
     """reprlib's bounded repr (a few items per container, a few levels deep: an aliased YAML
-    list of lists stays cheap), with integers shown as ``d.dde+N`` past 12 digits (Python
+    list of lists stays cheap), with integers shown as ``d.dde+N`` past 40 digits (Python
     refuses ``str`` of an integer beyond 4300 digits, and building one of 10**400000 digits is
     slow)."""
 
@@ -164,7 +164,7 @@ class _BoundedRepr(reprlib.Repr):
         self.maxstring = self.maxlong = self.maxother = limit
 
     def repr_int(self, x: int, level: int) -> str:
-        if abs(x) < 10**12:
+        if abs(x) < 10**40:  # exact where a user's number can be meant (a ns time stamp)
             return repr(x)
         shift = max(abs(x).bit_length() - 60, 0)  # the top 60 bits carry the leading digits
         log10 = math.log10(abs(x) >> shift) + shift * math.log10(2)

@@ -17,6 +17,7 @@ from omnisynth.core.reporting import (
 
 def test_shown_cuts_long_text_and_huge_integers_without_building_them():
     assert shown(870.6) == "870.6" and shown("abc") == "'abc'"
+    assert shown(1305031102242104001) == "1305031102242104001"  # a TUM stamp in ns, exact
     assert len(shown("x" * 10**6)) == 60 and shown("x" * 10**6).count("...") == 1
     assert shown(10**400) == "1.00e+400" and shown(-3 * 10**5000) == "-3.00e+5000"
     start = time.perf_counter()  # str() of it would refuse (4300 digits) or take seconds
