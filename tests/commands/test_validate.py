@@ -37,17 +37,22 @@ def test_a_rerun_with_fewer_calibrators_leaves_no_earlier_file(calib8_dataset, t
 @pytest.mark.slow
 def test_a_full_disk_keeps_the_earlier_report_whole_and_adds_nothing(calib8_dataset, tmp_path,
                                                                       capsys, monkeypatch):
-    from matplotlib.figure import Figure
+    """The disk fills when report.md is written, after the calibrations and the figures:
+    the earlier report stays as it was, with no new file beside it and no stage."""
+    import pathlib
 
     out = tmp_path / "report"
     out.mkdir()
     (out / "report.md").write_text("the earlier report")
     before = sorted(p.name for p in out.iterdir())
+    real = pathlib.Path.write_text
 
-    def full(*_args, **_kwargs):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), "residuals.png")
+    def full(self, *args, **kwargs):
+        if self.name == "report.md":
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self))
+        return real(self, *args, **kwargs)
 
-    monkeypatch.setattr(Figure, "savefig", full)  # after the calibrations are written
+    monkeypatch.setattr(pathlib.Path, "write_text", full)
     assert main(["validate", str(calib8_dataset), *FAST, "--out", str(out),
                  "--overwrite"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
