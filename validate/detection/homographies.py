@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 
-REFINE_ITERATIONS = 4
-"""Gauss-Newton steps after the DLT: the DLT of a few squares of a fisheye board is within
-1e-3 px of the optimum, and each step squares the error (4 steps: far below 1e-9 px)."""
+REFINE_ITERATIONS = 3
+"""Gauss-Newton steps after the DLT: with 3 the squared error is never above OpenCV's
+Levenberg-Marquardt result on noisy, bent sets (tests/validate/detection/test_homographies.py;
+2 left it 4e-8 relative above on one set); each step costs about 0.1 ms for 50 sets."""
 
 
 def _normaliser(points: np.ndarray, mask: np.ndarray) -> np.ndarray:

@@ -343,7 +343,8 @@ def per_view_rms_figure(path: Path, results: dict[str, CalibrationResult],
     return save_figure(fig, path)
 
 
-FIGURE_PRELOAD = ("numpy", "matplotlib.pyplot", "omnisynth.validate.report.validation")
+FIGURE_PRELOAD = ("numpy", "matplotlib.pyplot", "omnisynth.validate.report.validation",
+                  "omnisynth.validate.report.figure_warmup")
 """Modules the figure workers' server imports once (:mod:`omnisynth.core.workers`)."""
 
 
@@ -352,6 +353,12 @@ def _timed(draw: Any, *args: Any) -> tuple[str | None, float]:
     start = time.perf_counter()
     name = draw(*args)
     return name, time.perf_counter() - start
+
+
+FIGURE_COST_RANK = (uncertainty_figure, error_vs_angle_figure, residuals_figure,
+                    per_view_rms_figure, r_theta_figure, xi_profile_figure)
+"""The figures, costliest first (measured on the default calibration dataset: 0.7, 0.6, 0.3
+to 0.6 with the calibrators' panels, 0.5, 0.35, 0.15 s)."""
 
 
 def figure_jobs(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
@@ -390,7 +397,11 @@ def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
     drawing time in seconds (computing its data included)."""
     jobs = [(_timed, (draw, *args)) for draw, args in figure_jobs(out, dataset, results,
                                                                   diffs, views)]
-    drawn = workers.run_all(jobs, preload=FIGURE_PRELOAD)
+    # the costliest first (longest processing time first: the last worker to finish then
+    # waits least), the results back in the report's order
+    order = sorted(range(len(jobs)), key=lambda k: FIGURE_COST_RANK.index(jobs[k][1][0]))
+    drawn_in_order = workers.run_all([jobs[k] for k in order], preload=FIGURE_PRELOAD)
+    drawn = [drawn_in_order[order.index(k)] for k in range(len(jobs))]
     return ([name for name, _ in drawn if name is not None],
             {name: round(seconds, 3) for name, seconds in drawn if name is not None})
 
