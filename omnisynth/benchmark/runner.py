@@ -365,7 +365,7 @@ class _RayWork:
             raise ExecutorError("--executor ray: a worker's omnisynth code differs from the "
                                 "driver's; its results would not be this run's: install the "
                                 "same version there")
-        if entry.get("reason", "").startswith("detection: "):
+        if str(entry.get("reason") or "").startswith("detection: "):
             job.outcome.status, job.outcome.reason = "failed", entry["reason"]
         job.outcome.views_observed = entry.get("views_observed")
         job.finish(job, calibrator, entry)

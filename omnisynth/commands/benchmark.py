@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
         suite = suite.quick_suite()
     extra = parse_results(args.result, list(suite.calibrators))
     executor = executor_from(args)
+    executor.check()  # a --ray-address that is not Ray: one line, before --out is touched
     out = prepare_output_folder(args.out)
     bars: dict[str, Any] = {}
     n_calibrators = len(suite.calibrators)

@@ -193,3 +193,21 @@ def test_a_dataset_of_other_settings_names_what_the_user_can_do(run):
     assert "--overwrite" not in reason
     assert "datasets/base-seed7 holds a dataset or files of other settings" in reason
     assert "delete that folder to render it again, or give another --out" in reason
+
+
+@pytest.mark.slow
+def test_a_ray_address_that_is_not_ray_is_refused_before_out_is_touched(run, capsys):
+    import socket
+
+    pytest.importorskip("ray")
+    out, _ = run
+    before = sorted(p.name for p in out.iterdir())
+    with socket.create_server(("127.0.0.1", 0)) as server:  # the kernel accepts, no one talks
+        address = f"127.0.0.1:{server.getsockname()[1]}"
+        code = main(["benchmark", str(QUICK), "--out", str(out), "--executor", "ray",
+                     "--ray-address", address])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert err[0].startswith(f"omnisynth: error: --ray-address {address}: nothing answered as "
+                             "a Ray cluster within 5 s")
+    assert sorted(p.name for p in out.iterdir()) == before  # the leaderboard stays

@@ -392,14 +392,25 @@ def test_a_driver_killed_with_sigkill_leaves_no_ray_process(tmp_path):
     assert not Path(folder).exists()
 
 
+SESSION = """
+import ray
+from omnisynth.render.executors import RayExecutor
+executor = RayExecutor(workers=1)
+with executor.session():
+    head = executor._head
+    assert ray.is_initialized()
+    print(head.pgid, head.folder, flush=True)
+assert not ray.is_initialized() and executor._head is None
+"""
+
+
 @pytest.mark.slow
-def test_a_session_starts_one_local_head_and_ends_it(tmp_path):
-    ray = pytest.importorskip("ray")
-    if ray.is_initialized():
-        pytest.skip("this process already joined a cluster (the module's)")
-    executor = RayExecutor(workers=1)
-    with executor.session():
-        head = executor._head
-        assert ray.is_initialized() and _session_processes(head.pgid, str(head.folder))
-    assert not ray.is_initialized() and executor._head is None
-    assert _session_processes(head.pgid, str(head.folder)) == []
+def test_a_session_starts_one_local_head_and_ends_it_on_leaving():
+    """In a child process: this module's cluster is joined here, not started."""
+    pytest.importorskip("ray")
+    done = subprocess.run([sys.executable, "-c", SESSION], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    pgid, folder = done.stdout.split()
+    assert _session_processes(int(pgid), folder) == []  # stop() waited for the watchdog
+    assert not Path(folder).exists()
