@@ -20,6 +20,9 @@ from omnisynth.validate.detection.registry import checkerboard_detectors
 from omnisynth.validate.validation import DEFAULT_CALIBRATORS
 
 CALIBRATORS = registry.names()
+REPORT_FILES = ("report.json", "report.md", "*.png", "calibration_*.json",
+                "calibration_*.cameramodel")
+"""What a validation report folder holds (validate/validation.py writes nothing else)."""
 INTERRUPTED_HINT = "nothing was written (the report folder appears only when complete)"
 """What the one line after a Ctrl-C adds (omnisynth.commands.main)."""
 
@@ -69,7 +72,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="report folder (default: DATASET-report beside the dataset; written "
                         "whole: staged, then renamed)")
     v.add_argument("--overwrite", action="store_true",
-                   help="replace an existing report folder that is not empty")
+                   help="replace an existing --out that holds more than an earlier report "
+                        "(an earlier report alone is replaced without it)")
     v.add_argument("--no-verify", action="store_true",
                    help="skip the dataset's integrity check (checksums, image sizes)")
     v.add_argument("--expect-xi", type=float, metavar="V", help="exit non-zero unless the "
@@ -83,7 +87,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Validate, showing progress; exit 1 when --expect-xi is given and missed."""
     from omnisynth.core.reporting import beside, check_apart
-    from omnisynth.exports.staging import check_destination, staged_folder
+    from omnisynth.exports.staging import check_destination, holds_only, staged_folder
     from omnisynth.validate.dataset.load import load_dataset
     from omnisynth.validate.models.results import read_result
     from omnisynth.validate.validation import Progress, ValidationSettings, validate_dataset
@@ -99,7 +103,10 @@ def run(args: argparse.Namespace) -> int:
         photometric_step=args.photometric_step).validated()
     out = args.out or beside(args.dataset, "report")
     check_apart(out, [("DATASET", args.dataset), *(("--result", p) for p in settings.results)])
-    check_destination(out, args.overwrite)  # before any work
+    # an earlier validation report (its files and nothing else) is replaced whole without
+    # --overwrite: the README's first command can be run again
+    overwrite = args.overwrite or holds_only(out, REPORT_FILES, "report.json")
+    check_destination(out, overwrite)  # before any work
     dataset = load_dataset(args.dataset)
     if not args.no_verify:
         from omnisynth.validate.dataset.verify import verify_inputs
@@ -115,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
             f"pixels, {seconds:.1f} s")
 
     try:
-        with staged_folder(out, args.overwrite) as stage:  # the report whole, or nothing
+        with staged_folder(out, overwrite) as stage:  # the report whole, or nothing
             report = validate_dataset(dataset, stage, settings, Progress(
                 view=lambda _view_id: shown.detected(len(dataset.views), "view"),
                 calibrator_started=shown.started, calibrator_done=shown.done,

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import errno
 import fcntl
+import fnmatch
 import os
 import shutil
 import stat
@@ -65,6 +66,25 @@ def check_destination(out: Path, overwrite: bool, flag: str = "--out") -> bool:
         raise OutputFolderError(f"{flag} {out}: exists and is not empty; choose a new folder "
                                 "or pass --overwrite")
     return True
+
+
+def holds_only(out: Path, patterns: tuple[str, ...], required: str) -> bool:
+    """Whether folder ``out`` holds an earlier run's output of one command and nothing else:
+    ``required`` among its entries, and every entry a regular file (no link, no folder) whose
+    name matches one of ``patterns`` (``fnmatch``). Such a folder is replaced whole without
+    ``--overwrite``: rerunning a command into its own default folder is the usual case, and
+    nothing of the user's can be lost by it."""
+    out = Path(out)
+    if out.is_symlink() or not out.is_dir():
+        return False
+    try:
+        entries = list(out.iterdir())
+    except OSError:
+        return False
+    names = {e.name for e in entries}
+    return required in names and all(
+        e.is_file() and not e.is_symlink() and any(fnmatch.fnmatchcase(e.name, p)
+                                                   for p in patterns) for e in entries)
 
 
 @contextmanager

@@ -22,12 +22,13 @@ def test_a_rerun_with_fewer_calibrators_leaves_no_earlier_file(calib8_dataset, t
     assert main(["validate", str(calib8_dataset), *FAST, "--calibrator", "omnisynth",
                  "--out", str(out)]) == 0
     assert (out / "calibration_omnisynth.json").is_file()
+    (out / "notes.txt").write_text("mine")  # the user's file beside the report
     capsys.readouterr()
     assert main(["validate", str(calib8_dataset), *FAST, "--out", str(out)]) == 2
-    assert "--overwrite" in capsys.readouterr().err  # an existing report is not replaced
-    assert (out / "calibration_omnisynth.json").is_file()
-    assert main(["validate", str(calib8_dataset), *FAST, "--out", str(out),
-                 "--overwrite"]) == 0
+    assert "--overwrite" in capsys.readouterr().err  # a folder with more is not replaced
+    assert (out / "calibration_omnisynth.json").is_file() and (out / "notes.txt").is_file()
+    (out / "notes.txt").unlink()  # an earlier report alone: replaced whole, no flag needed
+    assert main(["validate", str(calib8_dataset), *FAST, "--out", str(out)]) == 0
     names = sorted(p.name for p in out.iterdir())
     assert "calibration_omnisynth.json" not in names
     assert "calibration_opencv-omnidir-fixed.json" in names and "report.md" in names

@@ -153,3 +153,24 @@ def test_staged_files_replace_an_earlier_report_beside_other_files(tmp_path):
     assert (tmp_path / "navigation.md").read_text() == "new"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["memory", "navigation.json",
                                                           "navigation.md"]
+
+
+def test_holds_only_recognises_an_earlier_runs_folder_and_nothing_else(tmp_path):
+    from omnisynth.exports.staging import holds_only
+
+    patterns = ("report.json", "*.png")
+    out = tmp_path / "report"
+    out.mkdir()
+    assert not holds_only(out, patterns, "report.json")  # empty: no report.json
+    (out / "report.json").write_text("{}")
+    (out / "a.png").write_bytes(b"")
+    assert holds_only(out, patterns, "report.json")
+    (out / "notes.txt").write_text("mine")
+    assert not holds_only(out, patterns, "report.json")  # a file of the user's
+    (out / "notes.txt").unlink()
+    (out / "b.png").symlink_to(tmp_path / "elsewhere.png")
+    assert not holds_only(out, patterns, "report.json")  # a link is never ours
+    (out / "b.png").unlink()
+    (out / "sub.png").mkdir()
+    assert not holds_only(out, patterns, "report.json")  # nor a folder
+    assert not holds_only(tmp_path / "missing", patterns, "report.json")
