@@ -5,7 +5,6 @@ error of this setup (in DATASET and in the calibration's own report)."""
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -140,10 +139,13 @@ def check_calibrator(calibration: Path, name: str | None) -> None:
     the session, failed, or not of the unified model (report.json says)."""
     if name is None:
         return
+    from omnisynth.core.files import load_json_capped
     from omnisynth.validate.errors import ValidationError
+    from omnisynth.validate.photos.twin import MAX_SESSION_BYTES
 
     try:
-        entries = json.loads((calibration / "report.json").read_text())["calibrations"]
+        entries = load_json_capped(calibration / "report.json", MAX_SESSION_BYTES)[
+            "calibrations"]
     except (OSError, ValueError, KeyError, TypeError):
         return  # the session's own checks will say what is wrong
     entry = entries.get(name) if isinstance(entries, dict) else None

@@ -30,7 +30,6 @@ recovered board poses and the same board, so that its calibration's error is kno
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -40,7 +39,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from omnisynth.core.files import UnreadableFileError, load_json_capped
 from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.dataset_folder import MAX_DATASET_JSON_BYTES
 from omnisynth.render.exr import read_exr
 from omnisynth.render.targets import Checkerboard, Target
 from omnisynth.validate.calibrators import registry as backends
@@ -68,10 +69,21 @@ def read_session(cal_dir: Path) -> dict[str, Any]:
     if not path.is_file():
         raise ValidationError(f"CALIBRATION_DIR {cal_dir}: holds no {SESSION_FILE} (make it "
                               f"with omnisynth calibrate)")
+    return _json(path, MAX_SESSION_BYTES)
+
+
+MAX_SESSION_BYTES = 64 << 20
+"""Largest session.json (or report.json) the twin reads: a session of a thousand photographs
+with every detector's corners is a few MiB."""
+
+
+def _json(path: Path, cap: int) -> Any:
+    """A JSON file read bounded (:func:`omnisynth.core.files.load_json_capped`), or
+    ValidationError naming it."""
     try:
-        return json.loads(path.read_text())
-    except ValueError as err:
-        raise ValidationError(f"{path}: not readable JSON ({err})") from None
+        return load_json_capped(path, cap)
+    except UnreadableFileError as err:
+        raise ValidationError(f"{path}: {err}") from None
 
 
 def check_images(record: dict[str, Any], where: Path) -> None:
@@ -241,7 +253,7 @@ def match_images(render_dir: Path, session: Session, order: list[str], seed: int
                  progress: Callable[[str], None] | None = None
                  ) -> tuple[list[Photo], dict[str, dict[str, float]]]:
     """Every twin image (as photos named like the real ones) and its match parameters."""
-    dataset = json.loads((render_dir / "dataset.json").read_text())
+    dataset = _json(render_dir / "dataset.json", MAX_DATASET_JSON_BYTES)
     real = {p.name: p.gray for p in session.photos}
     paths = {p.name: p.path for p in session.photos}
     rng = np.random.default_rng(seed)
@@ -267,7 +279,7 @@ def match_images(render_dir: Path, session: Session, order: list[str], seed: int
 
 def truth_poses(render_dir: Path, order: list[str], target_id: str) -> dict[str, np.ndarray]:
     """T_cam_board of every twin view, as the render states it."""
-    dataset = json.loads((render_dir / "dataset.json").read_text())
+    dataset = _json(render_dir / "dataset.json", MAX_DATASET_JSON_BYTES)
     out = {}
     for view, frame in zip(order, dataset["frames"], strict=True):
         entry = next(t for t in frame["targets"] if t["id"] == target_id)
