@@ -5,7 +5,7 @@ before and after it, and whether the two leaderboard.json are the same, times as
 (``seconds``, ``wall_seconds``).
 
     python bench/benchmark_ray.py [--suite scenes/benchmark/default.toml] [--full]
-                                  [--workers 2] [--out /tmp/omnisynth-bench-ray]
+                                  [--workers 2] [--out /tmp/omnisynth-bench-ray] [--ray-first]
 
 ``--quick`` is the default (the suite's [quick] subset); ``--full`` runs the whole suite.
 """
@@ -64,10 +64,14 @@ def main() -> int:
     parser.add_argument("--full", action="store_true", help="the whole suite, not --quick")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("/tmp/omnisynth-bench-ray"))
+    parser.add_argument("--ray-first", action="store_true",
+                        help="run Ray first (a second sample with the load's drift reversed)")
     args = parser.parse_args()
     base = [str(args.suite), *([] if args.full else ["--quick"])]
     runs = {"local": base, f"ray, {args.workers} workers": [*base, "--executor", "ray",
                                                              "--workers", str(args.workers)]}
+    if args.ray_first:
+        runs = dict(reversed(runs.items()))
     print(f"suite {args.suite.name} ({'full' if args.full else 'quick'}), {os.cpu_count()} "
           "cores; load average 1/5/15 min")
     boards = {}
@@ -77,7 +81,7 @@ def main() -> int:
         boards[label] = json.loads((out / "leaderboard.json").read_text())
         print(f"  {label:18s} {wall:8.1f} s   load before {before[0]:.2f} {before[1]:.2f} "
               f"{before[2]:.2f}, after {after[0]:.2f} {after[1]:.2f} {after[2]:.2f}")
-    local, ray = (without_times(b) for b in boards.values())
+    local, ray = (without_times(boards[k]) for k in sorted(boards, key=lambda k: k != "local"))
     diff = differences(local, ray)
     print(f"leaderboard.json, times aside: {'the same' if not diff else 'DIFFERENT'} "
           f"({len(local['rows'])} rows)")
