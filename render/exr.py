@@ -55,14 +55,24 @@ def read_exr(path: str | Path) -> dict[str, np.ndarray]:
     """All channels of an EXR file as float32 arrays (H, W), by their own names.
 
     The OpenEXR bindings group R, G, B (and A) into one (H, W, 3) entry named "RGB"; it is
-    split back into single channels here.
+    split back into single channels here (views of it: :func:`read_exr_rgb` gives it whole).
     """
-    out = {}
+    return read_exr_rgb(path)[0]
+
+
+def read_exr_rgb(path: str | Path) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+    """:func:`read_exr`'s channels and, where the file's R, G, B came as OpenEXR's one "RGB"
+    entry, that (H, W, 3) float32 array (R, G, B interleaved, as the renderer has them; the
+    R, G, B channels are its views), else None: a caller that wants them interleaved (the
+    camera response) need not stack them again."""
+    out, rgb = {}, None
     with OpenEXR.File(str(path)) as exr:
         for name, ch in exr.channels().items():
             pixels = np.asarray(ch.pixels, dtype=np.float32)
             if pixels.ndim == 3 and len(name) == pixels.shape[2]:
                 out.update({letter: pixels[..., k] for k, letter in enumerate(name)})
+                if name == "RGB":
+                    rgb = pixels
             else:
                 out[name] = pixels
-    return out
+    return out, rgb

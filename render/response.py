@@ -68,6 +68,16 @@ def normal_table() -> np.ndarray:
     return table.astype(np.float32)
 
 
+def response_tables(response: Response, version: int = RESPONSE_VERSION) -> None:
+    """Build (and cache) the tables :func:`apply_response` uses for ``response`` under rule
+    ``version`` now, so that threads started later find them built instead of each building
+    its own."""
+    if version == 2:
+        if response.noise is not None:
+            normal_table()
+        curve_table(response.curve, float(response.gamma))
+
+
 def _srgb_encode_into(x: np.ndarray, out: np.ndarray, low: np.ndarray) -> None:
     """IEC 61966-2-1 of ``x`` into ``out`` (same shape): 12.92 x up to 0.0031308, else
     1.055 x^(1/2.4) - 0.055, with the mask ``low`` as its only other buffer."""
@@ -105,7 +115,7 @@ def _noisy_signal(linear: np.ndarray, response: Response, rng: np.random.Generat
         spread *= np.float32(1.0 / noise.full_well)
         spread += np.float32((noise.read_noise / noise.full_well) ** 2)
         np.sqrt(spread, out=spread)
-        spread *= np.take(normal_table(), index)
+        spread *= np.take(normal_table(), index, mode="clip")  # every index is in range
         signal += spread
         del spread, index, words
     np.clip(signal, np.float32(0.0), np.float32(1.0), out=signal)
@@ -181,10 +191,9 @@ def _encode_float32(signal: np.ndarray, response: Response) -> np.ndarray:
     if table is None:
         return _encode(signal, response)
     base, step = table
-    index = signal.view(np.int32) >> CURVE_BIN_SHIFT
-    np.clip(index, 0, len(base) - 1, out=index)
-    out = np.take(base, index)
-    out += signal >= np.take(step, index)
+    index = signal.view(np.int32) >> CURVE_BIN_SHIFT  # clipped by take: -0.0 to bin 0
+    out = np.take(base, index, mode="clip")
+    out += signal >= np.take(step, index, mode="clip")
     return out
 
 

@@ -13,6 +13,7 @@ import json
 import os
 import sys
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import PurePosixPath
 from typing import Any
@@ -56,10 +57,23 @@ def check_layers(name: str, channels: list[str], problems: list[str]) -> bool:
     return not missing and not extra
 
 
+NATIVE_STDERR_LOCK = threading.RLock()
+"""Held by :func:`native_stderr` while fd 2 is redirected (one thread at a time: fd 2 is the
+process's); a thread that writes to stderr meanwhile (verify's progress) takes it too."""
+
+
 @contextlib.contextmanager
 def native_stderr() -> Iterator[list[str]]:
     """Keep what native code (OpenEXR's C core) prints on file descriptor 2 off the terminal
-    and hand its lines back, so that a bad file is one problem line, not a screenful."""
+    and hand its lines back, so that a bad file is one problem line, not a screenful (under
+    :data:`NATIVE_STDERR_LOCK`)."""
+    with NATIVE_STDERR_LOCK:
+        with _native_stderr() as said:
+            yield said
+
+
+@contextlib.contextmanager
+def _native_stderr() -> Iterator[list[str]]:
     said: list[str] = []
     try:
         sys.stderr.flush()

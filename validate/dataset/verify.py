@@ -58,11 +58,17 @@ checked by validate/dataset/archive.py through this module.
 A navigation memory is a dataset like any other: its embedded spec lists the teach views
 (omnisynth/navigation/spec.py), so the run key and the poses are checked as for a render.
 
-Frames are checked in parallel, in threads (:func:`check_threads`: one per core, fewer where
-their frames' layers would not fit :data:`VERIFY_MEMORY_BYTES`): the work of a frame (sha256,
-OpenEXR's and Pillow's decoders, numpy) runs outside the GIL, threads share the spec's frames
-and the validity mask without copies or a start-up, and each frame's lines are kept in its own
-list and printed in frame order, so the output is that of one thread.
+Frames are checked in parallel by threads (:func:`check_workers`: one per core, fewer where
+their frames' layers would not fit :data:`VERIFY_MEMORY_BYTES`). Threads, not processes: a
+process forked from one that runs OpenEXR's or Dr.Jit's thread pools (a render, a test
+session) deadlocks in OpenEXR's reader (its pool's threads are not in the child: seen), and a
+spawned one imports numpy, OpenEXR and omnisynth again (about a second, the length of the
+whole check). The sha256, Pillow's decoder and numpy's response run outside the GIL;
+OpenEXR's Python reader holds it (a pure-Python loop beside it ran at 45 % of its speed) and
+redirects file descriptor 2 to catch its messages (validate.dataset.problems.native_stderr),
+so EXR reads go one at a time under that function's lock, and progress is reported under it
+too (a bar drawn while fd 2 is redirected would be lost). A frame's lines are its own list,
+printed in frame order: the output is that of one thread.
 """
 
 from __future__ import annotations
@@ -80,10 +86,12 @@ import numpy as np
 
 from omnisynth.core import locking
 from omnisynth.core.reporting import one_line
+from omnisynth.render.allocator import retain_freed_memory
 from omnisynth.render.dataset_format import FORMAT_VERSION, FORMAT_VERSIONS
 from omnisynth.validate.dataset.pack_manifest import read_left_out, skipped_notes
 from omnisynth.validate.dataset.problems import (
     DATASET_JSON,
+    NATIVE_STDERR_LOCK,
     FrameEntry,
     check_layers,
     exr_reason,
@@ -110,36 +118,58 @@ FRAME_BYTES_PER_PIXEL = 110
 6 B), the curve's float64 band, the decoded PNG (3 B) and the difference (6 B), with slack."""
 
 
-def check_threads(frames: int, width: int | None, height: int | None) -> int:
+def check_workers(frames: int, width: int | None, height: int | None) -> int:
     """Threads that check frames at once: one per core, at most one per frame, and no more
     than :data:`VERIFY_MEMORY_BYTES` / (``FRAME_BYTES_PER_PIXEL`` x pixels) (at least 1)."""
-    threads = min(os.cpu_count() or 1, max(frames, 1))
+    workers = min(os.cpu_count() or 1, max(frames, 1))
     if width and height:
-        threads = min(threads, max(1, VERIFY_MEMORY_BYTES // (FRAME_BYTES_PER_PIXEL * width
+        workers = min(workers, max(1, VERIFY_MEMORY_BYTES // (FRAME_BYTES_PER_PIXEL * width
                                                                * height)))
-    return threads
+    return workers
+
+
+def _checked_frames(check: Callable[[int], list[str]], count: int, workers: int,
+                    progress: Callable[[int, int], None] | None) -> list[list[str]]:
+    """``check(k)`` for every frame k, in order, in ``workers`` threads (here for one);
+    ``progress`` after each, in order, under native_stderr's lock (see the module)."""
+    out: list[list[str]] = []
+    if workers <= 1:
+        for k in range(count):
+            out.append(check(k))
+            if progress:
+                progress(k + 1, count)
+        return out
+    with ThreadPoolExecutor(workers, thread_name_prefix="omnisynth-verify") as pool:
+        for lines in pool.map(check, range(count)):
+            out.append(lines)
+            if progress:
+                with NATIVE_STDERR_LOCK:
+                    progress(len(out), count)
+    return out
 
 
 def verify_dataset(root: Path, full: bool = True,
                    progress: Callable[[int, int], None] | None = None,
                    notes: list[str] | None = None, records: bool = False,
-                   threads: int | None = None) -> list[str]:
+                   workers: int | None = None) -> list[str]:
     """The problems of the dataset folder ``root``, one line each (see the module docstring);
     ``full=False`` runs the quick check only, with ``records=True`` also the records' checks
     (items 7 to 9). ``progress(done, total)`` is called after each frame's checks, in frame
     order. ``notes`` receives a line for each check that could not run (a PNG-only pack's EXR
-    checks), which is no problem but must not pass unsaid. ``threads``: frames checked at
-    once (default :func:`check_threads`; the lines are the same for any number)."""
+    checks), which is no problem but must not pass unsaid. ``workers``: frames checked at
+    once (default :func:`check_workers`; the lines are the same for any number)."""
     root = Path(root)
     if locking.is_locked(root):
         return [f"{locking.locked_message(root)}: verify it when the writer has finished"]
+    if full:
+        retain_freed_memory()  # a frame's arrays reuse the last one's pages (render/allocator)
     with np.errstate(all="ignore"):  # garbage numbers are problem lines, not warnings
         return _verify(root, full, progress, notes if notes is not None else [],
-                       records or full, threads)
+                       records or full, workers)
 
 
 def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
-            notes: list[str], records: bool, threads: int | None) -> list[str]:
+            notes: list[str], records: bool, workers: int | None) -> list[str]:
     problems: list[str] = []
     raw = _read_dataset_json(root, problems)
     if raw is None:
@@ -153,8 +183,9 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
                             images=full) if records else None)
     hashed: set[str] = set()
 
-    def check(frame: FrameEntry) -> list[str]:
-        """One frame's lines, in the order one thread gives them (its files, then contents)."""
+    def check(k: int) -> list[str]:
+        """Frame k's lines, in the order one thread gives them (its files, then contents)."""
+        frame = frames[k]
         lines: list[str] = []
         names = _frame_files(frame, files, lines)
         for key, name in list(names.items()):
@@ -176,30 +207,14 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
             name = frame.raw.get(key)
             if isinstance(name, str) and name in (files or {}):
                 hashed.add(name)
-    n = threads or check_threads(len(frames), *(size or (None, None)))
-    with ThreadPoolExecutor(n, thread_name_prefix="omnisynth-verify") if n > 1 else _Serial(
-            ) as pool:
-        for done, lines in enumerate(pool.map(check, frames), start=1):
-            problems += lines
-            if progress:
-                progress(done, len(frames))
+    n = workers or check_workers(len(frames), *(size or (None, None)))
+    if not full:
+        n = 1  # the quick and the records' checks: a few ms a frame
+    for lines in _checked_frames(check, len(frames), n, progress):
+        problems += lines
     for name in sorted(set(files or {}) - hashed):  # listed but no frame's (the card): checked
         _check_file(root, name, files[name], problems)
     return problems
-
-
-class _Serial:
-    """``ThreadPoolExecutor``'s ``map`` in the calling thread (one thread: no pool)."""
-
-    def __enter__(self) -> _Serial:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-    def map(self, fn: Callable[[Any], Any], items: list[Any]) -> Any:
-        """``fn`` of each item, lazily, in order."""
-        return map(fn, items)
 
 
 def verify_inputs(root: Path) -> None:

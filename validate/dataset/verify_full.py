@@ -6,7 +6,7 @@ against itself, and the embedded spec against everything it made (run key, poses
 :class:`FullCheck` with ``images=False`` runs the records' checks only (items 7 to 9: no file
 is decoded), which every validation runs before it compares with the truth; its per-frame
 checks (:meth:`FullCheck.frame`) keep no state but what construction made, so verify runs them
-for several frames at once (each frame's lines come back in its own list).
+for several frames at once, in threads (each frame's lines come back in its own list).
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ from omnisynth.core.reporting import one_line
 from omnisynth.core.version import __version__
 from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
 from omnisynth.render.dataset_format import CARD_TABLE, EXR_CHANNELS, run_key, valid_mask
-from omnisynth.render.exr import read_exr
-from omnisynth.render.response import RESPONSE_VERSIONS, apply_response
+from omnisynth.render.exr import read_exr_rgb
+from omnisynth.render.response import RESPONSE_VERSIONS, apply_response, response_tables
 from omnisynth.render.scene import build_frames, motion_records
 from omnisynth.render.spec import VARIANTS, parse_spec
 from omnisynth.render.spec_types import RenderSettings
@@ -84,10 +84,12 @@ class FullCheck:
         self.camera = _dataset_camera(raw, problems)
         self.spec = None  # the effective spec (dataset's camera, render settings and seed)
         self.reference: list[Any] | None = None  # frames the spec makes, None if unknown
-        self._valid: np.ndarray | None = None
+        self._valid: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._spec_checks(n_frames)
         if images and self.camera is not None and self.camera.size == size:
-            self._valid = valid_mask(self.camera)  # made once, before frames run in parallel
+            self._valid = _masks(valid_mask(self.camera))  # once, before the threads start
+        if images and self.spec is not None:
+            response_tables(self.spec.response, self.version)  # likewise: built once
 
     # -- spec level ---------------------------------------------------------------------------
 
@@ -319,7 +321,7 @@ class FullCheck:
             return None
         try:
             with native_stderr() as said:
-                layers = read_exr(path)
+                layers, rgb = read_exr_rgb(path)
         except Exception as err:  # OpenEXR raises RuntimeError, ValueError... on a bad file
             self.problems.append(f"{name}: not a readable EXR ({exr_reason(err, said)})")
             return None
@@ -338,24 +340,27 @@ class FullCheck:
         if bad:
             self.problems.append(f"{name}: layer(s) {', '.join(bad)} hold NaN or infinity")
         if "valid" in layers and self.camera is not None and self.camera.size == self.size:
-            valid = self._valid_mask()
-            if not np.array_equal(layers["valid"], valid.astype(np.float32)):
+            valid, as_float, invalid = self._valid_mask()
+            if not np.array_equal(layers["valid"], as_float):
                 wrong_px = int(np.count_nonzero(layers["valid"] != valid))
                 self.problems.append(f"{name}: valid layer differs from the camera's validity "
                                      f"mask at {wrong_px} pixel(s)")
             outside = [k for k in GEOMETRY_LAYERS if k in layers
-                       and np.any(layers[k][~valid] != 0.0)]
+                       and np.any(layers[k][invalid] != 0.0)]
             if outside:
                 self.problems.append(f"{name}: layer(s) {', '.join(outside)} are not 0 "
                                      "outside the valid region")
         if not ok or bad:
             return None
+        if rgb is not None and rgb.shape == (*shape, 3):
+            return rgb  # the file's R, G, B interleaved, as the writer's response read them
         return np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
 
-    def _valid_mask(self) -> np.ndarray:
-        """The camera's validity mask (H, W), computed once (only for a size an EXR has)."""
+    def _valid_mask(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The camera's validity mask (H, W), as float32 (the EXR's layer) and its complement,
+        computed once (only for a size an EXR has)."""
         if self._valid is None:  # the writer's rule, lifted in bands of rows (large frames)
-            self._valid = valid_mask(self.camera)
+            self._valid = _masks(valid_mask(self.camera))
         return self._valid
 
     def _decode_png(self, path: Path, name: str) -> np.ndarray | None:
@@ -398,6 +403,11 @@ class FullCheck:
         if error > RESPONSE_TOL_LEVELS:
             self.problems.append(f"{name}: is not the camera response of {exr}'s R, G, B "
                                  f"(off by up to {error} levels of 255)")
+
+
+def _masks(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The validity mask, as float32 (the EXR's ``valid`` layer) and its complement."""
+    return valid, valid.astype(np.float32), ~valid
 
 
 def _dataset_camera(raw: dict[str, Any], problems: list[str]) -> Any | None:

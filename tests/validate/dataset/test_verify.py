@@ -470,11 +470,11 @@ def test_frames_checked_in_parallel_give_the_lines_of_one_thread(dataset):
     (dataset / "exr/0004.exr").unlink()
     _edit(dataset, _edit_corner)
     _edit(dataset, lambda raw: raw["frames"][6]["T_cam_world"][1].__setitem__(3, 9.0))
-    one = verify_dataset(dataset, threads=1)
+    one = verify_dataset(dataset, workers=1)
     assert len(one) >= 4
-    for threads in (2, 3, 8):
+    for workers in (2, 3, 8):
         done: list[int] = []
-        assert verify_dataset(dataset, threads=threads,
+        assert verify_dataset(dataset, workers=workers,
                               progress=lambda d, t, done=done: done.append(d)) == one
         assert done == list(range(1, 9))
 
