@@ -1,9 +1,10 @@
 """Where the user waits, each against its floor, measured in one run (issue 27).
 
-1. **validate**: ``omnisynth validate`` (a subprocess: the wall a user sees, imports
-   included) on the default calibration dataset with the four default calibrators, against
-   the floor 1.5 x the sum of those calibrators' own times plus 1 s (each calibrator run
-   alone, one after the other, in this process, on the same detected corners); and with
+1. **validate**: ``omnisynth validate`` (a subprocess: the wall a user sees, imports and
+   the dataset's input check included) on the default calibration dataset with the four
+   default calibrators, against the floor 1.5 x the sum of those calibrators' own times
+   plus 1 s (each calibrator run alone, one after the other, in this process, on the same
+   detected corners); and with
    ``--calibrator omnisynth`` alone, against 3 s. report.json's ``timings`` say where the
    wall went (detection, calibration, figures).
 2. **The classic detector** against OpenCV's own loop on the same images, one thread, each
@@ -56,7 +57,7 @@ def load_average() -> str:
 
 def validate_wall(dataset: Path, out: Path, calibrators: list[str]) -> tuple[float, dict]:
     """Wall seconds of ``omnisynth validate`` in a fresh process, and report.json's timings."""
-    args = [str(OMNISYNTH), "validate", str(dataset), "--out", str(out), "--no-verify"]
+    args = [str(OMNISYNTH), "validate", str(dataset), "--out", str(out)]
     for name in calibrators:
         args += ["--calibrator", name]
     start = time.perf_counter()

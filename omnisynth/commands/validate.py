@@ -101,6 +101,11 @@ def run(args: argparse.Namespace) -> int:
         scale_calibration=args.scale_calibration, photometric_start=args.photometric_start,
         photometric_blur_px=args.photometric_blur,
         photometric_step=args.photometric_step).validated()
+    if settings.calibrators:  # the worker processes start while the dataset is read
+        from omnisynth.core import workers
+        from omnisynth.validate.validation import WORKER_PRELOAD
+
+        workers.warm(WORKER_PRELOAD)
     out = args.out or beside(args.dataset, "report")
     check_apart(out, [("DATASET", args.dataset), *(("--result", p) for p in settings.results)])
     # an earlier validation report (its files and nothing else) is replaced whole without

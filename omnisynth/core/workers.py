@@ -117,8 +117,13 @@ def executor(preload: Iterable[str] = ()) -> Executor:
 
 
 def warm(preload: Iterable[str] = ()) -> None:
-    """Start the pool now (its server's imports then overlap with the caller's work)."""
-    executor(preload)
+    """Start the pool in a background thread and return at once: the server's imports (about
+    a second) and the workers' start then overlap with the caller's work (starting a worker
+    waits for the server, so a start in the caller's thread would hold it up). A later
+    :func:`executor` call waits for that start to finish."""
+    if _pool is None and not _failed and worker_count() > 0:
+        threading.Thread(target=executor, args=(tuple(preload),), daemon=True,
+                         name="omnisynth-workers-start").start()
 
 
 def run_all(tasks: list[tuple[Callable[..., Any], tuple]], preload: Iterable[str] = ()

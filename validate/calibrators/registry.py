@@ -152,5 +152,7 @@ def run_all(requested: list[str], given: CalibrationInput,
     return {name: results[name] for name in order}
 
 
-WORKER_PRELOAD = ("numpy", "scipy.optimize", "cv2", "omnisynth.validate.calibrators.registry")
+WORKER_PRELOAD = ("numpy", "scipy.optimize", "cv2", "omnisynth.validate.calibrators.registry",
+                  "omnisynth.validate.calibrators.omnisynth",
+                  "omnisynth.validate.calibrators.opencv_omnidir")
 """Modules the worker processes' server imports once (:func:`omnisynth.core.workers.executor`)."""

@@ -76,10 +76,15 @@ def test_the_twin_knows_its_true_error(session, tmp_path):
     twin = json.loads((out / "twin.json").read_text())
     c = twin["comparison"]["omnisynth"]
     # the twin's corners are detected in renders of the recovered camera: its true error is
-    # detection noise over 8 views, a fraction of a pixel; a view whose corners were put in
+    # detection noise over its views, a fraction of a pixel; a view whose corners were put in
     # the other of a symmetric board's two orders would make it tens of pixels
     assert c["true_error_covered_mean_px"] < 0.5
-    assert c["views"] >= 7 and 0 < c["twin_rms_px"] < 1.0
+    # the twin may lose one view of those it rendered: cv2.findChessboardCorners misses a
+    # marginal board at the rim in some noise draws (the twin's frame 0: found in 46 of 60
+    # draws of format 1's noise, 0 of 60 of format 2's, 20 of 20 at 16 spp); two lost views
+    # would be a matching or board-order fault
+    assert twin["views"] >= 7 and c["views"] >= twin["views"] - 1
+    assert 0 < c["twin_rms_px"] < 1.0
     report = (session / "report.md").read_text()
     assert "## The twin" in report
     assert json.loads((session / "report.json").read_text())["twin"]["calibrator"] == \
