@@ -23,13 +23,14 @@ the pool cannot start, and the reference the tests compare the pool with).
 from __future__ import annotations
 
 import atexit
-import multiprocessing
 import os
 import signal
 import threading
 from collections.abc import Callable, Iterable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from multiprocessing import context as mp_context
+from multiprocessing import popen_forkserver, spawn
 from typing import Any
 
 WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
@@ -70,6 +71,45 @@ class InlineExecutor(Executor):
         return future
 
 
+_preparation_lock = threading.Lock()
+
+
+class _WorkerPopen(popen_forkserver.Popen):
+    """The forkserver's Popen, with the caller's ``__main__`` left out of what a new worker is
+    told to import. multiprocessing re-imports the main script in every worker (as
+    ``__mp_main__``), which reruns a script without an ``if __name__ == "__main__"`` guard:
+    one that calls ``validate_dataset`` at its top level would start the validation again in
+    each worker. The workers run only omnisynth's module-level functions; they need no main."""
+
+    def _launch(self, process_obj: Any) -> None:
+        with _preparation_lock:
+            original = spawn.get_preparation_data
+
+            def without_main(name: str) -> dict[str, Any]:
+                data = original(name)
+                data.pop("init_main_from_path", None)
+                data.pop("init_main_from_name", None)
+                return data
+
+            spawn.get_preparation_data = without_main
+            try:
+                super()._launch(process_obj)
+            finally:
+                spawn.get_preparation_data = original
+
+
+class _WorkerProcess(mp_context.ForkServerProcess):
+    @staticmethod
+    def _Popen(process_obj: Any) -> _WorkerPopen:  # noqa: N802 (multiprocessing's name)
+        return _WorkerPopen(process_obj)
+
+
+class _WorkerContext(mp_context.ForkServerContext):
+    """The forkserver context, its processes started by :class:`_WorkerPopen`."""
+
+    Process = _WorkerProcess
+
+
 def _initialise_worker() -> None:
     """In each worker: Ctrl-C is the caller's to handle; OpenCV runs single-threaded."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -95,7 +135,7 @@ def executor(preload: Iterable[str] = ()) -> Executor:
     with _lock:
         if _pool is None:
             try:
-                context = multiprocessing.get_context("forkserver")
+                context = _WorkerContext()
                 context.set_forkserver_preload(list(preload))
                 saved = {k: os.environ.get(k) for k in WORKER_ENV}
                 os.environ.update(WORKER_ENV)  # read by the server as it starts
@@ -117,10 +157,10 @@ def executor(preload: Iterable[str] = ()) -> Executor:
 
 
 def warm(preload: Iterable[str] = ()) -> None:
-    """Start the pool in a background thread and return at once: the server's imports (about
-    a second) and the workers' start then overlap with the caller's work (starting a worker
-    waits for the server, so a start in the caller's thread would hold it up). A later
-    :func:`executor` call waits for that start to finish."""
+    """Start the pool in a background thread and return at once: the server's imports and
+    the workers' start then overlap with the caller's work (starting a worker waits for the
+    server, so a start in the caller's thread would hold it up). A later :func:`executor`
+    call waits for that start to finish."""
     if _pool is None and not _failed and worker_count() > 0:
         threading.Thread(target=executor, args=(tuple(preload),), daemon=True,
                          name="omnisynth-workers-start").start()

@@ -57,3 +57,22 @@ def test_a_bad_worker_count_is_one_clear_error(monkeypatch):
     monkeypatch.setenv("OMNISYNTH_WORKERS", "two")
     with pytest.raises(ValueError, match="OMNISYNTH_WORKERS: must be an integer >= 0"):
         workers.worker_count()
+
+
+def test_a_script_without_a_main_guard_runs_once(tmp_path):
+    """multiprocessing re-imports the main script in each worker; a script calling omnisynth
+    at its top level (no ``if __name__ == "__main__"``) used to run again in every worker,
+    where starting the pool a second time fails. The workers are told no main to import."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "unguarded.py"
+    script.write_text("from omnisynth.core import workers\n"
+                      "import operator\n"
+                      "print('ran', workers.run_all([(operator.add, (1, 2))] * 4),\n"
+                      "      'pool given up' if workers._failed else 'in the pool')\n")
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120, env={**os.environ, "OMNISYNTH_WORKERS": "2"})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == ["ran [3, 3, 3, 3] in the pool"]
+    assert "Traceback" not in done.stderr
