@@ -31,7 +31,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="mrcal: the exact corners instead of OpenCV's detections")
     e.add_argument("--overwrite", action="store_true", help="replace an existing DIR")
     e.add_argument("--no-verify", action="store_true",
-                   help="skip the dataset's integrity check (checksums, image sizes)")
+                   help="skip the dataset's input check (checksums, image sizes, the truth "
+                        "against its spec)")
 
 
 def run(args: argparse.Namespace) -> int:

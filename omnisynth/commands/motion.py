@@ -35,7 +35,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--overwrite", action="store_true",
                    help="replace an existing output folder that is not empty")
     m.add_argument("--no-verify", action="store_true",
-                   help="skip the dataset's integrity check (checksums, image sizes)")
+                   help="skip the dataset's input check (checksums, image sizes, the truth "
+                        "against its spec)")
 
 
 def _calibration(arg: str, dataset: Any, views: list, scale: bool = False) -> tuple[Any, str]:

@@ -75,7 +75,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="replace an existing --out that holds more than an earlier report "
                         "(an earlier report alone is replaced without it)")
     v.add_argument("--no-verify", action="store_true",
-                   help="skip the dataset's integrity check (checksums, image sizes)")
+                   help="skip the dataset's input check (checksums, image sizes, the truth "
+                        "against its spec)")
     v.add_argument("--expect-xi", type=float, metavar="V", help="exit non-zero unless the "
                    "checked calibrator's xi is within --xi-tol of V")
     v.add_argument("--xi-tol", type=float, default=0.05, metavar="T",

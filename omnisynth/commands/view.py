@@ -28,7 +28,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--overwrite", action="store_true",
                    help="replace SITE when it exists and is not empty")
     v.add_argument("--no-verify", action="store_true",
-                   help="skip the dataset's integrity check (checksums, image sizes)")
+                   help="skip the dataset's input check (checksums, image sizes, the truth "
+                        "against its spec)")
 
 
 def run(args: argparse.Namespace) -> int:
