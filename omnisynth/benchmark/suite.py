@@ -298,5 +298,5 @@ def load_suite(path: str | Path, known_calibrators: list[str]) -> Suite:
     try:
         data = read_toml(path)
     except SpecError as err:
-        raise SuiteError(str(err).replace("spec ", "suite ", 1)) from None
+        raise SuiteError(re.sub(r"^spec\b", "suite", str(err))) from None
     return parse_suite(data, known_calibrators)

@@ -420,8 +420,11 @@ add(
                                      *RENDER_SAFE), ("views.file line 1", "quaternion"),
          files=(("spec.toml", TUM_SPEC), ("walk.tum", "1 0 0 0 1 0.5 0.5 0.5\n"))),
     Case("render-spec-tum-binary", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
-                                    *RENDER_SAFE), ("views.file", "UTF-8"),
+                                    *RENDER_SAFE), ("views.file", "NUL byte"),
          files=(("spec.toml", TUM_SPEC), ("walk.tum", bytes(range(256))))),
+    Case("render-spec-tum-not-utf8", ("render", "{tmp}/spec.toml", "--out", "{tmp}/out",
+                                      *RENDER_SAFE), ("views.file", "UTF-8"),
+         files=(("spec.toml", TUM_SPEC), ("walk.tum", bytes(range(1, 256))))),
 )
 
 # ---------------------------------------------------------------------------------------------

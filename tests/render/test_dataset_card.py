@@ -32,7 +32,7 @@ from omnisynth.render.dataset_card import (
     sheet_layout,
 )
 from omnisynth.render.dataset_folder import sha256_file
-from omnisynth.render.dataset_format import CARD_CONTACT_SHEET, CARD_README
+from omnisynth.render.dataset_format import CARD_CONTACT_SHEET, CARD_README, FORMAT_VERSION
 from tests.conftest import SCENES
 
 LICENSED = """
@@ -74,7 +74,8 @@ def test_the_card_states_the_dataset(calib8_dataset):
                                         "max depth 3, seed 2007")
     assert rows["spec"].startswith("`orifl190_calib.toml`")
     assert rows["licence"].startswith("not stated") and rows["authors"].startswith("not stated")
-    assert f"omnisynth {__version__}, dataset format 1, Mitsuba " in rows["software"]
+    assert (f"omnisynth {__version__}, dataset format {FORMAT_VERSION}, Mitsuba "
+            in rows["software"])
     assert "omnisynth verify ." in _sh_blocks(card)
     assert 'dataset = omnisynth.load(".")  # this folder; from elsewhere, its path' in card
     assert calib8_dataset.name not in card  # the card does not depend on the folder's name

@@ -196,7 +196,9 @@ FOCAL_SEED_FACTORS = (1.0, 1.3, 1.7, 0.75)
 """Multiples of :func:`focal_estimate` tried as ``--focal`` until mrcal solves: a pinhole
 model's focal length at the centre is not the stereographic one, and from a seed too short
 mrcal can end in a failed factorisation or a wrong minimum (BoofCV's 200-degree photographs,
-LENSMODEL_OPENCV8: an RMS of 240 px from the estimate, 152 px; 0.317 px from 200 or 250)."""
+LENSMODEL_OPENCV8 with the corners of commit 561979d: an RMS of 218 px from the estimate,
+152 px, 3.01 px from 1.3 x, solved from 1.7 x; which seed solves moves with the corners'
+last hundredths of a pixel)."""
 MIN_INLIER_CORNERS = 4
 """Fewest corners mrcal must keep in a view for its pose to count (a plane's pose needs 4): its
 outlier rejection can reject a whole view that it posed wrongly, and keep the pose."""

@@ -273,6 +273,8 @@ def refine_corners_with_status(gray: np.ndarray, corners: np.ndarray, cols: int,
     out = np.where(in_patch[:, None], points, np.nan)
     status = np.where(in_patch, REFINED_IN_PATCH, DROPPED)
     for k in np.flatnonzero(~in_patch):
+        if not np.isfinite(smallest.ravel()[k]):  # no neighbour to size a window by
+            continue
         half_window = max(2, int(round(0.4 * smallest.ravel()[k])))
         point = _subpix(image, grid.reshape(-1, 2)[k], half_window)
         if point is not None:
@@ -309,19 +311,21 @@ def _neighbour_sets(ii: np.ndarray, jj: np.ndarray, usable: np.ndarray, reach: i
     return index, (index >= 0) & usable[np.maximum(index, 0)]
 
 
-def _predicted_all(pixels: np.ndarray, ii: np.ndarray, jj: np.ndarray, usable: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Where each usable corner lies by the homography (grid -> image) of its usable
-    neighbours within one square (two where one gives fewer than 6), and the local spacing
-    (the median distance from there to its usable 4-neighbours); NaN where fewer than 4
-    neighbours remain (the homographies fitted as one batch, :mod:`.homographies`)."""
+def _predicted_all(pixels: np.ndarray, ii: np.ndarray, jj: np.ndarray, usable: np.ndarray,
+                   targets: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Where each corner of ``targets`` (default: the usable ones) lies by the homography
+    (grid -> image) of its usable neighbours within one square (two where one gives fewer
+    than 6), and the local spacing (the median distance from there to its usable
+    4-neighbours); NaN where fewer than 4 neighbours remain (the homographies fitted as one
+    batch, :mod:`.homographies`)."""
+    targets = usable if targets is None else targets
     predicted = np.full_like(pixels, np.nan)
     spacing = np.full(len(pixels), np.nan)
     grid = np.stack([ii, jj], axis=1).astype(np.float64)
     near_1, use_1 = _neighbour_sets(ii, jj, usable, 1)
     wide = use_1.sum(axis=1) < 6
-    for reach, corners in ((1, np.flatnonzero(usable & ~wide)),
-                           (2, np.flatnonzero(usable & wide))):
+    for reach, corners in ((1, np.flatnonzero(targets & ~wide)),
+                           (2, np.flatnonzero(targets & wide))):
         if not len(corners):
             continue
         near, use = _neighbour_sets(ii, jj, usable, reach) if reach == 2 else (near_1, use_1)
@@ -385,13 +389,52 @@ def find_sb(gray: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
 
 
 def detect_classic(gray: np.ndarray, cols: int, rows: int) -> Refinement | None:
-    """``cv2.findChessboardCorners``, then :func:`refine_corners_with_status`: the corners in
-    OpenCV's order with each one's status, or None where OpenCV finds no board."""
+    """``cv2.findChessboardCorners``, then :func:`refine_corners_with_status` (and
+    :func:`reseed_slipped_corners` where a corner slipped): the corners in OpenCV's order with
+    each one's status, or None where OpenCV finds no board."""
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     found, corners = cv2.findChessboardCorners(gray, (cols, rows), flags=flags)
     if not found:
         return None
-    return refine_corners_with_status(gray, corners.reshape(-1, 2), cols, rows)
+    refinement = refine_corners_with_status(gray, corners.reshape(-1, 2), cols, rows)
+    return reseed_slipped_corners(gray, refinement, cols, rows) or refinement
+
+
+MAX_RESEEDED_FRACTION = 0.05
+"""Largest share of a board's corners :func:`reseed_slipped_corners` starts again (at least
+one): a slip of OpenCV's corner search is one corner or two; more is a wrong grid, which the
+grid check must refuse."""
+
+
+def reseed_slipped_corners(gray: np.ndarray, refinement: Refinement, cols: int, rows: int
+                           ) -> Refinement | None:
+    """The board refined again with its slipped corners started where their neighbours put
+    them, or None where nothing slipped or that does not give a consistent, complete grid.
+
+    ``cv2.findChessboardCorners`` now and then returns one corner on another feature of the
+    image (on a rendered fisheye board: 13.7 px off, on the outer corner of an edge square, in
+    2 of 300 noise draws), and cornerSubPix then refines it there or drops it; the grid check
+    rightly refuses the board, and the view is lost. Where at most
+    :data:`MAX_RESEEDED_FRACTION` of the corners are off their grid
+    (:func:`inconsistent_corners`) or dropped, each is started again at the position the
+    homography of its good neighbours predicts, the others at their refined positions, and
+    the whole board refined once more. The result is kept only if it is complete and passes
+    the grid check: a board this cannot mend is refused as before."""
+    corners = refinement.corners
+    bad = inconsistent_corners(corners, cols, rows)
+    if not bad.any() or bad.sum() > max(1, int(MAX_RESEEDED_FRACTION * len(corners))):
+        return None
+    jj, ii = np.divmod(np.arange(cols * rows), cols)
+    predicted, _ = _predicted_all(np.where(bad[:, None], np.nan, corners), ii, jj, ~bad,
+                                  targets=bad)
+    if not np.isfinite(predicted[bad]).all():
+        return None
+    start = corners.copy()
+    start[bad] = predicted[bad]
+    again = refine_corners_with_status(gray, start, cols, rows)
+    if not again.complete or inconsistent_corners(again.corners, cols, rows).any():
+        return None
+    return again
 
 
 def find_classic_partial(gray: np.ndarray, cols: int, rows: int) -> np.ndarray | None:

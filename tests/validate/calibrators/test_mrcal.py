@@ -150,11 +150,15 @@ def test_mrcal_splined_recovers_a_stereographic_lens_and_lifts_through_mrcal():
 
 @needs_mrcal
 @pytest.mark.slow
-def test_a_focal_seed_too_short_is_tried_again_on_a_real_200_degree_lens():
+def test_a_focal_seed_too_short_is_tried_again_on_a_real_200_degree_lens(monkeypatch):
     """BoofCV's photographs, corners as ``omnisynth calibrate`` finds them (classic, in the
-    printed board's order): from the stereographic focal estimate (152 px)
-    mrcal-calibrate-cameras ends LENSMODEL_OPENCV8 in a failed factorisation (numpy seeds 0
-    and 1) or a wrong minimum (RMS 240 px); from 1.3 x the estimate it solves (0.317 px)."""
+    printed board's order). Whether mrcal-calibrate-cameras solves LENSMODEL_OPENCV8 from the
+    stereographic focal estimate (152 px) depends on the corners' last hundredths of a pixel
+    (with the refinement of commit 561979d: RMS 218 px from it, 3.01 px from 1.3 x, solved
+    from 1.7 x; with today's, corners within 3e-4 px of it on renders: solved from the
+    estimate). So a seed known to be too short, 0.3 x (46 px: RMS 6.7 px), is tried first:
+    the calibrator must refuse that solve and go on to the next seed."""
+    from omnisynth.validate.calibrators import mrcal as mrcal_calibrator
     from omnisynth.validate.calibrators import registry
     from omnisynth.validate.photos.detect import detect_photos
     from omnisynth.validate.photos.image_circle import find_image_circle
@@ -166,11 +170,13 @@ def test_a_focal_seed_too_short_is_tried_again_on_a_real_200_degree_lens():
     board = read_target(photos.ROOT / "tests" / "data" / "real" / "boofcv_chessboard"
                         / "target.yaml")
     views, _ = detect_photos(read, board, "classic", find_image_circle([p.gray for p in read]))
+    monkeypatch.setattr(mrcal_calibrator, "FOCAL_SEED_FACTORS",
+                        (0.3, *mrcal_calibrator.FOCAL_SEED_FACTORS))
     result = registry.run("mrcal-opencv8", CalibrationInput(views, photos.WIDTH,
                                                              photos.HEIGHT))
     assert result.status == "ok", result.reason
     assert result.rms_px < 1.0  # a calibration of detected corners: under a pixel
-    assert any(n.startswith("first tried --focal") for n in result.notes)
+    assert any(n.startswith("first tried --focal 45.") for n in result.notes), result.notes
 
 
 @needs_mrcal

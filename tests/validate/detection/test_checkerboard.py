@@ -256,3 +256,29 @@ def test_the_batched_refinement_is_the_one_corner_at_a_time_refinement():
         assert np.abs(batched.corners[in_patch] - reference[in_patch]).max() < 1e-3
     _, largest = checkerboard._neighbour_distances(seen_truth.reshape(5, 7, 2))
     assert len(np.unique(np.rint(0.4 * np.maximum(24, np.ceil(largest))))) >= 3
+
+
+def test_a_slipped_corner_is_started_again_where_its_neighbours_put_it():
+    """OpenCV's corner search now and then puts one corner on another feature; cornerSubPix
+    then refines it there (here 48.6 px from the truth, on the next square's corner) and the
+    grid check refuses the board. Started again at its neighbours' prediction, the corner
+    comes back to the truth (measured: every corner within 0.003 px), and the board is kept;
+    a board with more slipped corners than MAX_RESEEDED_FRACTION allows is not mended."""
+    from omnisynth.validate.detection import checkerboard
+
+    gray, truth = _board_image(7, 5)
+    start = truth + np.random.default_rng(3).normal(0.0, 0.3, truth.shape)
+    start[6] += [32.0, 0.0]  # the row's last corner, started on the next square's corner
+    slipped = checkerboard.refine_corners_with_status(gray, start, 7, 5)
+    assert np.linalg.norm(slipped.corners[6] - truth[6]) > 10
+    assert checkerboard.inconsistent_corners(slipped.corners, 7, 5)[6]
+    mended = checkerboard.reseed_slipped_corners(gray, slipped, 7, 5)
+    assert mended is not None and mended.complete
+    assert np.abs(mended.corners - truth).max() < 0.05  # the sharp board's floor: 0.04 px
+    many = start.copy()
+    many[[6, 13, 20]] += [32.0, 0.0]  # three of 35 corners: more than 5 %
+    worse = checkerboard.refine_corners_with_status(gray, many, 7, 5)
+    assert checkerboard.reseed_slipped_corners(gray, worse, 7, 5) is None
+    # a board that needs no mending is left to its refinement
+    clean = checkerboard.refine_corners_with_status(gray, truth + 0.1, 7, 5)
+    assert checkerboard.reseed_slipped_corners(gray, clean, 7, 5) is None

@@ -16,7 +16,9 @@ HEADROOM_BYTES = 700 << 20
 def run_bounded(code: str, timeout: float = 60.0) -> dict:
     """Run ``code`` in a child Python under RLIMIT_AS = its address space after the imports +
     :data:`HEADROOM_BYTES`; it sets ``result`` (JSON), which is returned with
-    ``peak_rss_mb``."""
+    ``peak_rss_mb``: the child's own high-water mark (VmHWM, reset at exec), not
+    ``ru_maxrss``, which Linux carries over from the parent across fork and exec (in the full
+    suite pytest's own 2 GB made every child read as 2 GB)."""
     script = f"""
 import json, resource
 from omnisynth.validate.models.camera_files import read_camera_file
@@ -27,8 +29,9 @@ with open('/proc/self/status') as fh:
 resource.setrlimit(resource.RLIMIT_AS, (vm + {HEADROOM_BYTES}, vm + {HEADROOM_BYTES}))
 result = None
 {code}
-print(json.dumps({{"result": result,
-                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+with open('/proc/self/status') as fh:
+    hwm_kb = int(next(l for l in fh if l.startswith('VmHWM')).split()[1])
+print(json.dumps({{"result": result, "peak_rss_mb": hwm_kb / 1024}}))
 """
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
