@@ -26,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter
 
 SAMPLES_PER_SIGMA = 6.0
 SUPERSAMPLE = 4
@@ -78,6 +77,10 @@ class BlurredAlbedo:
                 xx, yy = np.meshgrid(xs + ox * step, ys + oy * step, indexing="ij")
                 grid += target.albedo_at(xx, yy)
         grid /= SUPERSAMPLE**2
+        # here, not at the top: scipy.ndimage takes 0.2 s to import, and every validate
+        # imports this module (the registry), most without running the photometric fit
+        from scipy.ndimage import gaussian_filter
+
         blurred = gaussian_filter(grid, sigma / step, mode="nearest")
         return cls(grid=blurred, origin=(float(xs[0]), float(ys[0])), step=float(step),
                    sigma=sigma, bounds=(x0, x1, y0, y1))

@@ -43,7 +43,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from omnisynth.core.geometry import rigid, rodrigues
 from omnisynth.render.cameras import INTRINSIC_NAMES, UnifiedCamera
@@ -143,6 +142,9 @@ def circle_mask(camera: UnifiedCamera, erosion_px: float) -> np.ndarray:
     grid = camera.pixel_grid(1)
     valid = camera.unproject(grid.reshape(-1, 2))[1].reshape(grid.shape[:2])
     padded = np.pad(valid, 1, constant_values=False)
+    # here, not at the top: scipy.ndimage takes 0.2 s to import (see board_albedo)
+    from scipy.ndimage import distance_transform_edt
+
     return distance_transform_edt(padded)[1:-1, 1:-1] > erosion_px
 
 
