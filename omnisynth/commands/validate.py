@@ -138,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"report: {out / 'report.md'}")
     if "check" in report:
         c = report["check"]
-        print(f"check {'passed' if c['passed'] else 'FAILED'}: {c['calibrator']} xi = "
-              f"{c['xi']} (expected {c['expect_xi']} +- {c['tolerance']})")
+        xi = "none" if c["xi"] is None else f"{c['xi']:.4f}"
+        print(f"check {'passed' if c['passed'] else 'FAILED'}: {c['calibrator']} xi = {xi} "
+              f"(expected {c['expect_xi']} +- {c['tolerance']})")
         return 0 if c["passed"] else EXIT_CHECK_FAILED
     return 0

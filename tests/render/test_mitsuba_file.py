@@ -286,6 +286,20 @@ def test_a_changed_mesh_is_a_new_run_not_a_resumed_one(tmp_path, mitsuba_llvm):
     data = write_dataset(parse_spec(small, base=tmp_path), tmp_path / "ds")
     listed = {f.name: f for f in input_files(data)}
     assert listed["parts/mesh.obj"].embedded is False and listed["scene.xml"].embedded
+    from omnisynth.validate.dataset.verify import verify_dataset
+
+    notes: list[str] = []  # verify says what it cannot check: the mesh is only a sha256
+    assert verify_dataset(tmp_path / "ds", notes=notes) == []
+    assert any(n.startswith("inputs[parts/mesh.obj]") and "cannot be checked" in n
+               for n in notes), notes
+    original = (tmp_path / "ds" / "dataset.json").read_bytes()
+    record = json.loads(original)
+    scene = next(k for k in record["inputs"] if k.endswith("scene.xml"))
+    record["inputs"][scene]["text"] += "<!-- edited -->"  # embedded text no longer its sha256
+    (tmp_path / "ds" / "dataset.json").write_text(json.dumps(record))
+    assert any("inputs[" in p and "does not match its sha256" in p
+               for p in verify_dataset(tmp_path / "ds", full=False, records=True))
+    (tmp_path / "ds" / "dataset.json").write_bytes(original)
     (tmp_path / "parts" / "mesh.obj").write_text(TRIANGLE.replace("v 0 1 3", "v 0 2 3"))
     with pytest.raises(DatasetError, match="different spec or settings"):
         write_dataset(parse_spec(small, base=tmp_path), tmp_path / "ds")

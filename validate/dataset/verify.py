@@ -87,7 +87,7 @@ import numpy as np
 from omnisynth.core import locking
 from omnisynth.core.reporting import one_line
 from omnisynth.render.allocator import retain_freed_memory
-from omnisynth.render.dataset_format import FORMAT_VERSION, FORMAT_VERSIONS
+from omnisynth.render.dataset_format import FORMAT_VERSION, FORMAT_VERSIONS, input_files
 from omnisynth.validate.dataset.pack_manifest import read_left_out, skipped_notes
 from omnisynth.validate.dataset.problems import (
     DATASET_JSON,
@@ -176,6 +176,12 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
         return problems
     left_out = read_left_out(root, raw, problems)  # a PNG-only pack's EXRs: not here
     notes += skipped_notes(left_out, full)
+    if full or records:  # the files it was made from: what dataset.json lets us check
+        for item in input_files(raw):
+            if item.embedded and not item.checkable:
+                problems.append(f"dataset.json: inputs[{item.name[:80]}]: {item.note}")
+            elif not item.embedded:
+                notes.append(f"inputs[{item.name[:80]}]: {item.note}")
     size = _camera_size(raw, problems)
     files = _listed_files(raw, problems)
     frames = _frame_entries(raw, problems)
