@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from omnisynth.core.progress import ProgressCallback
 from omnisynth.core.reporting import shown
 
 
@@ -89,7 +90,7 @@ work each. A count, not a time, so what a spec prints does not depend on the mac
 (the tests compare stderr)."""
 
 
-class LoopProgress:
+class LoopProgress(ProgressCallback):
     """Progress of a loop whose length a spec sets: nothing for its first
     ``PROGRESS_AFTER[loop]`` steps, then omnisynth.core.progress's bar (a live bar on a
     terminal, a plain line a tenth of the way in a file) on stderr. ``update(done, status)``
@@ -97,30 +98,11 @@ class LoopProgress:
     context manager closes it)."""
 
     def __init__(self, loop: str, desc: str, total: int | None, unit: str) -> None:
-        self.after, self.desc, self.total, self.unit = PROGRESS_AFTER[loop], desc, total, unit
-        self.steps = 0
-        self.bar: Any = None
+        super().__init__(desc, unit)
+        self.after, self.total, self.steps = PROGRESS_AFTER[loop], total, 0
 
     def update(self, done: int, status: str | None = None) -> None:
         """One more step, ``done`` of ``total`` so far (``status`` shown after the count)."""
         self.steps += 1
-        if self.bar is None:
-            if self.steps <= self.after:
-                return
-            from omnisynth.core.progress import progress_bar
-
-            self.bar = progress_bar(total=self.total, desc=self.desc, unit=self.unit)
-        if status is not None:
-            self.bar.set_postfix_str(status)
-        self.bar.update(done - self.bar.n)
-
-    def close(self) -> None:
-        """End the bar, if it opened."""
-        if self.bar is not None:
-            self.bar.close()
-
-    def __enter__(self) -> LoopProgress:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+        if self.bar is not None or self.steps > self.after:
+            self(done, self.total, status)

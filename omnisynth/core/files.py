@@ -14,10 +14,12 @@ every path a NUL reaches) and nesting deeper than a stated depth (``RecursionErr
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
 import stat
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -33,9 +35,12 @@ class UnreadableFileError(ValueError):
     names the file as its user knows it)."""
 
 
-def read_capped(path: str | Path, cap: int) -> bytes:
-    """The bytes of regular file ``path`` if it holds at most ``cap`` bytes, else
-    UnreadableFileError (missing, not a regular file, or too large)."""
+def _capped_blocks(path: str | Path, cap: int) -> Iterator[bytes]:
+    """The blocks (at most 1 MiB each) of regular file ``path``, read through one descriptor:
+    opened non-blocking (a FIFO with no writer does not hang), its kind and size checked on
+    that descriptor (``fstat``), and UnreadableFileError (missing, not a regular file, or
+    more than ``cap`` bytes, also where the file grows while it is read) instead of a block
+    past the cap."""
     if "\x00" in str(path):
         raise UnreadableFileError("its name holds a NUL byte")
     try:
@@ -48,22 +53,22 @@ def read_capped(path: str | Path, cap: int) -> bytes:
             raise UnreadableFileError("not a regular file")
         if info.st_size > cap:
             raise UnreadableFileError(f"{info.st_size} bytes, more than {_size(cap)}")
-        chunks: list[bytes] = []
-        left = cap + 1
-        while left > 0:
-            chunk = os.read(fd, min(left, 1 << 20))
-            if not chunk:
-                break
-            chunks.append(chunk)
-            left -= len(chunk)
+        size = 0
+        while chunk := os.read(fd, min(cap + 1 - size, 1 << 20)):
+            size += len(chunk)
+            if size > cap:
+                raise UnreadableFileError(f"more than {_size(cap)}")
+            yield chunk
     except OSError as err:
         raise UnreadableFileError(f"cannot be read ({err.strerror})") from None
     finally:
         os.close(fd)
-    data = b"".join(chunks)
-    if len(data) > cap:
-        raise UnreadableFileError(f"more than {_size(cap)}")
-    return data
+
+
+def read_capped(path: str | Path, cap: int) -> bytes:
+    """The bytes of regular file ``path`` if it holds at most ``cap`` bytes, else
+    UnreadableFileError (missing, not a regular file, or too large)."""
+    return b"".join(_capped_blocks(path, cap))
 
 
 def read_text_capped(path: str | Path, cap: int) -> str:
@@ -122,34 +127,11 @@ def _size(n: int) -> str:
 
 def sha256_capped(path: str | Path, cap: int) -> tuple[str, int]:
     """(sha256 hex digest, size in bytes) of regular file ``path`` if it holds at most ``cap``
-    bytes, else UnreadableFileError; the same checks as :func:`read_capped` (kind and size on
-    the descriptor read, opened non-blocking), but streamed in 1 MiB blocks, so a file of
-    gigabytes (a mesh, a texture) is hashed without being held in memory."""
-    import hashlib
-
-    if "\x00" in str(path):
-        raise UnreadableFileError("its name holds a NUL byte")
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
-    except OSError as err:
-        raise UnreadableFileError(f"cannot be read ({err.strerror})") from None
+    bytes, else UnreadableFileError; the same checks as :func:`read_capped`, but streamed in
+    1 MiB blocks, so a file of gigabytes (a mesh, a texture) is hashed without being held in
+    memory."""
     digest, size = hashlib.sha256(), 0
-    try:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
-            raise UnreadableFileError("not a regular file")
-        if info.st_size > cap:
-            raise UnreadableFileError(f"{info.st_size} bytes, more than {_size(cap)}")
-        while True:
-            chunk = os.read(fd, min(cap + 1 - size, 1 << 20))
-            if not chunk:
-                break
-            digest.update(chunk)
-            size += len(chunk)
-            if size > cap:
-                raise UnreadableFileError(f"more than {_size(cap)}")
-    except OSError as err:
-        raise UnreadableFileError(f"cannot be read ({err.strerror})") from None
-    finally:
-        os.close(fd)
+    for chunk in _capped_blocks(path, cap):
+        digest.update(chunk)
+        size += len(chunk)
     return digest.hexdigest(), size

@@ -43,9 +43,17 @@ _pool: ProcessPoolExecutor | None = None
 _failed = False
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the system tells it)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def worker_count() -> int:
-    """Workers the pool holds: ``OMNISYNTH_WORKERS`` if set (0: none, run inline), else the
-    cores this process may use."""
+    """Workers the pool holds: ``OMNISYNTH_WORKERS`` if set (0: none, run inline), else
+    :func:`usable_cores`."""
     text = os.environ.get("OMNISYNTH_WORKERS")
     if text is not None:
         try:
@@ -53,10 +61,7 @@ def worker_count() -> int:
         except ValueError:
             raise ValueError(f"OMNISYNTH_WORKERS: must be an integer >= 0, got {text!r}"
                              ) from None
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
+    return usable_cores()
 
 
 class InlineExecutor(Executor):

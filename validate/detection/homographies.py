@@ -115,5 +115,4 @@ def _gauss_newton_step(h: np.ndarray, src: np.ndarray, dst: np.ndarray, mask: np
 
 def transform(h: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Each homography (N, 3, 3) applied to its point (N, 2): (N, 2)."""
-    q = (h[:, :, :2] @ points[:, :, None])[..., 0] + h[:, :, 2]
-    return q[:, :2] / q[:, 2:3]
+    return _apply(h, points[:, None, :])[:, 0]

@@ -10,7 +10,6 @@ calibrates with the object points of the ids found.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -19,6 +18,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from omnisynth.core.workers import usable_cores
 from omnisynth.validate.dataset.load import Dataset, TargetView
 from omnisynth.validate.detection.checkerboard import Detection, noisy_truth
 from omnisynth.validate.detection.fiducial import IdDetection
@@ -153,10 +153,7 @@ def _fiducial_view(tv: TargetView, detection: IdDetection | None, source: str,
 
 def detection_workers() -> int:
     """Threads that detect views side by side: the cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
+    return usable_cores()
 
 
 def observe(dataset: Dataset, source: str, detectors: tuple[str, ...] | None = None,

@@ -402,8 +402,9 @@ def plots(out: Path, dataset: Dataset, results: dict[str, CalibrationResult],
     # the costliest first (longest processing time first: the last worker to finish then
     # waits least), the results back in the report's order
     order = sorted(range(len(jobs)), key=lambda k: FIGURE_COST_RANK.index(jobs[k][1][0]))
-    drawn_in_order = workers.run_all([jobs[k] for k in order], preload=FIGURE_PRELOAD)
-    drawn = [drawn_in_order[order.index(k)] for k in range(len(jobs))]
+    by_job = dict(zip(order, workers.run_all([jobs[k] for k in order],
+                                             preload=FIGURE_PRELOAD), strict=True))
+    drawn = [by_job[k] for k in range(len(jobs))]
     return ([name for name, _ in drawn if name is not None],
             {name: round(seconds, 3) for name, seconds in drawn if name is not None})
 
