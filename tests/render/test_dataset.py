@@ -15,6 +15,7 @@ from omnisynth.render.frame_renderer import FrameRenderer
 from omnisynth.render.response import apply_response
 from omnisynth.render.spec_types import NoiseModel, Response
 from tests.conftest import with_render
+from tests.render.test_response import radiance_trials
 
 
 @pytest.fixture
@@ -131,11 +132,7 @@ def test_the_response_gives_the_bytes_of_its_formulas(response, monkeypatch):
     from omnisynth.render import response as module
 
     monkeypatch.setattr(module, "RESPONSE_BLOCK_PX", 1000)
-    g = np.random.default_rng(11)
-    for trial, (h, w) in enumerate([(1, 1), (37, 53), (120, 160)]):
-        linear = g.random((h, w, 3)) ** 3 * 1.3 - 0.05
-        linear[g.random((h, w, 3)) < 0.1] = 0.0
-        linear = linear.astype(np.float32 if trial % 2 == 0 else np.float64)
+    for trial, linear in radiance_trials():
         assert np.array_equal(apply_response(linear, response, np.random.default_rng(trial),
                                              version=1),  # format 1's rule: formulas above
                               _response_by_the_formulas(linear, response,

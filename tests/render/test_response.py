@@ -14,6 +14,20 @@ from omnisynth.render.response import apply_response, curve_table, normal_table
 from omnisynth.render.spec_types import NoiseModel, Response
 
 
+def radiance_trials() -> list[tuple[int, np.ndarray]]:
+    """(trial, radiance) the response tests compare with their formulas: negatives, zeros
+    (the image circle's outside) and values over 1, float32 (the renders) and float64, at odd
+    sizes (a value count not a multiple of 4: the last word's draws partly used); trial seeds
+    the noise."""
+    g = np.random.default_rng(11)
+    trials = []
+    for trial, (h, w) in enumerate([(1, 1), (37, 53), (120, 160)]):
+        linear = g.random((h, w, 3)) ** 3 * 1.3 - 0.05
+        linear[g.random((h, w, 3)) < 0.1] = 0.0
+        trials.append((trial, linear.astype(np.float32 if trial % 2 == 0 else np.float64)))
+    return trials
+
+
 def _srgb(x):
     """IEC 61966-2-1 in float64, written out."""
     return np.where(x <= 0.0031308, 12.92 * x,
@@ -61,11 +75,7 @@ def test_format_2_gives_the_bytes_of_its_formulas(response, monkeypatch):
     # radiance with negatives, zeros and values over 1, float32 and float64, odd sizes (a
     # value count not a multiple of 4: the last word's draws partly used), bands of 1000
     monkeypatch.setattr(module, "RESPONSE_BLOCK_PX", 1000)
-    g = np.random.default_rng(11)
-    for trial, (h, w) in enumerate([(1, 1), (37, 53), (120, 160)]):
-        linear = g.random((h, w, 3)) ** 3 * 1.3 - 0.05
-        linear[g.random((h, w, 3)) < 0.1] = 0.0
-        linear = linear.astype(np.float32 if trial % 2 == 0 else np.float64)
+    for trial, linear in radiance_trials():
         assert np.array_equal(apply_response(linear, response, np.random.default_rng(trial)),
                               _by_the_formulas(linear, response, np.random.default_rng(trial)))
 
