@@ -60,6 +60,7 @@ def parser(only: str | None = None) -> argparse.ArgumentParser:
 def _user_errors() -> tuple[type[Exception], ...]:
     from omnisynth.core.locking import FolderLockedError
     from omnisynth.core.reporting import OutputFolderError
+    from omnisynth.core.workers import WorkerSettingError
     from omnisynth.render.cameras import CameraParameterError
     from omnisynth.render.dataset_format import DatasetError
     from omnisynth.render.executors import ExecutorError
@@ -68,7 +69,7 @@ def _user_errors() -> tuple[type[Exception], ...]:
     from omnisynth.validate.errors import ValidationError
 
     return (SpecError, CameraParameterError, TargetError, DatasetError, ValidationError,
-            OutputFolderError, FolderLockedError, ExecutorError)
+            OutputFolderError, FolderLockedError, ExecutorError, WorkerSettingError)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -101,6 +102,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         from omnisynth.core import locking
 
         locking.release_all()
+        workers = sys.modules.get("omnisynth.core.workers")  # only where a command used them
+        if workers is not None:
+            workers.shutdown()
         interrupts.uninstall()
 
 

@@ -40,7 +40,12 @@ worker, and matplotlib's non-interactive backend (no screen needed)."""
 
 _lock = threading.Lock()
 _pool: ProcessPoolExecutor | None = None
+_starter: threading.Thread | None = None
 _failed = False
+
+
+class WorkerSettingError(ValueError):
+    """``OMNISYNTH_WORKERS`` is not a worker count; the message names it and the range."""
 
 
 def usable_cores() -> int:
@@ -59,8 +64,8 @@ def worker_count() -> int:
         try:
             return max(0, int(text))
         except ValueError:
-            raise ValueError(f"OMNISYNTH_WORKERS: must be an integer >= 0, got {text!r}"
-                             ) from None
+            raise WorkerSettingError(f"OMNISYNTH_WORKERS: must be an integer >= 0, got "
+                                     f"{text!r}") from None
     return usable_cores()
 
 
@@ -77,6 +82,7 @@ class InlineExecutor(Executor):
 
 
 _preparation_lock = threading.Lock()
+
 
 
 class _WorkerPopen(popen_forkserver.Popen):
@@ -155,7 +161,9 @@ def executor(preload: Iterable[str] = ()) -> Executor:
                             os.environ.pop(k, None)
                         else:
                             os.environ[k] = v
-            except (OSError, ValueError, BrokenProcessPool):
+            except (OSError, ValueError, RuntimeError, BrokenProcessPool):
+                # RuntimeError: the interpreter began to shut down during the start (a
+                # Ctrl-C while the workers were starting)
                 _failed, _pool = True, None
                 return InlineExecutor()
         return _pool
@@ -166,9 +174,11 @@ def warm(preload: Iterable[str] = ()) -> None:
     the workers' start then overlap with the caller's work (starting a worker waits for the
     server, so a start in the caller's thread would hold it up). A later :func:`executor`
     call waits for that start to finish."""
-    if _pool is None and not _failed and worker_count() > 0:
-        threading.Thread(target=executor, args=(tuple(preload),), daemon=True,
-                         name="omnisynth-workers-start").start()
+    global _starter
+    if worker_count() > 0 and _pool is None and not _failed:  # the setting checked first
+        _starter = threading.Thread(target=executor, args=(tuple(preload),), daemon=True,
+                                    name="omnisynth-workers-start")
+        _starter.start()
 
 
 def run_all(tasks: list[tuple[Callable[..., Any], tuple]], preload: Iterable[str] = ()
@@ -187,7 +197,20 @@ def run_all(tasks: list[tuple[Callable[..., Any], tuple]], preload: Iterable[str
         return [fn(*args) for fn, args in tasks]
 
 
-@atexit.register
-def _shutdown() -> None:
-    if _pool is not None:
-        _pool.shutdown(wait=False, cancel_futures=True)
+def shutdown(start_timeout: float = 10.0) -> None:
+    """End the pool: wait (at most ``start_timeout`` seconds) for a start in progress, then
+    let the workers go (queued tasks cancelled, none waited for). A command calls it as it
+    ends, however it ends: a Ctrl-C while the workers were starting otherwise left the
+    interpreter's shutdown racing the start (a traceback from the starting thread and from
+    a worker whose parent had gone)."""
+    global _pool, _starter
+    if _starter is not None:
+        _starter.join(start_timeout)
+        _starter = None
+    with _lock:
+        if _pool is not None:
+            _pool.shutdown(wait=False, cancel_futures=True)
+            _pool = None
+
+
+atexit.register(shutdown)

@@ -61,3 +61,43 @@ def test_a_full_disk_keeps_the_earlier_report_whole_and_adds_nothing(calib8_data
     assert sorted(p.name for p in out.iterdir()) == before
     assert (out / "report.md").read_text() == "the earlier report"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
+
+
+def test_a_bad_worker_count_is_one_line_before_anything_is_written(calib8_dataset, tmp_path,
+                                                                    capsys, monkeypatch):
+    """OMNISYNTH_WORKERS=two was a ValueError traceback from the pool's start."""
+    monkeypatch.setenv("OMNISYNTH_WORKERS", "two")
+    out = tmp_path / "report"
+    assert main(["validate", str(calib8_dataset), *FAST, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["omnisynth: error: OMNISYNTH_WORKERS: must be an integer >= 0, got 'two'"]
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_while_the_workers_start_is_one_line_and_leaves_nothing(calib8_dataset,
+                                                                        tmp_path):
+    """A Ctrl-C as detection begins, while the worker processes are still starting (they
+    start at the command's start, in a background thread): the interpreter's shutdown used to
+    race the start, with a traceback from the starting thread and one from a worker whose
+    parent had gone. Now: exit 130, the interrupted line alone, no report folder."""
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "report"
+    command = [sys.executable, "-m", "omnisynth", "validate", str(calib8_dataset),
+               "--out", str(out)]
+    child = subprocess.Popen(command, stderr=subprocess.PIPE, text=True,
+                             env={k: v for k, v in os.environ.items()
+                                  if k != "OMNISYNTH_WORKERS"})
+    first = child.stderr.readline()  # the first progress line: detection has begun
+    assert first.startswith("detecting"), first
+    child.send_signal(signal.SIGINT)
+    rest = child.stderr.read()
+    assert child.wait(timeout=60) == 130
+    lines = [line for line in rest.splitlines()
+             if not line.startswith(("detecting", "calibrating", "calibrator"))]
+    assert lines == ["omnisynth: interrupted; nothing was written (the report folder "
+                     "appears only when complete)"], rest
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == []

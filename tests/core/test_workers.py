@@ -55,7 +55,8 @@ def test_opencv_runs_in_a_worker_after_the_caller_used_its_thread_pool():
 
 def test_a_bad_worker_count_is_one_clear_error(monkeypatch):
     monkeypatch.setenv("OMNISYNTH_WORKERS", "two")
-    with pytest.raises(ValueError, match="OMNISYNTH_WORKERS: must be an integer >= 0"):
+    with pytest.raises(workers.WorkerSettingError,
+                       match="OMNISYNTH_WORKERS: must be an integer >= 0"):
         workers.worker_count()
 
 
