@@ -333,7 +333,11 @@ def _session_processes(head_pgid: int, folder: str) -> list[str]:
     for pid in filter(str.isdigit, os.listdir("/proc")):
         try:
             stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-            name = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")[:80]
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            # the program's own name, then its command line cut for the message: cutting
+            # the whole line cut the name off where the checkout's path is long (raylet's is
+            # .../site-packages/ray/core/src/ray/raylet/raylet: 86 characters under mktemp)
+            name = os.path.basename(argv[0]) + b" " + b" ".join(argv[1:])[:80]
             if stat[0] in "ZX":
                 continue
             if int(stat[2]) == head_pgid:
