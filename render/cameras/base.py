@@ -16,10 +16,35 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Callable, Mapping
-from dataclasses import MISSING, asdict, fields
+from dataclasses import MISSING, asdict, dataclass, fields
 from typing import Any, ClassVar, Self
 
 import numpy as np
+
+
+@dataclass(frozen=True)
+class ArrayOps:
+    """The array library of a caller, for the models' array-generic lifts (one rule for the
+    numpy classes, in float64, and the Mitsuba sensor, in Dr.Jit's float32): numpy's
+    functions in :data:`NUMPY_OPS`, Dr.Jit's in ``render/sensor.py``. Only these functions,
+    the arithmetic operators and comparisons combined with ``&`` and ``|`` are used there."""
+
+    sqrt: Callable
+    where: Callable  # where(condition, a, b): numpy.where, drjit.select
+    isfinite: Callable
+    maximum: Callable
+    atan2: Callable  # atan2(y, x), radians
+    sin: Callable
+    cos: Callable
+    abs: Callable
+
+
+NUMPY_OPS = ArrayOps(sqrt=np.sqrt, where=np.where, isfinite=np.isfinite, maximum=np.maximum,
+                     atan2=np.arctan2, sin=np.sin, cos=np.cos, abs=np.abs)
+"""numpy's :class:`ArrayOps`: what the numpy classes lift with."""
+
+Array = Any
+"""A numpy array, a Python float or a Dr.Jit array: the array-generic functions take any."""
 
 
 class CameraParameterError(ValueError):
@@ -72,6 +97,14 @@ class CameraModelBase:
     focal lengths, which must be > 0), may add checks in ``_check``, and either set
     ``PROJECT`` / ``UNPROJECT`` to their module's ``project(params, points)`` /
     ``unproject(params, pixels)`` or override :meth:`project` / :meth:`unproject`.
+
+    ``LIFT`` and ``LIFT_CONSTANTS`` are the model's one lift and validity rule, array-generic
+    (:class:`ArrayOps`), which its numpy ``unproject`` (:func:`unproject_by_lift`, float64)
+    and the Mitsuba sensor (``render/sensor.py``, Dr.Jit float32) both call:
+    ``LIFT_CONSTANTS(values)`` takes the parameter values (name -> float) and returns what
+    depends on them only (float64 numbers: image-circle bounds, fold angles; bools: which
+    terms the lift evaluates at all), and ``LIFT(u, v, params, constants, ops)`` lifts pixels
+    (u, v) to (X, Y, Z, valid): unit rays in the camera frame, (0, 0, 1) where invalid.
     """
 
     MODEL: ClassVar[str]
@@ -79,6 +112,8 @@ class CameraModelBase:
     POSITIVE: ClassVar[tuple[str, ...]] = ()
     PROJECT: ClassVar[Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]]
     UNPROJECT: ClassVar[Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]]
+    LIFT: ClassVar[Callable[..., tuple[Array, Array, Array, Array]]]
+    LIFT_CONSTANTS: ClassVar[Callable[[Mapping[str, float]], dict[str, float | bool]]]
     width: int
     height: int
 
@@ -197,3 +232,19 @@ def with_nan(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
     out = np.array(values, dtype=np.float64)
     out[~valid] = np.nan
     return out
+
+
+def unproject_by_lift(lift: Callable[..., tuple[Array, Array, Array, Array]],
+                      lift_constants: Callable[[Mapping[str, float]], dict[str, float | bool]],
+                      names: tuple[str, ...], params: np.ndarray, pixels: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """A model's numpy unproject through its array-generic ``lift`` (float64): pixels
+    (..., 2) -> unit rays (..., 3), NaN where invalid, and validity (...); ``params`` in the
+    order of ``names``."""
+    p = dict(zip(names, (float(v) for v in np.asarray(params, dtype=float).ravel()),
+                 strict=True))
+    px = np.asarray(pixels, dtype=np.float64)
+    with np.errstate(all="ignore"):
+        rx, ry, rz, valid = lift(px[..., 0], px[..., 1], p, lift_constants(p), NUMPY_OPS)
+    valid = np.asarray(valid, dtype=bool)
+    return with_nan(np.stack([rx, ry, rz], axis=-1), valid), valid

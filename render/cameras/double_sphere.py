@@ -22,15 +22,28 @@ Valid region:
 
 With xi = 0 it is ``ucm`` with the same alpha; with alpha = 0 its formula is the unified
 model's with that xi and f_mei = fx (its valid region, basalt's bound, is then stricter).
+
+The lift is one array-generic function, :func:`lift` (numpy float64 for :func:`unproject`,
+Dr.Jit float32 for the Mitsuba sensor, ``model = "ds"``): one rule, so the sensor's
+zero-weight pixels are the pixels :func:`unproject` marks invalid.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from omnisynth.render.cameras.base import CameraModelBase, CameraParameterError, with_nan
+from omnisynth.render.cameras.base import (
+    Array,
+    ArrayOps,
+    CameraModelBase,
+    CameraParameterError,
+    unproject_by_lift,
+    with_nan,
+)
 
 PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "xi", "alpha")
 
@@ -55,26 +68,44 @@ def project(params: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndar
     return with_nan(uv, valid), valid
 
 
-def unproject(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (..., 2) -> unit rays (..., 3) and validity (...), as in the module docstring."""
-    fx, fy, cx, cy, xi, alpha = params
-    px = np.asarray(pixels, dtype=np.float64)
-    mx, my = (px[..., 0] - cx) / fx, (px[..., 1] - cy) / fy
+def lift_constants(values: Mapping[str, float]) -> dict[str, float | bool]:
+    """``w2`` (the module docstring's) and ``r2_max``, the image circle's squared normalised
+    radius 1 / (2 alpha - 1) (inf for alpha <= 0.5), float64."""
+    xi, alpha = float(values["xi"]), float(values["alpha"])
+    return {"w2": float(_w2(xi, alpha)),
+            "r2_max": 1.0 / (2.0 * alpha - 1.0) if alpha > 0.5 else math.inf}
+
+
+def lift(u: Array, v: Array, p: Mapping[str, Array], c: Mapping[str, float | bool],
+         ops: ArrayOps) -> tuple[Array, Array, Array, Array]:
+    """The one lift and validity rule: pixel (u, v) -> unit ray (X, Y, Z) and valid.
+
+    The module docstring's closed form, valid where r2 <= ``r2_max``, mz^2 + (1 - xi^2) r2 >= 0
+    and the unit ray has z > -w2 (``c`` from :func:`lift_constants`); invalid rays are
+    (0, 0, 1). ``p`` maps every name of :data:`PARAMETER_NAMES`.
+    """
+    xi, alpha = p["xi"], p["alpha"]
+    mx, my = (u - p["cx"]) / p["fx"], (v - p["cy"]) / p["fy"]
     r2 = mx * mx + my * my
-    valid = np.isfinite(r2)
-    if alpha > 0.5:
-        valid &= r2 <= 1.0 / (2.0 * alpha - 1.0)
-    inner = np.where(valid, 1.0 - (2.0 * alpha - 1.0) * r2, 0.0)
-    mz = (1.0 - alpha * alpha * r2) / (alpha * np.sqrt(np.maximum(inner, 0.0)) + 1.0 - alpha)
+    valid = ops.isfinite(r2) & (r2 <= c["r2_max"])
+    inner = ops.where(valid, 1.0 - (2.0 * alpha - 1.0) * r2, 0.0)
+    mz = (1.0 - alpha * alpha * r2) / (alpha * ops.sqrt(ops.maximum(inner, 0.0)) + 1.0 - alpha)
     disc = mz * mz + (1.0 - xi * xi) * r2
-    valid &= disc >= 0.0
-    coeff = (mz * xi + np.sqrt(np.where(valid, disc, 0.0))) / (mz * mz + r2)
-    rays = np.stack([coeff * mx, coeff * my, coeff * mz - xi], axis=-1)
-    norm = np.linalg.norm(rays, axis=-1, keepdims=True)
-    valid &= norm[..., 0] > 0
-    rays = rays / np.where(norm > 0, norm, 1.0)
-    valid &= rays[..., 2] > -_w2(xi, alpha)
-    return with_nan(rays, valid), valid
+    valid = valid & (disc >= 0.0)
+    coeff = (mz * xi + ops.sqrt(ops.where(valid, disc, 0.0))) / (mz * mz + r2)
+    x, y, z = coeff * mx, coeff * my, coeff * mz - xi
+    norm = ops.sqrt(x * x + y * y + z * z)
+    valid = valid & (norm > 0.0)
+    norm = ops.where(norm > 0.0, norm, 1.0)
+    x, y, z = x / norm, y / norm, z / norm
+    valid = valid & (z > -c["w2"])
+    return (ops.where(valid, x, 0.0), ops.where(valid, y, 0.0), ops.where(valid, z, 1.0),
+            valid)
+
+
+def unproject(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (..., 2) -> unit rays (..., 3) and validity (...) by :func:`lift`."""
+    return unproject_by_lift(lift, lift_constants, PARAMETER_NAMES, params, pixels)
 
 
 @dataclass(frozen=True)
@@ -95,6 +126,8 @@ class DoubleSphereCamera(CameraModelBase):
     PARAMETER_NAMES = PARAMETER_NAMES
     PROJECT = staticmethod(project)
     UNPROJECT = staticmethod(unproject)
+    LIFT = staticmethod(lift)
+    LIFT_CONSTANTS = staticmethod(lift_constants)
     POSITIVE = ("fx", "fy")
 
     def _check(self) -> None:

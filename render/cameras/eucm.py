@@ -22,15 +22,28 @@ Valid region (basalt's):
 
 It is ``ucm`` applied to (sqrt(beta) x, sqrt(beta) y, z) with focal lengths f / sqrt(beta), so
 with beta = 1 it is ``ucm`` with the same fx, fy, cx, cy and alpha.
+
+The lift is one array-generic function, :func:`lift` (numpy float64 for :func:`unproject`,
+Dr.Jit float32 for the Mitsuba sensor, ``model = "eucm"``): one rule, so the sensor's
+zero-weight pixels are the pixels :func:`unproject` marks invalid.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from omnisynth.render.cameras.base import CameraModelBase, CameraParameterError, with_nan
+from omnisynth.render.cameras.base import (
+    Array,
+    ArrayOps,
+    CameraModelBase,
+    CameraParameterError,
+    unproject_by_lift,
+    with_nan,
+)
 
 PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "alpha", "beta")
 
@@ -52,24 +65,41 @@ def project(params: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndar
     return with_nan(uv, valid), valid
 
 
-def unproject(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (..., 2) -> unit rays (..., 3) and validity (...), as in the module docstring."""
-    fx, fy, cx, cy, alpha, beta = (float(v) for v in params)
-    px = np.asarray(pixels, dtype=np.float64)
-    mx, my = (px[..., 0] - cx) / fx, (px[..., 1] - cy) / fy
+def lift_constants(values: Mapping[str, float]) -> dict[str, float | bool]:
+    """``w`` (the module docstring's, for the last test) and ``r2_max``, the image circle's
+    squared normalised radius 1 / (beta (2 alpha - 1)) (inf for alpha <= 0.5), float64."""
+    alpha, beta = float(values["alpha"]), float(values["beta"])
+    return {"w": _w(alpha),
+            "r2_max": 1.0 / (beta * (2.0 * alpha - 1.0)) if alpha > 0.5 else math.inf}
+
+
+def lift(u: Array, v: Array, p: Mapping[str, Array], c: Mapping[str, float | bool],
+         ops: ArrayOps) -> tuple[Array, Array, Array, Array]:
+    """The one lift and validity rule: pixel (u, v) -> unit ray (X, Y, Z) and valid.
+
+    The module docstring's closed form, valid where r2 < ``r2_max`` and the ray satisfies
+    z > -w sqrt(beta (x^2 + y^2) + z^2) (``c`` from :func:`lift_constants`); invalid rays
+    are (0, 0, 1). ``p`` maps every name of :data:`PARAMETER_NAMES`.
+    """
+    alpha, beta = p["alpha"], p["beta"]
+    mx, my = (u - p["cx"]) / p["fx"], (v - p["cy"]) / p["fy"]
     r2 = mx * mx + my * my
-    valid = np.isfinite(r2)
-    if alpha > 0.5:
-        valid &= r2 < 1.0 / (beta * (2.0 * alpha - 1.0))
-    inner = np.where(valid, 1.0 - (2.0 * alpha - 1.0) * beta * r2, 1.0)
-    mz = (1.0 - beta * alpha * alpha * r2) / (alpha * np.sqrt(np.maximum(inner, 0.0))
+    valid = ops.isfinite(r2) & (r2 < c["r2_max"])
+    inner = ops.where(valid, 1.0 - (2.0 * alpha - 1.0) * beta * r2, 1.0)
+    mz = (1.0 - beta * alpha * alpha * r2) / (alpha * ops.sqrt(ops.maximum(inner, 0.0))
                                               + 1.0 - alpha)
-    rays = np.stack([mx, my, np.where(valid, mz, 1.0)], axis=-1)
-    norm = np.linalg.norm(rays, axis=-1, keepdims=True)
-    rays = rays / np.where(norm > 0, norm, 1.0)
-    x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
-    valid &= z > -_w(alpha) * np.sqrt(beta * (x * x + y * y) + z * z)
-    return with_nan(rays, valid), valid
+    mx, my, mz = ops.where(valid, mx, 0.0), ops.where(valid, my, 0.0), ops.where(valid, mz, 1.0)
+    norm = ops.sqrt(mx * mx + my * my + mz * mz)
+    norm = ops.where(norm > 0.0, norm, 1.0)
+    x, y, z = mx / norm, my / norm, mz / norm
+    valid = valid & (z > -c["w"] * ops.sqrt(beta * (x * x + y * y) + z * z))
+    return (ops.where(valid, x, 0.0), ops.where(valid, y, 0.0), ops.where(valid, z, 1.0),
+            valid)
+
+
+def unproject(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (..., 2) -> unit rays (..., 3) and validity (...) by :func:`lift`."""
+    return unproject_by_lift(lift, lift_constants, PARAMETER_NAMES, params, pixels)
 
 
 @dataclass(frozen=True)
@@ -90,6 +120,8 @@ class EucmCamera(CameraModelBase):
     PARAMETER_NAMES = PARAMETER_NAMES
     PROJECT = staticmethod(project)
     UNPROJECT = staticmethod(unproject)
+    LIFT = staticmethod(lift)
+    LIFT_CONSTANTS = staticmethod(lift_constants)
     POSITIVE = ("fx", "fy")
 
     def _check(self) -> None:

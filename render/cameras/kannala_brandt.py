@@ -12,29 +12,50 @@ Unprojection solves theta_d(theta) = |((u - cx) / fx, (v - cy) / fy)| for theta 
 
 Valid region: theta < theta_max, the first angle in (0, pi] where d theta_d / d theta = 0
 (pi if the polynomial keeps increasing), so that the mapping is one to one; unproject accepts
-theta_d < theta_d(theta_max) where the Newton residual is below 1e-9 (radians).
+theta_d < theta_d(theta_max) where the Newton residual |theta_d(theta) - r_d| max(fx, fy) is at
+most :data:`RESIDUAL_TOLERANCE_PX` pixels and 0 <= theta < theta_max.
+
+The lift is one array-generic function, :func:`lift` (numpy float64 for :func:`unproject`,
+Dr.Jit float32 for the Mitsuba sensor, ``model = "kb4"``): one Newton count, one tolerance,
+one validity rule, so the sensor's zero-weight pixels are the pixels :func:`unproject` marks
+invalid.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from omnisynth.render.cameras.base import CameraModelBase, unit_rows, with_nan
+from omnisynth.render.cameras.base import (
+    Array,
+    ArrayOps,
+    CameraModelBase,
+    unit_rows,
+    unproject_by_lift,
+    with_nan,
+)
 
 PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4")
 NEWTON_ITERATIONS = 20
-_RESIDUAL_RAD = 1e-9
+"""Newton steps of theta_d(theta) = r_d, numpy side and Mitsuba sensor alike."""
+RESIDUAL_TOLERANCE_PX = 1e-3
+"""Largest accepted Newton residual |theta_d(theta) - r_d| max(fx, fy), in pixels: the lifted
+ray images within 1e-3 px of the pixel, as the unified model's lift. float32 (the sensor)
+leaves at most ~2e-4 px at r_d ~ 3 and f ~ 400 px (a few ulps of 2.4e-7 rad); float64 reaches
+~1e-13 px. (Until issue 22 the numpy side accepted 1e-9 rad, which float32 cannot reach.)"""
 
 
-def _theta_d(theta: np.ndarray, k: np.ndarray) -> np.ndarray:
+def _theta_d(theta: Array, k: Sequence[Array]) -> Array:
+    """theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8) (Horner's form)."""
     t2 = theta * theta
     return theta * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))))
 
 
-def _slope(theta: np.ndarray, k: np.ndarray) -> np.ndarray:
+def _slope(theta: Array, k: Sequence[Array]) -> Array:
+    """d theta_d / d theta = 1 + 3 k1 theta^2 + 5 k2 theta^4 + 7 k3 theta^6 + 9 k4 theta^8."""
     t2 = theta * theta
     return 1 + t2 * (3 * k[0] + t2 * (5 * k[1] + t2 * (7 * k[2] + t2 * 9 * k[3])))
 
@@ -68,26 +89,45 @@ def project(params: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndar
     return with_nan(uv, valid), valid
 
 
-def unproject(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (..., 2) -> unit rays (..., 3) and validity (...), as in the module docstring."""
-    fx, fy, cx, cy = params[:4]
-    k = np.asarray(params[4:], dtype=float)
-    px = np.asarray(pixels, dtype=np.float64)
-    mx, my = (px[..., 0] - cx) / fx, (px[..., 1] - cy) / fy
-    rd = np.hypot(mx, my)
+def lift_constants(values: Mapping[str, float]) -> dict[str, float | bool]:
+    """``theta_max`` (:func:`theta_max`, radians) and ``rd_max`` = theta_d(theta_max), the
+    largest distorted radius that lifts (normalised units), float64."""
+    k = np.array([float(values[n]) for n in ("k1", "k2", "k3", "k4")])
     t_max = theta_max(k)
-    valid = np.isfinite(rd) & (rd < _theta_d(np.array(t_max), k))
-    target = np.where(valid, rd, 0.0)
-    theta = target.copy()
-    with np.errstate(all="ignore"):
-        for _ in range(NEWTON_ITERATIONS):
-            theta = theta - (_theta_d(theta, k) - target) / _slope(theta, k)
-        valid &= np.isfinite(theta) & (np.abs(_theta_d(theta, k) - target) <= _RESIDUAL_RAD)
-        valid &= (theta >= 0) & (theta < t_max)
-    sin = np.sin(theta)
-    ratio = np.where(rd > 1e-15, sin / np.where(rd > 1e-15, rd, 1.0), 1.0)
-    rays = np.stack([ratio * mx, ratio * my, np.cos(theta)], axis=-1)
-    return with_nan(rays, valid), valid
+    return {"theta_max": t_max, "rd_max": float(_theta_d(np.array(t_max), k))}
+
+
+def lift(u: Array, v: Array, p: Mapping[str, Array], c: Mapping[str, float | bool],
+         ops: ArrayOps) -> tuple[Array, Array, Array, Array]:
+    """The one lift and validity rule: pixel (u, v) -> unit ray (X, Y, Z) and valid.
+
+    r_d = |((u - cx) / fx, (v - cy) / fy)| < ``rd_max``, then :data:`NEWTON_ITERATIONS`
+    Newton steps on theta_d(theta) = r_d from theta = r_d, accepted where the residual is at
+    most :data:`RESIDUAL_TOLERANCE_PX` pixels and 0 <= theta < ``theta_max`` (``c`` from
+    :func:`lift_constants`); ray = (sin(theta) m / r_d, cos(theta)). Invalid rays are
+    (0, 0, 1). ``p`` maps every name of :data:`PARAMETER_NAMES`.
+    """
+    k = (p["k1"], p["k2"], p["k3"], p["k4"])
+    mx, my = (u - p["cx"]) / p["fx"], (v - p["cy"]) / p["fy"]
+    rd = ops.sqrt(mx * mx + my * my)
+    valid = ops.isfinite(rd) & (rd < c["rd_max"])
+    target = ops.where(valid, rd, 0.0)
+    theta = target
+    for _ in range(NEWTON_ITERATIONS):
+        theta = theta - (_theta_d(theta, k) - target) / _slope(theta, k)
+    residual = ops.abs(_theta_d(theta, k) - target) * ops.maximum(p["fx"], p["fy"])
+    valid = (valid & ops.isfinite(theta) & (residual <= RESIDUAL_TOLERANCE_PX)
+             & (theta >= 0.0) & (theta < c["theta_max"]))
+    theta = ops.where(valid, theta, 0.0)
+    # sin(theta) / r_d -> 1 as r_d -> 0 (theta ~ r_d)
+    ratio = ops.where(rd > 1e-15, ops.sin(theta) / ops.where(rd > 1e-15, rd, 1.0), 1.0)
+    return (ops.where(valid, ratio * mx, 0.0), ops.where(valid, ratio * my, 0.0),
+            ops.where(valid, ops.cos(theta), 1.0), valid)
+
+
+def unproject(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (..., 2) -> unit rays (..., 3) and validity (...) by :func:`lift`."""
+    return unproject_by_lift(lift, lift_constants, PARAMETER_NAMES, params, pixels)
 
 
 @dataclass(frozen=True)
@@ -109,6 +149,8 @@ class KannalaBrandtCamera(CameraModelBase):
     PARAMETER_NAMES = PARAMETER_NAMES
     PROJECT = staticmethod(project)
     UNPROJECT = staticmethod(unproject)
+    LIFT = staticmethod(lift)
+    LIFT_CONSTANTS = staticmethod(lift_constants)
     POSITIVE = ("fx", "fy")
 
     @property

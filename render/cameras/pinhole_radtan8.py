@@ -25,56 +25,70 @@ Valid region:
 
 With k3 = k4 = k5 = k6 = 0 it is the unified model with xi = 0 (cv2.omnidir's formula, Kalibr's
 pinhole-radtan, mrcal's LENSMODEL_OPENCV4).
+
+The lift is one array-generic function, :func:`lift` (numpy float64 for :func:`unproject`,
+Dr.Jit float32 for the Mitsuba sensor, ``model = "pinhole_radtan8"``): one Newton count, one
+tolerance, one validity rule, so the sensor's zero-weight pixels are the pixels
+:func:`unproject` marks invalid. Without distortion (all eight terms 0) the Newton steps are
+skipped: they would return the distorted point unchanged, residual 0.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from omnisynth.render.cameras.base import CameraModelBase, with_nan
+from omnisynth.render.cameras.base import (
+    Array,
+    ArrayOps,
+    CameraModelBase,
+    unproject_by_lift,
+    with_nan,
+)
 
 PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+DISTORTION_NAMES = PARAMETER_NAMES[4:]
 NEWTON_ITERATIONS = 30
 """Newton steps of the undistortion (a rational map converges more slowly near its fold than
-the unified model's polynomial, whose lift takes 10)."""
+the unified model's polynomial, whose lift takes 10), numpy side and Mitsuba sensor alike."""
 RESIDUAL_TOLERANCE_PX = 1e-3
-"""Largest accepted undistortion residual (pixels), as the unified model's lift."""
+"""Largest accepted undistortion residual |distort(x, y) - (xd, yd)| max(fx, fy), in pixels,
+as the unified model's lift. float32 (the sensor) leaves a few ulps of the distorted point
+(1.2e-7 at |xd| ~ 1: ~1e-4 px at f ~ 500 px); float64 ~1e-12 px."""
 
 
-def _radial(r2: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(numerator, denominator, d rad / d r2) of the rational radial factor."""
+def _radial(r2: Array, k: Sequence[Array]) -> tuple[Array, Array, Array]:
+    """(numerator, denominator, d rad / d r2) of the rational radial factor (array-generic;
+    numpy callers silence its divisions by zero)."""
     k1, k2, _, _, k3, k4, k5, k6 = k
     num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
     den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
     dnum = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)
     dden = k4 + r2 * (2.0 * k5 + 3.0 * r2 * k6)
-    with np.errstate(all="ignore"):
-        drad = (dnum * den - num * dden) / (den * den)
+    drad = (dnum * den - num * dden) / (den * den)
     return num, den, drad
 
 
-def distort(x: np.ndarray, y: np.ndarray, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The module docstring's (xd, yd) of the normalised point (x, y)."""
+def distort(x: Array, y: Array, k: Sequence[Array]) -> tuple[Array, Array]:
+    """The module docstring's (xd, yd) of the normalised point (x, y) (array-generic)."""
     p1, p2 = k[2], k[3]
     r2 = x * x + y * y
     num, den, _ = _radial(r2, k)
-    with np.errstate(all="ignore"):
-        rad = num / den
+    rad = num / den
     return (x * rad + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
             y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y)
 
 
-def jacobian(x: np.ndarray, y: np.ndarray, k: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(dxd/dx, dxd/dy, dyd/dx, dyd/dy) of :func:`distort`."""
+def jacobian(x: Array, y: Array, k: Sequence[Array]
+             ) -> tuple[Array, Array, Array, Array]:
+    """(dxd/dx, dxd/dy, dyd/dx, dyd/dy) of :func:`distort` (array-generic)."""
     p1, p2 = k[2], k[3]
     r2 = x * x + y * y
     num, den, drad = _radial(r2, k)
-    with np.errstate(all="ignore"):
-        rad = num / den
+    rad = num / den
     a = rad + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x
     b = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
     d = rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x
@@ -88,8 +102,8 @@ def theta_max(k: np.ndarray) -> float:
 
     def bad(theta: np.ndarray) -> np.ndarray:
         r2 = np.tan(theta) ** 2
-        num, den, drad = _radial(r2, k)
         with np.errstate(all="ignore"):
+            num, den, drad = _radial(r2, k)
             slope = num / den + 2.0 * r2 * drad
         return ~((den > 0) & (slope > 0))
 
@@ -122,33 +136,51 @@ def project(params: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndar
     return with_nan(uv, valid), valid
 
 
-def unproject(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (..., 2) -> unit rays (..., 3) and validity (...), as in the module docstring."""
-    fx, fy, cx, cy = (float(v) for v in params[:4])
-    k = np.asarray(params[4:], dtype=float)
-    px = np.asarray(pixels, dtype=np.float64)
-    xd, yd = (px[..., 0] - cx) / fx, (px[..., 1] - cy) / fy
-    valid = np.isfinite(xd) & np.isfinite(yd)
-    xd, yd = np.where(valid, xd, 0.0), np.where(valid, yd, 0.0)
+def lift_constants(values: Mapping[str, float]) -> dict[str, float | bool]:
+    """``tan_max`` = tan(:func:`theta_max`), the largest undistorted normalised radius that
+    lifts, and ``has_distortion`` (any of the eight terms non-zero), from float64 values."""
+    k = np.array([float(values[n]) for n in DISTORTION_NAMES])
+    return {"tan_max": math.tan(theta_max(k)), "has_distortion": bool(np.any(k != 0.0))}
+
+
+def lift(u: Array, v: Array, p: Mapping[str, Array], c: Mapping[str, float | bool],
+         ops: ArrayOps) -> tuple[Array, Array, Array, Array]:
+    """The one lift and validity rule: pixel (u, v) -> unit ray (X, Y, Z) and valid.
+
+    (xd, yd) = ((u - cx) / fx, (v - cy) / fy); with distortion, :data:`NEWTON_ITERATIONS`
+    Newton steps on :func:`distort` from (xd, yd), accepted where the residual is at most
+    :data:`RESIDUAL_TOLERANCE_PX` pixels and the Jacobian determinant is positive; then valid
+    where |(x, y)| < ``tan_max`` (``c`` from :func:`lift_constants`); ray = (x, y, 1) / norm.
+    Invalid rays are (0, 0, 1). ``p`` maps every name of :data:`PARAMETER_NAMES`.
+    """
+    xd, yd = (u - p["cx"]) / p["fx"], (v - p["cy"]) / p["fy"]
+    valid = ops.isfinite(xd) & ops.isfinite(yd)
+    xd, yd = ops.where(valid, xd, 0.0), ops.where(valid, yd, 0.0)
     x, y = xd, yd
-    with np.errstate(all="ignore"):
+    if c["has_distortion"]:
+        k = tuple(p[n] for n in DISTORTION_NAMES)
         for _ in range(NEWTON_ITERATIONS):
             fxd, fyd = distort(x, y, k)
             ex, ey = fxd - xd, fyd - yd
-            a, b, c, d = jacobian(x, y, k)
-            det = a * d - b * c
+            a, b, cc, d = jacobian(x, y, k)
+            det = a * d - b * cc
             x = x - (d * ex - b * ey) / det
-            y = y - (a * ey - c * ex) / det
+            y = y - (a * ey - cc * ex) / det
         fxd, fyd = distort(x, y, k)
-        residual = np.hypot(fxd - xd, fyd - yd) * max(fx, fy)
-        a, b, c, d = jacobian(x, y, k)
-        valid &= np.isfinite(residual) & (residual <= RESIDUAL_TOLERANCE_PX)
-        valid &= (a * d - b * c) > 0.0
-        valid &= np.hypot(x, y) < math.tan(theta_max(k))
-    rays = np.stack([np.where(valid, x, 0.0), np.where(valid, y, 0.0), np.ones_like(x)],
-                    axis=-1)
-    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
-    return with_nan(rays, valid), valid
+        ex, ey = fxd - xd, fyd - yd
+        residual = ops.sqrt(ex * ex + ey * ey) * ops.maximum(p["fx"], p["fy"])
+        a, b, cc, d = jacobian(x, y, k)
+        valid = (valid & ops.isfinite(residual) & (residual <= RESIDUAL_TOLERANCE_PX)
+                 & ((a * d - b * cc) > 0.0))
+    valid = valid & (ops.sqrt(x * x + y * y) < c["tan_max"])
+    x, y = ops.where(valid, x, 0.0), ops.where(valid, y, 0.0)
+    norm = ops.sqrt(x * x + y * y + 1.0)
+    return x / norm, y / norm, 1.0 / norm, valid
+
+
+def unproject(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (..., 2) -> unit rays (..., 3) and validity (...) by :func:`lift`."""
+    return unproject_by_lift(lift, lift_constants, PARAMETER_NAMES, params, pixels)
 
 
 @dataclass(frozen=True)
@@ -175,6 +207,8 @@ class PinholeRadtan8Camera(CameraModelBase):
     PARAMETER_NAMES = PARAMETER_NAMES
     PROJECT = staticmethod(project)
     UNPROJECT = staticmethod(unproject)
+    LIFT = staticmethod(lift)
+    LIFT_CONSTANTS = staticmethod(lift_constants)
     POSITIVE = ("fx", "fy")
 
     @property

@@ -12,17 +12,25 @@ Valid region:
 * project: z > -w d with w = alpha / (1 - alpha) if alpha <= 0.5, else (1 - alpha) / alpha;
 * unproject: with m = ((u - cx) / fx, (v - cy) / fy) and r2 = |m|^2, r2 <= 1 / (2 alpha - 1)
   when alpha > 0.5 (inside the image circle); the ray is the Mei lift of m (1 - alpha).
+
+The lift is one array-generic function, :func:`lift` (numpy float64 for :func:`unproject`,
+Dr.Jit float32 for the Mitsuba sensor, ``model = "ucm"``): one rule, so the sensor's
+zero-weight pixels are the pixels :func:`unproject` marks invalid.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from omnisynth.render.cameras.base import (
+    Array,
+    ArrayOps,
     CameraModelBase,
     CameraParameterError,
+    unproject_by_lift,
     with_nan,
 )
 from omnisynth.render.cameras.unified import normalised_to_sphere
@@ -47,16 +55,31 @@ def project(params: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndar
     return with_nan(uv, valid), valid
 
 
+def lift_constants(values: Mapping[str, float]) -> dict[str, float | bool]:
+    """Nothing of the ucm lift depends on the parameters alone: {}."""
+    return {}
+
+
+def lift(u: Array, v: Array, p: Mapping[str, Array], c: Mapping[str, float | bool],
+         ops: ArrayOps) -> tuple[Array, Array, Array, Array]:
+    """The one lift and validity rule: pixel (u, v) -> unit ray (X, Y, Z) and valid.
+
+    m = ((u - cx) / fx, (v - cy) / fy), then the unified model's lift of (1 - alpha) m with
+    xi = alpha / (1 - alpha) (valid where 1 + (1 - xi^2) r2 >= 0: the image circle);
+    invalid rays are (0, 0, 1). ``p`` maps every name of :data:`PARAMETER_NAMES`.
+    """
+    mx, my = (u - p["cx"]) / p["fx"], (v - p["cy"]) / p["fy"]
+    valid = ops.isfinite(mx) & ops.isfinite(my)
+    scale = 1.0 - p["alpha"]
+    rx, ry, rz, inside = normalised_to_sphere(ops.where(valid, mx * scale, 0.0),
+                                              ops.where(valid, my * scale, 0.0),
+                                              p["alpha"] / scale, ops.sqrt, ops.where)
+    return rx, ry, rz, valid & inside
+
+
 def unproject(params: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels (..., 2) -> unit rays (..., 3) and validity (...), as in the module docstring."""
-    fx, fy, cx, cy, alpha = params
-    px = np.asarray(pixels, dtype=np.float64)
-    mx, my = (px[..., 0] - cx) / fx, (px[..., 1] - cy) / fy
-    xi = alpha / (1.0 - alpha)
-    rx, ry, rz, valid = normalised_to_sphere(mx * (1.0 - alpha), my * (1.0 - alpha), xi,
-                                             np.sqrt, np.where)
-    valid &= np.isfinite(mx) & np.isfinite(my)
-    return with_nan(np.stack([rx, ry, rz], axis=-1), valid), valid
+    """Pixels (..., 2) -> unit rays (..., 3) and validity (...) by :func:`lift`."""
+    return unproject_by_lift(lift, lift_constants, PARAMETER_NAMES, params, pixels)
 
 
 @dataclass(frozen=True)
@@ -75,6 +98,8 @@ class UcmCamera(CameraModelBase):
     PARAMETER_NAMES = PARAMETER_NAMES
     PROJECT = staticmethod(project)
     UNPROJECT = staticmethod(unproject)
+    LIFT = staticmethod(lift)
+    LIFT_CONSTANTS = staticmethod(lift_constants)
     POSITIVE = ("fx", "fy")
 
     def _check(self) -> None:

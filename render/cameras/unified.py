@@ -3,7 +3,7 @@
 One source of truth for the model: the numpy class :class:`UnifiedCamera` below and the
 Mitsuba sensor (:mod:`omnisynth.render.sensor`) both call the array-generic functions of this
 module, which work on numpy arrays and Dr.Jit arrays alike (the caller passes its array
-library's ``sqrt``, ``where``, ``isfinite`` and ``maximum`` as an :class:`ArrayOps`). In
+library's functions as a :class:`~omnisynth.render.cameras.base.ArrayOps`). In
 particular both lift a pixel with :func:`lift_pixel`: one Newton count, one residual
 tolerance, one fold test, so the sensor's zero-weight pixels are the EXR ``valid`` layer.
 
@@ -47,7 +47,10 @@ from typing import Any
 
 import numpy as np
 
-from omnisynth.render.cameras.base import (
+from omnisynth.render.cameras.base import (  # ArrayOps, NUMPY_OPS: re-exported from here
+    NUMPY_OPS,
+    Array,
+    ArrayOps,
     CameraModelBase,
     CameraParameterError,
     unit_rows,
@@ -64,22 +67,6 @@ RESIDUAL_TOLERANCE_PX = 1e-3
 """Largest accepted undistortion residual in pixels (normalised residual times max(fu, fv)).
 The sensor works in float32, whose rounding leaves ~1e-5 px; a pixel that has not converged
 to 1e-3 px after the Newton steps lies where the distortion folds or diverges."""
-
-
-@dataclass(frozen=True)
-class ArrayOps:
-    """The array library of a caller: numpy for :class:`UnifiedCamera`, Dr.Jit for the sensor."""
-
-    sqrt: Callable
-    where: Callable
-    isfinite: Callable
-    maximum: Callable
-
-
-NUMPY_OPS = ArrayOps(sqrt=np.sqrt, where=np.where, isfinite=np.isfinite, maximum=np.maximum)
-
-Array = Any
-"""A numpy array, a Python float or a Dr.Jit array: the array-generic functions take any."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -205,6 +192,18 @@ def lift_pixel(u: Array, v: Array, intrinsics: Mapping[str, Array], has_distorti
     return rx, ry, rz, valid & inside
 
 
+def lift_constants(values: Mapping[str, float]) -> dict[str, float | bool]:
+    """``has_distortion``: whether :func:`lift_pixel` runs the undistortion (any of k1, k2,
+    p1, p2 non-zero), the registry's ``LIFT_CONSTANTS`` for this model."""
+    return {"has_distortion": any(float(values[k]) != 0.0 for k in ("k1", "k2", "p1", "p2"))}
+
+
+def lift(u: Array, v: Array, p: Mapping[str, Array], c: Mapping[str, float | bool],
+         ops: ArrayOps) -> tuple[Array, Array, Array, Array]:
+    """:func:`lift_pixel` in the registry's ``LIFT`` form (``c`` from :func:`lift_constants`)."""
+    return lift_pixel(u, v, p, bool(c["has_distortion"]), ops)
+
+
 # ---------------------------------------------------------------------------------------------
 # The model on a raw parameter vector (INTRINSIC_NAMES order), as every model of the registry
 # ---------------------------------------------------------------------------------------------
@@ -278,6 +277,8 @@ class UnifiedCamera(CameraModelBase):
     PARAMETER_NAMES = INTRINSIC_NAMES
     PROJECT = staticmethod(project)
     UNPROJECT = staticmethod(unproject)
+    LIFT = staticmethod(lift)
+    LIFT_CONSTANTS = staticmethod(lift_constants)
     POSITIVE = ("fu", "fv")
 
     def _check(self) -> None:
