@@ -548,7 +548,7 @@ class _Rig:
             r = uv - block.img
             res.append(r)
             _, w = loss_rho(loss, (r / f_scale) ** 2)
-            dr = d_point @ s.ext_r[k]  # D R_k^T: (m, 2, 3)
+            dr = d_point @ s.ext_r[k].T  # D R_k^T: (m, 2, 3)
             j_board = np.concatenate([dr @ -skew(rotated), dr], axis=2)
             parts = [d_params]
             if k:
