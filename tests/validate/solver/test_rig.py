@@ -164,9 +164,8 @@ def test_stereo_exact_corners_recover_extrinsics_and_intrinsics_from_perturbed_s
     obs = observe(STEREO, STEREO_EXT, stereo_boards())
     start = perturbed(STEREO, rng)
     ext = perturbed_extrinsics(STEREO_EXT, rng)
-    start_errors = extrinsic_errors(type("S", (), {"extrinsics": {"left": np.eye(4), **ext}}),
-                                    STEREO_EXT)
-    assert start_errors["right"][0] > 2.9 and start_errors["right"][1] > 19.0
+    assert rotation_error_deg(STEREO_EXT["right"][:3, :3], ext["right"][:3, :3]) > 2.9
+    assert np.linalg.norm(STEREO_EXT["right"][:3, 3] - ext["right"][:3, 3]) > 0.019
     sol = calibrate_rig(start, obs, initial_extrinsics=ext)
     _assert_exact(sol, STEREO, STEREO_EXT)
     assert sol.reference == "left" and np.array_equal(sol.extrinsics["left"], np.eye(4))
@@ -266,7 +265,10 @@ def test_stereo_noise_errors_match_the_predicted_covariance(free):
 
 @pytest.mark.parametrize("free", [False, True])
 def test_surround_noise_errors_and_relative_poses_match_the_prediction(free):
-    joint_total = pair_total = 0.0
+    """The relative pose cam1 -> cam2 with its cross terms is consistent; propagated from the
+    two extrinsics' own blocks alone (cross terms dropped) it is not: their errors are
+    correlated through cam0, so the naive covariance is too large (about 2 x in std here)."""
+    joint_total = pair_total = naive_total = 0.0
     for seed in SEEDS:
         obs = _surround_observations(SIGMA_PX, 200 + seed)
         sol = calibrate_rig(SURROUND, obs, free_intrinsics=free)
@@ -276,10 +278,16 @@ def test_surround_noise_errors_and_relative_poses_match_the_prediction(free):
         est_12 = invert(sol.extrinsics["cam1"]) @ sol.extrinsics["cam2"]
         e = error_vector(est_12, true_12)
         pair_total += float(e @ np.linalg.solve(sol.relative_covariance("cam1", "cam2"), e))
+        jac = relative_pose_jacobian(sol.extrinsics["cam1"], sol.extrinsics["cam2"])
+        blocks = np.zeros((12, 12))
+        blocks[:6, :6] = sol.extrinsic_covariance["cam1"]
+        blocks[6:, 6:] = sol.extrinsic_covariance["cam2"]
+        naive_total += float(e @ np.linalg.solve(jac @ blocks @ jac.T, e))
     lo, hi = _chi2_bounds(18 * len(SEEDS))
     assert lo < joint_total < hi, (joint_total, lo, hi)
     lo, hi = _chi2_bounds(6 * len(SEEDS))
     assert lo < pair_total < hi, (pair_total, lo, hi)
+    assert naive_total < lo, (naive_total, lo)
 
 
 # -- the covariance's algebra -------------------------------------------------------------------
