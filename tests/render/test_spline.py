@@ -54,14 +54,15 @@ def inner_times(spline: PoseSpline, count: int, margin: float, seed: int = 0) ->
 
 def second_order(difference, analytic: np.ndarray, h_ns: int) -> None:
     """``difference(h)`` approximates ``analytic`` to O(h^2) (central differences): halving h
-    divides the largest error by 4 (accepted in [3.9, 4.1]; measured 4.00 to 4.03, an O(h^4)
-    term and rounding aside), and at h / 2 it is below 1e-6 of the quantity's scale (measured
-    7e-8 to 2.4e-7 at h / 2 = 0.5 ms). Rounding, eps / h^2 = 1e-9 for second differences at
-    0.5 ms, stays below 1 % of those errors."""
+    divides the largest error by 4 (accepted in [3.8, 4.2]; an error of first order, or a wrong
+    formula's constant one, gives 2 or 1), and at h / 2 it is below 1e-6 of the quantity's
+    scale (measured 7e-8 to 2.4e-7). Rounding, about 4 eps |x| / h^2 in a second difference
+    (2e-9 m/s^2 at h / 2 = 1 ms for |x| ~ 2 m), is held to a few percent of those errors by
+    the callers' h."""
     e1 = np.abs(difference(h_ns) - analytic).max()
     e2 = np.abs(difference(h_ns // 2) - analytic).max()
     scale = np.abs(analytic).max()
-    assert 3.9 < e1 / e2 < 4.1, (e1, e2)
+    assert 3.8 < e1 / e2 < 4.2, (e1, e2)
     assert e2 < 1e-6 * scale, (e2, scale)
 
 
