@@ -33,6 +33,7 @@ from omnisynth.render.dataset_folder import (
 from omnisynth.render.dataset_format import (
     DatasetError,
     dataset_record,
+    frame_paths,
     frame_record,
     run_key,
     software_versions,
@@ -60,7 +61,7 @@ def store_frame(out: Path, frame: Frame, files: dict[str, bytes], key: str
     record["sha256"] = {record["image"]: hashlib.sha256(files["png"]).hexdigest(),
                         record["exr"]: hashlib.sha256(files["exr"]).hexdigest()}
     record["run_key"] = key
-    atomic_write_json(out / "frames" / f"{frame.id}.json", record)
+    atomic_write_json(out / frame_paths(frame.folder, frame.id)["sidecar"], record)
     return record
 
 
@@ -93,12 +94,14 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     reported (skipped) first, then the others as they are written.
     """
     frames = build_frames(spec)
-    poses = [f.T_world_cam for f in frames]  # every frame's, for the run key
+    cameras = tuple(m.name for m in spec.frame_cameras)
+    poses = [f.T_world_rig for f in frames if f.camera == cameras[0]]  # for the run key
     if frame_limit is not None:
         if frame_limit < 1:
             raise SpecError(f"--frames: must be an integer >= 1, got {frame_limit}")
-        frames = frames[:frame_limit]
-    check_memory(spec.camera.width, spec.camera.height)
+        frames = frames[:frame_limit * len(cameras)]  # --frames counts poses (rig frames)
+    for member in spec.frame_cameras:
+        check_memory(member.camera.width, member.camera.height)
     check_variant(spec.render.variant)
     executor = executor or LocalExecutor()
     executor.check()
@@ -109,12 +112,12 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     key = run_key(spec, versions, poses)
     out = Path(out)
     if dry_run:
-        return _dry_run(out, frames, key, overwrite)
+        return _dry_run(out, frames, key, overwrite, cameras)
     fresh = not (out.exists() or out.is_symlink())
-    took = open_folder(out, key, overwrite)
+    took = open_folder(out, key, overwrite, cameras)
     try:
         if overwrite:
-            remove_stale_frames(out, key, {f.id for f in frames})
+            remove_stale_frames(out, key, {f.key for f in frames}, cameras)
         records = _write_frames(out, spec, frames, key, progress, executor)
         dataset = dataset_record(spec, records, versions, key,
                                  {"executor": executor.describe(), **(extra or {})})
@@ -129,7 +132,7 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
             raise DatasetError(disk_full_message(out, name, 0.0, 0)) from None
     except BaseException:
         if fresh:  # a check that failed before the first frame leaves no empty skeleton
-            remove_empty_skeleton(out)
+            remove_empty_skeleton(out, cameras)
         raise
     finally:
         if took:
@@ -149,7 +152,8 @@ def _write_card(out: Path, spec: DatasetSpec, dataset: dict[str, Any]) -> dict[s
     return digests
 
 
-def _dry_run(out: Path, frames: list[Frame], key: str, overwrite: bool) -> dict[str, Any]:
+def _dry_run(out: Path, frames: list[Frame], key: str, overwrite: bool,
+             cameras: tuple[str, ...]) -> dict[str, Any]:
     """What write_dataset would do, after the checks it makes of an existing ``out``."""
     complete = 0
     if out.exists():
@@ -157,8 +161,8 @@ def _dry_run(out: Path, frames: list[Frame], key: str, overwrite: bool) -> dict[
             raise OutputFolderError(f"--out {out}: not a folder")
         if locking.is_locked(out):
             raise locking.FolderLockedError(locking.locked_message(out))
-        check_folder_is_ours(out, key, overwrite)
-        complete = sum(complete_frame(out, f.id, key) is not None for f in frames)
+        check_folder_is_ours(out, key, overwrite, cameras)
+        complete = sum(complete_frame(out, f.key, key) is not None for f in frames)
     return {"frames": len(frames), "complete": complete, "run_key": key}
 
 
@@ -171,28 +175,29 @@ def _write_frames(out: Path, spec: DatasetSpec, frames: list[Frame], key: str,
     if progress:
         progress(0, len(frames), "started")
     for frame in frames:
-        entry = complete_frame(out, frame.id, key)
+        entry = complete_frame(out, frame.key, key)
         if entry is None:
             todo.append(frame)
             continue
-        entries[frame.id] = entry
+        entries[frame.key] = entry
         if progress:
             progress(len(entries), len(frames), "skipped")
     for frame in todo:  # a sidecar exists only beside the files it names
-        (out / "frames" / f"{frame.id}.json").unlink(missing_ok=True)
+        (out / frame_paths(frame.folder, frame.id)["sidecar"]).unlink(missing_ok=True)
 
     def store(frame: Frame, files: dict[str, bytes]) -> None:
         try:
-            entries[frame.id] = store_frame(out, frame, files, key)
+            entries[frame.key] = store_frame(out, frame, files, key)
         except OSError as err:
             if err.errno not in (errno.ENOSPC, errno.EDQUOT):
                 raise
-            done = [entries[f.id] for f in frames if f.id in entries]
+            done = [entries[f.key] for f in frames if f.key in entries]
             raise DatasetError(disk_full_message(
-                out, f"frame {frame.id}", frame_bytes_estimate(spec.camera, done, out),
+                out, f"frame {frame.key}",
+                frame_bytes_estimate(frame.camera_model or spec.camera, done, out),
                 len(frames) - len(entries))) from None
         if progress:
             progress(len(entries), len(frames), "rendered")
 
     executor.run(spec, todo, store)
-    return [entries[f.id] for f in frames]
+    return [entries[f.key] for f in frames]

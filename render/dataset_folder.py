@@ -28,7 +28,7 @@ from omnisynth.core import faults, locking
 from omnisynth.core.files import UnreadableFileError, load_json_capped
 from omnisynth.core.reporting import OutputFolderError, own_subfolder, prepare_output_folder
 from omnisynth.render.dataset_card import is_card_file
-from omnisynth.render.dataset_format import CARD_FILES, DatasetError
+from omnisynth.render.dataset_format import CARD_FILES, DatasetError, frame_paths
 
 MAX_DATASET_JSON_BYTES = 1 << 30
 """Largest dataset.json the writer reads back (a million frames with their corners)."""
@@ -88,13 +88,38 @@ def atomic_write_json(path: Path, obj: Any) -> None:
 
 
 SUBFOLDERS = ("images", "exr", "frames")
+ONE_CAMERA = ("",)
+"""The frame folders of a one-camera dataset: the subfolders sit at the top. A rig's are its
+cameras' names (``cam0``: ``cam0/images``, ``cam0/exr``, ``cam0/frames``)."""
 _OURS_AT_TOP = {"dataset.json", *SUBFOLDERS, "report", "motion", locking.LOCK_NAME}
 _FRAME_FILE = re.compile(r"^\d{4,}\.(png|exr|json)$")
 _TEMPORARY = re.compile(r"^\..+\.\d+\.tmp(\.exr)?$|^\.write-test-\d+$")
 
 
-def _foreign_entries(out: Path) -> list[str]:
+def frame_folders(out: Path, cameras: tuple[str, ...] = ONE_CAMERA) -> list[Path]:
+    """Every subfolder holding frame files: ``out/images`` ... or ``out/cam0/images`` ..."""
+    return [out / camera / sub if camera else out / sub for camera in cameras
+            for sub in SUBFOLDERS]
+
+
+def split_frame_key(frame_key: str) -> tuple[str, str]:
+    """``cam0/0012`` -> (``cam0/``, ``0012``); ``0012`` -> ("", ``0012``)."""
+    camera, _, frame_id = frame_key.rpartition("/")
+    return (f"{camera}/" if camera else ""), frame_id
+
+
+def _foreign_subfolder(entry: Path, name: str) -> list[str]:
+    """What in ``entry`` (one of SUBFOLDERS, shown as ``name``) the writer did not make."""
+    if entry.is_symlink() or not entry.is_dir():
+        return [name]
+    return [f"{name}/{f.name}" for f in sorted(entry.iterdir())
+            if f.is_symlink() or not (f.is_file() and (
+                _FRAME_FILE.match(f.name) or _TEMPORARY.match(f.name)))]
+
+
+def _foreign_entries(out: Path, cameras: tuple[str, ...] = ONE_CAMERA) -> list[str]:
     """Names in ``out`` that omnisynth's dataset writer does not make."""
+    rig = {c for c in cameras if c}
     foreign = []
     for entry in sorted(out.iterdir()):
         if entry.is_symlink():  # nothing the writer makes is a link
@@ -105,15 +130,20 @@ def _foreign_entries(out: Path) -> list[str]:
         if entry.name in CARD_FILES:  # ours only if it is a card we wrote (the user's README)
             if not (entry.is_file() and is_card_file(entry)):
                 foreign.append(entry.name)
-        elif entry.name not in _OURS_AT_TOP:
-            foreign.append(entry.name)
-        elif entry.name in SUBFOLDERS:
+        elif entry.name in rig:
             if not entry.is_dir():
                 foreign.append(entry.name)
                 continue
-            foreign += [f"{entry.name}/{f.name}" for f in sorted(entry.iterdir())
-                        if f.is_symlink() or not (f.is_file() and (
-                            _FRAME_FILE.match(f.name) or _TEMPORARY.match(f.name)))]
+            for sub in sorted(entry.iterdir()):
+                name = f"{entry.name}/{sub.name}"
+                if sub.name in SUBFOLDERS:
+                    foreign += _foreign_subfolder(sub, name)
+                elif not (_TEMPORARY.match(sub.name) and not sub.is_symlink()):
+                    foreign.append(name)
+        elif entry.name not in _OURS_AT_TOP:
+            foreign.append(entry.name)
+        elif entry.name in SUBFOLDERS:
+            foreign += _foreign_subfolder(entry, entry.name)
     return foreign
 
 
@@ -134,16 +164,19 @@ def _sidecar_key(sidecar: Path) -> str | None:
     return entry.get("run_key") if isinstance(entry, dict) else None
 
 
-def complete_frame(out: Path, frame_id: str, key: str) -> dict[str, Any] | None:
+def complete_frame(out: Path, frame_key: str, key: str) -> dict[str, Any] | None:
     """The frame's sidecar entry if it belongs to this run, names the frame's own files
-    (``images/ID.png``, ``exr/ID.exr``) and they are regular files matching their sha256; None
-    for anything else (missing, malformed, unreadable, another run, changed files, a link)."""
-    entry = read_record(out / "frames" / f"{frame_id}.json")
+    (``images/ID.png``, ``exr/ID.exr``, under a rig camera's folder for a ``cam0/ID`` key)
+    and they are regular files matching their sha256; None for anything else (missing,
+    malformed, unreadable, another run, changed files, a link)."""
+    folder, frame_id = split_frame_key(frame_key)
+    paths = frame_paths(folder, frame_id)
+    entry = read_record(out / paths["sidecar"])
     if not isinstance(entry, dict) or entry.get("run_key") != key:
         return None
-    own = {"image": f"images/{frame_id}.png", "exr": f"exr/{frame_id}.exr"}
     try:
-        for name, path in own.items():
+        for name in ("image", "exr"):
+            path = paths[name]
             if entry.get(name) != path or sha256_file(out / path) != entry["sha256"][path]:
                 return None
     except (OSError, KeyError, TypeError):
@@ -151,21 +184,38 @@ def complete_frame(out: Path, frame_id: str, key: str) -> dict[str, Any] | None:
     return entry
 
 
-def refuse_linked_subfolders(out: Path) -> None:
-    """OutputFolderError when a subfolder the writer makes is a symbolic link (whatever
+def refuse_linked_subfolders(out: Path, cameras: tuple[str, ...] = ONE_CAMERA) -> None:
+    """OutputFolderError when a folder the writer makes is a symbolic link (whatever
     ``--overwrite`` says: writing or removing through it changes the folder it points to)."""
-    for sub in SUBFOLDERS:
-        if (out / sub).is_symlink():
-            own_subfolder(out, sub)
+    for camera in cameras:
+        if camera and (out / camera).is_symlink():
+            own_subfolder(out, camera)
+        for sub in SUBFOLDERS:
+            name = f"{camera}/{sub}" if camera else sub
+            if (out / name).is_symlink():
+                own_subfolder(out, name)
 
 
-def check_folder_is_ours(out: Path, key: str, overwrite: bool) -> None:
+def _sidecars(out: Path, cameras: tuple[str, ...]) -> list[tuple[str, Path]]:
+    """(name shown, path) of every frame sidecar in the camera folders."""
+    found = []
+    for camera in cameras:
+        folder = out / camera / "frames" if camera else out / "frames"
+        if folder.is_dir() and not folder.is_symlink():
+            prefix = f"{camera}/frames" if camera else "frames"
+            found += [(f"{prefix}/{f.name}", f) for f in sorted(folder.glob("*.json"))]
+    return found
+
+
+def check_folder_is_ours(out: Path, key: str, overwrite: bool,
+                         cameras: tuple[str, ...] = ONE_CAMERA) -> None:
     """Refuse, unless ``overwrite``, a folder holding anything but this run's dataset: files
-    omnisynth did not write, a finished dataset of other settings, frames of another run."""
-    refuse_linked_subfolders(out)
+    omnisynth did not write, a finished dataset of other settings, frames of another run.
+    ``cameras``: the run's frame folders (ONE_CAMERA, or a rig's camera names)."""
+    refuse_linked_subfolders(out, cameras)
     if overwrite:
         return
-    foreign = _foreign_entries(out)
+    foreign = _foreign_entries(out, cameras)
     if foreign:
         shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3
                                           else "")
@@ -176,19 +226,19 @@ def check_folder_is_ours(out: Path, key: str, overwrite: bool) -> None:
         raise DatasetError(f"--out {out}: holds a finished dataset of a different spec or "
                            "settings (dataset.json); choose another folder or pass --overwrite "
                            "to replace it")
-    for sidecar in sorted((out / "frames").glob("*.json")) if (out / "frames").is_dir() else []:
+    for name, sidecar in _sidecars(out, cameras):
         if _sidecar_key(sidecar) != key:
             raise DatasetError(
                 f"--out {out}: holds frames of a different spec or settings "
-                f"(frames/{sidecar.name}); choose another folder or pass --overwrite to "
-                "replace them")
+                f"({name}); choose another folder or pass --overwrite to replace them")
 
 
-def remove_temporary_files(out: Path) -> int:
+def remove_temporary_files(out: Path, cameras: tuple[str, ...] = ONE_CAMERA) -> int:
     """Delete temporary files a killed writer left (the folder is locked: none is live)."""
     removed = 0
-    for folder in (out, *(out / s for s in SUBFOLDERS)):
-        if folder.is_dir():
+    rig = [out / c for c in cameras if c]
+    for folder in (out, *rig, *frame_folders(out, cameras)):
+        if folder.is_dir() and not folder.is_symlink():
             for f in folder.iterdir():
                 if _TEMPORARY.match(f.name) and f.is_file():
                     f.unlink(missing_ok=True)
@@ -196,17 +246,22 @@ def remove_temporary_files(out: Path) -> int:
     return removed
 
 
-def remove_empty_skeleton(out: Path) -> bool:
+def remove_empty_skeleton(out: Path, cameras: tuple[str, ...] = ONE_CAMERA) -> bool:
     """Remove ``out`` if it holds nothing but the writer's empty subfolders (and its lock
     file): what a run that failed before its first frame made; True if removed."""
     try:
+        top = {c for c in cameras if c} or set(SUBFOLDERS)
         names = {entry.name for entry in out.iterdir()}
-        if not names <= {*SUBFOLDERS, locking.LOCK_NAME}:
+        if not names <= {*top, locking.LOCK_NAME}:
             return False
-        subfolders = [out / s for s in SUBFOLDERS if s in names]
+        subfolders = [p for p in frame_folders(out, cameras) if p.exists() or p.is_symlink()]
         if any(p.is_symlink() or not p.is_dir() or any(p.iterdir()) for p in subfolders):
             return False
-        for folder in subfolders:
+        rig = [out / c for c in cameras if c and c in names]
+        if any(p.is_symlink() or not p.is_dir()
+               or {e.name for e in p.iterdir()} - set(SUBFOLDERS) for p in rig):
+            return False
+        for folder in (*subfolders, *rig):
             folder.rmdir()
         (out / locking.LOCK_NAME).unlink(missing_ok=True)
         out.rmdir()
@@ -215,30 +270,39 @@ def remove_empty_skeleton(out: Path) -> bool:
     return True
 
 
-def remove_stale_frames(out: Path, key: str, frame_ids: set[str]) -> int:
+def remove_stale_frames(out: Path, key: str, frame_keys: set[str],
+                        cameras: tuple[str, ...] = ONE_CAMERA) -> int:
     """For ``--overwrite``: delete dataset.json unless it is this run's, and every frame file
-    that is not a frame of this run (other key, or beyond this run's frames)."""
+    that is not a frame of this run (other key, or beyond this run's frames; ``frame_keys``
+    as :func:`complete_frame` takes them)."""
     finished = out / "dataset.json"
     if finished.exists() or finished.is_symlink():
         record = read_record(finished, MAX_DATASET_JSON_BYTES)
         if not (isinstance(record, dict) and record.get("run_key") == key):
             finished.unlink()  # a link itself, never what it points to
     removed = 0
-    for sub in SUBFOLDERS:
-        for f in sorted((out / sub).iterdir()):
-            if not _FRAME_FILE.match(f.name):
+    for camera in cameras:
+        prefix = f"{camera}/" if camera else ""
+        for sub in SUBFOLDERS:
+            folder = out / prefix / sub if prefix else out / sub
+            if not folder.is_dir() or folder.is_symlink():
                 continue
-            frame_id = f.name.split(".")[0]
-            sidecar = out / "frames" / f"{frame_id}.json"
-            if frame_id not in frame_ids or _sidecar_key(sidecar) != key:
-                f.unlink(missing_ok=True)
-                removed += 1
+            for f in sorted(folder.iterdir()):
+                if not _FRAME_FILE.match(f.name):
+                    continue
+                frame_id = f.name.split(".")[0]
+                sidecar = out / frame_paths(prefix, frame_id)["sidecar"]
+                if prefix + frame_id not in frame_keys or _sidecar_key(sidecar) != key:
+                    f.unlink(missing_ok=True)
+                    removed += 1
     return removed
 
 
-def open_folder(out: Path, key: str, overwrite: bool) -> bool:
-    """Create ``out``, take its lock, check it is ours, make the subfolders and remove stale
-    temporary files; True if this call took the lock (and must release it)."""
+def open_folder(out: Path, key: str, overwrite: bool,
+                cameras: tuple[str, ...] = ONE_CAMERA) -> bool:
+    """Create ``out``, take its lock, check it is ours, make the subfolders (every camera's,
+    for a rig) and remove stale temporary files; True if this call took the lock (and must
+    release it)."""
     try:
         out.mkdir(parents=True, exist_ok=True)
         took = locking.acquire(out)
@@ -247,9 +311,11 @@ def open_folder(out: Path, key: str, overwrite: bool) -> bool:
     except OSError as err:
         raise OutputFolderError(f"--out {out}: cannot write there ({err.strerror})") from None
     try:
-        check_folder_is_ours(out, key, overwrite)
-        prepare_output_folder(out, subfolders=SUBFOLDERS)
-        remove_temporary_files(out)
+        check_folder_is_ours(out, key, overwrite, cameras)
+        prepare_output_folder(out, subfolders=tuple(
+            name for c in cameras for name in
+            (((c,) if c else ()) + tuple(f"{c}/{sub}" if c else sub for sub in SUBFOLDERS))))
+        remove_temporary_files(out, cameras)
     except BaseException:
         if took:
             locking.release(out)

@@ -39,7 +39,7 @@ import numpy as np
 
 from omnisynth.core.files import UnreadableFileError, sha256_capped
 from omnisynth.core.version import __version__
-from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.cameras import CameraModelBase, UnifiedCamera
 from omnisynth.render.mitsuba_file import read_scene_inputs
 from omnisynth.render.scene import Frame, frame_poses, motion_records
 from omnisynth.render.spec import MAX_ASSET_BYTES
@@ -72,27 +72,52 @@ class DatasetError(RuntimeError):
     """The dataset cannot be written (folder, resume conflict); the message says why."""
 
 
-def camera_record(camera: UnifiedCamera) -> dict[str, Any]:
-    """The ``camera`` entry of dataset.json (OpenCV form, parameters by name, Kalibr form)."""
-    record: dict[str, Any] = {
-        "model": UnifiedCamera.MODEL, "width": camera.width, "height": camera.height,
-        "K": camera.K.tolist(), "D": camera.D.tolist(), "xi": camera.xi,
+def camera_record(camera: CameraModelBase) -> dict[str, Any]:
+    """The ``camera`` entry of dataset.json: the registry model's name and its parameters by
+    name; for the unified model also its OpenCV form (K, D, xi) and Kalibr's."""
+    record: dict[str, Any] = {"model": camera.MODEL, "width": camera.width,
+                              "height": camera.height}
+    if isinstance(camera, UnifiedCamera):
+        record.update({"K": camera.K.tolist(), "D": camera.D.tolist(), "xi": camera.xi})
+    record.update({
         "parameters": camera.to_dict(),
         "pixel_convention": "OpenCV: (0, 0) is the centre of the top-left pixel",
         "frame_convention": "OpenCV: x right, y down, z forward; metres",
-    }
-    record["kalibr"] = camera.to_kalibr() if camera.s == 0.0 else None
+    })
+    if isinstance(camera, UnifiedCamera):
+        record["kalibr"] = camera.to_kalibr() if camera.s == 0.0 else None
     return record
+
+
+def rig_record(spec: DatasetSpec) -> dict[str, Any]:
+    """dataset.json's ``rig`` entry of a rig: each camera's name (its folder), its camera
+    record and T_rig_cam, and the convention."""
+    assert spec.rig is not None
+    return {"cameras": [{"name": m.name, "folder": m.name, "camera": camera_record(m.camera),
+                         "T_rig_cam": m.T_rig_cam.tolist()} for m in spec.rig],
+            "convention": "X_rig = T_rig_cam X_cam; a frame's T_world_cam = T_world_rig "
+                          "T_rig_cam; views are the rig's poses"}
+
+
+def frame_paths(folder: str, frame_id: str) -> dict[str, str]:
+    """A frame's files relative to the dataset: ``image``, ``exr`` and its ``sidecar``, under
+    ``folder`` ("" or a rig camera's ``cam0/``)."""
+    return {"image": f"{folder}images/{frame_id}.png", "exr": f"{folder}exr/{frame_id}.exr",
+            "sidecar": f"{folder}frames/{frame_id}.json"}
 
 
 def frame_record(frame: Frame) -> dict[str, Any]:
     """A frame's entry in dataset.json (and its sidecar); ``timestamp_ns`` for a sequence."""
     stamp = {} if frame.timestamp_ns is None else {"timestamp_ns": frame.timestamp_ns}
+    paths = frame_paths(frame.folder, frame.id)
+    rig = ({} if not frame.camera or frame.T_world_rig is None else
+           {"camera": frame.camera, "T_world_rig": frame.T_world_rig.tolist()})
     return {
         "id": frame.id,
         **stamp,
-        "image": f"images/{frame.id}.png",
-        "exr": f"exr/{frame.id}.exr",
+        **rig,
+        "image": paths["image"],
+        "exr": paths["exr"],
         "T_cam_world": frame.T_cam_world.tolist(),
         "T_world_cam": frame.T_world_cam.tolist(),
         "targets": [
@@ -147,6 +172,11 @@ def run_key(spec: DatasetSpec, versions: dict[str, str],
                "render": dataclasses.asdict(spec.render), "seed": spec.seed,
                "poses": [np.round(p, POSE_KEY_DECIMALS).tolist() for p in poses],
                "versions": versions}
+    if spec.rig is not None:  # a rig's cameras as rendered (after --resolution); a one-camera
+        # spec's key has no such entry, so it keeps the key it had before rigs existed
+        payload["rig"] = [{"name": m.name, "model": m.camera.MODEL, **m.camera.to_dict(),
+                           "T_rig_cam": np.round(m.T_rig_cam, POSE_KEY_DECIMALS).tolist()}
+                          for m in spec.rig]
     if spec.inputs:
         payload["inputs"] = {name: entry["sha256"] for name, entry in spec.inputs.items()}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
@@ -160,6 +190,7 @@ def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: d
         "name": spec.name, "description": spec.description, "seed": spec.seed,
         **({CARD_TABLE: spec.info.record()} if spec.info is not None else {}),
         "camera": camera_record(spec.camera),
+        **({"rig": rig_record(spec)} if spec.rig is not None else {}),
         "render": {**dataclasses.asdict(spec.render),
                    "rgb": "path tracer, box pixel filter, independent sampler",
                    "geometry_layers": "one ray through each pixel centre",
@@ -188,7 +219,7 @@ VALID_MASK_BLOCK_PX = 1 << 18
 pixel: a full 4096x4096 grid at once peaked at 1.9 GB) stay under 30 MB."""
 
 
-def valid_mask(camera: UnifiedCamera) -> np.ndarray:
+def valid_mask(camera: CameraModelBase) -> np.ndarray:
     """The camera's validity mask (H, W): ``camera.unproject(camera.pixel_grid())[1]``,
     computed in bands of rows (the lift is per pixel, so the mask is the same bit for bit)."""
     rows = max(1, VALID_MASK_BLOCK_PX // camera.width)

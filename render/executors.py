@@ -124,9 +124,10 @@ class LocalExecutor(Executor):
         if not frames:
             return
         renderer = FrameRenderer(spec)
-        if not (self.background and fits_pipelined(spec.camera.width, spec.camera.height)):
+        largest = max(m.camera.width * m.camera.height for m in spec.frame_cameras)
+        if not (self.background and fits_pipelined(largest, 1)):
             for frame in frames:
-                store(frame, encode_frame(spec, frame.index, renderer.render(frame)))
+                store(frame, encode_frame(spec, frame.stream, renderer.render(frame)))
             return
         writer = _Writer(spec, store)
         try:
@@ -155,7 +156,7 @@ class _Writer:
                     continue  # drain: the first error stops the writing
                 frame, layers = job
                 try:
-                    self.store(frame, encode_frame(self.spec, frame.index, layers, helper))
+                    self.store(frame, encode_frame(self.spec, frame.stream, layers, helper))
                 except BaseException as err:  # handed to the caller's thread
                     self.error = err
 
@@ -213,7 +214,7 @@ class _FrameWorker:
 
     def render(self, frame: Frame) -> dict[str, bytes]:
         """The files of one frame (render.encode.encode_frame, the EXR in a helper thread)."""
-        return encode_frame(self.spec, frame.index, self.renderer.render(frame), self.helper)
+        return encode_frame(self.spec, frame.stream, self.renderer.render(frame), self.helper)
 
 
 @dataclasses.dataclass
@@ -324,14 +325,14 @@ class RayExecutor(Executor):
 
         actors = [new_actor() for _ in range(self.workers)]
         pending = list(frames)[::-1]  # popped from the end: frame order
-        attempts: dict[int, int] = {}
+        attempts: dict[str, int] = {}
         failed: dict[str, str] = {}
         running: dict[Any, tuple[Frame, int, Any]] = {}  # ref -> (frame, slot, actor)
         load = [0] * len(actors)
 
         def submit(slot: int) -> None:
             frame = pending.pop()
-            attempts[frame.index] = attempts.get(frame.index, 0) + 1
+            attempts[frame.key] = attempts.get(frame.key, 0) + 1
             running[actors[slot].render.remote(frame)] = (frame, slot, actors[slot])
             load[slot] += 1
 
@@ -351,10 +352,10 @@ class RayExecutor(Executor):
                         ray.exceptions.ObjectLostError) as err:
                     if isinstance(err, ray.exceptions.RayActorError) and actors[slot] is actor:
                         actors[slot] = new_actor()  # its other calls fail and come back here
-                    if attempts[frame.index] <= self.retries:
+                    if attempts[frame.key] <= self.retries:
                         pending.append(frame)
                     else:
-                        failed[frame.id] = _first_line(err)
+                        failed[frame.key] = _first_line(err)
                     continue
                 store(frame, files)
         finally:

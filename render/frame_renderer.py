@@ -15,6 +15,7 @@ import numpy as np
 from omnisynth import render
 from omnisynth.core import interrupts
 from omnisynth.render.allocator import retain_freed_memory
+from omnisynth.render.cameras import CameraModelBase
 from omnisynth.render.dataset_format import valid_mask
 from omnisynth.render.encode import INTERLEAVED_RGB
 from omnisynth.render.geometry_pass import geometry_arrays, schedule_geometry
@@ -31,7 +32,8 @@ class FrameRenderer:
     """
 
     def __init__(self, spec: DatasetSpec) -> None:
-        check_memory(spec.camera.width, spec.camera.height)
+        for member in spec.frame_cameras:
+            check_memory(member.camera.width, member.camera.height)
         check_variant(spec.render.variant)
         retain_freed_memory()  # each frame's arrays reuse the last one's pages (allocator.py)
         with interrupts.native_section():
@@ -41,15 +43,20 @@ class FrameRenderer:
             self.mi = mi
             self.spec = spec
             self.scene = mi.load_dict(scene_dict(spec))
-        # the validity mask (numpy, float64 lifts) is made beside the first render
+        # each camera's validity mask (numpy, float64 lifts) is made beside the first render
         pool = ThreadPoolExecutor(1, thread_name_prefix="omnisynth-valid")
-        self._valid = pool.submit(lambda: valid_mask(spec.camera).astype(np.float32))
+        self._valid = {m.name: pool.submit(_float_mask, m.camera) for m in spec.frame_cameras}
         pool.shutdown(wait=False)
 
     @property
     def valid(self) -> np.ndarray:
-        """The ``valid`` layer (H, W) float32: 1 where the model lifts the pixel, else 0."""
-        return self._valid.result()
+        """The first camera's ``valid`` layer (H, W) float32: 1 where the model lifts the
+        pixel, else 0 (:meth:`valid_of` gives a rig camera's)."""
+        return self.valid_of(self.spec.frame_cameras[0].name)
+
+    def valid_of(self, camera: str) -> np.ndarray:
+        """The ``valid`` layer of the camera called ``camera`` ("" for a one-camera spec)."""
+        return self._valid[camera].result()
 
     def render(self, frame: Frame, geometry: bool = True) -> dict[str, np.ndarray]:
         """One frame's layers: R, G, B (float32 (H, W) views of the interleaved (H, W, 3)
@@ -59,15 +66,21 @@ class FrameRenderer:
 
     def _render(self, frame: Frame, geometry: bool) -> dict[str, np.ndarray]:
         mi, spec = self.mi, self.spec
+        camera = frame.camera_model or spec.camera
         sampler = {"type": "independent", "sample_count": spec.render.spp}
-        sensor = mi.load_dict(omnidir_sensor_dict(spec.camera, frame.T_world_cam, sampler))
-        seed = (spec.seed * 100003 + frame.index) % 2**32  # Mitsuba takes a 32-bit seed
+        sensor = mi.load_dict(omnidir_sensor_dict(camera, frame.T_world_cam, sampler))
+        seed = (spec.seed * 100003 + frame.stream) % 2**32  # Mitsuba takes a 32-bit seed
         # the geometry pass, scheduled first, is launched with the render's own kernel
         scheduled = schedule_geometry(mi, self.scene, sensor) if geometry else None
         rgb = np.array(mi.render(self.scene, sensor=sensor, seed=seed))
         layers = {"R": rgb[..., 0], "G": rgb[..., 1], "B": rgb[..., 2], INTERLEAVED_RGB: rgb}
         if scheduled is None:
             return layers
-        layers.update(geometry_arrays(scheduled, spec.camera.width, spec.camera.height))
-        layers["valid"] = self.valid
+        layers.update(geometry_arrays(scheduled, camera.width, camera.height))
+        layers["valid"] = self.valid_of(frame.camera)
         return layers
+
+
+def _float_mask(camera: CameraModelBase) -> np.ndarray:
+    """:func:`valid_mask` as float32 (the EXR layer)."""
+    return valid_mask(camera).astype(np.float32)

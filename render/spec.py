@@ -3,7 +3,10 @@
 A spec has these tables (see ``scenes/*.toml`` for complete examples)::
 
     name, description, seed          top-level keys
-    [camera]                         UnifiedCamera fields (render.cameras)
+    [camera]                         one camera: model (a registry name, default
+                                     "omnidir") and its fields (render.cameras), or
+    [[cameras]]                      a rig: each a camera with name and T_rig_cam
+                                     (render/spec_cameras.py); views are rig poses
     [render]                         spp, variant, max_depth
     [response]                       exposure, curve ("srgb" | "gamma" | "linear"), gamma,
                                      [response.noise] full_well, read_noise
@@ -59,8 +62,9 @@ import numpy as np
 
 from omnisynth.core.files import UnreadableFileError, read_text_capped, sha256_capped
 from omnisynth.core.reporting import shown
-from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
+from omnisynth.render.cameras import CameraModelBase
 from omnisynth.render.mitsuba_file import file_head, read_scene_inputs
+from omnisynth.render.spec_cameras import parse_camera, parse_rig
 from omnisynth.render.spec_fields import (
     SpecError,
     integer_field,
@@ -131,7 +135,7 @@ def rotation_xyz(degrees: np.ndarray) -> np.ndarray:
 
 
 
-def check_camera_usable(camera: UnifiedCamera, where: str = "camera") -> float:
+def check_camera_usable(camera: CameraModelBase, where: str = "camera") -> float:
     """The share of the image inside the camera's valid region (the pixels it lifts to a ray);
     SpecError naming ``where`` when it is below MIN_VALID_FRACTION.
 
@@ -144,10 +148,17 @@ def check_camera_usable(camera: UnifiedCamera, where: str = "camera") -> float:
     if fraction < MIN_VALID_FRACTION:
         raise SpecError(
             f"{where}: only {100 * fraction:.3g} % of the {camera.width}x{camera.height} image "
-            f"is inside the model's valid region (fu={camera.fu:g}, fv={camera.fv:g}, "
-            f"xi={camera.xi:g}); at least {100 * MIN_VALID_FRACTION:g} % must be (check the "
-            "focal lengths, xi and the distortion)")
+            f"is inside the {camera.MODEL} model's valid region ({_parameters(camera)}); at "
+            f"least {100 * MIN_VALID_FRACTION:g} % must be (check the focal lengths, xi and "
+            "the distortion)")
     return fraction
+
+
+def _parameters(camera: CameraModelBase, limit: int = 3) -> str:
+    """The first ``limit`` parameters and any named xi, alpha or beta, as ``fu=870.6, ...``."""
+    names = [n for k, n in enumerate(camera.PARAMETER_NAMES)
+             if k < limit or n in ("xi", "alpha", "beta")]
+    return ", ".join(f"{n}={getattr(camera, n):g}" for n in names)
 
 
 MAX_SPEC_BYTES = 64 * 2**20
@@ -300,19 +311,26 @@ def parse_spec(data: Mapping[str, Any], base: Path | None = None,
     """Validate a spec's tables; file names are relative to ``base``, or taken from
     ``inputs`` (a dataset's ``inputs`` record) when given."""
     files = Inputs(base, inputs)
-    top = take_table(data, "spec", {"name": ..., "description": "", "seed": 0, "camera": ...,
-                               "render": {}, "response": {}, "scene": {}, "targets": [],
-                               "views": ..., "dataset": None})
+    top = take_table(data, "spec", {"name": ..., "description": "", "seed": 0, "camera": None,
+                               "cameras": None, "render": {}, "response": {}, "scene": {},
+                               "targets": [], "views": ..., "dataset": None})
     if not isinstance(top["name"], str) or not top["name"]:
         raise SpecError(f"spec.name: must be a non-empty string, got {top['name']!r}")
     if not isinstance(top["description"], str):
         raise SpecError(f"spec.description: must be a string, got {top['description']!r}")
     seed = integer_field(top["seed"], "spec.seed", 0)
-    try:
-        camera = UnifiedCamera.from_dict(top["camera"])
-    except CameraParameterError as err:
-        raise SpecError(str(err)) from None
-    check_camera_usable(camera)
+    rig = None
+    if (top["camera"] is None) == (top["cameras"] is None):
+        raise SpecError("spec: needs either [camera] (one camera) or [[cameras]] (a rig), "
+                        f"{'not both' if top['camera'] is not None else 'got neither'}")
+    if top["camera"] is not None:
+        camera = parse_camera(top["camera"])
+        check_camera_usable(camera)
+    else:
+        rig = parse_rig(top["cameras"])
+        for k, member in enumerate(rig):
+            check_camera_usable(member.camera, where=f"cameras[{k}]")
+        camera = rig[0].camera
     targets = parse_targets(top["targets"])
     views = _parse_views(top["views"], {t.board.id for t in targets}, files)
     scene = _parse_scene(top["scene"], files)
@@ -321,7 +339,7 @@ def parse_spec(data: Mapping[str, Any], base: Path | None = None,
         render=_parse_render(top["render"]), response=_parse_response(top["response"]),
         scene=scene, targets=targets, views=views, source=dict(data),
         inputs=files.used, base=base,
-        info=None if top["dataset"] is None else parse_dataset_info(top["dataset"]))
+        info=None if top["dataset"] is None else parse_dataset_info(top["dataset"]), rig=rig)
 
 
 MAX_CARD_TEXT = 200

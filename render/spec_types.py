@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.cameras import CameraModelBase
 from omnisynth.render.targets import Target
 
 
@@ -157,11 +157,27 @@ class DatasetInfo:
 
 
 @dataclass(frozen=True)
+class RigCamera:
+    """One camera of a rig (a spec's ``[[cameras]]`` entry): its name, which is also its
+    folder in the dataset (``cam0/images``, ...), its model and its pose in the rig,
+    T_rig_cam (X_rig = T_rig_cam X_cam; OpenCV camera frame, metres)."""
+
+    name: str
+    camera: CameraModelBase
+    T_rig_cam: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+
+@dataclass(frozen=True)
 class DatasetSpec:
+    """A parsed spec. ``camera`` is the camera of a one-camera spec (``[camera]``) and the
+    first camera of a rig; ``rig`` holds every camera of a rig (``[[cameras]]``), None for a
+    one-camera spec, whose views are the camera's poses (a rig's are the rig's, T_world_rig).
+    """
+
     name: str
     description: str
     seed: int
-    camera: UnifiedCamera
+    camera: CameraModelBase
     render: RenderSettings
     response: Response
     scene: SceneSettings
@@ -176,6 +192,16 @@ class DatasetSpec:
     """The ``[dataset]`` table (licence, authors, description), None when the spec has none."""
     spec_file: str | None = field(repr=False, default=None)
     """The spec file's name when it was read from one (the dataset card names it)."""
+    rig: tuple[RigCamera, ...] | None = None
+    """A rig's cameras, in the spec's order (``camera`` is the first one's); None: one camera."""
+
+    @property
+    def frame_cameras(self) -> tuple[RigCamera, ...]:
+        """The cameras every pose is rendered with: the rig's, or the one camera as a rig of
+        one whose name is "" (its frames keep the one-camera layout: ``images/``, ...)."""
+        if self.rig is not None:
+            return self.rig
+        return (RigCamera(name="", camera=self.camera),)
 
     def input_path(self, name: str) -> Path:
         """Where the file the spec names ``name`` is (relative to the spec's folder)."""

@@ -1,0 +1,115 @@
+"""A spec's cameras: one ``[camera]`` of any registry model, or a rig of ``[[cameras]]``.
+
+``[camera]``: ``model`` (a registry name, render/cameras: ``omnidir`` when left out, so every
+spec written before models were chosen keeps its meaning), ``width``, ``height`` and the
+model's parameters by name (``fu``, ``fv``, ``xi`` ... for omnidir; ``fx``, ``fy``, ``cx``,
+``cy``, ``k1`` .. ``k4`` for kb4; see each model's PARAMETER_NAMES). A one-camera spec's views
+are that camera's poses and its dataset keeps the one-camera layout (``images/``, ``exr/``,
+``frames/``).
+
+``[[cameras]]``: a rig. Each entry is a camera table as above plus ``name`` (its folder in the
+dataset: ``cam0`` ... by default; letters, digits, ``_`` and ``-``, at most
+:data:`MAX_NAME_CHARS`, unique, not a name the dataset folder uses itself) and its pose in the
+rig, either ``T_rig_cam`` (4 x 4 rows, a rigid transform: X_rig = T_rig_cam X_cam, metres,
+OpenCV camera frame) or ``position`` (metres) and ``rotation_deg`` (XYZ Euler degrees, as a
+target's), identity when left out. The spec's views are then the rig's poses T_world_rig (a
+camera's pose is T_world_rig T_rig_cam); random views (``around_target``) are drawn for the
+first camera, which must see the board, and its pose in the rig sets the rig's. At most
+:data:`MAX_RIG_CAMERAS` cameras.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from omnisynth.core.reporting import shown
+from omnisynth.render.cameras import MODELS, CameraModelBase, CameraParameterError
+from omnisynth.render.spec_fields import SpecError, take_table, vector_field
+from omnisynth.render.spec_types import RigCamera
+
+DEFAULT_MODEL = "omnidir"
+MAX_RIG_CAMERAS = 16
+"""Most cameras a rig may have: surround rigs have 4 to 8; 16 leaves room for any real one."""
+MAX_NAME_CHARS = 32
+_NAME = re.compile(r"^[A-Za-z0-9_-]+$")
+RESERVED_NAMES = frozenset({"images", "exr", "frames", "report", "motion", "export", "rig"})
+"""Folder names a dataset uses itself (a camera named so would mix its files with them)."""
+RIGID_TOLERANCE = 1e-6
+"""How far T_rig_cam's rotation block may be from orthonormal (max |R^T R - I|) and its last
+row from (0, 0, 0, 1): a matrix printed with 7 or more digits passes, a typo does not."""
+
+
+def parse_camera(table: Any, where: str = "camera", extra: tuple[str, ...] = ()
+                 ) -> CameraModelBase:
+    """One camera table -> the registry model's camera; SpecError naming ``where.<field>``.
+    ``extra``: keys the caller reads itself (a rig camera's name and pose), ignored here."""
+    if not isinstance(table, Mapping):
+        raise SpecError(f"{where}: expected a table of camera parameters, got "
+                        f"{type(table).__name__}")
+    model = table.get("model", DEFAULT_MODEL)
+    if not isinstance(model, str) or model not in MODELS:
+        raise SpecError(f"{where}.model: must be one of {', '.join(MODELS)}, got {shown(model)}")
+    fields = {k: v for k, v in table.items() if k != "model" and k not in extra}
+    try:
+        return MODELS[model].from_dict(fields, where=where)
+    except CameraParameterError as err:
+        raise SpecError(str(err).replace("camera.", f"{where}.", 1)
+                        if where != "camera" else str(err)) from None
+
+
+def parse_rig(raw: Any) -> tuple[RigCamera, ...]:
+    """A spec's ``[[cameras]]`` array -> the rig's cameras (module docstring)."""
+    if not isinstance(raw, list) or not raw:
+        raise SpecError("cameras: must be a non-empty array of tables ([[cameras]])")
+    if len(raw) > MAX_RIG_CAMERAS:
+        raise SpecError(f"cameras: a rig may have at most {MAX_RIG_CAMERAS} cameras, got "
+                        f"{len(raw)}")
+    out: list[RigCamera] = []
+    for k, item in enumerate(raw):
+        where = f"cameras[{k}]"
+        if not isinstance(item, Mapping):
+            raise SpecError(f"{where}: expected a table, got {type(item).__name__}")
+        name = item.get("name", f"cam{k}")
+        if (not isinstance(name, str) or not _NAME.match(name) or len(name) > MAX_NAME_CHARS
+                or name in RESERVED_NAMES):
+            raise SpecError(f"{where}.name: must be 1 to {MAX_NAME_CHARS} letters, digits, '_' "
+                            f"or '-' and not one of {', '.join(sorted(RESERVED_NAMES))}, got "
+                            f"{shown(name)}")
+        if any(c.name == name for c in out):
+            raise SpecError(f"{where}.name: {name!r} is already the name of another camera")
+        camera = parse_camera(item, where, extra=("name", "T_rig_cam", "position",
+                                                  "rotation_deg"))
+        out.append(RigCamera(name=name, camera=camera, T_rig_cam=_pose(item, where)))
+    return tuple(out)
+
+
+def _pose(item: Mapping[str, Any], where: str) -> np.ndarray:
+    """T_rig_cam from ``T_rig_cam`` or ``position`` / ``rotation_deg`` (identity if neither)."""
+    from omnisynth.render.spec import rotation_xyz  # the targets' Euler convention
+
+    if "T_rig_cam" in item and ("position" in item or "rotation_deg" in item):
+        raise SpecError(f"{where}: give the pose as T_rig_cam or as position and rotation_deg, "
+                        "not both")
+    if "T_rig_cam" not in item:
+        t = take_table({k: item[k] for k in ("position", "rotation_deg") if k in item}, where,
+                       {"position": [0, 0, 0], "rotation_deg": [0, 0, 0]})
+        pose = np.eye(4)
+        pose[:3, :3] = rotation_xyz(vector_field(t["rotation_deg"], f"{where}.rotation_deg", 3))
+        pose[:3, 3] = vector_field(t["position"], f"{where}.position", 3)
+        return pose
+    rows = item["T_rig_cam"]
+    if not isinstance(rows, list) or len(rows) != 4:
+        raise SpecError(f"{where}.T_rig_cam: must be 4 rows of 4 numbers, got {shown(rows)}")
+    pose = np.array([vector_field(r, f"{where}.T_rig_cam[{i}]", 4) for i, r in enumerate(rows)])
+    rotation = pose[:3, :3]
+    off = max(float(np.abs(rotation.T @ rotation - np.eye(3)).max()),
+              float(np.abs(pose[3] - [0, 0, 0, 1]).max()))
+    if off > RIGID_TOLERANCE or np.linalg.det(rotation) <= 0:
+        raise SpecError(f"{where}.T_rig_cam: must be a rigid transform (a rotation block with "
+                        f"R^T R = I to {RIGID_TOLERANCE:g} and det +1, last row 0 0 0 1); it is "
+                        f"off by {off:.3g}")
+    return pose
