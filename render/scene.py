@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from omnisynth.core.geometry import invert, rotation_about, transform_points, unit
-from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.cameras import CameraModelBase
 from omnisynth.render.mitsuba_file import scene_file_objects
 from omnisynth.render.poses import look_at, mitsuba_to_world, random_views
 from omnisynth.render.spec_fields import LoopProgress, SpecError
@@ -45,21 +45,54 @@ class TargetTruth:
 
 @dataclass(frozen=True)
 class Frame:
+    """One image to render: pose ``index`` of the spec seen by one camera. A one-camera spec's
+    frame has ``camera`` "" and T_world_rig = T_world_cam; a rig's has the camera's name and
+    T_world_cam = T_world_rig T_rig_cam."""
+
     index: int
     T_world_cam: np.ndarray
     targets: tuple[TargetTruth, ...]
     timestamp_ns: int | None = None  # a sequence's frames only (views.mode = "trajectory")
+    camera: str = ""
+    T_world_rig: np.ndarray | None = None
+    camera_model: CameraModelBase | None = None  # the camera that renders it (None: the spec's)
+    ordinal: int = 0  # the camera's place in the rig (0 for one camera)
+    rig_size: int = 1  # how many cameras see each pose
+
+    @property
+    def stream(self) -> int:
+        """The frame's random stream number (its render's seed and its PNG's noise): the pose's
+        index for one camera, index * rig_size + ordinal for a rig's camera (distinct per
+        image: two cameras of a rig never share a sample pattern or a noise draw)."""
+        return frame_stream(self.index, self.ordinal, self.rig_size)
 
     @property
     def id(self) -> str:
+        """The pose's id, ``NNNN`` (the same for every camera of a rig)."""
         return f"{self.index:04d}"
+
+    @property
+    def folder(self) -> str:
+        """The folder its files are under, with a trailing slash: ``cam0/`` (a rig's camera)
+        or "" (one camera: ``images/``, ``exr/``, ``frames/`` at the top)."""
+        return f"{self.camera}/" if self.camera else ""
+
+    @property
+    def key(self) -> str:
+        """Unique within a dataset: ``cam0/0000`` for a rig's frame, ``0000`` otherwise."""
+        return self.folder + self.id
 
     @property
     def T_cam_world(self) -> np.ndarray:
         return invert(self.T_world_cam)
 
 
-def target_truth(camera: UnifiedCamera, placed: PlacedTarget, T_cam_world: np.ndarray,
+def frame_stream(index: int, ordinal: int, rig_size: int) -> int:
+    """See :attr:`Frame.stream` (the verifier computes it from dataset.json the same way)."""
+    return index * rig_size + ordinal
+
+
+def target_truth(camera: CameraModelBase, placed: PlacedTarget, T_cam_world: np.ndarray,
                  margin_px: float = 0.0) -> TargetTruth:
     """Project a target's corners into a camera at T_cam_world.
 
@@ -97,12 +130,14 @@ def motion_transform(motion: Motion) -> np.ndarray:
 
 
 def frame_poses(spec: DatasetSpec) -> list[np.ndarray]:
-    """T_world_cam of every frame of the spec (seeded, so the same spec gives the same poses)."""
+    """T_world_cam of every pose of a one-camera spec, T_world_rig of a rig's (seeded, so the
+    same spec gives the same poses). A rig's random views are drawn for its first camera."""
     views = spec.views
     if isinstance(views, AroundTargetViews):
         placed = next(t for t in spec.targets if t.board.id == views.target)
         rng = np.random.default_rng(spec.seed)
-        return [placed.T_world_target @ invert(p)
+        cam_rig = invert(spec.frame_cameras[0].T_rig_cam)
+        return [placed.T_world_target @ invert(p) @ cam_rig
                 for p in random_views(spec.camera, placed, views, rng)]
     if isinstance(views, MotionViews):
         base = look_at(views.base)
@@ -130,13 +165,21 @@ def build_frames(spec: DatasetSpec) -> list[Frame]:
     frames = []
     stamps = spec.views.timestamps_ns if isinstance(spec.views, TrajectoryViews) else None
     poses = frame_poses(spec)
-    with LoopProgress("truth", "computing the frames' truth", len(poses), "frame") as progress:
-        for index, t_world_cam in enumerate(poses):
-            t_cam_world = invert(t_world_cam)
-            truths = tuple(target_truth(spec.camera, p, t_cam_world) for p in spec.targets)
-            frames.append(Frame(index=index, T_world_cam=t_world_cam, targets=truths,
-                                timestamp_ns=None if stamps is None else stamps[index]))
-            progress.update(index + 1)
+    members = spec.frame_cameras
+    with LoopProgress("truth", "computing the frames' truth", len(poses) * len(members),
+                      "frame") as progress:
+        for index, t_world_rig in enumerate(poses):
+            for ordinal, member in enumerate(members):
+                t_world_cam = t_world_rig @ member.T_rig_cam if member.name else t_world_rig
+                t_cam_world = invert(t_world_cam)
+                truths = tuple(target_truth(member.camera, p, t_cam_world)
+                               for p in spec.targets)
+                frames.append(Frame(index=index, T_world_cam=t_world_cam, targets=truths,
+                                    timestamp_ns=None if stamps is None else stamps[index],
+                                    camera=member.name, T_world_rig=t_world_rig,
+                                    camera_model=member.camera, ordinal=ordinal,
+                                    rig_size=len(members)))
+                progress.update(len(frames))
     for k, placed in enumerate(spec.targets):
         if not any(f.targets[k].corners_valid.any() for f in frames):
             raise SpecError(f"targets[{k}] '{placed.board.id}': no view sees any of its corners "
@@ -240,17 +283,21 @@ def scene_dict(spec: DatasetSpec, integrator: dict | None = None) -> dict:
     return scene
 
 
-def film_dict(camera: UnifiedCamera, pixel_format: str = "rgb") -> dict:
+def film_dict(camera: CameraModelBase, pixel_format: str = "rgb") -> dict:
     return {"type": "hdrfilm", "width": camera.width, "height": camera.height,
             "rfilter": {"type": "box"}, "pixel_format": pixel_format}
 
 
-def omnidir_sensor_dict(camera: UnifiedCamera, T_world_cam: np.ndarray,
+def omnidir_sensor_dict(camera: CameraModelBase, T_world_cam: np.ndarray,
                         sampler: dict) -> dict:
-    """The ``omnidir`` plugin for a camera at T_world_cam (OpenCV frame)."""
-    d = {"type": "omnidir", "to_world": _transform(mitsuba_to_world(T_world_cam)),
-         "film": film_dict(camera), "sampler": sampler}
-    d.update({k: float(v) for k, v in camera.to_dict().items() if k not in ("width", "height")})
+    """The ``omnidir`` plugin for a camera of any registry model at T_world_cam (OpenCV
+    frame): ``render.sensor.plugin_properties`` (model and parameters) with film, pose and
+    sampler."""
+    from omnisynth.render.sensor import plugin_properties
+
+    d = plugin_properties(camera)
+    d.update({"to_world": _transform(mitsuba_to_world(T_world_cam)),
+              "film": film_dict(camera), "sampler": sampler})
     return d
 
 
