@@ -395,30 +395,85 @@ def _check_connected(names: list[str], obs_by_cam: list[dict[tuple, RigObservati
             f"by both cameras) links them to the reference camera {names[0]!r}")
 
 
-def _initial_extrinsics(names: list[str], obs_by_cam: list[dict[tuple, RigObservation]],
+def _reprojection_rms(camera: CameraModelBase, t_cam_target: np.ndarray,
+                      obs: RigObservation) -> float:
+    """RMS (pixels) of one observation's seen corners under a pose; inf where a corner does
+    not project."""
+    seen = np.all(np.isfinite(obs.image_points), axis=1)
+    pts = obs.object_points[seen] @ t_cam_target[:3, :3].T + t_cam_target[:3, 3]
+    uv, valid = camera.project(pts)
+    if not valid.all():
+        return math.inf
+    return float(np.sqrt(np.mean(np.sum((uv - obs.image_points[seen]) ** 2, axis=1))))
+
+
+def _score(camera: CameraModelBase, t_cam0_camk: np.ndarray,
+           tests: list[tuple[np.ndarray, RigObservation]]) -> float:
+    """Median over ``tests`` (T_cam0_target, camera k's observation of it) of the RMS with
+    camera k at ``t_cam0_camk``: a hypothesis' support, robust to bad board poses."""
+    inv = invert(t_cam0_camk)
+    return float(np.median([_reprojection_rms(camera, inv @ board, obs)
+                            for board, obs in tests]))
+
+
+def _initial_extrinsics(names: list[str], models: list[CameraModelBase],
+                        obs_by_cam: list[dict[tuple, RigObservation]],
                         pose_by_cam: list[dict[tuple, np.ndarray]],
                         given: dict[int, np.ndarray]) -> list[np.ndarray]:
     """T_cam0_camk per camera: given ones kept, the others placed one by one (the camera with
-    the most shared board views with placed cameras first) by the robust mean of
-    T_cam0_camj T_camj_target T_camk_target^-1 over those views."""
+    the most shared board views with placed cameras first).
+
+    Each shared board view g (with placed camera j) gives a hypothesis
+    T_cam0_camj T_camj_target T_camk_target^-1; a partial view's plane-to-ray pose can be far
+    off (a few corners at the image's rim), so each hypothesis is scored by the median
+    reprojection RMS of camera k's other shared views (:func:`_score`) and the robust mean of
+    those within 2 x the best score + 1 px is taken.
+    """
     placed = {0: np.eye(4), **given}
     while len(placed) < len(names):
-        best, best_candidates = -1, []
+        best, best_pairs = -1, []
         for k in range(len(names)):
             if k in placed:
                 continue
-            candidates = [placed[j] @ pose_by_cam[j][g] @ invert(pose_by_cam[k][g])
-                          for j in placed for g in pose_by_cam[k] if g in pose_by_cam[j]]
-            if len(candidates) > len(best_candidates):
-                best, best_candidates = k, candidates
+            pairs = [(j, g) for g in pose_by_cam[k] for j in placed if g in pose_by_cam[j]]
+            if len(pairs) > len(best_pairs):
+                best, best_pairs = k, pairs
         if best < 0:
             lost = [names[k] for k in range(len(names)) if k not in placed]
             raise RigConnectivityError(
                 f"camera(s) {', '.join(map(repr, lost))}: no initial extrinsic: no board view "
                 "they share with a placed camera could be posed (plane-to-ray DLT); give "
                 "initial_extrinsics or initial_board_poses")
-        placed[best] = robust_pose_mean(np.stack(best_candidates))
+        k = best
+        hypotheses = np.stack([placed[j] @ pose_by_cam[j][g] @ invert(pose_by_cam[k][g])
+                               for j, g in best_pairs])
+        tests = [(placed[j] @ pose_by_cam[j][g], obs_by_cam[k][g]) for j, g in best_pairs]
+        scores = np.array([_score(models[k], h, tests) for h in hypotheses])
+        good = scores <= 2.0 * scores.min() + 1.0
+        placed[k] = robust_pose_mean(hypotheses[good]) if np.isfinite(scores.min()) \
+            else robust_pose_mean(hypotheses)
     return [placed[k] for k in range(len(names))]
+
+
+def _initial_boards(models: list[CameraModelBase], obs_by_cam: list[dict[tuple, RigObservation]],
+                    pose_by_cam: list[dict[tuple, np.ndarray]], extrinsics: list[np.ndarray]
+                    ) -> dict[tuple, np.ndarray]:
+    """T_cam0_target per board view: of the cameras' plane-to-ray poses carried into cam0's
+    frame, the one with the least RMS over every camera's observation of that view."""
+    boards: dict[tuple, np.ndarray] = {}
+    for g in sorted({g for d in obs_by_cam for g in d}, key=repr):
+        seers = [k for k in range(len(models)) if g in obs_by_cam[k]]
+        options = [extrinsics[k] @ pose_by_cam[k][g] for k in seers if g in pose_by_cam[k]]
+        if not options:
+            continue
+
+        def rms(board: np.ndarray, g: tuple = g, seers: list[int] = seers) -> float:
+            sq = [_reprojection_rms(models[k], invert(extrinsics[k]) @ board,
+                                    obs_by_cam[k][g]) for k in seers]
+            return float(np.sqrt(np.mean(np.square(sq))))
+
+        boards[g] = min(options, key=rms)
+    return boards
 
 
 # ---------------------------------------------------------------------------------------------
@@ -777,17 +832,10 @@ def calibrate_rig(
     _check_connected(names, by_cam)
     pose_by_cam = [{g: poses[(g[0], names[k], g[1])] for g in by_cam[k]
                     if (g[0], names[k], g[1]) in poses} for k in range(len(names))]
-    extrinsics = _initial_extrinsics(names, by_cam, pose_by_cam, given_ext)
-
-    # board views: cam0's pose where it has one, else the camera seeing most corners
-    group_keys = sorted({g for d in by_cam for g in d}, key=repr)
-    board: dict[tuple, np.ndarray] = {}
-    for g in group_keys:
-        options = [(k, int(np.isfinite(by_cam[k][g].image_points[:, 0]).sum()))
-                   for k in range(len(names)) if g in pose_by_cam[k]]
-        if options:
-            k = min(options, key=lambda o: (o[0] != 0, -o[1]))[0]
-            board[g] = extrinsics[k] @ pose_by_cam[k][g]
+    models = [c for _, c in cams]
+    extrinsics = _initial_extrinsics(names, models, by_cam, pose_by_cam, given_ext)
+    board = _initial_boards(models, by_cam, pose_by_cam, extrinsics)
+    group_keys = sorted(board, key=repr)
     kept = []
     for obs in usable:
         if (obs.pose, obs.target) in board:
@@ -797,7 +845,6 @@ def calibrate_rig(
                             "no initial pose for its board view (no camera could pose it)"))
     by_cam = _by_camera(names, kept)
     _check_connected(names, by_cam)
-    group_keys = [g for g in group_keys if g in board]
     group_of = {g: i for i, g in enumerate(group_keys)}
     obs_keys = [(o.pose, o.camera, o.target) for o in kept]
 

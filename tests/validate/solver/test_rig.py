@@ -203,6 +203,20 @@ def test_surround_rig_solves_a_camera_linked_to_cam0_only_through_others():
     _assert_exact(sol, SURROUND, SURROUND_EXT)
 
 
+def test_partial_views_at_the_image_rim_do_not_spoil_the_initialisation():
+    """40 board views, a third of the observations a few corners at the rim, where a
+    plane-to-ray pose can be wrong by 90 degrees at 0.3 px: scored hypotheses keep them out."""
+    obs = observe(SURROUND, SURROUND_EXT, surround_boards(n=40))
+    assert sum(np.isfinite(o.image_points[:, 0]).sum() <= 12 for o in obs) >= 10
+    sol = calibrate_rig(SURROUND, obs, free_intrinsics=False)
+    _assert_exact(sol, SURROUND, SURROUND_EXT)
+    assert sol.iterations < 20
+    noisy = calibrate_rig(SURROUND, observe(SURROUND, SURROUND_EXT, surround_boards(n=40),
+                                            SIGMA_PX, 1), free_intrinsics=False)
+    for name, (_deg, mm) in extrinsic_errors(noisy, SURROUND_EXT).items():
+        assert mm <= 4.0 * noisy.translation_std_mm[name], name  # 4 RMS: not a wrong minimum
+
+
 def test_a_camera_sharing_no_board_view_is_named_as_unobservable():
     obs = _surround_observations()
     shared = {o.pose for o in obs if o.camera != "cam3"}
