@@ -57,6 +57,14 @@ Summary numbers: rotation std = sqrt(trace Sigma_ee) in degrees, the RMS of the 
 |e| (not one axis: sqrt(3) times a per-axis RMS for an isotropic error); translation std =
 sqrt(trace Sigma_tt) in mm, the RMS length of the translation error.
 
+Initialisation (where ``initial_extrinsics`` / ``initial_board_poses`` do not give them):
+each observation's T_camk_target by the plane-to-ray DLT (:func:`calibration.pose_from_rays`)
+on its corners' rays unprojected with the initial intrinsics; cameras placed one by one from
+hypotheses T_cam0_camj T_camj_target T_camk_target^-1 over shared board views, each scored by
+the median reprojection RMS of camera k's other shared views (a few corners at the image's rim
+can give a pose 90 degrees off at low RMS), the robust mean of those within 2 x the best
+score + 1 px kept; each board view from the camera pose that fits all its observations best.
+
 Observability: camera k's extrinsic is determined only if a chain of board views links it to
 cam0, each link a board view two cameras both see (at least MIN_SEEN corners each). Board
 views are shared within a rig pose only (the boards may move between rig poses), so a camera
@@ -707,11 +715,12 @@ class _Rig:
         n = self.n_global + 6 * self.n_groups
         s2 = sum(float(np.sum(r * r)) for r in res) / max(m - n, 1)
         try:
-            c_inv = np.linalg.inv(c)
-            schur = a - np.einsum("gij,gjk,glk->il", b_mat, c_inv, b_mat)
-            scale = 1.0 / np.sqrt(np.maximum(np.diag(schur), 1e-300))
-            inv = np.linalg.inv(schur * scale[:, None] * scale[None, :])
-            cov = s2 * inv * scale[:, None] * scale[None, :]
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                c_inv = np.linalg.inv(c)
+                schur = a - np.einsum("gij,gjk,glk->il", b_mat, c_inv, b_mat)
+                scale = 1.0 / np.sqrt(np.maximum(np.diag(schur), 1e-300))
+                inv = np.linalg.inv(schur * scale[:, None] * scale[None, :])
+                cov = s2 * inv * scale[:, None] * scale[None, :]
         except np.linalg.LinAlgError:
             return None, s2, m, n
         if not np.all(np.isfinite(cov)):
