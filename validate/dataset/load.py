@@ -15,7 +15,7 @@ import numpy as np
 
 from omnisynth.core.files import UnreadableFileError, load_json_capped
 from omnisynth.core.reporting import shown
-from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
+from omnisynth.render.cameras import MODELS, CameraModelBase, CameraParameterError, UnifiedCamera
 from omnisynth.render.dataset_folder import MAX_DATASET_JSON_BYTES
 from omnisynth.render.targets import Checkerboard, Target, target_from_record
 from omnisynth.validate.dataset.problems import DATASET_JSON, inside_folder, kind_of, safe_name
@@ -60,12 +60,65 @@ class TargetView:
 
 
 @dataclass(frozen=True)
+class RigMember:
+    """One camera of a rig dataset as dataset.json's ``rig`` entry states it."""
+
+    name: str
+    camera: CameraModelBase
+    T_rig_cam: np.ndarray
+
+
+@dataclass(frozen=True)
 class Dataset:
+    """A dataset's truth as one camera sees it: ``camera`` and its ``views``. For a rig,
+    ``camera_name`` says which of ``rig``'s cameras that is (the first unless asked);
+    :func:`load_dataset` with ``camera=`` gives another's."""
+
     root: Path
     name: str
-    camera: UnifiedCamera
+    camera: CameraModelBase
     views: list[TargetView]
     raw: dict
+    camera_name: str = ""
+    rig: tuple[RigMember, ...] | None = None
+
+    @property
+    def is_rig(self) -> bool:
+        return self.rig is not None
+
+
+def camera_from_record(record: Any) -> CameraModelBase:
+    """A dataset.json camera record -> its registry camera: the unified model from its OpenCV
+    form (K, D, xi: what validate has always read), any other from ``model`` and
+    ``parameters`` (KeyError, TypeError, CameraParameterError on a malformed record)."""
+    model = record.get("model", UnifiedCamera.MODEL)
+    if model == UnifiedCamera.MODEL and "K" in record:
+        return UnifiedCamera.from_opencv(record["K"], record["D"], record["xi"],
+                                         record["width"], record["height"])
+    if model not in MODELS:
+        raise CameraParameterError(f"camera.model: unknown {shown(model)}; known: "
+                                   f"{', '.join(MODELS)}")
+    return MODELS[model].from_dict(record["parameters"])
+
+
+def rig_members(raw: dict) -> tuple[RigMember, ...] | None:
+    """dataset.json's ``rig`` cameras, None for a one-camera dataset (errors as above)."""
+    rig = raw.get("rig")
+    if rig is None:
+        return None
+    members = []
+    for k, entry in enumerate(rig["cameras"]):
+        name = entry["name"]
+        if not isinstance(name, str) or not safe_name(name) or "/" in name:
+            raise ValueError(f"rig.cameras[{k}].name: not a folder name, got {shown(name)}")
+        pose = np.asarray(entry["T_rig_cam"], dtype=float)
+        if pose.shape != (4, 4) or not np.isfinite(pose).all():
+            raise ValueError(f"rig.cameras[{k}].T_rig_cam: must be a finite 4x4 matrix")
+        members.append(RigMember(name=name, camera=camera_from_record(entry["camera"]),
+                                 T_rig_cam=pose))
+    if not members or len({m.name for m in members}) != len(members):
+        raise ValueError("rig.cameras: must list at least one camera, each name once")
+    return tuple(members)
 
 
 def _cut(text: str, limit: int = 120) -> str:
@@ -111,8 +164,10 @@ def check_frame_id(value: Any, field: str, root: Path) -> str:
     return frame_id
 
 
-def load_dataset(root: str | Path) -> Dataset:
+def load_dataset(root: str | Path, camera: str | None = None) -> Dataset:
     """Parse ``root/dataset.json``; a missing or malformed file is a clear ValidationError.
+    For a rig, the truth of the camera called ``camera`` (default: the rig's first); a
+    one-camera dataset takes no name.
 
     dataset.json is read bounded (:func:`omnisynth.core.files.load_json_capped`: a regular
     file of at most :data:`~omnisynth.render.dataset_folder.MAX_DATASET_JSON_BYTES`, the
@@ -133,12 +188,24 @@ def load_dataset(root: str | Path) -> Dataset:
                               f"{kind_of(raw)})")
     real_root = root.resolve()
     try:
-        cam = raw["camera"]
-        camera = UnifiedCamera.from_opencv(cam["K"], cam["D"], cam["xi"], cam["width"],
-                                           cam["height"])
+        rig = rig_members(raw)
+        if rig is None:
+            if camera is not None:
+                raise ValidationError(f"{root}: --camera {shown(camera)}: the dataset has one "
+                                      "camera (it is not a rig)")
+            chosen, model = "", camera_from_record(raw["camera"])
+        else:
+            names = [m.name for m in rig]
+            if camera is not None and camera not in names:
+                raise ValidationError(f"{root}: --camera {shown(camera)}: no such camera in "
+                                      f"the rig (it has {', '.join(names)})")
+            member = rig[names.index(camera)] if camera is not None else rig[0]
+            chosen, model = member.name, member.camera
         boards = {t["id"]: target_from_record(t) for t in raw["targets"]}
         views = []
         for k, frame in enumerate(raw["frames"]):
+            if frame.get("camera", "") != chosen:
+                continue
             frame_id = check_frame_id(frame["id"], f"frames[{k}].id", root)
             image = dataset_file(root, frame["image"], f"frames[{k}].image", real_root)
             for t in frame["targets"]:
@@ -159,5 +226,5 @@ def load_dataset(root: str | Path) -> Dataset:
     except (KeyError, TypeError, IndexError, ValueError, CameraParameterError) as err:
         raise ValidationError(f"{path}: not an omnisynth dataset ({type(err).__name__}: "
                               f"{_cut(err)})") from None
-    return Dataset(root=root, name=str(raw.get("name", root.name)), camera=camera, views=views,
-                   raw=raw)
+    return Dataset(root=root, name=str(raw.get("name", root.name)), camera=model, views=views,
+                   raw=raw, camera_name=chosen, rig=rig)
