@@ -69,6 +69,7 @@ from omnisynth.render.spec_fields import (
     SpecError,
     integer_field,
     number_field,
+    rotation_xyz,
     take_table,
     vector_field,
 )
@@ -121,16 +122,6 @@ def _range(value: Any, where: str, lo: float, hi: float) -> tuple[float, float]:
         raise SpecError(f"{where}: must be [min, max] with {lo} <= min <= max <= {hi}, "
                         f"got {list(value)}")
     return float(a), float(b)
-
-
-def rotation_xyz(degrees: np.ndarray) -> np.ndarray:
-    """R = Rz Ry Rx for XYZ Euler angles in degrees (rotate about x first)."""
-    ax, ay, az = np.radians(degrees)
-    cx, sx, cy, sy, cz, sz = np.cos(ax), np.sin(ax), np.cos(ay), np.sin(ay), np.cos(az), np.sin(az)
-    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    return rz @ ry @ rx
 
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from omnisynth.core.reporting import shown
 from omnisynth.render.cameras import MODELS, CameraModelBase, CameraParameterError
-from omnisynth.render.spec_fields import SpecError, take_table, vector_field
+from omnisynth.render.spec_fields import SpecError, rotation_xyz, take_table, vector_field
 from omnisynth.render.spec_types import RigCamera
 
 DEFAULT_MODEL = "omnidir"
@@ -89,8 +89,6 @@ def parse_rig(raw: Any) -> tuple[RigCamera, ...]:
 
 def _pose(item: Mapping[str, Any], where: str) -> np.ndarray:
     """T_rig_cam from ``T_rig_cam`` or ``position`` / ``rotation_deg`` (identity if neither)."""
-    from omnisynth.render.spec import rotation_xyz  # the targets' Euler convention
-
     if "T_rig_cam" in item and ("position" in item or "rotation_deg" in item):
         raise SpecError(f"{where}: give the pose as T_rig_cam or as position and rotation_deg, "
                         "not both")

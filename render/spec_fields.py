@@ -106,3 +106,13 @@ class LoopProgress(ProgressCallback):
         self.steps += 1
         if self.bar is not None or self.steps > self.after:
             self(done, self.total, status)
+
+
+def rotation_xyz(degrees: np.ndarray) -> np.ndarray:
+    """R = Rz Ry Rx for XYZ Euler angles in degrees (rotate about x first)."""
+    ax, ay, az = np.radians(degrees)
+    cx, sx, cy, sy, cz, sz = np.cos(ax), np.sin(ax), np.cos(ay), np.sin(ay), np.cos(az), np.sin(az)
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return rz @ ry @ rx
