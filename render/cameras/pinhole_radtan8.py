@@ -137,24 +137,37 @@ def project(params: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def lift_constants(values: Mapping[str, float]) -> dict[str, float | bool]:
-    """``tan_max`` = tan(:func:`theta_max`), the largest undistorted normalised radius that
-    lifts, and ``has_distortion`` (any of the eight terms non-zero), from float64 values."""
+    """From float64 values: ``tan_max`` = tan(:func:`theta_max`), the largest undistorted
+    normalised radius that lifts; ``rd_max``, the image of the radial fold (its distorted
+    radius tan_max rad(tan_max^2)) where the distortion is radial (p1 = p2 = 0) and folds
+    before 90 degrees, else inf; ``has_distortion`` (any of the eight terms non-zero)."""
     k = np.array([float(values[n]) for n in DISTORTION_NAMES])
-    return {"tan_max": math.tan(theta_max(k)), "has_distortion": bool(np.any(k != 0.0))}
+    t_max = theta_max(k)
+    tan_max = math.tan(t_max)
+    rd_max = math.inf
+    if t_max < math.pi / 2 and k[2] == 0.0 and k[3] == 0.0:
+        rd_max = float(distort(np.array(tan_max), np.array(0.0), k)[0])
+    return {"tan_max": tan_max, "rd_max": rd_max, "has_distortion": bool(np.any(k != 0.0))}
 
 
 def lift(u: Array, v: Array, p: Mapping[str, Array], c: Mapping[str, float | bool],
          ops: ArrayOps) -> tuple[Array, Array, Array, Array]:
     """The one lift and validity rule: pixel (u, v) -> unit ray (X, Y, Z) and valid.
 
-    (xd, yd) = ((u - cx) / fx, (v - cy) / fy); with distortion, :data:`NEWTON_ITERATIONS`
-    Newton steps on :func:`distort` from (xd, yd), accepted where the residual is at most
-    :data:`RESIDUAL_TOLERANCE_PX` pixels and the Jacobian determinant is positive; then valid
-    where |(x, y)| < ``tan_max`` (``c`` from :func:`lift_constants`); ray = (x, y, 1) / norm.
-    Invalid rays are (0, 0, 1). ``p`` maps every name of :data:`PARAMETER_NAMES`.
+    (xd, yd) = ((u - cx) / fx, (v - cy) / fy), valid where |(xd, yd)| < ``rd_max``; with
+    distortion, :data:`NEWTON_ITERATIONS` Newton steps on :func:`distort` from (xd, yd),
+    accepted where the residual is at most :data:`RESIDUAL_TOLERANCE_PX` pixels and the
+    Jacobian determinant is positive; then valid where |(x, y)| < ``tan_max`` (``c`` from
+    :func:`lift_constants`); ray = (x, y, 1) / norm. Invalid rays are (0, 0, 1). ``p`` maps
+    every name of :data:`PARAMETER_NAMES`.
+
+    The test on the pixel, |(xd, yd)| < ``rd_max``, decides a radial fold's edge where the
+    Newton steps cannot: there the residual changes little along the radius, so the pixels
+    within the tolerance (about 1e-4 px) outside the fold's image were accepted or not by
+    rounding (numpy's own mask flipped back and forth there, and float32 disagreed with it).
     """
     xd, yd = (u - p["cx"]) / p["fx"], (v - p["cy"]) / p["fy"]
-    valid = ops.isfinite(xd) & ops.isfinite(yd)
+    valid = ops.isfinite(xd) & ops.isfinite(yd) & (ops.sqrt(xd * xd + yd * yd) < c["rd_max"])
     xd, yd = ops.where(valid, xd, 0.0), ops.where(valid, yd, 0.0)
     x, y = xd, yd
     if c["has_distortion"]:
