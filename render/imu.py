@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from omnisynth.render.spec_fields import SpecError
-from omnisynth.render.spline import NS_PER_S, PoseSpline
+from omnisynth.render.spline import CHUNK, NS_PER_S, PoseSpline
 
 STANDARD_GRAVITY = 9.80665
 """m/s^2 (the CGPM's standard value)."""
@@ -138,20 +138,28 @@ def imu_kinematics(spline: PoseSpline, t_ns: np.ndarray | Sequence[int],
     times ``t_ns`` (formulas in the module)."""
     t_bi = _transform(T_body_imu)
     g = _vector(gravity, "imu.gravity", 1e3)
-    s = spline.evaluate(t_ns)
+    index, u = spline.segments(t_ns)
+    m = len(u)
     r_bi, lever = t_bi[:3, :3], t_bi[:3, 3]
-    rot = s.rotation
-    lever_b = np.broadcast_to(lever, s.omega_body.shape)
-    w_x_r = np.cross(s.omega_body, lever_b)
-    tangential = np.cross(s.alpha_body, lever_b) + np.cross(s.omega_body, w_x_r)
-    position = s.position + rot @ lever
-    velocity = s.velocity + np.einsum("mij,mj->mi", rot, w_x_r)
-    acceleration = s.acceleration + np.einsum("mij,mj->mi", rot, tangential)
-    r_wi = rot @ r_bi
-    force = np.einsum("mji,mj->mi", r_wi, acceleration - g)
-    return ImuKinematics(rotation=r_wi, position=position, velocity=velocity,
-                         acceleration=acceleration, specific_force=force,
-                         omega=s.omega_body @ r_bi, alpha=s.alpha_body @ r_bi)
+    out = {name: np.empty((m, 3)) for name in (
+        "position", "velocity", "acceleration", "specific_force", "omega", "alpha")}
+    rotation = np.empty((m, 3, 3))
+    for lo in range(0, m, CHUNK):  # chunks: the temporaries stay in cache
+        sl = slice(lo, lo + CHUNK)
+        s = spline.evaluate_segments(index[sl], u[sl])
+        rot = s.rotation
+        w_x_r = np.cross(s.omega_body, lever)
+        tangential = np.cross(s.alpha_body, lever) + np.cross(s.omega_body, w_x_r)
+        out["position"][sl] = s.position + rot @ lever
+        out["velocity"][sl] = s.velocity + np.einsum("mij,mj->mi", rot, w_x_r)
+        accel = s.acceleration + np.einsum("mij,mj->mi", rot, tangential)
+        out["acceleration"][sl] = accel
+        # f = R_bi^T R^T (a - g), w_imu = R_bi^T w, as rows: x^T R_bi
+        out["specific_force"][sl] = np.einsum("mji,mj->mi", rot, accel - g) @ r_bi
+        out["omega"][sl] = s.omega_body @ r_bi
+        out["alpha"][sl] = s.alpha_body @ r_bi
+        rotation[sl] = rot @ r_bi
+    return ImuKinematics(rotation=rotation, **out)
 
 
 def sample_times(spline: PoseSpline, rate_hz: float, duration_s: float | None = None
