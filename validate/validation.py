@@ -34,7 +34,7 @@ from omnisynth.validate.metrics.model_fields import camera_fields
 from omnisynth.validate.models.camera_files import write_camera_file
 from omnisynth.validate.models.mrcal_bridge import MrcalCamera
 from omnisynth.validate.models.results import read_result
-from omnisynth.validate.records import CalibrationResult
+from omnisynth.validate.records import CalibrationResult, View
 from omnisynth.validate.report.validation import FIGURE_PRELOAD, plots, write_report
 
 DEFAULT_CALIBRATORS = ("omnisynth", "omnisynth-free", "opencv-omnidir", "opencv-omnidir-fixed")
@@ -170,10 +170,14 @@ def _external_entry(camera: UnifiedCamera, truth: UnifiedCamera) -> tuple[dict[s
 
 
 def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
-                     progress: Progress | None = None) -> dict[str, Any]:
+                     progress: Progress | None = None,
+                     observed: tuple[list[View], dict[str, Any]] | None = None,
+                     cameras_out: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run the validation (see the module docstring) into ``out``; returns report.json's
     content. ``out`` must exist and be writable (see
-    :func:`omnisynth.core.reporting.prepare_output_folder`).
+    :func:`omnisynth.core.reporting.prepare_output_folder`). ``observed``: the views and
+    detector statistics when the caller has found them already (a rig's validation, which
+    also hands them to the rig solver); ``cameras_out`` receives each calibrator's camera.
     """
     settings = settings.validated()
     progress = progress or Progress()
@@ -186,7 +190,9 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
 
     source = "truth" if settings.noise is not None else settings.detector
     views, stats = [], {}  # only --result files: nothing to detect
-    if settings.calibrators:
+    if observed is not None:
+        views, stats = observed
+    elif settings.calibrators:
         start = time.perf_counter()
         views, stats = observe(dataset, source, detectors=detectors_to_run(settings, source),
                                noise_sigma=settings.noise or 0.0, seed=settings.seed,
@@ -204,6 +210,8 @@ def validate_dataset(dataset: Dataset, out: Path, settings: ValidationSettings,
             progress.calibrator_started(name, len(views))
 
     def done(result: CalibrationResult) -> None:
+        if cameras_out is not None:
+            cameras_out[result.name] = result.camera
         entries[result.name], diff = calibration_entry(result, dataset, views)
         if result.camera is not None:
             entries[result.name]["file"] = _write_calibration(out, result)

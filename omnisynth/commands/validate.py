@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from omnisynth.commands.common import EXIT_CHECK_FAILED, CalibrationProgress
 from omnisynth.core.progress import say
@@ -111,13 +112,16 @@ def run(args: argparse.Namespace) -> int:
     check_apart(out, [("DATASET", args.dataset), *(("--result", p) for p in settings.results)])
     # an earlier validation report (its files and nothing else) is replaced whole without
     # --overwrite: the README's first command can be run again
-    overwrite = args.overwrite or holds_only(out, REPORT_FILES, "report.json")
-    check_destination(out, overwrite)  # before any work
     dataset = load_dataset(args.dataset)
+    overwrite = args.overwrite or holds_only(out, REPORT_FILES, "report.json", subfolders=(
+        tuple(m.name for m in dataset.rig) if dataset.rig is not None else ()))
+    check_destination(out, overwrite)  # before any work
     if not args.no_verify:
         from omnisynth.validate.dataset.verify import verify_inputs
 
         verify_inputs(args.dataset)
+    if dataset.rig is not None:
+        return _run_rig(args, dataset, settings, out, overwrite)
     for path in settings.results:  # a bad --result fails before the report folder is made
         read_result(path, dataset.camera.width, dataset.camera.height,
                     scale=settings.scale_calibration)
@@ -140,6 +144,42 @@ def run(args: argparse.Namespace) -> int:
         c = report["check"]
         xi = "none" if c["xi"] is None else f"{c['xi']:.4f}"
         print(f"check {'passed' if c['passed'] else 'FAILED'}: {c['calibrator']} xi = {xi} "
+              f"(expected {c['expect_xi']} +- {c['tolerance']})")
+        return 0 if c["passed"] else EXIT_CHECK_FAILED
+    return 0
+
+
+def _run_rig(args: argparse.Namespace, dataset: Any, settings: Any, out: Path,
+             overwrite: bool) -> int:
+    """A rig dataset: each camera validated into OUT/<camera>/, then the rig
+    (validate/rig_validation.py); the --result files are scored as rigs."""
+    from omnisynth.exports.staging import staged_folder
+    from omnisynth.validate.metrics.rig import truth_extrinsics
+    from omnisynth.validate.rig_validation import score_result, validate_rig
+    from omnisynth.validate.validation import Progress
+
+    truth = {m.name: m.camera for m in dataset.rig}
+    extrinsics = truth_extrinsics({m.name: m.T_rig_cam for m in dataset.rig})
+    for path in settings.results:  # a bad --result fails before the report folder is made
+        score_result(path, truth, extrinsics)
+    shown = CalibrationProgress(len(settings.calibrators) * len(dataset.rig))
+    try:
+        with staged_folder(out, overwrite) as stage:
+            report = validate_rig(args.dataset, stage, settings, Progress(
+                view=lambda _view_id: shown.detected(len(dataset.views), "view"),
+                calibrator_started=shown.started, calibrator_done=shown.done), say=say)
+    finally:
+        shown.close()
+    print(f"report: {out / 'report.md'}")
+    for row in report["rig"].get("pairs", []):
+        print(f"rig {row['pair']}: rotation error {row['rotation_error_deg']:.5f} deg "
+              f"(predicted std {row['predicted_rotation_std_deg']:.5f}), translation error "
+              f"{row['translation_error_mm']:.4f} mm (predicted std "
+              f"{row['predicted_translation_std_mm']:.4f})")
+    if "check" in report:
+        c = report["check"]
+        xis = ", ".join("none" if x is None else f"{x:.4f}" for x in c["xi"])
+        print(f"check {'passed' if c['passed'] else 'FAILED'}: {c['calibrator']} xi = {xis} "
               f"(expected {c['expect_xi']} +- {c['tolerance']})")
         return 0 if c["passed"] else EXIT_CHECK_FAILED
     return 0

@@ -68,10 +68,12 @@ def check_destination(out: Path, overwrite: bool, flag: str = "--out") -> bool:
     return True
 
 
-def holds_only(out: Path, patterns: tuple[str, ...], required: str) -> bool:
+def holds_only(out: Path, patterns: tuple[str, ...], required: str,
+               subfolders: tuple[str, ...] = ()) -> bool:
     """Whether folder ``out`` holds an earlier run's output of one command and nothing else:
-    ``required`` among its entries, and every entry a regular file (no link, no folder) whose
-    name matches one of ``patterns`` (``fnmatch``). Such a folder is replaced whole without
+    ``required`` among its entries, and every entry a regular file (no link) whose name
+    matches one of ``patterns`` (``fnmatch``), or one of ``subfolders`` (a rig's per-camera
+    reports) holding the same and nothing else. Such a folder is replaced whole without
     ``--overwrite``: rerunning a command into its own default folder is the usual case, and
     nothing of the user's can be lost by it."""
     out = Path(out)
@@ -83,8 +85,9 @@ def holds_only(out: Path, patterns: tuple[str, ...], required: str) -> bool:
         return False
     names = {e.name for e in entries}
     return required in names and all(
-        e.is_file() and not e.is_symlink() and any(fnmatch.fnmatchcase(e.name, p)
-                                                   for p in patterns) for e in entries)
+        (e.name in subfolders and holds_only(e, patterns, required))
+        or (e.is_file() and not e.is_symlink() and any(fnmatch.fnmatchcase(e.name, p)
+                                                       for p in patterns)) for e in entries)
 
 
 @contextmanager
