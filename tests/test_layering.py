@@ -44,8 +44,8 @@ LAYERS: list[tuple[str, ...]] = [
      "omnisynth.validate.solver", "omnisynth.validate.models"),
     ("omnisynth.validate.calibrators", "omnisynth.validate.metrics"),  # 5
     ("omnisynth.validate.report", "omnisynth.validate.motion"),  # 6
-    ("omnisynth.validate.validation", "omnisynth.validate.photos",  # 7: and the re-exports
-     "omnisynth.validate"),
+    ("omnisynth.validate.validation", "omnisynth.validate.rig_validation",  # 7: and the
+     "omnisynth.validate.photos", "omnisynth.validate"),  # re-exports
     ("omnisynth.navigation", "omnisynth.exports", "omnisynth.loader",  # 8
      "omnisynth.viewer"),
     ("omnisynth.benchmark",),  # 9

@@ -1,0 +1,141 @@
+"""A rig dataset's validation: each camera's report, the rig solver against the truth, scored
+result files (validate/rig_validation.py)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from omnisynth.core.geometry import rotation_about
+from omnisynth.validate.dataset.load import load_dataset
+from omnisynth.validate.errors import ValidationError
+from omnisynth.validate.metrics.rig import truth_extrinsics
+from omnisynth.validate.models.camera_files import NamedCamera, write_camera_file
+from omnisynth.validate.rig_validation import score_result, validate_rig
+from omnisynth.validate.validation import ValidationSettings
+
+RIG_SPEC = """
+name = "rig-test"
+seed = 5
+[[cameras]]
+name = "left"
+width = 160
+height = 120
+fu = 217.6
+fv = 217.2
+u0 = 81.8
+v0 = 57.9
+xi = 2.9
+[[cameras]]
+name = "right"
+width = 160
+height = 120
+fu = 216.0
+fv = 215.5
+u0 = 78.1
+v0 = 60.3
+xi = 2.85
+position = [0.064, 0.001, -0.002]
+rotation_deg = [0.5, -1.0, 0.3]
+[render]
+spp = 1
+[[targets]]
+id = "board"
+inner_corners = [6, 5]
+square_size = 0.05
+[views]
+mode = "around_target"
+target = "board"
+count = 12
+distance = [0.5, 0.8]
+"""
+
+
+@pytest.fixture(scope="module")
+def rig_dataset(tmp_path_factory, mitsuba_llvm):
+    """Twelve poses of a two-camera rig of unified fisheyes (different intrinsics, a 6.4 cm
+    baseline with a small rotation), 160x120 at 1 spp: only the truth corners are used."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import load_spec
+
+    folder = tmp_path_factory.mktemp("rig")
+    (folder / "rig.toml").write_text(RIG_SPEC)
+    out = folder / "dataset"
+    write_dataset(load_spec(folder / "rig.toml"), out)
+    return out
+
+
+def _validate(dataset, tmp_path, noise, **settings):
+    out = tmp_path / "report"
+    out.mkdir()
+    report = validate_rig(dataset, out, ValidationSettings(
+        calibrators=["omnisynth"], noise=noise, **settings))
+    return out, report
+
+
+def test_truth_corners_give_the_true_extrinsics(rig_dataset, tmp_path):
+    """The issue's bound: from the truth corners (noise 0) the rig's extrinsics come back to
+    1e-3 mm and 1e-4 degrees (the solver converges to rounding, about 1e-10 here)."""
+    out, report = _validate(rig_dataset, tmp_path, noise=0.0)
+    (pair,) = report["rig"]["pairs"]
+    assert report["rig"]["status"] == "ok"
+    assert pair["pair"] == "left-right"
+    assert pair["translation_error_mm"] < 1e-3
+    assert pair["rotation_error_deg"] < 1e-4
+    assert abs(pair["true_baseline_mm"] - 1000 * np.linalg.norm([0.064, 0.001, -0.002])) < 1e-9
+    for name in ("left", "right"):  # each camera's own report, and the rig-refined intrinsics
+        assert json.loads((out / name / "report.json").read_text())["calibrations"]
+        assert report["rig"]["cameras"][name]["projection_diff_px"]["mean"] < 1e-4
+    text = (out / "report.md").read_text()
+    assert "left-right" in text and "[left/report.md](left/report.md)" in text
+
+
+def test_noisy_corners_err_within_the_predicted_deviation(rig_dataset, tmp_path):
+    """With 0.3 px of noise the errors are of the size the covariance predicts: each under
+    four predicted standard deviations (RMS of the error's length: a 3-vector's error beyond
+    4 sigma has a chance of about 1e-3 under the model), and not zero."""
+    _, report = _validate(rig_dataset, tmp_path, noise=0.3, seed=2)
+    (pair,) = report["rig"]["pairs"]
+    assert 0 < pair["rotation_error_deg"] < 4 * pair["predicted_rotation_std_deg"]
+    assert 0 < pair["translation_error_mm"] < 4 * pair["predicted_translation_std_mm"]
+    assert 0.2 < report["rig"]["residual_sigma_px"] < 0.4  # the noise: 0.3 px per axis
+
+
+def _truth(dataset):
+    d = load_dataset(dataset)
+    return ({m.name: m.camera for m in d.rig},
+            truth_extrinsics({m.name: m.T_rig_cam for m in d.rig}))
+
+
+def test_a_kalibr_camchain_is_scored_pair_by_pair(rig_dataset, tmp_path):
+    """A camchain whose second camera is turned by 0.5 degrees and moved by 2 mm scores
+    exactly that (Kalibr's T_cn_cnm1, read back through our reader)."""
+    cameras, extrinsics = _truth(rig_dataset)
+    wrong = extrinsics["right"].copy()
+    wrong[:3, :3] = rotation_about(np.array([0.0, 1.0, 0.0]), np.radians(0.5)) @ wrong[:3, :3]
+    wrong[:3, 3] += [0.002, 0.0, 0.0]
+    path = tmp_path / "camchain.yaml"
+    write_camera_file(path, "kalibr", [
+        NamedCamera("cam0", cameras["left"], cameras["left"].size, np.eye(4)),
+        NamedCamera("cam1", cameras["right"], cameras["right"].size, wrong)], reference="cam0")
+    entry = score_result(path, cameras, extrinsics)
+    (pair,) = entry["pairs"]
+    assert pair["rotation_error_deg"] == pytest.approx(0.5, abs=1e-9)
+    assert pair["translation_error_mm"] == pytest.approx(2.0, abs=1e-6)
+    assert entry["cameras"]["right"]["file_camera"] == "cam1"  # matched in order
+    assert entry["cameras"]["right"]["projection_diff_px"]["mean"] < 1e-9
+
+
+def test_a_result_with_another_count_of_cameras_is_refused(rig_dataset, tmp_path):
+    cameras, extrinsics = _truth(rig_dataset)
+    path = tmp_path / "one.yaml"
+    write_camera_file(path, "kalibr", cameras["left"])
+    with pytest.raises(ValidationError, match=r"holds 1 camera\(s\) \(cam0\), the rig has 2"):
+        score_result(path, cameras, extrinsics)
+
+
+def test_a_one_camera_dataset_is_not_a_rig(calib8_dataset, tmp_path):
+    with pytest.raises(ValidationError, match="not a rig dataset"):
+        validate_rig(calib8_dataset, tmp_path, ValidationSettings(calibrators=["omnisynth"]))
