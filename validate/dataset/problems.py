@@ -35,15 +35,20 @@ order differently (~1e-15), so 1e-9 forgives only that."""
 
 @dataclasses.dataclass
 class FrameEntry:
-    """One entry of dataset.json's ``frames`` (``id`` None when it has none)."""
+    """One entry of dataset.json's ``frames`` (``id`` None when it has none). ``camera``: the
+    rig camera it names ("" in a one-camera dataset, None when a rig frame names none of the
+    rig's cameras)."""
 
     index: int
     id: str | None
     raw: dict[str, Any]
+    camera: str | None = ""
 
     @property
     def where(self) -> str:
-        return f"{DATASET_JSON}: frames[{self.index}]" + (f" ({self.id})" if self.id else "")
+        """``dataset.json: frames[k] (ID)``, ``frames[k] (cam0/ID)`` for a rig's frame."""
+        shown = f"{self.camera}/{self.id}" if self.camera and self.id else self.id
+        return f"{DATASET_JSON}: frames[{self.index}]" + (f" ({shown})" if shown else "")
 
 
 def check_layers(name: str, channels: list[str], problems: list[str]) -> bool:

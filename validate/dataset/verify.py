@@ -11,13 +11,17 @@ The quick check (``full=False``):
 1. ``dataset.json`` exists (absent beside a ``frames/`` folder: an unfinished render, rerun
    the same command to resume), is a JSON object with ``format = "omnisynth-dataset"`` and a
    ``format_version`` this omnisynth knows (render.dataset_format.FORMAT_VERSIONS: each is
-   checked by its own rules), and its ``camera`` gives the image size;
+   checked by its own rules), and its ``camera`` gives the image size; a rig's ``rig`` lists
+   its cameras (each a name that is also its folder, a camera record giving that camera's
+   size and T_rig_cam, a 4 x 4 matrix), and every frame names one of them (``camera``; a
+   one-camera dataset's frames name none); frames are unique by (camera, id);
 2. the folder is not being written now (another process holds its lock, omnisynth.core.locking);
 3. ``files`` maps paths inside the folder to sha256 digests: every listed file exists and
    matches its digest, and every frame's ``image`` and ``exr`` is listed under the names the
-   writer gives them (``images/ID.png``, ``exr/ID.exr``);
-4. image sizes, from the file headers: every PNG is 8-bit RGB of the camera's width x height;
-   every EXR has the camera's size and exactly the layers of ``render.exr_channels``.
+   writer gives them (``images/ID.png``, ``exr/ID.exr``; ``cam0/images/ID.png`` ... for a
+   rig's camera ``cam0``: render.dataset_format.frame_paths);
+4. image sizes, from the file headers: every PNG is 8-bit RGB of its camera's width x height;
+   every EXR has its camera's size and exactly the layers of ``render.exr_channels``.
 
 The records' check (``full=False, records=True``: :func:`verify_inputs`, which ``validate``,
 ``motion`` and every command that compares with the truth run on their input) is the quick
@@ -87,7 +91,13 @@ import numpy as np
 from omnisynth.core import locking
 from omnisynth.core.reporting import one_line
 from omnisynth.render.allocator import retain_freed_memory
-from omnisynth.render.dataset_format import FORMAT_VERSION, FORMAT_VERSIONS, input_files
+from omnisynth.render.dataset_format import (
+    FORMAT_VERSION,
+    FORMAT_VERSIONS,
+    frame_paths,
+    input_files,
+)
+from omnisynth.render.spec_cameras import MAX_NAME_CHARS, MAX_RIG_CAMERAS, RESERVED_NAMES
 from omnisynth.validate.dataset.pack_manifest import read_left_out, skipped_notes
 from omnisynth.validate.dataset.problems import (
     DATASET_JSON,
@@ -98,7 +108,9 @@ from omnisynth.validate.dataset.problems import (
     get_field,
     inside_folder,
     kind_of,
+    matrix_of,
     native_stderr,
+    safe_name,
     short,
 )
 from omnisynth.validate.dataset.verify_full import FullCheck
@@ -108,6 +120,10 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PNG_RGB = 2
 """PNG colour type of truecolour RGB without alpha (PNG specification, IHDR)."""
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
+_CAMERA_NAME = re.compile(r"^[A-Za-z0-9_-]+$")
+"""A rig camera's name as the spec allows it (render/spec_cameras.py)."""
+
+Size = tuple[int, int]
 
 VERIFY_MEMORY_BYTES = 2 << 30
 """Memory the frames checked at once may hold: a frame's EXR layers, its PNG and the response's
@@ -183,9 +199,10 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
             elif not item.embedded:
                 notes.append(f"inputs[{item.name[:80]}]: {item.note}")
     size = _camera_size(raw, problems)
+    sizes = _camera_sizes(raw, size, problems)  # each camera folder's ("" for one camera)
     files = _listed_files(raw, problems)
-    frames = _frame_entries(raw, problems)
-    full_check = (FullCheck(raw, size, problems, len(frames), raw["format_version"],
+    frames = _frame_entries(raw, sizes, problems)
+    full_check = (FullCheck(raw, sizes, problems, len(frames), raw["format_version"],
                             images=full) if records else None)
     hashed: set[str] = set()
 
@@ -199,11 +216,12 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
                 del names[key]
                 continue
             _check_file(root, name, files[name], lines)
-        if size is not None:
+        own_size = None if frame.camera is None else sizes.get(frame.camera)
+        if own_size is not None:
             if "image" in names:
-                _check_png_header(root / names["image"], names["image"], size, lines)
+                _check_png_header(root / names["image"], names["image"], own_size, lines)
             if "exr" in names and not full:
-                _check_exr_header(root / names["exr"], names["exr"], size, lines)
+                _check_exr_header(root / names["exr"], names["exr"], own_size, lines)
         if full_check is not None:
             lines += full_check.frame(root, frame, names)
         return lines
@@ -213,7 +231,9 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
             name = frame.raw.get(key)
             if isinstance(name, str) and name in (files or {}):
                 hashed.add(name)
-    n = workers or check_workers(len(frames), *(size or (None, None)))
+    known = [s for s in sizes.values() if s is not None]
+    largest = max(known, key=lambda s: s[0] * s[1]) if known else (None, None)
+    n = workers or check_workers(len(frames), *largest)
     if not full:
         n = 1  # the quick and the records' checks: a few ms a frame
     for lines in _checked_frames(check, len(frames), n, progress):
@@ -248,8 +268,10 @@ def _read_dataset_json(root: Path, problems: list[str]) -> dict[str, Any] | None
         problems.append(f"{root}: not a folder")
         return None
     if not path.is_file():
-        if (root / "frames").is_dir():
-            problems.append(f"{DATASET_JSON}: not found; frames/ exists, so the render did not "
+        started = [p for p in (root / "frames", *root.glob("*/frames")) if p.is_dir()]
+        if started:
+            shown = f"{started[0].relative_to(root).as_posix()}/"
+            problems.append(f"{DATASET_JSON}: not found; {shown} exists, so the render did not "
                             "finish: run the same render command again to resume")
         else:
             problems.append(f"{DATASET_JSON}: not found (not an omnisynth dataset folder)")
@@ -281,16 +303,66 @@ def _read_dataset_json(root: Path, problems: list[str]) -> dict[str, Any] | None
     return raw
 
 
-def _camera_size(raw: dict[str, Any], problems: list[str]) -> tuple[int, int] | None:
+def _camera_size(raw: dict[str, Any], problems: list[str]) -> Size | None:
     """(width, height) of dataset.json's camera, or None with a problem."""
     camera = get_field(raw, "camera", dict, "camera", problems)
     if camera is None:
         return None
+    return _record_size(camera, "camera", problems)
+
+
+def _camera_sizes(raw: dict[str, Any], size: Size | None, problems: list[str]
+                  ) -> dict[str, Size | None]:
+    """Each frame folder's camera size: ``{"": size}`` for a one-camera dataset, the rig's
+    camera names (their folders) -> their records' (width, height) for a rig (None where the
+    record gives none); the ``rig`` entry's structure is checked here, a problem line for each
+    fault (its camera records' contents are the records' check's: verify_full)."""
+    if "rig" not in raw:
+        return {"": size}
+    rig = get_field(raw, "rig", dict, "rig", problems)
+    cameras = None if rig is None else get_field(rig, "cameras", list, "rig.cameras", problems)
+    if cameras is None:
+        return {}
+    if not 1 <= len(cameras) <= MAX_RIG_CAMERAS:
+        problems.append(f"{DATASET_JSON}: rig.cameras: must list 1 to {MAX_RIG_CAMERAS} "
+                        f"cameras, got {len(cameras)}")
+    sizes: dict[str, Size | None] = {}
+    for k, entry in enumerate(cameras):
+        where = f"rig.cameras[{k}]"
+        if not isinstance(entry, dict):
+            problems.append(f"{DATASET_JSON}: {where}: must be an object, got {kind_of(entry)}")
+            continue
+        name = get_field(entry, "name", str, f"{where}.name", problems)
+        if name is None:
+            continue
+        if (not _CAMERA_NAME.match(name) or len(name) > MAX_NAME_CHARS or not safe_name(name)
+                or name in RESERVED_NAMES):
+            problems.append(f"{DATASET_JSON}: {where}.name: {short(name)} is not a camera "
+                            f"folder (1 to {MAX_NAME_CHARS} letters, digits, '_' or '-', not "
+                            f"one of {', '.join(sorted(RESERVED_NAMES))})")
+            continue
+        if name in sizes:
+            problems.append(f"{DATASET_JSON}: {where}.name: {name!r} names another camera too")
+            continue
+        if entry.get("folder") != name:
+            problems.append(f"{DATASET_JSON}: {where}.folder: {short(entry.get('folder'))}, "
+                            f"but camera {name!r}'s folder is {name!r}")
+        if matrix_of(entry.get("T_rig_cam"), (4, 4)) is None:
+            problems.append(f"{DATASET_JSON}: {where}.T_rig_cam: must be a 4x4 array of "
+                            "finite numbers")
+        record = get_field(entry, "camera", dict, f"{where}.camera", problems)
+        sizes[name] = None if record is None else _record_size(record, f"{where}.camera",
+                                                               problems)
+    return sizes
+
+
+def _record_size(record: dict[str, Any], where: str, problems: list[str]) -> Size | None:
+    """(width, height) of a camera record, or None with a problem naming ``where``."""
     size = []
     for key in ("width", "height"):
-        value = get_field(camera, key, int, f"camera.{key}", problems)
+        value = get_field(record, key, int, f"{where}.{key}", problems)
         if value is not None and value < 1:
-            problems.append(f"{DATASET_JSON}: camera.{key}: must be >= 1 pixel, got {value}")
+            problems.append(f"{DATASET_JSON}: {where}.{key}: must be >= 1 pixel, got {value}")
             value = None
         size.append(value)
     return None if None in size else (size[0], size[1])
@@ -315,11 +387,15 @@ def _listed_files(raw: dict[str, Any], problems: list[str]) -> dict[str, str] | 
     return out
 
 
-def _frame_entries(raw: dict[str, Any], problems: list[str]) -> list[FrameEntry]:
-    """The frames that are JSON objects (the others reported), with their ids checked."""
+def _frame_entries(raw: dict[str, Any], sizes: dict[str, Size | None], problems: list[str]
+                   ) -> list[FrameEntry]:
+    """The frames that are JSON objects (the others reported), with their ids and cameras
+    checked: a rig's frame names one of ``sizes``' cameras, a one-camera dataset's none; no
+    (camera, id) twice."""
     frames = get_field(raw, "frames", list, "frames", problems)
     if frames is None:
         return []
+    rig = "rig" in raw
     out, seen = [], set()
     for k, entry in enumerate(frames):
         if not isinstance(entry, dict):
@@ -327,10 +403,23 @@ def _frame_entries(raw: dict[str, Any], problems: list[str]) -> list[FrameEntry]
                             f"{kind_of(entry)}")
             continue
         frame_id = get_field(entry, "id", str, f"frames[{k}].id", problems)
-        if frame_id is not None and frame_id in seen:
-            problems.append(f"{DATASET_JSON}: frames[{k}].id: {frame_id!r} appears twice")
-        seen.add(frame_id)
-        out.append(FrameEntry(index=k, id=frame_id, raw=entry))
+        camera: str | None = ""
+        if rig:
+            camera = entry.get("camera")
+            if not isinstance(camera, str) or camera not in sizes:
+                problems.append(f"{DATASET_JSON}: frames[{k}].camera: must name one of the "
+                                f"rig's cameras ({', '.join(map(repr, sizes)) or 'none'}), got "
+                                f"{short(camera)}")
+                camera = None
+        elif "camera" in entry:
+            problems.append(f"{DATASET_JSON}: frames[{k}].camera: a one-camera dataset's frames "
+                            f"name no camera (there is no rig), got {short(entry['camera'])}")
+        if frame_id is not None and camera is not None:
+            if (camera, frame_id) in seen:
+                problems.append(f"{DATASET_JSON}: frames[{k}].id: {frame_id!r} appears twice"
+                                + (f" for camera {camera!r}" if camera else ""))
+            seen.add((camera, frame_id))
+        out.append(FrameEntry(index=k, id=frame_id, raw=entry, camera=camera))
     return out
 
 
@@ -339,13 +428,16 @@ def _frame_files(frame: FrameEntry, files: dict[str, str] | None, problems: list
     """The frame's ``image`` and ``exr`` names that are well formed and listed in ``files``
     (none when ``files`` is malformed, which is reported once)."""
     names = {}
-    for key, folder, ext in (("image", "images", "png"), ("exr", "exr", "exr")):
+    own = (None if frame.id is None or frame.camera is None else
+           frame_paths(f"{frame.camera}/" if frame.camera else "", frame.id))
+    for key in ("image", "exr"):
         name = get_field(frame.raw, key, str, f"frames[{frame.index}].{key}", problems)
         if name is None:
             continue
-        if frame.id is not None and name != f"{folder}/{frame.id}.{ext}":
-            problems.append(f"{frame.where}.{key}: {name!r}, but frame {frame.id}'s "
-                            f"{key} is {folder}/{frame.id}.{ext}")
+        if own is not None and name != own[key]:
+            shown = f"{frame.camera}/{frame.id}" if frame.camera else frame.id
+            problems.append(f"{frame.where}.{key}: {name!r}, but frame {shown}'s "
+                            f"{key} is {own[key]}")
         if files is None:
             continue
         if name not in files:

@@ -7,6 +7,14 @@ against itself, and the embedded spec against everything it made (run key, poses
 is decoded), which every validation runs before it compares with the truth; its per-frame
 checks (:meth:`FullCheck.frame`) keep no state but what construction made, so verify runs them
 for several frames at once, in threads (each frame's lines come back in its own list).
+
+A rig's dataset (``rig`` in dataset.json) is checked camera by camera with the same rules: each
+rig camera's record like the ``camera`` record (which must be the first rig camera's), every
+frame against its own camera (size, validity mask, the truth through its model) and the PNG
+noise drawn from the frame's own stream (render.scene.frame_stream: pose index x rig size +
+the camera's place in ``rig.cameras``); the spec's ``[[cameras]]`` must be the rig's cameras
+(names, models scaled to the recorded sizes, T_rig_cam) and its frames, pose-major, every
+frame's ``camera``, ``T_world_rig``, poses and targets.
 """
 
 from __future__ import annotations
@@ -23,13 +31,20 @@ import numpy as np
 
 from omnisynth.core.reporting import one_line
 from omnisynth.core.version import __version__
-from omnisynth.render.cameras import CameraParameterError, UnifiedCamera
-from omnisynth.render.dataset_format import CARD_TABLE, EXR_CHANNELS, run_key, valid_mask
+from omnisynth.render.cameras import MODELS, CameraParameterError, UnifiedCamera
+from omnisynth.render.cameras.scaling import scaled
+from omnisynth.render.dataset_format import (
+    CARD_TABLE,
+    EXR_CHANNELS,
+    camera_record,
+    run_key,
+    valid_mask,
+)
 from omnisynth.render.exr import read_exr_rgb
 from omnisynth.render.response import RESPONSE_VERSIONS, apply_response, response_tables
-from omnisynth.render.scene import build_frames, motion_records
+from omnisynth.render.scene import build_frames, frame_stream, motion_records
 from omnisynth.render.spec import VARIANTS, parse_spec
-from omnisynth.render.spec_types import RenderSettings
+from omnisynth.render.spec_types import RenderSettings, RigCamera
 from omnisynth.validate.dataset.problems import (
     DATASET_JSON,
     POSE_ATOL,
@@ -71,23 +86,34 @@ GEOMETRY_LAYERS = ("distance", "position.X", "position.Y", "position.Z", "normal
 
 class FullCheck:
     """Spec-level checks on construction, then :meth:`frame` for each frame's contents
-    (``images`` False: the records only, no file decoded). ``version``: the dataset's format
-    version, whose response rule its PNGs follow (render.response)."""
+    (``images`` False: the records only, no file decoded). ``sizes``: each frame folder's
+    camera size as the quick check read it (``{"": (W, H)}`` for one camera, a rig's camera
+    names for a rig). ``version``: the dataset's format version, whose response rule its PNGs
+    follow (render.response)."""
 
-    def __init__(self, raw: dict[str, Any], size: tuple[int, int] | None, problems: list[str],
-                 n_frames: int, version: int = 1, images: bool = True) -> None:
+    def __init__(self, raw: dict[str, Any], sizes: dict[str, tuple[int, int] | None],
+                 problems: list[str], n_frames: int, version: int = 1, images: bool = True
+                 ) -> None:
         self.raw = raw
-        self.size = size
+        self.sizes = sizes
         self.problems = problems
         self.version = version if version in RESPONSE_VERSIONS else RESPONSE_VERSIONS[-1]
         self.images = images
-        self.camera = _dataset_camera(raw, problems)
-        self.spec = None  # the effective spec (dataset's camera, render settings and seed)
+        self.camera = _record_camera(raw.get("camera"), "camera", problems)
+        self.rig = _rig_cameras(raw, self.camera, problems)  # None: one camera
+        # each frame folder's camera ("" for one camera); None where its record is bad
+        self.cameras: dict[str, Any] = ({"": self.camera} if self.rig is None else
+                                        {m.name: m.camera for m in self.rig})
+        # the camera and size of the frame being checked (set per frame by :meth:`frame`)
+        self.size = next(iter(sizes.values()), None) if sizes else None
+        self.spec = None  # the effective spec (dataset's cameras, render settings and seed)
         self.reference: list[Any] | None = None  # frames the spec makes, None if unknown
+        self._valids: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._valid: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._spec_checks(n_frames)
-        if images and self.camera is not None and self.camera.size == size:
-            self._valid = _masks(valid_mask(self.camera))  # once, before the threads start
+        for name, camera in self.cameras.items():
+            if images and camera is not None and camera.size == sizes.get(name):
+                self._valids[name] = _masks(valid_mask(camera))  # before the threads start
         if images and self.spec is not None:
             response_tables(self.spec.response, self.version)  # likewise: built once
 
@@ -129,8 +155,10 @@ class FullCheck:
         except Exception as err:  # the spec is untrusted data: any failure is a problem line
             problems.append(f"{DATASET_JSON}: spec: does not parse ({one_line(err)})")
             return
-        if self.camera is not None:
-            self._compare_cameras(spec.camera)
+        if self.rig is not None or spec.rig is not None:
+            self._compare_rigs(spec.rig)
+        elif self.camera is not None:
+            self._compare_cameras(spec.camera, self.camera, "camera", "spec's camera")
         self._compare(raw.get("response"), dataclasses.asdict(spec.response), "response",
                       "the spec's [response]")
         self._compare(raw.get("targets"), _target_records(spec), "targets",
@@ -138,27 +166,63 @@ class FullCheck:
         info = None if spec.info is None else spec.info.record()  # the card's licence...
         if raw.get(CARD_TABLE) is not None or info is not None:
             self._compare(raw.get(CARD_TABLE), info, CARD_TABLE, "the spec's [dataset]")
-        if self.camera is None or settings is None or seed is None:
+        if (self.camera is None or settings is None or seed is None
+                or (spec.rig is None) != (self.rig is None)
+                or any(c is None for c in self.cameras.values())):
             return  # the effective spec cannot be built; the reasons are reported above
-        self.spec = dataclasses.replace(spec, camera=self.camera, render=settings, seed=seed)
+        rig = None
+        if spec.rig is not None:
+            if [m.name for m in spec.rig] != [m.name for m in self.rig]:
+                return  # reported by _compare_rigs
+            rig = tuple(dataclasses.replace(theirs, camera=mine.camera)
+                        for mine, theirs in zip(self.rig, spec.rig, strict=True))
+        self.spec = dataclasses.replace(spec, camera=self.camera, render=settings, seed=seed,
+                                        rig=rig)
         self._reference_frames(n_frames)
         self._check_run_key()
 
-    def _compare_cameras(self, spec_camera: Any) -> None:
-
+    def _compare_cameras(self, spec_camera: Any, camera: Any, where: str, what: str) -> None:
+        """``camera`` (dataset.json's, at ``where``) against the spec's camera scaled to its
+        size (render/cameras/scaling.py: what ``--resolution`` does), to CAMERA_RTOL."""
+        if spec_camera.MODEL != camera.MODEL:
+            self.problems.append(f"{DATASET_JSON}: {where}.model: {camera.MODEL!r}, but the "
+                                 f"{what} is {spec_camera.MODEL!r}")
+            return
         try:
-            expected = spec_camera.scaled(self.camera.width, self.camera.height)
+            expected = scaled(spec_camera, camera.width, camera.height)
         except CameraParameterError as err:
-            self.problems.append(f"{DATASET_JSON}: spec.camera: cannot be scaled to the "
+            self.problems.append(f"{DATASET_JSON}: spec.{where}: cannot be scaled to the "
                                  f"dataset's size ({err})")
             return
-        mine, theirs = self.camera.to_dict(), expected.to_dict()
+        mine, theirs = camera.to_dict(), expected.to_dict()
         for key, value in mine.items():
             other = theirs[key]
             if abs(value - other) > CAMERA_RTOL * max(abs(value), abs(other)):
                 self.problems.append(
-                    f"{DATASET_JSON}: camera.{key}: {value!r}, but the spec's camera at "
-                    f"{self.camera.width}x{self.camera.height} has {other!r}")
+                    f"{DATASET_JSON}: {where}.{key}: {value!r}, but the {what} at "
+                    f"{camera.width}x{camera.height} has {other!r}")
+
+    def _compare_rigs(self, spec_rig: tuple[RigCamera, ...] | None) -> None:
+        """dataset.json's ``rig`` against the spec's ``[[cameras]]``: the same names in the
+        same order, each camera the spec's (scaled to its size), the same T_rig_cam."""
+        if spec_rig is None or self.rig is None:
+            self.problems.append(
+                f"{DATASET_JSON}: rig: " + ("the dataset has a rig but the spec has one "
+                                            "[camera]" if spec_rig is None else
+                                            "missing, but the spec has [[cameras]] (a rig)"))
+            return
+        names, theirs = [m.name for m in self.rig], [m.name for m in spec_rig]
+        if names != theirs:
+            self.problems.append(f"{DATASET_JSON}: rig.cameras: {', '.join(names)}, but the "
+                                 f"spec's [[cameras]] are {', '.join(theirs)}")
+            return
+        for k, (mine, spec_member) in enumerate(zip(self.rig, spec_rig, strict=True)):
+            where = f"rig.cameras[{k}]"
+            if mine.camera is not None:
+                self._compare_cameras(spec_member.camera, mine.camera, f"{where}.camera",
+                                      f"spec's cameras[{k}]")
+            self._close(mine.T_rig_cam.tolist(), spec_member.T_rig_cam, f"{DATASET_JSON}: "
+                        f"{where}.T_rig_cam", POSE_ATOL, f"the spec's cameras[{k}] pose")
 
     def _compare(self, stored: Any, expected: Any, key: str, what: str) -> None:
         difference = first_difference(stored, jsonable(expected), key)
@@ -175,7 +239,8 @@ class FullCheck:
         if not all(isinstance(v, str) for v in software.values()):
             problems.append(f"{DATASET_JSON}: software: every version must be a string")
             return
-        poses = None if self.reference is None else [f.T_world_cam for f in self.reference]
+        poses = None if self.reference is None else [  # the poses of the spec's views
+            f.T_world_rig for f in self.reference if f.ordinal == 0]
         try:
             key = run_key(self.spec, software, poses)  # poses: the frames just built
         except Exception as err:  # the spec's views may fail to generate
@@ -202,6 +267,10 @@ class FullCheck:
         if n_frames > len(frames):
             self.problems.append(f"{DATASET_JSON}: frames: {n_frames} frames, the spec makes "
                                  f"only {len(frames)}")
+        rig_size = len(self.spec.frame_cameras)
+        if n_frames % rig_size:  # --frames counts poses: every camera of each pose is there
+            self.problems.append(f"{DATASET_JSON}: frames: {n_frames} frames is not a whole "
+                                 f"number of rig poses (each pose has {rig_size} cameras)")
         self.reference = frames
         listed = self.raw.get("frames")
         present = {f.get("id") for f in (listed if isinstance(listed, list) else [])
@@ -217,6 +286,12 @@ class FullCheck:
         call's own, returned (the constructor's list is left alone)."""
         own = copy.copy(self)
         own.problems = []
+        if frame.camera is not None:  # the frame's own camera (a rig's); None: unknown
+            own.camera = self.cameras.get(frame.camera)
+            own.size = self.sizes.get(frame.camera)
+            own._valid = self._valids.get(frame.camera)
+        else:
+            own.camera = own.size = own._valid = None
         own._frame(root, frame, names)
         return own.problems
 
@@ -232,7 +307,8 @@ class FullCheck:
         if "image" in names:
             png = self._decode_png(root / names["image"], names["image"])
             if png is not None and rgb is not None and reference is not None:
-                self._check_response(png, rgb, reference.index, names["image"], names["exr"])
+                stream = frame_stream(reference.index, reference.ordinal, reference.rig_size)
+                self._check_response(png, rgb, stream, names["image"], names["exr"])
 
     def _reference_frame(self, frame: FrameEntry) -> Any | None:
         """The frame the spec makes at this position, or None when it cannot be known."""
@@ -241,9 +317,12 @@ class FullCheck:
         if self.reference is None or frame.index >= len(self.reference):
             return None
         reference = self.reference[frame.index]
-        if frame.id is not None and frame.id != reference.id:
-            self.problems.append(f"{frame.where}.id: the spec's frame {frame.index} is "
-                                 f"{reference.id!r} (frames missing or out of order)")
+        if frame.id is not None and frame.camera is not None and (
+                frame.id, frame.camera) != (reference.id, reference.camera):
+            shown = reference.key if reference.camera else reference.id
+            self.problems.append(f"{frame.where}.{'id' if frame.id != reference.id else 'camera'}"
+                                 f": the spec's frame {frame.index} is {shown!r} (frames "
+                                 "missing or out of order)")
         return reference
 
     def _check_truth(self, frame: FrameEntry, ref: Any) -> None:
@@ -253,8 +332,13 @@ class FullCheck:
             expected = "none" if ref.timestamp_ns is None else f"{ref.timestamp_ns} ns"
             problems.append(f"{where}.timestamp_ns: {short(stamp)} is not the spec's "
                             f"timestamp ({expected})")
-        for key, expected in (("T_cam_world", ref.T_cam_world),
-                              ("T_world_cam", ref.T_world_cam)):
+        poses = [("T_cam_world", ref.T_cam_world), ("T_world_cam", ref.T_world_cam)]
+        if ref.camera:  # a rig's frame: its camera and the rig's pose too
+            poses.append(("T_world_rig", ref.T_world_rig))
+        elif "T_world_rig" in frame.raw:
+            problems.append(f"{where}.T_world_rig: a one-camera dataset's frames have none "
+                            "(there is no rig)")
+        for key, expected in poses:
             self._close(frame.raw.get(key), expected, f"{where}.{key}", POSE_ATOL,
                         "the spec's pose")
         targets = frame.raw.get("targets")
@@ -386,14 +470,15 @@ class FullCheck:
             return None  # the header check reported the size
         return pixels
 
-    def _check_response(self, png: np.ndarray, rgb: np.ndarray, index: int, name: str,
+    def _check_response(self, png: np.ndarray, rgb: np.ndarray, stream: int, name: str,
                         exr: str) -> None:
-
+        """The PNG against the spec's response of the EXR's RGB with the noise of the frame's
+        random ``stream`` (render.encode.png_bytes: PCG64 seeded [seed, stream])."""
         if png.shape != rgb.shape:
             return
         try:
             expected = apply_response(rgb, self.spec.response,
-                                      np.random.default_rng([self.spec.seed, index]),
+                                      np.random.default_rng([self.spec.seed, stream]),
                                       self.version)  # the rule of the dataset's format
         except ValueError as err:  # an absurd noise model (numpy refuses the Poisson mean)
             self.problems.append(f"{name}: the spec's camera response cannot be applied to "
@@ -410,65 +495,114 @@ def _masks(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return valid, valid.astype(np.float32), ~valid
 
 
-def _dataset_camera(raw: dict[str, Any], problems: list[str]) -> Any | None:
-    """The camera of dataset.json's ``parameters``, checked against K/D/xi, width/height and
-    the Kalibr form (exactly: every form is written from the same float64 values)."""
-
-    record = raw.get("camera")
+def _record_camera(record: Any, where: str, problems: list[str]) -> Any | None:
+    """The camera of a dataset.json camera record (``camera``, or a rig camera's at
+    ``where``) from its ``model`` and ``parameters``, checked against its width/height and
+    its other forms (exactly: every form is written from the same float64 values): the
+    unified model's K/D/xi and Kalibr form; another model's record has exactly the keys
+    render.dataset_format.camera_record writes for it (no K/D/xi: they would misstate it)."""
     if not isinstance(record, dict):
         return None  # reported with the size
+    model = record.get("model")
+    if not isinstance(model, str) or model not in MODELS:
+        problems.append(f"{DATASET_JSON}: {where}.model: must be one of {', '.join(MODELS)}, "
+                        f"got {short(model)}")
+        return None
     try:
-        camera = UnifiedCamera.from_dict(get_field(record, "parameters", dict, "camera.parameters",
-                                              problems) or {}, where="camera.parameters")
+        camera = MODELS[model].from_dict(get_field(record, "parameters", dict,
+                                                   f"{where}.parameters", problems) or {},
+                                         where=f"{where}.parameters")
     except Exception as err:  # garbage parameters: a problem line, not an exception
         if isinstance(record.get("parameters"), dict):  # the model names fields camera.NAME
-            message = re.sub(r"^camera\.(?!parameters)", "camera.parameters.", one_line(err))
+            message = re.sub(r"^camera\.(?!parameters)", f"{where}.parameters.", one_line(err))
             problems.append(f"{DATASET_JSON}: {message}")
         return None
-    if record.get("model") != UnifiedCamera.MODEL:
-        problems.append(f"{DATASET_JSON}: camera.model: expected {UnifiedCamera.MODEL!r}, got "
-                        f"{short(record.get('model'))}")
     for key in ("width", "height"):
         if record.get(key) != getattr(camera, key):
-            problems.append(f"{DATASET_JSON}: camera.{key}: {short(record.get(key))}, but "
-                            f"camera.parameters.{key} is {getattr(camera, key)}")
+            problems.append(f"{DATASET_JSON}: {where}.{key}: {short(record.get(key))}, but "
+                            f"{where}.parameters.{key} is {getattr(camera, key)}")
+    if isinstance(camera, UnifiedCamera):
+        _unified_forms(record, camera, where, problems)
+    else:
+        expected, found = set(camera_record(camera)), set(record)
+        if found != expected:
+            extra, missing = sorted(found - expected), sorted(expected - found)
+            problems.append(f"{DATASET_JSON}: {where}: a {model} camera's record has "
+                            + "; ".join(([f"no {', '.join(extra)}"] if extra else [])
+                                        + ([f"{', '.join(missing)} (missing)"] if missing
+                                           else [])))
+    return camera
+
+
+def _unified_forms(record: dict[str, Any], camera: UnifiedCamera, where: str,
+                   problems: list[str]) -> None:
+    """The unified camera's OpenCV form (K, D, xi) and Kalibr form (None exactly when there
+    is skew) against its parameters."""
     K, D = matrix_of(record.get("K"), (3, 3)), matrix_of(record.get("D"), (4,))
     xi = record.get("xi")
     if K is None or D is None or isinstance(xi, bool) or not isinstance(xi, int | float):
-        problems.append(f"{DATASET_JSON}: camera.K/D/xi: must be a 3x3 matrix, 4 numbers and "
+        problems.append(f"{DATASET_JSON}: {where}.K/D/xi: must be a 3x3 matrix, 4 numbers and "
                         "a number")
     else:
         try:
             opencv = UnifiedCamera.from_opencv(K, D, xi, camera.width, camera.height)
         except CameraParameterError as err:
-            problems.append(f"{DATASET_JSON}: camera.K/D/xi: not a camera ({one_line(err)})")
+            problems.append(f"{DATASET_JSON}: {where}.K/D/xi: not a camera ({one_line(err)})")
         else:
-            _same_camera(opencv, camera, "camera.K/D/xi", problems)
+            _same_camera(opencv, camera, f"{where}.K/D/xi", problems, where)
     kalibr = record.get("kalibr", "missing")
     if camera.s != 0.0:
         if kalibr is not None:
-            problems.append(f"{DATASET_JSON}: camera.kalibr: must be null for a camera with "
+            problems.append(f"{DATASET_JSON}: {where}.kalibr: must be null for a camera with "
                             "skew (Kalibr's omni model has none)")
     elif not isinstance(kalibr, dict):
-        problems.append(f"{DATASET_JSON}: camera.kalibr: must be an object (the Kalibr omni "
+        problems.append(f"{DATASET_JSON}: {where}.kalibr: must be an object (the Kalibr omni "
                         f"form of a camera without skew), got {kind_of(kalibr)}")
     else:
         try:
             other = UnifiedCamera.from_kalibr(kalibr)
         except Exception as err:  # malformed Kalibr form
-            problems.append(f"{DATASET_JSON}: camera.kalibr: not a camera ({one_line(err)})")
+            problems.append(f"{DATASET_JSON}: {where}.kalibr: not a camera ({one_line(err)})")
         else:
-            _same_camera(other, camera, "camera.kalibr", problems)
-    return camera
+            _same_camera(other, camera, f"{where}.kalibr", problems, where)
 
 
-def _same_camera(other: Any, camera: Any, where: str, problems: list[str]) -> None:
+def _rig_cameras(raw: dict[str, Any], camera: Any, problems: list[str]
+                 ) -> tuple[RigCamera, ...] | None:
+    """dataset.json's ``rig`` cameras (camera None where its record is bad; the structure's
+    faults are the quick check's, verify._camera_sizes), each record checked like
+    ``camera``, which must be the first one's record; None for a one-camera dataset."""
+    rig = raw.get("rig")
+    if rig is None:
+        return None
+    entries = rig.get("cameras") if isinstance(rig, dict) else None
+    out: list[RigCamera] = []
+    for k, entry in enumerate(entries if isinstance(entries, list) else []):
+        if not isinstance(entry, dict) or not isinstance(entry.get("name"), str):
+            continue  # reported by the quick check
+        where = f"rig.cameras[{k}].camera"
+        member = _record_camera(entry.get("camera"), where, problems)
+        pose = matrix_of(entry.get("T_rig_cam"), (4, 4))
+        out.append(RigCamera(name=entry["name"], camera=member,
+                             T_rig_cam=np.full((4, 4), np.nan) if pose is None else pose))
+        if k == 0 and isinstance(raw.get("camera"), dict):
+            difference = first_difference(raw["camera"], entry.get("camera"), "camera")
+            if difference:
+                problems.append(f"{DATASET_JSON}: {difference}, unlike rig.cameras[0].camera "
+                                "(the first camera's record)")
+    return tuple(out)
+
+
+def _same_camera(other: Any, camera: Any, where: str, problems: list[str],
+                 record: str = "camera") -> None:
+    """A problem when ``other`` (a form of the record ``record``, at ``where``) is not
+    ``camera`` parameter for parameter (exactly)."""
     mine, theirs = camera.to_dict(), other.to_dict()
     differ = [k for k in mine if mine[k] != theirs[k]]
     if differ:
         k = differ[0]
         problems.append(f"{DATASET_JSON}: {where}: gives {k} = {theirs[k]!r}, but "
-                        f"camera.parameters.{k} is {mine[k]!r}")
+                        f"{record}.parameters.{k} is {mine[k]!r}")
 
 
 def _target_records(spec: Any) -> list[dict[str, Any]]:
