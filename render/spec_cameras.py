@@ -106,8 +106,10 @@ def _pose(item: Mapping[str, Any], where: str) -> np.ndarray:
     rotation = pose[:3, :3]
     off = max(float(np.abs(rotation.T @ rotation - np.eye(3)).max()),
               float(np.abs(pose[3] - [0, 0, 0, 1]).max()))
-    if off > RIGID_TOLERANCE or np.linalg.det(rotation) <= 0:
+    det = float(np.linalg.det(rotation))
+    if off > RIGID_TOLERANCE or det <= 0:
+        fault = f"off by {off:.3g}" if off > RIGID_TOLERANCE else f"det {det:.3g} (a reflection)"
         raise SpecError(f"{where}.T_rig_cam: must be a rigid transform (a rotation block with "
                         f"R^T R = I to {RIGID_TOLERANCE:g} and det +1, last row 0 0 0 1); it is "
-                        f"off by {off:.3g}")
+                        f"{fault}")
     return pose

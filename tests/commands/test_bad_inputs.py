@@ -111,6 +111,9 @@ def render_spec(id_: str, scene: str, old: str, new: str, *expect: str,
 
 
 C, R, T = "orifl190_calib", "room_views", "table3"
+CAMERA_KEYS = ("width = 640\nheight = 480\nfu = 870.60\nfv = 868.34\nu0 = 327.37\n"
+               "v0 = 231.87\nxi = 2.916\n")
+"""The keys of orifl190_calib's [camera] (a rig camera's table in the rig cases)."""
 N, W = "navigation", "navigation_wall"
 add(
     # camera: wrong type, string number, bool, NaN/inf, range, missing / unknown keys
@@ -133,6 +136,29 @@ add(
     render_spec("camera-unknown-key", C, "[camera]", "[camera]\nfocal = 3.0", "camera", "focal"),
     render_spec("camera-not-a-table", C, "[camera]\nwidth = 640", "camera = 3\n[camera_]\n"
                 "width = 640", "spec", "camera_"),
+    render_spec("camera-bad-model", C, "[camera]\n", '[camera]\nmodel = "fisheye"\n',
+                "camera.model", "fisheye", "kb4"),
+    # [[cameras]]: a rig (render/spec_cameras.py)
+    render_spec("rig-and-camera", C, "[camera]\n", f"[[cameras]]\n{CAMERA_KEYS}[camera]\n",
+                "[camera]", "[[cameras]]", "not both"),
+    render_spec("rig-no-camera", C, f"[camera]\n{CAMERA_KEYS}", "", "spec", "[[cameras]]",
+                "neither"),
+    render_spec("rig-duplicate-name", C, "[camera]\n", f'[[cameras]]\nname = "a"\n{CAMERA_KEYS}'
+                '[[cameras]]\nname = "a"\n', "cameras[1].name", "'a'"),
+    render_spec("rig-reserved-name", C, "[camera]\n", '[[cameras]]\nname = "images"\n',
+                "cameras[0].name", "images"),
+    render_spec("rig-not-rigid", C, "[camera]\n", "[[cameras]]\nT_rig_cam = [[1, 0.01, 0, 0], "
+                "[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n", "cameras[0].T_rig_cam", "rigid"),
+    render_spec("rig-pose-twice", C, "[camera]\n", "[[cameras]]\nposition = [0, 0, 0]\n"
+                "T_rig_cam = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n",
+                "cameras[0]", "T_rig_cam", "position", "not both"),
+    render_spec("rig-17-cameras", C, "[camera]\n", f"[[cameras]]\n{CAMERA_KEYS}" * 16
+                + "[[cameras]]\n", "cameras", "at most 16", "17"),
+    render_spec("rig-bad-model", C, "[camera]\n", '[[cameras]]\nmodel = "fisheye"\n',
+                "cameras[0].model", "fisheye"),
+    render_spec("rig-missing-fu", C, f"[camera]\n{CAMERA_KEYS}", f"[[cameras]]\n{CAMERA_KEYS}"
+                "[[cameras]]\n" + CAMERA_KEYS.replace("fu = 870.60\n", ""), "cameras[1]",
+                "missing", "fu"),
     # render
     render_spec("spp-zero", C, "spp = 32", "spp = 0", "render.spp"),
     render_spec("spp-string", C, "spp = 32", 'spp = "32"', "render.spp"),
