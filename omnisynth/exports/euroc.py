@@ -33,15 +33,22 @@ files say pinhole, which this camera is not.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from omnisynth.core.files import UnreadableFileError, read_text_capped
 from omnisynth.core.geometry import rotation_to_quaternion
+from omnisynth.core.reporting import shown
 from omnisynth.exports.timing import Clock, frame_stamps
-from omnisynth.validate.dataset.load import Dataset, dataset_file
+from omnisynth.render.cameras import CameraModelBase, CameraParameterError
+from omnisynth.validate.dataset.load import Dataset, RigMember, dataset_file
 from omnisynth.validate.errors import ValidationError
+from omnisynth.validate.models.camera_files import kalibr
+from omnisynth.validate.models.camera_files.common import dump_yaml, floats, load_yaml, transform
+from omnisynth.validate.models.camera_files.kalibr import camera_entry
 
 GROUND_TRUTH_HEADER = (
     "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], "
@@ -104,7 +111,9 @@ def sensor_yaml(dataset: Dataset, rate_hz: float) -> str:
 
 def export(dataset: Dataset, out: Path, clock: Clock, named: Path | None = None) -> dict:
     """Write the EuRoC folder of ``dataset`` into ``out`` (``named``: the folder's final path,
-    which its README names; ``out`` by default); returns a summary."""
+    which its README names; ``out`` by default); returns a summary. A rig: :func:`export_rig`."""
+    if dataset.is_rig:
+        return export_rig(dataset, out, clock, named)
     cam0 = out / "mav0" / "cam0"
     (cam0 / "data").mkdir(parents=True)
     stamps, rate_hz = frame_stamps(frames(dataset), clock)
@@ -155,4 +164,256 @@ Kalibr (ROS1): make a bag, then calibrate (the target file: omnisynth export --f
 {basalt_lines(dataset, out)}
 Bring the result back (image size and model are read from the file):
     omnisynth validate {dataset.root} --result camchain-omnisynth.yaml
+"""
+
+
+# ---------------------------------------------------------------------------------------------
+# Rigs: one camK folder per camera of the rig, the rig's pose as the ground truth
+# ---------------------------------------------------------------------------------------------
+
+RIG_SENSOR_COMMENT = "# omnisynth: a camera of the rig; T_BS = T_rig_cam (X_rig = T_BS X_cam)\n"
+EUROC_DISTORTION = {"radtan": "radial-tangential", "equidistant": "equidistant", "none": "none"}
+"""Kalibr's distortion names -> the names sensor.yaml states (EuRoC writes radial-tangential)."""
+MAX_SENSOR_YAML_BYTES = 1 << 20
+
+
+@dataclass(frozen=True)
+class RigPose:
+    """One pose of a rig dataset: its frame id, own timestamp (None for views), T_world_rig
+    and, per camera name, (index in dataset.json's frames, the frame entry)."""
+
+    frame_id: str
+    timestamp_ns: int | None
+    T_world_rig: np.ndarray
+    frames: dict[str, tuple[int, dict]]
+
+
+@dataclass(frozen=True)
+class SensorCamera:
+    """A camera as a EuRoC ``camK/sensor.yaml`` states it (:func:`read_sensor_yaml`)."""
+
+    name: str
+    camera: CameraModelBase
+    T_BS: np.ndarray
+    rate_hz: float
+
+
+def rig_folders(dataset: Dataset) -> list[tuple[str, RigMember]]:
+    """(EuRoC folder ``camK``, rig camera) in the rig's order: Kalibr's bag creator takes
+    folders named ``cam...`` and basalt reads ``cam0`` and ``cam1``, so the rig's own names
+    (``left``) go into each sensor.yaml's comment."""
+    assert dataset.rig is not None
+    return [(f"cam{k}", member) for k, member in enumerate(dataset.rig)]
+
+
+def rig_poses(dataset: Dataset) -> list[RigPose]:
+    """The rig's poses in the order of their first frame (dataset.json lists the frames
+    pose-major: every camera of a pose, then the next pose). ValidationError, naming the
+    frame, for a camera the rig does not have, a camera twice at one pose, or frames of one
+    pose that disagree on T_world_rig or timestamp_ns."""
+    assert dataset.rig is not None
+    names = [m.name for m in dataset.rig]
+    where = dataset.root / "dataset.json"
+    poses: dict[str, RigPose] = {}
+    for k, frame in enumerate(frames(dataset)):
+        camera, frame_id = frame.get("camera"), frame.get("id")
+        if camera not in names:
+            raise ValidationError(f"{where}: frames[{k}].camera: must be one of the rig's "
+                                  f"cameras ({', '.join(names)}), got {shown(camera)}")
+        try:
+            pose = np.array(frame["T_world_rig"], dtype=np.float64)
+        except (KeyError, TypeError, ValueError):
+            pose = None
+        if pose is None or pose.shape != (4, 4) or not np.isfinite(pose).all():
+            raise ValidationError(f"{where}: frames[{k}].T_world_rig: must be a finite 4x4 "
+                                  "matrix (a rig's frame states the rig's pose)")
+        stamp = frame.get("timestamp_ns")
+        if not isinstance(frame_id, str):
+            raise ValidationError(f"{where}: frames[{k}].id: must be a string, got "
+                                  f"{shown(frame_id)}")
+        known = poses.get(frame_id)
+        if known is None:
+            poses[frame_id] = RigPose(frame_id, stamp, pose, {camera: (k, frame)})
+            continue
+        if camera in known.frames:
+            raise ValidationError(f"{where}: frames[{k}]: camera {camera!r} at pose {frame_id} "
+                                  f"twice (also frames[{known.frames[camera][0]}])")
+        if not np.array_equal(pose, known.T_world_rig) or stamp != known.timestamp_ns:
+            first = next(iter(known.frames.values()))[0]
+            raise ValidationError(f"{where}: frames[{k}]: pose {frame_id} of camera {camera!r} "
+                                  f"has another T_world_rig or timestamp_ns than frames[{first}]"
+                                  " (the cameras of a rig pose share them)")
+        known.frames[camera] = (k, frame)
+    return list(poses.values())
+
+
+def pose_entries(poses: list[RigPose]) -> list[dict]:
+    """Each pose as a frame-like entry (its timestamp_ns, if any) for :func:`frame_stamps`."""
+    return [{} if p.timestamp_ns is None else {"timestamp_ns": p.timestamp_ns} for p in poses]
+
+
+def rig_sensor_yaml(dataset: Dataset, folder: str, member: RigMember, rate_hz: float) -> str:
+    """camK/sensor.yaml of a rig camera: EuRoC's fields (yac's reader, see the module), T_BS =
+    T_rig_cam row-major, the camera in Kalibr's form of its model (camera_model, intrinsics,
+    distortion_model as EuRoC names it, distortion_coefficients); floats with all their
+    digits (YAML's own float form: they read back bit for bit)."""
+    try:
+        entry = camera_entry(member.camera)
+    except ValidationError as err:
+        raise ValidationError(f"DATASET {dataset.root}: rig camera {member.name!r}: {err}; "
+                              "sensor.yaml states the camera in Kalibr's models") from None
+    body = {
+        "sensor_type": "camera",
+        "comment": f"omnisynth dataset {dataset.name}, rig camera {member.name} as {folder}",
+        "T_BS": {"cols": 4, "rows": 4, "data": floats(member.T_rig_cam)},
+        "rate_hz": float(rate_hz),
+        "resolution": entry["resolution"],
+        "camera_model": entry["camera_model"],
+        "intrinsics": entry["intrinsics"],
+        "distortion_model": EUROC_DISTORTION[entry["distortion_model"]],
+        "distortion_coefficients": entry["distortion_coeffs"],
+    }
+    return RIG_SENSOR_COMMENT + dump_yaml(body)
+
+
+def read_sensor_yaml(path: Path, name: str | None = None) -> SensorCamera:
+    """A EuRoC ``sensor.yaml`` of a camera (ours, one camera's or a rig's, or EuRoC's own
+    pinhole radial-tangential files) -> its camera, T_BS and rate; every problem is one
+    ValidationError naming the file and the field. The camera is read by the Kalibr camchain
+    reader (validate/models/camera_files/kalibr.py), its distortion named as Kalibr names it."""
+    try:
+        text = read_text_capped(path, MAX_SENSOR_YAML_BYTES)
+    except (OSError, UnreadableFileError) as err:
+        raise ValidationError(f"{path}: cannot read ({err})") from None
+    try:
+        data = load_yaml(text)
+        if not isinstance(data, dict) or data.get("sensor_type") != "camera":
+            raise ValidationError("sensor_type: expected 'camera' (a EuRoC camera's "
+                                  "sensor.yaml)")
+        t_bs = data.get("T_BS")
+        if not (isinstance(t_bs, dict) and t_bs.get("rows") == 4 and t_bs.get("cols") == 4
+                and isinstance(t_bs.get("data"), list) and len(t_bs["data"]) == 16):
+            raise ValidationError(f"T_BS: expected rows 4, cols 4 and 16 numbers of data, got "
+                                  f"{shown(t_bs)}")
+        pose = transform([t_bs["data"][4 * i:4 * i + 4] for i in range(4)], "T_BS.data")
+        rate = data.get("rate_hz")
+        if isinstance(rate, bool) or not isinstance(rate, int | float) or not rate > 0:
+            raise ValidationError(f"rate_hz: expected a rate in Hz > 0, got {shown(rate)}")
+        distortion = data.get("distortion_model")
+        kalibr_names = {v: k for k, v in EUROC_DISTORTION.items()}
+        if distortion not in kalibr_names:
+            raise ValidationError(f"distortion_model: expected one of "
+                                  f"{', '.join(kalibr_names)}, got {shown(distortion)}")
+        entry = {"camera_model": data.get("camera_model"), "intrinsics": data.get("intrinsics"),
+                 "distortion_model": kalibr_names[distortion],
+                 "distortion_coeffs": data.get("distortion_coefficients"),
+                 "resolution": data.get("resolution")}
+        if entry["resolution"] is None:
+            raise ValidationError("resolution: missing ([width, height])")
+        parsed = kalibr.read(dump_yaml({"cam0": entry}), path).cameras[0]
+        camera = parsed.factory(*parsed.stated_size)
+    except ValidationError as err:
+        raise ValidationError(f"{path}: {err}") from None
+    except CameraParameterError as err:
+        raise ValidationError(f"{path}: malformed ({err})") from None
+    return SensorCamera(name or path.parent.name, camera, pose, float(rate))
+
+
+def read_euroc_cameras(folder: Path) -> list[SensorCamera]:
+    """Every camera of a EuRoC folder (``folder/mav0/cam0/sensor.yaml``, ``cam1`` ... in
+    order, stopping at the first index without one)."""
+    cameras = []
+    while (folder / "mav0" / f"cam{len(cameras)}" / "sensor.yaml").exists():
+        name = f"cam{len(cameras)}"
+        cameras.append(read_sensor_yaml(folder / "mav0" / name / "sensor.yaml", name))
+    if not cameras:
+        raise ValidationError(f"{folder}: no mav0/cam0/sensor.yaml (not a EuRoC folder)")
+    return cameras
+
+
+def rig_ground_truth_rows(poses: list[RigPose], stamps: list[int]) -> list[str]:
+    """One csv row per rig pose: t, the rig's position (m) and quaternion (w, x, y, z) in the
+    world (T_world_rig: the body is the rig), zero velocity and biases."""
+    rows = []
+    for t, pose in zip(stamps, poses, strict=True):
+        q = rotation_to_quaternion(pose.T_world_rig[:3, :3])
+        values = [*pose.T_world_rig[:3, 3], *q, *([0.0] * 9)]
+        rows.append(",".join([str(t), *(repr(float(v)) for v in values)]))
+    return rows
+
+
+def export_rig(dataset: Dataset, out: Path, clock: Clock, named: Path | None = None) -> dict:
+    """The EuRoC folder of a rig dataset: ``mav0/camK`` per camera (images of the same pose
+    under the same stamp), the rig's poses as the ground truth; returns a summary."""
+    poses = rig_poses(dataset)
+    stamps, rate_hz = frame_stamps(pose_entries(poses), clock)
+    cameras = rig_folders(dataset)
+    texts = {folder: rig_sensor_yaml(dataset, folder, m, rate_hz) for folder, m in cameras}
+    written = 0
+    for folder, member in cameras:
+        cam = out / "mav0" / folder
+        (cam / "data").mkdir(parents=True)
+        lines = ["#timestamp [ns],filename"]
+        for t, pose in zip(stamps, poses, strict=True):
+            if member.name not in pose.frames:
+                continue
+            k, frame = pose.frames[member.name]
+            if not cv2.imwrite(str(cam / "data" / f"{t}.png"),
+                               gray_image(image_path(dataset, k, frame))):
+                raise ValidationError(f"{cam / 'data'}: cannot write {t}.png")
+            lines.append(f"{t},{t}.png")
+            written += 1
+        (cam / "data.csv").write_text("\n".join(lines) + "\n")
+        (cam / "sensor.yaml").write_text(texts[folder])
+    truth = out / "mav0" / "state_groundtruth_estimate0"
+    truth.mkdir(parents=True)
+    (truth / "data.csv").write_text(
+        "\n".join([GROUND_TRUTH_HEADER, *rig_ground_truth_rows(poses, stamps)]) + "\n")
+    (out / "README.txt").write_text(rig_readme(dataset, named or out))
+    return {"frames": written, "poses": len(poses), "cameras": len(cameras),
+            "first_ns": stamps[0], "last_ns": stamps[-1]}
+
+
+def kalibr_models(dataset: Dataset) -> list[str]:
+    """Kalibr's --models name of each rig camera (omni-radtan, pinhole-equi, ds-none ...)."""
+    short = {"radtan": "radtan", "equidistant": "equi", "none": "none"}
+    out = []
+    for m in dataset.rig or ():
+        try:
+            entry = camera_entry(m.camera)
+        except ValidationError:
+            out.append(f"<{m.camera.MODEL}: no Kalibr model>")
+            continue
+        out.append(f"{entry['camera_model']}-{short[entry['distortion_model']]}")
+    return out
+
+
+def rig_readme(dataset: Dataset, out: Path) -> str:
+    """What a rig's EuRoC folder holds, what to run on it, and how to bring results back."""
+    cameras = rig_folders(dataset)
+    names = "\n".join(f"    {folder}  <- rig camera {m.name} ({m.camera.MODEL}, "
+                      f"{m.camera.width}x{m.camera.height})" for folder, m in cameras)
+    topics = " ".join(f"/{folder}/image_raw" for folder, _ in cameras)
+    basalt = ("" if len(cameras) == 2 else
+              f"\nbasalt's EuRoC reader reads mav0/cam0 and mav0/cam1 only (num_cams = 2); "
+              f"this rig has {len(cameras)} cameras.\n")
+    return f"""omnisynth export of {dataset.root} ({dataset.name}), a rig of {len(cameras)} cameras,
+in the ASL / EuRoC layout. The body frame is the rig's frame.
+
+{names}
+
+mav0/camK/data/<t_ns>.png   8-bit gray images; the cameras of one rig pose share its stamp
+mav0/camK/data.csv          #timestamp [ns],filename
+mav0/camK/sensor.yaml       the true camera (Kalibr's form of its model) and T_BS = T_rig_cam
+                            (X_rig = T_BS X_cam)
+mav0/state_groundtruth_estimate0/data.csv
+                            the rig's true pose in the world per pose, T_world_rig (p, q w x y z)
+
+Kalibr (ROS1): make a bag, then calibrate (the target file: omnisynth export --format kalibr)
+    kalibr_bagcreater --folder {out}/mav0 --output-bag omnisynth.bag
+    kalibr_calibrate_cameras --bag omnisynth.bag --topics {topics} \\
+        --models {' '.join(kalibr_models(dataset))} --target target.yaml
+{basalt_lines(dataset, out)}{basalt}
+The true cameras and their poses in the rig, to compare a result with:
+    omnisynth export {dataset.root} --format kalibr --out DIR   (camchain-truth.yaml)
 """

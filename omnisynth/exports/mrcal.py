@@ -60,7 +60,13 @@ def vnl_lines(rows: dict[str, np.ndarray | None], names: dict[str, str]) -> list
 def export(dataset: Dataset, out: Path, clock: object, truth: bool = False,
            named: Path | None = None) -> dict:
     """Copy the images, write corners.vnl and README.txt (``named``: the folder's final path;
-    the README's commands run in it)."""
+    the README's commands run in it). A rig is refused (its cameras' images share frame ids:
+    copied into one images/ folder, each camera's would replace the one before)."""
+    if dataset.is_rig:
+        names = ", ".join(m.name for m in dataset.rig or ())
+        raise ValidationError(f"DATASET {dataset.root}: a rig ({names}); the mrcal export "
+                              "takes a one-camera dataset (euroc, rosbag, kalibr and basalt "
+                              "export every camera of a rig)")
     target = _single_target(dataset, "mrcal", ("checkerboard",))
     (out / "images").mkdir()
     names = {}

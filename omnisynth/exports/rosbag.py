@@ -16,7 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from omnisynth.exports.euroc import frames, gray_image, image_path
+from omnisynth.exports.euroc import (
+    frames,
+    gray_image,
+    image_path,
+    kalibr_models,
+    pose_entries,
+    rig_folders,
+    rig_poses,
+)
 from omnisynth.exports.timing import MIN_START_NS, Clock, frame_stamps
 from omnisynth.validate.dataset.load import Dataset
 from omnisynth.validate.errors import ValidationError
@@ -31,17 +39,22 @@ Image header's stamp from builtin_interfaces/msg/Time, whose ``sec`` is an int32
 record time is two uint32 (rosbag1.writer.serialize_time, '<LL'): the int32 is the bound."""
 
 
-def check_stamps(dataset: Dataset, stamps: list[int], clock: Clock) -> None:
+def check_stamps(dataset: Dataset, stamps: list[int], clock: Clock,
+                 entries: list[dict] | None = None, frame_index: list[int] | None = None
+                 ) -> None:
     """ValidationError, before anything is written, when a frame's stamp is before 0 or past
     :data:`LATEST_STAMP_NS`, naming where it comes from: the sequence's own ``timestamp_ns``
-    or the fixed clock's ``--start-ns`` and ``--rate``."""
+    or the fixed clock's ``--start-ns`` and ``--rate``. ``entries``: what was stamped (the
+    dataset's frames by default; a rig's poses), ``frame_index``: each entry's frame in
+    dataset.json (the error names it)."""
     bad = next((k for k, t in enumerate(stamps) if not 0 <= t <= LATEST_STAMP_NS), None)
     if bad is None:
         return
-    own = [f.get("timestamp_ns") for f in frames(dataset)]
+    own = [f.get("timestamp_ns") for f in (frames(dataset) if entries is None else entries)]
     if own and all(isinstance(t, int) and not isinstance(t, bool) for t in own):
         shifted = "" if own[0] >= MIN_START_NS else f" + --start-ns {clock.start_ns}"
-        source = f"{dataset.root / 'dataset.json'}: frames[{bad}].timestamp_ns{shifted}"
+        index = bad if frame_index is None else frame_index[bad]
+        source = f"{dataset.root / 'dataset.json'}: frames[{index}].timestamp_ns{shifted}"
     else:
         source = f"--start-ns {clock.start_ns} (--rate {clock.rate_hz:g})"
     raise ValidationError(f"{source}: frame {bad} is stamped {stamps[bad]} ns; a ROS1 bag holds "
@@ -57,12 +70,14 @@ def typestore():  # noqa: ANN201 (a rosbags Typestore)
     return get_typestore(Stores.ROS1_NOETIC)
 
 
-def image_message(store, pixels: np.ndarray, stamp_ns: int, seq: int):  # noqa: ANN001, ANN201
-    """A sensor_msgs/Image (mono8) of 8-bit gray ``pixels`` (H, W) stamped ``stamp_ns``."""
+def image_message(store, pixels: np.ndarray, stamp_ns: int, seq: int,  # noqa: ANN001, ANN201
+                  frame_id: str = "cam0"):
+    """A sensor_msgs/Image (mono8) of 8-bit gray ``pixels`` (H, W) stamped ``stamp_ns``, in
+    the camera frame ``frame_id``."""
     types = store.types
     header = types["std_msgs/msg/Header"](
         seq=seq, stamp=types["builtin_interfaces/msg/Time"](
-            sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9), frame_id="cam0")
+            sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9), frame_id=frame_id)
     height, width = pixels.shape
     return types[MSGTYPE](header=header, height=height, width=width, encoding="mono8",
                           is_bigendian=0, step=width,
@@ -74,6 +89,8 @@ def export(dataset: Dataset, out: Path, clock: Clock, named: Path | None = None)
     the README names; ``out`` by default); returns a summary."""
     from rosbags.rosbag1 import Writer
 
+    if dataset.is_rig:
+        return export_rig(dataset, out, clock, named)
     stamps = frame_stamps(frames(dataset), clock)[0]  # a sequence keeps its own stamps
     check_stamps(dataset, stamps, clock)
     store = typestore()
@@ -101,3 +118,55 @@ Kalibr (the target file: omnisynth export --format kalibr):
 Bring the result back (image size and model are read from the camchain):
     omnisynth validate {dataset.root} --result camchain-{BAG_NAME[:-4]}.yaml
 """
+
+
+def rig_topic(folder: str) -> str:
+    """The image topic of rig camera folder ``camK``: ``/camK/image_raw`` (Kalibr's bag
+    creator's topic for a folder ``camK``)."""
+    return f"/{folder}/image_raw"
+
+
+def export_rig(dataset: Dataset, out: Path, clock: Clock, named: Path | None = None) -> dict:
+    """A rig's bag: one topic per camera (``/cam0/image_raw`` ... in the rig's order), each
+    message's frame_id its camera's ``camK``; the cameras of one rig pose share the pose's
+    stamp (header stamp = bag time) and ``seq`` (the pose's index); written pose by pose."""
+    from rosbags.rosbag1 import Writer
+
+    poses = rig_poses(dataset)
+    stamps = frame_stamps(pose_entries(poses), clock)[0]
+    check_stamps(dataset, stamps, clock, pose_entries(poses),
+                 [min(k for k, _ in p.frames.values()) for p in poses])
+    cameras = rig_folders(dataset)
+    store = typestore()
+    written = 0
+    with Writer(out / BAG_NAME) as writer:
+        connections = {m.name: (folder, writer.add_connection(rig_topic(folder), MSGTYPE,
+                                                              typestore=store))
+                       for folder, m in cameras}
+        for seq, (t, pose) in enumerate(zip(stamps, poses, strict=True)):
+            for _, member in cameras:
+                if member.name not in pose.frames:
+                    continue
+                folder, connection = connections[member.name]
+                k, frame = pose.frames[member.name]
+                message = image_message(store, gray_image(image_path(dataset, k, frame)), t,
+                                        seq, frame_id=folder)
+                writer.write(connection, t, store.serialize_ros1(message, MSGTYPE))
+                written += 1
+    topics = [rig_topic(folder) for folder, _ in cameras]
+    names = "\n".join(f"    {rig_topic(folder)}  (frame_id {folder}) <- rig camera {m.name}"
+                       for folder, m in cameras)
+    (out / "README.txt").write_text(f"""omnisynth export of {dataset.root} ({dataset.name}), \
+a rig of {len(cameras)} cameras, as a ROS1 bag.
+
+{BAG_NAME}: sensor_msgs/Image (mono8), one topic per camera; the cameras of one rig pose
+share its stamp; written with the rosbags package (no ROS needed).
+{names}
+
+Kalibr (the target file and the true camchain: omnisynth export --format kalibr):
+    kalibr_calibrate_cameras --bag {named or out}/{BAG_NAME} \\
+        --topics {' '.join(topics)} \\
+        --models {' '.join(kalibr_models(dataset))} --target target.yaml
+""")
+    return {"frames": written, "poses": len(poses), "first_ns": stamps[0],
+            "last_ns": stamps[-1], "topics": topics}

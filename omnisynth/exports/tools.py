@@ -25,9 +25,17 @@ from pathlib import Path
 
 import yaml
 
+from omnisynth.exports.euroc import kalibr_models, rig_folders, rig_poses
+from omnisynth.render.cameras import CameraModelBase, UnifiedCamera
 from omnisynth.validate.dataset.load import Dataset
 from omnisynth.validate.errors import ValidationError
-from omnisynth.validate.models.camera_files import write_camera_file
+from omnisynth.validate.models.camera_files import (
+    NamedCamera,
+    basalt,
+    render_camera_file,
+    write_camera_file,
+)
+from omnisynth.validate.models.camera_files.common import dump_yaml, load_yaml
 from omnisynth.validate.models.conversion import convert
 
 
@@ -66,12 +74,54 @@ def kalibr_camchain(dataset: Dataset) -> dict:
     return {"cam0": cam}
 
 
+def rig_cameras(dataset: Dataset) -> list[NamedCamera]:
+    """A rig's cameras as camera-file cameras: ``camK`` in the rig's order, posed in the rig
+    (T_rig_cam, the pose the camera-file writers take as T_ref_cam)."""
+    return [NamedCamera(folder, m.camera, (m.camera.width, m.camera.height), m.T_rig_cam)
+            for folder, m in rig_folders(dataset)]
+
+
+def cam_overlaps(dataset: Dataset) -> list[list[int]]:
+    """Per rig camera, the other cameras (indices) that see a corner of the same target at
+    the same rig pose in some pose: the truth of Kalibr's ``cam_overlaps`` (its observation
+    graph's edges, MulticamGraph.getCamOverlaps)."""
+    names = [m.name for m in dataset.rig or ()]
+    seen: list[set[tuple[str, str]]] = [set() for _ in names]
+    for pose in rig_poses(dataset):
+        for name, (_, frame) in pose.frames.items():
+            for target in frame.get("targets") or []:
+                if any(bool(v) for v in target.get("corners_valid") or []):
+                    seen[names.index(name)].add((pose.frame_id, str(target.get("id"))))
+    return [[j for j in range(len(names)) if j != i and seen[i] & seen[j]]
+            for i in range(len(names))]
+
+
+def rig_camchain(dataset: Dataset) -> str:
+    """The rig's true camchain (Kalibr's camchain of kalibr_calibrate_cameras): ``camK``
+    with its model's entry, ``T_cn_cnm1`` (X_cn = T_cn_cnm1 X_cnm1: T_cn_rig T_rig_cnm1, from
+    cam1 on), ``cam_overlaps`` and ``rostopic`` ``/camK/image_raw``; written by the camchain
+    writer of validate/models/camera_files/kalibr.py (all digits: it reads back exactly)."""
+    cameras = rig_cameras(dataset)
+    try:
+        text = render_camera_file("kalibr", cameras, reference="cam0")
+    except ValidationError as err:
+        raise ValidationError(f"DATASET {dataset.root}: {err}") from None
+    chain = load_yaml(text)
+    overlaps = cam_overlaps(dataset)
+    for k, camera in enumerate(cameras):
+        chain[camera.name] |= {"cam_overlaps": overlaps[k],
+                               "rostopic": f"/{camera.name}/image_raw"}
+    return dump_yaml(chain)
+
+
 def export_kalibr(dataset: Dataset, out: Path, clock: object, named: Path | None = None
                   ) -> dict:
     """Write target.yaml, camchain-truth.yaml and README.txt (``named``: the folder's final
     path, which the README names)."""
     place = named or out
     target = _single_target(dataset, "Kalibr", ("aprilgrid", "checkerboard"))
+    if dataset.is_rig:
+        return export_kalibr_rig(dataset, out, target, place)
     (out / "target.yaml").write_text(yaml.safe_dump(kalibr_target(target), sort_keys=False))
     (out / "camchain-truth.yaml").write_text(
         yaml.safe_dump(kalibr_camchain(dataset), sort_keys=False, default_flow_style=None))
@@ -90,6 +140,30 @@ and validate Kalibr's result against the truth:
     return {"frames": len(dataset.raw["frames"])}
 
 
+def export_kalibr_rig(dataset: Dataset, out: Path, target: dict, place: Path) -> dict:
+    """A rig's target.yaml, camchain-truth.yaml (:func:`rig_camchain`) and README.txt."""
+    chain = rig_camchain(dataset)
+    (out / "target.yaml").write_text(yaml.safe_dump(kalibr_target(target), sort_keys=False))
+    (out / "camchain-truth.yaml").write_text(chain)
+    names = "\n".join(f"    {folder}  <- rig camera {m.name}" for folder, m in rig_folders(dataset))
+    topics = " ".join(f"/{folder}/image_raw" for folder, _ in rig_folders(dataset))
+    (out / "README.txt").write_text(f"""omnisynth export of {dataset.root} for Kalibr, a rig of \
+{len(dataset.rig or ())} cameras.
+
+target.yaml           the dataset's target in Kalibr's format
+camchain-truth.yaml   the true cameras and their relative poses, to compare with Kalibr's
+                      result: camK's intrinsics, T_cn_cnm1 (X_cn = T_cn_cnm1 X_cnm1),
+                      cam_overlaps (the cameras that see the target with it at some pose)
+{names}
+
+Make a bag of the images (omnisynth export --format rosbag, or --format euroc and
+kalibr_bagcreater), then:
+    kalibr_calibrate_cameras --bag omnisynth.bag --topics {topics} \\
+        --models {' '.join(kalibr_models(dataset))} --target {place}/target.yaml
+""")
+    return {"frames": len(dataset.raw["frames"]), "cameras": len(dataset.rig or ())}
+
+
 BASALT_MODEL = "ds"
 """The model the true camera is given in basalt's calibration.json: double sphere, basalt's
 model for wide lenses (the unified model with distortion has no basalt form; it is fitted)."""
@@ -104,6 +178,8 @@ def export_basalt(dataset: Dataset, out: Path, clock: object, named: Path | None
     grid = kalibr_target(target)
     (out / "aprilgrid.json").write_text(json.dumps(
         {k: grid[k] for k in ("tagCols", "tagRows", "tagSize", "tagSpacing")}, indent=2) + "\n")
+    if dataset.is_rig:
+        return export_basalt_rig(dataset, out, named or out)
     fitted = convert(dataset.camera, BASALT_MODEL)
     write_camera_file(out / "calibration-truth.json", "basalt", fitted.camera)
     (out / "README.txt").write_text(f"""omnisynth export of {dataset.root} for basalt.
@@ -120,3 +196,42 @@ and validate basalt's result against the truth:
     omnisynth validate {dataset.root} --result basalt_result/calibration.json
 """)
     return {"frames": len(dataset.raw["frames"])}
+
+
+def basalt_camera(camera: CameraModelBase) -> tuple[CameraModelBase, str]:
+    """A rig camera as basalt holds it: itself where basalt has its model (ucm, eucm, ds,
+    kb4: the same parameters), else fitted as double sphere (validate.models.conversion);
+    with a line saying which."""
+    if not isinstance(camera, UnifiedCamera) and basalt.holds(camera) is None:
+        return camera, f"{camera.MODEL}, as it is"
+    fitted = convert(camera, BASALT_MODEL)
+    return fitted.camera, (f"{camera.MODEL} as {BASALT_MODEL} ({fitted.method}: mean "
+                           f"{fitted.mean_px:.4f} px, max {fitted.max_px:.4f} px)")
+
+
+def export_basalt_rig(dataset: Dataset, out: Path, place: Path) -> dict:
+    """A rig's calibration-truth.json: every camera (basalt's model of it) with
+    ``T_imu_cam`` = T_rig_cam: the rig's frame stands for basalt's IMU (body) frame, which
+    basalt's calibration poses every camera in; and the README."""
+    cameras, lines = [], []
+    for named, (_, member) in zip(rig_cameras(dataset), rig_folders(dataset), strict=True):
+        camera, how = basalt_camera(named.camera)
+        cameras.append(NamedCamera(named.name, camera, named.stated_size, named.pose))
+        lines.append(f"    {named.name}  <- rig camera {member.name}: {how}")
+    write_camera_file(out / "calibration-truth.json", "basalt", cameras, reference="imu")
+    types = " ".join(c.camera.MODEL for c in cameras)
+    listed = "\n".join(lines)
+    (out / "README.txt").write_text(f"""omnisynth export of {dataset.root} for basalt, a rig of \
+{len(cameras)} cameras.
+
+aprilgrid.json            the dataset's AprilGrid in basalt's format
+calibration-truth.json    the true cameras in basalt's models, each with T_imu_cam =
+                          T_rig_cam: the rig's frame stands for basalt's IMU (body) frame
+{listed}
+
+Export the images as a EuRoC folder (omnisynth export --format euroc --out EUROC), then:
+    basalt_calibrate --dataset-path EUROC --dataset-type euroc \\
+        --aprilgrid {place}/aprilgrid.json --result-path basalt_result --cam-types {types}
+(basalt's EuRoC reader reads mav0/cam0 and mav0/cam1 only.)
+""")
+    return {"frames": len(dataset.raw["frames"]), "cameras": len(cameras)}
