@@ -23,7 +23,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.cameras import MODELS, CameraModelBase, UnifiedCamera
 from omnisynth.render.dataset_format import (
     CARD_CONTACT_SHEET,
     CARD_README,
@@ -63,7 +63,7 @@ def card_text(dataset: dict[str, Any], spec_file: str | None = None) -> str:
     """The card (markdown) of the dataset whose dataset.json content is ``dataset``;
     ``spec_file``: the spec's file name, if it came from one. Every command it gives runs in
     the dataset's folder, so the card does not depend on where the folder is or its name."""
-    camera = UnifiedCamera.from_dict(dataset["camera"]["parameters"])
+    camera = record_camera(dataset["camera"])
     frames = dataset["frames"]
     info = dataset.get(CARD_TABLE) or {}
     render, response = dataset["render"], dataset["response"]
@@ -75,15 +75,24 @@ def card_text(dataset: dict[str, Any], spec_file: str | None = None) -> str:
             lines += [paragraph.strip(), ""]
     lines += [f"![contact sheet: {shown} of {len(frames)} frames, each labelled with its id]"
               f"({CARD_CONTACT_SHEET})", "", "## What it is", "", "| | |", "|---|---|"]
-    rows = [
-        ("camera model", f"`{camera.MODEL}`: the unified sphere model (Mei; OpenCV "
-                         "`cv2.omnidir`); pixels and axes as OpenCV's: (0, 0) is the centre of "
-                         "the top-left pixel, x right, y down, z forward, metres"),
-        ("lens parameters", ", ".join(f"{name} = {_number(getattr(camera, name))}"
-                                      for name in ("xi", *(n for n in camera.PARAMETER_NAMES
-                                                          if n != "xi")))),
-        ("image size", f"{camera.width} x {camera.height} pixels"),
-        ("field of view", field_of_view_text(camera)),
+    rig = dataset.get("rig")
+    cameras = ([(None, camera)] if rig is None else
+               [(c["name"], record_camera(c["camera"])) for c in rig["cameras"]])
+    rows = []
+    if rig is not None:
+        rows.append(("rig", f"{len(cameras)} cameras, each with its own folder and truth: "
+                            + "; ".join(_member_text(c) for c in rig["cameras"])))
+    for name, member in cameras:
+        label = "" if name is None else f" ({name})"
+        rows += [
+            (f"camera model{label}", f"`{member.MODEL}`: {MODEL_TEXT[member.MODEL]}; pixels and "
+                                     "axes as OpenCV's: (0, 0) is the centre of the top-left "
+                                     "pixel, x right, y down, z forward, metres"),
+            (f"lens parameters{label}", _parameters_text(member)),
+            (f"image size{label}", f"{member.width} x {member.height} pixels"),
+            (f"field of view{label}", field_of_view_text(member)),
+        ]
+    rows += [
         ("frames", _frames_text(dataset)),
         ("targets", _targets_text(dataset["targets"])),
         ("rendering", f"{render['spp']} samples per pixel, Mitsuba variant "
@@ -101,8 +110,13 @@ def card_text(dataset: dict[str, Any], spec_file: str | None = None) -> str:
     lines += [
         "", "The ground truth is in dataset.json: per frame `T_cam_world` (4x4, world to "
         "camera) and per target `T_cam_target`, `object_points` (metres, the target's frame), "
-        "`corners_px` (exact projections) and `corners_valid`; the camera in OpenCV "
-        "(`K`, `D`, `xi`) and Kalibr form.", "",
+        "`corners_px` (exact projections) and `corners_valid`; "
+        + ("the camera in OpenCV (`K`, `D`, `xi`) and Kalibr form." if rig is None
+           and camera.MODEL == UnifiedCamera.MODEL else
+           "each camera by its model and parameters (`camera`"
+           + (", and `rig`: every camera with its `T_rig_cam`; a frame's `camera` names the "
+              "camera and `T_world_rig` the rig's pose)." if rig is not None else ").")),
+        "",
         "## Verify", "",
         "Every file's sha256 is listed in dataset.json (`files`). In this folder, with "
         "coreutils' sha256sum:", "", "```sh", VERIFY_SHA256SUM, "```", "",
@@ -115,7 +129,40 @@ def card_text(dataset: dict[str, Any], spec_file: str | None = None) -> str:
     return "\n".join(lines)
 
 
-def field_of_view_text(camera: UnifiedCamera) -> str:
+MODEL_TEXT = {
+    "omnidir": "the unified sphere model (Mei; OpenCV `cv2.omnidir`)",
+    "ucm": "the unified camera model in basalt's alpha form",
+    "eucm": "the enhanced unified camera model (Khomutenko et al. 2016; basalt's eucm)",
+    "ds": "the double sphere model (Usenko et al. 2018; basalt's ds, Kalibr's ds)",
+    "kb4": "Kannala-Brandt (OpenCV `cv2.fisheye`, Kalibr's pinhole-equidistant, basalt's kb4)",
+    "pinhole_radtan8": "a pinhole with OpenCV's rational radial-tangential distortion "
+                       "(k1, k2, p1, p2, k3 .. k6)",
+}
+"""How the card names each registry model."""
+
+
+def record_camera(record: dict[str, Any]) -> CameraModelBase:
+    """dataset.json's camera record -> its registry camera (model and parameters)."""
+    return MODELS[record.get("model", UnifiedCamera.MODEL)].from_dict(record["parameters"])
+
+
+def _parameters_text(camera: CameraModelBase) -> str:
+    """The lens parameters, xi first for the unified model (as the paper gives them)."""
+    names = camera.PARAMETER_NAMES
+    if camera.MODEL == UnifiedCamera.MODEL:
+        names = ("xi", *(n for n in names if n != "xi"))
+    return ", ".join(f"{name} = {_number(getattr(camera, name))}" for name in names)
+
+
+def _member_text(member: dict[str, Any]) -> str:
+    """A rig camera in one clause: its name, model and position in the rig (metres)."""
+    position = ", ".join(f"{v:.4g}" for v in np.asarray(member["T_rig_cam"])[:3, 3])
+    return (f"`{member['name']}/` ({member['camera']['model']}, "
+            f"{member['camera']['width']}x{member['camera']['height']}, at ({position}) m in "
+            "the rig)")
+
+
+def field_of_view_text(camera: CameraModelBase) -> str:
     """The field of view the image sees over the lens' image circle (its valid region)."""
     seen, share = camera.seen_field_of_view()  # as `omnisynth camera show` gives it
     if share == 0.0:
@@ -140,8 +187,16 @@ def field_of_view_text(camera: UnifiedCamera) -> str:
 
 def _frames_text(dataset: dict[str, Any]) -> str:
     frames = dataset["frames"]
-    text = (f"{len(frames)}: `images/NNNN.png` (8-bit RGB after the camera response), "
-            f"`exr/NNNN.exr` (linear layers {', '.join(EXR_CHANNELS)}), `frames/NNNN.json`")
+    rig = dataset.get("rig")
+    if rig is None:
+        text = (f"{len(frames)}: `images/NNNN.png` (8-bit RGB after the camera response), "
+                f"`exr/NNNN.exr` (linear layers {', '.join(EXR_CHANNELS)}), `frames/NNNN.json`")
+    else:
+        poses = len({f["id"] for f in frames})
+        text = (f"{len(frames)} images, {poses} rig poses seen by {len(rig['cameras'])} "
+                "cameras: `CAMERA/images/NNNN.png` (8-bit RGB after the camera response), "
+                f"`CAMERA/exr/NNNN.exr` (linear layers {', '.join(EXR_CHANNELS)}), "
+                "`CAMERA/frames/NNNN.json`")
     stamps = [f["timestamp_ns"] for f in frames if "timestamp_ns" in f]
     if stamps:
         text += (f"; a sequence with `timestamp_ns` from {stamps[0] / 1e9:.3f} to "
@@ -277,9 +332,9 @@ def contact_sheet(root: Path, dataset: dict[str, Any]) -> bytes:
             raise OSError(f"{root / frame['image']}: cannot be read for the contact sheet")
         thumb = cv2.resize(bgr, (thumb_w, thumb_h), interpolation=cv2.INTER_AREA)
         sheet[y:y + thumb_h, x:x + thumb_w] = thumb[:, :, ::-1]
-        sheet[y + thumb_h:y + cell_h, x:x + thumb_w] = label_image(frame["id"], thumb_w)
-        layout.append({"id": frame["id"], "x": x, "y": y, "width": thumb_w,
-                       "height": thumb_h})
+        label = f"{frame['camera']}/{frame['id']}" if frame.get("camera") else frame["id"]
+        sheet[y + thumb_h:y + cell_h, x:x + thumb_w] = label_image(label, thumb_w)
+        layout.append({"id": label, "x": x, "y": y, "width": thumb_w, "height": thumb_h})
     info = PngImagePlugin.PngInfo()
     info.add_text("Title", f"{dataset['name']}: {len(chosen)} of {len(frames)} frames")
     info.add_text("Software", "omnisynth")
