@@ -16,6 +16,7 @@ render/dataset_card.py) and, unless ``--overwrite``, no dataset or frames of ano
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -274,14 +275,17 @@ def remove_stale_frames(out: Path, key: str, frame_keys: set[str],
                         cameras: tuple[str, ...] = ONE_CAMERA) -> int:
     """For ``--overwrite``: delete dataset.json unless it is this run's, and every frame file
     that is not a frame of this run (other key, or beyond this run's frames; ``frame_keys``
-    as :func:`complete_frame` takes them)."""
+    as :func:`complete_frame` takes them), also in the frame folders of another layout (an
+    earlier rig's camera folders, the one-camera subfolders under a rig's run: see
+    :func:`_other_layouts`), whose emptied folders go too."""
     finished = out / "dataset.json"
     if finished.exists() or finished.is_symlink():
         record = read_record(finished, MAX_DATASET_JSON_BYTES)
         if not (isinstance(record, dict) and record.get("run_key") == key):
             finished.unlink()  # a link itself, never what it points to
     removed = 0
-    for camera in cameras:
+    others = _other_layouts(out, cameras)
+    for camera in (*cameras, *others):
         prefix = f"{camera}/" if camera else ""
         for sub in SUBFOLDERS:
             folder = out / prefix / sub if prefix else out / sub
@@ -295,7 +299,27 @@ def remove_stale_frames(out: Path, key: str, frame_keys: set[str],
                 if prefix + frame_id not in frame_keys or _sidecar_key(sidecar) != key:
                     f.unlink(missing_ok=True)
                     removed += 1
+    for camera in others:  # emptied: gone (a folder still holding anything stays)
+        for folder in (*frame_folders(out, (camera,)), *((out / camera,) if camera else ())):
+            with contextlib.suppress(OSError):
+                folder.rmdir()
     return removed
+
+
+def _other_layouts(out: Path, cameras: tuple[str, ...]) -> list[str]:
+    """Frame folders in ``out`` that the writer made for another run's cameras (as
+    ``cameras`` names them): the one-camera subfolders ("") beside a rig's run, and every
+    folder, not a link, holding only the writer's subfolders with ``frames/`` among them (an
+    earlier rig's camera)."""
+    others = [] if "" in cameras else [""]
+    for entry in sorted(out.iterdir()):
+        if (entry.name in cameras or entry.name in _OURS_AT_TOP or entry.name in CARD_FILES
+                or entry.is_symlink() or not entry.is_dir()):
+            continue
+        names = {e.name for e in entry.iterdir()}
+        if "frames" in names and names <= set(SUBFOLDERS):
+            others.append(entry.name)
+    return others
 
 
 def open_folder(out: Path, key: str, overwrite: bool,

@@ -156,3 +156,209 @@ def test_response_curve_and_seeded_noise():
     expected_std = np.sqrt(0.2 / 1000 + (5 / 1000) ** 2) * 255
     assert abs(a.astype(float).std() - expected_std) < 0.05 * expected_std
     assert abs(a.astype(float).mean() - 0.2 * 255) < 0.5
+
+
+# ---------------------------------------------------------------------------------------------
+# rigs (issue 22): one folder per camera, frames pose-major, each camera's random stream
+# ---------------------------------------------------------------------------------------------
+
+
+def _rig_spec(**changes):
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_cameras import rig_data
+
+    return parse_spec(rig_data(**changes))
+
+
+@pytest.fixture(scope="module")
+def rig_base(tmp_path_factory, mitsuba_llvm):
+    """tests/render/test_spec_cameras.py's two-camera rig (64x48 and 48x40), 2 poses, 1 spp."""
+    out = tmp_path_factory.mktemp("rig") / "ds"
+    write_dataset(_rig_spec(), out)
+    return out
+
+
+@pytest.fixture
+def rig(rig_base, tmp_path):
+    import shutil
+
+    out = tmp_path / "rig"
+    shutil.copytree(rig_base, out)
+    return out
+
+
+def _mtimes(root):
+    return {p.relative_to(root).as_posix(): p.stat().st_mtime_ns for p in root.rglob("*")
+            if p.is_file()}
+
+
+def test_a_rig_dataset_has_one_folder_per_camera_and_pose_major_frames(rig_base):
+    from PIL import Image
+
+    from omnisynth.validate.dataset.verify import verify_dataset
+
+    data = json.loads((rig_base / "dataset.json").read_text())
+    assert sorted(p.name for p in rig_base.iterdir()) == [
+        "README.md", "contact_sheet.png", "dataset.json", "left", "right"]  # no images/ at top
+    for camera in ("left", "right"):
+        assert sorted(p.name for p in (rig_base / camera).iterdir()) == ["exr", "frames",
+                                                                         "images"]
+        for sub, ext in (("images", "png"), ("exr", "exr"), ("frames", "json")):
+            assert sorted(p.name for p in (rig_base / camera / sub).iterdir()) == [
+                f"0000.{ext}", f"0001.{ext}"]
+    assert [(f["camera"], f["id"]) for f in data["frames"]] == [
+        ("left", "0000"), ("right", "0000"), ("left", "0001"), ("right", "0001")]
+    rig_record = {c["name"]: c for c in data["rig"]["cameras"]}
+    assert list(rig_record) == ["left", "right"] and data["camera"] == rig_record["left"]["camera"]
+    assert all(c["folder"] == c["name"] for c in rig_record.values())
+    for frame in data["frames"]:
+        camera = rig_record[frame["camera"]]
+        assert frame["image"] == f"{frame['camera']}/images/{frame['id']}.png"
+        assert frame["exr"] == f"{frame['camera']}/exr/{frame['id']}.exr"
+        assert np.allclose(np.array(frame["T_world_rig"]) @ np.array(camera["T_rig_cam"]),
+                           frame["T_world_cam"], atol=1e-12)
+        with Image.open(rig_base / frame["image"]) as img:
+            assert img.size == (camera["camera"]["width"], camera["camera"]["height"])
+        assert read_exr(rig_base / frame["exr"])["R"].shape == (camera["camera"]["height"],
+                                                                camera["camera"]["width"])
+        sidecar = json.loads((rig_base / frame["camera"] / "frames" /
+                              f"{frame['id']}.json").read_text())
+        assert {k: v for k, v in sidecar.items() if k not in ("sha256", "run_key")} == frame
+    same_pose = [f["T_world_rig"] for f in data["frames"] if f["id"] == "0001"]
+    assert same_pose[0] == same_pose[1]  # both cameras of a pose share the rig's pose
+    assert verify_dataset(rig_base) == []
+
+
+def test_a_rig_resumes_only_the_frame_whose_file_was_deleted(rig):
+    (rig / "right" / "frames" / "0001.json").unlink()
+    before = _mtimes(rig)
+    statuses = []
+    write_dataset(_rig_spec(), rig,
+                  progress=lambda done, total, status: statuses.append((status, total)))
+    assert statuses == [("started", 4)] + [("skipped", 4)] * 3 + [("rendered", 4)]
+    after = _mtimes(rig)
+    changed = {name for name in before if after.get(name) != before[name]}
+    records = {"dataset.json", "README.md", "contact_sheet.png"}  # rewritten when they differ
+    assert changed - records == {"right/images/0001.png", "right/exr/0001.exr"}
+    assert after["right/frames/0001.json"]  # written again
+
+
+def test_overwrite_removes_the_frames_of_a_camera_the_new_rig_lacks(rig):
+    from tests.render.test_spec_cameras import LEFT
+
+    with pytest.raises(Exception, match=r"right"):  # without --overwrite: refused, untouched
+        write_dataset(_rig_spec(cameras=[LEFT]), rig)
+    assert (rig / "right" / "images" / "0000.png").is_file()
+    write_dataset(_rig_spec(cameras=[LEFT], count=1), rig, overwrite=True)
+    assert not (rig / "right").exists()  # its frames removed, then its emptied folders
+    assert sorted(p.relative_to(rig).as_posix() for p in (rig / "left").rglob("*.*")) == [
+        "left/exr/0000.exr", "left/frames/0000.json", "left/images/0000.png"]
+    write_dataset(_rig_spec(cameras=[LEFT], count=1), rig)  # resumable without --overwrite
+
+
+def test_overwrite_between_one_camera_and_a_rig_leaves_no_stale_frames(tmp_path, mitsuba_llvm):
+    from omnisynth.render.spec import parse_spec
+    from omnisynth.validate.dataset.verify import verify_dataset
+    from tests.render.test_spec_cameras import one_camera_data
+
+    out = tmp_path / "ds"
+    one = parse_spec({**one_camera_data(), "views": {**one_camera_data()["views"], "count": 1}})
+    write_dataset(one, out)
+    write_dataset(_rig_spec(count=1), out, overwrite=True)
+    assert not any((out / sub).exists() for sub in ("images", "exr", "frames"))
+    assert verify_dataset(out) == []
+    write_dataset(one, out, overwrite=True)  # and back
+    assert not (out / "left").exists() and not (out / "right").exists()
+    assert verify_dataset(out) == []
+
+
+@pytest.mark.parametrize("where", ["left/notes.txt", "left/images/notes.txt",
+                                   "right/frames/x.json"])
+def test_a_foreign_file_in_a_camera_folder_is_refused(rig, where):
+    (rig / where).write_text("mine")
+    before = _mtimes(rig)
+    with pytest.raises(Exception, match=where.replace(".", r"\.")) as err:
+        write_dataset(_rig_spec(), rig)
+    assert "did not write" in str(err.value) and "\n" not in str(err.value)
+    assert _mtimes(rig) == before
+
+
+def test_a_locked_rig_folder_is_refused(rig):
+    import subprocess
+    import sys
+
+    from omnisynth.core.locking import FolderLockedError
+
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import time; from omnisynth.core import locking; "
+         f"locking.acquire({str(rig)!r}); locking.record_writer({str(rig)!r}); "
+         "print('held', flush=True); time.sleep(60)"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        (rig / "right" / "frames" / "0001.json").unlink()  # something to do
+        before = _mtimes(rig)
+        with pytest.raises(FolderLockedError, match=str(holder.pid)):
+            write_dataset(_rig_spec(), rig)
+        assert _mtimes(rig) == before
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_frames_n_counts_rig_poses(tmp_path, mitsuba_llvm):
+    data = write_dataset(_rig_spec(count=3), tmp_path / "ds", frame_limit=2)
+    assert [(f["camera"], f["id"]) for f in data["frames"]] == [
+        ("left", "0000"), ("right", "0000"), ("left", "0001"), ("right", "0001")]
+
+
+def test_each_camera_of_a_pose_has_its_own_noise_stream(rig_base):
+    from PIL import Image
+
+    from omnisynth.render.exr import read_exr_rgb
+
+    spec = _rig_spec()
+    for frame in json.loads((rig_base / "dataset.json").read_text())["frames"]:
+        ordinal = ["left", "right"].index(frame["camera"])
+        index = int(frame["id"])
+        rgb = read_exr_rgb(rig_base / frame["exr"])[1]
+        png = np.asarray(Image.open(rig_base / frame["image"]))
+
+        def noisy(stream, rgb=rgb):
+            return apply_response(rgb, spec.response, np.random.default_rng([spec.seed, stream]))
+
+        assert np.array_equal(noisy(index * 2 + ordinal), png)  # render.scene.frame_stream
+        if ordinal:  # the pose's index alone (the first camera's stream) is another draw
+            assert not np.array_equal(noisy(index), png)
+
+
+def test_a_one_camera_spec_keeps_its_layout_streams_and_run_key(tmp_path, mitsuba_llvm,
+                                                                 monkeypatch):
+    from omnisynth.render import dataset_format
+    from omnisynth.render.scene import build_frames
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_cameras import one_camera_data
+
+    spec = parse_spec(one_camera_data())
+    frames = build_frames(spec)
+    assert [f.stream for f in frames] == [f.index for f in frames]  # the stream before rigs
+    assert [f.key for f in frames] == ["0000", "0001"]
+    real_dumps = dataset_format.json.dumps
+
+    def payload(rig_spec):
+        """The object run_key hashes (json.dumps's argument) for ``rig_spec``."""
+        seen = []
+        monkeypatch.setattr(dataset_format.json, "dumps",
+                            lambda obj, **kw: seen.append(obj) or real_dumps(obj, **kw))
+        dataset_format.run_key(rig_spec, {"omnisynth": "x"}, [f.T_world_cam for f in frames])
+        monkeypatch.undo()
+        return seen[-1]
+
+    assert "rig" not in payload(spec) and "camera" in payload(spec)  # the key's old payload
+    assert [c["name"] for c in payload(_rig_spec())["rig"]] == ["left", "right"]
+    data = write_dataset(spec, tmp_path / "one")
+    assert "rig" not in data
+    for frame in data["frames"]:
+        assert "camera" not in frame and "T_world_rig" not in frame
+        assert (frame["image"], frame["exr"]) == (f"images/{frame['id']}.png",
+                                                  f"exr/{frame['id']}.exr")
+        assert (tmp_path / "one" / "frames" / f"{frame['id']}.json").is_file()
