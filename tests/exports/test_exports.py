@@ -266,3 +266,94 @@ def test_every_readme_names_the_final_folder_and_our_own_settings(calib8_dataset
         assert f"In {out.absolute()}" in text and SPLINED_LENSMODEL in text
     if fmt == "euroc":
         assert "--aprilgrid" not in text and "AprilGrids only" in text
+
+
+def test_the_kalibr_camchain_of_a_rig_reads_back_with_every_camera_and_extrinsic(
+        rig_dataset, tmp_path):
+    """Before: camchain-truth.yaml held cam0 alone. Now every camera, T_cn_cnm1 from cam1 on,
+    cam_overlaps and rostopic; read back by our camchain reader (camera_files.kalibr)."""
+    import yaml
+
+    from omnisynth.core.geometry import invert
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.models.camera_files import read_camera_file
+    from tests.exports.test_euroc import export
+
+    out = tmp_path / "kalibr"
+    export(rig_dataset, "kalibr", out)
+    rig = load_dataset(rig_dataset).rig
+    chain = yaml.safe_load((out / "camchain-truth.yaml").read_text())
+    assert list(chain) == ["cam0", "cam1", "cam2"]
+    back = read_camera_file(out / "camchain-truth.yaml")
+    assert back.format == "kalibr" and back.reference == "cam0"
+    raw = json.loads((rig_dataset / "dataset.json").read_text())
+    for k, member in enumerate(rig):
+        name = f"cam{k}"
+        entry = chain[name]
+        assert entry["rostopic"] == f"/{name}/image_raw"
+        assert back.cameras[name].camera.to_dict() == member.camera.to_dict()  # bit for bit
+        # every camera sees the board at every pose of this rig (the frames say so)
+        assert all(any(t["corners_valid"]) for f in raw["frames"] for t in f["targets"])
+        assert entry["cam_overlaps"] == [j for j in range(len(rig)) if j != k]
+        if k == 0:
+            assert "T_cn_cnm1" not in entry
+            continue
+        # X_cn = T_cn_cnm1 X_cnm1 (Kalibr's CameraCalibrator builds camN's pose as
+        # baseline * cam(N-1)'s): the file's numbers are T_cn_rig T_rig_cnm1 exactly as
+        # computed from dataset.json's T_rig_cam, all digits written
+        stated = np.array(entry["T_cn_cnm1"])
+        assert stated.tobytes() == (invert(member.T_rig_cam) @ rig[k - 1].T_rig_cam).tobytes()
+        # and they carry cam(n-1)'s points into camn: X_cn = T_cn_rig X_rig
+        x_prev = np.array([0.3, -0.2, 1.1, 1.0])
+        x_rig = rig[k - 1].T_rig_cam @ x_prev
+        assert np.allclose(stated @ x_prev, invert(member.T_rig_cam) @ x_rig, atol=1e-15)
+        # the reader's pose of camn in cam0's frame: T_cam0_rig T_rig_camn, to the rounding of
+        # two 4x4 products of a rigid inverse (entries <= 1, translations < 0.1 m: < 1e-15)
+        expected = invert(rig[0].T_rig_cam) @ member.T_rig_cam
+        assert np.abs(back.cameras[name].pose - expected).max() < 1e-15
+    readme = (out / "README.txt").read_text()
+    assert "--topics /cam0/image_raw /cam1/image_raw /cam2/image_raw" in readme
+    assert "--models omni-radtan omni-radtan omni-radtan" in readme
+
+
+def test_the_basalt_calibration_of_a_rig_poses_every_camera_in_the_rig(rig_dataset, tmp_path):
+    """basalt's calibration.json of a rig: every camera with T_imu_cam = T_rig_cam (the rig's
+    frame as basalt's IMU frame), read back by our basalt reader."""
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.models.camera_files import read_camera_file
+    from tests.exports.test_euroc import export
+
+    out = tmp_path / "basalt"
+    export(rig_dataset, "basalt", out)
+    rig = load_dataset(rig_dataset).rig
+    stored = json.loads((out / "calibration-truth.json").read_text())["value0"]
+    back = read_camera_file(out / "calibration-truth.json")
+    assert back.format == "basalt" and back.reference == "imu"
+    assert list(back.cameras) == ["cam0", "cam1", "cam2"]
+    for k, member in enumerate(rig):
+        cam = back.cameras[f"cam{k}"]
+        # the translation as stated, bit for bit; the rotation through basalt's quaternion
+        # (one rotation -> quaternion -> rotation round trip: a few ulp)
+        pose = stored["T_imu_cam"][k]
+        assert [pose["px"], pose["py"], pose["pz"]] == member.T_rig_cam[:3, 3].tolist()
+        assert np.abs(cam.pose - member.T_rig_cam).max() < 1e-15
+        # the omnidir cameras become basalt's double sphere: fitted, at the truth's size and
+        # projecting as the truth does (the conversion's own tests bound it; 1e-3 px here)
+        assert cam.camera.MODEL == "ds" and cam.camera.size == member.camera.size
+        grid = member.camera.pixel_grid(8).reshape(-1, 2)
+        rays, ok = member.camera.unproject(grid)
+        px, seen = cam.camera.project(rays[ok])
+        assert seen.all() and np.abs(px - grid[ok]).max() < 1e-3
+    assert "--cam-types ds ds ds" in (out / "README.txt").read_text()
+
+
+@pytest.mark.parametrize("fmt", ["mrcal"])
+def test_a_rig_export_that_cannot_hold_it_is_one_line(rig_dataset, tmp_path, capsys, fmt):
+    """mrcal: the rig's cameras share frame ids, so their images would overwrite one another
+    in images/ (before: the last camera's images under the first's corners)."""
+    out = tmp_path / "x"
+    assert main(["export", str(rig_dataset), "--format", fmt, "--no-verify", "--out",
+                 str(out)]) == 2
+    said = capsys.readouterr().err.strip().splitlines()
+    assert len(said) == 1 and "a rig (cam0, side, small)" in said[0], said
+    assert not out.exists()
