@@ -12,6 +12,10 @@ mrcal      the images and a ``corners.vnl`` (detected or exact corners) for
            ``mrcal-calibrate-cameras``
 =========  ===================================================================================
 
+A rig (dataset.json's ``rig``) is exported whole: ``mav0/camK`` per camera, one topic
+``/camK/image_raw`` per camera, a camchain and a calibration.json of every camera with its
+pose; mrcal's export takes a one-camera dataset and refuses a rig.
+
 Every export is written into a staging folder beside ``--out`` and renamed into place when it
 is complete (``omnisynth.exports.staging``), and writes a ``README.txt`` with the command the
 tool takes on it and how to bring its result back to ``omnisynth validate``.

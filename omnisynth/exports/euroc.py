@@ -29,6 +29,28 @@ truth is the camera (``T_BS`` is the identity); the world frame is
 the dataset's. ``sensor.yaml`` states the camera in Kalibr's omni form (camera_model omni,
 intrinsics [xi, fu, fv, cu, cv], distortion radial-tangential [k1, k2, p1, p2]); EuRoC's own
 files say pinhole, which this camera is not.
+
+A rig (dataset.json's ``rig``; :func:`export_rig`)::
+
+    mav0/cam0 ... mav0/camN/             one folder per rig camera, in the rig's order (its own
+                                         name, such as ``left``, in sensor.yaml's comment)
+        data/<t_ns>.png, data.csv        as above; the cameras of one rig pose share its stamp
+        sensor.yaml                      T_BS = T_rig_cam (the body frame is the rig's:
+                                         X_rig = T_BS X_cam; 16 numbers row-major, all digits),
+                                         the camera in Kalibr's form of its model
+    mav0/state_groundtruth_estimate0/data.csv
+                                         the rig's pose T_world_rig per rig pose
+
+* sensor.yaml's fields as chutsu/yac ``yac/lib/util/euroc.hpp`` @246f792 (euroc_camera_t)
+  reads them: sensor_type, comment, T_BS (rows, cols, data row-major), rate_hz, resolution,
+  camera_model, intrinsics, distortion_model, distortion_coefficients.
+* basalt's EuRoC reader (the file above, @b7e9c2e) sets ``num_cams = 2`` and reads
+  ``mav0/cam0/data.csv``'s names under ``mav0/cam0/data`` and ``mav0/cam1/data``: a rig's
+  cameras must share stamps and file names, which they do; it reads two cameras only.
+* Kalibr's bag creator (@ea2791f) makes ``/camK/image_raw`` of every folder named ``cam...``.
+
+:func:`read_sensor_yaml` and :func:`read_euroc_cameras` read the cameras back (the round trip
+of tests/exports/test_euroc.py: the same cameras and T_BS bit for bit).
 """
 
 from __future__ import annotations

@@ -8,6 +8,10 @@ These are the conventions of Kalibr's own bag creator
 step = width, topic ``/<camfolder>/image_raw``, bag time = stamp). The ROS1 message types
 come from rosbags' ROS1 Noetic type store, whose Image md5 is ROS's own
 (060021388200f6f0f447d0fcd9c64743).
+
+A rig (:func:`export_rig`): one topic per camera, ``/cam0/image_raw`` ... in the rig's order
+(the topics Kalibr's bag creator makes of the EuRoC folders ``camK``), frame_id ``camK``; the
+messages of one rig pose share its stamp and ``seq`` (the pose's index), written pose by pose.
 """
 
 from __future__ import annotations

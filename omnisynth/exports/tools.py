@@ -12,10 +12,18 @@ Kalibr (``kalibr``): ``target.yaml`` and ``camchain-truth.yaml``.
   ``distortion_model: radtan``, ``distortion_coeffs [k1, k2, r1, r2]``, ``resolution [w, h]``,
   ``rostopic``; floats written as floats (Kalibr's reader refuses an int focal length).
 
+A rig's camchain (:func:`rig_camchain`): ``cam0`` ... ``camN`` in the rig's order, each with
+``cam_overlaps`` and ``rostopic`` ``/camK/image_raw``, and from cam1 on ``T_cn_cnm1``: X_cn =
+T_cn_cnm1 X_cnm1 (ConfigReader.py @ea2791f ``setExtrinsicsLastCamToHere``; CameraCalibrator.py
+@7acedda chains camN's pose as ``baselines[N-1] * T_camN-1`` and plots camN at
+``T_cam0_camN-1 * baseline.inverse()``, and saveChainParametersYaml writes cam_overlaps).
+
 basalt (``basalt``): ``aprilgrid.json`` (``tagCols``, ``tagRows``, ``tagSize``,
 ``tagSpacing``, the keys of basalt's ``data/aprilgrid_6x6.json``; basalt has only AprilGrid
 targets) and ``calibration-truth.json``, the true camera in basalt's calibration.json
-(validate/models/camera_files/basalt.py) as double sphere.
+(validate/models/camera_files/basalt.py) as double sphere. A rig's: every camera (as it
+is where basalt has its model, else fitted as double sphere) with ``T_imu_cam`` = T_rig_cam:
+the rig's frame stands for basalt's IMU (body) frame, in which basalt poses its cameras.
 """
 
 from __future__ import annotations
