@@ -268,7 +268,7 @@ def _read_dataset_json(root: Path, problems: list[str]) -> dict[str, Any] | None
         problems.append(f"{root}: not a folder")
         return None
     if not path.is_file():
-        started = [p for p in (root / "frames", *root.glob("*/frames")) if p.is_dir()]
+        started = [p for p in (root / "frames", *sorted(root.glob("*/frames"))) if p.is_dir()]
         if started:
             shown = f"{started[0].relative_to(root).as_posix()}/"
             problems.append(f"{DATASET_JSON}: not found; {shown} exists, so the render did not "
@@ -346,7 +346,7 @@ def _camera_sizes(raw: dict[str, Any], size: Size | None, problems: list[str]
             continue
         if entry.get("folder") != name:
             problems.append(f"{DATASET_JSON}: {where}.folder: {short(entry.get('folder'))}, "
-                            f"but camera {name!r}'s folder is {name!r}")
+                            f"but the folder of camera {name!r} is {name!r}")
         if matrix_of(entry.get("T_rig_cam"), (4, 4)) is None:
             problems.append(f"{DATASET_JSON}: {where}.T_rig_cam: must be a 4x4 array of "
                             "finite numbers")

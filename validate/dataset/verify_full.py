@@ -100,7 +100,7 @@ class FullCheck:
         self.version = version if version in RESPONSE_VERSIONS else RESPONSE_VERSIONS[-1]
         self.images = images
         self.camera = _record_camera(raw.get("camera"), "camera", problems)
-        self.rig = _rig_cameras(raw, self.camera, problems)  # None: one camera
+        self.rig = _rig_cameras(raw, problems)  # None: one camera
         # each frame folder's camera ("" for one camera); None where its record is bad
         self.cameras: dict[str, Any] = ({"": self.camera} if self.rig is None else
                                         {m.name: m.camera for m in self.rig})
@@ -213,14 +213,16 @@ class FullCheck:
             return
         names, theirs = [m.name for m in self.rig], [m.name for m in spec_rig]
         if names != theirs:
-            self.problems.append(f"{DATASET_JSON}: rig.cameras: {', '.join(names)}, but the "
-                                 f"spec's [[cameras]] are {', '.join(theirs)}")
+            self.problems.append(f"{DATASET_JSON}: rig.cameras: {', '.join(names) or 'none'}, "
+                                 f"but the spec's [[cameras]] are {', '.join(theirs)}")
             return
         for k, (mine, spec_member) in enumerate(zip(self.rig, spec_rig, strict=True)):
             where = f"rig.cameras[{k}]"
             if mine.camera is not None:
                 self._compare_cameras(spec_member.camera, mine.camera, f"{where}.camera",
                                       f"spec's cameras[{k}]")
+            if not np.isfinite(mine.T_rig_cam).all():
+                continue  # not a matrix: the quick check said so
             self._close(mine.T_rig_cam.tolist(), spec_member.T_rig_cam, f"{DATASET_JSON}: "
                         f"{where}.T_rig_cam", POSE_ATOL, f"the spec's cameras[{k}] pose")
 
@@ -525,12 +527,13 @@ def _record_camera(record: Any, where: str, problems: list[str]) -> Any | None:
         _unified_forms(record, camera, where, problems)
     else:
         expected, found = set(camera_record(camera)), set(record)
-        if found != expected:
-            extra, missing = sorted(found - expected), sorted(expected - found)
-            problems.append(f"{DATASET_JSON}: {where}: a {model} camera's record has "
-                            + "; ".join(([f"no {', '.join(extra)}"] if extra else [])
-                                        + ([f"{', '.join(missing)} (missing)"] if missing
-                                           else [])))
+        if found - expected:
+            problems.append(f"{DATASET_JSON}: {where}: {', '.join(sorted(found - expected))} "
+                            f"not part of a {model} camera's record (K, D, xi and kalibr are "
+                            "the omnidir model's forms)")
+        if expected - found:
+            problems.append(f"{DATASET_JSON}: {where}: missing "
+                            f"{', '.join(sorted(expected - found))}")
     return camera
 
 
@@ -567,7 +570,7 @@ def _unified_forms(record: dict[str, Any], camera: UnifiedCamera, where: str,
             _same_camera(other, camera, f"{where}.kalibr", problems, where)
 
 
-def _rig_cameras(raw: dict[str, Any], camera: Any, problems: list[str]
+def _rig_cameras(raw: dict[str, Any], problems: list[str]
                  ) -> tuple[RigCamera, ...] | None:
     """dataset.json's ``rig`` cameras (camera None where its record is bad; the structure's
     faults are the quick check's, verify._camera_sizes), each record checked like

@@ -536,3 +536,256 @@ def test_an_unknown_format_version_is_refused(two_frames, version):
     assert problems[0].startswith("dataset.json: format_version: ")
     assert problems[0].endswith("is not a version this omnisynth reads (it reads 1, 2; it "
                                 "writes 2)")
+
+
+# ---------------------------------------------------------------------------------------------
+# rigs (issue 22): every check per camera
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def rig_base(tmp_path_factory, mitsuba_llvm):
+    """tests/render/test_spec_cameras.py's rig: cameras 'left' (64x48) and 'right' (48x40,
+    another pose and intrinsics), 2 poses at 1 spp, with sensor noise (so each PNG depends on
+    its frame's random stream)."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_cameras import rig_data
+
+    out = tmp_path_factory.mktemp("rig") / "ds"
+    write_dataset(parse_spec(rig_data()), out)
+    return out
+
+
+@pytest.fixture
+def rig(rig_base, tmp_path):
+    out = tmp_path / "rig"
+    shutil.copytree(rig_base, out)
+    return out
+
+
+def test_a_fresh_rig_dataset_passes_every_check(rig_base):
+    raw = json.loads((rig_base / "dataset.json").read_text())
+    assert [c["camera"]["width"] for c in raw["rig"]["cameras"]] == [64, 48]  # two sizes
+    assert raw["response"]["noise"] is not None
+    assert verify_dataset(rig_base) == []
+    assert verify_dataset(rig_base, full=False) == []
+    assert verify_dataset(rig_base, workers=3) == []
+    verify_inputs(rig_base)
+
+
+def _problems_of(root, change=None, full=True):
+    if change is not None:
+        _edit(root, change)
+    return verify_dataset(root, full=full)
+
+
+def _swap_frames(raw):
+    raw["frames"][0], raw["frames"][1] = raw["frames"][1], raw["frames"][0]
+
+
+def _shift_rig_pose(raw):
+    raw["frames"][1]["T_world_rig"][0][3] += 1e-3
+
+
+def _shift_camera_pose(raw):
+    raw["rig"]["cameras"][1]["T_rig_cam"][0][3] += 1e-3
+
+
+def _edit_rig_focal(raw):
+    camera = raw["rig"]["cameras"][1]["camera"]
+    camera["parameters"]["fu"] = camera["K"][0][0] = camera["kalibr"]["intrinsics"][1] = 66.0
+
+
+def _edit_first_camera_record(raw):
+    raw["camera"]["parameters"]["fu"] = raw["camera"]["K"][0][0] = 88.0
+    raw["camera"]["kalibr"]["intrinsics"][1] = 88.0
+
+
+def _edit_spec_camera(raw):
+    raw["spec"]["cameras"][1]["fv"] = 73.0
+
+
+RIG_EDITS = [
+    ("camera-unknown", lambda raw: raw["frames"][1].__setitem__("camera", "middle"),
+     ["dataset.json: frames[1].camera: must name one of the rig's cameras ('left', 'right'), "
+      "got 'middle'"]),
+    ("camera-missing", lambda raw: raw["frames"][2].pop("camera"),
+     ["dataset.json: frames[2].camera: must name one of the rig's cameras"]),
+    ("same-camera-twice", lambda raw: raw["frames"][1].__setitem__("camera", "left"),
+     ["dataset.json: frames[1].id: '0000' appears twice for camera 'left'",
+      "dataset.json: frames[1] (left/0000).image: 'right/images/0000.png', but frame "
+      "left/0000's image is left/images/0000.png"]),
+    ("image-of-another-camera", lambda raw: raw["frames"][1].__setitem__(
+        "image", "left/images/0000.png"),
+     ["dataset.json: frames[1] (right/0000).image: 'left/images/0000.png', but frame "
+      "right/0000's image is right/images/0000.png",
+      "left/images/0000.png: 64x48 pixels, the camera's size is 48x40"]),
+    ("one-camera-name", lambda raw: raw["frames"][3].__setitem__("exr", "exr/0001.exr"),
+     ["dataset.json: frames[3] (right/0001).exr: 'exr/0001.exr', but frame right/0001's exr "
+      "is right/exr/0001.exr"]),
+    ("out-of-order", _swap_frames,
+     ["dataset.json: frames[0] (right/0000).camera: the spec's frame 0 is 'left/0000' (frames "
+      "missing or out of order)"]),
+    ("a-camera-of-the-last-pose-dropped", lambda raw: raw["frames"].pop(),
+     ["dataset.json: frames: 3 frames is not a whole number of rig poses (each pose has 2 "
+      "cameras)"]),
+    ("rig-pose", _shift_rig_pose,
+     ["dataset.json: frames[1] (right/0000).T_world_rig: differs from the spec's pose"]),
+    ("rig-camera-pose", _shift_camera_pose,
+     ["dataset.json: rig.cameras[1].T_rig_cam: differs from the spec's cameras[1] pose"]),
+    ("rig-camera-focal", _edit_rig_focal,
+     ["dataset.json: rig.cameras[1].camera.fu: 66.0, but the spec's cameras[1] at 48x40 has "
+      "65.0", "dataset.json: run_key: does not match"]),
+    ("camera-is-not-the-first", _edit_first_camera_record,
+     ["dataset.json: camera.K[0][0]: 88.0, unlike rig.cameras[0].camera (the first "
+      "camera's record)", "dataset.json: run_key: does not match"]),
+    ("rig-camera-forms", lambda raw: raw["rig"]["cameras"][1]["camera"]["K"][1].__setitem__(
+        1, 70.0),
+     ["dataset.json: rig.cameras[1].camera.K/D/xi: gives fv = 70.0, but "
+      "rig.cameras[1].camera.parameters.fv is 72.0"]),
+    ("rig-camera-size", lambda raw: raw["rig"]["cameras"][1]["camera"].__setitem__(
+        "width", 64),
+     ["dataset.json: rig.cameras[1].camera.width: 64, but "
+      "rig.cameras[1].camera.parameters.width is 48",
+      "right/images/0000.png: 48x40 pixels, the camera's size is 64x40"]),
+    ("spec-camera", _edit_spec_camera,
+     ["dataset.json: rig.cameras[1].camera.fv: 72.0, but the spec's cameras[1] at 48x40 has "
+      "73.0", "dataset.json: run_key: does not match"]),
+    ("rig-dropped", lambda raw: raw.pop("rig"),
+     ["dataset.json: frames[0].camera: a one-camera dataset's frames name no camera",
+      "dataset.json: rig: missing, but the spec has [[cameras]] (a rig)"]),
+    ("rig-name-reserved", lambda raw: raw["rig"]["cameras"][1].__setitem__("name", "images"),
+     ["dataset.json: rig.cameras[1].name: 'images' is not a camera folder"]),
+    ("rig-names-twice", lambda raw: raw["rig"]["cameras"][1].__setitem__("name", "left"),
+     ["dataset.json: rig.cameras[1].name: 'left' names another camera too"]),
+    ("rig-folder", lambda raw: raw["rig"]["cameras"][1].__setitem__("folder", "cam1"),
+     ["dataset.json: rig.cameras[1].folder: 'cam1', but the folder of camera 'right' is "
+      "'right'"]),
+    ("rig-T-garbage", lambda raw: raw["rig"]["cameras"][0].__setitem__("T_rig_cam", "eye"),
+     ["dataset.json: rig.cameras[0].T_rig_cam: must be a 4x4 array of finite numbers"]),
+    ("rig-not-an-object", lambda raw: raw.__setitem__("rig", []),
+     ["dataset.json: rig: must be an object, got a list"]),
+    ("rig-no-cameras", lambda raw: raw["rig"].__setitem__("cameras", []),
+     ["dataset.json: rig.cameras: must list 1 to 16 cameras, got 0"]),
+    ("rig-model", lambda raw: raw["rig"]["cameras"][1]["camera"].__setitem__("model", "kb4"),
+     ["dataset.json: rig.cameras[1].camera.parameters: unknown key(s)"]),
+    ("rig-model-unknown", lambda raw: raw["rig"]["cameras"][1]["camera"].__setitem__(
+        "model", "fisheye"),
+     ["dataset.json: rig.cameras[1].camera.model: must be one of omnidir"]),
+]
+
+
+@pytest.mark.parametrize(("change", "expected"), [e[1:] for e in RIG_EDITS],
+                         ids=[e[0] for e in RIG_EDITS])
+def test_an_edited_rig_dataset_fails_with_lines_naming_the_camera(rig, change, expected):
+    problems = _problems_of(rig, change)
+    for line in expected:
+        assert any(p.startswith(line) for p in problems), (line, problems)
+    with pytest.raises(ValidationError, match="failed verification"):
+        verify_inputs(rig)  # the records' check sees every one of them
+
+
+def test_a_png_of_another_camera_fails_its_header_check(rig):
+    shutil.copy(rig / "left/images/0001.png", rig / "right/images/0001.png")
+    _relist(rig, "right/images/0001.png")
+    line = "right/images/0001.png: 64x48 pixels, the camera's size is 48x40"
+    assert verify_dataset(rig, full=False) == [line]
+    assert verify_dataset(rig) == [line]
+
+
+def test_an_exr_of_another_camera_fails_the_size_check(rig):
+    shutil.copy(rig / "left/exr/0000.exr", rig / "right/exr/0000.exr")
+    _relist(rig, "right/exr/0000.exr")
+    line = "right/exr/0000.exr: 64x48 pixels, the camera's size is 48x40"
+    assert verify_dataset(rig, full=False) == [line]
+    assert any(p.startswith("right/exr/0000.exr: layer(s) ") and "48x40" in p
+               for p in verify_dataset(rig))
+
+
+def test_each_camera_has_its_own_valid_mask(rig):
+    path = rig / "right/exr/0001.exr"
+    layers = read_exr(path)
+    layers["valid"][0, 0] = 1.0 - layers["valid"][0, 0]
+    write_exr(path, layers)
+    _relist(rig, "right/exr/0001.exr")
+    assert verify_dataset(rig) == [
+        "right/exr/0001.exr: valid layer differs from the camera's validity mask at 1 pixel(s)"]
+
+
+def test_the_png_noise_is_the_frames_own_stream(rig):
+    """right/0001's PNG re-made from its EXR with the noise of the pose's index (the first
+    camera's stream, what a verifier ignoring the rig would expect) is refused."""
+    from omnisynth.render.exr import read_exr_rgb
+    from omnisynth.render.response import apply_response
+    from omnisynth.render.spec import parse_spec
+
+    raw = json.loads((rig / "dataset.json").read_text())
+    spec = parse_spec(raw["spec"])
+    rgb = read_exr_rgb(rig / "right/exr/0001.exr")[1]
+    for stream, ok in ((1 * 2 + 1, True), (1, False)):  # frame_stream(1, 1, 2) = 3
+        png = apply_response(rgb, spec.response, np.random.default_rng([spec.seed, stream]))
+        Image.fromarray(png).save(rig / "right/images/0001.png")
+        _relist(rig, "right/images/0001.png")
+        problems = verify_dataset(rig)
+        if ok:
+            assert problems == []
+        else:
+            assert [p.split(" (")[0] for p in problems] == [
+                "right/images/0001.png: is not the camera response of right/exr/0001.exr's "
+                "R, G, B"]
+
+
+def test_an_unfinished_rig_render_says_resume(rig):
+    (rig / "dataset.json").unlink()
+    problems = verify_dataset(rig)
+    assert len(problems) == 1 and "left/frames/ exists" in problems[0]
+    assert "run the same render command again" in problems[0]
+
+
+def test_a_one_camera_frame_naming_a_camera_or_a_rig_pose_is_refused(two_frames):
+    def change(raw):
+        raw["frames"][0]["camera"] = "left"
+        raw["frames"][1]["T_world_rig"] = raw["frames"][1]["T_world_cam"]
+    problems = _problems_of(two_frames, change)
+    assert problems == [
+        "dataset.json: frames[0].camera: a one-camera dataset's frames name no camera (there "
+        "is no rig), got 'left'",
+        "dataset.json: frames[1] (0001).T_world_rig: a one-camera dataset's frames have none "
+        "(there is no rig)"]
+
+
+def test_a_rig_dataset_of_the_first_poses_verifies(tmp_path, mitsuba_llvm):
+    """``render --frames 1`` of a 3-pose rig: both cameras of the first pose, verified."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_cameras import rig_data
+
+    out = tmp_path / "ds"
+    write_dataset(parse_spec(rig_data(count=3)), out, frame_limit=1)
+    assert verify_dataset(out) == []
+
+
+def test_a_rig_with_a_kb4_camera_verifies_and_its_record_is_checked(tmp_path, mitsuba_llvm):
+    """A kb4 camera (render/sensor.py renders every registry model) beside an omnidir one:
+    its record has no K/D/xi, its truth and valid mask are the kb4 model's, and an edited k1
+    is caught against the spec."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_cameras import LEFT, rig_data
+
+    fish = {"name": "fish", "model": "kb4", "width": 48, "height": 40, "fx": 14.3, "fy": 14.3,
+            "cx": 23.5, "cy": 19.5, "k1": 0.0083, "k2": 0.0012, "k3": -0.0004, "k4": 3e-5,
+            "position": [0.064, 0.0, 0.0]}  # tests/render/cameras' kb4-monotonic, scaled
+    out = tmp_path / "ds"
+    write_dataset(parse_spec(rig_data([LEFT, fish])), out)
+    raw = json.loads((out / "dataset.json").read_text())
+    record = raw["rig"]["cameras"][1]["camera"]
+    assert record["model"] == "kb4" and "K" not in record and "kalibr" not in record
+    assert verify_dataset(out) == []
+    verify_inputs(out)
+    _edit(out, lambda raw: raw["rig"]["cameras"][1]["camera"]["parameters"].__setitem__(
+        "k1", 0.009))
+    problems = verify_dataset(out)
+    assert problems[0] == ("dataset.json: rig.cameras[1].camera.k1: 0.009, but the spec's "
+                           "cameras[1] at 48x40 has 0.0083")
