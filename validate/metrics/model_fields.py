@@ -1,5 +1,5 @@
 """What a recovered camera of any model reports: its parameters and its errors against the
-(unified-model) truth.
+truth (of any model: the unified one for most datasets, a rig's cameras any).
 
 A calibrator's camera is a :class:`~omnisynth.render.cameras.UnifiedCamera` (ours,
 cv2.omnidir), another registry model (``kb4`` from cv2.fisheye, ``pinhole_radtan8`` from
@@ -63,14 +63,15 @@ def centre_and_slope(camera: object) -> tuple[np.ndarray, np.ndarray]:
     return uv[0], np.array([uv[1, 0] - uv[0, 0], uv[2, 1] - uv[0, 1]]) / d
 
 
-def parameter_errors(camera: object, truth: UnifiedCamera) -> dict[str, float]:
+def parameter_errors(camera: object, truth: object) -> dict[str, float]:
     """Errors against the truth (see the module docstring): every unified parameter between
-    unified cameras, and for every model ``u0``, ``v0`` (pixels) and
-    ``centre_slope_relative``."""
-    out: dict[str, float] = unified_errors(camera, truth) if has_xi(camera) else {}
+    unified cameras, and for every model (the truth's too: a rig's cameras may be of any
+    model) ``u0``, ``v0`` (pixels) and ``centre_slope_relative``."""
+    both_unified = has_xi(camera) and has_xi(truth)
+    out: dict[str, float] = unified_errors(camera, truth) if both_unified else {}
     centre, slope = centre_and_slope(camera)
     true_centre, true_slope = centre_and_slope(truth)
-    if not has_xi(camera):
+    if not both_unified:
         out["u0"] = float(centre[0] - true_centre[0])
         out["v0"] = float(centre[1] - true_centre[1])
     out["centre_slope_relative"] = float(np.mean((slope - true_slope) / true_slope))

@@ -24,7 +24,7 @@ import numpy as np
 
 from omnisynth.core import workers
 from omnisynth.core.reporting import fmt, markdown_table, pyplot, save_figure, write_json
-from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.render.cameras import CameraModelBase
 from omnisynth.validate.calibrators import registry
 from omnisynth.validate.dataset.load import Dataset
 from omnisynth.validate.metrics import model_fields
@@ -160,9 +160,7 @@ def markdown(report: dict[str, Any]) -> str:
              f"Dataset `{report['dataset']['path']}`: {report['dataset']['views']} target views, "
              f"corners from **{report['observations']['source']}** "
              f"({report['observations']['views']} views used).", "", "## Ground truth", "",
-             *markdown_table(["xi", "fu", "fv", "u0", "v0", "s", "D"],
-                             [[str(t[k]) for k in ("xi", "fu", "fv", "u0", "v0", "s", "D")]]),
-             ""]
+             *_truth_table(t), ""]
     if report["detection"]:
         lines += _detection_section(report["detection"])
     entries = {**report["calibrations"], **{f"result: {k}": v for k, v in
@@ -185,6 +183,16 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _truth_table(truth: dict[str, Any]) -> list[str]:
+    """The true camera's parameters: xi, fu, fv, u0, v0, s, D for the unified model (as
+    before), every parameter by name for another registry model (a rig's camera)."""
+    keys = ("xi", "fu", "fv", "u0", "v0", "s", "D")
+    if all(k in truth for k in keys):
+        return markdown_table(list(keys), [[str(truth[k]) for k in keys]])
+    names = [k for k in truth if k != "model"]
+    return markdown_table(["model", *names], [[str(truth[k]) for k in ("model", *names)]])
+
+
 def _times_line(timings: dict[str, Any]) -> str:
     """Where the validation's time went (seconds, wall; each figure's own drawing time)."""
     parts = [f"{label} {timings[key]:.2f} s" for key, label in (
@@ -196,7 +204,7 @@ def _times_line(timings: dict[str, Any]) -> str:
                                                   else "") + "."
 
 
-def residuals_figure(path: Path, truth: UnifiedCamera, results: dict[str, CalibrationResult],
+def residuals_figure(path: Path, truth: CameraModelBase, results: dict[str, CalibrationResult],
                      corner_residuals: dict[str, list[tuple[np.ndarray, ...]]]) -> str:
     """Reprojection residuals over the image (arrows, scaled), one panel per calibrator
     (``corner_residuals``: :func:`residuals` by name)."""
@@ -225,7 +233,7 @@ def residuals_figure(path: Path, truth: UnifiedCamera, results: dict[str, Calibr
     return save_figure(fig, path)
 
 
-def error_vs_angle_figure(path: Path, truth: UnifiedCamera, diffs: dict[str, dict],
+def error_vs_angle_figure(path: Path, truth: CameraModelBase, diffs: dict[str, dict],
                           corner_residuals: dict[str, list[tuple[np.ndarray, ...]]]) -> str:
     """Projection difference (mean per angle bin) and corner residuals (:func:`residuals` by
     name) against the angle from the optical axis."""
@@ -268,14 +276,19 @@ def radial_curve(camera: object, theta: np.ndarray) -> np.ndarray:
     return np.where(valid[1:], uv[1:, 0] - uv[0, 0], np.nan)
 
 
-def r_theta_figure(path: Path, truth: UnifiedCamera, results: dict[str, CalibrationResult]
+def r_theta_figure(path: Path, truth: CameraModelBase, results: dict[str, CalibrationResult]
                    ) -> str:
     """The true and recovered radial curves, and their difference."""
     plt = pyplot()
     fig, (ax, ax_diff) = plt.subplots(1, 2, figsize=(11, 4.3))
-    theta = np.linspace(0, truth.max_theta * 0.999, 400)
+    if model_fields.has_xi(truth):
+        theta = np.linspace(0, truth.max_theta * 0.999, 400)
+        label = f"truth (xi={truth.xi})"
+    else:  # another model (a rig's camera): as far as the image sees
+        theta = np.linspace(0, math.radians(truth.seen_field_of_view()[0] / 2), 400)
+        label = f"truth ({truth.MODEL})"
     true_r = radial_curve(truth, theta)
-    ax.plot(np.degrees(theta), true_r, "k", lw=2.5, label=f"truth (xi={truth.xi})")
+    ax.plot(np.degrees(theta), true_r, "k", lw=2.5, label=label)
     for name, result in results.items():
         r = radial_curve(result.camera, theta)
         shown = (f"xi={result.camera.xi:.3f}" if model_fields.has_xi(result.camera)
@@ -297,7 +310,7 @@ def r_theta_figure(path: Path, truth: UnifiedCamera, results: dict[str, Calibrat
     return save_figure(fig, path)
 
 
-def xi_profile_figure(path: Path, truth: UnifiedCamera | None,
+def xi_profile_figure(path: Path, truth: CameraModelBase | None,
                       results: dict[str, CalibrationResult]) -> str:
     """Reprojection RMS against a fixed xi, the other parameters re-fitted (the true xi
     marked where there is a truth)."""
@@ -306,7 +319,7 @@ def xi_profile_figure(path: Path, truth: UnifiedCamera | None,
     for name, result in results.items():
         for kind, p in result.profiles.items():
             ax.semilogy(p.xi, p.rms_px, marker="o", ms=3, label=f"{name}: {kind}")
-    if truth is not None:
+    if truth is not None and model_fields.has_xi(truth):
         ax.axvline(truth.xi, color="k", lw=1, ls=":", label="true xi")
     ax.set_xlabel("xi (fixed)")
     ax.set_ylabel("reprojection RMS (px), other parameters re-fitted")
