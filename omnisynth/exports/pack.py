@@ -38,7 +38,7 @@ from typing import IO, Any
 
 from omnisynth.core import faults
 from omnisynth.core.reporting import OutputFolderError
-from omnisynth.validate.dataset.archive import ARCHIVE_SUFFIXES, archive_suffix
+from omnisynth.validate.dataset.archive import ARCHIVE_SUFFIXES, archive_suffix, frame_sidecar
 from omnisynth.validate.dataset.pack_manifest import (
     LEAVABLE,
     PACK_JSON,
@@ -190,7 +190,7 @@ def _members(dataset: Path, raw: dict[str, Any], raw_bytes: bytes, without: tupl
     in_frames: set[str] = set()
     for k, frame in enumerate(raw["frames"]):
         group = []
-        sidecar = f"frames/{frame['id']}.json"
+        sidecar = frame_sidecar(frame)  # frames/ID.json, cam0/frames/ID.json for a rig
         for name in (frame["exr"], sidecar, frame["image"]):
             in_frames.add(name)
             if name in left_out:

@@ -26,8 +26,10 @@ import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
+from typing import Any
 
 from omnisynth.core.reporting import one_line
+from omnisynth.render.dataset_format import frame_paths
 from omnisynth.validate.dataset.pack_manifest import PACK_JSON, read_left_out
 from omnisynth.validate.dataset.problems import DATASET_JSON, inside_folder
 from omnisynth.validate.dataset.verify import verify_dataset
@@ -175,12 +177,23 @@ def _dataset_json(root: Path) -> dict | None:
     return raw
 
 
+def frame_sidecar(frame: Any) -> str | None:
+    """The writer's resume record of a dataset.json frame entry, ``frames/ID.json``
+    (``cam0/frames/ID.json`` for a rig's camera ``cam0``: render.dataset_format.frame_paths);
+    None for an entry without a string id and camera."""
+    if not isinstance(frame, dict) or not isinstance(frame.get("id"), str):
+        return None
+    camera = frame.get("camera", "")
+    if not isinstance(camera, str):
+        return None
+    return frame_paths(f"{camera}/" if camera else "", frame["id"])["sidecar"]
+
+
 def _check_members(raw: dict, unpacked: set[str], check: ArchiveCheck) -> None:
     """Every file member is a file of the dataset: dataset.json, pack.json, a listed file or
-    a frame's sidecar (frames/ID.json)."""
+    a frame's sidecar (:func:`frame_sidecar`)."""
     ours = {DATASET_JSON, PACK_JSON, *raw["files"]}
-    ours |= {f"frames/{f['id']}.json" for f in raw["frames"]
-             if isinstance(f, dict) and isinstance(f.get("id"), str)}
+    ours |= {name for name in map(frame_sidecar, raw["frames"]) if name is not None}
     for name in sorted(unpacked - ours):
         check.problems.append(f"{check.top}/{name}: not part of the dataset (dataset.json "
                               "does not list it)")

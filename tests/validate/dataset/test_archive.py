@@ -128,3 +128,25 @@ def test_an_empty_archive_holds_no_dataset(tmp_path):
     assert verify_archive(empty).problems == ["empty.tar: an empty archive (no dataset folder "
                                               "in it)"]
     assert json.dumps(verify_archive(empty).notes) == "[]"
+
+
+def test_a_rig_pack_holds_every_cameras_sidecars_and_verifies(tmp_path, mitsuba_llvm):
+    """A rig's frames' resume records are ``cam/frames/ID.json``: packed (so a render can
+    resume into the unpacked folder) and accepted as the dataset's; a PNG-only pack too."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_cameras import rig_data
+
+    dataset = tmp_path / "rig"
+    write_dataset(parse_spec(rig_data()), dataset)
+    sidecars = sorted(p.relative_to(dataset).as_posix() for p in dataset.glob("*/frames/*"))
+    assert len(sidecars) == 4
+    for without in ((), ("exr",)):
+        out = tmp_path / f"rig{len(without)}.tar"
+        pack_dataset(dataset, out, without=without)
+        with tarfile.open(out) as tar:
+            names = sorted(m.name.split("/", 1)[1] for m in tar.getmembers()
+                           if "/frames/" in m.name and m.isfile())
+        assert names == sidecars
+        check = verify_archive(out)
+        assert check.problems == [] and check.frames == 4
