@@ -21,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="dataset spec, e.g. scenes/orifl190_calib.toml")
     r.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="dataset folder to write (resumable)")
-    r.add_argument("--frames", type=int, metavar="N", help="render only the first N frames")
+    r.add_argument("--frames", type=int, metavar="N", help="render only the first N frames (of a rig: the first N poses, every camera)")
     r.add_argument("--spp", type=int, metavar="N",
                    help="samples per pixel (overrides render.spp)")
     r.add_argument("--seed", type=int, metavar="N",
@@ -83,8 +83,15 @@ def run(args: argparse.Namespace) -> int:
               f"{args.out}, {plan['frames'] - plan['complete']} to render (dry run: nothing "
               "written)")
         return 0
-    with ProgressCallback(f"rendering {spec.name}", "frame") as progress:  # opens at frame 1
+    what, unit = ((f"rendering {spec.name}", "frame") if spec.rig is None else
+                  (f"rendering {spec.name} ({len(spec.rig)} cameras a pose)", "image"))
+    with ProgressCallback(what, unit) as progress:  # opens at frame 1
         dataset = write_dataset(spec, args.out, frame_limit=args.frames,
                                 overwrite=args.overwrite, progress=progress, executor=executor)
-    print(f"wrote {len(dataset['frames'])} frames to {args.out}")
+    if spec.rig is None:
+        print(f"wrote {len(dataset['frames'])} frames to {args.out}")
+    else:
+        poses = len(dataset["frames"]) // len(spec.rig)
+        print(f"wrote {poses} rig poses x {len(spec.rig)} cameras = {len(dataset['frames'])} "
+              f"images to {args.out}")
     return 0
