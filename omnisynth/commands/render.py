@@ -21,7 +21,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="dataset spec, e.g. scenes/orifl190_calib.toml")
     r.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="dataset folder to write (resumable)")
-    r.add_argument("--frames", type=int, metavar="N", help="render only the first N frames (of a rig: the first N poses, every camera)")
+    r.add_argument("--frames", type=int, metavar="N",
+                   help="render only the first N frames (of a rig: the first N poses, every "
+                        "camera)")
     r.add_argument("--spp", type=int, metavar="N",
                    help="samples per pixel (overrides render.spp)")
     r.add_argument("--seed", type=int, metavar="N",
