@@ -27,14 +27,19 @@ from omnisynth.render.dataset_folder import (
     complete_frame,
     open_folder,
     remove_empty_skeleton,
+    remove_imu_files,
     remove_stale_frames,
     sha256_file,
 )
 from omnisynth.render.dataset_format import (
+    IMU_FOLDER,
     DatasetError,
     dataset_record,
+    frame_motion,
     frame_paths,
     frame_record,
+    imu_files,
+    imu_record,
     run_key,
     software_versions,
 )
@@ -51,11 +56,14 @@ from omnisynth.render.spec_fields import SpecError
 from omnisynth.render.spec_types import DatasetSpec
 
 
-def store_frame(out: Path, frame: Frame, files: dict[str, bytes], key: str
-                ) -> dict[str, Any]:
+def store_frame(out: Path, frame: Frame, files: dict[str, bytes], key: str,
+                motion: dict[str, Any] | None = None) -> dict[str, Any]:
     """Write one frame's EXR, its PNG and (last) its sidecar from their bytes
-    (render.encode.encode_frame, wherever the frame was rendered); returns the entry."""
+    (render.encode.encode_frame, wherever the frame was rendered); returns the entry.
+    ``motion``: the rig's velocity and angular velocity at the frame (a spline sequence's:
+    render.dataset_format.frame_motion), added to the entry."""
     record = frame_record(frame)
+    record.update(motion or {})
     atomic_write_bytes(out / record["exr"], files["exr"], suffix=".tmp.exr")
     atomic_write_bytes(out / record["image"], files["png"])
     record["sha256"] = {record["image"]: hashlib.sha256(files["png"]).hexdigest(),
@@ -118,11 +126,17 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
     try:
         if overwrite:
             remove_stale_frames(out, key, {f.key for f in frames}, cameras)
+            if spec.imu is None:
+                remove_imu_files(out)
         records = _write_frames(out, spec, frames, key, progress, executor)
         dataset = dataset_record(spec, records, versions, key,
                                  {"executor": executor.describe(), **(extra or {})})
-        name = "the dataset card"
+        name = "the IMU's files"
         try:
+            if spec.imu is not None:
+                dataset["imu"] = _write_imu(out, spec)
+                dataset["files"].update(dataset["imu"]["sha256"])
+            name = "the dataset card"
             dataset["files"].update(_write_card(out, spec, dataset))
             name = "dataset.json"
             atomic_write_json(out / "dataset.json", dataset)
@@ -138,6 +152,21 @@ def write_dataset(spec: DatasetSpec, out: Path, frame_limit: int | None = None,
         if took:
             locking.release(out)
     return dataset
+
+
+def _write_imu(out: Path, spec: DatasetSpec) -> dict[str, Any]:
+    """Write ``imu0/data.csv`` and ``imu0/truth.csv`` (render.dataset_format.imu_files;
+    atomically, and files already there with the same bytes are left alone, as the card's);
+    returns dataset.json's ``imu`` entry."""
+    files, span = imu_files(spec)
+    digests = {}
+    (out / IMU_FOLDER).mkdir(exist_ok=True)
+    for name, data in files.items():
+        path = out / name
+        digests[name] = hashlib.sha256(data).hexdigest()
+        if not (path.is_file() and not path.is_symlink() and sha256_file(path) == digests[name]):
+            atomic_write_bytes(path, data)
+    return imu_record(spec, digests, span)
 
 
 def _write_card(out: Path, spec: DatasetSpec, dataset: dict[str, Any]) -> dict[str, str]:
@@ -185,9 +214,12 @@ def _write_frames(out: Path, spec: DatasetSpec, frames: list[Frame], key: str,
     for frame in todo:  # a sidecar exists only beside the files it names
         (out / frame_paths(frame.folder, frame.id)["sidecar"]).unlink(missing_ok=True)
 
+    motion = frame_motion(spec)
+
     def store(frame: Frame, files: dict[str, bytes]) -> None:
         try:
-            entries[frame.key] = store_frame(out, frame, files, key)
+            entries[frame.key] = store_frame(out, frame, files, key,
+                                             motion.get(frame.timestamp_ns))
         except OSError as err:
             if err.errno not in (errno.ENOSPC, errno.EDQUOT):
                 raise

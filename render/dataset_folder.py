@@ -9,9 +9,9 @@ taken for a complete frame. What the writer reads back to resume (dataset.json, 
 sidecars) is read bounded (:mod:`omnisynth.core.files`: a FIFO or a device there is a file
 that is not ours, never a hang). A folder is ours when it holds nothing but what the
 writer makes (dataset.json, images/, exr/, frames/ and their frame files, report/, motion/, the
-lock, and the card's README.md and contact_sheet.png when they are the writer's own: see
-render/dataset_card.py) and, unless ``--overwrite``, no dataset or frames of another run
-(another run key).
+lock, imu0/ with the IMU's data.csv and truth.csv, and the card's README.md and
+contact_sheet.png when they are the writer's own: see render/dataset_card.py) and, unless
+``--overwrite``, no dataset or frames of another run (another run key).
 """
 
 from __future__ import annotations
@@ -29,7 +29,13 @@ from omnisynth.core import faults, locking
 from omnisynth.core.files import UnreadableFileError, load_json_capped
 from omnisynth.core.reporting import OutputFolderError, own_subfolder, prepare_output_folder
 from omnisynth.render.dataset_card import is_card_file
-from omnisynth.render.dataset_format import CARD_FILES, DatasetError, frame_paths
+from omnisynth.render.dataset_format import (
+    CARD_FILES,
+    IMU_FILES,
+    IMU_FOLDER,
+    DatasetError,
+    frame_paths,
+)
 
 MAX_DATASET_JSON_BYTES = 1 << 30
 """Largest dataset.json the writer reads back (a million frames with their corners)."""
@@ -92,7 +98,8 @@ SUBFOLDERS = ("images", "exr", "frames")
 ONE_CAMERA = ("",)
 """The frame folders of a one-camera dataset: the subfolders sit at the top. A rig's are its
 cameras' names (``cam0``: ``cam0/images``, ``cam0/exr``, ``cam0/frames``)."""
-_OURS_AT_TOP = {"dataset.json", *SUBFOLDERS, "report", "motion", locking.LOCK_NAME}
+_OURS_AT_TOP = {"dataset.json", *SUBFOLDERS, "report", "motion", IMU_FOLDER, locking.LOCK_NAME}
+_IMU_NAMES = {name.rpartition("/")[2] for name in IMU_FILES}
 _FRAME_FILE = re.compile(r"^\d{4,}\.(png|exr|json)$")
 _TEMPORARY = re.compile(r"^\..+\.\d+\.tmp(\.exr)?$|^\.write-test-\d+$")
 
@@ -143,6 +150,13 @@ def _foreign_entries(out: Path, cameras: tuple[str, ...] = ONE_CAMERA) -> list[s
                     foreign.append(name)
         elif entry.name not in _OURS_AT_TOP:
             foreign.append(entry.name)
+        elif entry.name == IMU_FOLDER:  # the IMU's two files (and a killed run's temporaries)
+            if not entry.is_dir():
+                foreign.append(entry.name)
+                continue
+            foreign += [f"{entry.name}/{f.name}" for f in sorted(entry.iterdir())
+                        if f.is_symlink() or not f.is_file()
+                        or not (f.name in _IMU_NAMES or _TEMPORARY.match(f.name))]
         elif entry.name in SUBFOLDERS:
             foreign += _foreign_subfolder(entry, entry.name)
     return foreign
@@ -188,6 +202,8 @@ def complete_frame(out: Path, frame_key: str, key: str) -> dict[str, Any] | None
 def refuse_linked_subfolders(out: Path, cameras: tuple[str, ...] = ONE_CAMERA) -> None:
     """OutputFolderError when a folder the writer makes is a symbolic link (whatever
     ``--overwrite`` says: writing or removing through it changes the folder it points to)."""
+    if (out / IMU_FOLDER).is_symlink():
+        own_subfolder(out, IMU_FOLDER)
     for camera in cameras:
         if camera and (out / camera).is_symlink():
             own_subfolder(out, camera)
@@ -238,7 +254,7 @@ def remove_temporary_files(out: Path, cameras: tuple[str, ...] = ONE_CAMERA) -> 
     """Delete temporary files a killed writer left (the folder is locked: none is live)."""
     removed = 0
     rig = [out / c for c in cameras if c]
-    for folder in (out, *rig, *frame_folders(out, cameras)):
+    for folder in (out, out / IMU_FOLDER, *rig, *frame_folders(out, cameras)):
         if folder.is_dir() and not folder.is_symlink():
             for f in folder.iterdir():
                 if _TEMPORARY.match(f.name) and f.is_file():
@@ -346,3 +362,16 @@ def open_folder(out: Path, key: str, overwrite: bool,
         raise
     return took
 
+
+def remove_imu_files(out: Path) -> None:
+    """For ``--overwrite`` of a run without an IMU: delete an earlier run's ``imu0/`` files
+    (regular files only, never through a link) and the folder when that empties it."""
+    folder = out / IMU_FOLDER
+    if folder.is_symlink() or not folder.is_dir():
+        return
+    for name in IMU_FILES:
+        path = out / name
+        if path.is_file() or path.is_symlink():
+            path.unlink()  # a link itself, never what it points to
+    with contextlib.suppress(OSError):
+        folder.rmdir()

@@ -16,6 +16,11 @@ Layout of a dataset folder::
                           camera, counts, licence and authors, how to verify and load it
     contact_sheet.png     thumbnails of the frames, each labelled with its id; both card files
                           are written just before dataset.json, which lists their sha256
+    imu0/data.csv         with an ``[imu]`` (render/spec_imu.py): the measured IMU samples in
+                          EuRoC's columns (t ns, gyroscope xyz rad/s, accelerometer xyz m/s^2)
+    imu0/truth.csv        their truth (IMU_TRUTH_HEADER): angular velocity, specific force,
+                          the IMU's position, orientation and velocity, both biases; both
+                          written after the frames, listed in ``files`` and ``imu``
 
 The writer (render/dataset.py) makes these records and the validators
 (omnisynth.validate.dataset.verify) and the exports read them back, so both sides take the
@@ -212,6 +217,140 @@ def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: d
         "run_key": key,
         **(extra or {}),
     }
+
+
+# ---------------------------------------------------------------------------------------------
+# The IMU (a spec's [imu]: render/spec_imu.py, simulated by render/imu.py)
+# ---------------------------------------------------------------------------------------------
+
+IMU_FOLDER = "imu0"
+IMU_DATA = f"{IMU_FOLDER}/data.csv"
+IMU_TRUTH = f"{IMU_FOLDER}/truth.csv"
+IMU_FILES = (IMU_DATA, IMU_TRUTH)
+IMU_DATA_HEADER = ("#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],"
+                   "w_RS_S_z [rad s^-1],a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]")
+"""imu0/data.csv's header: EuRoC's (its mav0/imu0/data.csv), the measured samples."""
+IMU_TRUTH_HEADER = (
+    "#timestamp [ns],w_x [rad s^-1],w_y [rad s^-1],w_z [rad s^-1],f_x [m s^-2],f_y [m s^-2],"
+    "f_z [m s^-2],p_WI_x [m],p_WI_y [m],p_WI_z [m],q_WI_w [],q_WI_x [],q_WI_y [],q_WI_z [],"
+    "v_WI_x [m s^-1],v_WI_y [m s^-1],v_WI_z [m s^-1],b_w_x [rad s^-1],b_w_y [rad s^-1],"
+    "b_w_z [rad s^-1],b_a_x [m s^-2],b_a_y [m s^-2],b_a_z [m s^-2]")
+"""imu0/truth.csv's header: per sample the true angular velocity w and specific force f (IMU
+frame), the IMU's position p_WI, orientation q_WI (R_world_imu, Hamilton, w first) and velocity
+v_WI in the world, the gyroscope's and the accelerometer's bias (IMU frame)."""
+IMU_STREAM = 0x494D55
+"""The IMU noise's stream: its seed is SeedSequence([spec seed, IMU_STREAM]) (:func:`imu_seed`),
+apart from every camera frame's stream."""
+
+
+def imu_seed(seed: int) -> int:
+    """The IMU noise's PCG64 seed from the spec's seed: the first 63 bits of
+    ``SeedSequence([seed, IMU_STREAM])``'s state, so --seed reseeds the IMU too."""
+    state = np.random.SeedSequence([int(seed), IMU_STREAM]).generate_state(1, np.uint64)[0]
+    return int(state) & ((1 << 63) - 1)
+
+
+def _quaternions(rotations: np.ndarray) -> np.ndarray:
+    """Unit quaternions (M, 4) as (w, x, y, z), w >= 0, of rotation matrices (M, 3, 3)
+    (render.spline.so3_log's rotation vector r: (cos |r|/2, sin(|r|/2) r / |r|))."""
+    from omnisynth.render.spline import so3_log
+
+    r = so3_log(rotations)
+    angle = np.linalg.norm(r, axis=1)
+    safe = np.where(angle < 1e-12, 1.0, angle)
+    half = np.where(angle < 1e-12, 0.5, np.sin(angle / 2) / safe)
+    return np.column_stack([np.cos(angle / 2), half[:, None] * r])
+
+
+def _csv(header: str, stamps: np.ndarray, values: np.ndarray) -> bytes:
+    """CSV text: the header, then per row the integer stamp and every value with 17
+    significant digits (float64 reads back bit for bit)."""
+    body = np.char.mod("%.17g", values)
+    lines = [header, *(f"{t}," + ",".join(row) for t, row in zip(stamps.tolist(), body,
+                                                                     strict=True))]
+    return ("\n".join(lines) + "\n").encode()
+
+
+def imu_samples(spec: DatasetSpec) -> tuple[Any, Any]:
+    """(render.imu.ImuSamples, render.imu.ImuKinematics) of the spec's IMU: samples at
+    ``rate_hz`` from the sequence's first frame to its last (every frame of the spec, whatever
+    --frames renders, so the IMU's files do not depend on it), along the views' spline, on
+    T_rig_imu, noise seeded by :func:`imu_seed`."""
+    from omnisynth.render.imu import ImuNoise, imu_kinematics, simulate_imu
+
+    imu, spline = spec.imu, spec.views.spline
+    stamps = spec.views.timestamps_ns
+    noise = ImuNoise(imu.accelerometer_noise_density, imu.accelerometer_random_walk,
+                     imu.gyroscope_noise_density, imu.gyroscope_random_walk)
+    samples = simulate_imu(spline, imu.rate_hz, duration_s=(stamps[-1] - stamps[0]) / 1e9,
+                           T_body_imu=imu.T_rig_imu, gravity=imu.gravity, noise=noise,
+                           accel_bias0=imu.accel_bias, gyro_bias0=imu.gyro_bias,
+                           seed=imu_seed(spec.seed))
+    return samples, imu_kinematics(spline, samples.timestamps_ns, imu.T_rig_imu, imu.gravity)
+
+
+def imu_files(spec: DatasetSpec) -> tuple[dict[str, bytes], dict[str, int]]:
+    """The IMU's files by name (IMU_FILES): ``imu0/data.csv`` (EuRoC's columns: t, gyroscope
+    xyz rad/s, accelerometer xyz m/s^2, measured) and ``imu0/truth.csv`` (IMU_TRUTH_HEADER);
+    and their span: ``samples``, ``first_ns``, ``last_ns``."""
+    samples, truth = imu_samples(spec)
+    t = samples.timestamps_ns
+    data = _csv(IMU_DATA_HEADER, t, np.hstack([samples.gyro, samples.accel]))
+    exact = _csv(IMU_TRUTH_HEADER, t, np.hstack([
+        samples.gyro_true, samples.accel_true, truth.position, _quaternions(truth.rotation),
+        truth.velocity, samples.gyro_bias, samples.accel_bias]))
+    return ({IMU_DATA: data, IMU_TRUTH: exact},
+            {"samples": len(t), "first_ns": int(t[0]), "last_ns": int(t[-1])})
+
+
+def imu_record(spec: DatasetSpec, digests: dict[str, str], span: dict[str, int]
+               ) -> dict[str, Any]:
+    """dataset.json's ``imu`` entry: rate, T_rig_imu, gravity, Kalibr's noise values, the
+    initial biases, the noise's seed, the samples' ``span`` (:func:`imu_files`), the spline's
+    knots, the files with their sha256 and the conventions."""
+    imu, spline = spec.imu, spec.views.spline
+    return {
+        "folder": IMU_FOLDER, "rate_hz": imu.rate_hz, "T_rig_imu": imu.T_rig_imu.tolist(),
+        "gravity": list(imu.gravity),
+        "noise": {"accelerometer_noise_density": imu.accelerometer_noise_density,
+                  "accelerometer_random_walk": imu.accelerometer_random_walk,
+                  "gyroscope_noise_density": imu.gyroscope_noise_density,
+                  "gyroscope_random_walk": imu.gyroscope_random_walk,
+                  "units": "Kalibr's continuous-time: m/s^2/sqrt(Hz), m/s^3/sqrt(Hz), "
+                           "rad/s/sqrt(Hz), rad/s^2/sqrt(Hz)",
+                  "discretisation": "Kalibr's IMU noise model at dt = 1 / rate_hz: white "
+                                    "sigma / sqrt(dt), bias steps sigma_b sqrt(dt)"},
+        "accel_bias0": list(imu.accel_bias), "gyro_bias0": list(imu.gyro_bias),
+        "seed": imu_seed(spec.seed), **span,
+        "spline": {"start_ns": spline.start_ns, "knot_ns": spline.knot_ns,
+                   "end_ns": spline.end_ns},
+        "files": {"data": IMU_DATA, "truth": IMU_TRUTH},
+        "sha256": {name: digests[name] for name in IMU_FILES},
+        "conventions": {
+            "frames": "X_rig = T_rig_imu X_imu; the rig's pose T_world_rig is the spline's",
+            "gravity": "world coordinates, m/s^2 (omnisynth's worlds: y down, so +9.80665 y)",
+            "data": "EuRoC's imu0/data.csv: measured gyroscope (rad/s) then accelerometer "
+                    "(m/s^2), IMU frame",
+            "truth": "true angular velocity and specific force f = R_world_imu^T (a - g) "
+                     "(IMU frame), p_WI, q_WI (w, x, y, z), v_WI (world), biases (IMU frame)",
+            "timestamps": "integer ns on the frames' clock: sample k at first_ns + round(k "
+                          "1e9 / rate_hz), first_ns the first frame's timestamp_ns"},
+    }
+
+
+def frame_motion(spec: DatasetSpec) -> dict[int, dict[str, Any]]:
+    """By timestamp_ns, the rig's velocity (world, m/s) and angular velocity (rig frame,
+    rad/s) at each frame of a spline sequence (views.interpolation = "bspline"); empty for
+    any other views."""
+    from omnisynth.render.spec_types import TrajectoryViews
+
+    views = spec.views
+    if not isinstance(views, TrajectoryViews) or views.spline is None:
+        return {}
+    state = views.spline.evaluate(np.array(views.timestamps_ns, dtype=np.int64))
+    return {t: {"v_world_rig": state.velocity[k].tolist(),
+                "omega_rig": state.omega_body[k].tolist()}
+            for k, t in enumerate(views.timestamps_ns)}
 
 
 VALID_MASK_BLOCK_PX = 1 << 18

@@ -73,6 +73,7 @@ from omnisynth.render.spec_fields import (
     take_table,
     vector_field,
 )
+from omnisynth.render.spec_imu import parse_imu
 from omnisynth.render.spec_types import (
     AroundTargetViews,
     DatasetInfo,
@@ -91,6 +92,7 @@ from omnisynth.render.spec_types import (
     TrajectoryViews,
     Waypoint,
 )
+from omnisynth.render.spline import NS_PER_S, fit_poses, fit_waypoints
 from omnisynth.render.targets import AprilGrid, Charuco, Checkerboard, TargetError
 from omnisynth.render.targets.aprilgrid import FAMILIES as APRILGRID_FAMILIES
 from omnisynth.render.trajectory import MAX_FRAMES, interpolate, read_tum
@@ -304,7 +306,7 @@ def parse_spec(data: Mapping[str, Any], base: Path | None = None,
     files = Inputs(base, inputs)
     top = take_table(data, "spec", {"name": ..., "description": "", "seed": 0, "camera": None,
                                "cameras": None, "render": {}, "response": {}, "scene": {},
-                               "targets": [], "views": ..., "dataset": None})
+                               "targets": [], "views": ..., "dataset": None, "imu": None})
     if not isinstance(top["name"], str) or not top["name"]:
         raise SpecError(f"spec.name: must be a non-empty string, got {top['name']!r}")
     if not isinstance(top["description"], str):
@@ -330,7 +332,8 @@ def parse_spec(data: Mapping[str, Any], base: Path | None = None,
         render=_parse_render(top["render"]), response=_parse_response(top["response"]),
         scene=scene, targets=targets, views=views, source=dict(data),
         inputs=files.used, base=base,
-        info=None if top["dataset"] is None else parse_dataset_info(top["dataset"]), rig=rig)
+        info=None if top["dataset"] is None else parse_dataset_info(top["dataset"]), rig=rig,
+        imu=None if top["imu"] is None else parse_imu(top["imu"], views, rig))
 
 
 MAX_CARD_TEXT = 200
@@ -640,18 +643,55 @@ def _parse_views(raw: Any, target_ids: set[str], files: Inputs
                     f"got {mode!r}")
 
 
+INTERPOLATIONS = ("catmull-rom", "bspline")
+"""``views.interpolation`` of a trajectory: "catmull-rom" (the default: render/trajectory.py's
+C1 curve through the waypoints, a TUM file's poses as they are; every spec written before the
+option keeps its poses and run key) or "bspline" (render/spline.py's C2 spline, fitted to
+the waypoints' C1 curve or to the TUM file's poses; the frames' poses are the spline's)."""
+DEFAULT_KNOT_S = 0.05
+"""``views.knot_s``, the B-spline's knot spacing (s). On scenes/room_sequence.toml's loop
+(1.2 m/s, 0.9 rad/s) 0.05 s keeps the spline within 0.07 mm and 0.002 degrees of the
+waypoints' C1 curve (0.1 s: 0.27 mm and 0.009 degrees; 0.5 s: 6 mm and 0.27 degrees) for a
+0.4 s fit a 10 s sequence, and the spline's acceleration stays as bounded as the motion's
+(1.7 m/s^2 at 0.02 to 0.2 s); a TUM file at 30 Hz gives 1.5 poses a knot."""
+MIN_KNOT_S = 1e-3
+MAX_KNOT_S = 60.0
+
+
 def _parse_trajectory(raw: Mapping[str, Any], files: Inputs) -> TrajectoryViews:
+    """A trajectory's views: a TUM ``file`` or ``[[views.waypoints]]`` at ``rate_hz``;
+    ``interpolation`` (INTERPOLATIONS) and, with "bspline", ``knot_s`` (s, in [MIN_KNOT_S,
+    MAX_KNOT_S], default DEFAULT_KNOT_S)."""
     t = take_table(raw, "views", {"mode": ..., "file": None, "waypoints": None,
-                                  "rate_hz": None})
+                                  "rate_hz": None, "interpolation": "catmull-rom",
+                                  "knot_s": None})
     if (t["file"] is None) == (t["waypoints"] is None):
         raise SpecError("views: a trajectory needs exactly one of views.file (a TUM file) "
                         "and [[views.waypoints]]")
+    if t["interpolation"] not in INTERPOLATIONS:
+        raise SpecError(f"views.interpolation: must be one of {', '.join(INTERPOLATIONS)}, got "
+                        f"{shown(t['interpolation'])}")
+    bspline = t["interpolation"] == "bspline"
+    knot_ns = 0
+    if t["knot_s"] is not None and not bspline:
+        raise SpecError('views.knot_s: only with interpolation = "bspline"')
+    if bspline:
+        knot_s = number_field(DEFAULT_KNOT_S if t["knot_s"] is None else t["knot_s"],
+                              "views.knot_s", MIN_KNOT_S, MAX_KNOT_S)
+        knot_ns = round(knot_s * NS_PER_S)
     if t["file"] is not None:
         if t["rate_hz"] is not None:
             raise SpecError("views.rate_hz: only with [[views.waypoints]] (a TUM file's "
                             "lines are its frames)")
         stamps, poses = read_tum(files.text(t["file"], "views.file"), "views.file")
-        return TrajectoryViews(timestamps_ns=stamps, poses=poses)
+        if not bspline:
+            return TrajectoryViews(timestamps_ns=stamps, poses=poses)
+        if len(stamps) < 2:
+            raise SpecError('views.file: interpolation = "bspline" needs at least 2 poses, got '
+                            f"{len(stamps)}")
+        spline = fit_poses(stamps, np.array(poses), knot_ns, where="views.file")
+        return TrajectoryViews(timestamps_ns=stamps, poses=tuple(spline.poses(stamps)),
+                               interpolation="bspline", spline=spline)
     if t["rate_hz"] is None:
         raise SpecError("views.rate_hz: required with [[views.waypoints]] (frames a second)")
     rate = number_field(t["rate_hz"], "views.rate_hz", 1e-3, 1e6)
@@ -674,4 +714,8 @@ def _parse_trajectory(raw: Mapping[str, Any], files: Inputs) -> TrajectoryViews:
         raise SpecError(f"views.rate_hz: {count} frames between the first and last waypoint; "
                         f"at most {MAX_FRAMES}")
     stamps, poses = interpolate(waypoints, rate)
-    return TrajectoryViews(timestamps_ns=stamps, poses=poses)
+    if not bspline:
+        return TrajectoryViews(timestamps_ns=stamps, poses=poses)
+    spline = fit_waypoints(waypoints, knot_ns)
+    return TrajectoryViews(timestamps_ns=stamps, poses=tuple(spline.poses(np.array(stamps))),
+                           interpolation="bspline", spline=spline)

@@ -139,6 +139,39 @@ class TrajectoryViews:
 
     timestamps_ns: tuple[int, ...]
     poses: tuple[np.ndarray, ...] = field(repr=False)
+    interpolation: str = "catmull-rom"
+    """``views.interpolation``: "catmull-rom" (render/trajectory.py's C1 curve through the
+    waypoints, or a TUM file's own poses) or "bspline" (render/spline.py's C2 spline)."""
+    spline: Any = field(default=None, repr=False, compare=False)
+    """The render.spline.PoseSpline (T_world_rig) the poses come from with "bspline"; None
+    with "catmull-rom" (typed Any: render.spline imports this module)."""
+
+
+IMU_DEFAULT_GRAVITY = (0.0, 9.80665, 0.0)
+"""g in omnisynth's worlds, m/s^2: their y axis points down (scenes/room_sequence.toml: the
+ceiling at y = -1.5, the floor at y = +1.5), so gravity is +9.80665 along y."""
+
+
+@dataclass(frozen=True)
+class ImuSettings:
+    """The spec's ``[imu]`` table (render/spec_imu.py parses it; render/imu.py simulates it).
+
+    ``rate_hz``: samples a second; ``T_rig_imu``: the IMU's pose in the rig (X_rig = T_rig_imu
+    X_imu, metres); ``gravity``: world coordinates, m/s^2 (IMU_DEFAULT_GRAVITY for y down);
+    Kalibr's four continuous-time noise values (accelerometer m/s^2/sqrt(Hz) and
+    m/s^3/sqrt(Hz), gyroscope rad/s/sqrt(Hz) and rad/s^2/sqrt(Hz)); the biases at the first
+    sample (m/s^2, rad/s). The noise's seed comes from the spec's seed when it is simulated
+    (render/dataset_format.py: imu_seed), so ``--seed`` reseeds it too."""
+
+    rate_hz: float
+    T_rig_imu: np.ndarray = field(repr=False)
+    gravity: tuple[float, float, float] = IMU_DEFAULT_GRAVITY
+    accelerometer_noise_density: float = 0.0
+    accelerometer_random_walk: float = 0.0
+    gyroscope_noise_density: float = 0.0
+    gyroscope_random_walk: float = 0.0
+    accel_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -194,6 +227,8 @@ class DatasetSpec:
     """The spec file's name when it was read from one (the dataset card names it)."""
     rig: tuple[RigCamera, ...] | None = None
     """A rig's cameras, in the spec's order (``camera`` is the first one's); None: one camera."""
+    imu: ImuSettings | None = None
+    """The ``[imu]`` table (render/spec_imu.py): an IMU on the rig, None when there is none."""
 
     @property
     def frame_cameras(self) -> tuple[RigCamera, ...]:

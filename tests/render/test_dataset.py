@@ -362,3 +362,90 @@ def test_a_one_camera_spec_keeps_its_layout_streams_and_run_key(tmp_path, mitsub
         assert (frame["image"], frame["exr"]) == (f"images/{frame['id']}.png",
                                                   f"exr/{frame['id']}.exr")
         assert (tmp_path / "one" / "frames" / f"{frame['id']}.json").is_file()
+
+
+# ---------------------------------------------------------------------------------------------
+# an IMU (issue 23): imu0/data.csv and imu0/truth.csv, listed, kept on a rerun, owned
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def imu_base(tmp_path_factory, mitsuba_llvm):
+    """tests/render/test_spec_imu.py's spline sequence: 3 frames at 64x48, 1 spp, the IMU at
+    200 Hz over its 0.2 s, noise free (with biases), so its truth is the spline's."""
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_imu import imu_data
+
+    table = {"rate_hz": 200.0, "position": [0.01, -0.02, 0.03], "rotation_deg": [0, 90, 0],
+             "accel_bias": [0.1, -0.2, 0.05], "gyro_bias": [0.01, 0.0, -0.02]}
+    spec = parse_spec(imu_data(table))
+    out = tmp_path_factory.mktemp("imu") / "ds"
+    write_dataset(spec, out)
+    return out, spec
+
+
+def test_an_imu_dataset_lists_its_files_and_matches_the_splines_poses(imu_base):
+    from omnisynth.core.geometry import quaternion_to_rotation
+
+    out, spec = imu_base
+    data = json.loads((out / "dataset.json").read_text())
+    imu = data["imu"]
+    for name in ("imu0/data.csv", "imu0/truth.csv"):
+        assert data["files"][name] == imu["sha256"][name] == sha256_file(out / name)
+    assert imu["samples"] == 41 and imu["rate_hz"] == 200.0
+    truth = np.loadtxt(out / "imu0/truth.csv", delimiter=",", comments="#")
+    measured = np.loadtxt(out / "imu0/data.csv", delimiter=",", comments="#")
+    stamps = [f["timestamp_ns"] for f in data["frames"]]
+    assert stamps == [0, 100_000_000, 200_000_000]
+    t_rig_imu = np.array(imu["T_rig_imu"])
+    for frame in data["frames"]:
+        pose = np.array(frame["T_world_cam"])  # one camera: the rig's pose is the camera's
+        np.testing.assert_array_equal(
+            pose, spec.views.spline.poses([frame["timestamp_ns"]])[0])
+        row = truth[truth[:, 0] == frame["timestamp_ns"]][0]  # the IMU sample at the frame
+        t_world_imu = pose @ t_rig_imu
+        np.testing.assert_allclose(row[7:10], t_world_imu[:3, 3], atol=1e-14)
+        np.testing.assert_allclose(quaternion_to_rotation(row[10:14]), t_world_imu[:3, :3],
+                                   atol=1e-14)
+        rig_v = np.array(frame["v_world_rig"])
+        lever = pose[:3, :3] @ np.cross(frame["omega_rig"], t_rig_imu[:3, 3])
+        np.testing.assert_allclose(row[14:17], rig_v + lever, atol=1e-14)
+    # noise free: measured = truth + the initial biases (no random walk)
+    np.testing.assert_allclose(measured[:, 1:4], truth[:, 1:4] + [0.01, 0.0, -0.02], atol=1e-15)
+    np.testing.assert_allclose(measured[:, 4:7], truth[:, 4:7] + [0.1, -0.2, 0.05], atol=1e-14)
+
+
+def test_an_imu_dataset_reruns_without_rewriting_and_repairs_its_files(imu_base, tmp_path):
+    import shutil
+
+    out = tmp_path / "ds"
+    shutil.copytree(imu_base[0], out)
+    before = _mtimes(out)
+    write_dataset(imu_base[1], out)
+    after = _mtimes(out)
+    assert {k: v for k, v in after.items() if k != "dataset.json"} == {
+        k: v for k, v in before.items() if k != "dataset.json"}
+    (out / "imu0/truth.csv").write_text("edited\n")
+    write_dataset(imu_base[1], out)
+    assert sha256_file(out / "imu0/truth.csv") == json.loads(
+        (out / "dataset.json").read_text())["files"]["imu0/truth.csv"]
+
+
+def test_a_foreign_file_in_the_imu_folder_is_refused_and_overwrite_drops_an_old_imu(
+        imu_base, tmp_path):
+    import shutil
+
+    out = tmp_path / "ds"
+    shutil.copytree(imu_base[0], out)
+    (out / "imu0" / "notes.txt").write_text("mine")
+    with pytest.raises(DatasetError, match=r"holds files omnisynth did not write \(imu0/notes"):
+        write_dataset(imu_base[1], out)
+    (out / "imu0" / "notes.txt").unlink()
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_imu import imu_data
+
+    data = imu_data()
+    del data["imu"]
+    write_dataset(parse_spec(data), out, overwrite=True)
+    assert not (out / "imu0").exists()
+    assert "imu" not in json.loads((out / "dataset.json").read_text())

@@ -295,3 +295,94 @@ def test_a_long_trajectory_reports_progress_while_it_is_read_and_interpolated(mo
     lines = capsys.readouterr().err.splitlines()
     assert any(x.startswith("interpolating views.waypoints: 301/301 frame") for x in lines)
     assert lines[-1].startswith("computing the frames' truth: 301/301 frame"), lines
+
+
+# ---------------------------------------------------------------------------------------------
+# views.interpolation: "catmull-rom" (the default, unchanged) or "bspline" (render/spline.py)
+# ---------------------------------------------------------------------------------------------
+
+
+def _room_views(**changes) -> dict:
+    data = read_toml(SCENES / "room_sequence.toml")
+    data["views"].update(changes)
+    return data
+
+
+def test_catmull_rom_is_the_default_and_keeps_the_interpolated_poses_bit_for_bit():
+    from omnisynth.render.spec import INTERPOLATIONS
+    from omnisynth.render.trajectory import interpolate
+
+    assert INTERPOLATIONS[0] == "catmull-rom"
+    spec = load_spec(SCENES / "room_sequence.toml")
+    views = spec.views
+    assert views.interpolation == "catmull-rom" and views.spline is None
+    stamps, poses = interpolate([w for w in _waypoints(read_toml(
+        SCENES / "room_sequence.toml"))], 30.0)
+    assert views.timestamps_ns == stamps
+    assert all(np.array_equal(a, b) for a, b in zip(views.poses, poses, strict=True))
+    explicit = parse_spec(_room_views(interpolation="catmull-rom"))
+    assert all(np.array_equal(a, b) for a, b in zip(explicit.views.poses, poses, strict=True))
+
+
+def _waypoints(data: dict) -> list:
+    from omnisynth.render.spec_types import Waypoint
+
+    return [Waypoint(time=w["time"], view=LookAt(
+        origin=np.array(w["origin"], dtype=float), target=np.array(w["target"], dtype=float),
+        up=np.array(w.get("up", [0, -1, 0]), dtype=float))) for w in data["views"]["waypoints"]]
+
+
+def test_bspline_poses_are_the_splines_and_follow_the_waypoints_curve():
+    from omnisynth.render.dataset_format import run_key
+    from omnisynth.render.spec import DEFAULT_KNOT_S
+
+    c1 = load_spec(SCENES / "room_sequence.toml")
+    spec = parse_spec(_room_views(interpolation="bspline"))
+    views = spec.views
+    assert views.interpolation == "bspline" and views.timestamps_ns == c1.views.timestamps_ns
+    assert views.spline.knot_ns == round(DEFAULT_KNOT_S * 1e9)
+    expected = views.spline.poses(np.array(views.timestamps_ns))
+    assert all(np.array_equal(a, b) for a, b in zip(views.poses, expected, strict=True))
+    # near the C1 curve: DEFAULT_KNOT_S's documented 0.07 mm and 0.002 degrees on this loop
+    offsets = [np.linalg.norm(a[:3, 3] - b[:3, 3]) for a, b in zip(views.poses, c1.views.poses,
+                                                                   strict=True)]
+    assert 1e-7 < max(offsets) < 1e-4
+    turns = [np.degrees(np.arccos(np.clip((np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2, -1, 1)))
+             for a, b in zip(views.poses, c1.views.poses, strict=True)]
+    assert max(turns) < 0.005
+    assert run_key(spec, {}) != run_key(c1, {})
+
+
+def test_bspline_fitted_to_a_tum_file_keeps_its_stamps(tmp_path):
+    stamps, poses = walk_poses(8)
+    data = tum_spec(tmp_path, write_tum(stamps, poses))
+    data["views"].update(interpolation="bspline", knot_s=0.02)  # finer than the 33 ms poses
+    views = parse_spec(data, base=tmp_path).views
+    assert views.timestamps_ns == tuple(stamps) and views.spline.start_ns == stamps[0]
+    expected = views.spline.poses(np.array(stamps))
+    assert all(np.array_equal(a, b) for a, b in zip(views.poses, expected, strict=True))
+    # more control points than poses: the fit passes through them (the smoothing's 1e-9 aside)
+    for got, pose in zip(views.poses, poses, strict=True):
+        np.testing.assert_allclose(got, pose, atol=1e-6)
+
+
+@pytest.mark.parametrize(("changes", "message"), [
+    ({"interpolation": "linear"}, "views.interpolation: must be one of catmull-rom, bspline, got "
+                                  "'linear'"),
+    ({"knot_s": 0.1}, 'views.knot_s: only with interpolation = "bspline"'),
+    ({"interpolation": "bspline", "knot_s": 0.0}, "views.knot_s: must be a number in [0.001, "
+                                                  "60.0], got 0.0"),
+    ({"interpolation": "bspline", "knot_s": "fast"}, "views.knot_s: must be a number in"),
+])
+def test_bad_interpolation_fields_name_the_field(changes, message):
+    with pytest.raises(SpecError) as err:
+        parse_spec(_room_views(**changes))
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def test_a_one_pose_tum_file_cannot_be_a_bspline(tmp_path):
+    data = tum_spec(tmp_path, "1 0 0 0 0 0 0 1\n")
+    data["views"]["interpolation"] = "bspline"
+    with pytest.raises(SpecError, match='views.file: interpolation = "bspline" needs at least '
+                                        "2 poses, got 1"):
+        parse_spec(data, base=tmp_path)
