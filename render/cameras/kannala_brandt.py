@@ -13,7 +13,8 @@ Unprojection solves theta_d(theta) = |((u - cx) / fx, (v - cy) / fy)| for theta 
 Valid region: theta < theta_max, the first angle in (0, pi] where d theta_d / d theta = 0
 (pi if the polynomial keeps increasing), so that the mapping is one to one; unproject accepts
 theta_d < theta_d(theta_max) where the Newton residual |theta_d(theta) - r_d| max(fx, fy) is at
-most :data:`RESIDUAL_TOLERANCE_PX` pixels and 0 <= theta < theta_max.
+most :data:`RESIDUAL_TOLERANCE_PX` pixels plus :data:`RESIDUAL_RELATIVE` of the pixel's
+distance from the principal point, and 0 <= theta < theta_max.
 
 The lift is one array-generic function, :func:`lift` (numpy float64 for :func:`unproject`,
 Dr.Jit float32 for the Mitsuba sensor, ``model = "kb4"``): one Newton count, one tolerance,
@@ -42,10 +43,15 @@ PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4")
 NEWTON_ITERATIONS = 20
 """Newton steps of theta_d(theta) = r_d, numpy side and Mitsuba sensor alike."""
 RESIDUAL_TOLERANCE_PX = 1e-3
-"""Largest accepted Newton residual |theta_d(theta) - r_d| max(fx, fy), in pixels: the lifted
-ray images within 1e-3 px of the pixel, as the unified model's lift. float32 (the sensor)
-leaves at most ~2e-4 px at r_d ~ 3 and f ~ 400 px (a few ulps of 2.4e-7 rad); float64 reaches
-~1e-13 px. (Until issue 22 the numpy side accepted 1e-9 rad, which float32 cannot reach.)"""
+"""Largest accepted Newton residual |theta_d(theta) - r_d| max(fx, fy), in pixels, at the
+principal point: the lifted ray images within 1e-3 px of the pixel, as the unified model's
+lift; :data:`RESIDUAL_RELATIVE` is added per pixel of distance from the principal point.
+(Until issue 22 the numpy side accepted 1e-9 rad, which float32 cannot reach.)"""
+RESIDUAL_RELATIVE = 2e-6
+"""The residual's allowance per pixel of distance r_d max(fx, fy) from the principal point:
+float32 (the sensor) leaves a few ulps of r_d (1.2e-7 relative each), measured up to 3.6e-7
+of the distance (kb4 cameras from 640x480 to 5120x3840: 7.3e-4 px at 3200 px out), so a
+fixed 1e-3 px would fail every large frame's rim; float64 leaves ~1e-13 px."""
 
 
 def _theta_d(theta: Array, k: Sequence[Array]) -> Array:
@@ -103,7 +109,8 @@ def lift(u: Array, v: Array, p: Mapping[str, Array], c: Mapping[str, float | boo
 
     r_d = |((u - cx) / fx, (v - cy) / fy)| < ``rd_max``, then :data:`NEWTON_ITERATIONS`
     Newton steps on theta_d(theta) = r_d from theta = r_d, accepted where the residual is at
-    most :data:`RESIDUAL_TOLERANCE_PX` pixels and 0 <= theta < ``theta_max`` (``c`` from
+    most :data:`RESIDUAL_TOLERANCE_PX` + :data:`RESIDUAL_RELATIVE` r_d max(fx, fy) pixels and
+    0 <= theta < ``theta_max`` (``c`` from
     :func:`lift_constants`); ray = (sin(theta) m / r_d, cos(theta)). Invalid rays are
     (0, 0, 1). ``p`` maps every name of :data:`PARAMETER_NAMES`.
     """
@@ -115,8 +122,10 @@ def lift(u: Array, v: Array, p: Mapping[str, Array], c: Mapping[str, float | boo
     theta = target
     for _ in range(NEWTON_ITERATIONS):
         theta = theta - (_theta_d(theta, k) - target) / _slope(theta, k)
-    residual = ops.abs(_theta_d(theta, k) - target) * ops.maximum(p["fx"], p["fy"])
-    valid = (valid & ops.isfinite(theta) & (residual <= RESIDUAL_TOLERANCE_PX)
+    f = ops.maximum(p["fx"], p["fy"])
+    residual = ops.abs(_theta_d(theta, k) - target) * f
+    tolerance = RESIDUAL_TOLERANCE_PX + RESIDUAL_RELATIVE * target * f
+    valid = (valid & ops.isfinite(theta) & (residual <= tolerance)
              & (theta >= 0.0) & (theta < c["theta_max"]))
     theta = ops.where(valid, theta, 0.0)
     # sin(theta) / r_d -> 1 as r_d -> 0 (theta ~ r_d)

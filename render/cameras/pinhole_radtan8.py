@@ -20,8 +20,10 @@ Valid region:
   pi / 2 if it never does), and the distortion's Jacobian determinant is positive there. The
   tangential terms are not part of ``max_theta``: where they fold the image (far out, where
   p r^2 outgrows r rad), the determinant rejects rays below it, as the unified model's;
-* unproject: the Newton residual is at most :data:`RESIDUAL_TOLERANCE_PX` pixels, the
-  Jacobian determinant is positive and the undistorted point lies inside ``max_theta``.
+* unproject: the Newton residual is at most :data:`RESIDUAL_TOLERANCE_PX` pixels (plus
+  :data:`RESIDUAL_RELATIVE` of the pixel's distance from the principal point), the Jacobian
+  determinant is positive, the undistorted point lies inside ``max_theta`` and, for a radial
+  fold, the pixel inside the fold's image.
 
 With k3 = k4 = k5 = k6 = 0 it is the unified model with xi = 0 (cv2.omnidir's formula, Kalibr's
 pinhole-radtan, mrcal's LENSMODEL_OPENCV4).
@@ -56,8 +58,13 @@ NEWTON_ITERATIONS = 30
 the unified model's polynomial, whose lift takes 10), numpy side and Mitsuba sensor alike."""
 RESIDUAL_TOLERANCE_PX = 1e-3
 """Largest accepted undistortion residual |distort(x, y) - (xd, yd)| max(fx, fy), in pixels,
-as the unified model's lift. float32 (the sensor) leaves a few ulps of the distorted point
-(1.2e-7 at |xd| ~ 1: ~1e-4 px at f ~ 500 px); float64 ~1e-12 px."""
+at the principal point, as the unified model's lift; :data:`RESIDUAL_RELATIVE` is added per
+pixel of distance from the principal point."""
+RESIDUAL_RELATIVE = 2e-6
+"""The residual's allowance per pixel of distance |(xd, yd)| max(fx, fy) from the principal
+point: float32 (the sensor) leaves a few ulps of the distorted point (1.2e-7 relative each),
+measured up to 4.4e-7 of the distance (1.4e-3 px at 3200 px out on mrcal's OPENCV8 lens at
+5120x3840), which a fixed 1e-3 px would refuse; float64 leaves ~1e-12 px."""
 
 
 def _radial(r2: Array, k: Sequence[Array]) -> tuple[Array, Array, Array]:
@@ -156,8 +163,9 @@ def lift(u: Array, v: Array, p: Mapping[str, Array], c: Mapping[str, float | boo
 
     (xd, yd) = ((u - cx) / fx, (v - cy) / fy), valid where |(xd, yd)| < ``rd_max``; with
     distortion, :data:`NEWTON_ITERATIONS` Newton steps on :func:`distort` from (xd, yd),
-    accepted where the residual is at most :data:`RESIDUAL_TOLERANCE_PX` pixels and the
-    Jacobian determinant is positive; then valid where |(x, y)| < ``tan_max`` (``c`` from
+    accepted where the residual is at most :data:`RESIDUAL_TOLERANCE_PX` +
+    :data:`RESIDUAL_RELATIVE` |(xd, yd)| max(fx, fy) pixels and the Jacobian determinant is
+    positive; then valid where |(x, y)| < ``tan_max`` (``c`` from
     :func:`lift_constants`); ray = (x, y, 1) / norm. Invalid rays are (0, 0, 1). ``p`` maps
     every name of :data:`PARAMETER_NAMES`.
 
@@ -181,9 +189,11 @@ def lift(u: Array, v: Array, p: Mapping[str, Array], c: Mapping[str, float | boo
             y = y - (a * ey - cc * ex) / det
         fxd, fyd = distort(x, y, k)
         ex, ey = fxd - xd, fyd - yd
-        residual = ops.sqrt(ex * ex + ey * ey) * ops.maximum(p["fx"], p["fy"])
+        f = ops.maximum(p["fx"], p["fy"])
+        residual = ops.sqrt(ex * ex + ey * ey) * f
+        tolerance = RESIDUAL_TOLERANCE_PX + RESIDUAL_RELATIVE * ops.sqrt(xd * xd + yd * yd) * f
         a, b, cc, d = jacobian(x, y, k)
-        valid = (valid & ops.isfinite(residual) & (residual <= RESIDUAL_TOLERANCE_PX)
+        valid = (valid & ops.isfinite(residual) & (residual <= tolerance)
                  & ((a * d - b * cc) > 0.0))
     valid = valid & (ops.sqrt(x * x + y * y) < c["tan_max"])
     x, y = ops.where(valid, x, 0.0), ops.where(valid, y, 0.0)
