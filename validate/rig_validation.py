@@ -132,7 +132,7 @@ def validate_rig(root: Path, out: Path, settings: ValidationSettings,
     per_camera = dataclasses.replace(settings, results=[], expect_xi=settings.expect_xi)
     reports, views, camera_results = {}, {}, {}
     timings: dict[str, float] = {}
-    for member in members:
+    for member in members if settings.calibrators else ():  # only --result files: no camera
         dataset = first if member.name == first.camera_name else load_dataset(root, member.name)
         say(f"camera {member.name} ({member.camera.MODEL}, {len(dataset.views)} target views)")
         folder = out / member.name
@@ -145,7 +145,10 @@ def validate_rig(root: Path, out: Path, settings: ValidationSettings,
         timings[f"{member.name}_s"] = round(time.perf_counter() - start, 3)
         reports[member.name], views[member.name] = report, observed[0]
         camera_results[member.name] = results
-    rig_entry = _solve_rig(members, truth, true_extrinsics, reports, views, camera_results, say)
+    rig_entry = (_solve_rig(members, truth, true_extrinsics, reports, views, camera_results, say)
+                 if settings.calibrators else
+                 {"status": "skipped", "reason": "no --calibrator ran (only the --result files "
+                                                 "are scored)"})
     report: dict[str, Any] = {
         "report": REPORT_NAME,
         "dataset": {"name": first.name, "path": str(root), "cameras": names},
@@ -155,12 +158,12 @@ def validate_rig(root: Path, out: Path, settings: ValidationSettings,
                         "views": reports[n]["observations"]["views"],
                         "calibrations": {c: {k: e.get(k) for k in ("status", "rms_px")}
                                          for c, e in reports[n]["calibrations"].items()}}
-                    for n in names},
+                    for n in names if n in reports},
         "rig": rig_entry,
         "results": {str(p): score_result(p, truth, true_extrinsics) for p in results_files},
         "timings": timings,
     }
-    checks = [reports[n]["check"] for n in names if "check" in reports[n]]
+    checks = [reports[n]["check"] for n in names if "check" in reports.get(n, {})]
     if checks:
         report["check"] = {"cameras": dict(zip(names, checks, strict=True)),
                            "passed": all(c["passed"] for c in checks),
@@ -237,12 +240,15 @@ def markdown(report: dict[str, Any]) -> str:
     names = report["dataset"]["cameras"]
     lines = [f"# {REPORT_NAME}: {report['dataset']['name']}", "",
              f"Dataset `{report['dataset']['path']}`: a rig of {len(names)} cameras "
-             f"({', '.join(names)}).", "", "## Cameras", "",
-             *markdown_table(["camera", "model", "views used", "calibrations", "report"],
-                             [[n, report["truth"][n]["model"], report["cameras"][n]["views"],
-                               ", ".join(f"{c} {e['status']}" for c, e in
-                                         report["cameras"][n]["calibrations"].items()),
-                               f"[{n}/report.md]({n}/report.md)"] for n in names]), ""]
+             f"({', '.join(names)}).", ""]
+    if report["cameras"]:
+        lines += ["## Cameras", "",
+                  *markdown_table(["camera", "model", "views used", "calibrations", "report"],
+                                  [[n, report["truth"][n]["model"], c["views"],
+                                    ", ".join(f"{k} {e['status']}" for k, e in
+                                              c["calibrations"].items()),
+                                    f"[{n}/report.md]({n}/report.md)"]
+                                   for n, c in report["cameras"].items()]), ""]
     rig = report["rig"]
     lines += ["## Rig calibration (omnisynth rig solver)", ""]
     if rig["status"] not in ("ok", "not converged"):

@@ -67,11 +67,12 @@ def rig_dataset(tmp_path_factory, mitsuba_llvm):
     return out
 
 
-def _validate(dataset, tmp_path, noise, **settings):
+def _validate(dataset, tmp_path, noise, calibrators=("omnisynth",), **settings):
     out = tmp_path / "report"
     out.mkdir()
     report = validate_rig(dataset, out, ValidationSettings(
-        calibrators=["omnisynth"], noise=noise, **settings))
+        calibrators=list(calibrators) if not settings.get("results") else [], noise=noise,
+        **settings))
     return out, report
 
 
@@ -139,3 +140,35 @@ def test_a_result_with_another_count_of_cameras_is_refused(rig_dataset, tmp_path
 def test_a_one_camera_dataset_is_not_a_rig(calib8_dataset, tmp_path):
     with pytest.raises(ValidationError, match="not a rig dataset"):
         validate_rig(calib8_dataset, tmp_path, ValidationSettings(calibrators=["omnisynth"]))
+
+
+def test_only_result_files_score_without_calibrating(rig_dataset, tmp_path):
+    """`validate RIG --result FILE` without a calibrator scores the file and calibrates
+    nothing (no camera folders, the rig solver skipped, saying why)."""
+    cameras, extrinsics = _truth(rig_dataset)
+    path = tmp_path / "camchain.yaml"
+    write_camera_file(path, "kalibr", [
+        NamedCamera("left", cameras["left"], cameras["left"].size, np.eye(4)),
+        NamedCamera("right", cameras["right"], cameras["right"].size, extrinsics["right"])],
+        reference="cam0")
+    out, report = _validate(rig_dataset, tmp_path, noise=None, results=[path])
+    assert report["rig"]["status"] == "skipped" and "--result" in report["rig"]["reason"]
+    assert sorted(p.name for p in out.iterdir()) == ["report.json", "report.md"]
+    (pair,) = report["results"][str(path)]["pairs"]
+    assert pair["rotation_error_deg"] < 1e-6 and pair["translation_error_mm"] < 1e-9
+    # Kalibr numbers its cameras (cam0, cam1): matched to the rig's in order
+    assert report["results"][str(path)]["cameras"]["right"]["file_camera"] == "cam1"
+
+
+def test_the_validate_command_on_a_rig_prints_each_pair(rig_dataset, tmp_path, capsys):
+    from omnisynth.commands import main
+
+    out = tmp_path / "cmd"
+    assert main(["validate", str(rig_dataset), "--calibrator", "omnisynth", "--noise", "0",
+                 "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "rig left-right: rotation error" in printed
+    assert (out / "left" / "report.md").is_file() and (out / "report.md").is_file()
+    # an earlier rig report, camera folders and all, is replaced without --overwrite
+    assert main(["validate", str(rig_dataset), "--calibrator", "omnisynth", "--noise", "0",
+                 "--out", str(out)]) == 0
