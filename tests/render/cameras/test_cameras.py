@@ -30,6 +30,7 @@ from omnisynth.render.cameras import (
     UcmCamera,
     UnifiedCamera,
 )
+from omnisynth.render.cameras.base import ArrayOps
 
 # ---------------------------------------------------------------------------------------------
 # Expected valid regions, written from the papers rather than from the model modules
@@ -321,6 +322,47 @@ def test_every_valid_pixel_projects_back_to_itself(case):
     # 1e-6 px: float64 round trips reach ~1e-12 px; the Mei lift's own acceptance is 1e-3 px
     # but its Newton steps converge far below that inside the image
     assert np.abs(back - grid[valid]).max() < 1e-6
+
+
+SCALAR_OPS = ArrayOps(sqrt=math.sqrt, where=lambda c, a, b: a if c else b,
+                      isfinite=math.isfinite, maximum=max, atan2=math.atan2, sin=math.sin,
+                      cos=math.cos, abs=abs)
+"""The math module's functions on Python floats: a library the lifts were not written for."""
+
+
+class _NoNumpy:
+    """Stands for ``np`` in the model modules while their lift runs: any use fails."""
+
+    def __getattr__(self, name):
+        raise AssertionError(f"the lift called numpy.{name}: the sensor's Dr.Jit cannot")
+
+
+@pytest.mark.parametrize("case", cases())
+def test_the_lift_is_array_generic(case, monkeypatch):
+    """Each model's ``LIFT``, which the Mitsuba sensor runs on Dr.Jit arrays and ``unproject``
+    on numpy's, uses only the ArrayOps it is given and arithmetic (numpy itself is taken away
+    from the model modules while it runs): on Python floats with the math module's functions
+    it gives unproject's masks and rays, inside the image and beyond its edges (where the
+    image circles and folds are)."""
+    import sys
+
+    cam = case.camera
+    cls = type(cam)
+    grid = cam.pixel_grid(9).reshape(-1, 2)
+    grid = np.concatenate([grid, 3.0 * grid - grid.max(axis=0)])  # and over 3 x 3 images
+    rays, valid = cam.unproject(grid)
+    assert 0 < valid.sum() < len(grid) or case.edge_px is None
+    params = {n: getattr(cam, n) for n in cls.PARAMETER_NAMES}
+    constants = cls.LIFT_CONSTANTS(params)  # float64 numbers computed once, numpy allowed
+    for module in {sys.modules[cls.__module__], sys.modules[UnifiedCamera.__module__]}:
+        monkeypatch.setattr(module, "np", _NoNumpy())
+    for (u, v), ray_np, ok in zip(grid, rays, valid, strict=True):
+        x, y, z, good = cls.LIFT(float(u), float(v), params, constants, SCALAR_OPS)
+        assert bool(good) == ok, (u, v)
+        # 1e-12: the same float64 arithmetic; numpy's sqrt, sin and cos may differ from libm's
+        # by an ulp, which the Newton steps do not amplify inside the valid region
+        expected = ray_np if ok else np.array([0.0, 0.0, 1.0])  # invalid rays are (0, 0, 1)
+        assert np.abs(np.array([x, y, z]) - expected).max() < 1e-12, (u, v)
 
 
 # ---------------------------------------------------------------------------------------------
