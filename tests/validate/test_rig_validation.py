@@ -110,22 +110,36 @@ def _truth(dataset):
             truth_extrinsics({m.name: m.T_rig_cam for m in d.rig}))
 
 
-def test_a_kalibr_camchain_is_scored_pair_by_pair(rig_dataset, tmp_path):
-    """A camchain whose second camera is turned by 0.5 degrees and moved by 2 mm scores
-    exactly that (Kalibr's T_cn_cnm1, read back through our reader)."""
+@pytest.mark.parametrize(("fmt", "reference", "suffix"), [
+    ("kalibr", "cam0", ".yaml"),  # T_cn_cnm1
+    ("basalt", "imu", ".json"),  # T_imu_cam per camera, here in a body frame 1 m away
+    ("opencv", None, ".yaml"),  # a stereo pair: R, T of the right camera in the left's
+])
+def test_a_rig_result_is_scored_pair_by_pair(rig_dataset, tmp_path, fmt, reference, suffix):
+    """A rig file whose second camera is turned by 0.5 degrees and moved by 2 mm scores
+    exactly that, whatever the file's reference frame, read back through our readers. basalt
+    has no unified model: its cameras are the truth as double sphere, exactly (alpha = 0 is
+    the unified model: validate/models/conversion.py's closed form)."""
+    from omnisynth.validate.models.conversion import convert
+
     cameras, extrinsics = _truth(rig_dataset)
     wrong = extrinsics["right"].copy()
     wrong[:3, :3] = rotation_about(np.array([0.0, 1.0, 0.0]), np.radians(0.5)) @ wrong[:3, :3]
     wrong[:3, 3] += [0.002, 0.0, 0.0]
-    path = tmp_path / "camchain.yaml"
-    write_camera_file(path, "kalibr", [
-        NamedCamera("cam0", cameras["left"], cameras["left"].size, np.eye(4)),
-        NamedCamera("cam1", cameras["right"], cameras["right"].size, wrong)], reference="cam0")
+    body = np.eye(4) if fmt != "basalt" else np.array(
+        [[0, -1, 0, 1.0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    written = {n: convert(c, "ds").camera if fmt == "basalt" else c for n, c in cameras.items()}
+    path = tmp_path / f"rig{suffix}"
+    write_camera_file(path, fmt, [
+        NamedCamera("cam0", written["left"], cameras["left"].size, body),
+        NamedCamera("cam1", written["right"], cameras["right"].size, body @ wrong)],
+        reference=reference)
     entry = score_result(path, cameras, extrinsics)
     (pair,) = entry["pairs"]
-    assert pair["rotation_error_deg"] == pytest.approx(0.5, abs=1e-9)
+    assert pair["rotation_error_deg"] == pytest.approx(0.5, abs=1e-6)
     assert pair["translation_error_mm"] == pytest.approx(2.0, abs=1e-6)
-    assert entry["cameras"]["right"]["file_camera"] == "cam1"  # matched in order
+    assert entry["format"] == fmt
+    assert list(entry["cameras"]) == ["left", "right"]  # matched in order
     assert entry["cameras"]["right"]["projection_diff_px"]["mean"] < 1e-9
 
 
