@@ -418,3 +418,38 @@ def test_a_session_starts_one_local_head_and_ends_it_on_leaving():
     pgid, folder = done.stdout.split()
     assert _session_processes(int(pgid), folder) == []  # stop() waited for the watchdog
     assert not Path(folder).exists()
+
+
+def _flaky_rig_worker(marker_dir: Path) -> type:
+    """A worker that fails the right camera's frame of pose 0001 once: a retry is keyed by
+    the frame's key (camera and pose), not by the pose alone."""
+    from omnisynth.render.executors import _FrameWorker
+
+    class Flaky(_FrameWorker):
+        def render(self, frame):
+            marker = marker_dir / "failed-right-0001"
+            if frame.key == "right/0001" and not marker.exists():
+                marker.touch()
+                raise RuntimeError("injected failure of right/0001")
+            return super().render(frame)
+
+    return Flaky
+
+
+@pytest.mark.slow
+def test_ray_renders_a_rig_as_the_local_executor_does(tmp_path, ray_cluster, mitsuba_llvm):
+    """Every camera of every pose through Ray is byte for byte the local render (frames and
+    checksums), a failed camera frame is retried by its key, and the result verifies."""
+    from omnisynth.render.spec import parse_spec
+    from omnisynth.validate.dataset.verify import verify_dataset
+    from tests.render.test_spec_cameras import rig_data
+
+    spec = parse_spec(rig_data(count=3))
+    write_dataset(spec, tmp_path / "local", executor=LocalExecutor())
+    executor = RayExecutor(workers=2, worker_class=_flaky_rig_worker(tmp_path))
+    write_dataset(spec, tmp_path / "ray", executor=executor)
+    assert (tmp_path / "failed-right-0001").exists()
+    frames, files = frames_and_files(tmp_path / "ray")
+    assert (frames, files) == frames_and_files(tmp_path / "local")
+    assert [f.get("camera") for f in frames] == ["left", "right"] * 3
+    assert verify_dataset(tmp_path / "ray") == []
