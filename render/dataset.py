@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -62,7 +63,7 @@ def store_frame(out: Path, frame: Frame, files: dict[str, bytes], key: str,
     (render.encode.encode_frame, wherever the frame was rendered); returns the entry.
     ``motion``: the rig's velocity and angular velocity at the frame (a spline sequence's:
     render.dataset_format.frame_motion), added to the entry."""
-    record = frame_record(frame)
+    record = frame_record(frame, json.loads(files["record"]) if "record" in files else None)
     record.update(motion or {})
     atomic_write_bytes(out / record["exr"], files["exr"], suffix=".tmp.exr")
     atomic_write_bytes(out / record["image"], files["png"])

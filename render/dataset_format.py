@@ -111,8 +111,10 @@ def frame_paths(folder: str, frame_id: str) -> dict[str, str]:
             "sidecar": f"{folder}frames/{frame_id}.json"}
 
 
-def frame_record(frame: Frame) -> dict[str, Any]:
-    """A frame's entry in dataset.json (and its sidecar); ``timestamp_ns`` for a sequence."""
+def frame_record(frame: Frame, rendered: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A frame's entry in dataset.json (and its sidecar); ``timestamp_ns`` for a sequence;
+    ``rendered``: what only the render knows, added at the end (``auto_exposure``: the
+    exposure render.response chose for the frame, render.encode)."""
     stamp = {} if frame.timestamp_ns is None else {"timestamp_ns": frame.timestamp_ns}
     paths = frame_paths(frame.folder, frame.id)
     rig = ({} if not frame.camera or frame.T_world_rig is None else
@@ -133,6 +135,7 @@ def frame_record(frame: Frame) -> dict[str, Any]:
              "corners_valid": t.corners_valid.tolist()}
             for t in frame.targets
         ],
+        **(rendered or {}),
     }
 
 

@@ -6,11 +6,14 @@ scanlines of float32 channels (OpenEXR, written with every core: the blocks are 
 independently, so the thread count does not change the bytes), the PNG the camera response
 (render.response, by the rule of the dataset format: ``version``, render.dataset_format's
 FORMAT_VERSION unless a caller asks for another) with noise seeded by (spec seed, frame index),
-encoded by OpenCV.
+encoded by OpenCV: 8-bit RGB, or one 8-bit channel for a raw Bayer sensor. A response with
+auto-exposure also gives the frame's record of it (render.response.auto_exposure, over
+:func:`board_mask`), as the JSON bytes ``files["record"]`` the writer adds to the frame record.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from concurrent.futures import Executor, wait
@@ -21,7 +24,7 @@ import numpy as np
 
 from omnisynth.render.dataset_format import EXR_CHANNELS, FORMAT_VERSION
 from omnisynth.render.exr import write_exr_file
-from omnisynth.render.response import apply_response
+from omnisynth.render.response import apply_response, auto_exposure
 from omnisynth.render.spec_types import DatasetSpec
 
 INTERLEAVED_RGB = "RGB"
@@ -33,19 +36,57 @@ class EncodeError(RuntimeError):
     """A frame's layers could not be encoded (the message names the frame)."""
 
 
+BOARD_PLANE_TOL = 1e-3
+"""A first hit within this distance (metres) of a target's plane is on the board
+(:func:`board_mask`): far above float32's rounding of positions a few metres away (about
+1e-6 m), far below any object the board could stand against."""
+
+
+def board_mask(spec: DatasetSpec, layers: dict[str, np.ndarray]) -> np.ndarray | None:
+    """(H, W) bool: the pixels whose first hit (the ``position`` layers, world frame; no hit
+    where ``distance`` is 0) lies on a target's plane (within BOARD_PLANE_TOL) inside the box
+    of its object points (its corners' convex hull for a grid): the board where it is seen,
+    parts another object hides excluded. None without geometry layers."""
+    if not all(name in layers for name in ("distance", "position.X", "position.Y",
+                                           "position.Z")):
+        return None
+    position = np.stack([layers["position.X"], layers["position.Y"], layers["position.Z"]],
+                        axis=-1).astype(np.float64)
+    hit = layers["distance"] > 0
+    board = np.zeros(hit.shape, dtype=bool)
+    for placed in spec.targets:
+        pose = np.asarray(placed.T_world_target, dtype=np.float64)
+        local = (position - pose[:3, 3]) @ pose[:3, :3]  # R^T (X - t), row by row
+        corners = placed.board.object_points()[:, :2]
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        board |= (hit & (np.abs(local[..., 2]) <= BOARD_PLANE_TOL)
+                  & np.all((local[..., :2] >= lo) & (local[..., :2] <= hi), axis=-1))
+    return board
+
+
+def png_and_record(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray],
+                   version: int = FORMAT_VERSION) -> tuple[bytes, dict | None]:
+    """:func:`png_bytes` and, with auto-exposure, the frame's ``auto_exposure`` record
+    (render.response.auto_exposure over :func:`board_mask`; else None)."""
+    rgb = layers.get(INTERLEAVED_RGB)
+    if rgb is None:
+        rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
+    exposure = record = None
+    if spec.response.auto_exposure is not None:
+        exposure, record = auto_exposure(rgb, board_mask(spec, layers), spec.response)
+    image = apply_response(rgb, spec.response, np.random.default_rng([spec.seed, frame_index]),
+                           version, exposure=exposure, pattern_seed=spec.seed)
+    ok, encoded = cv2.imencode(".png", image if image.ndim == 2 else image[..., ::-1])  # BGR
+    if not ok:
+        raise EncodeError(f"frame {frame_index:04d}: PNG encoding failed")
+    return encoded.tobytes(), record
+
+
 def png_bytes(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray],
               version: int = FORMAT_VERSION) -> bytes:
     """The 8-bit PNG of a frame: response(R, G, B) with noise from rng([seed, frame index]),
     by the response rule of dataset format ``version``."""
-    rgb = layers.get(INTERLEAVED_RGB)
-    if rgb is None:
-        rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
-    image = apply_response(rgb, spec.response, np.random.default_rng([spec.seed, frame_index]),
-                           version)
-    ok, encoded = cv2.imencode(".png", image[..., ::-1])  # OpenCV wants BGR
-    if not ok:
-        raise EncodeError(f"frame {frame_index:04d}: PNG encoding failed")
-    return encoded.tobytes()
+    return png_and_record(spec, frame_index, layers, version)[0]
 
 
 def exr_bytes(layers: dict[str, np.ndarray], scratch: str | Path | None = None) -> bytes:
@@ -66,7 +107,8 @@ def exr_bytes(layers: dict[str, np.ndarray], scratch: str | Path | None = None) 
 def encode_frame(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray],
                  helper: Executor | None = None, version: int = FORMAT_VERSION
                  ) -> dict[str, bytes]:
-    """``{"exr": bytes, "png": bytes}`` of one frame (see the module docstring); ``version``:
+    """``{"exr": bytes, "png": bytes}`` of one frame (see the module docstring; with
+    auto-exposure also ``"record"``, see :func:`_record_file`); ``version``:
     the dataset format whose response rule makes the PNG (the writer's own by default; the
     bench asks for format 1 to time the rule before).
 
@@ -75,11 +117,20 @@ def encode_frame(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarr
     OpenCV's encoder), so a frame takes the longer of the two instead of their sum; the bytes
     are the same either way."""
     if helper is None:
-        return {"exr": exr_bytes(layers), "png": png_bytes(spec, frame_index, layers, version)}
+        png, record = png_and_record(spec, frame_index, layers, version)
+        return {"exr": exr_bytes(layers), "png": png, **_record_file(record)}
     exr = helper.submit(exr_bytes, layers)
     try:
-        png = png_bytes(spec, frame_index, layers, version)
+        png, record = png_and_record(spec, frame_index, layers, version)
     except BaseException:
         wait([exr])  # the EXR's temporary file is gone before the error goes on
         raise
-    return {"exr": exr.result(), "png": png}
+    return {"exr": exr.result(), "png": png, **_record_file(record)}
+
+
+def _record_file(record: dict | None) -> dict[str, bytes]:
+    """``{"record": JSON bytes}`` of the frame record's ``auto_exposure`` entry (bytes like
+    the files, so every executor carries it), or nothing."""
+    if record is None:
+        return {}
+    return {"record": json.dumps({"auto_exposure": record}).encode()}

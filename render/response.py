@@ -26,8 +26,50 @@ read_noise, every step in float64: about five times the cost, the Poisson draw a
 thirds of it.
 
 The EXR keeps the noiseless linear radiance; only the PNG carries the response. The bytes of
-a PNG depend only on L, the response, the seed and the version (tests/render/test_response.py
-compares them with the formulas evaluated naively).
+a PNG depend only on L, the response, the seed, the version (and an auto-exposed frame's k);
+tests/render/test_response.py compares them with the formulas evaluated naively.
+
+The sensor's effects (a :class:`render.spec_types.SensorResponse`; each off unless the spec
+sets it, and a response without any is a plain Response whose bytes are the rule above) extend
+the same float32 steps, in this order, 1.0 of the signal still being the full well:
+
+    k = exposure, or exposure_s [s] x sensitivity [e-/(radiance s)] / full_well [e-],
+        or the frame's auto-exposure (below)                   float64, used as float32(k)
+    e = float32(k) * L                                         (H, W, 3)
+    e = e[y, x, filter(y, x)]          Bayer: the channel of the pixel's filter, (H, W)
+    e = e * P + D                      fixed pattern (PRNU, DSNU), per pixel: P =
+        float32(1) + float32(prnu) * zp, D = float32(dsnu [e-] / full_well) * zd
+    e' = e + s * z                     the noise above, of e: one draw per value in C order
+                                       of e (a Bayer sensor: one per pixel)
+    e' = clip(e', 0, 1)                the full well: no pixel holds more electrons
+    x = min(e' * float32(full_well / (255 gain)), 1)     gain [e- per 8-bit number]: white
+                                       is 255 gain electrons (no gain: x = e', white = the
+                                       well); a well below white clips at its own level
+    c = curve(x)                       srgb, gamma, linear, or measured: np.interp through
+                                       the spec's (linear, value) points, float64
+    value = round(255 c)               uint8, half to even
+
+zp and zd are :data:`NORMAL_TABLE` draws like z, from a generator of their own seeded with
+(spec seed, :data:`FIXED_PATTERN_STREAM`): the first H W 16-bit words give zp, the next H W
+zd (C order), so every frame of a dataset (and every camera of a rig of one size) has the same
+pattern, and none shares its words with a frame's noise. The Bayer filters (RGGB, BGGR, GRBG,
+GBRG) name the top-left 2x2 cell row by row; the PNG holds the mosaic itself (``raw``: an
+8-bit one-channel PNG of ``value``), or it is demosaiced by OpenCV as a camera's processor
+would: ``bilinear`` and ``ea`` (edge-aware) on the linear mosaic at 16 bits, m =
+rint(float32(65535) x) (uint16), then value = round(255 curve(m' / 65535)) of the demosaiced
+m' (float64, a 65536-entry table); OpenCV's ``vng`` takes 8-bit input only, so it demosaics
+the 8-bit ``value`` mosaic (the curve before the demosaic). OpenCV names a pattern by the
+second row's second and third pixels: RGGB is its COLOR_BayerBG2RGB, BGGR BayerRG, GRBG
+BayerGB, GBRG BayerGR (:data:`OPENCV_BAYER`; tests/render/test_response.py checks the
+channels).
+
+Auto-exposure (:func:`auto_exposure`): Y = 0.2126 R + 0.7152 G + 0.0722 B (Rec. 709, float64)
+of L over the board's pixels (render.encode.board_mask: the pixels whose first hit lies on a
+target, inside its corners' box: occluded parts excluded), m = their mean or percentile
+(numpy's linear interpolation), and k = target / (m w), w = full_well / (255 gain) (1 without
+gain): the noiseless board signal's statistic is ``target`` of white. No board pixel (or m =
+0): k is the spec's exposure. The frame record keeps k (``auto_exposure.exposure``), the
+verifier passes it back as ``exposure=``.
 """
 
 from __future__ import annotations
@@ -35,9 +77,10 @@ from __future__ import annotations
 import functools
 import statistics
 
+import cv2
 import numpy as np
 
-from omnisynth.render.spec_types import Response
+from omnisynth.render.spec_types import Response, SensorResponse
 
 SRGB_LINEAR_LIMIT = 0.0031308
 """IEC 61966-2-1: below this linear value the curve is the line 12.92 x."""
@@ -68,6 +111,22 @@ def normal_table() -> np.ndarray:
     return table.astype(np.float32)
 
 
+FIXED_PATTERN_STREAM = (1 << 64) - 1
+"""The fixed pattern's generator is PCG64 seeded (spec seed, this): no frame's stream (pose
+index x rig size + camera) comes near it, so the pattern shares no draw with a frame's noise."""
+
+BAYER_CHANNELS = {"RGGB": ((0, 1), (1, 2)), "BGGR": ((2, 1), (1, 0)),
+                  "GRBG": ((1, 0), (2, 1)), "GBRG": ((1, 2), (0, 1))}
+"""Each Bayer pattern's channel (0 R, 1 G, 2 B) at (y mod 2, x mod 2)."""
+OPENCV_BAYER = {"RGGB": "BG", "BGGR": "RG", "GRBG": "GB", "GBRG": "GR"}
+"""OpenCV's name of each pattern (cv2.COLOR_Bayer<name>2RGB[_EA|_VNG]): the second row's second
+and third pixels, so RGGB is OpenCV's "BG" (OpenCV 4.7 on adds RGGB-style aliases of the same
+codes)."""
+_OPENCV_SUFFIX = {"bilinear": "", "ea": "_EA", "vng": "_VNG"}
+LUMINANCE = (0.2126, 0.7152, 0.0722)
+"""Rec. 709 luminance weights of linear R, G, B (auto-exposure's statistic)."""
+
+
 def response_tables(response: Response, version: int = RESPONSE_VERSION) -> None:
     """Build (and cache) the tables :func:`apply_response` uses for ``response`` under rule
     ``version`` now, so that threads started later find them built instead of each building
@@ -75,7 +134,16 @@ def response_tables(response: Response, version: int = RESPONSE_VERSION) -> None
     if version == 2:
         if response.noise is not None:
             normal_table()
-        curve_table(response.curve, float(response.gamma))
+        curve_table(response.curve, float(response.gamma), response.curve_points)
+        if response.bayer is not None and response.bayer.output in ("bilinear", "ea"):
+            curve_table16(response.curve, float(response.gamma), response.curve_points)
+
+
+def has_sensor_effects(response: Response) -> bool:
+    """True when ``response`` uses any of the sensor's effects (module docstring)."""
+    return isinstance(response, SensorResponse) and any(
+        getattr(response, name) is not None for name in
+        ("exposure_s", "gain", "bayer", "fixed_pattern", "auto_exposure", "curve_points"))
 
 
 def _srgb_encode_into(x: np.ndarray, out: np.ndarray, low: np.ndarray) -> None:
@@ -90,47 +158,193 @@ def _srgb_encode_into(x: np.ndarray, out: np.ndarray, low: np.ndarray) -> None:
 
 
 def apply_response(linear: np.ndarray, response: Response, rng: np.random.Generator | None,
-                   version: int = RESPONSE_VERSION) -> np.ndarray:
+                   version: int = RESPONSE_VERSION, *, exposure: float | None = None,
+                   pattern_seed: int | None = None) -> np.ndarray:
     """Linear radiance (H, W, C) -> uint8 image (H, W, C) as described in the module, by the
-    rule of ``version`` (1 or 2: the dataset's format version). ``rng`` is used only when the
-    response has noise."""
+    rule of ``version`` (1 or 2: the dataset's format version); a raw Bayer sensor's image is
+    (H, W). ``rng`` is used only when the response has noise.
+
+    ``exposure``: the k to use instead of the response's (a frame's auto-exposure, its
+    record's ``auto_exposure.exposure``). ``pattern_seed``: the fixed pattern's seed, the spec
+    seed; left out, the first word of ``rng``'s seed sequence (render.encode seeds a frame's
+    generator with [spec seed, stream])."""
     if version not in RESPONSE_VERSIONS:
         raise ValueError(f"response version: {version!r} is not one of "
                          f"{', '.join(map(str, RESPONSE_VERSIONS))}")
+    k = base_exposure(response) if exposure is None else exposure
+    if not (isinstance(k, int | float) and 0.0 < k < np.inf):
+        raise ValueError(f"exposure: must be a positive finite number, got {k!r}")
+    if has_sensor_effects(response):
+        if version != 2:
+            raise ValueError("the sensor's effects (Bayer, fixed pattern, gain, exposure_s, "
+                             "auto-exposure, measured curve) follow the rule of format 2 only")
+        return _sensor_response(linear, response, rng, float(k), pattern_seed)
     if version == 1:
-        return _encode(_noisy_signal_v1(linear, response, rng), response)
-    return _encode_float32(_noisy_signal(linear, response, rng), response)
+        return _encode(_noisy_signal_v1(linear, response, rng, k), response)
+    return _encode_float32(_noisy_signal(linear, response, rng, k), response)
 
 
-def _noisy_signal(linear: np.ndarray, response: Response, rng: np.random.Generator | None
-                  ) -> np.ndarray:
-    """Version 2: the float32 signal e' (module docstring), clipped to [0, 1]."""
-    signal = np.multiply(linear, np.float32(response.exposure), dtype=np.float32)
+def _add_noise(signal: np.ndarray, response: Response, rng: np.random.Generator | None
+               ) -> None:
+    """e += sqrt(max(e, 0) / full_well + (read_noise / full_well)^2) z in place (float32), z
+    the normal table at the 16-bit words of ``rng``, one per value in C order."""
     noise = response.noise
-    if noise is not None:
-        n = signal.size
-        words = rng.bit_generator.random_raw(-(-n // 4))  # four 16-bit draws a 64-bit word
-        index = np.asarray(words, dtype="<u8").view("<u2")[:n].reshape(signal.shape)
-        spread = np.maximum(signal, np.float32(0.0))
-        spread *= np.float32(1.0 / noise.full_well)
-        spread += np.float32((noise.read_noise / noise.full_well) ** 2)
-        np.sqrt(spread, out=spread)
-        spread *= np.take(normal_table(), index, mode="clip")  # every index is in range
-        signal += spread
-        del spread, index, words
+    if noise is None:
+        return
+    if rng is None:
+        raise ValueError("the response has noise: a random generator is needed")
+    n = signal.size
+    words = rng.bit_generator.random_raw(-(-n // 4))  # four 16-bit draws a 64-bit word
+    index = np.asarray(words, dtype="<u8").view("<u2")[:n].reshape(signal.shape)
+    spread = np.maximum(signal, np.float32(0.0))
+    spread *= np.float32(1.0 / noise.full_well)
+    spread += np.float32((noise.read_noise / noise.full_well) ** 2)
+    np.sqrt(spread, out=spread)
+    spread *= np.take(normal_table(), index, mode="clip")  # every index is in range
+    signal += spread
+
+
+def _noisy_signal(linear: np.ndarray, response: Response, rng: np.random.Generator | None,
+                  exposure: float) -> np.ndarray:
+    """Version 2: the float32 signal e' (module docstring), clipped to [0, 1]."""
+    signal = np.multiply(linear, np.float32(exposure), dtype=np.float32)
+    _add_noise(signal, response, rng)
     np.clip(signal, np.float32(0.0), np.float32(1.0), out=signal)
     return signal
 
 
-def _noisy_signal_v1(linear: np.ndarray, response: Response, rng: np.random.Generator | None
-                     ) -> np.ndarray:
+def bayer_channels(pattern: str, height: int, width: int) -> np.ndarray:
+    """The channel (0 R, 1 G, 2 B) each pixel's filter passes, (H, W) uint8."""
+    cell = np.array(BAYER_CHANNELS[pattern], dtype=np.uint8)
+    return np.tile(cell, (-(-height // 2), -(-width // 2)))[:height, :width]
+
+
+def mosaic(signal: np.ndarray, pattern: str) -> np.ndarray:
+    """(H, W, 3) -> (H, W): each pixel's value of the channel its filter passes."""
+    h, w = signal.shape[:2]
+    channels = bayer_channels(pattern, h, w)
+    return np.take_along_axis(signal, channels[..., None].astype(np.intp), axis=2)[..., 0]
+
+
+@functools.lru_cache(maxsize=4)
+def fixed_pattern(seed: int, height: int, width: int, prnu: float, dsnu: float,
+                  full_well: float) -> tuple[np.ndarray, np.ndarray]:
+    """The fixed pattern's (P, D), each (H, W) float32 (module docstring): the gain P =
+    float32(1) + float32(prnu) zp and the dark offset D = float32(dsnu / full_well) zd (units
+    of the full well), zp and zd the normal table at the first and next H W 16-bit words of
+    PCG64 seeded (seed, FIXED_PATTERN_STREAM)."""
+    n = height * width
+    words = np.random.PCG64([seed, FIXED_PATTERN_STREAM]).random_raw(-(-2 * n // 4))
+    index = np.asarray(words, dtype="<u8").view("<u2")[:2 * n]
+    z = np.take(normal_table(), index, mode="clip")
+    gain = z[:n].reshape(height, width) * np.float32(prnu)
+    gain += np.float32(1.0)
+    offset = z[n:].reshape(height, width) * np.float32(dsnu / full_well)
+    gain.flags.writeable = offset.flags.writeable = False  # shared by every frame (cached)
+    return gain, offset
+
+
+def _pattern_seed(rng: np.random.Generator | None, seed: int | None) -> int:
+    """The fixed pattern's seed: ``seed``, else the first entropy word of ``rng``'s seed
+    sequence (render.encode's [spec seed, stream])."""
+    if seed is not None:
+        return int(seed)
+    sequence = getattr(getattr(rng, "bit_generator", None), "seed_seq", None)
+    entropy = getattr(sequence, "entropy", None)
+    if isinstance(entropy, int):
+        return entropy
+    if isinstance(entropy, list | tuple) and entropy and isinstance(entropy[0], int):
+        return int(entropy[0])
+    raise ValueError("the fixed pattern needs the spec seed: pass pattern_seed, or a generator "
+                     "seeded [spec seed, stream]")
+
+
+def base_exposure(response: Response) -> float:
+    """k without auto-exposure: exposure_s sensitivity / full_well when the response gives an
+    exposure time (float64), else ``exposure``."""
+    if response.exposure_s is not None and response.sensitivity is not None and (
+            response.noise is not None):
+        return response.exposure_s * response.sensitivity / response.noise.full_well
+    return float(response.exposure)
+
+
+def white_scale(response: Response) -> float:
+    """w: the signal (1.0 = full well) -> x (1.0 = white): full_well / (255 gain), 1 without
+    gain."""
+    if response.gain is None or response.noise is None:
+        return 1.0
+    return response.noise.full_well / (255.0 * response.gain)
+
+
+def _sensor_response(linear: np.ndarray, response: Response, rng: np.random.Generator | None,
+                     exposure: float, pattern_seed: int | None) -> np.ndarray:
+    """The rule with the sensor's effects (module docstring), float32 steps up to x."""
+    signal = np.multiply(linear, np.float32(exposure), dtype=np.float32)
+    bayer = response.bayer
+    if bayer is not None:
+        if signal.ndim != 3 or signal.shape[2] != 3:
+            raise ValueError(f"a Bayer sensor needs (H, W, 3) radiance, got {signal.shape}")
+        signal = mosaic(signal, bayer.pattern)
+    fixed = response.fixed_pattern
+    if fixed is not None and response.noise is not None:
+        gain, offset = fixed_pattern(_pattern_seed(rng, pattern_seed), signal.shape[0],
+                                     signal.shape[1], float(fixed.prnu), float(fixed.dsnu),
+                                     float(response.noise.full_well))
+        if signal.ndim == 3:
+            gain, offset = gain[..., None], offset[..., None]
+        signal *= gain
+        signal += offset
+    _add_noise(signal, response, rng)
+    np.clip(signal, np.float32(0.0), np.float32(1.0), out=signal)  # the full well
+    if response.gain is not None:
+        signal *= np.float32(white_scale(response))
+        np.minimum(signal, np.float32(1.0), out=signal)  # the converter's top
+    if bayer is None or bayer.output == "raw":
+        return _encode_float32(signal, response)
+    code = getattr(cv2, f"COLOR_Bayer{OPENCV_BAYER[bayer.pattern]}2RGB"
+                        f"{_OPENCV_SUFFIX[bayer.output]}")
+    if bayer.output == "vng":  # OpenCV's VNG takes 8 bits only: the encoded mosaic
+        return cv2.cvtColor(_encode_float32(signal, response), code)
+    signal *= np.float32(65535.0)
+    np.rint(signal, out=signal)
+    rgb16 = cv2.cvtColor(signal.astype(np.uint16), code)
+    return np.take(curve_table16(response.curve, float(response.gamma),
+                                 response.curve_points), rgb16)
+
+
+def auto_exposure(linear: np.ndarray, board: np.ndarray | None, response: Response
+                  ) -> tuple[float, dict]:
+    """The frame's k (module docstring) and its record: ``exposure`` (k), ``exposure_s`` (k
+    full_well / sensitivity, when the response has a sensitivity), ``board_pixels`` and
+    ``statistic`` (m, the board's luminance statistic at k = 1). ``board``: (H, W) bool, the
+    board's pixels, or None (none known: k is the spec's exposure)."""
+    settings = response.auto_exposure
+    k, m, count = base_exposure(response), None, 0
+    if settings is not None and board is not None:
+        count = int(np.count_nonzero(board))
+        if count:
+            pixels = np.asarray(linear, dtype=np.float64)[board]
+            y = pixels @ np.array(LUMINANCE)
+            m = float(np.mean(y) if settings.statistic == "mean" else
+                      np.percentile(y, settings.percentile))
+            chosen = settings.target / (m * white_scale(response)) if m > 0 else np.inf
+            if 0.0 < chosen < np.inf:
+                k = float(chosen)
+    record = {"exposure": k, "board_pixels": count, "statistic": m}
+    if response.sensitivity is not None and response.noise is not None:
+        record["exposure_s"] = k * response.noise.full_well / response.sensitivity
+    return k, record
+
+
+def _noisy_signal_v1(linear: np.ndarray, response: Response, rng: np.random.Generator | None,
+                     exposure: float) -> np.ndarray:
     """Version 1: (Poisson(full_well e) + N(0, read_noise)) / full_well in float64, clipped.
 
     The draws come from the generator in this order: one Poisson draw per value (C order of
     L), then one standard normal per value, scaled by read_noise (numpy's ``normal(0, s)`` is
     ``0 + s z`` of the same standard normal z). The arithmetic runs in place: at most three
     float64 (or int64) values per value are alive at once."""
-    signal = np.multiply(linear, response.exposure, dtype=np.float64)
+    signal = np.multiply(linear, exposure, dtype=np.float64)
     if response.noise is not None:
         rate = np.maximum(signal, 0.0)  # np.clip(signal, 0, None) is this very ufunc
         rate *= response.noise.full_well
@@ -150,15 +364,35 @@ CURVE_BIN_SHIFT = 13
 10 leading mantissa bits: bins 2^-10 wide relative to their value, 130,049 of them)."""
 
 
+def _curve_response(curve: str, gamma: float,
+                    points: tuple[tuple[float, float], ...] | None) -> Response:
+    """A response that has only the curve (and, for "measured", its points)."""
+    if points is None:
+        return Response(curve=curve, gamma=gamma)
+    return SensorResponse(curve=curve, gamma=gamma, curve_points=points)
+
+
 @functools.cache
-def curve_table(curve: str, gamma: float) -> tuple[np.ndarray, np.ndarray] | None:
+def curve_table16(curve: str, gamma: float,
+                  points: tuple[tuple[float, float], ...] | None = None) -> np.ndarray:
+    """round(255 curve(m / 65535)) for every 16-bit m (float64, :func:`_encode`): the value of
+    a demosaiced 16-bit linear pixel, (65536,) uint8."""
+    return _encode(np.arange(65536, dtype=np.float64) / 65535.0,
+                   _curve_response(curve, gamma, points))
+
+
+@functools.cache
+def curve_table(curve: str, gamma: float, points: tuple[tuple[float, float], ...] | None = None
+                ) -> tuple[np.ndarray, np.ndarray] | None:
     """The 8-bit value of every float32 in [0, 1] under round(255 curve(x)) evaluated in float64
     (:func:`_encode`), as two tables over the bins of :data:`CURVE_BIN_SHIFT`: the value at
     the bin's first float (uint8) and the float in the bin where the value steps up by one
     (float32; +inf where none). The 255 steps are found by bisection over the float32 bit
-    patterns (the formula is monotone), so the tables give the formula's value exactly. None
-    where two steps share a bin (a gamma below about 0.26): the formula is then evaluated."""
-    response = Response(curve=curve, gamma=gamma)
+    patterns (the formula is monotone: a measured curve's ``points`` never fall), so the
+    tables give the formula's value exactly. None where two steps share a bin (a gamma below
+    about 0.26, a measured curve that does not run from 0 to 255): the formula is then
+    evaluated."""
+    response = _curve_response(curve, gamma, points)
     one = int(np.float32(1.0).view(np.uint32))
     lo = np.zeros(255, dtype=np.int64)  # bit patterns: value(lo) < k <= value(hi)
     hi = np.full(255, one, dtype=np.int64)
@@ -187,7 +421,7 @@ def curve_table(curve: str, gamma: float) -> tuple[np.ndarray, np.ndarray] | Non
 def _encode_float32(signal: np.ndarray, response: Response) -> np.ndarray:
     """:func:`_encode` of a float32 signal in [0, 1] through :func:`curve_table`: the bin's
     value, plus one where the signal reaches the bin's step (a negative zero counts as 0)."""
-    table = curve_table(response.curve, float(response.gamma))
+    table = curve_table(response.curve, float(response.gamma), response.curve_points)
     if table is None:
         return _encode(signal, response)
     base, step = table
@@ -219,6 +453,9 @@ def _encode(signal: np.ndarray, response: Response) -> np.ndarray:
             _srgb_encode_into(x, enc, low[:m])
         elif response.curve == "gamma":
             np.power(x, 1.0 / response.gamma, out=enc)
+        elif response.curve == "measured":
+            xs, ys = zip(*response.curve_points, strict=True)
+            enc[...] = np.interp(x, xs, ys)
         else:
             enc[...] = x
         enc *= 255.0

@@ -8,8 +8,12 @@ A spec has these tables (see ``scenes/*.toml`` for complete examples)::
     [[cameras]]                      a rig: each a camera with name and T_rig_cam
                                      (render/spec_cameras.py); views are rig poses
     [render]                         spp, variant, max_depth
-    [response]                       exposure, curve ("srgb" | "gamma" | "linear"), gamma,
-                                     [response.noise] full_well, read_noise
+    [response]                       exposure, curve ("srgb" | "gamma" | "linear" |
+                                     "measured" with curve_points), gamma, [response.noise]
+                                     full_well, read_noise; the sensor's (each off unless
+                                     given): exposure_s and sensitivity, gain,
+                                     [response.bayer], [response.fixed_pattern],
+                                     [response.auto_exposure] (render/response.py)
     [scene]                          environment (radiance), [scene.room], [[scene.lights]],
                                      mitsuba (a Mitsuba 3 scene file: its shapes, materials,
                                      emitters and textures, its sensors replaced by ours)
@@ -75,9 +79,15 @@ from omnisynth.render.spec_fields import (
 )
 from omnisynth.render.spec_imu import parse_imu
 from omnisynth.render.spec_types import (
+    AUTO_EXPOSURE_STATISTICS,
+    BAYER_OUTPUTS,
+    BAYER_PATTERNS,
     AroundTargetViews,
+    AutoExposure,
+    Bayer,
     DatasetInfo,
     DatasetSpec,
+    FixedPattern,
     Light,
     ListedViews,
     LookAt,
@@ -89,6 +99,7 @@ from omnisynth.render.spec_types import (
     Response,
     Room,
     SceneSettings,
+    SensorResponse,
     TrajectoryViews,
     Waypoint,
 )
@@ -105,7 +116,10 @@ MIN_VALID_FRACTION = 0.01
 """Smallest share of the image a camera's valid region may cover. Below it the image is all
 but black (a focal length of 1e-9 px or xi = 1e6 shrink the image circle to under a pixel);
 1 % is a disc of radius 31 px on a 640x480 image, far below any real lens."""
-CURVES = ("srgb", "gamma", "linear")
+CURVES = ("srgb", "gamma", "linear", "measured")
+MAX_PRNU = 0.2
+"""Largest PRNU (relative sigma): the gain 1 + prnu z stays above 0.13 for every z of
+render.response's normal table (|z| < 4.34)."""
 MAX_RANDOM_VIEWS = 10_000
 """Most views ``views.mode = "around_target"`` may ask for: placing a view and computing its
 truth take about 1 ms each here (10,000 views: about 12 s before the first frame, with
@@ -433,20 +447,120 @@ def _parse_render(table: Any) -> RenderSettings:
                           max_depth=integer_field(t["max_depth"], "render.max_depth", 1, 64))
 
 
+MAX_CURVE_POINTS = 4096
+"""Most (linear, value) points a measured curve may list (a 12-bit table's worth)."""
+_SENSOR_KEYS = ("exposure_s", "sensitivity", "gain", "curve_points", "bayer", "fixed_pattern",
+                "auto_exposure")
+"""The ``[response]`` keys of the sensor's effects (render.spec_types.SensorResponse)."""
+
+
 def _parse_response(table: Any) -> Response:
+    """The ``[response]`` table (render/response.py has every formula). ``exposure`` (relative,
+    (0, inf)), ``curve`` (srgb, gamma, linear, measured), ``gamma`` [0.1, 10],
+    ``[response.noise]`` full_well (electrons, > 0) and read_noise (electrons rms, >= 0); the
+    sensor's effects, each off when left out: ``curve_points`` (the measured curve's
+    [linear, value] points), ``exposure_s`` (s) with ``sensitivity`` (electrons per unit
+    radiance per second), ``gain`` (electrons per 8-bit number), ``[response.bayer]``,
+    ``[response.fixed_pattern]``, ``[response.auto_exposure]``. A response without any of them
+    is a plain :class:`Response` (the record it always had), else a :class:`SensorResponse`."""
     t = take_table(table, "response", {"exposure": 1.0, "curve": "srgb", "gamma": 2.2,
-                                  "noise": None})
+                                  "noise": None, **dict.fromkeys(_SENSOR_KEYS)})
     if t["curve"] not in CURVES:
-        raise SpecError(f"response.curve: must be one of {', '.join(CURVES)}, got {t['curve']!r}")
+        raise SpecError(f"response.curve: must be one of {', '.join(CURVES)}, got "
+                        f"{shown(t['curve'])}")
     noise = None
     if t["noise"] is not None:
         n = take_table(t["noise"], "response.noise", {"full_well": ..., "read_noise": 0.0})
         noise = NoiseModel(
             full_well=number_field(n["full_well"], "response.noise.full_well", 0.0, lo_open=True),
             read_noise=number_field(n["read_noise"], "response.noise.read_noise", 0.0))
-    return Response(exposure=number_field(t["exposure"], "response.exposure", 0.0, lo_open=True),
+    base = Response(exposure=number_field(t["exposure"], "response.exposure", 0.0, lo_open=True),
                     curve=t["curve"], gamma=number_field(t["gamma"], "response.gamma", 0.1, 10.0),
                     noise=noise)
+    points = _curve_points(t["curve_points"], t["curve"] == "measured")
+    if all(t[key] is None for key in _SENSOR_KEYS):
+        return base
+    for key in ("exposure_s", "gain", "fixed_pattern"):
+        if t[key] is not None and noise is None:
+            raise SpecError(f"response.{key}: needs [response.noise] (its full_well, electrons, "
+                            "sets the scale)")
+    exposure_s = sensitivity = gain = None
+    if (t["exposure_s"] is None) != (t["sensitivity"] is None):
+        raise SpecError("response.exposure_s: give it with response.sensitivity (electrons per "
+                        "unit radiance per second), or neither")
+    if t["exposure_s"] is not None:
+        if isinstance(table, dict) and "exposure" in table:
+            raise SpecError("response.exposure: give either exposure (relative) or exposure_s "
+                            "with sensitivity, not both")
+        exposure_s = number_field(t["exposure_s"], "response.exposure_s", 0.0, 3600.0,
+                                  lo_open=True)
+        sensitivity = number_field(t["sensitivity"], "response.sensitivity", 0.0, 1e15,
+                                   lo_open=True)
+        exposure = exposure_s * sensitivity / noise.full_well
+        if not 0.0 < exposure < math.inf:
+            raise SpecError(f"response.exposure_s: exposure_s x sensitivity / full_well (the "
+                            f"relative exposure) must be a positive finite number, got "
+                            f"{exposure!r}")
+    if t["gain"] is not None:
+        gain = number_field(t["gain"], "response.gain", 0.0, 1e6, lo_open=True)
+    bayer = fixed = auto = None
+    if t["bayer"] is not None:
+        b = take_table(t["bayer"], "response.bayer", {"pattern": "RGGB", "output": "raw"})
+        if b["pattern"] not in BAYER_PATTERNS:
+            raise SpecError(f"response.bayer.pattern: must be one of {', '.join(BAYER_PATTERNS)}"
+                            f", got {shown(b['pattern'])}")
+        if b["output"] not in BAYER_OUTPUTS:
+            raise SpecError(f"response.bayer.output: must be one of {', '.join(BAYER_OUTPUTS)}, "
+                            f"got {shown(b['output'])}")
+        bayer = Bayer(pattern=b["pattern"], output=b["output"])
+    if t["fixed_pattern"] is not None:
+        f = take_table(t["fixed_pattern"], "response.fixed_pattern", {"prnu": 0.0, "dsnu": 0.0})
+        fixed = FixedPattern(
+            prnu=number_field(f["prnu"], "response.fixed_pattern.prnu", 0.0, MAX_PRNU),
+            dsnu=number_field(f["dsnu"], "response.fixed_pattern.dsnu", 0.0, noise.full_well))
+    if t["auto_exposure"] is not None:
+        a = take_table(t["auto_exposure"], "response.auto_exposure",
+                       {"statistic": "mean", "target": 0.18, "percentile": 50.0})
+        if a["statistic"] not in AUTO_EXPOSURE_STATISTICS:
+            raise SpecError(f"response.auto_exposure.statistic: must be one of "
+                            f"{', '.join(AUTO_EXPOSURE_STATISTICS)}, got {shown(a['statistic'])}")
+        auto = AutoExposure(
+            statistic=a["statistic"],
+            target=number_field(a["target"], "response.auto_exposure.target", 0.0, 1.0,
+                                lo_open=True),
+            percentile=number_field(a["percentile"], "response.auto_exposure.percentile", 0.0,
+                                    100.0))
+    return SensorResponse(exposure=base.exposure, curve=base.curve, gamma=base.gamma, noise=noise,
+                          exposure_s=exposure_s, sensitivity=sensitivity, gain=gain,
+                          curve_points=points, bayer=bayer, fixed_pattern=fixed,
+                          auto_exposure=auto)
+
+
+def _curve_points(raw: Any, measured: bool) -> tuple[tuple[float, float], ...] | None:
+    """``response.curve_points``: 2 to MAX_CURVE_POINTS [linear, value] pairs, linear
+    strictly increasing from 0 to 1, value non-decreasing in [0, 1]; required with
+    ``curve = "measured"``, refused with any other curve."""
+    where = "response.curve_points"
+    if not measured:
+        if raw is not None:
+            raise SpecError(f'{where}: only with curve = "measured"')
+        return None
+    if raw is None:
+        raise SpecError(f'{where}: required with curve = "measured" (a list of [linear, value] '
+                        "pairs)")
+    if not isinstance(raw, list) or not 2 <= len(raw) <= MAX_CURVE_POINTS:
+        raise SpecError(f"{where}: must be a list of 2 to {MAX_CURVE_POINTS} [linear, value] "
+                        f"pairs, got {shown(raw)}")
+    points = tuple((float(x), float(y)) for x, y in (
+        vector_field(p, f"{where}[{k}]", 2) for k, p in enumerate(raw)))
+    xs, ys = zip(*points, strict=True)
+    if xs[0] != 0.0 or xs[-1] != 1.0 or any(np.diff(xs) <= 0):
+        raise SpecError(f"{where}: the linear values must rise strictly from 0 to 1, got "
+                        f"{shown(list(xs))}")
+    if any(not 0.0 <= y <= 1.0 for y in ys) or any(np.diff(ys) < 0):
+        raise SpecError(f"{where}: the values must be in [0, 1] and never fall (a monotone "
+                        f"curve), got {shown(list(ys))}")
+    return points
 
 
 def _parse_scene(table: Any, files: Inputs) -> SceneSettings:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -26,23 +26,91 @@ class RenderSettings:
 
 @dataclass(frozen=True)
 class NoiseModel:
-    """Poisson-Gaussian sensor noise: electrons = Poisson(full_well * L) + N(0, read_noise)."""
+    """Poisson-Gaussian sensor noise: electrons = Poisson(full_well * L) + N(0, read_noise).
+
+    ``full_well``: the electrons a pixel holds (the signal's 1.0, where it clips);
+    ``read_noise``: electrons rms (render/response.py)."""
 
     full_well: float
     read_noise: float
+
+
+BAYER_PATTERNS = ("RGGB", "BGGR", "GRBG", "GBRG")
+"""Colour filter mosaics, named by the filters of the top-left 2x2 cell read row by row."""
+BAYER_OUTPUTS = ("raw", "bilinear", "ea", "vng")
+"""What the PNG of a Bayer sensor holds: the 8-bit mosaic itself (a mono PNG) or RGB
+demosaiced by OpenCV (bilinear, edge-aware, variable number of gradients)."""
+AUTO_EXPOSURE_STATISTICS = ("mean", "percentile")
+
+
+@dataclass(frozen=True)
+class Bayer:
+    """A colour filter mosaic: each pixel keeps the channel its filter passes."""
+
+    pattern: str = "RGGB"
+    output: str = "raw"
+
+
+@dataclass(frozen=True)
+class FixedPattern:
+    """Fixed-pattern noise, the same for every frame of a dataset (seeded by the spec seed):
+    PRNU, each pixel's gain 1 + prnu z (relative); DSNU, its dark offset dsnu z electrons."""
+
+    prnu: float = 0.0
+    dsnu: float = 0.0
+
+
+@dataclass(frozen=True)
+class AutoExposure:
+    """Each frame's exposure chosen so that the board's pixels have ``statistic`` (their
+    luminance's mean, or its ``percentile``-th percentile) equal to ``target`` (the linear
+    signal, 1.0 = white) before noise."""
+
+    statistic: str = "mean"
+    target: float = 0.18
+    percentile: float = 50.0
 
 
 @dataclass(frozen=True)
 class Response:
     """Camera response applied to the linear radiance L when the PNG is made.
 
-    value = curve(clip(exposure * L [+ noise], 0, 1)), quantised to 8 bits.
+    value = curve(clip(exposure * L [+ noise], 0, 1)), quantised to 8 bits. The sensor's
+    effects (a Bayer mosaic, fixed-pattern noise, exposure time, gain, auto-exposure, a
+    measured curve) are :class:`SensorResponse`'s fields; here they are class constants, all
+    off, so a response without them has the fields (and dataset.json record) it always had.
     """
 
     exposure: float = 1.0
     curve: str = "srgb"
     gamma: float = 2.2
     noise: NoiseModel | None = None
+    exposure_s: ClassVar[float | None] = None
+    sensitivity: ClassVar[float | None] = None
+    gain: ClassVar[float | None] = None
+    curve_points: ClassVar[tuple[tuple[float, float], ...] | None] = None
+    bayer: ClassVar[Bayer | None] = None
+    fixed_pattern: ClassVar[FixedPattern | None] = None
+    auto_exposure: ClassVar[AutoExposure | None] = None
+
+
+@dataclass(frozen=True)
+class SensorResponse(Response):
+    """A response with the sensor's effects (render/response.py gives each formula):
+
+    ``exposure_s`` (s) and ``sensitivity`` (electrons per unit radiance per second) replace
+    ``exposure`` by exposure_s sensitivity / full_well; ``gain``: electrons per 8-bit digital
+    number (white = 255 gain electrons; None: white = the full well); ``curve_points``: the
+    measured curve's (linear, value) points when ``curve`` is "measured"; ``bayer``,
+    ``fixed_pattern``, ``auto_exposure``: None when off."""
+
+    exposure_s: float | None = None
+    sensitivity: float | None = None
+    gain: float | None = None
+    curve_points: tuple[tuple[float, float], ...] | None = None
+    bayer: Bayer | None = None
+    fixed_pattern: FixedPattern | None = None
+    auto_exposure: AutoExposure | None = None
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ Poisson-Gaussian sensor's mean and variance, and the rule of format 1 is still t
 from __future__ import annotations
 
 import statistics
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -137,3 +138,282 @@ def test_format_1_is_kept_and_differs_from_format_2_only_in_the_noise():
     assert abs(one.mean() - two.mean()) < 0.2  # the same model: means within noise
     with pytest.raises(ValueError, match="response version: 3 is not one of 1, 2"):
         apply_response(linear, clean, None, version=3)
+
+
+# -- the sensor's effects (issue 24 item 3) ---------------------------------------------------
+
+from omnisynth.render.response import (  # noqa: E402
+    FIXED_PATTERN_STREAM,
+    OPENCV_BAYER,
+    auto_exposure,
+    fixed_pattern,
+)
+from omnisynth.render.spec_types import (  # noqa: E402
+    AutoExposure,
+    Bayer,
+    FixedPattern,
+    SensorResponse,
+)
+
+CELLS = {"RGGB": "RG/GB", "BGGR": "BG/GR", "GRBG": "GR/BG", "GBRG": "GB/RG"}
+"""Each pattern's 2x2 cell as written here independently of the module (row 0 / row 1)."""
+
+
+def _table():
+    """The normal table written out (as in :func:`_by_the_formulas`)."""
+    unit = statistics.NormalDist()
+    half = [unit.inv_cdf((i + 0.5) / 65536) for i in range(32768)]
+    table = np.array(half + [-v for v in reversed(half)])
+    return (table / np.sqrt(np.mean(table ** 2))).astype(np.float32)
+
+
+def _draws(bit_generator, n):
+    """The first n 16-bit words of a PCG64, lowest first in each 64-bit word."""
+    words = bit_generator.random_raw(-(-n // 4))
+    return np.array([(int(w) >> (16 * j)) & 0xFFFF for w in words for j in range(4)][:n])
+
+
+def _sensor_by_the_formulas(linear, r, rng, seed):
+    """The module docstring's sensor rule, one line per formula (raw output only)."""
+    table = _table()
+    fw = r.noise.full_well if r.noise else None
+    k = r.exposure_s * r.sensitivity / fw if r.exposure_s is not None else r.exposure
+    e = np.asarray(linear, dtype=np.float32) * np.float32(k)
+    if r.bayer is not None:
+        cell = [["RGB".index(c) for c in row] for row in CELLS[r.bayer.pattern].split("/")]
+        h, w = e.shape[:2]
+        e = np.array([[e[y, x, cell[y % 2][x % 2]] for x in range(w)] for y in range(h)],
+                     dtype=np.float32)
+    if r.fixed_pattern is not None:
+        h, w = e.shape[:2]
+        z = table[_draws(np.random.PCG64([seed, FIXED_PATTERN_STREAM]), 2 * h * w)]
+        p = np.float32(1) + np.float32(r.fixed_pattern.prnu) * z[:h * w].reshape(h, w)
+        d = np.float32(r.fixed_pattern.dsnu / fw) * z[h * w:].reshape(h, w)
+        if e.ndim == 3:
+            p, d = p[..., None], d[..., None]
+        e = e * p + d
+    if r.noise is not None:
+        rn = r.noise.read_noise
+        s = np.sqrt(np.maximum(e, np.float32(0)) * np.float32(1 / fw)
+                    + np.float32((rn / fw) ** 2))
+        e = e + s * table[_draws(rng.bit_generator, e.size)].reshape(e.shape)
+    e = np.clip(e, np.float32(0), np.float32(1))
+    if r.gain is not None:
+        e = np.minimum(e * np.float32(fw / (255 * r.gain)), np.float32(1))
+    x = e.astype(np.float64)
+    if r.curve == "measured":
+        xs, ys = zip(*r.curve_points, strict=True)
+        c = np.interp(x, xs, ys)
+    elif r.curve == "srgb":
+        c = _srgb(x)
+    else:
+        c = x
+    return np.round(c * 255.0).astype(np.uint8)
+
+
+NOISE = NoiseModel(full_well=1000.0, read_noise=3.0)
+SENSORS = [
+    SensorResponse(bayer=Bayer("RGGB"), noise=NOISE),
+    SensorResponse(bayer=Bayer("GBRG"), curve="linear"),
+    SensorResponse(noise=NOISE, fixed_pattern=FixedPattern(prnu=0.02, dsnu=4.0)),
+    SensorResponse(noise=NOISE, gain=2.5, bayer=Bayer("BGGR"),
+                   fixed_pattern=FixedPattern(prnu=0.01, dsnu=0.0)),
+    SensorResponse(noise=NOISE, exposure_s=0.004, sensitivity=3e5, curve="measured",
+                   curve_points=((0.0, 0.0), (0.05, 0.3), (0.4, 0.8), (1.0, 1.0))),
+]
+
+
+@pytest.mark.parametrize("response", SENSORS)
+def test_the_sensor_rule_gives_the_bytes_of_its_formulas(response, monkeypatch):
+    monkeypatch.setattr(module, "RESPONSE_BLOCK_PX", 1000)
+    for trial, linear in radiance_trials()[:2]:
+        got = apply_response(linear, response, np.random.default_rng([7, trial]))
+        want = _sensor_by_the_formulas(linear, response, np.random.default_rng([7, trial]), 7)
+        assert np.array_equal(got, want)
+
+
+def test_effects_off_keep_the_response_its_bytes_and_record():
+    # every spec that sets none of the effects parses to a plain Response (the dataset.json
+    # record it always had); a SensorResponse with none set makes the same bytes
+    import dataclasses
+    import tomllib
+
+    from omnisynth.render.spec import _parse_response
+
+    def tables(value):  # every [response] table of a TOML file, however deep (suites)
+        if isinstance(value, dict):
+            for key, item in value.items():
+                if key == "response" and isinstance(item, dict):
+                    yield item
+                yield from tables(item)
+        elif isinstance(value, list):
+            for item in value:
+                yield from tables(item)
+
+    found = [table for path in Path(__file__).parents[2].joinpath("scenes").glob("**/*.toml")
+             for table in tables(tomllib.loads(path.read_text()))]
+    assert len(found) >= 3
+    for table in found:
+        response = _parse_response(table)
+        assert type(response) is Response
+        assert list(dataclasses.asdict(response)) == ["exposure", "curve", "gamma", "noise"]
+    for plain in RESPONSES:
+        sensor = SensorResponse(**{f.name: getattr(plain, f.name)
+                                   for f in dataclasses.fields(plain)})
+        for trial, linear in radiance_trials():
+            assert np.array_equal(apply_response(linear, sensor, np.random.default_rng(trial)),
+                                  apply_response(linear, plain, np.random.default_rng(trial)))
+
+
+@pytest.mark.parametrize("pattern", CELLS)
+def test_the_raw_mosaic_holds_each_filters_channel(pattern):
+    # distinct channels everywhere: each raw pixel is the channel its filter passes, which the
+    # cell written here names (R at the red filters, and so on)
+    linear = np.random.default_rng(4).random((6, 8, 3)).astype(np.float32)
+    raw = apply_response(linear, SensorResponse(curve="linear", bayer=Bayer(pattern)), None)
+    rgb = apply_response(linear, Response(curve="linear"), None)
+    assert raw.shape == (6, 8) and raw.dtype == np.uint8
+    cell = CELLS[pattern].split("/")
+    for y in range(6):
+        for x in range(8):
+            assert raw[y, x] == rgb[y, x, "RGB".index(cell[y % 2][x % 2])]
+
+
+@pytest.mark.parametrize("output", ["bilinear", "ea", "vng"])
+@pytest.mark.parametrize("pattern", CELLS)
+def test_opencv_demosaics_the_pattern_it_is_given(pattern, output):
+    # OpenCV names patterns by the second row: the wrong code swaps red and blue. A flat
+    # colour comes back as that colour (away from the 2-pixel border), and at each filter's
+    # pixels the demosaiced channel is the raw value there (levels j / 255 are exact at 16 bits)
+    colour = np.array([200, 120, 40]) / 255.0
+    flat = np.broadcast_to(colour, (12, 16, 3)).astype(np.float32)
+    out = apply_response(flat, SensorResponse(curve="linear", bayer=Bayer(pattern, output)),
+                         None)
+    assert out.shape == (12, 16, 3)
+    assert np.array_equal(out[2:-2, 2:-2].reshape(-1, 3),
+                          np.broadcast_to([200, 120, 40], (8 * 12, 3)))
+    levels = np.random.default_rng(5).integers(0, 256, (12, 16, 3))
+    linear = (levels / 255.0).astype(np.float32)
+    raw = apply_response(linear, SensorResponse(curve="linear", bayer=Bayer(pattern)), None)
+    out = apply_response(linear, SensorResponse(curve="linear", bayer=Bayer(pattern, output)),
+                         None)
+    cell = CELLS[pattern].split("/")
+    for y in range(1, 11):  # OpenCV copies its outermost rows and columns from inside
+        for x in range(1, 15):
+            assert out[y, x, "RGB".index(cell[y % 2][x % 2])] == raw[y, x], (y, x)
+    assert OPENCV_BAYER["RGGB"] == "BG"  # the pitfall, named
+
+
+def test_fixed_pattern_statistics_match_the_spec():
+    # the maps: PRNU's relative and DSNU's electron spread; a sample std of n normal values
+    # errs by about sigma / sqrt(2 n): 5 of those is the tolerance (n = 48,000)
+    h, w, prnu, dsnu, fw = 200, 240, 0.02, 6.0, 1000.0
+    gain, offset = fixed_pattern(3, h, w, prnu, dsnu, fw)
+    n = h * w
+    tol = 5 / np.sqrt(2 * n)
+    assert abs(np.std(gain.astype(np.float64)) - prnu) < tol * prnu
+    assert abs(np.mean(gain.astype(np.float64)) - 1) < 5 * prnu / np.sqrt(n)
+    assert abs(np.std(offset.astype(np.float64) * fw) - dsnu) < tol * dsnu
+    # in the image: a flat field through a sensor with (almost) no temporal noise has the
+    # spread of the pattern and the 8-bit rounding, in quadrature
+    level, big = 0.5, NoiseModel(full_well=1e9, read_noise=0.0)
+    flat = np.full((h, w, 3), level, dtype=np.float32)
+    prnu_only = SensorResponse(curve="linear", noise=big, fixed_pattern=FixedPattern(prnu=prnu))
+    a = apply_response(flat, prnu_only, np.random.default_rng([3, 0])).astype(np.float64) / 255
+    quantum = 1 / 255 / np.sqrt(12)
+    temporal = np.sqrt(level / big.full_well)
+    expected = np.sqrt((level * prnu) ** 2 + quantum ** 2 + temporal ** 2)
+    assert abs(a[..., 0].std() - expected) < tol * expected
+    # DSNU in electrons, with the shot and read noise of a real well
+    fw, rn, dsnu = 1e5, 2.0, 500.0
+    dark = SensorResponse(curve="linear", noise=NoiseModel(fw, rn),
+                          fixed_pattern=FixedPattern(dsnu=dsnu))
+    b = apply_response(flat, dark, np.random.default_rng([3, 0])).astype(np.float64) / 255
+    expected = np.sqrt((dsnu / fw) ** 2 + level / fw + (rn / fw) ** 2 + quantum ** 2)
+    assert abs(b[..., 0].std() - expected) < tol * expected
+    # every frame shares the pattern: two frames' difference has only the temporal noise
+    c = apply_response(flat, dark, np.random.default_rng([3, 1])).astype(np.float64) / 255
+    expected = np.sqrt(2 * (level / fw + (rn / fw) ** 2 + quantum ** 2))
+    assert abs((b - c)[..., 0].std() - expected) < tol * expected
+    # seeded by the spec seed (the first word of the frame's seed), another seed another
+    frame = apply_response(flat, dark, np.random.default_rng([3, 0]))
+    assert np.array_equal(frame, apply_response(flat, dark, np.random.default_rng([3, 0]),
+                                                pattern_seed=3))
+    assert not np.array_equal(frame, apply_response(flat, dark, np.random.default_rng([3, 0]),
+                                                    pattern_seed=4))
+
+
+def test_the_full_well_clips_below_white_with_a_low_gain():
+    # white = 255 gain electrons; a well of fewer electrons saturates at its own level
+    fw, gain = 1000.0, 8.0
+    ramp = np.linspace(0.0, 3.0, 3000, dtype=np.float32).reshape(30, 100, 1).repeat(3, axis=2)
+    response = SensorResponse(curve="linear", noise=NoiseModel(fw, 0.0), gain=gain)
+    out = apply_response(ramp, response, np.random.default_rng(0)).astype(int)
+    top = round(fw / gain)  # round(255 x) at x = full_well / (255 gain)
+    assert out.max() == top < 255
+    assert np.all(out[ramp >= 1.2] == top)  # past the well (and 6 sigma of its shot noise)
+    # below the well the value follows the light: round(255 L fw / (255 gain)) within noise
+    low = ramp < 0.5
+    assert np.all(np.abs(out[low] - ramp[low] * fw / gain) <= 1 + 6 * np.sqrt(fw) / gain)
+    # without gain white is the full well: 255 at saturation
+    plain = SensorResponse(curve="linear", noise=NoiseModel(fw, 0.0), bayer=None,
+                           fixed_pattern=FixedPattern())
+    assert apply_response(ramp, plain, np.random.default_rng(0), pattern_seed=0).max() == 255
+
+
+def test_auto_exposure_puts_the_board_statistic_on_target():
+    g = np.random.default_rng(6)
+    linear = g.random((40, 50, 3)) * 0.3
+    board = np.zeros((40, 50), dtype=bool)
+    board[10:30, 5:25] = True
+    y = linear[board] @ np.array([0.2126, 0.7152, 0.0722])
+    for settings, statistic in [(AutoExposure("mean", 0.4), np.mean(y)),
+                                (AutoExposure("percentile", 0.9, 95.0),
+                                 np.percentile(y, 95.0))]:
+        for gain in (None, 2.0):
+            r = SensorResponse(noise=NOISE, gain=gain, auto_exposure=settings)
+            k, record = auto_exposure(linear, board, r)
+            w = 1.0 if gain is None else NOISE.full_well / (255 * gain)
+            assert abs(k * statistic * w - settings.target) < 1e-12
+            assert record["exposure"] == k and record["board_pixels"] == 400
+    r = SensorResponse(noise=NOISE, exposure_s=0.01, sensitivity=2e4,
+                       auto_exposure=AutoExposure())
+    k, record = auto_exposure(linear, board, r)
+    assert record["exposure_s"] == pytest.approx(k * NOISE.full_well / 2e4, rel=1e-15)
+    # no board in view: the spec's exposure (here exposure_s sensitivity / full_well)
+    k, record = auto_exposure(linear, np.zeros_like(board), r)
+    assert k == 0.01 * 2e4 / NOISE.full_well and record["board_pixels"] == 0
+    # the chosen k is what the image is made with
+    assert np.array_equal(apply_response(linear, r, np.random.default_rng(1), exposure=0.7),
+                          apply_response(linear, SensorResponse(noise=NOISE, exposure=0.7),
+                                         np.random.default_rng(1)))
+
+
+def test_the_board_mask_is_the_seen_board():
+    # a board in the plane z = 1 of the world; its pixels are the hits on it inside its
+    # corners' box, not the hits beside it, in front of it or nowhere
+    from omnisynth.render.encode import board_mask, png_and_record
+    from omnisynth.render.spec import load_spec
+
+    spec = load_spec(Path(__file__).parents[2] / "scenes" / "orifl190_calib.toml")
+    placed = spec.targets[0]
+    corners = placed.board.object_points()
+    pose = placed.T_world_target
+    inside = corners.mean(axis=0)
+    outside = corners.min(axis=0) - [0.05, 0.05, 0.0]
+    points = [inside, corners[0], outside, inside + [0, 0, 0.01], inside]
+    world = np.array([pose[:3, :3] @ p + pose[:3, 3] for p in points]).reshape(1, 5, 3)
+    layers = {"distance": np.array([[1.0, 1.0, 1.0, 1.0, 0.0]], np.float32),
+              **{f"position.{a}": world[..., i].astype(np.float32)
+                 for i, a in enumerate("XYZ")}}
+    assert board_mask(spec, layers).tolist() == [[True, True, False, False, False]]
+    assert board_mask(spec, {"R": layers["distance"]}) is None
+    # the writer's PNG and record of an auto-exposed frame
+    import dataclasses
+    auto = SensorResponse(noise=NOISE, auto_exposure=AutoExposure("mean", 0.25))
+    spec = dataclasses.replace(spec, response=auto)
+    layers.update(R=np.full((1, 5), 0.1, np.float32), G=np.full((1, 5), 0.1, np.float32),
+                  B=np.full((1, 5), 0.1, np.float32))
+    png, record = png_and_record(spec, 0, layers)
+    assert record["board_pixels"] == 2
+    assert abs(record["exposure"] * float(np.float32(0.1)) - 0.25) < 1e-12

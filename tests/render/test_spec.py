@@ -778,3 +778,103 @@ def test_a_huge_integer_in_a_spec_is_one_line_as_the_fuzz_lane_found(tmp_path, v
         assert_one_line_refusal(err, shown)
         assert f"{table}.{key}: " in err and len(err) < 300, shown
         assert not (tmp_path / "out").exists()
+
+
+FULL_WELL = {"noise": {"full_well": 1000.0, "read_noise": 2.0}}
+BAD_RESPONSES = [
+    # (the [response] table, the field the one line must name, what it must say)
+    ({"curve": "log"}, "response.curve", "measured"),
+    ({"curve": "measured"}, "response.curve_points", "required"),
+    ({"curve_points": [[0, 0], [1, 1]]}, "response.curve_points", 'curve = "measured"'),
+    ({"curve": "measured", "curve_points": [[0, 0]]}, "response.curve_points", "2 to 4096"),
+    ({"curve": "measured", "curve_points": [[0, 0], [0.5, 0.6], [0.4, 0.7], [1, 1]]},
+     "response.curve_points", "rise strictly from 0 to 1"),
+    ({"curve": "measured", "curve_points": [[0.1, 0], [1, 1]]}, "response.curve_points",
+     "from 0 to 1"),
+    ({"curve": "measured", "curve_points": [[0, 0], [0.5, 0.6], [1, 0.5]]},
+     "response.curve_points", "never fall"),
+    ({"curve": "measured", "curve_points": [[0, 0], [1, 1.5]]}, "response.curve_points",
+     "[0, 1]"),
+    ({"curve": "measured", "curve_points": [[0, 0], [1, "a"]]}, "response.curve_points[1][1]",
+     "number"),
+    ({"gain": 2.0}, "response.gain", "needs [response.noise]"),
+    ({**FULL_WELL, "gain": 0.0}, "response.gain", "(0.0, 1000000.0]"),
+    ({**FULL_WELL, "gain": True}, "response.gain", "number"),
+    ({"exposure_s": 0.01}, "response.exposure_s", "needs [response.noise]"),
+    ({**FULL_WELL, "exposure_s": 0.01}, "response.exposure_s", "sensitivity"),
+    ({**FULL_WELL, "sensitivity": 1e4}, "response.exposure_s", "sensitivity"),
+    ({**FULL_WELL, "exposure_s": 4000.0, "sensitivity": 1e4}, "response.exposure_s",
+     "(0.0, 3600.0]"),
+    ({**FULL_WELL, "exposure_s": 0.01, "sensitivity": -1.0}, "response.sensitivity",
+     "(0.0, 1000000000000000.0]"),
+    ({**FULL_WELL, "exposure": 2.0, "exposure_s": 0.01, "sensitivity": 1e4},
+     "response.exposure", "not both"),
+    ({"bayer": {"pattern": "RGBG"}}, "response.bayer.pattern", "RGGB, BGGR, GRBG, GBRG"),
+    ({"bayer": {"output": "ahd"}}, "response.bayer.output", "raw, bilinear, ea, vng"),
+    ({"bayer": {"patern": "RGGB"}}, "response.bayer", "unknown key"),
+    ({"bayer": "RGGB"}, "response.bayer", "expected a table"),
+    ({"fixed_pattern": {"prnu": 0.01}}, "response.fixed_pattern", "needs [response.noise]"),
+    ({**FULL_WELL, "fixed_pattern": {"prnu": 0.3}}, "response.fixed_pattern.prnu",
+     "[0.0, 0.2]"),
+    ({**FULL_WELL, "fixed_pattern": {"dsnu": 2000.0}}, "response.fixed_pattern.dsnu",
+     "[0.0, 1000.0]"),
+    ({**FULL_WELL, "fixed_pattern": {"dsnu": -1.0}}, "response.fixed_pattern.dsnu",
+     "[0.0, 1000.0]"),
+    ({"auto_exposure": {"statistic": "median"}}, "response.auto_exposure.statistic",
+     "mean, percentile"),
+    ({"auto_exposure": {"target": 1.5}}, "response.auto_exposure.target", "(0.0, 1.0]"),
+    ({"auto_exposure": {"statistic": "percentile", "percentile": 101}},
+     "response.auto_exposure.percentile", "[0.0, 100.0]"),
+]
+
+
+@pytest.mark.parametrize("table,field,says", BAD_RESPONSES,
+                         ids=[f"{c[1]}-{k}" for k, c in enumerate(BAD_RESPONSES)])
+def test_a_bad_sensor_setting_is_one_spec_error_naming_its_field(table, field, says):
+    from omnisynth.render.spec import _parse_response
+    from omnisynth.render.spec_fields import SpecError
+
+    with pytest.raises(SpecError) as caught:
+        _parse_response(table)
+    message = str(caught.value)
+    assert message.startswith(f"{field}: ") and says in message and "\n" not in message, message
+
+
+def test_the_sensor_settings_parse_to_their_record():
+    import dataclasses
+
+    from omnisynth.render.spec import _parse_response
+    from omnisynth.render.spec_types import Response, SensorResponse
+
+    table = {"curve": "measured", "curve_points": [[0, 0], [0.25, 0.5], [1, 1]],
+             "noise": {"full_well": 8000.0, "read_noise": 3.0}, "exposure_s": 0.02,
+             "sensitivity": 4e5, "gain": 12.0, "bayer": {"pattern": "GRBG", "output": "ea"},
+             "fixed_pattern": {"prnu": 0.01, "dsnu": 5.0},
+             "auto_exposure": {"statistic": "percentile", "percentile": 90, "target": 0.7}}
+    response = _parse_response(table)
+    assert type(response) is SensorResponse
+    record = dataclasses.asdict(response)
+    assert record == {
+        "exposure": 1.0, "curve": "measured", "gamma": 2.2,
+        "noise": {"full_well": 8000.0, "read_noise": 3.0}, "exposure_s": 0.02,
+        "sensitivity": 4e5, "gain": 12.0, "curve_points": ((0.0, 0.0), (0.25, 0.5), (1.0, 1.0)),
+        "bayer": {"pattern": "GRBG", "output": "ea"},
+        "fixed_pattern": {"prnu": 0.01, "dsnu": 5.0},
+        "auto_exposure": {"statistic": "percentile", "target": 0.7, "percentile": 90.0}}
+    # the defaults of each sub-table, and a response without any effect stays a Response
+    defaults = _parse_response({"bayer": {}, "auto_exposure": {}})
+    assert (defaults.bayer.pattern, defaults.bayer.output) == ("RGGB", "raw")
+    assert (defaults.auto_exposure.statistic, defaults.auto_exposure.target) == ("mean", 0.18)
+    assert type(_parse_response({"exposure": 2.0, "curve": "gamma"})) is Response
+
+
+def test_a_bad_sensor_setting_is_one_line_from_the_command(tmp_path):
+    spec = tomllib.loads((SCENES / "orifl190_calib.toml").read_text())
+    spec["response"]["bayer"] = {"pattern": "RGBG"}
+    (tmp_path / "spec.toml").write_text(dumps_toml(spec))
+    code, _, err = run_main(["render", str(tmp_path / "spec.toml"), "--out",
+                             str(tmp_path / "out"), "--dry-run"])
+    assert code == 2
+    assert_one_line_refusal(err, f"\n  stderr: {err!r}")
+    assert "response.bayer.pattern: must be one of RGGB" in err
+    assert not (tmp_path / "out").exists()
