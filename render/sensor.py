@@ -1,9 +1,13 @@
-"""Mitsuba 3 sensor plugin ``omnidir``: the unified sphere (Mei / OpenCV omnidir) camera.
+"""Mitsuba 3 sensor plugin ``omnidir``: every camera model of the registry, rendered exactly.
 
-Every film sample is lifted to its ray by :func:`omnisynth.render.cameras.unified.lift_pixel`
-(no look-up tables, no resampling), the very function :meth:`UnifiedCamera.unproject` calls: a
-rendered pixel shows exactly what the model says it shows, and the sensor's zero-weight pixels
-are exactly the pixels the model cannot lift (the EXR ``valid`` layer).
+Every film sample is lifted to its ray by the model's own array-generic lift (``LIFT`` of its
+class in :mod:`omnisynth.render.cameras`: ``unified.lift_pixel`` for the unified model,
+``lift`` of ``ucm.py``, ``eucm.py``, ``double_sphere.py``,
+``kannala_brandt.py``, ``pinhole_radtan8.py``), the very function the model's numpy
+``unproject`` calls (no look-up tables, no resampling): a rendered pixel shows exactly what the
+model says it shows, and the sensor's zero-weight pixels are exactly the pixels the model
+cannot lift (the EXR ``valid`` layer). The lift runs in Dr.Jit's float32; its Newton counts,
+residual tolerances (pixels) and validity tests are the numpy side's.
 
 .. list-table:: Parameters
    :header-rows: 1
@@ -11,22 +15,36 @@ are exactly the pixels the model cannot lift (the EXR ``valid`` layer).
    * - name
      - type
      - meaning
-   * - ``fu``, ``fv``
+   * - ``model``
+     - string
+     - the registry name (default ``"omnidir"``): ``omnidir``, ``ucm``, ``ds``, ``kb4``,
+       ``eucm``, ``pinhole_radtan8``; the model's parameters follow, by their registry names
+       (``PARAMETER_NAMES``), pixels of the film's full size, OpenCV's pixel convention
+       ((0, 0) is the centre of the top-left pixel)
+   * - ``omnidir``: ``fu``, ``fv``, ``xi`` (required); ``s``, ``u0``, ``v0``, ``k1``,
+       ``k2``, ``p1``, ``p2``
      - float
-     - generalised focal lengths in pixels of the film's full size (> 0; required)
-   * - ``s``
+     - Mei / cv2.omnidir: focal lengths > 0, xi >= 0 (0 pinhole, > 1 fisheye), skew and
+       distortion (default 0)
+   * - ``ucm``: ``fx``, ``fy``, ``alpha`` (required); ``cx``, ``cy``
      - float
-     - skew in pixels (default 0)
-   * - ``u0``, ``v0``
+     - basalt's unified model: fx, fy > 0, alpha in [0, 1)
+   * - ``ds``: ``fx``, ``fy``, ``xi``, ``alpha`` (required); ``cx``, ``cy``
      - float
-     - principal point in pixels, OpenCV convention: (0, 0) is the centre of the top-left
-       pixel (default: the image centre, W/2 - 0.5, H/2 - 0.5)
-   * - ``xi``
+     - double sphere: fx, fy > 0, xi in (-1, 1], alpha in [0, 1]
+   * - ``kb4``: ``fx``, ``fy`` (required); ``cx``, ``cy``, ``k1`` .. ``k4``
      - float
-     - sphere-centre offset, >= 0 (required): 0 pinhole, > 1 fisheye
-   * - ``k1``, ``k2``, ``p1``, ``p2``
+     - Kannala-Brandt (cv2.fisheye, beyond 90 degrees as basalt): fx, fy > 0, k default 0
+   * - ``eucm``: ``fx``, ``fy``, ``alpha`` (required); ``cx``, ``cy``, ``beta``
      - float
-     - radial and tangential distortion on the normalised plane (default 0)
+     - enhanced unified: fx, fy > 0, alpha in [0, 1], beta > 0 (default 1)
+   * - ``pinhole_radtan8``: ``fx``, ``fy`` (required); ``cx``, ``cy``, ``k1``, ``k2``,
+       ``p1``, ``p2``, ``k3``, ``k4``, ``k5``, ``k6``
+     - float
+     - OpenCV's rational model (radial-tangential: k3 .. k6 = 0): fx, fy > 0, terms default 0
+   * - the principal point (``u0``, ``v0`` or ``cx``, ``cy``)
+     - float
+     - default: the image centre, W/2 - 0.5, H/2 - 0.5
    * - ``to_world``
      - transform
      - camera-to-world, Mitsuba's ``look_at`` convention (x left, y up, z forward), as for
@@ -37,30 +55,95 @@ are exactly the pixels the model cannot lift (the EXR ``valid`` layer).
      - as for every Mitsuba sensor; a film crop window works (intrinsics stay those of the
        full film)
 
+Parameters are validated by the model's own class (the message names the parameter and its
+range; a missing one, another model's parameter or an unknown model is one line too).
+:func:`plugin_properties` gives the dictionary entries for a camera of the registry.
+
 A film sample ``p`` in [0, 1]^2 of the crop window becomes the OpenCV pixel
 ``u = p_x Wc + ox - 0.5``, ``v = p_y Hc + oy - 0.5`` (crop size Wc x Hc, offset ox, oy).
-Pixels outside the valid region (outside the image circle for xi > 1, or where the
-undistortion does not converge within ``NEWTON_ITERATIONS`` steps to ``RESIDUAL_TOLERANCE_PX``,
-or where the distortion folds) get weight 0 and ``maxt = 0``: zero radiance, no hit, AOVs 0.
-Rays start at the projection centre (no near clip), so the ``depth`` AOV is the Euclidean
-distance to the centre.
+Pixels outside the model's valid region (outside the image circle, beyond a fold, or where an
+iterative undistortion does not converge to its residual tolerance) get weight 0 and
+``maxt = 0``: zero radiance, no hit, AOVs 0. Rays start at the projection centre (no near
+clip), so the ``depth`` AOV is the Euclidean distance to the centre.
 
-The intrinsics are ``mi.Float`` values exposed by ``traverse``: they can be changed (and
-differentiated) through ``mi.traverse`` without recompiling the kernel.
+The parameters are ``mi.Float`` values exposed by ``traverse``: they can be changed (and
+differentiated) through ``mi.traverse`` without recompiling the kernel (what the lift derives
+from them alone, such as a fold angle, is recomputed and validated in ``parameters_changed``;
+a distortion term set on the ``omnidir`` model switches its undistortion on).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import drjit as dr
 import mitsuba as mi
 
-from omnisynth.render.cameras.unified import INTRINSIC_NAMES, ArrayOps, lift_pixel
+from omnisynth.render.cameras import MODELS, CameraModelBase, CameraParameterError
+from omnisynth.render.cameras.base import ArrayOps
 
 PLUGIN_NAME = "omnidir"
-_REQUIRED = ("fu", "fv", "xi")
-_DRJIT_OPS = ArrayOps(sqrt=dr.sqrt, where=dr.select, isfinite=dr.isfinite, maximum=dr.maximum)
+DEFAULT_MODEL = "omnidir"
+"""The model of a sensor without ``model``: the unified model, as before models were added."""
+_DRJIT_OPS = ArrayOps(sqrt=dr.sqrt, where=dr.select, isfinite=dr.isfinite, maximum=dr.maximum,
+                      atan2=dr.atan2, sin=dr.sin, cos=dr.cos, abs=dr.abs)
+_ALL_PARAMETERS = frozenset(n for cls in MODELS.values() for n in cls.PARAMETER_NAMES)
+_OMNIDIR_DISTORTION = ("k1", "k2", "p1", "p2")
+
+
+def plugin_properties(camera: CameraModelBase) -> dict[str, Any]:
+    """The plugin's dictionary entries for ``camera`` (any registry model): ``type``,
+    ``model`` and every parameter by its registry name, as a float. The caller adds ``film``
+    (``camera.width`` x ``camera.height``), ``to_world`` and ``sampler``."""
+    return {"type": PLUGIN_NAME, "model": camera.MODEL,
+            **{name: float(getattr(camera, name)) for name in camera.PARAMETER_NAMES}}
+
+
+def principal_point_names(cls: type[CameraModelBase]) -> tuple[str, str]:
+    """The names of a model's principal point: (u0, v0) for omnidir, (cx, cy) for the rest."""
+    return ("u0", "v0") if "u0" in cls.PARAMETER_NAMES else ("cx", "cy")
+
+
+def camera_from_properties(props: Any, width: int, height: int) -> CameraModelBase:
+    """The registry camera the properties describe, validated by its class; ValueError with
+    one line naming the model, the parameter and its range otherwise. ``props`` is a
+    ``mi.Properties`` or a mapping; the principal point defaults to the image centre."""
+    model = props.get("model", DEFAULT_MODEL)
+    if not isinstance(model, str) or model not in MODELS:
+        raise ValueError(f"{PLUGIN_NAME} sensor: model: unknown {model!r}; known: "
+                         f"{', '.join(MODELS)}")
+    cls = MODELS[model]
+    where = f"{PLUGIN_NAME} sensor (model {model!r})"
+    names = cls.PARAMETER_NAMES
+    foreign = sorted(n for n in _ALL_PARAMETERS - set(names) if n in props)
+    if foreign:
+        raise ValueError(f"{where}: parameter(s) {', '.join(foreign)} not of this model; its "
+                         f"parameters: {', '.join(names)}")
+    defaults = {f.name: f.default for f in dataclasses.fields(cls)
+                if f.default is not dataclasses.MISSING}
+    pu, pv = principal_point_names(cls)
+    defaults.update({pu: width / 2 - 0.5, pv: height / 2 - 0.5})
+    missing = [n for n in names if n not in props and n not in defaults]
+    if missing:
+        raise ValueError(f"{where}: missing parameter(s) {', '.join(missing)} (required: "
+                         f"{', '.join(n for n in names if n not in defaults)})")
+    values = {n: props.get(n) if n in props else defaults[n] for n in names}
+    try:
+        return cls(width=width, height=height, **values)
+    except CameraParameterError as error:
+        raise ValueError(f"{where}: {str(error).removeprefix('camera.')}") from None
+
+
+def _opaque(value: float) -> Any:
+    """A float as the variant's ``mi.Float``: opaque under a JIT (a value the kernel reads,
+    not a literal it is compiled with), a Python float in scalar variants."""
+    return dr.opaque(mi.Float, value) if dr.is_jit_v(mi.Float) else mi.Float(value)
+
+
+def _value(x: Any) -> float:
+    """A parameter's current value as a Python float (scalar or size-1 JIT array)."""
+    return float(dr.detach(x)[0]) if dr.is_array_v(x) else float(x)
 
 
 class _OmnidirMethods:
@@ -72,31 +155,25 @@ class _OmnidirMethods:
 
     def __init__(self, props: mi.Properties) -> None:
         self._base.__init__(self, props)
-        missing = [n for n in _REQUIRED if n not in props]
-        if missing:
-            raise ValueError(f"omnidir sensor: missing parameter(s) {', '.join(missing)}")
         size = self.film().size()
-        defaults = {"s": 0.0, "u0": size[0] / 2 - 0.5, "v0": size[1] / 2 - 0.5,
-                    "k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0}
-        values = {n: float(props.get(n, defaults.get(n, 0.0))) for n in INTRINSIC_NAMES}
-        for name in ("fu", "fv"):
-            if not values[name] > 0.0:
-                raise ValueError(f"omnidir sensor: {name} must be > 0 pixels, got "
-                                 f"{values[name]}")
-        if not values["xi"] >= 0.0:
-            raise ValueError(f"omnidir sensor: xi must be >= 0, got {values['xi']}")
-        self.has_distortion = any(values[n] != 0.0 for n in ("k1", "k2", "p1", "p2"))
-        for name, value in values.items():
-            setattr(self, name, dr.opaque(mi.Float, value) if dr.is_jit_v(mi.Float)
-                    else mi.Float(value))
+        camera = camera_from_properties(props, int(size[0]), int(size[1]))
+        self.model = camera.MODEL
+        self._cls = type(camera)
+        self._params = {n: _opaque(getattr(camera, n)) for n in camera.PARAMETER_NAMES}
+        self._set_constants(camera)
         self.m_needs_sample_3 = False
+
+    def _set_constants(self, camera: CameraModelBase) -> None:
+        """The lift's parameter-only quantities (``LIFT_CONSTANTS``): flags stay Python bools
+        (they decide what the kernel evaluates), numbers become opaque ``mi.Float``."""
+        self._constants = {k: v if isinstance(v, bool) else _opaque(v)
+                           for k, v in self._cls.LIFT_CONSTANTS(camera.to_dict()).items()}
 
     # -- the projection -------------------------------------------------------------------
 
     def lift_pixel(self, u: mi.Float, v: mi.Float) -> tuple[mi.Vector3f, mi.Bool]:
         """OpenCV pixel (u, v) -> unit ray in the OpenCV camera frame and validity."""
-        intrinsics = {n: getattr(self, n) for n in INTRINSIC_NAMES}
-        rx, ry, rz, valid = lift_pixel(u, v, intrinsics, self.has_distortion, _DRJIT_OPS)
+        rx, ry, rz, valid = self._cls.LIFT(u, v, self._params, self._constants, _DRJIT_OPS)
         return mi.Vector3f(rx, ry, rz), valid
 
     def sample_ray(self, time: mi.Float, wavelength_sample: mi.Float,
@@ -156,22 +233,33 @@ class _OmnidirMethods:
         _no_direct_sampling("pdf_position")
 
     def traverse(self, callback: Any) -> None:
-        """Expose the intrinsics (differentiable) besides the base sensor's parameters."""
+        """Expose the model's parameters (differentiable) besides the base sensor's."""
         self._base.traverse(self, callback)
-        for name in INTRINSIC_NAMES:
-            callback.put(name, getattr(self, name), mi.ParamFlags.Differentiable)
+        for name, value in self._params.items():
+            callback.put(name, value, mi.ParamFlags.Differentiable)
 
     def parameters_changed(self, keys: list[str] | None = None) -> None:
-        """A distortion term set through ``traverse`` switches the undistortion on."""
+        """Parameters set through ``traverse``: on ``omnidir`` a distortion term switches the
+        undistortion on (nothing is read back: the kernel stays the same); on the other
+        models the camera is validated again and the lift's constants recomputed."""
         self._base.parameters_changed(self, keys or [])
-        if keys:
-            self.has_distortion = self.has_distortion or any(
-                k in ("k1", "k2", "p1", "p2") for k in keys)
+        changed = {k.rsplit(".", 1)[-1] for k in keys or []} & set(self._params)
+        if not changed:
+            return
+        if self.model == "omnidir":
+            if changed & set(_OMNIDIR_DISTORTION):
+                self._constants["has_distortion"] = True
+            return
+        size = self.film().size()
+        values = {n: _value(v) for n, v in self._params.items()}
+        camera = camera_from_properties({"model": self.model, **values}, int(size[0]),
+                                        int(size[1]))
+        self._set_constants(camera)
 
     def to_string(self) -> str:
-        """The intrinsics and the film."""
-        values = ", ".join(f"{n}={getattr(self, n)}" for n in INTRINSIC_NAMES)
-        return f"OmnidirSensor[{values}, film={self.film()}]"
+        """The model, its parameters and the film."""
+        values = ", ".join(f"{n}={v}" for n, v in self._params.items())
+        return f"OmnidirSensor[model={self.model}, {values}, film={self.film()}]"
 
 
 def _sensor_class() -> type:
