@@ -3,14 +3,23 @@ rendered hit points, Mitsuba's perspective sensor at xi = 0, the printed pattern
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
+import cv2
 import numpy as np
 import pytest
 
-from omnisynth.core.geometry import invert, transform_points
-from omnisynth.render.cameras import UnifiedCamera
+from omnisynth.core.geometry import invert, rigid, rotation_about, transform_points
+from omnisynth.render.cameras import (
+    DoubleSphereCamera,
+    EucmCamera,
+    KannalaBrandtCamera,
+    PinholeRadtan8Camera,
+    UcmCamera,
+    UnifiedCamera,
+)
 from omnisynth.render.exr import read_exr
 from omnisynth.render.poses import mitsuba_to_world
 from omnisynth.render.scene import (
@@ -20,7 +29,9 @@ from omnisynth.render.scene import (
     omnidir_sensor_dict,
     scene_dict,
 )
+from omnisynth.render.sensor import camera_from_properties, plugin_properties
 from tests.conftest import with_render
+from tests.render.cameras.test_cameras import CASES as CAMERA_CASES
 
 # Float32 hit positions carry a relative error of ~1e-7 (1e-7 rad of angle, 1e-4 px at
 # f = 870 px): the bounds of the issue (0.01 px mean, 0.05 px max) leave a wide margin that any
@@ -217,8 +228,6 @@ def test_sensor_zero_weight_pixels_are_the_exr_valid_layer(tmp_path, mitsuba_llv
     zero-weight pixels (black under a constant unit sky, sampled at the pixel centres) are
     exactly the pixels the dataset's EXR marks invalid, for a camera with skew and all four
     distortion terms whose image circle crosses the image."""
-    import dataclasses
-
     from omnisynth.render.dataset import write_dataset
     from omnisynth.render.exr import read_exr
 
@@ -240,3 +249,257 @@ def test_sensor_zero_weight_pixels_are_the_exr_valid_layer(tmp_path, mitsuba_llv
     assert (plain.unproject(plain.pixel_grid())[1] != valid_layer).sum() > 500
     assert np.array_equal(weighted, valid_layer), (
         f"{int((weighted != valid_layer).sum())} pixels disagree")
+
+
+# ---------------------------------------------------------------------------------------------
+# Every model of the registry through the plugin (issue 22): the hits of its rays against
+# projections written here from the papers and OpenCV, its zero-weight pixels against numpy
+# ---------------------------------------------------------------------------------------------
+
+
+def ucm_reference(cam, points):
+    """UCM in basalt's alpha form (Usenko, Demmel, Cremers 2018, eq. 9-10):
+    u = fx x / (alpha |X| + (1 - alpha) z) + cx."""
+    x, y, z = points.T
+    m = cam.alpha * np.linalg.norm(points, axis=1) + (1.0 - cam.alpha) * z
+    return np.stack([cam.fx * x / m + cam.cx, cam.fy * y / m + cam.cy], axis=1)
+
+
+def eucm_reference(cam, points):
+    """EUCM (Khomenko, Mesquita, Borges, Meinhardt 2016, eq. 2-3): d = sqrt(beta (x^2 + y^2)
+    + z^2), u = fx x / (alpha d + (1 - alpha) z) + cx."""
+    x, y, z = points.T
+    d = np.sqrt(cam.beta * (x * x + y * y) + z * z)
+    m = cam.alpha * d + (1.0 - cam.alpha) * z
+    return np.stack([cam.fx * x / m + cam.cx, cam.fy * y / m + cam.cy], axis=1)
+
+
+def ds_reference(cam, points):
+    """Double sphere (Usenko, Demmel, Cremers 2018, eq. 40-43): d1 = |X|, d2 = |(x, y, xi d1 +
+    z)|, u = fx x / (alpha d2 + (1 - alpha) (xi d1 + z)) + cx."""
+    x, y, z = points.T
+    shifted = cam.xi * np.linalg.norm(points, axis=1) + z
+    d2 = np.sqrt(x * x + y * y + shifted * shifted)
+    m = cam.alpha * d2 + (1.0 - cam.alpha) * shifted
+    return np.stack([cam.fx * x / m + cam.cx, cam.fy * y / m + cam.cy], axis=1)
+
+
+def kb4_reference(cam, points):
+    """Kannala and Brandt (2006), equidistant polynomial with 4 terms: theta = atan2(r, z) (also
+    beyond 90 degrees), theta_d = theta (1 + k1 theta^2 + ... + k4 theta^8),
+    u = fx theta_d x / r + cx. Checked against cv2.fisheye where that applies (z > 0)."""
+    x, y, z = points.T
+    r = np.hypot(x, y)
+    theta = np.arctan2(r, z)
+    theta_d = theta * (1 + cam.k1 * theta**2 + cam.k2 * theta**4 + cam.k3 * theta**6
+                       + cam.k4 * theta**8)
+    uv = np.stack([cam.fx * theta_d * x / r + cam.cx, cam.fy * theta_d * y / r + cam.cy], axis=1)
+    front = z > 0
+    K = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+    D = np.array([cam.k1, cam.k2, cam.k3, cam.k4])
+    cv, _ = cv2.fisheye.projectPoints(points[front].reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                      K, D)
+    assert np.abs(cv.reshape(-1, 2) - uv[front]).max() < 1e-6  # float64, the same formula
+    return uv
+
+
+def radtan8_reference(cam, points):
+    """OpenCV's rational model: cv2.projectPoints with D = k1 k2 p1 p2 k3 k4 k5 k6."""
+    K = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+    D = np.array([cam.k1, cam.k2, cam.p1, cam.p2, cam.k3, cam.k4, cam.k5, cam.k6])
+    assert (points[:, 2] > 0).all()  # its valid region ends before 90 degrees
+    uv, _ = cv2.projectPoints(points.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, D)
+    return uv.reshape(-1, 2)
+
+
+MODEL_W, MODEL_H = 160, 120
+_PP = (MODEL_W / 2 - 0.5 + 0.7, MODEL_H / 2 - 0.5 - 0.4)
+MODEL_CASES = {
+    # name: (camera, reference projection, least rays past 90 degrees (None: none there),
+    #        least invalid pixels in the image: where its valid region's edge crosses it)
+    "ucm": (UcmCamera(MODEL_W, MODEL_H, 46.0, 45.8, *_PP, alpha=0.64), ucm_reference, 3000, 500),
+    "eucm": (EucmCamera(MODEL_W, MODEL_H, 50.5, 50.2, *_PP, alpha=0.62, beta=1.15),
+             eucm_reference, 2500, 50),
+    "ds": (DoubleSphereCamera(MODEL_W, MODEL_H, 42.0, 41.8, *_PP, xi=-0.18, alpha=0.6),
+           ds_reference, 2000, 100),
+    # kb4 up to its fold at 108 degrees, and a lens that keeps increasing to 176 degrees
+    "kb4-turnover": (KannalaBrandtCamera(MODEL_W, MODEL_H, 52.0, 51.8, *_PP, -0.013, -0.006,
+                                         0.004, -0.0012), kb4_reference, 1500, 1000),
+    "kb4-wide": (KannalaBrandtCamera(MODEL_W, MODEL_H, 30.0, 29.9, *_PP, 0.0083, 0.0012,
+                                     -0.0004, 0.00003), kb4_reference, 10000, 0),
+    # radial-tangential (k3 .. k6 = 0) whose fold at 45 degrees crosses the image, and mrcal's
+    # OPENCV8 lens with all eight terms
+    "radtan-fold": (PinholeRadtan8Camera(MODEL_W, MODEL_H, 92.0, 91.7, *_PP, k1=-0.35, k2=0.02),
+                    radtan8_reference, None, 5000),
+    "radtan8-rational": (PinholeRadtan8Camera(MODEL_W, MODEL_H, 62.0, 61.9, *_PP, 0.4791613797,
+                                              0.0266824914, 2e-4, -1.5e-4, 8.959722542e-05,
+                                              0.7666912469, 0.09633561231, 0.001407513313),
+                         radtan8_reference, None, 0),
+}
+T_WORLD_MODEL_CAM = rigid(rotation_about(np.array([0.3, 1.0, 0.2]) / math.hypot(0.3, 1.0, 0.2),
+                                         0.7), np.array([0.4, -0.3, 0.6]))
+"""The camera inside the box, turned and moved off its centre (frame errors show)."""
+
+
+def _box(mi):
+    """A closed box, 10 x 8 x 12 m, around the origin: every valid ray hits it."""
+    return mi.load_dict({"type": "scene", "box": {
+        "type": "cube", "to_world": mi.ScalarTransform4f().scale([5.0, 4.0, 6.0])}})
+
+
+def _pixel_centre_weights(mi, sensor):
+    """The sensor's sample weight at each pixel centre (H, W) (the film sample of
+    render/geometry_pass.py: (pixel + 0.5) / size)."""
+    import drjit as dr
+
+    width, height = (int(n) for n in sensor.film().size())
+    index = dr.arange(mi.UInt32, width * height)
+    row = index // width
+    column = index - row * width
+    sample = (mi.Point2f(mi.Float(column), mi.Float(row)) + 0.5) / mi.ScalarVector2f(width,
+                                                                                     height)
+    _, weight = sensor.sample_ray(0.0, 0.5, sample, mi.Point2f(0.5))
+    return np.array(weight[0]).reshape(height, width)
+
+
+EDGE_CLEARANCE_PX = 1e-4
+"""float32 rounding moves a valid region's edge by ~1e-5 px (1e-7 of the pixel's radius), so a
+pixel centre that close to the edge may lift validly in one precision only; the cameras here
+have none within EDGE_CLEARANCE_PX (checked), and there the masks must agree exactly."""
+
+
+def assert_edge_clear_of_pixel_centres(camera):
+    """numpy's mask is the same with every pixel centre moved by EDGE_CLEARANCE_PX along
+    either axis (or both), so no centre lies within float32 rounding of the edge."""
+    grid = camera.pixel_grid()
+    valid = camera.unproject(grid)[1]
+    for du in (-1, 0, 1):
+        for dv in (-1, 0, 1):
+            moved = camera.unproject(grid + EDGE_CLEARANCE_PX * np.array([du, dv]))[1]
+            assert np.array_equal(moved, valid), (
+                f"{int((moved != valid).sum())} pixel centres within {EDGE_CLEARANCE_PX} px of "
+                "the valid region's edge: choose other parameters")
+
+
+def _model_hits(mi, camera, scene=None):
+    """(geometry layers, pixel-centre weights, camera-frame hit points, hit mask) of
+    ``camera`` at T_WORLD_MODEL_CAM in the box."""
+    from omnisynth.render.geometry_pass import geometry_layers
+
+    sensor = mi.load_dict(omnidir_sensor_dict(camera, T_WORLD_MODEL_CAM, centre_sampler()))
+    layers = geometry_layers(mi, scene or _box(mi), sensor)
+    hit = layers["distance"] > 0
+    world = np.stack([layers[f"position.{a}"] for a in "XYZ"], axis=-1)[hit]
+    cam_pts = transform_points(invert(T_WORLD_MODEL_CAM), world.astype(np.float64))
+    return layers, _pixel_centre_weights(mi, sensor), cam_pts, hit
+
+
+@pytest.mark.parametrize("name", MODEL_CASES)
+def test_every_model_renders_the_rays_of_its_closed_form(mitsuba_llvm, name):
+    """The hit point of each pixel centre's ray projects back onto that centre through the
+    model's published projection (within MEAN_PX / MAX_PX: float32 rays and hits), rays past
+    90 degrees included; the zero-weight pixels are exactly the pixels numpy's unproject
+    marks invalid (no pixel centre lies within float32 rounding of the edge: checked), and
+    every other ray hits the closed box."""
+    camera, reference, past_90, edge_pixels = MODEL_CASES[name]
+    layers, weight, cam_pts, hit = _model_hits(mitsuba_llvm, camera)
+    valid = camera.unproject(camera.pixel_grid())[1]
+    assert (~valid).sum() >= edge_pixels  # the valid region's edge crosses the image
+    assert_edge_clear_of_pixel_centres(camera)
+    assert set(np.unique(weight)) <= {0.0, 1.0}
+    assert np.array_equal(weight > 0, valid), (
+        f"{int(((weight > 0) != valid).sum())} pixels' weights disagree with numpy's mask")
+    assert np.array_equal(hit, valid)
+    err = np.linalg.norm(reference(camera, cam_pts) - camera.pixel_grid()[hit], axis=1)
+    assert err.mean() < MEAN_PX and err.max() < MAX_PX, (err.mean(), err.max())
+    theta = np.degrees(np.arccos(np.clip(cam_pts[:, 2] / np.linalg.norm(cam_pts, axis=1), -1, 1)))
+    if past_90 is None:
+        assert theta.max() < 90
+    else:
+        assert (theta > 90).sum() > max(past_90, 500)
+        assert err[theta > 90].max() < MAX_PX
+
+
+def test_model_parameters_change_through_traverse(mitsuba_llvm):
+    """An eucm sensor's alpha, beta and cx set through mi.traverse: the rays and the image
+    circle (r2 < 1 / (beta (2 alpha - 1)), a constant of the lift, recomputed) are the changed
+    camera's; a value out of range is refused by name."""
+    mi = mitsuba_llvm
+    camera, reference, _, _ = MODEL_CASES["eucm"]
+    sensor = mi.load_dict(omnidir_sensor_dict(camera, T_WORLD_MODEL_CAM, centre_sampler()))
+    params = mi.traverse(sensor)
+    for name in camera.PARAMETER_NAMES:  # float32 copies of the camera's values
+        assert params[name][0] == pytest.approx(getattr(camera, name), rel=1e-7)
+    params["alpha"] = 0.67
+    params["beta"] = 1.3
+    params["cx"] = 74.3
+    params.update()
+    changed = dataclasses.replace(camera, alpha=0.67, beta=1.3, cx=74.3)
+    assert_edge_clear_of_pixel_centres(changed)
+    valid = changed.unproject(changed.pixel_grid())[1]
+    assert (~valid).sum() - (~camera.unproject(camera.pixel_grid())[1]).sum() > 500
+    from omnisynth.render.geometry_pass import geometry_layers
+
+    layers = geometry_layers(mi, _box(mi), sensor)
+    hit = layers["distance"] > 0
+    assert np.array_equal(hit, valid)
+    assert np.array_equal(_pixel_centre_weights(mi, sensor) > 0, valid)
+    world = np.stack([layers[f"position.{a}"] for a in "XYZ"], axis=-1)[hit]
+    cam_pts = transform_points(invert(T_WORLD_MODEL_CAM), world.astype(np.float64))
+    err = np.linalg.norm(reference(changed, cam_pts) - changed.pixel_grid()[hit], axis=1)
+    assert err.max() < MAX_PX
+    params["beta"] = -1.0
+    with pytest.raises(ValueError, match=r"^omnidir sensor \(model 'eucm'\): beta: must be > 0, "
+                                         r"got -1\.0$"):
+        params.update()
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, id=c.id) for c in CAMERA_CASES])
+def test_plugin_properties_rebuild_the_camera(case):
+    """plugin_properties names the model and every parameter; the plugin's reading of them
+    (camera_from_properties, which validates through the model's class) gives the camera
+    back."""
+    camera = case.camera
+    props = plugin_properties(camera)
+    assert props == {"type": "omnidir", "model": camera.MODEL,
+                     **{n: float(getattr(camera, n)) for n in camera.PARAMETER_NAMES}}
+    assert camera_from_properties(props, camera.width, camera.height) == camera
+
+
+def test_without_model_the_plugin_is_the_unified_camera_centred():
+    """A sensor without ``model`` is ``omnidir`` (every scene written before the models were
+    added); a principal point left out is the image centre, for every model."""
+    camera = camera_from_properties({"fu": 300.0, "fv": 301.0, "xi": 1.2}, 64, 48)
+    assert camera == UnifiedCamera(width=64, height=48, fu=300.0, fv=301.0, u0=31.5, v0=23.5,
+                                   xi=1.2)
+    kb4 = camera_from_properties({"model": "kb4", "fx": 90.0, "fy": 91.0}, 64, 48)
+    assert kb4 == KannalaBrandtCamera(64, 48, 90.0, 91.0, 31.5, 23.5)
+
+
+@pytest.mark.parametrize("props, message", [
+    ({"model": "kb5", "fx": 100.0, "fy": 100.0},
+     "omnidir sensor: model: unknown 'kb5'; known: omnidir, ucm, ds, kb4, eucm, pinhole_radtan8"),
+    ({"model": "ucm", "fx": 100.0, "fy": 100.0, "alpha": 1.5},
+     "omnidir sensor (model 'ucm'): alpha: must be in [0, 1), got 1.5"),
+    ({"model": "ds", "fx": 100.0, "fy": 100.0, "xi": -1.2, "alpha": 0.5},
+     "omnidir sensor (model 'ds'): xi: must be in (-1, 1], got -1.2"),
+    ({"model": "eucm", "fx": 100.0, "fy": 100.0, "alpha": 0.6, "beta": 0.0},
+     "omnidir sensor (model 'eucm'): beta: must be > 0, got 0.0"),
+    ({"model": "kb4", "fx": -100.0, "fy": 100.0},
+     "omnidir sensor (model 'kb4'): fx: focal length must be > 0 pixels, got -100.0"),
+    ({"model": "kb4", "fx": 100.0, "fy": 100.0, "alpha": 0.5},
+     "omnidir sensor (model 'kb4'): parameter(s) alpha not of this model; its parameters: fx, "
+     "fy, cx, cy, k1, k2, k3, k4"),
+    ({"model": "pinhole_radtan8", "fy": 100.0},
+     "omnidir sensor (model 'pinhole_radtan8'): missing parameter(s) fx (required: fx, fy)"),
+    ({"model": "ucm", "fx": 100.0, "fy": 100.0, "alpha": "0.5"},
+     "omnidir sensor (model 'ucm'): alpha: expected a number, got '0.5'"),
+    ({"fu": 100.0, "fv": 100.0, "xi": -0.5},
+     "omnidir sensor (model 'omnidir'): xi: must be >= 0, got -0.5"),
+], ids=["model", "range", "ds-xi", "beta", "focal", "foreign", "missing", "string", "omnidir"])
+def test_a_bad_model_or_parameter_is_one_clear_line(mitsuba_llvm, props, message):
+    with pytest.raises(Exception) as info:
+        mitsuba_llvm.load_dict({"type": "omnidir", "film": {"type": "hdrfilm", "width": 32,
+                                                            "height": 24}, **props})
+    lines = [line for line in str(info.value).splitlines() if "omnidir sensor" in line]
+    assert lines == [f"ValueError: {message}"]
