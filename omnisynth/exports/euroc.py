@@ -64,6 +64,7 @@ import numpy as np
 from omnisynth.core.files import UnreadableFileError, read_text_capped
 from omnisynth.core.geometry import rotation_to_quaternion
 from omnisynth.core.reporting import shown
+from omnisynth.exports import imu as imu_files
 from omnisynth.exports.timing import Clock, frame_stamps
 from omnisynth.render.cameras import CameraModelBase, CameraParameterError
 from omnisynth.validate.dataset.load import Dataset, RigMember, dataset_file
@@ -103,20 +104,30 @@ def image_path(dataset: Dataset, index: int, frame: dict) -> Path:
 
 
 def ground_truth_rows(dataset: Dataset, stamps: list[int]) -> list[str]:
-    """One csv row per frame: t, position (m), quaternion (w, x, y, z), zero v and biases."""
+    """One csv row per frame: t, position (m), quaternion (w, x, y, z), the velocity (m/s,
+    world) where the frame records it (a spline sequence's ``v_world_rig``: the camera is the
+    rig) else 0, zero biases (there is no IMU)."""
     rows = []
     for t, frame in zip(stamps, frames(dataset), strict=True):
         pose = np.asarray(frame["T_world_cam"], dtype=np.float64)
         q = rotation_to_quaternion(pose[:3, :3])
-        values = [*pose[:3, 3], *q, *([0.0] * 9)]
+        values = [*pose[:3, 3], *q, *_velocity(frame), *([0.0] * 6)]
         rows.append(",".join([str(t), *(repr(float(v)) for v in values)]))
     return rows
 
 
-def sensor_yaml(dataset: Dataset, rate_hz: float) -> str:
-    """cam0/sensor.yaml in EuRoC's fields, with the camera in Kalibr's omni form."""
+def _velocity(frame: dict) -> list[float]:
+    """A frame's ``v_world_rig`` (3 finite numbers), else zeros."""
+    v = np.asarray(frame.get("v_world_rig", [0.0, 0.0, 0.0]), dtype=np.float64)
+    return [float(x) for x in v] if v.shape == (3,) and np.isfinite(v).all() else [0.0] * 3
+
+
+def sensor_yaml(dataset: Dataset, rate_hz: float, T_BS: np.ndarray | None = None) -> str:
+    """cam0/sensor.yaml in EuRoC's fields, with the camera in Kalibr's omni form; ``T_BS``
+    (the camera in the body frame) is the identity unless given (the IMU's T_imu_cam)."""
     cam = dataset.camera
-    identity = ", ".join(f"{v:.1f}" for v in np.eye(4).ravel())
+    identity = (", ".join(f"{v:.1f}" for v in np.eye(4).ravel()) if T_BS is None else
+                ", ".join(repr(float(v)) for v in np.asarray(T_BS).ravel()))
     return (
         "# omnisynth: the dataset's camera (unified model, Kalibr's omni form)\n"
         "sensor_type: camera\n"
@@ -136,6 +147,7 @@ def export(dataset: Dataset, out: Path, clock: Clock, named: Path | None = None)
     which its README names; ``out`` by default); returns a summary. A rig: :func:`export_rig`."""
     if dataset.is_rig:
         return export_rig(dataset, out, clock, named)
+    imu = imu_files.dataset_imu(dataset, clock)
     cam0 = out / "mav0" / "cam0"
     (cam0 / "data").mkdir(parents=True)
     stamps, rate_hz = frame_stamps(frames(dataset), clock)
@@ -146,13 +158,41 @@ def export(dataset: Dataset, out: Path, clock: Clock, named: Path | None = None)
             raise ValidationError(f"{cam0 / 'data'}: cannot write {t}.png")
         lines.append(f"{t},{t}.png")
     (cam0 / "data.csv").write_text("\n".join(lines) + "\n")
-    (cam0 / "sensor.yaml").write_text(sensor_yaml(dataset, rate_hz))
+    (cam0 / "sensor.yaml").write_text(sensor_yaml(
+        dataset, rate_hz, None if imu is None else imu_files.T_imu_cam(imu, np.eye(4))))
     truth = out / "mav0" / "state_groundtruth_estimate0"
     truth.mkdir(parents=True)
     (truth / "data.csv").write_text(
-        "\n".join([GROUND_TRUTH_HEADER, *ground_truth_rows(dataset, stamps)]) + "\n")
-    (out / "README.txt").write_text(readme(dataset, named or out))
-    return {"frames": len(stamps), "first_ns": stamps[0], "last_ns": stamps[-1]}
+        "\n".join([GROUND_TRUTH_HEADER, *(ground_truth_rows(dataset, stamps) if imu is None
+                                          else imu_files.ground_truth_rows(imu))]) + "\n")
+    summary = {"frames": len(stamps), "first_ns": stamps[0], "last_ns": stamps[-1]}
+    if imu is not None:
+        summary["imu_samples"] = write_euroc_imu(dataset, out, imu)
+    (out / "README.txt").write_text(readme(dataset, named or out) + imu_readme(imu))
+    return summary
+
+
+def write_euroc_imu(dataset: Dataset, out: Path, imu: imu_files.ExportImu) -> int:
+    """mav0/imu0/data.csv and sensor.yaml (omnisynth/exports/imu.py); the sample count."""
+    folder = out / "mav0" / "imu0"
+    folder.mkdir(parents=True)
+    (folder / "data.csv").write_text(imu_files.euroc_data_csv(imu))
+    (folder / "sensor.yaml").write_text(imu_files.euroc_sensor_yaml(imu, dataset.name))
+    return len(imu.stamps)
+
+
+def imu_readme(imu: imu_files.ExportImu | None) -> str:
+    """The README's lines on the IMU ("" without one)."""
+    if imu is None:
+        return ""
+    return f"""
+The IMU ({imu.rate_hz:g} Hz, Kalibr's noise model; the body frame is the IMU's):
+mav0/imu0/data.csv          #timestamp [ns], gyroscope xyz [rad s^-1], accelerometer xyz [m s^-2]
+mav0/imu0/sensor.yaml       T_BS = I, rate_hz, the four noise values (continuous time)
+mav0/camK/sensor.yaml       T_BS = T_imu_cam (X_imu = T_BS X_cam)
+mav0/state_groundtruth_estimate0/data.csv
+                            the IMU's true state at every IMU sample: p, q (w x y z), v, b_w, b_a
+"""
 
 
 def basalt_lines(dataset: Dataset, out: Path) -> str:
@@ -274,7 +314,8 @@ def pose_entries(poses: list[RigPose]) -> list[dict]:
     return [{} if p.timestamp_ns is None else {"timestamp_ns": p.timestamp_ns} for p in poses]
 
 
-def rig_sensor_yaml(dataset: Dataset, folder: str, member: RigMember, rate_hz: float) -> str:
+def rig_sensor_yaml(dataset: Dataset, folder: str, member: RigMember, rate_hz: float,
+                    T_BS: np.ndarray | None = None) -> str:
     """camK/sensor.yaml of a rig camera: EuRoC's fields (yac's reader, see the module), T_BS =
     T_rig_cam row-major, the camera in Kalibr's form of its model (camera_model, intrinsics,
     distortion_model as EuRoC names it, distortion_coefficients); floats with all their
@@ -287,7 +328,8 @@ def rig_sensor_yaml(dataset: Dataset, folder: str, member: RigMember, rate_hz: f
     body = {
         "sensor_type": "camera",
         "comment": f"omnisynth dataset {dataset.name}, rig camera {member.name} as {folder}",
-        "T_BS": {"cols": 4, "rows": 4, "data": floats(member.T_rig_cam)},
+        "T_BS": {"cols": 4, "rows": 4,
+                 "data": floats(member.T_rig_cam if T_BS is None else T_BS)},
         "rate_hz": float(rate_hz),
         "resolution": entry["resolution"],
         "camera_model": entry["camera_model"],
@@ -355,11 +397,13 @@ def read_euroc_cameras(folder: Path) -> list[SensorCamera]:
 
 def rig_ground_truth_rows(poses: list[RigPose], stamps: list[int]) -> list[str]:
     """One csv row per rig pose: t, the rig's position (m) and quaternion (w, x, y, z) in the
-    world (T_world_rig: the body is the rig), zero velocity and biases."""
+    world (T_world_rig: the body is the rig), its velocity where the frames record it (else
+    0), zero biases."""
     rows = []
     for t, pose in zip(stamps, poses, strict=True):
         q = rotation_to_quaternion(pose.T_world_rig[:3, :3])
-        values = [*pose.T_world_rig[:3, 3], *q, *([0.0] * 9)]
+        first = next(iter(pose.frames.values()))[1]
+        values = [*pose.T_world_rig[:3, 3], *q, *_velocity(first), *([0.0] * 6)]
         rows.append(",".join([str(t), *(repr(float(v)) for v in values)]))
     return rows
 
@@ -370,7 +414,10 @@ def export_rig(dataset: Dataset, out: Path, clock: Clock, named: Path | None = N
     poses = rig_poses(dataset)
     stamps, rate_hz = frame_stamps(pose_entries(poses), clock)
     cameras = rig_folders(dataset)
-    texts = {folder: rig_sensor_yaml(dataset, folder, m, rate_hz) for folder, m in cameras}
+    imu = imu_files.dataset_imu(dataset, clock)
+    texts = {folder: rig_sensor_yaml(dataset, folder, m, rate_hz, None if imu is None else
+                                     imu_files.T_imu_cam(imu, m.T_rig_cam))
+             for folder, m in cameras}
     written = 0
     for folder, member in cameras:
         cam = out / "mav0" / folder
@@ -390,10 +437,14 @@ def export_rig(dataset: Dataset, out: Path, clock: Clock, named: Path | None = N
     truth = out / "mav0" / "state_groundtruth_estimate0"
     truth.mkdir(parents=True)
     (truth / "data.csv").write_text(
-        "\n".join([GROUND_TRUTH_HEADER, *rig_ground_truth_rows(poses, stamps)]) + "\n")
-    (out / "README.txt").write_text(rig_readme(dataset, named or out))
-    return {"frames": written, "poses": len(poses), "cameras": len(cameras),
-            "first_ns": stamps[0], "last_ns": stamps[-1]}
+        "\n".join([GROUND_TRUTH_HEADER, *(rig_ground_truth_rows(poses, stamps) if imu is None
+                                          else imu_files.ground_truth_rows(imu))]) + "\n")
+    summary = {"frames": written, "poses": len(poses), "cameras": len(cameras),
+               "first_ns": stamps[0], "last_ns": stamps[-1]}
+    if imu is not None:
+        summary["imu_samples"] = write_euroc_imu(dataset, out, imu)
+    (out / "README.txt").write_text(rig_readme(dataset, named or out) + imu_readme(imu))
+    return summary
 
 
 def kalibr_models(dataset: Dataset) -> list[str]:

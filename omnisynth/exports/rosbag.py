@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from omnisynth.exports import imu as imu_files
 from omnisynth.exports.euroc import (
     frames,
     gray_image,
@@ -97,15 +98,39 @@ def export(dataset: Dataset, out: Path, clock: Clock, named: Path | None = None)
         return export_rig(dataset, out, clock, named)
     stamps = frame_stamps(frames(dataset), clock)[0]  # a sequence keeps its own stamps
     check_stamps(dataset, stamps, clock)
+    imu = _checked_imu(dataset, clock)
     store = typestore()
+    summary = {}
     with Writer(out / BAG_NAME) as writer:
         connection = writer.add_connection(TOPIC, MSGTYPE, typestore=store)
         for k, (t, frame) in enumerate(zip(stamps, frames(dataset), strict=True)):
             message = image_message(store, gray_image(image_path(dataset, k, frame)), t, k)
             writer.write(connection, t, store.serialize_ros1(message, MSGTYPE))
-    (out / "README.txt").write_text(readme(dataset, named or out))
+        if imu is not None:
+            summary["imu_samples"] = imu_files.write_imu_messages(writer, store, imu)
+    (out / "README.txt").write_text(readme(dataset, named or out) + imu_readme(imu))
     return {"frames": len(stamps), "first_ns": stamps[0], "last_ns": stamps[-1],
-            "topic": TOPIC}
+            "topic": TOPIC, **summary}
+
+
+def _checked_imu(dataset: Dataset, clock: Clock) -> imu_files.ExportImu | None:
+    """The dataset's IMU with its stamps checked against the bag's range (None: no IMU)."""
+    imu = imu_files.dataset_imu(dataset, clock)
+    if imu is not None and not 0 <= int(imu.stamps.min()) <= int(imu.stamps.max()) \
+            <= LATEST_STAMP_NS:
+        raise ValidationError(f"{dataset.root / 'dataset.json'}: imu: its samples reach "
+                              f"{int(imu.stamps.max())} ns; a ROS1 bag holds stamps from 0 to "
+                              f"{LATEST_STAMP_NS} ns")
+    return imu
+
+
+def imu_readme(imu: imu_files.ExportImu | None) -> str:
+    """The README's line on the IMU topic ("" without an IMU)."""
+    if imu is None:
+        return ""
+    return (f"\n{imu_files.IMU_TOPIC}: sensor_msgs/Imu at {imu.rate_hz:g} Hz (frame_id "
+            f"{imu_files.IMU_FRAME}; no orientation: orientation_covariance[0] = -1), the same "
+            "clock as the images.\n")
 
 
 def readme(dataset: Dataset, out: Path) -> str:
@@ -141,8 +166,10 @@ def export_rig(dataset: Dataset, out: Path, clock: Clock, named: Path | None = N
     check_stamps(dataset, stamps, clock, pose_entries(poses),
                  [min(k for k, _ in p.frames.values()) for p in poses])
     cameras = rig_folders(dataset)
+    imu = _checked_imu(dataset, clock)
     store = typestore()
     written = 0
+    summary = {}
     with Writer(out / BAG_NAME) as writer:
         connections = {m.name: (folder, writer.add_connection(rig_topic(folder), MSGTYPE,
                                                               typestore=store))
@@ -157,6 +184,8 @@ def export_rig(dataset: Dataset, out: Path, clock: Clock, named: Path | None = N
                                         seq, frame_id=folder)
                 writer.write(connection, t, store.serialize_ros1(message, MSGTYPE))
                 written += 1
+        if imu is not None:
+            summary["imu_samples"] = imu_files.write_imu_messages(writer, store, imu)
     topics = [rig_topic(folder) for folder, _ in cameras]
     names = "\n".join(f"    {rig_topic(folder)}  (frame_id {folder}) <- rig camera {m.name}"
                        for folder, m in cameras)
@@ -171,6 +200,6 @@ Kalibr (the target file and the true camchain: omnisynth export --format kalibr)
     kalibr_calibrate_cameras --bag {named or out}/{BAG_NAME} \\
         --topics {' '.join(topics)} \\
         --models {' '.join(kalibr_models(dataset))} --target target.yaml
-""")
+""" + imu_readme(imu))
     return {"frames": written, "poses": len(poses), "first_ns": stamps[0],
-            "last_ns": stamps[-1], "topics": topics}
+            "last_ns": stamps[-1], "topics": topics, **summary}

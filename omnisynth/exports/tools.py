@@ -31,9 +31,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import yaml
 
+from omnisynth.exports import imu as imu_files
 from omnisynth.exports.euroc import kalibr_models, rig_folders, rig_poses
+from omnisynth.exports.timing import Clock
 from omnisynth.render.cameras import CameraModelBase, UnifiedCamera
 from omnisynth.validate.dataset.load import Dataset
 from omnisynth.validate.errors import ValidationError
@@ -131,8 +134,10 @@ def export_kalibr(dataset: Dataset, out: Path, clock: object, named: Path | None
     if dataset.is_rig:
         return export_kalibr_rig(dataset, out, target, place)
     (out / "target.yaml").write_text(yaml.safe_dump(kalibr_target(target), sort_keys=False))
+    chain = kalibr_camchain(dataset)
     (out / "camchain-truth.yaml").write_text(
-        yaml.safe_dump(kalibr_camchain(dataset), sort_keys=False, default_flow_style=None))
+        yaml.safe_dump(chain, sort_keys=False, default_flow_style=None))
+    imu_note = write_imu_files(dataset, out, chain, [np.eye(4)])
     (out / "README.txt").write_text(f"""omnisynth export of {dataset.root} for Kalibr.
 
 target.yaml           the dataset's target in Kalibr's format
@@ -144,8 +149,38 @@ kalibr_bagcreater), then:
         --models omni-radtan --target {place}/target.yaml
 and validate Kalibr's result against the truth:
     omnisynth validate {dataset.root} --result camchain-omnisynth.yaml
-""")
+""" + imu_note)
     return {"frames": len(dataset.raw["frames"])}
+
+
+def write_imu_files(dataset: Dataset, out: Path, chain: dict, poses: list[np.ndarray]) -> str:
+    """With an IMU: Kalibr's imu.yaml and camchain-imucam-truth.yaml (T_cam_imu,
+    timeshift_cam_imu), OpenVINS's kalibr_imu_chain.yaml and (pinhole cameras only)
+    kalibr_imucam_chain.yaml (omnisynth/exports/imu.py); the README's lines ("" without)."""
+    imu = imu_files.dataset_imu(dataset, Clock())
+    if imu is None:
+        return ""
+    imucam = imu_files.camchain_imucam(chain, imu, poses)
+    (out / "imu.yaml").write_text(imu_files.kalibr_imu_yaml(imu))
+    (out / "camchain-imucam-truth.yaml").write_text(imu_files.dump_yaml(imucam))
+    (out / "kalibr_imu_chain.yaml").write_text(imu_files.openvins_imu_chain(imu))
+    text, why = imu_files.openvins_imucam_chain(imucam)
+    if text is not None:
+        (out / "kalibr_imucam_chain.yaml").write_text(text)
+    zero = [n for n in imu_files.NOISE_NAMES if imu.noise[n] == 0.0]
+    return f"""
+The IMU ({imu.rate_hz:g} Hz):
+imu.yaml                    Kalibr's IMU file (rostopic {imu_files.IMU_TOPIC}, update_rate, noise)
+camchain-imucam-truth.yaml  the true cameras with T_cam_imu (X_cam = T_cam_imu X_imu) and
+                            timeshift_cam_imu 0.0, to compare with kalibr_calibrate_imu_camera's
+kalibr_imu_chain.yaml       OpenVINS's IMU file (an ideal IMU: Tw, Ta, R_IMUto* identity, Tg 0)
+""" + ("kalibr_imucam_chain.yaml    OpenVINS's cameras with T_imu_cam (X_imu = T_imu_cam X_cam)\n"
+       if text is not None else f"(no kalibr_imucam_chain.yaml for OpenVINS: {why})\n") + (
+        f"Kalibr refuses noise values of 0 ({', '.join(zero)}): this IMU is noise free there, "
+        "so imu.yaml is for reference\n" if zero else "") + """
+    kalibr_calibrate_imu_camera --bag omnisynth.bag --cam camchain-truth.yaml \\
+        --imu imu.yaml --target target.yaml
+"""
 
 
 def export_kalibr_rig(dataset: Dataset, out: Path, target: dict, place: Path) -> dict:
@@ -153,6 +188,8 @@ def export_kalibr_rig(dataset: Dataset, out: Path, target: dict, place: Path) ->
     chain = rig_camchain(dataset)
     (out / "target.yaml").write_text(yaml.safe_dump(kalibr_target(target), sort_keys=False))
     (out / "camchain-truth.yaml").write_text(chain)
+    imu_note = write_imu_files(dataset, out, load_yaml(chain),
+                               [m.T_rig_cam for _, m in rig_folders(dataset)])
     names = "\n".join(f"    {folder}  <- rig camera {m.name}" for folder, m in rig_folders(dataset))
     topics = " ".join(f"/{folder}/image_raw" for folder, _ in rig_folders(dataset))
     (out / "README.txt").write_text(f"""omnisynth export of {dataset.root} for Kalibr, a rig of \
@@ -168,7 +205,7 @@ Make a bag of the images (omnisynth export --format rosbag, or --format euroc an
 kalibr_bagcreater), then:
     kalibr_calibrate_cameras --bag omnisynth.bag --topics {topics} \\
         --models {' '.join(kalibr_models(dataset))} --target {place}/target.yaml
-""")
+""" + imu_note)
     return {"frames": len(dataset.raw["frames"]), "cameras": len(dataset.rig or ())}
 
 
@@ -189,7 +226,15 @@ def export_basalt(dataset: Dataset, out: Path, clock: object, named: Path | None
     if dataset.is_rig:
         return export_basalt_rig(dataset, out, named or out)
     fitted = convert(dataset.camera, BASALT_MODEL)
-    write_camera_file(out / "calibration-truth.json", "basalt", fitted.camera)
+    imu = imu_files.dataset_imu(dataset, Clock())
+    if imu is None:
+        write_camera_file(out / "calibration-truth.json", "basalt", fitted.camera)
+    else:  # the IMU's frame is basalt's: T_imu_cam of the camera, the IMU's rate and noise
+        camera = fitted.camera
+        write_camera_file(out / "calibration-truth.json", "basalt",
+                          [NamedCamera("cam0", camera, (camera.width, camera.height),
+                                       imu_files.T_imu_cam(imu, np.eye(4)))],
+                          reference="imu", extras={"basalt": imu_files.basalt_fields(imu)})
     (out / "README.txt").write_text(f"""omnisynth export of {dataset.root} for basalt.
 
 aprilgrid.json            the dataset's AprilGrid in basalt's format
@@ -222,11 +267,14 @@ def export_basalt_rig(dataset: Dataset, out: Path, place: Path) -> dict:
     ``T_imu_cam`` = T_rig_cam: the rig's frame stands for basalt's IMU (body) frame, which
     basalt's calibration poses every camera in; and the README."""
     cameras, lines = [], []
+    imu = imu_files.dataset_imu(dataset, Clock())
     for named, (_, member) in zip(rig_cameras(dataset), rig_folders(dataset), strict=True):
         camera, how = basalt_camera(named.camera)
-        cameras.append(NamedCamera(named.name, camera, named.stated_size, named.pose))
+        pose = named.pose if imu is None else imu_files.T_imu_cam(imu, named.pose)
+        cameras.append(NamedCamera(named.name, camera, named.stated_size, pose))
         lines.append(f"    {named.name}  <- rig camera {member.name}: {how}")
-    write_camera_file(out / "calibration-truth.json", "basalt", cameras, reference="imu")
+    write_camera_file(out / "calibration-truth.json", "basalt", cameras, reference="imu",
+                      extras=None if imu is None else {"basalt": imu_files.basalt_fields(imu)})
     types = " ".join(c.camera.MODEL for c in cameras)
     listed = "\n".join(lines)
     (out / "README.txt").write_text(f"""omnisynth export of {dataset.root} for basalt, a rig of \

@@ -75,3 +75,46 @@ def rig_dataset(tmp_path_factory, mitsuba_llvm):
     (folder / "rig.toml").write_text(RIG_SPEC)
     write_dataset(load_spec(folder / "rig.toml"), folder / "ds")
     return folder / "ds"
+
+
+IMU_TABLE = """
+[imu]
+rate_hz = 200.0
+position = [0.012, -0.034, 0.005]
+rotation_deg = [90.0, 0.0, -90.0]
+accelerometer_noise_density = 2.0e-3
+accelerometer_random_walk = 3.0e-3
+gyroscope_noise_density = 1.6968e-4
+gyroscope_random_walk = 1.9393e-5
+accel_bias = [0.02, -0.01, 0.03]
+gyro_bias = [0.001, 0.002, -0.003]
+"""
+"""An IMU (EuRoC's ADIS16448 noise values, a lever arm and a turn about two axes)."""
+
+
+@pytest.fixture(scope="session")
+def imu_rig_dataset(tmp_path_factory, mitsuba_llvm):
+    """RIG_SPEC as a C2 sequence (interpolation = "bspline") with IMU_TABLE on the rig."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import load_spec
+
+    folder = tmp_path_factory.mktemp("imu_rig")
+    spec = RIG_SPEC.replace('rate_hz = 10.0\n', 'rate_hz = 10.0\ninterpolation = "bspline"\n')
+    (folder / "rig.toml").write_text(spec + IMU_TABLE)
+    write_dataset(load_spec(folder / "rig.toml"), folder / "ds")
+    return folder / "ds"
+
+
+@pytest.fixture(scope="session")
+def imu_pinhole_dataset(tmp_path_factory, mitsuba_llvm):
+    """tests/render/test_spec_imu.py's one-camera IMU sequence with a pinhole camera (xi = 0,
+    radtan): the camera model OpenVINS reads."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_imu import imu_data
+
+    data = imu_data()
+    data["camera"].update(fu=45.0, fv=45.0, xi=0.0, k1=-0.01)
+    out = tmp_path_factory.mktemp("imu_pinhole") / "ds"
+    write_dataset(parse_spec(data), out)
+    return out
