@@ -8,7 +8,10 @@ Layout (``OUT/``)::
     mav0/state_groundtruth_estimate0/data.csv
                                          #timestamp, p_RS_R_x [m] .. q_RS_w [] q_RS_x .. (17
                                          columns): the camera's pose in the world, T_world_cam;
-                                         velocities and biases 0 (there is no IMU)
+                                         the velocity where the frames record it (a spline
+                                         sequence), else 0; biases 0 (there is no IMU).
+                                         With an IMU: omnisynth/exports/imu.py (mav0/imu0,
+                                         the IMU as the body frame)
     README.txt
 
 Checked against the readers' code:

@@ -167,3 +167,20 @@ def test_the_bag_has_imu0_beside_the_cameras(imu_rig_dataset, tmp_path):
                                    [2e-3**2 * 200.0] * 3, rtol=1e-12)
         np.testing.assert_allclose(np.diag(msg.angular_velocity_covariance.reshape(3, 3)),
                                    [1.6968e-4**2 * 200.0] * 3, rtol=1e-12)
+
+
+def test_a_spline_sequence_without_imu_gives_its_velocity_to_the_ground_truth(tmp_path,
+                                                                              mitsuba_llvm):
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_imu import imu_data
+
+    data = imu_data()
+    del data["imu"]
+    write_dataset(parse_spec(data), tmp_path / "ds")
+    export(tmp_path / "ds", "euroc", tmp_path / "e")
+    _, gt = _csv(tmp_path / "e/mav0/state_groundtruth_estimate0/data.csv")
+    frames = _record(tmp_path / "ds")["frames"]
+    np.testing.assert_array_equal(gt[:, 7:10], [f["v_world_rig"] for f in frames])
+    assert np.abs(gt[:, 7:10]).max() > 0.1 and not gt[:, 10:].any()  # moving; no IMU biases
+    assert not (tmp_path / "e/mav0/imu0").exists()
