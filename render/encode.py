@@ -64,29 +64,43 @@ def board_mask(spec: DatasetSpec, layers: dict[str, np.ndarray]) -> np.ndarray |
     return board
 
 
-def png_and_record(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray],
-                   version: int = FORMAT_VERSION) -> tuple[bytes, dict | None]:
-    """:func:`png_bytes` and, with auto-exposure, the frame's ``auto_exposure`` record
-    (render.response.auto_exposure over :func:`board_mask`; else None)."""
+def _interleaved(layers: dict[str, np.ndarray]) -> np.ndarray:
+    """The frame's (H, W, 3) linear RGB."""
     rgb = layers.get(INTERLEAVED_RGB)
     if rgb is None:
         rgb = np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
-    exposure = record = None
-    if spec.response.auto_exposure is not None:
-        exposure, record = auto_exposure(rgb, board_mask(spec, layers), spec.response)
-    image = apply_response(rgb, spec.response, np.random.default_rng([spec.seed, frame_index]),
-                           version, exposure=exposure, pattern_seed=spec.seed)
-    ok, encoded = cv2.imencode(".png", image if image.ndim == 2 else image[..., ::-1])  # BGR
-    if not ok:
-        raise EncodeError(f"frame {frame_index:04d}: PNG encoding failed")
-    return encoded.tobytes(), record
+    return rgb
+
+
+def frame_exposure(spec: DatasetSpec, layers: dict[str, np.ndarray]
+                   ) -> tuple[float | None, dict | None]:
+    """With auto-exposure, the frame's k and ``auto_exposure`` record
+    (render.response.auto_exposure over :func:`board_mask`); else (None, None)."""
+    if spec.response.auto_exposure is None:
+        return None, None
+    return auto_exposure(_interleaved(layers), board_mask(spec, layers), spec.response)
+
+
+def png_and_record(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray],
+                   version: int = FORMAT_VERSION) -> tuple[bytes, dict | None]:
+    """:func:`png_bytes` at the frame's auto-exposure and its record (:func:`frame_exposure`;
+    None without auto-exposure)."""
+    exposure, record = frame_exposure(spec, layers)
+    return png_bytes(spec, frame_index, layers, version, exposure=exposure), record
 
 
 def png_bytes(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray],
-              version: int = FORMAT_VERSION) -> bytes:
+              version: int = FORMAT_VERSION, exposure: float | None = None) -> bytes:
     """The 8-bit PNG of a frame: response(R, G, B) with noise from rng([seed, frame index]),
-    by the response rule of dataset format ``version``."""
-    return png_and_record(spec, frame_index, layers, version)[0]
+    by the response rule of dataset format ``version``; ``exposure``: the frame's k instead of
+    the response's (its auto-exposure, :func:`frame_exposure`)."""
+    image = apply_response(_interleaved(layers), spec.response,
+                           np.random.default_rng([spec.seed, frame_index]), version,
+                           exposure=exposure, pattern_seed=spec.seed)
+    ok, encoded = cv2.imencode(".png", image if image.ndim == 2 else image[..., ::-1])  # BGR
+    if not ok:
+        raise EncodeError(f"frame {frame_index:04d}: PNG encoding failed")
+    return encoded.tobytes()
 
 
 def exr_bytes(layers: dict[str, np.ndarray], scratch: str | Path | None = None) -> bytes:
@@ -117,11 +131,13 @@ def encode_frame(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarr
     OpenCV's encoder), so a frame takes the longer of the two instead of their sum; the bytes
     are the same either way."""
     if helper is None:
-        png, record = png_and_record(spec, frame_index, layers, version)
+        exposure, record = frame_exposure(spec, layers)
+        png = png_bytes(spec, frame_index, layers, version, exposure)
         return {"exr": exr_bytes(layers), "png": png, **_record_file(record)}
     exr = helper.submit(exr_bytes, layers)
     try:
-        png, record = png_and_record(spec, frame_index, layers, version)
+        exposure, record = frame_exposure(spec, layers)
+        png = png_bytes(spec, frame_index, layers, version, exposure)
     except BaseException:
         wait([exr])  # the EXR's temporary file is gone before the error goes on
         raise
