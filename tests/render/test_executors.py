@@ -105,7 +105,7 @@ def test_a_writer_error_stops_the_render_and_is_raised(tmp_path, mitsuba_llvm, m
 
     calls = []
 
-    def failing(out, frame, files, key):
+    def failing(out, frame, files, key, motion=None):
         calls.append(frame.id)
         raise DatasetError(f"frame {frame.id}: cannot be written")
 
