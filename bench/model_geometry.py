@@ -22,7 +22,6 @@ Run: ``.venv/bin/python bench/model_geometry.py [--size 320x240] [--spp 16] [--r
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import statistics
 import sys
@@ -35,22 +34,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-
-
-def scaled(camera, width: int, height: int):
-    """The same lens on a resized sensor: f' = f W'/W, c' = (c + 0.5) W'/W - 0.5 (skew as f)."""
-    sx, sy = width / camera.width, height / camera.height
-    change = {"width": width, "height": height}
-    for name, value in camera.to_dict().items():
-        if name in ("fx", "fu", "s"):
-            change[name] = value * sx
-        elif name in ("fy", "fv"):
-            change[name] = value * sy
-        elif name in ("cx", "u0"):
-            change[name] = (value + 0.5) * sx - 0.5
-        elif name in ("cy", "v0"):
-            change[name] = (value + 0.5) * sy - 0.5
-    return dataclasses.replace(camera, **change)
 
 
 def omnidir_reference(cam, points: np.ndarray) -> np.ndarray:
@@ -85,7 +68,13 @@ def main() -> None:
     from omnisynth.render.geometry_pass import geometry_layers
     from omnisynth.render.scene import build_frames, omnidir_sensor_dict, scene_dict
     from omnisynth.render.spec import load_spec
-    from tests.render.test_sensor import MODEL_CASES, T_WORLD_MODEL_CAM, _box, _model_hits
+    from tests.render.test_sensor import (
+        MODEL_CASES,
+        T_WORLD_MODEL_CAM,
+        _box,
+        _model_hits,
+        scaled_camera,
+    )
 
     render.register()
     cameras = {
@@ -95,7 +84,8 @@ def main() -> None:
                                             p1=0.002, p2=-0.0015), omnidir_reference),
         **{name: (camera, reference) for name, (camera, reference, _, _) in MODEL_CASES.items()},
     }
-    cameras = {name: (scaled(cam, width, height), ref) for name, (cam, ref) in cameras.items()}
+    cameras = {name: (scaled_camera(cam, width, height), ref)
+               for name, (cam, ref) in cameras.items()}
 
     box = _box(mi)
     spec = load_spec(ROOT / "scenes" / "room_views.toml")
