@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from omnisynth.core.geometry import invert
 from omnisynth.core.reporting import markdown_table, write_json
 from omnisynth.render.cameras import CameraModelBase
 from omnisynth.validate.dataset.load import Dataset, load_dataset
@@ -41,7 +42,12 @@ from omnisynth.validate.detection.observe import observe
 from omnisynth.validate.errors import ValidationError
 from omnisynth.validate.metrics.compare import projection_difference
 from omnisynth.validate.metrics.model_fields import camera_fields
-from omnisynth.validate.metrics.rig import camera_pairs, pair_errors, truth_extrinsics
+from omnisynth.validate.metrics.rig import (
+    camera_imu_errors,
+    camera_pairs,
+    pair_errors,
+    truth_extrinsics,
+)
 from omnisynth.validate.models.camera_files import CameraFile, read_camera_file
 from omnisynth.validate.models.conversion import convert
 from omnisynth.validate.records import View
@@ -93,9 +99,50 @@ def _file_poses(file: CameraFile, names: list[str], flag: str) -> dict[str, Any]
     return chosen
 
 
+def imu_truth(raw: dict[str, Any], members: Any) -> dict[str, Any] | None:
+    """The camera-IMU truth of a dataset with an IMU: each camera's T_imu_cam =
+    T_rig_imu^-1 T_rig_cam and its clock offset to the IMU (0: the cameras and the IMU of an
+    omnisynth dataset share one clock); None without an IMU."""
+    record = raw.get("imu")
+    if not isinstance(record, dict):
+        return None
+    imu_rig = invert(np.asarray(record["T_rig_imu"], dtype=float))
+    return {"T_imu_cam": {m.name: imu_rig @ m.T_rig_cam for m in members},
+            "timeshift_cam_imu_s": {m.name: 0.0 for m in members}}
+
+
+def _camera_imu_entry(file: CameraFile, chosen: dict[str, Any], imu: dict[str, Any]
+                      ) -> dict[str, Any] | None:
+    """A camchain-imucam's (or basalt's) camera-IMU errors: rotation, translation and time
+    offset of each camera against the truth; None when the file's poses are not in an IMU
+    frame."""
+    if file.reference != "imu":
+        return None
+    rows = camera_imu_errors({n: c.pose for n, c in chosen.items()}, imu["T_imu_cam"])
+    shifts = file.extras.get("timeshift_cam_imu", {})
+    basalt = file.extras.get("basalt", {})
+    for row in rows:
+        own = chosen[row["camera"]].name
+        if own in shifts:
+            estimate = shifts[own]
+        elif "cam_time_offset_ns" in basalt:  # basalt: one offset for every camera, in ns
+            estimate = float(basalt["cam_time_offset_ns"]) * 1e-9
+        else:
+            estimate = None
+        true = imu["timeshift_cam_imu_s"][row["camera"]]
+        row["timeshift_cam_imu_s"] = estimate
+        row["time_offset_error_ms"] = None if estimate is None else 1000.0 * (estimate - true)
+    return {"rows": rows, "convention": "T_imu_cam (X_imu = T_imu_cam X_cam); Kalibr's "
+                                        "timeshift_cam_imu: t_imu = t_cam + shift"}
+
+
 def score_result(path: Path, truth: dict[str, CameraModelBase],
-                 true_extrinsics: dict[str, np.ndarray]) -> dict[str, Any]:
-    """A rig result file's entry: its pairs' errors and each camera's projection difference."""
+                 true_extrinsics: dict[str, np.ndarray], imu: dict[str, Any] | None = None
+                 ) -> dict[str, Any]:
+    """A rig result file's entry: its pairs' errors and each camera's projection difference;
+    with ``imu`` (:func:`imu_truth`) and a file in the IMU's frame (Kalibr's
+    camchain-imucam.yaml, basalt's calibration.json) also each camera's pose in the IMU's
+    frame and its time offset against the truth."""
     names = list(truth)
     file = read_camera_file(path, flag="--result")
     chosen = _file_poses(file, names, "--result")
@@ -110,8 +157,11 @@ def score_result(path: Path, truth: dict[str, CameraModelBase],
                          "projection_diff_px": {k: v for k, v in diff.items()
                                                 if not k.startswith("_")}}
     poses = {n: (c.pose if c.pose is not None else np.eye(4)) for n, c in chosen.items()}
-    return {"format": file.format, "reference": file.reference, "cameras": cameras,
-            "pairs": pair_errors(poses, true_extrinsics, camera_pairs(names))}
+    entry = {"format": file.format, "reference": file.reference, "cameras": cameras,
+             "pairs": pair_errors(poses, true_extrinsics, camera_pairs(names))}
+    if imu is not None and (camera_imu := _camera_imu_entry(file, chosen, imu)) is not None:
+        entry["camera_imu"] = camera_imu
+    return entry
 
 
 def validate_rig(root: Path, out: Path, settings: ValidationSettings,
@@ -160,7 +210,9 @@ def validate_rig(root: Path, out: Path, settings: ValidationSettings,
                                          for c, e in reports[n]["calibrations"].items()}}
                     for n in names if n in reports},
         "rig": rig_entry,
-        "results": {str(p): score_result(p, truth, true_extrinsics) for p in results_files},
+        "results": {str(p): score_result(p, truth, true_extrinsics,
+                                         imu_truth(first.raw, members))
+                    for p in results_files},
         "timings": timings,
     }
     checks = [reports[n]["check"] for n in names if "check" in reports.get(n, {})]
@@ -285,6 +337,14 @@ def markdown(report: dict[str, Any]) -> str:
                                     c["projection_diff_px"]["mean"],
                                     c["projection_diff_px"]["max"]]
                                    for n, c in entry["cameras"].items()]), ""]
+        if "camera_imu" in entry:
+            lines += ["Camera-IMU (T_imu_cam and the time offset against the truth):", "",
+                      *markdown_table(["camera", "rotation error deg", "translation error mm",
+                                       "timeshift_cam_imu s", "time offset error ms"],
+                                      [[r["camera"], r["rotation_error_deg"],
+                                        r["translation_error_mm"], r["timeshift_cam_imu_s"],
+                                        r["time_offset_error_ms"]]
+                                       for r in entry["camera_imu"]["rows"]], digits=5), ""]
     if "check" in report:
         c = report["check"]
         lines += [f"Check: {c['calibrator']} xi per camera {c['xi']} against {c['expect_xi']} "

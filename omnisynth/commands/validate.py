@@ -155,13 +155,13 @@ def _run_rig(args: argparse.Namespace, dataset: Any, settings: Any, out: Path,
     (validate/rig_validation.py); the --result files are scored as rigs."""
     from omnisynth.exports.staging import staged_folder
     from omnisynth.validate.metrics.rig import truth_extrinsics
-    from omnisynth.validate.rig_validation import score_result, validate_rig
+    from omnisynth.validate.rig_validation import imu_truth, score_result, validate_rig
     from omnisynth.validate.validation import Progress
 
     truth = {m.name: m.camera for m in dataset.rig}
     extrinsics = truth_extrinsics({m.name: m.T_rig_cam for m in dataset.rig})
     for path in settings.results:  # a bad --result fails before the report folder is made
-        score_result(path, truth, extrinsics)
+        score_result(path, truth, extrinsics, imu_truth(dataset.raw, dataset.rig))
     shown = CalibrationProgress(len(settings.calibrators) * len(dataset.rig))
     try:
         with staged_folder(out, overwrite) as stage:

@@ -186,3 +186,55 @@ def test_the_validate_command_on_a_rig_prints_each_pair(rig_dataset, tmp_path, c
     # an earlier rig report, camera folders and all, is replaced without --overwrite
     assert main(["validate", str(rig_dataset), "--calibrator", "omnisynth", "--noise", "0",
                  "--out", str(out)]) == 0
+
+
+@pytest.fixture(scope="module")
+def imu_rig(tmp_path_factory, mitsuba_llvm):
+    """tests/exports/conftest.py's three-camera rig as a C2 sequence with an IMU on it."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import load_spec
+    from tests.exports.conftest import IMU_TABLE, RIG_SPEC
+
+    folder = tmp_path_factory.mktemp("imu_rig")
+    spec = RIG_SPEC.replace('rate_hz = 10.0\n', 'rate_hz = 10.0\ninterpolation = "bspline"\n')
+    (folder / "rig.toml").write_text(spec + IMU_TABLE)
+    write_dataset(load_spec(folder / "rig.toml"), folder / "ds")
+    return folder / "ds"
+
+
+def test_a_camchain_imucam_is_scored_camera_by_camera(imu_rig, tmp_path):
+    """Kalibr's camchain-imucam.yaml (T_cam_imu, timeshift_cam_imu) against the truth: the
+    export's own truth scores zero; a camera turned by 0.2 degrees about the IMU and a
+    timeshift of 3 ms score exactly that."""
+    import yaml
+
+    from omnisynth.commands import main
+    from omnisynth.core.geometry import invert
+    from omnisynth.validate.rig_validation import imu_truth
+
+    assert main(["export", str(imu_rig), "--format", "kalibr", "--out",
+                 str(tmp_path / "kalibr")]) == 0
+    path = tmp_path / "kalibr" / "camchain-imucam-truth.yaml"
+    d = load_dataset(imu_rig)
+    truth = {m.name: m.camera for m in d.rig}
+    extrinsics = truth_extrinsics({m.name: m.T_rig_cam for m in d.rig})
+    imu = imu_truth(d.raw, d.rig)
+    entry = score_result(path, truth, extrinsics, imu)
+    assert len(entry["camera_imu"]["rows"]) == len(d.rig)
+    for row in entry["camera_imu"]["rows"]:
+        assert row["rotation_error_deg"] < 1e-6 and row["translation_error_mm"] < 1e-9
+
+    chain = yaml.safe_load(path.read_text())
+    t_cam_imu = np.array(chain["cam1"]["T_cam_imu"])
+    turn = np.eye(4)
+    turn[:3, :3] = rotation_about(np.array([0.0, 0.0, 1.0]), np.radians(0.2))
+    chain["cam1"]["T_cam_imu"] = (t_cam_imu @ invert(turn)).tolist()  # camera turned in imu
+    chain["cam1"]["timeshift_cam_imu"] = 0.003
+    edited = tmp_path / "edited.yaml"
+    edited.write_text(yaml.safe_dump(chain))
+    rows = {r["camera"]: r for r in score_result(edited, truth, extrinsics, imu)
+            ["camera_imu"]["rows"]}
+    second = d.rig[1].name
+    assert rows[second]["rotation_error_deg"] == pytest.approx(0.2, abs=1e-9)
+    assert rows[second]["time_offset_error_ms"] == pytest.approx(3.0, abs=1e-12)
+    assert rows[d.rig[0].name]["rotation_error_deg"] < 1e-6

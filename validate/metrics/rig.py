@@ -63,3 +63,19 @@ def pair_errors(estimate: Mapping[str, np.ndarray], truth: Mapping[str, np.ndarr
                                                 - np.linalg.norm(true[:3, 3])),
         })
     return rows
+
+
+def camera_imu_errors(estimate: Mapping[str, np.ndarray], truth: Mapping[str, np.ndarray]
+                      ) -> list[dict[str, float | str]]:
+    """Each camera's pose in the IMU frame, T_imu_cam, against the truth (dataset.json:
+    T_rig_imu^-1 T_rig_cam): rotation error (degrees) and translation error (millimetres) of
+    the module docstring, with the IMU as the first frame of the pair."""
+    rows = []
+    for name, true in truth.items():
+        est = np.asarray(estimate[name], dtype=float)
+        rows.append({
+            "camera": name,
+            "rotation_error_deg": rotation_error_deg(true[:3, :3], est[:3, :3]),
+            "translation_error_mm": 1000.0 * float(np.linalg.norm(est[:3, 3] - true[:3, 3])),
+        })
+    return rows

@@ -51,6 +51,7 @@ from omnisynth.validate.models.camera_files.common import (
     dump_yaml,
     floats,
     load_yaml,
+    number,
     numbers,
     shown,
     size,
@@ -163,7 +164,11 @@ def read(text: str, path: Path) -> Parsed:
     if chain is not None:
         parsed = [ParsedCamera(c.name, c.factory, c.stated_size, pose, c.held)
                   for c, pose in zip(parsed, chain, strict=True)]
-    return Parsed(parsed, reference)
+    shifts = {}  # camchain-imucam.yaml: t_imu = t_cam + timeshift_cam_imu (seconds)
+    for name, cam in cams.items():
+        if "timeshift_cam_imu" in cam:
+            shifts[str(name)] = number(cam["timeshift_cam_imu"], f"{name}.timeshift_cam_imu")
+    return Parsed(parsed, reference, {"timeshift_cam_imu": shifts} if shifts else {})
 
 
 def holds(camera: CameraModelBase) -> str | None:
