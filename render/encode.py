@@ -93,14 +93,24 @@ def png_bytes(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray]
               version: int = FORMAT_VERSION, exposure: float | None = None) -> bytes:
     """The 8-bit PNG of a frame: response(R, G, B) with noise from rng([seed, frame index]),
     by the response rule of dataset format ``version``; ``exposure``: the frame's k instead of
-    the response's (its auto-exposure, :func:`frame_exposure`)."""
+    the response's (its auto-exposure, :func:`frame_exposure`). ``frame_index`` is the frame's
+    random stream (render.scene.Frame.stream: pose index x rig size + the camera's place), so
+    the camera whose fixed pattern it is, :func:`pattern_camera`, follows from it."""
     image = apply_response(_interleaved(layers), spec.response,
                            np.random.default_rng([spec.seed, frame_index]), version,
-                           exposure=exposure, pattern_seed=spec.seed)
+                           exposure=exposure, pattern_seed=spec.seed,
+                           pattern_camera=pattern_camera(spec, frame_index))
     ok, encoded = cv2.imencode(".png", image if image.ndim == 2 else image[..., ::-1])  # BGR
     if not ok:
         raise EncodeError(f"frame {frame_index:04d}: PNG encoding failed")
     return encoded.tobytes()
+
+
+def pattern_camera(spec: DatasetSpec, stream: int) -> int:
+    """The place in the rig (0 for one camera) of the camera whose frame has random stream
+    ``stream`` (render.scene.frame_stream: index x rig size + place): stream mod rig size,
+    the camera whose own fixed pattern the frame's PNG carries (render.response)."""
+    return stream % len(spec.frame_cameras)
 
 
 def exr_bytes(layers: dict[str, np.ndarray], scratch: str | Path | None = None) -> bytes:

@@ -50,9 +50,12 @@ the same float32 steps, in this order, 1.0 of the signal still being the full we
     value = round(255 c)               uint8, half to even
 
 zp and zd are :data:`NORMAL_TABLE` draws like z, from a generator of their own seeded with
-(spec seed, :data:`FIXED_PATTERN_STREAM`): the first H W 16-bit words give zp, the next H W
-zd (C order), so every frame of a dataset (and every camera of a rig of one size) has the same
-pattern, and none shares its words with a frame's noise. The Bayer filters (RGGB, BGGR, GRBG,
+(spec seed, :data:`FIXED_PATTERN_STREAM` - c), c the camera's place in the rig (0 for one
+camera: the seed (spec seed, FIXED_PATTERN_STREAM) of the datasets written before patterns
+were per camera, whose bytes are unchanged): the first H W 16-bit words give zp, the next H W
+zd (C order), so every frame of one camera has the same pattern, each camera of a rig its own
+(one sensor per camera, even where two have the same size), and none shares its words with a
+frame's noise. The Bayer filters (RGGB, BGGR, GRBG,
 GBRG) name the top-left 2x2 cell row by row; the PNG holds the mosaic itself (``raw``: an
 8-bit one-channel PNG of ``value``), or it is demosaiced by OpenCV as a camera's processor
 would: ``bilinear`` and ``ea`` (edge-aware) on the linear mosaic at 16 bits, m =
@@ -112,8 +115,10 @@ def normal_table() -> np.ndarray:
 
 
 FIXED_PATTERN_STREAM = (1 << 64) - 1
-"""The fixed pattern's generator is PCG64 seeded (spec seed, this): no frame's stream (pose
-index x rig size + camera) comes near it, so the pattern shares no draw with a frame's noise."""
+"""The fixed pattern of rig camera c (0 for one camera) is PCG64 seeded (spec seed, this - c),
+c < render.spec_cameras.MAX_RIG_CAMERAS (16): no frame's stream (pose index x rig size +
+camera, far below 2^63 for any dataset) comes near these, so a pattern shares no draw with a
+frame's noise, nor one camera's pattern with another's."""
 
 BAYER_CHANNELS = {"RGGB": ((0, 1), (1, 2)), "BGGR": ((2, 1), (1, 0)),
                   "GRBG": ((1, 0), (2, 1)), "GBRG": ((1, 2), (0, 1))}
@@ -159,7 +164,7 @@ def _srgb_encode_into(x: np.ndarray, out: np.ndarray, low: np.ndarray) -> None:
 
 def apply_response(linear: np.ndarray, response: Response, rng: np.random.Generator | None,
                    version: int = RESPONSE_VERSION, *, exposure: float | None = None,
-                   pattern_seed: int | None = None) -> np.ndarray:
+                   pattern_seed: int | None = None, pattern_camera: int = 0) -> np.ndarray:
     """Linear radiance (H, W, C) -> uint8 image (H, W, C) as described in the module, by the
     rule of ``version`` (1 or 2: the dataset's format version); a raw Bayer sensor's image is
     (H, W). ``rng`` is used only when the response has noise.
@@ -167,7 +172,8 @@ def apply_response(linear: np.ndarray, response: Response, rng: np.random.Genera
     ``exposure``: the k to use instead of the response's (a frame's auto-exposure, its
     record's ``auto_exposure.exposure``). ``pattern_seed``: the fixed pattern's seed, the spec
     seed; left out, the first word of ``rng``'s seed sequence (render.encode seeds a frame's
-    generator with [spec seed, stream])."""
+    generator with [spec seed, stream]). ``pattern_camera``: the camera's place in the rig (0
+    for one camera), whose own fixed pattern it is (:func:`fixed_pattern`)."""
     if version not in RESPONSE_VERSIONS:
         raise ValueError(f"response version: {version!r} is not one of "
                          f"{', '.join(map(str, RESPONSE_VERSIONS))}")
@@ -178,7 +184,7 @@ def apply_response(linear: np.ndarray, response: Response, rng: np.random.Genera
         if version != 2:
             raise ValueError("the sensor's effects (Bayer, fixed pattern, gain, exposure_s, "
                              "auto-exposure, measured curve) follow the rule of format 2 only")
-        return _sensor_response(linear, response, rng, float(k), pattern_seed)
+        return _sensor_response(linear, response, rng, float(k), pattern_seed, pattern_camera)
     if version == 1:
         return _encode(_noisy_signal_v1(linear, response, rng, k), response)
     return _encode_float32(_noisy_signal(linear, response, rng, k), response)
@@ -228,13 +234,17 @@ def mosaic(signal: np.ndarray, pattern: str) -> np.ndarray:
 
 @functools.lru_cache(maxsize=4)
 def fixed_pattern(seed: int, height: int, width: int, prnu: float, dsnu: float,
-                  full_well: float) -> tuple[np.ndarray, np.ndarray]:
-    """The fixed pattern's (P, D), each (H, W) float32 (module docstring): the gain P =
-    float32(1) + float32(prnu) zp and the dark offset D = float32(dsnu / full_well) zd (units
-    of the full well), zp and zd the normal table at the first and next H W 16-bit words of
-    PCG64 seeded (seed, FIXED_PATTERN_STREAM)."""
+                  full_well: float, camera: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The fixed pattern's (P, D) of rig camera ``camera`` (0 for one camera), each (H, W)
+    float32 (module docstring): the gain P = float32(1) + float32(prnu) zp and the dark offset
+    D = float32(dsnu / full_well) zd (units of the full well), zp and zd the normal table at
+    the first and next H W 16-bit words of PCG64 seeded (seed, FIXED_PATTERN_STREAM - camera).
+    """
+    if isinstance(camera, bool) or not isinstance(camera, int) or not 0 <= camera < 1 << 32:
+        raise ValueError(f"pattern_camera: must be the camera's place in the rig (an integer "
+                         f">= 0), got {camera!r}")
     n = height * width
-    words = np.random.PCG64([seed, FIXED_PATTERN_STREAM]).random_raw(-(-2 * n // 4))
+    words = np.random.PCG64([seed, FIXED_PATTERN_STREAM - camera]).random_raw(-(-2 * n // 4))
     index = np.asarray(words, dtype="<u8").view("<u2")[:2 * n]
     z = np.take(normal_table(), index, mode="clip")
     gain = z[:n].reshape(height, width) * np.float32(prnu)
@@ -277,7 +287,8 @@ def white_scale(response: Response) -> float:
 
 
 def _sensor_response(linear: np.ndarray, response: Response, rng: np.random.Generator | None,
-                     exposure: float, pattern_seed: int | None) -> np.ndarray:
+                     exposure: float, pattern_seed: int | None, pattern_camera: int = 0
+                     ) -> np.ndarray:
     """The rule with the sensor's effects (module docstring), float32 steps up to x."""
     signal = np.multiply(linear, np.float32(exposure), dtype=np.float32)
     bayer = response.bayer
@@ -289,7 +300,7 @@ def _sensor_response(linear: np.ndarray, response: Response, rng: np.random.Gene
     if fixed is not None and response.noise is not None:
         gain, offset = fixed_pattern(_pattern_seed(rng, pattern_seed), signal.shape[0],
                                      signal.shape[1], float(fixed.prnu), float(fixed.dsnu),
-                                     float(response.noise.full_well))
+                                     float(response.noise.full_well), pattern_camera)
         if signal.ndim == 3:
             gain, offset = gain[..., None], offset[..., None]
         signal *= gain

@@ -310,7 +310,8 @@ class FullCheck:
             png = self._decode_png(root / names["image"], names["image"])
             if png is not None and rgb is not None and reference is not None:
                 stream = frame_stream(reference.index, reference.ordinal, reference.rig_size)
-                self._check_response(png, rgb, stream, names["image"], names["exr"])
+                self._check_response(png, rgb, stream, reference.ordinal, names["image"],
+                                     names["exr"])
 
     def _reference_frame(self, frame: FrameEntry) -> Any | None:
         """The frame the spec makes at this position, or None when it cannot be known."""
@@ -472,16 +473,18 @@ class FullCheck:
             return None  # the header check reported the size
         return pixels
 
-    def _check_response(self, png: np.ndarray, rgb: np.ndarray, stream: int, name: str,
-                        exr: str) -> None:
+    def _check_response(self, png: np.ndarray, rgb: np.ndarray, stream: int, ordinal: int,
+                        name: str, exr: str) -> None:
         """The PNG against the spec's response of the EXR's RGB with the noise of the frame's
-        random ``stream`` (render.encode.png_bytes: PCG64 seeded [seed, stream])."""
+        random ``stream`` (render.encode.png_bytes: PCG64 seeded [seed, stream]) and the fixed
+        pattern of the rig's camera ``ordinal`` (seeded by the spec seed, passed as such)."""
         if png.shape != rgb.shape:
             return
         try:
             expected = apply_response(rgb, self.spec.response,
                                       np.random.default_rng([self.spec.seed, stream]),
-                                      self.version)  # the rule of the dataset's format
+                                      self.version,  # the rule of the dataset's format
+                                      pattern_seed=self.spec.seed, pattern_camera=ordinal)
         except ValueError as err:  # an absurd noise model (numpy refuses the Poisson mean)
             self.problems.append(f"{name}: the spec's camera response cannot be applied to "
                                  f"{exr} ({one_line(err)})")
