@@ -65,6 +65,7 @@ def main() -> None:
     mi.set_variant(args.variant)
     from omnisynth import render
     from omnisynth.render.cameras import ORIFL190, UnifiedCamera
+    from omnisynth.render.cameras.scaling import scaled
     from omnisynth.render.geometry_pass import geometry_layers
     from omnisynth.render.scene import build_frames, omnidir_sensor_dict, scene_dict
     from omnisynth.render.spec import load_spec
@@ -73,7 +74,6 @@ def main() -> None:
         T_WORLD_MODEL_CAM,
         _box,
         _model_hits,
-        scaled_camera,
     )
 
     render.register()
@@ -84,7 +84,7 @@ def main() -> None:
                                             p1=0.002, p2=-0.0015), omnidir_reference),
         **{name: (camera, reference) for name, (camera, reference, _, _) in MODEL_CASES.items()},
     }
-    cameras = {name: (scaled_camera(cam, width, height), ref)
+    cameras = {name: (scaled(cam, width, height), ref)
                for name, (cam, ref) in cameras.items()}
 
     box = _box(mi)

@@ -20,6 +20,7 @@ from omnisynth.render.cameras import (
     UcmCamera,
     UnifiedCamera,
 )
+from omnisynth.render.cameras.scaling import scaled
 from omnisynth.render.exr import read_exr
 from omnisynth.render.poses import mitsuba_to_world
 from omnisynth.render.scene import (
@@ -505,23 +506,6 @@ def test_a_bad_model_or_parameter_is_one_clear_line(mitsuba_llvm, props, message
     assert lines == [f"ValueError: {message}"]
 
 
-def scaled_camera(camera, width: int, height: int):
-    """The same lens on a resized sensor, any registry model: f' = f W'/W (skew too),
-    c' = (c + 0.5) W'/W - 0.5."""
-    sx, sy = width / camera.width, height / camera.height
-    change = {"width": width, "height": height}
-    for name, value in camera.to_dict().items():
-        if name in ("fx", "fu", "s"):
-            change[name] = value * sx
-        elif name in ("fy", "fv"):
-            change[name] = value * sy
-        elif name in ("cx", "u0"):
-            change[name] = (value + 0.5) * sx - 0.5
-        elif name in ("cy", "v0"):
-            change[name] = (value + 0.5) * sy - 0.5
-    return dataclasses.replace(camera, **change)
-
-
 def test_scalar_variant_renders_every_model_the_same():
     """Every model's lift on Python floats (scalar_rgb: one film sample at a time) and on
     Dr.Jit arrays gives the same hits (1e-4 m: float32 in both, different evaluation order)."""
@@ -536,7 +520,7 @@ def test_scalar_variant_renders_every_model_the_same():
         box = _box(mi)
         results.append([
             _geometry(mi, box, mi.load_dict(omnidir_sensor_dict(
-                scaled_camera(camera, 40, 30), T_WORLD_MODEL_CAM, centre_sampler())))
+                scaled(camera, 40, 30), T_WORLD_MODEL_CAM, centre_sampler())))
             for camera, _, _, _ in MODEL_CASES.values()])
     for name, a, b in zip(MODEL_CASES, *results, strict=True):
         assert (np.abs(a).sum(axis=-1) > 0).sum() > 600, name  # most of the 1200 rays hit
