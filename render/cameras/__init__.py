@@ -4,7 +4,7 @@
 name        class                                parameters, in order
 ==========  ===================================  ==================================================
 ``omnidir`` :class:`UnifiedCamera` (unified.py)  fu, fv, s, u0, v0, xi, k1, k2, p1, p2 (Mei /
-                                                 cv2.omnidir; the model the renderer implements)
+                                                 cv2.omnidir; the renderer's default model)
 ``ucm``     :class:`UcmCamera` (ucm.py)          fx, fy, cx, cy, alpha (basalt's alpha form)
 ``ds``      :class:`DoubleSphereCamera`          fx, fy, cx, cy, xi, alpha
             (double_sphere.py)
@@ -19,8 +19,13 @@ Every model is a frozen dataclass ``(width, height, *PARAMETER_NAMES)`` validate
 construction (:class:`CameraParameterError` names the field), with ``params()``,
 ``from_params(values, width, height)``, ``project(points) -> (pixels, valid)`` and
 ``unproject(pixels) -> (unit rays, valid)``, invalid entries NaN; each module's docstring
-states the formulas and the valid region. To add a model: write its module with the same
-interface, add it to :data:`MODELS`, and add a case to ``tests/render/cameras/test_cameras.py``.
+states the formulas and the valid region. Each class's ``LIFT`` (with ``LIFT_CONSTANTS``) is
+its one lift and validity rule, array-generic (:class:`~omnisynth.render.cameras.base.ArrayOps`):
+``unproject`` runs it on numpy in float64, the Mitsuba sensor ``omnidir`` (render/sensor.py,
+``model = <name>``) on Dr.Jit in float32, so every model renders exactly. To add a model: write
+its module with the same interface (and its ``LIFT`` touching no numpy), add it to
+:data:`MODELS`, and add a case to ``tests/render/cameras/test_cameras.py`` and to
+``MODEL_CASES`` in ``tests/render/test_sensor.py``.
 """
 
 from __future__ import annotations
