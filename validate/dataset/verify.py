@@ -20,8 +20,10 @@ The quick check (``full=False``):
    matches its digest, and every frame's ``image`` and ``exr`` is listed under the names the
    writer gives them (``images/ID.png``, ``exr/ID.exr``; ``cam0/images/ID.png`` ... for a
    rig's camera ``cam0``: render.dataset_format.frame_paths);
-4. image sizes, from the file headers: every PNG is 8-bit RGB of its camera's width x height;
-   every EXR has its camera's size and exactly the layers of ``render.exr_channels``.
+4. image sizes, from the file headers: every PNG is 8-bit RGB of its camera's width x height
+   (8-bit grayscale, PNG colour type 0, exactly when dataset.json's ``response.bayer.output``
+   is "raw": the sensor's Bayer mosaic itself; the records' check holds that record to the
+   spec's); every EXR has its camera's size and exactly the layers of ``render.exr_channels``.
 
 The records' check (``full=False, records=True``: :func:`verify_inputs`, which ``validate``,
 ``motion`` and every command that compares with the truth run on their input) is the quick
@@ -35,7 +37,12 @@ or pose is refused). The full check (``full=True``, the default) adds the rest:
    (``camera.unproject(camera.pixel_grid())[1]``, pixel for pixel) and the geometry layers
    are 0 outside it;
 6. the PNG is the camera response (render.response) of the EXR's R, G, B with the frame's
-   seeded noise (the writer's rule), to one 8-bit level;
+   seeded noise (the writer's rule), to one 8-bit level, of the same shape (a raw Bayer
+   mosaic: one channel); with the fixed pattern of the frame's camera (the spec seed and its
+   place in the rig, passed explicitly) and, with auto-exposure, at the frame's recorded
+   ``auto_exposure.exposure``, which is itself re-derived from the EXR's layers
+   (render.encode.frame_exposure: the board's pixels, their luminance statistic) and must
+   agree with the record (validate/dataset/verify_full.py's AUTO_EXPOSURE_RTOL);
 7. the ``camera`` record is one camera in all its forms: ``K``/``D``/``xi`` (what validate
    reads), ``parameters``, ``kalibr`` (None exactly when there is skew), width and height;
 8. the embedded ``spec`` parses (render.spec.parse_spec, the files it names taken from
@@ -45,9 +52,11 @@ or pose is refused). The full check (``full=True``, the default) adds the rest:
    holds a valid spp, variant and max_depth and ``seed`` an integer >= 0; and ``run_key``
    reproduces (render.dataset_format.run_key of the spec with the dataset's camera, render settings
    and seed, and the recorded ``software``), so nothing that made the images was edited;
-9. the frames are the spec's (render.scene.build_frames of that effective spec): the same ids
-   in order (a dataset may hold only the first N, ``render --frames N``), the same
-   ``T_cam_world`` and ``T_world_cam``, and per target the same ``T_cam_target``,
+9. a frame's ``auto_exposure`` record is there exactly when the spec's response has
+   auto-exposure, its ``exposure`` a positive finite number; the frames are the spec's
+   (render.scene.build_frames of that effective spec): the same ids in order (a dataset may
+   hold only the first N, ``render --frames N``), the same ``T_cam_world`` and
+   ``T_world_cam``, and per target the same ``T_cam_target``,
    ``object_points``, ``corners_valid`` and ``corners_px``; a sequence's frames the same
    ``timestamp_ns`` (and other frames none); ``motions`` are the spec's motions between the
    frames present.
@@ -113,12 +122,14 @@ from omnisynth.validate.dataset.problems import (
     safe_name,
     short,
 )
-from omnisynth.validate.dataset.verify_full import FullCheck
+from omnisynth.validate.dataset.verify_full import FullCheck, raw_bayer_record
 from omnisynth.validate.errors import ValidationError
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 PNG_RGB = 2
 """PNG colour type of truecolour RGB without alpha (PNG specification, IHDR)."""
+PNG_GRAY = 0
+"""PNG colour type of greyscale (PNG specification, IHDR): a raw Bayer sensor's mosaic."""
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 _CAMERA_NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 """A rig camera's name as the spec allows it (render/spec_cameras.py)."""
@@ -202,6 +213,7 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
     sizes = _camera_sizes(raw, size, problems)  # each camera folder's ("" for one camera)
     files = _listed_files(raw, problems)
     frames = _frame_entries(raw, sizes, problems)
+    mono = raw_bayer_record(raw.get("response"))  # the PNGs are raw Bayer mosaics (8-bit gray)
     full_check = (FullCheck(raw, sizes, problems, len(frames), raw["format_version"],
                             images=full) if records else None)
     hashed: set[str] = set()
@@ -219,7 +231,8 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
         own_size = None if frame.camera is None else sizes.get(frame.camera)
         if own_size is not None:
             if "image" in names:
-                _check_png_header(root / names["image"], names["image"], own_size, lines)
+                _check_png_header(root / names["image"], names["image"], own_size, lines,
+                                  mono)
             if "exr" in names and not full:
                 _check_exr_header(root / names["exr"], names["exr"], own_size, lines)
         if full_check is not None:
@@ -470,9 +483,10 @@ def _check_file(root: Path, name: str, digest: str, problems: list[str]) -> None
         problems.append(f"{name}: sha256 does not match dataset.json (changed or replaced)")
 
 
-def _check_png_header(path: Path, name: str, size: tuple[int, int], problems: list[str]
-                      ) -> None:
-    """PNG signature, IHDR size, bit depth 8 and colour type RGB."""
+def _check_png_header(path: Path, name: str, size: tuple[int, int], problems: list[str],
+                      mono: bool = False) -> None:
+    """PNG signature, IHDR size, bit depth 8 and colour type RGB (``mono``: greyscale, the
+    raw Bayer mosaic of a response whose ``bayer.output`` is "raw")."""
     try:
         with open(path, "rb") as fh:
             head = fh.read(29)
@@ -486,8 +500,15 @@ def _check_png_header(path: Path, name: str, size: tuple[int, int], problems: li
     if (width, height) != size:
         problems.append(f"{name}: {width}x{height} pixels, the camera's size is "
                         f"{size[0]}x{size[1]}")
-    if depth != 8 or colour != PNG_RGB:
-        problems.append(f"{name}: not 8-bit RGB (bit depth {depth}, PNG colour type {colour})")
+    if mono and (depth != 8 or colour != PNG_GRAY):
+        problems.append(f"{name}: not 8-bit grayscale, the raw Bayer mosaic dataset.json's "
+                        f"response.bayer.output = 'raw' gives (bit depth {depth}, PNG colour "
+                        f"type {colour})")
+    elif not mono and (depth != 8 or colour != PNG_RGB):
+        problems.append(f"{name}: not 8-bit RGB (bit depth {depth}, PNG colour type {colour}"
+                        + ("; 8-bit grayscale is a raw Bayer mosaic, which dataset.json's "
+                           "response does not give" if (depth, colour) == (8, PNG_GRAY) else "")
+                        + ")")
 
 
 def _check_exr_header(path: Path, name: str, size: tuple[int, int], problems: list[str]

@@ -40,11 +40,12 @@ from omnisynth.render.dataset_format import (
     run_key,
     valid_mask,
 )
+from omnisynth.render.encode import frame_exposure
 from omnisynth.render.exr import read_exr_rgb
 from omnisynth.render.response import RESPONSE_VERSIONS, apply_response, response_tables
 from omnisynth.render.scene import build_frames, frame_stream, motion_records
 from omnisynth.render.spec import VARIANTS, parse_spec
-from omnisynth.render.spec_types import RenderSettings, RigCamera
+from omnisynth.render.spec_types import RenderSettings, Response, RigCamera
 from omnisynth.validate.dataset.problems import (
     DATASET_JSON,
     POSE_ATOL,
@@ -79,9 +80,32 @@ log (the curve, and format 1's Poisson and normal draws) are vectorised differen
 CPUs (a few ulps), enough to cross a rounding boundary."""
 
 
+AUTO_EXPOSURE_RTOL = 1e-9
+"""Relative tolerance between a frame's recorded auto-exposure (``exposure``, ``statistic``,
+``exposure_s``) and the one re-derived from its EXR. Both are the same float64 formulas
+(render.response.auto_exposure) of the same float32 values (the EXR stores the renderer's
+layers losslessly, JSON round-trips float64 exactly); only the order of the float64 sums
+(the luminance's dot product, the mean: numpy's pairwise and SIMD summation on another CPU)
+may differ, by at most about log2(n) x 1.1e-16 relative for n board pixels, under 3e-15 for
+any image; 1e-9 leaves a wide margin and still catches any edit that changes the PNG (a level
+of 255 is 4e-3)."""
+
 GEOMETRY_LAYERS = ("distance", "position.X", "position.Y", "position.Z", "normal.X",
                    "normal.Y", "normal.Z")
 """EXR layers that are 0 where the pixel is outside the valid region (render/dataset.py)."""
+
+
+def raw_bayer(response: Response) -> bool:
+    """True when the response's PNG is the raw Bayer mosaic (8-bit, one channel)."""
+    return response.bayer is not None and response.bayer.output == "raw"
+
+
+def raw_bayer_record(record: Any) -> bool:
+    """True when dataset.json's ``response`` record says the PNGs are raw Bayer mosaics
+    (``bayer.output`` = "raw"; anything else, a malformed record included, says RGB: the
+    records' check compares the record with the spec's response)."""
+    bayer = record.get("bayer") if isinstance(record, dict) else None
+    return isinstance(bayer, dict) and bayer.get("output") == "raw"
 
 
 class FullCheck:
@@ -111,6 +135,10 @@ class FullCheck:
         self._valids: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._valid: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._spec_checks(n_frames)
+        # the PNGs are raw Bayer mosaics: by the record (what the quick check's header check
+        # reads) and by the spec where it parses (what the response check computes)
+        self.mono_record = raw_bayer_record(raw.get("response"))
+        self.mono = self.mono_record if self.spec is None else raw_bayer(self.spec.response)
         for name, camera in self.cameras.items():
             if images and camera is not None and camera.size == sizes.get(name):
                 self._valids[name] = _masks(valid_mask(camera))  # before the threads start
@@ -301,17 +329,76 @@ class FullCheck:
         reference = self._reference_frame(frame)
         if reference is not None:
             self._check_truth(frame, reference)
+        known, exposure = self._recorded_exposure(frame)
         if not self.images:
             return
-        rgb = None
+        read = None
         if "exr" in names:
-            rgb = self._check_exr(root / names["exr"], names["exr"])
+            read = self._check_exr(root / names["exr"], names["exr"])
+        if read is not None and exposure is not None:
+            exposure = self._check_auto_exposure(frame, read[0], exposure, names["exr"])
         if "image" in names:
             png = self._decode_png(root / names["image"], names["image"])
-            if png is not None and rgb is not None and reference is not None:
+            if png is not None and read is not None and reference is not None and known:
                 stream = frame_stream(reference.index, reference.ordinal, reference.rig_size)
-                self._check_response(png, rgb, stream, reference.ordinal, names["image"],
-                                     names["exr"])
+                self._check_response(png, read[1], stream, reference.ordinal, names["image"],
+                                     names["exr"], exposure)
+
+    def _recorded_exposure(self, frame: FrameEntry) -> tuple[bool, float | None]:
+        """The frame's recorded auto-exposure k (``auto_exposure.exposure``): (True, k) with
+        auto-exposure, (True, None) without (the spec's k applies; or the spec is unknown),
+        (False, None) with a problem line when the spec has auto-exposure and the record is
+        missing or malformed (the response cannot be checked then), or when a frame records
+        one the spec's response does not make."""
+        if self.spec is None:
+            return True, None
+        record = frame.raw.get("auto_exposure")
+        if self.spec.response.auto_exposure is None:
+            if "auto_exposure" in frame.raw:
+                self.problems.append(f"{frame.where}.auto_exposure: the spec's response has no "
+                                     "auto-exposure, so its frames record none")
+            return True, None
+        if not isinstance(record, dict):
+            self.problems.append(
+                f"{frame.where}.auto_exposure: " + ("missing" if record is None else
+                                                   f"must be an object, got {kind_of(record)}")
+                + " (the spec's response has auto-exposure: every frame records its exposure)")
+            return False, None
+        value = record.get("exposure")
+        if isinstance(value, bool) or not isinstance(value, int | float) or not (
+                0.0 < value < math.inf):
+            self.problems.append(f"{frame.where}.auto_exposure.exposure: must be a positive "
+                                 f"finite number (the frame's chosen exposure), got "
+                                 f"{short(value)}")
+            return False, None
+        return True, float(value)
+
+    def _check_auto_exposure(self, frame: FrameEntry, layers: dict[str, np.ndarray],
+                             exposure: float, exr: str) -> float:
+        """The frame's ``auto_exposure`` record against the one re-derived from its EXR's
+        layers (render.encode.frame_exposure: the board mask, the luminance statistic, k):
+        ``exposure``, ``statistic`` and ``exposure_s`` to AUTO_EXPOSURE_RTOL, ``board_pixels``
+        exactly; one line at the first difference. Returns the k the PNG is checked at: the
+        recorded one, or the EXR's where the record differs (the line says so, and the PNG,
+        made at the EXR's k, is not blamed for the record's edit)."""
+        derived_k, derived = frame_exposure(self.spec, layers)
+        stored = frame.raw["auto_exposure"]
+        for key in ("exposure", "board_pixels", "statistic", "exposure_s"):
+            mine, theirs = stored.get(key), derived.get(key)
+            if key not in derived and key not in stored:
+                continue
+            if key == "board_pixels" or theirs is None or mine is None:
+                same = mine == theirs and not isinstance(mine, bool)
+            else:
+                same = (isinstance(mine, int | float) and not isinstance(mine, bool)
+                        and abs(mine - theirs) <= AUTO_EXPOSURE_RTOL * abs(theirs))
+            if not same:
+                self.problems.append(
+                    f"{frame.where}.auto_exposure.{key}: {short(mine)}, but {exr}'s board "
+                    f"gives {theirs!r}" + ("" if key == "board_pixels" else
+                                           f" (relative tolerance {AUTO_EXPOSURE_RTOL:g})"))
+                return float(derived_k)
+        return exposure
 
     def _reference_frame(self, frame: FrameEntry) -> Any | None:
         """The frame the spec makes at this position, or None when it cannot be known."""
@@ -401,8 +488,10 @@ class FullCheck:
 
     # -- files --------------------------------------------------------------------------------
 
-    def _check_exr(self, path: Path, name: str) -> np.ndarray | None:
-        """Layers, sizes, finiteness, the valid mask; the RGB (H, W, 3) when all is well."""
+    def _check_exr(self, path: Path, name: str
+                   ) -> tuple[dict[str, np.ndarray], np.ndarray] | None:
+        """Layers, sizes, finiteness, the valid mask; the layers and their RGB (H, W, 3) when
+        all is well."""
 
         if not path.is_file():
             return None
@@ -440,8 +529,8 @@ class FullCheck:
         if not ok or bad:
             return None
         if rgb is not None and rgb.shape == (*shape, 3):
-            return rgb  # the file's R, G, B interleaved, as the writer's response read them
-        return np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
+            return layers, rgb  # the file's R, G, B interleaved, as the writer's response read
+        return layers, np.stack([layers["R"], layers["G"], layers["B"]], axis=-1)
 
     def _valid_mask(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The camera's validity mask (H, W), as float32 (the EXR's layer) and its complement,
@@ -451,7 +540,8 @@ class FullCheck:
         return self._valid
 
     def _decode_png(self, path: Path, name: str) -> np.ndarray | None:
-        """The decoded 8-bit RGB image (H, W, 3), or None with a problem."""
+        """The decoded 8-bit RGB image (H, W, 3), or 8-bit grayscale (H, W) where the PNGs are
+        raw Bayer mosaics (:attr:`mono`), or None with a problem."""
         from PIL import Image
 
         try:
@@ -466,28 +556,42 @@ class FullCheck:
         except Exception as err:  # Pillow's decoders raise several kinds on a bad file
             self.problems.append(f"{name}: does not decode as a PNG image ({one_line(err)})")
             return None
-        if mode != "RGB" or pixels.dtype != np.uint8 or pixels.ndim != 3:
-            self.problems.append(f"{name}: decodes as {mode}, not 8-bit RGB")
+        mode_wanted, ndim = ("L", 2) if self.mono else ("RGB", 3)
+        if mode != mode_wanted or pixels.dtype != np.uint8 or pixels.ndim != ndim:
+            # the header check (verify._check_png_header, run wherever the size is known)
+            # said so already when it expected the same kind: one line for one fault
+            if self.size is None or self.mono != self.mono_record:
+                self.problems.append(
+                    f"{name}: decodes as {mode}, not " + (
+                        "8-bit grayscale (the raw Bayer mosaic of the spec's response.bayer)"
+                        if self.mono else "8-bit RGB"))
             return None
         if self.size is None or pixels.shape[:2] != (self.size[1], self.size[0]):
             return None  # the header check reported the size
         return pixels
 
     def _check_response(self, png: np.ndarray, rgb: np.ndarray, stream: int, ordinal: int,
-                        name: str, exr: str) -> None:
+                        name: str, exr: str, exposure: float | None = None) -> None:
         """The PNG against the spec's response of the EXR's RGB with the noise of the frame's
-        random ``stream`` (render.encode.png_bytes: PCG64 seeded [seed, stream]) and the fixed
-        pattern of the rig's camera ``ordinal`` (seeded by the spec seed, passed as such)."""
-        if png.shape != rgb.shape:
-            return
+        random ``stream`` (render.encode.png_bytes: PCG64 seeded [seed, stream]), the fixed
+        pattern of the rig's camera ``ordinal`` (seeded by the spec seed, passed as such) and
+        the frame's auto-exposure k ``exposure`` (None: the spec's). A PNG of another shape
+        than the response's image (RGB against a raw mosaic) is a problem too."""
         try:
             expected = apply_response(rgb, self.spec.response,
                                       np.random.default_rng([self.spec.seed, stream]),
                                       self.version,  # the rule of the dataset's format
-                                      pattern_seed=self.spec.seed, pattern_camera=ordinal)
+                                      exposure=exposure, pattern_seed=self.spec.seed,
+                                      pattern_camera=ordinal)
         except ValueError as err:  # an absurd noise model (numpy refuses the Poisson mean)
             self.problems.append(f"{name}: the spec's camera response cannot be applied to "
                                  f"{exr} ({one_line(err)})")
+            return
+        if png.shape != expected.shape:
+            def kind(shape: tuple[int, ...]) -> str:
+                return "one channel" if len(shape) == 2 else f"{shape[2]} channels"
+            self.problems.append(f"{name}: {kind(png.shape)}, but the spec's camera response "
+                                 f"of {exr} has {kind(expected.shape)}")
             return
         error = int(np.max(np.abs(expected.astype(np.int16) - png.astype(np.int16))))
         if error > RESPONSE_TOL_LEVELS:

@@ -789,3 +789,219 @@ def test_a_rig_with_a_kb4_camera_verifies_and_its_record_is_checked(tmp_path, mi
     problems = verify_dataset(out)
     assert problems[0] == ("dataset.json: rig.cameras[1].camera.k1: 0.009, but the spec's "
                            "cameras[1] at 48x40 has 0.0083")
+
+
+# ---------------------------------------------------------------------------------------------
+# the sensor's effects (issue 24 item 3): raw Bayer, auto-exposure, each camera's fixed pattern
+# ---------------------------------------------------------------------------------------------
+
+SENSOR_NOISE = {"full_well": 2000.0, "read_noise": 2.0}
+SENSOR_EFFECTS = {
+    "raw": {"noise": SENSOR_NOISE, "bayer": {"pattern": "RGGB", "output": "raw"},
+            "fixed_pattern": {"prnu": 0.02, "dsnu": 5.0}},
+    "ea": {"noise": SENSOR_NOISE, "bayer": {"pattern": "GRBG", "output": "ea"}},
+    "vng": {"noise": SENSOR_NOISE, "bayer": {"pattern": "BGGR", "output": "vng"}},
+    "auto": {"noise": SENSOR_NOISE, "gain": 6.0, "exposure_s": 0.01, "sensitivity": 5e4,
+             "fixed_pattern": {"prnu": 0.02}, "auto_exposure": {"statistic": "mean",
+                                                                 "target": 0.4}},
+    "auto-raw": {"noise": SENSOR_NOISE, "bayer": {"pattern": "GBRG", "output": "raw"},
+                 "auto_exposure": {"statistic": "percentile", "percentile": 90.0,
+                                   "target": 0.7}},
+}
+"""A [response] of each effect (and two together) on rig_data's one 64 x 48 camera, 2 poses."""
+
+
+@pytest.fixture(scope="module")
+def sensor_bases(tmp_path_factory, mitsuba_llvm):
+    """Each SENSOR_EFFECTS response's dataset, written by the dataset writer (1 spp)."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_cameras import one_camera_data
+
+    out = {}
+    for name, response in SENSOR_EFFECTS.items():
+        data = one_camera_data()
+        data["response"] = response
+        out[name] = tmp_path_factory.mktemp(name) / "ds"
+        write_dataset(parse_spec(data), out[name])
+    return out
+
+
+@pytest.fixture
+def sensor(sensor_bases, tmp_path):
+    """A private copy of one effect's dataset: ``sensor(name)``."""
+    def copy_of(name):
+        out = tmp_path / name
+        shutil.copytree(sensor_bases[name], out)
+        return out
+    return copy_of
+
+
+@pytest.mark.parametrize("name", list(SENSOR_EFFECTS))
+def test_a_fresh_dataset_of_each_sensor_effect_verifies(sensor_bases, name):
+    root = sensor_bases[name]
+    raw = json.loads((root / "dataset.json").read_text())
+    with Image.open(root / "images/0000.png") as img:
+        assert img.mode == ("L" if name.endswith("raw") else "RGB")
+    if name.startswith("auto"):  # the board is seen, so k is the frame's own
+        assert all(f["auto_exposure"]["board_pixels"] > 0 for f in raw["frames"])
+        assert len({f["auto_exposure"]["exposure"] for f in raw["frames"]}) == 2
+    assert verify_dataset(root) == []
+    assert verify_dataset(root, full=False) == []
+    verify_inputs(root)
+
+
+def test_an_rgb_png_where_the_response_is_raw_bayer_is_one_line(sensor):
+    root = sensor("raw")
+    path = root / "images/0001.png"
+    with Image.open(path) as img:
+        mosaic = np.asarray(img)
+    Image.fromarray(np.repeat(mosaic[..., None], 3, axis=2)).save(path)  # the same values
+    _relist(root, "images/0001.png")
+    line = "images/0001.png: not 8-bit grayscale, the raw Bayer mosaic dataset.json's "
+    for full in (True, False):
+        problems = verify_dataset(root, full=full)
+        assert len(problems) == 1 and problems[0].startswith(line), problems
+        assert problems[0].endswith("(bit depth 8, PNG colour type 2)")
+
+
+def test_a_grayscale_png_where_the_response_is_rgb_is_one_line(sensor):
+    root = sensor("ea")
+    path = root / "images/0000.png"
+    with Image.open(path) as img:
+        img.convert("L").save(path)
+    _relist(root, "images/0000.png")
+    for full in (True, False):
+        assert verify_dataset(root, full=full) == [
+            "images/0000.png: not 8-bit RGB (bit depth 8, PNG colour type 0; 8-bit grayscale "
+            "is a raw Bayer mosaic, which dataset.json's response does not give)"]
+
+
+def test_a_raw_png_whose_record_says_rgb_is_refused_by_the_spec(sensor):
+    """dataset.json's response edited to say demosaiced: the records' check finds the record
+    unlike the spec's, and the header check (which reads the record) the PNGs unlike the
+    record; the PNGs are still the spec's response (no line of the full check's own)."""
+    root = sensor("raw")
+    _edit(root, lambda raw: raw["response"]["bayer"].__setitem__("output", "bilinear"))
+    header = ("not 8-bit RGB (bit depth 8, PNG colour type 0; 8-bit grayscale is a raw Bayer "
+              "mosaic, which dataset.json's response does not give)")
+    assert verify_dataset(root) == [
+        "dataset.json: response.bayer.output: 'bilinear', unlike the spec's [response]",
+        f"images/0000.png: {header}", f"images/0001.png: {header}"]
+
+
+@pytest.mark.parametrize("name", ["raw", "auto", "auto-raw"])
+def test_an_edited_pixel_is_one_line(sensor, name):
+    root = sensor(name)
+    path = root / "images/0001.png"
+    with Image.open(path) as img:
+        pixels = np.array(img)
+    pixels[20, 30] = np.where(pixels[20, 30] > 127, pixels[20, 30] - 9, pixels[20, 30] + 9)
+    Image.fromarray(pixels).save(path)
+    _relist(root, "images/0001.png")
+    assert verify_dataset(root) == ["images/0001.png: is not the camera response of "
+                                    "exr/0001.exr's R, G, B (off by up to 9 levels of 255)"]
+
+
+@pytest.mark.parametrize("name", ["auto", "auto-raw"])
+def test_an_edited_recorded_exposure_is_one_line(sensor, name):
+    """k x 1.001 (a change no 8-bit level need show: the re-derivation catches it), then k
+    x 1.2 (the PNG would differ too: the line is the record's, the PNG is checked at the
+    EXR's k)."""
+    root = sensor(name)
+    raw = json.loads((root / "dataset.json").read_text())
+    k = raw["frames"][1]["auto_exposure"]["exposure"]
+    for factor in (1.001, 1.2):
+        _edit(root, lambda raw, edited=k * factor: raw["frames"][1]["auto_exposure"]
+              .__setitem__("exposure", edited))
+        problems = verify_dataset(root)
+        assert len(problems) == 1, problems
+        assert problems[0] == (f"dataset.json: frames[1] (0001).auto_exposure.exposure: "
+                               f"{k * factor!r}, but exr/0001.exr's board gives {k!r} "
+                               "(relative tolerance 1e-09)")
+        assert verify_dataset(root, full=False, records=True) == []  # no EXR read: well formed
+
+
+def test_an_edited_board_statistic_is_one_line(sensor):
+    root = sensor("auto")
+    _edit(root, lambda raw: raw["frames"][0]["auto_exposure"].__setitem__("board_pixels", 7))
+    problems = verify_dataset(root)
+    assert len(problems) == 1
+    assert problems[0].startswith("dataset.json: frames[0] (0000).auto_exposure.board_pixels: "
+                                  "7, but exr/0000.exr's board gives ")
+
+
+@pytest.mark.parametrize("value, got", [
+    ("missing", "missing (the spec's response has auto-exposure: every frame records its "
+                "exposure)"),
+    (0.0, "exposure: must be a positive finite number (the frame's chosen exposure), got 0.0"),
+    (-1.5, "exposure: must be a positive finite number (the frame's chosen exposure), got "
+           "-1.5"),
+    ("2", "exposure: must be a positive finite number (the frame's chosen exposure), got '2'"),
+    (True, "exposure: must be a positive finite number (the frame's chosen exposure), got "
+           "True"),
+    (math.inf, "exposure: must be a positive finite number (the frame's chosen exposure), got "
+               "inf"),
+])
+def test_a_missing_or_malformed_recorded_exposure_names_the_frame(sensor, value, got):
+    root = sensor("auto")
+
+    def change(raw):
+        if value == "missing":
+            del raw["frames"][1]["auto_exposure"]
+        else:
+            raw["frames"][1]["auto_exposure"]["exposure"] = value
+    _edit(root, change)
+    where = "dataset.json: frames[1] (0001).auto_exposure"
+    expected = [f"{where}: {got}" if value == "missing" else f"{where}.{got}"]
+    assert verify_dataset(root) == expected
+    assert verify_dataset(root, full=False, records=True) == expected
+
+
+def test_an_auto_exposure_record_without_auto_exposure_is_refused(sensor):
+    root = sensor("raw")
+    _edit(root, lambda raw: raw["frames"][0].__setitem__("auto_exposure", {"exposure": 1.0}))
+    assert verify_dataset(root) == [
+        "dataset.json: frames[0] (0000).auto_exposure: the spec's response has no "
+        "auto-exposure, so its frames record none"]
+
+
+@pytest.fixture(scope="module")
+def twin_rig_base(tmp_path_factory, mitsuba_llvm):
+    """rig_data's LEFT and a twin of its size and intrinsics 5 cm beside it, with a strong
+    fixed pattern (5 % PRNU, 20 e- DSNU) and noise, 2 poses."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_cameras import LEFT, rig_data
+
+    data = rig_data([LEFT, dict(LEFT, name="twin", position=[0.05, 0.0, 0.0])])
+    data["response"] = {"noise": SENSOR_NOISE, "fixed_pattern": {"prnu": 0.05, "dsnu": 20.0}}
+    out = tmp_path_factory.mktemp("twins") / "ds"
+    write_dataset(parse_spec(data), out)
+    return out
+
+
+def test_each_rig_camera_is_verified_with_its_own_fixed_pattern(twin_rig_base, tmp_path):
+    """twin/0001's PNG re-made from its EXR with its own pattern passes, with the first
+    camera's pattern (what a dataset written before patterns were per camera holds) fails."""
+    from omnisynth.render.exr import read_exr_rgb
+    from omnisynth.render.response import apply_response
+    from omnisynth.render.spec import parse_spec
+
+    root = tmp_path / "twins"
+    shutil.copytree(twin_rig_base, root)
+    assert verify_dataset(root) == []
+    spec = parse_spec(json.loads((root / "dataset.json").read_text())["spec"])
+    rgb = read_exr_rgb(root / "twin/exr/0001.exr")[1]
+    for camera, ok in ((1, True), (0, False)):
+        png = apply_response(rgb, spec.response, np.random.default_rng([spec.seed, 3]),
+                             pattern_seed=spec.seed, pattern_camera=camera)
+        Image.fromarray(png).save(root / "twin/images/0001.png")
+        _relist(root, "twin/images/0001.png")
+        problems = verify_dataset(root)
+        if ok:
+            assert problems == []
+        else:
+            assert [p.split(" (")[0] for p in problems] == [
+                "twin/images/0001.png: is not the camera response of twin/exr/0001.exr's R, G, "
+                "B"]
