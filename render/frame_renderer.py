@@ -3,7 +3,10 @@
 The RGB is Mitsuba's path tracer through the ``omnidir`` sensor (render/sensor.py) with
 ``spp`` independent samples a pixel, seeded by (spec seed * 100003 + frame index) mod 2^32;
 the geometry layers are one ray through each pixel centre (render/geometry_pass.py), the
-``valid`` layer the model's validity mask (render/dataset_format.py: valid_mask).
+``valid`` layer the model's validity mask (render/dataset_format.py: valid_mask). A camera
+with a time offset, an exposure or a rolling shutter gets the frame's pose table
+(render/scene.py: frame_pose_table; render/sensor.py: set_pose_table): each ray at its row's
+and its sample's time.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from omnisynth.render.dataset_format import valid_mask
 from omnisynth.render.encode import INTERLEAVED_RGB
 from omnisynth.render.geometry_pass import geometry_arrays, schedule_geometry
 from omnisynth.render.preflight import check_memory, check_variant
-from omnisynth.render.scene import Frame, omnidir_sensor_dict, scene_dict
+from omnisynth.render.scene import Frame, frame_pose_table, omnidir_sensor_dict, scene_dict
 from omnisynth.render.spec_types import DatasetSpec
 
 
@@ -68,7 +71,12 @@ class FrameRenderer:
         mi, spec = self.mi, self.spec
         camera = frame.camera_model or spec.camera
         sampler = {"type": "independent", "sample_count": spec.render.spp}
-        sensor = mi.load_dict(omnidir_sensor_dict(camera, frame.T_world_cam, sampler))
+        table = frame_pose_table(spec, frame)
+        sensor = mi.load_dict(omnidir_sensor_dict(camera, frame.T_world_cam, sampler,
+                                                  exposure=frame.timing.exposure > 0))
+        if table is not None:  # rolling shutter, exposure, time offset: a pose per ray
+            sensor.set_pose_table(table.positions, table.quaternions, table.row_step,
+                                  table.exposure_steps)
         seed = (spec.seed * 100003 + frame.stream) % 2**32  # Mitsuba takes a 32-bit seed
         # the geometry pass, scheduled first, is launched with the render's own kernel
         scheduled = schedule_geometry(mi, self.scene, sensor) if geometry else None

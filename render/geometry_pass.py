@@ -16,6 +16,11 @@ the same film sample, ``fmadd(pixel + 0.5, 1 / film size, -crop offset / film si
 it is invalid (src/integrators/aov.cpp), and the film's accumulation into zeros, which turns
 -0.0 into +0.0. What it leaves out is the film: the 44-channel image block, its develop
 pass and the channel slicing, about 10 ms of CPU a 640x480 frame of the 15 the aov pass took.
+
+A frame with a pose table (render/sensor.py, **Time**) traces each pixel centre at its own
+row's time (a rolling shutter) and at mid-exposure (a motion-blurred frame: the ray time
+shutter_open + 0.5 (shutter_close - shutter_open)), so the layers hold the chief ray's hit,
+the point the truth's mid-exposure pose projects.
 """
 
 from __future__ import annotations
@@ -43,8 +48,10 @@ def schedule_geometry(mi: Any, scene: Any, sensor: Any) -> list[Any]:
     scale = mi.ScalarVector2f(1.0) / mi.ScalarVector2f(width, height)  # float32, as Mitsuba's
     offset = -mi.ScalarVector2f(sensor.film().crop_offset()) * scale
     film_sample = dr.fma(mi.Point2f(mi.Float(column), mi.Float(row)) + 0.5, scale, offset)
-    ray, _ = sensor.sample_ray_differential(sensor.shutter_open(), 0.0, film_sample,
-                                            mi.Point2f(0.5))
+    # mid-exposure: the chief ray of a motion-blurred frame; shutter_open() itself otherwise
+    time = sensor.shutter_open() + 0.5 * sensor.shutter_open_time() \
+        if sensor.shutter_open_time() > 0 else sensor.shutter_open()
+    ray, _ = sensor.sample_ray_differential(time, 0.0, film_sample, mi.Point2f(0.5))
     hit = scene.ray_intersect(ray, mi.RayFlags.All, True)
     valid = hit.is_valid()
     values = [hit.t, hit.p.x, hit.p.y, hit.p.z,

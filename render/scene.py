@@ -6,7 +6,7 @@ side of this module works without it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -17,10 +17,12 @@ from omnisynth.render.poses import look_at, mitsuba_to_world, random_views
 from omnisynth.render.spec_fields import LoopProgress, SpecError
 from omnisynth.render.spec_types import (
     AroundTargetViews,
+    CameraTiming,
     DatasetSpec,
     Motion,
     MotionViews,
     PlacedTarget,
+    RigCamera,
     Room,
     TrajectoryViews,
 )
@@ -41,6 +43,10 @@ class TargetTruth:
     object_points: np.ndarray  # (N, 3) metres, target frame; row k = the tool's corner id k
     corners_px: np.ndarray  # (N, 2) analytic projections (NaN where invalid)
     corners_valid: np.ndarray  # (N,) inside the image, valid region, face towards the camera
+    corner_times_ns: np.ndarray | None = None
+    """Rolling shutter only: each corner's time (N,) in ns after the frame's t_frame (row 0's
+    time): v line_delay, v its row (the fixed point of :func:`rolling_target_truth`); NaN
+    where invalid. None for a global shutter (every corner at t_frame)."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +64,10 @@ class Frame:
     camera_model: CameraModelBase | None = None  # the camera that renders it (None: the spec's)
     ordinal: int = 0  # the camera's place in the rig (0 for one camera)
     rig_size: int = 1  # how many cameras see each pose
+    timing: CameraTiming = field(default_factory=CameraTiming)  # its camera's clock, shutter
+    time_ns: int | None = None
+    """t_frame: the IMU/world time of row 0's mid-exposure (timestamp_ns + time_offset) where
+    the timing is not the default; T_world_cam is the pose then. None otherwise."""
 
     @property
     def stream(self) -> int:
@@ -121,12 +131,196 @@ def target_truth(camera: CameraModelBase, placed: PlacedTarget, T_cam_world: np.
                        corners_px=uv, corners_valid=valid)
 
 
+RS_MAX_ITERATIONS = 20
+RS_TOLERANCE_PX = 1e-7
+"""The rolling-shutter fixed point v = project(T_cam_world(t_frame + v line_delay) X).v stops
+when an iteration moves every corner by less than this (px). It contracts by about |dv/dt|
+line_delay a step (1000 px/s x 30 us = 0.03), so 4 to 6 iterations reach it."""
+POSE_TABLE_STEP_NS = 100_000
+"""Longest step of a frame's pose table (ns) for an exposure (:func:`pose_table`); a rolling
+shutter's step is its line delay (<= 100 us). tests/render/test_scene.py measures the table's
+interpolation error against the spline: below 1e-6 px at 1.5 m/s and 3 rad/s."""
+
+
+def timing_ns(timing: CameraTiming) -> tuple[int, int, int]:
+    """(time_offset, exposure, line_delay) in integer ns (exposure even, line delay 0 for a
+    global shutter)."""
+    return (round(timing.time_offset * 1e9), round(timing.exposure * 1e9),
+            round(timing.line_delay * 1e9) if timing.rolling else 0)
+
+
+def pose_table_times(timing: CameraTiming, height: int, stamp_ns: int) -> tuple[int, int, int]:
+    """(first time, step, count) in ns of a frame's pose table: samples t_k = first + k step,
+    k < count (>= 2), covering every row's exposure, [t_frame - exposure/2, t_frame + (height -
+    1) line_delay + exposure/2], t_frame = stamp + time_offset. A rolling shutter's step is its
+    line delay, so row r's mid-exposure is sample r + exposure / (2 step) (exactly sample r
+    for an instant); an exposure alone is cut into ceil(exposure / POSE_TABLE_STEP_NS) steps."""
+    offset, exposure, delay = timing_ns(timing)
+    first = stamp_ns + offset - exposure // 2
+    span = (height - 1) * delay + exposure
+    if delay:
+        step = delay
+    elif exposure:
+        step = -(-exposure // -(-exposure // POSE_TABLE_STEP_NS))
+    else:
+        step = 1
+    return first, step, max(2, -(-span // step) + 1)
+
+
+def exposure_window(timing: CameraTiming, height: int, stamp_ns: int) -> tuple[int, int]:
+    """[first, last] ns the frame's pose table spans (:func:`pose_table_times`)."""
+    first, step, count = pose_table_times(timing, height, stamp_ns)
+    return first, first + (count - 1) * step
+
+
+@dataclass(frozen=True)
+class PoseTable:
+    """A frame's camera poses T_world_cam (OpenCV frame) at t_k = first_ns + k step_ns, for
+    the sensor (render/sensor.py: set_pose_table): ``positions`` (K, 3) m, ``quaternions``
+    (K, 4) (w, x, y, z) of R_world_cam, consecutive ones in one hemisphere; ``row_step`` =
+    line_delay / step and ``exposure_steps`` = exposure / step: a ray of row r and time sample
+    s in [0, 1] is at table coordinate r row_step + s exposure_steps."""
+
+    first_ns: int
+    step_ns: int
+    positions: np.ndarray
+    quaternions: np.ndarray
+    row_step: float
+    exposure_steps: float
+
+
+def camera_poses(spline: object, T_rig_cam: np.ndarray, t_ns: np.ndarray) -> np.ndarray:
+    """T_world_cam (M, 4, 4) = spline(t) T_rig_cam at integer times (ns), t clipped to the
+    spline's [start_ns, end_ns]: the spline spans the first to the last frame, so the last
+    frame's later rows and the exposures' outer halves at either end see the camera held at
+    the trajectory's end pose (the renderer and the truth alike)."""
+    t = np.clip(np.asarray(t_ns, dtype=np.int64), spline.start_ns,  # type: ignore[attr-defined]
+                spline.end_ns)  # type: ignore[attr-defined]
+    return spline.poses(t) @ T_rig_cam  # type: ignore[attr-defined]
+
+
+def rotation_quaternions(rotations: np.ndarray) -> np.ndarray:
+    """(M, 3, 3) rotations -> (M, 4) unit quaternions (w, x, y, z), each in the hemisphere of
+    the one before (so a linear blend of neighbours takes the short way)."""
+    from scipy.spatial.transform import Rotation
+
+    q = Rotation.from_matrix(rotations).as_quat()[:, [3, 0, 1, 2]]
+    for k in range(1, len(q)):
+        if q[k] @ q[k - 1] < 0:
+            q[k] = -q[k]
+    return q
+
+
+def pose_table(spline: object, T_rig_cam: np.ndarray, timing: CameraTiming, height: int,
+               stamp_ns: int) -> PoseTable:
+    """The frame's :class:`PoseTable` from the trajectory's spline (T_world_rig)."""
+    first, step, count = pose_table_times(timing, height, stamp_ns)
+    poses = camera_poses(spline, T_rig_cam, first + step * np.arange(count, dtype=np.int64))
+    _, exposure, delay = timing_ns(timing)
+    return PoseTable(first_ns=first, step_ns=step, positions=poses[:, :3, 3].copy(),
+                     quaternions=rotation_quaternions(poses[:, :3, :3]),
+                     row_step=delay / step, exposure_steps=exposure / step)
+
+
+def table_poses(table: PoseTable, coordinate: np.ndarray) -> np.ndarray:
+    """The sensor's interpolation in float64: T_world_cam (M, 4, 4) at table coordinates
+    (M,): k = clip(floor(c), 0, K - 2), w = c - k, position (1 - w) p_k + w p_k+1, rotation
+    the normalised (1 - w) q_k + w q_k+1 (nlerp)."""
+    from scipy.spatial.transform import Rotation
+
+    c = np.asarray(coordinate, dtype=np.float64)
+    k = np.clip(np.floor(c).astype(np.int64), 0, len(table.positions) - 2)
+    w = (c - k)[:, None]
+    q = (1 - w) * table.quaternions[k] + w * table.quaternions[k + 1]
+    out = np.zeros((len(c), 4, 4))
+    out[:, :3, :3] = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()
+    out[:, :3, 3] = (1 - w) * table.positions[k] + w * table.positions[k + 1]
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def rolling_target_truth(camera: CameraModelBase, placed: PlacedTarget, spline: object,
+                         T_rig_cam: np.ndarray, t_frame_ns: int, line_delay_ns: int,
+                         margin_px: float = 0.0) -> TargetTruth:
+    """A target's corners seen by a rolling shutter: corner X is where it is seen at its own
+    row's time, the fixed point v = project(T_cam_world(t_frame + v line_delay) X).v
+    (continuous v, Kalibr's RollingShutter: the keypoint's row times the line delay; at a
+    pixel centre, integer v, it is the time the sensor renders that row at), iterated from
+    the global projection until it moves no corner by RS_TOLERANCE_PX. Poses at t rounded to
+    the ns (0.5 ns x 1000 px/s = 5e-7 px). Validity as :func:`target_truth`'s, at each corner's
+    own pose; ``T_cam_target`` is row 0's (t_frame); ``corner_times_ns`` v line_delay."""
+    obj = placed.board.object_points()
+    world = transform_points(placed.T_world_target, obj)
+    n = len(obj)
+    v = np.zeros(n)
+    for _ in range(RS_MAX_ITERATIONS):
+        t = t_frame_ns + np.round(np.nan_to_num(v, nan=0.0) * line_delay_ns).astype(np.int64)
+        t_cam_world = np.linalg.inv(camera_poses(spline, T_rig_cam, t))
+        points = np.einsum("nij,nj->ni", t_cam_world[:, :3, :3], world) + t_cam_world[:, :3, 3]
+        uv, ok = camera.project(points)
+        v_new = np.where(ok, uv[:, 1], np.nan)
+        v_new = np.clip(v_new, 0.0, camera.height - 1.0)  # rows exist from 0 to H - 1
+        moved = np.abs(np.nan_to_num(v_new - v, nan=0.0))
+        v = v_new
+        if moved.max(initial=0.0) < RS_TOLERANCE_PX:
+            break
+    t_cam_target0 = np.linalg.inv(camera_poses(spline, T_rig_cam, np.array([t_frame_ns]))[0]) \
+        @ placed.T_world_target
+    t_cam_target = t_cam_world @ placed.T_world_target
+    eye = np.linalg.inv(t_cam_target)[:, :3, 3]
+    facing = eye @ placed.board.face_normal() > 0.0
+    valid = ok & camera.in_image(uv, margin_px) & facing
+    rays, lifted = camera.unproject(np.where(valid[:, None], uv, 0.0))
+    with np.errstate(invalid="ignore"):
+        agree = np.einsum("ij,ij->i", rays, unit(points)) >= np.cos(LIFT_AGREEMENT_RAD)
+    valid = valid & lifted & agree
+    return TargetTruth(id=placed.board.id, T_cam_target=t_cam_target0, object_points=obj,
+                       corners_px=uv, corners_valid=valid,
+                       corner_times_ns=np.where(valid, v * line_delay_ns, np.nan))
+
+
 def motion_transform(motion: Motion) -> np.ndarray:
     """T_cam1_cam2 of a motion: rotation about its axis (Rodrigues), centre at distance*dir."""
     out = np.eye(4)
     out[:3, :3] = rotation_about(motion.rotation_axis, np.radians(motion.rotation_deg))
     out[:3, 3] = motion.distance * motion.direction
     return out
+
+
+def _frame(spec: DatasetSpec, index: int, t_world_rig: np.ndarray, member: RigCamera,
+           ordinal: int, stamps: tuple[int, ...] | None) -> Frame:
+    """A frame of a camera with the default timing: every pixel at the pose's instant."""
+    t_world_cam = t_world_rig @ member.T_rig_cam if member.name else t_world_rig
+    t_cam_world = invert(t_world_cam)
+    truths = tuple(target_truth(member.camera, p, t_cam_world) for p in spec.targets)
+    return Frame(index=index, T_world_cam=t_world_cam, targets=truths,
+                 timestamp_ns=None if stamps is None else stamps[index], camera=member.name,
+                 T_world_rig=t_world_rig, camera_model=member.camera, ordinal=ordinal,
+                 rig_size=len(spec.frame_cameras))
+
+
+def _timed_frame(spec: DatasetSpec, index: int, member: RigCamera, ordinal: int,
+                 stamps: tuple[int, ...] | None) -> Frame:
+    """A frame of a camera with a time offset, an exposure or a rolling shutter (its spec was
+    checked: a bspline trajectory covering its exposure). T_world_cam is the pose at t_frame
+    (row 0's mid-exposure); a global shutter's truth is that pose's projection (motion blur:
+    the mid-exposure pose), a rolling shutter's :func:`rolling_target_truth`."""
+    assert stamps is not None
+    spline = spec.views.spline  # type: ignore[union-attr]
+    offset, _, delay = timing_ns(member.timing)
+    t_frame = int(stamps[index]) + offset
+    t_world_rig = camera_poses(spline, np.eye(4), np.array([t_frame]))[0]
+    t_world_cam = t_world_rig @ member.T_rig_cam
+    if member.timing.rolling:
+        truths = tuple(rolling_target_truth(member.camera, p, spline, member.T_rig_cam, t_frame,
+                                            delay) for p in spec.targets)
+    else:
+        truths = tuple(target_truth(member.camera, p, invert(t_world_cam))
+                       for p in spec.targets)
+    return Frame(index=index, T_world_cam=t_world_cam, targets=truths,
+                 timestamp_ns=int(stamps[index]), camera=member.name, T_world_rig=t_world_rig,
+                 camera_model=member.camera, ordinal=ordinal, rig_size=len(spec.frame_cameras),
+                 timing=member.timing, time_ns=t_frame)
 
 
 def frame_poses(spec: DatasetSpec) -> list[np.ndarray]:
@@ -170,15 +364,10 @@ def build_frames(spec: DatasetSpec) -> list[Frame]:
                       "frame") as progress:
         for index, t_world_rig in enumerate(poses):
             for ordinal, member in enumerate(members):
-                t_world_cam = t_world_rig @ member.T_rig_cam if member.name else t_world_rig
-                t_cam_world = invert(t_world_cam)
-                truths = tuple(target_truth(member.camera, p, t_cam_world)
-                               for p in spec.targets)
-                frames.append(Frame(index=index, T_world_cam=t_world_cam, targets=truths,
-                                    timestamp_ns=None if stamps is None else stamps[index],
-                                    camera=member.name, T_world_rig=t_world_rig,
-                                    camera_model=member.camera, ordinal=ordinal,
-                                    rig_size=len(members)))
+                if member.timing.trivial:
+                    frames.append(_frame(spec, index, t_world_rig, member, ordinal, stamps))
+                else:
+                    frames.append(_timed_frame(spec, index, member, ordinal, stamps))
                 progress.update(len(frames))
     for k, placed in enumerate(spec.targets):
         if not any(f.targets[k].corners_valid.any() for f in frames):
@@ -289,16 +478,29 @@ def film_dict(camera: CameraModelBase, pixel_format: str = "rgb") -> dict:
 
 
 def omnidir_sensor_dict(camera: CameraModelBase, T_world_cam: np.ndarray,
-                        sampler: dict) -> dict:
+                        sampler: dict, exposure: bool = False) -> dict:
     """The ``omnidir`` plugin for a camera of any registry model at T_world_cam (OpenCV
     frame): ``render.sensor.plugin_properties`` (model and parameters) with film, pose and
-    sampler."""
+    sampler; ``exposure``: shutter_open 0 and shutter_close 1, so the integrator draws each
+    sample's time uniformly in [0, 1) (the pose table's exposure coordinate)."""
     from omnisynth.render.sensor import plugin_properties
 
     d = plugin_properties(camera)
     d.update({"to_world": _transform(mitsuba_to_world(T_world_cam)),
               "film": film_dict(camera), "sampler": sampler})
+    if exposure:
+        d.update({"shutter_open": 0.0, "shutter_close": 1.0})
     return d
+
+
+def frame_pose_table(spec: DatasetSpec, frame: Frame) -> PoseTable | None:
+    """The frame's pose table; None for a global shutter without exposure (a time offset
+    alone moves the frame's one pose, T_world_cam at t_frame: the sensor's to_world)."""
+    if (not frame.timing.rolling and frame.timing.exposure == 0) or frame.timestamp_ns is None:
+        return None
+    member = next(m for m in spec.frame_cameras if m.name == frame.camera)
+    return pose_table(spec.views.spline, member.T_rig_cam,  # type: ignore[union-attr]
+                      frame.timing, member.camera.height, frame.timestamp_ns)
 
 
 def centre_sampler() -> dict:

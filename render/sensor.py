@@ -66,6 +66,19 @@ iterative undistortion does not converge to its residual tolerance) get weight 0
 ``maxt = 0``: zero radiance, no hit, AOVs 0. Rays start at the projection centre (no near
 clip), so the ``depth`` AOV is the Euclidean distance to the centre.
 
+**Time** (rolling shutter, motion blur, a time offset: render/spec_cameras.py). By default the
+sensor is at ``to_world`` for every ray (the kernel is the one it always was). After
+:meth:`set_pose_table` (render/scene.py: PoseTable, one a frame, from the trajectory's spline)
+each ray takes its own pose: the film sample's pixel row r = floor(p_y Hc + oy) (a real sensor
+exposes whole rows, so every sample of a pixel shares its row's time; at a pixel centre the
+row is the integer v) and Mitsuba's time sample s (``time`` of sample_ray: with
+``shutter_open`` 0 and ``shutter_close`` 1 the integrator draws it uniformly in [0, 1); the
+geometry pass passes 0.5, the mid-exposure chief ray) give the table coordinate
+c = r row_step + s exposure_steps, and the pose is the table's samples k = floor(c) and k + 1
+blended by w = c - k: position linearly, rotation by the normalised blend of the two
+quaternions (nlerp). Row r of an instant rolling shutter is table sample r exactly (w = 0).
+The table's rotation applies to the OpenCV ray directly (it is T_world_cam, OpenCV frame).
+
 The parameters are ``mi.Float`` values exposed by ``traverse``: they can be changed (and
 differentiated) through ``mi.traverse`` without recompiling the kernel (what the lift derives
 from them alone, such as a fold angle, is recomputed and validated in ``parameters_changed``;
@@ -162,12 +175,47 @@ class _OmnidirMethods:
         self._params = {n: _opaque(getattr(camera, n)) for n in camera.PARAMETER_NAMES}
         self._set_constants(camera)
         self.m_needs_sample_3 = False
+        self._table: dict[str, Any] | None = None
 
     def _set_constants(self, camera: CameraModelBase) -> None:
         """The lift's parameter-only quantities (``LIFT_CONSTANTS``): flags stay Python bools
         (they decide what the kernel evaluates), numbers become opaque ``mi.Float``."""
         self._constants = {k: v if isinstance(v, bool) else _opaque(v)
                            for k, v in self._cls.LIFT_CONSTANTS(camera.to_dict()).items()}
+
+    def set_pose_table(self, positions: Any, quaternions: Any, row_step: float,
+                       exposure_steps: float) -> None:
+        """Give each ray its own pose (module docstring, **Time**): ``positions`` (K, 3) m and
+        ``quaternions`` (K, 4) (w, x, y, z) of T_world_cam (OpenCV frame) at the table's K >= 2
+        samples; a ray of row r and time sample s is at table coordinate r ``row_step`` + s
+        ``exposure_steps``. The arrays are Dr.Jit variables, not literals: every frame of one
+        size runs the same kernel."""
+        import numpy as np
+
+        positions = np.ascontiguousarray(positions, dtype=np.float32)
+        quaternions = np.ascontiguousarray(quaternions, dtype=np.float32)
+        if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) < 2 or \
+                quaternions.shape != (len(positions), 4):
+            raise ValueError(f"{PLUGIN_NAME} sensor: pose table: positions (K, 3) and "
+                             f"quaternions (K, 4) with K >= 2, got {positions.shape} and "
+                             f"{quaternions.shape}")
+        self._table = {"p": mi.Float(positions.ravel()), "q": mi.Float(quaternions.ravel()),
+                       "last": len(positions) - 2, "row_step": _opaque(row_step),
+                       "exposure_steps": _opaque(exposure_steps)}
+
+    def _table_pose(self, row: mi.Float, time: mi.Float) -> tuple[mi.Point3f, mi.Vector4f]:
+        """The pose table's origin and rotation (module docstring) at a row and time sample."""
+        table = self._table
+        assert table is not None
+        c = row * table["row_step"] + time * table["exposure_steps"]
+        k = mi.UInt32(dr.clip(dr.floor(c), 0, table["last"]))
+        w = c - mi.Float(k)
+        p0 = dr.gather(mi.Point3f, table["p"], k)
+        p1 = dr.gather(mi.Point3f, table["p"], k + 1)
+        q0 = dr.gather(mi.Vector4f, table["q"], k)
+        q1 = dr.gather(mi.Vector4f, table["q"], k + 1)
+        q = dr.normalize(dr.fma(q1 - q0, w, q0))
+        return dr.fma(p1 - p0, w, p0), q
 
     # -- the projection -------------------------------------------------------------------
 
@@ -187,12 +235,31 @@ class _OmnidirMethods:
         v = position_sample.y * crop_size.y + crop_offset.y - 0.5
         d_cv, valid = self.lift_pixel(u, v)
         valid &= active
+        if self._table is not None:
+            row = dr.clip(dr.floor(position_sample.y * crop_size.y + crop_offset.y), 0,
+                          film.size().y - 1)
+            origin, rotation = self._table_pose(row, time)
+            direction = dr.normalize(_rotate(rotation, d_cv))
+            return self._ray(origin, direction, time, wavelength_sample, valid)
         # OpenCV frame (x right, y down) -> Mitsuba look_at frame (x left, y up)
         d_local = mi.Vector3f(-d_cv.x, -d_cv.y, d_cv.z)
         to_world = self.world_transform()
         wavelengths, weight = _sample_wavelengths(wavelength_sample, valid)
         origin = mi.Point3f(to_world.translation())
         direction = dr.normalize(to_world @ d_local)
+        return self._finish_ray(origin, direction, time, wavelengths, weight, valid)
+
+    def _ray(self, origin: mi.Point3f, direction: mi.Vector3f, time: mi.Float,
+             wavelength_sample: mi.Float, valid: mi.Bool) -> tuple[mi.Ray3f, mi.Spectrum]:
+        """The ray and its weight from an origin and a unit direction (world)."""
+        wavelengths, weight = _sample_wavelengths(wavelength_sample, valid)
+        return self._finish_ray(origin, direction, time, wavelengths, weight, valid)
+
+    @staticmethod
+    def _finish_ray(origin: mi.Point3f, direction: mi.Vector3f, time: mi.Float,
+                    wavelengths: Any, weight: Any, valid: mi.Bool
+                    ) -> tuple[mi.Ray3f, mi.Spectrum]:
+        """Ray3f (maxt 0 where invalid) and the weight (0 where invalid)."""
         if wavelengths is None:
             ray = mi.Ray3f(origin, direction, time)
         else:
@@ -260,6 +327,14 @@ class _OmnidirMethods:
         """The model, its parameters and the film."""
         values = ", ".join(f"{n}={v}" for n, v in self._params.items())
         return f"OmnidirSensor[model={self.model}, {values}, film={self.film()}]"
+
+
+def _rotate(q: mi.Vector4f, d: mi.Vector3f) -> mi.Vector3f:
+    """A unit quaternion q = (w, x, y, z) applied to d: d + 2 w (u x d) + 2 u x (u x d),
+    u = (x, y, z)."""
+    u = mi.Vector3f(q.y, q.z, q.w)
+    t = 2.0 * dr.cross(u, d)
+    return d + q.x * t + dr.cross(u, t)
 
 
 def _sensor_class() -> type:

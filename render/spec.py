@@ -68,7 +68,13 @@ from omnisynth.core.files import UnreadableFileError, read_text_capped, sha256_c
 from omnisynth.core.reporting import shown
 from omnisynth.render.cameras import CameraModelBase
 from omnisynth.render.mitsuba_file import file_head, read_scene_inputs
-from omnisynth.render.spec_cameras import parse_camera, parse_rig
+from omnisynth.render.spec_cameras import (
+    TIMING_KEYS,
+    check_timing,
+    parse_camera,
+    parse_rig,
+    parse_timing,
+)
 from omnisynth.render.spec_fields import (
     SpecError,
     integer_field,
@@ -97,6 +103,7 @@ from omnisynth.render.spec_types import (
     PlacedTarget,
     RenderSettings,
     Response,
+    RigCamera,
     Room,
     SceneSettings,
     SensorResponse,
@@ -331,23 +338,28 @@ def parse_spec(data: Mapping[str, Any], base: Path | None = None,
         raise SpecError("spec: needs either [camera] (one camera) or [[cameras]] (a rig), "
                         f"{'not both' if top['camera'] is not None else 'got neither'}")
     if top["camera"] is not None:
-        camera = parse_camera(top["camera"])
+        camera = parse_camera(top["camera"], extra=TIMING_KEYS)
         check_camera_usable(camera)
+        timing = parse_timing(top["camera"])
     else:
         rig = parse_rig(top["cameras"])
         for k, member in enumerate(rig):
             check_camera_usable(member.camera, where=f"cameras[{k}]")
         camera = rig[0].camera
+        timing = rig[0].timing
     targets = parse_targets(top["targets"])
     views = _parse_views(top["views"], {t.board.id for t in targets}, files)
     scene = _parse_scene(top["scene"], files)
+    check_timing(rig if rig is not None else (RigCamera(name="", camera=camera, timing=timing),),
+                 views)
     return DatasetSpec(
         name=top["name"], description=top["description"], seed=seed, camera=camera,
         render=_parse_render(top["render"]), response=_parse_response(top["response"]),
         scene=scene, targets=targets, views=views, source=dict(data),
         inputs=files.used, base=base,
         info=None if top["dataset"] is None else parse_dataset_info(top["dataset"]), rig=rig,
-        imu=None if top["imu"] is None else parse_imu(top["imu"], views, rig))
+        imu=None if top["imu"] is None else parse_imu(top["imu"], views, rig),
+        camera_timing=timing)
 
 
 MAX_CARD_TEXT = 200

@@ -258,6 +258,32 @@ class DatasetInfo:
 
 
 @dataclass(frozen=True)
+class CameraTiming:
+    """A camera's clock and shutter (render/spec_cameras.py: parse_timing). Seconds.
+
+    ``time_offset``: Kalibr's ``timeshift_cam_imu``, t_imu = t_cam + time_offset (the frame
+    stamped t_cam shows the world at IMU/world time t_cam + time_offset); ``exposure``: each
+    row's exposure, centred on the row's time (0: an instant); ``shutter``: "global" or
+    "rolling"; ``line_delay``: s a row (rolling only; row r's time is t_frame + r line_delay,
+    Kalibr's RollingShutter model)."""
+
+    time_offset: float = 0.0
+    exposure: float = 0.0
+    shutter: str = "global"
+    line_delay: float = 0.0
+
+    @property
+    def trivial(self) -> bool:
+        """True for the default: a global shutter, an instant, no offset (the old render)."""
+        return self == CameraTiming()
+
+    @property
+    def rolling(self) -> bool:
+        """True for a rolling shutter."""
+        return self.shutter == "rolling"
+
+
+@dataclass(frozen=True)
 class RigCamera:
     """One camera of a rig (a spec's ``[[cameras]]`` entry): its name, which is also its
     folder in the dataset (``cam0/images``, ...), its model and its pose in the rig,
@@ -266,6 +292,8 @@ class RigCamera:
     name: str
     camera: CameraModelBase
     T_rig_cam: np.ndarray = field(default_factory=lambda: np.eye(4))
+    timing: CameraTiming = field(default_factory=CameraTiming)
+    """Its clock and shutter (the default: global, instant, offset 0)."""
 
 
 @dataclass(frozen=True)
@@ -297,6 +325,8 @@ class DatasetSpec:
     """A rig's cameras, in the spec's order (``camera`` is the first one's); None: one camera."""
     imu: ImuSettings | None = None
     """The ``[imu]`` table (render/spec_imu.py): an IMU on the rig, None when there is none."""
+    camera_timing: CameraTiming = field(default_factory=CameraTiming)
+    """The one camera's clock and shutter (``[camera]``); a rig's are its cameras' own."""
 
     @property
     def frame_cameras(self) -> tuple[RigCamera, ...]:
@@ -304,7 +334,7 @@ class DatasetSpec:
         one whose name is "" (its frames keep the one-camera layout: ``images/``, ...)."""
         if self.rig is not None:
             return self.rig
-        return (RigCamera(name="", camera=self.camera),)
+        return (RigCamera(name="", camera=self.camera, timing=self.camera_timing),)
 
     def input_path(self, name: str) -> Path:
         """Where the file the spec names ``name`` is (relative to the spec's folder)."""
