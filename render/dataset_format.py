@@ -49,7 +49,7 @@ from omnisynth.render.mitsuba_file import read_scene_inputs
 from omnisynth.render.scene import Frame, frame_poses, motion_records
 from omnisynth.render.spec import MAX_ASSET_BYTES
 from omnisynth.render.spec_fields import SpecError
-from omnisynth.render.spec_types import DatasetSpec
+from omnisynth.render.spec_types import CameraTiming, DatasetSpec
 
 FORMAT_VERSION = 2
 """dataset.json's ``format_version`` (``software.omnisynth_format``): the layout and records
@@ -94,12 +94,35 @@ def camera_record(camera: CameraModelBase) -> dict[str, Any]:
     return record
 
 
+TIMING_CONVENTION = ("seconds; t_imu = t_cam + time_offset (Kalibr's timeshift_cam_imu); a "
+                     "frame's t_frame = timestamp_ns + time_offset is row 0's mid-exposure, "
+                     "row r's is t_frame + r line_delay (rolling), each row exposed for "
+                     "exposure centred on it; the truth is each row's mid-exposure pose")
+
+
+def timing_record(timing: CameraTiming) -> dict[str, Any]:
+    """A camera's ``timing`` entry (only where it is not the default): time_offset, exposure,
+    shutter, line_delay (rolling only), in seconds, and the convention."""
+    return {"time_offset": timing.time_offset, "exposure": timing.exposure,
+            "shutter": timing.shutter,
+            **({"line_delay": timing.line_delay} if timing.rolling else {}),
+            "convention": TIMING_CONVENTION}
+
+
+def _timed(record: dict[str, Any], timing: CameraTiming) -> dict[str, Any]:
+    """``record`` with ``timing`` where the timing is not the default (a default camera's
+    record keeps its bytes)."""
+    return record if timing.trivial else {**record, "timing": timing_record(timing)}
+
+
 def rig_record(spec: DatasetSpec) -> dict[str, Any]:
     """dataset.json's ``rig`` entry of a rig: each camera's name (its folder), its camera
     record and T_rig_cam, and the convention."""
     assert spec.rig is not None
-    return {"cameras": [{"name": m.name, "folder": m.name, "camera": camera_record(m.camera),
-                         "T_rig_cam": m.T_rig_cam.tolist()} for m in spec.rig],
+    return {"cameras": [_timed({"name": m.name, "folder": m.name,
+                                "camera": camera_record(m.camera),
+                                "T_rig_cam": m.T_rig_cam.tolist()}, m.timing)
+                        for m in spec.rig],
             "convention": "X_rig = T_rig_cam X_cam; a frame's T_world_cam = T_world_rig "
                           "T_rig_cam; views are the rig's poses"}
 
@@ -113,9 +136,14 @@ def frame_paths(folder: str, frame_id: str) -> dict[str, str]:
 
 def frame_record(frame: Frame, rendered: dict[str, Any] | None = None) -> dict[str, Any]:
     """A frame's entry in dataset.json (and its sidecar); ``timestamp_ns`` for a sequence;
+    ``t_frame_ns`` for a camera with a timing (render/spec_cameras.py): the IMU-clock time of
+    row 0's mid-exposure, T_world_cam's time; ``corner_times_ns`` for a rolling shutter: each
+    valid corner's time after t_frame (ns, its row v times the line delay; null where invalid);
     ``rendered``: what only the render knows, added at the end (``auto_exposure``: the
     exposure render.response chose for the frame, render.encode)."""
     stamp = {} if frame.timestamp_ns is None else {"timestamp_ns": frame.timestamp_ns}
+    if frame.time_ns is not None:  # a timed camera's t_frame (IMU clock: row 0, mid-exposure)
+        stamp["t_frame_ns"] = frame.time_ns
     paths = frame_paths(frame.folder, frame.id)
     rig = ({} if not frame.camera or frame.T_world_rig is None else
            {"camera": frame.camera, "T_world_rig": frame.T_world_rig.tolist()})
@@ -132,7 +160,10 @@ def frame_record(frame: Frame, rendered: dict[str, Any] | None = None) -> dict[s
              "object_points": t.object_points.tolist(),
              "corners_px": [[None, None] if not ok else p.tolist()
                             for p, ok in zip(t.corners_px, t.corners_valid, strict=True)],
-             "corners_valid": t.corners_valid.tolist()}
+             "corners_valid": t.corners_valid.tolist(),
+             **({} if t.corner_times_ns is None else {"corner_times_ns": [
+                 None if not ok else float(x)
+                 for x, ok in zip(t.corner_times_ns, t.corners_valid, strict=True)]})}
             for t in frame.targets
         ],
         **(rendered or {}),
@@ -197,7 +228,7 @@ def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: d
         "format": "omnisynth-dataset", "format_version": FORMAT_VERSION,
         "name": spec.name, "description": spec.description, "seed": spec.seed,
         **({CARD_TABLE: spec.info.record()} if spec.info is not None else {}),
-        "camera": camera_record(spec.camera),
+        "camera": _timed(camera_record(spec.camera), spec.frame_cameras[0].timing),
         **({"rig": rig_record(spec)} if spec.rig is not None else {}),
         "render": {**dataclasses.asdict(spec.render),
                    "rgb": "path tracer, box pixel filter, independent sampler",

@@ -175,14 +175,23 @@ def kalibr_imu_yaml(imu: ExportImu) -> str:
                       **{name: imu.noise[name] for name in NOISE_NAMES}})
 
 
-def camchain_imucam(chain: dict, imu: ExportImu, poses: list[np.ndarray]) -> dict:
+def camchain_imucam(chain: dict, imu: ExportImu, poses: list[np.ndarray],
+                    timings: list[dict | None] | None = None) -> dict:
     """A camchain (``cam0`` ...) with each camera's ``T_cam_imu`` (4 rows) and
-    ``timeshift_cam_imu`` 0.0; ``poses``: each camera's T_rig_cam in the chain's order."""
+    ``timeshift_cam_imu``; ``poses``: each camera's T_rig_cam in the chain's order;
+    ``timings``: each camera's dataset.json ``timing`` record (None: the default) in that
+    order: ``timeshift_cam_imu`` is its ``time_offset`` (the same sign: t_imu = t_cam +
+    shift, ConfigReader.py's getTimeshiftCamImu), 0.0 without one, and a rolling shutter adds
+    ``line_delay`` (s a row: Kalibr's rolling-shutter cameras, aslam's RollingShutter)."""
     out = {}
-    for (name, entry), pose in zip(chain.items(), poses, strict=True):
+    timings = timings if timings is not None else [None] * len(poses)
+    for (name, entry), pose, timing in zip(chain.items(), poses, timings, strict=True):
         t_cam_imu = np.linalg.inv(T_imu_cam(imu, pose))
+        timing = timing or {}
         out[name] = {**entry, "T_cam_imu": [floats(r) for r in t_cam_imu],
-                     "timeshift_cam_imu": 0.0}
+                     "timeshift_cam_imu": float(timing.get("time_offset", 0.0)),
+                     **({"line_delay": float(timing["line_delay"])}
+                        if timing.get("shutter") == "rolling" else {})}
     return out
 
 
@@ -222,7 +231,7 @@ def openvins_imucam_chain(imucam: dict) -> tuple[str | None, str]:
                      "camera_model": model, "distortion_coeffs": entry["distortion_coeffs"],
                      "distortion_model": distortion, "intrinsics": intrinsics,
                      "resolution": entry["resolution"], "rostopic": entry["rostopic"],
-                     "timeshift_cam_imu": 0.0}
+                     "timeshift_cam_imu": float(entry.get("timeshift_cam_imu", 0.0))}
     return "%YAML:1.0\n" + dump_yaml(out), "every camera is pinhole"
 
 

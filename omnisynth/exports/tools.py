@@ -160,7 +160,12 @@ def write_imu_files(dataset: Dataset, out: Path, chain: dict, poses: list[np.nda
     imu = imu_files.dataset_imu(dataset, Clock())
     if imu is None:
         return ""
-    imucam = imu_files.camchain_imucam(chain, imu, poses)
+    if dataset.is_rig:  # each camera's timing record, in the chain's (rig_folders') order
+        records = {c["name"]: c.get("timing") for c in dataset.raw["rig"]["cameras"]}
+        timings = [records.get(m.name) for _, m in rig_folders(dataset)]
+    else:
+        timings = [dataset.raw["camera"].get("timing")]
+    imucam = imu_files.camchain_imucam(chain, imu, poses, timings)
     (out / "imu.yaml").write_text(imu_files.kalibr_imu_yaml(imu))
     (out / "camchain-imucam-truth.yaml").write_text(imu_files.dump_yaml(imucam))
     (out / "kalibr_imu_chain.yaml").write_text(imu_files.openvins_imu_chain(imu))

@@ -184,3 +184,23 @@ def test_a_spline_sequence_without_imu_gives_its_velocity_to_the_ground_truth(tm
     np.testing.assert_array_equal(gt[:, 7:10], [f["v_world_rig"] for f in frames])
     assert np.abs(gt[:, 7:10]).max() > 0.1 and not gt[:, 10:].any()  # moving; no IMU biases
     assert not (tmp_path / "e/mav0/imu0").exists()
+
+
+def test_camchain_imucam_takes_each_cameras_time_offset_and_line_delay():
+    from omnisynth.exports.imu import ExportImu, camchain_imucam, openvins_imucam_chain
+
+    imu = ExportImu(rate_hz=200.0, T_rig_imu=np.eye(4), noise=dict(NOISE),
+                    stamps=np.zeros(0, np.int64), gyro=np.zeros((0, 3)), accel=np.zeros((0, 3)),
+                    truth=np.zeros((0, 22)))
+    entry = {"camera_model": "pinhole", "distortion_model": "radtan", "intrinsics": [1, 1, 0, 0],
+             "distortion_coeffs": [0, 0, 0, 0], "resolution": [8, 6], "rostopic": "/c"}
+    chain = {"cam0": dict(entry), "cam1": dict(entry), "cam2": dict(entry)}
+    timings = [{"time_offset": -0.004, "exposure": 0.0, "shutter": "rolling",
+                "line_delay": 3e-5}, None, {"time_offset": 0.001, "shutter": "global"}]
+    out = camchain_imucam(chain, imu, [np.eye(4)] * 3, timings)
+    assert out["cam0"]["timeshift_cam_imu"] == -0.004 and out["cam0"]["line_delay"] == 3e-5
+    assert out["cam1"]["timeshift_cam_imu"] == 0.0 and "line_delay" not in out["cam1"]
+    assert out["cam2"]["timeshift_cam_imu"] == 0.001 and "line_delay" not in out["cam2"]
+    text, _ = openvins_imucam_chain(out)
+    ov = yaml.safe_load(text.removeprefix("%YAML:1.0\n"))
+    assert ov["cam0"]["timeshift_cam_imu"] == -0.004 and ov["cam2"]["timeshift_cam_imu"] == 0.001

@@ -144,3 +144,28 @@ def test_frames_of_other_views_carry_no_motion():
     data = imu_data(interpolation="catmull-rom")
     del data["imu"]
     assert frame_motion(parse_spec(data)) == {}
+
+
+def test_a_timed_cameras_records_carry_its_timing_and_the_corners_times():
+    import numpy as np
+
+    from omnisynth.render.dataset_format import frame_record, timing_record
+    from omnisynth.render.scene import build_frames
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_frame_renderer import moving_spec
+
+    spec = parse_spec(moving_spec({"shutter": "rolling", "line_delay": 5e-5,
+                                   "time_offset": 0.002}))
+    frame = build_frames(spec)[1]
+    record = frame_record(frame)
+    assert record["t_frame_ns"] == record["timestamp_ns"] + 2_000_000 == frame.time_ns
+    times = record["targets"][0]["corner_times_ns"]
+    valid = record["targets"][0]["corners_valid"]
+    assert all((t is None) == (not ok) for t, ok in zip(times, valid, strict=True))
+    rows = [p[1] for p, ok in zip(record["targets"][0]["corners_px"], valid, strict=True) if ok]
+    assert np.allclose([t for t in times if t is not None], np.array(rows) * 50_000)
+    timing = timing_record(spec.camera_timing)
+    assert {k: timing[k] for k in ("time_offset", "exposure", "shutter", "line_delay")} == {
+        "time_offset": 0.002, "exposure": 0.0, "shutter": "rolling", "line_delay": 5e-5}
+    plain = frame_record(build_frames(parse_spec(moving_spec()))[1])
+    assert "t_frame_ns" not in plain and "corner_times_ns" not in plain["targets"][0]

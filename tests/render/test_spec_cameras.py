@@ -175,3 +175,55 @@ def test_every_reserved_name_is_refused():
     for name in sorted(RESERVED_NAMES):
         with pytest.raises(SpecError, match=r"cameras\[0\]\.name"):
             parse_spec(_cameras((0, "name", name)))
+
+
+# -- time: time_offset, exposure, shutter, line_delay -------------------------------------------
+
+def timed_data(camera_extra: dict, rig: bool = False, interpolation: str = "bspline") -> dict:
+    """A three-frame bspline sequence (tests/render/test_frame_renderer.py: moving_spec) with
+    ``camera_extra`` in its [camera] table, or in a one-camera [[cameras]] rig."""
+    from tests.render.test_frame_renderer import moving_spec
+
+    data = moving_spec(camera_extra)
+    data["views"]["interpolation"] = interpolation
+    if rig:
+        data["cameras"] = [data.pop("camera")]
+    return data
+
+
+def test_the_time_fields_are_read_in_seconds_and_rounded_to_the_ns():
+    from omnisynth.render.spec_types import CameraTiming
+
+    spec = parse_spec(timed_data({"time_offset": -0.0031234567891, "exposure": 0.002,
+                                  "shutter": "rolling", "line_delay": 3.2e-5}))
+    assert spec.camera_timing == CameraTiming(time_offset=-0.003123457, exposure=0.002,
+                                              shutter="rolling", line_delay=3.2e-5)
+    rig = parse_spec(timed_data({"exposure": 0.001}, rig=True))
+    assert rig.frame_cameras[0].timing.exposure == 0.001
+    assert parse_spec(timed_data({})).camera_timing.trivial
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    ({"time_offset": 2.0}, r"camera\.time_offset: must be a number in \[-1.0, 1.0\]"),
+    ({"exposure": -1e-3}, r"camera\.exposure: must be a number in \[0.0, 0.1\]"),
+    ({"exposure": "1ms"}, r"camera\.exposure: must be a number"),
+    ({"shutter": "curtain"}, r"camera\.shutter: must be one of global, rolling"),
+    ({"shutter": "rolling"}, r"camera\.line_delay: required with shutter = \"rolling\""),
+    ({"shutter": "rolling", "line_delay": 0.0}, r"camera\.line_delay: must be a number in \(0"),
+    ({"shutter": "rolling", "line_delay": 1e-3}, r"camera\.line_delay: must be a number in"),
+    ({"line_delay": 1e-5}, r"camera\.line_delay: only with shutter = \"rolling\""),
+])
+def test_a_bad_time_field_is_one_line_naming_it(extra, message):
+    with pytest.raises(SpecError, match=message) as err:
+        parse_spec(timed_data(extra))
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("rig", [False, True])
+def test_time_needs_a_bspline_trajectory(rig):
+    where = r"cameras\[0\]" if rig else "camera"
+    with pytest.raises(SpecError, match=where + r': time_offset, exposure and a rolling shutter '
+                       r'need views.mode = "trajectory" with interpolation = "bspline"'):
+        parse_spec(timed_data({"exposure": 1e-3}, rig=rig, interpolation="catmull-rom"))
+    parse_spec(timed_data({"exposure": 0.0, "shutter": "global"}, rig=rig,
+                          interpolation="catmull-rom"))  # the defaults need nothing
