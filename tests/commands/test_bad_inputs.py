@@ -463,6 +463,27 @@ add(
          files=(("spec.toml", TUM_SPEC), ("walk.tum", bytes(range(1, 256))))),
 )
 
+# render: the [imu] table (issue 23; render/spec_imu.py), on room_sequence made a C2 spline
+IMU_AT = "[views]\n"
+
+
+def imu_spec(id_: str, table: str, *expect: str, bspline: bool = True) -> Case:
+    """room_sequence with ``table`` as its [imu] (and interpolation = "bspline" unless not)."""
+    views = '[views]\ninterpolation = "bspline"\n' if bspline else "[views]\n"
+    return render_spec(f"imu-{id_}", S, IMU_AT, f"[imu]\n{table}\n\n{views}", *expect)
+
+
+add(
+    imu_spec("rate-0", "rate_hz = 0.0", "imu.rate_hz", "(0.0, "),
+    imu_spec("noise-negative", "accelerometer_noise_density = -2e-3",
+             "imu.accelerometer_noise_density"),
+    imu_spec("without-bspline", "rate_hz = 200.0", "imu:", 'interpolation = "bspline"',
+             bspline=False),
+    imu_spec("T-not-rigid", "T_rig_imu = [[2.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], "
+             "[0, 0, 0, 1]]", "imu.T_rig_imu", "rigid"),
+    imu_spec("unknown-key", "rate = 200.0", "imu", "'rate'"),
+)
+
 # ---------------------------------------------------------------------------------------------
 # navigate: broken navigation specs and flags
 # ---------------------------------------------------------------------------------------------
