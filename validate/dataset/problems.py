@@ -157,14 +157,16 @@ def jsonable(value: Any) -> Any:
     return json.loads(json.dumps(value, default=lambda v: v.tolist()))
 
 
-def first_difference(stored: Any, expected: Any, where: str) -> str | None:
-    """``where.path: stored vs expected`` at the first difference (numbers within POSE_ATOL,
-    the tolerance of the float64 arithmetic that made them), None when they agree."""
+def first_difference(stored: Any, expected: Any, where: str, atol: float = POSE_ATOL
+                     ) -> str | None:
+    """``where.path: stored vs expected`` at the first difference (numbers within ``atol``,
+    by default POSE_ATOL, the tolerance of the float64 arithmetic that made them; 0 for values
+    copied from the spec, which JSON round-trips exactly), None when they agree."""
     if isinstance(expected, dict):
         if not isinstance(stored, dict) or set(stored) != set(expected):
             return f"{where}: {short(stored)}"
         for key in expected:
-            found = first_difference(stored[key], expected[key], f"{where}.{key}")
+            found = first_difference(stored[key], expected[key], f"{where}.{key}", atol)
             if found:
                 return found
         return None
@@ -172,14 +174,14 @@ def first_difference(stored: Any, expected: Any, where: str) -> str | None:
         if not isinstance(stored, list) or len(stored) != len(expected):
             return f"{where}: {short(stored)}"
         for k, (a, b) in enumerate(zip(stored, expected, strict=True)):
-            found = first_difference(a, b, f"{where}[{k}]")
+            found = first_difference(a, b, f"{where}[{k}]", atol)
             if found:
                 return found
         return None
     numbers = (int, float)
     if (isinstance(expected, numbers) and not isinstance(expected, bool)
             and isinstance(stored, numbers) and not isinstance(stored, bool)):
-        return None if abs(stored - expected) <= POSE_ATOL else f"{where}: {stored!r}"
+        return None if abs(stored - expected) <= atol else f"{where}: {stored!r}"
     return None if stored == expected and type(stored) is type(expected) else (
         f"{where}: {short(stored)}")
 

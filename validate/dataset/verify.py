@@ -19,7 +19,14 @@ The quick check (``full=False``):
 3. ``files`` maps paths inside the folder to sha256 digests: every listed file exists and
    matches its digest, and every frame's ``image`` and ``exr`` is listed under the names the
    writer gives them (``images/ID.png``, ``exr/ID.exr``; ``cam0/images/ID.png`` ... for a
-   rig's camera ``cam0``: render.dataset_format.frame_paths);
+   rig's camera ``cam0``: render.dataset_format.frame_paths); the IMU (a spec with ``[imu]``,
+   render/spec_imu.py): dataset.json's ``imu`` record is there exactly when the embedded
+   spec has an ``imu`` table, its ``sha256`` names exactly ``imu0/data.csv`` and
+   ``imu0/truth.csv`` (render.dataset_format.IMU_FILES), each listed in ``files`` with the
+   same digest (so both are checksummed like every listed file), and ``files`` lists those two
+   exactly when there is an IMU and nothing else under ``imu0/`` beside them (this check reads
+   only dataset.json's listing: files in the folder that nothing lists are never looked at,
+   ``imu0/`` or any other);
 4. image sizes, from the file headers: every PNG is 8-bit RGB of its camera's width x height
    (8-bit grayscale, PNG colour type 0, exactly when dataset.json's ``response.bayer.output``
    is "raw": the sensor's Bayer mosaic itself; the records' check holds that record to the
@@ -27,7 +34,7 @@ The quick check (``full=False``):
 
 The records' check (``full=False, records=True``: :func:`verify_inputs`, which ``validate``,
 ``motion`` and every command that compares with the truth run on their input) is the quick
-check and items 7 to 9 below, which decode no file: about 0.1 s for 25 frames, so the truth a
+check and items 7 to 10 below, which decode no file: about 0.1 s for 25 frames, so the truth a
 validation compares with is the one the embedded spec makes (an edited ``camera.xi``, corner
 or pose is refused). The full check (``full=True``, the default) adds the rest:
 
@@ -59,7 +66,24 @@ or pose is refused). The full check (``full=True``, the default) adds the rest:
    ``T_world_cam``, and per target the same ``T_cam_target``,
    ``object_points``, ``corners_valid`` and ``corners_px``; a sequence's frames the same
    ``timestamp_ns`` (and other frames none); ``motions`` are the spec's motions between the
-   frames present.
+   frames present;
+10. the IMU's record and the frames' motion: ``imu`` is render.dataset_format.imu_record of
+    the effective spec (its seed gives the noise's seed): ``rate_hz``, ``gravity``, the four
+    ``noise`` values, ``accel_bias0``/``gyro_bias0``, ``seed``, the span (``samples``,
+    ``first_ns``, ``last_ns``: render.imu.sample_times, nothing simulated), the ``spline``'s
+    knots, ``folder``, ``files`` and ``conventions`` exactly (values copied from the spec),
+    ``T_rig_imu`` within POSE_ATOL (made by sin and cos); one line at the first difference.
+    Every frame of a spline sequence (``interpolation = "bspline"``, with or without an IMU)
+    carries ``v_world_rig`` (m/s, world) and ``omega_rig`` (rad/s, rig frame) equal to
+    render.dataset_format.frame_motion(spec)[timestamp_ns] within verify_full.MOTION_ATOL;
+    the frames of other views carry neither.
+
+The full check's last item, after the frames:
+
+11. ``imu0/data.csv`` and ``imu0/truth.csv`` are the bytes render.dataset_format.imu_files
+    makes of the spec (what the writer wrote: about 0.35 s for 30 s at 200 Hz), so a sample
+    edited with its checksums updated is caught; the line names the file, its first differing
+    line, the sample's timestamp and the column (a missing file is the checksum's line only).
 
 The card files (README.md, contact_sheet.png) are listed in ``files`` and checked like every
 listed file; a dataset written before them lists neither and verifies as it did. A folder
@@ -103,6 +127,8 @@ from omnisynth.render.allocator import retain_freed_memory
 from omnisynth.render.dataset_format import (
     FORMAT_VERSION,
     FORMAT_VERSIONS,
+    IMU_FILES,
+    IMU_FOLDER,
     frame_paths,
     input_files,
 )
@@ -181,7 +207,7 @@ def verify_dataset(root: Path, full: bool = True,
                    workers: int | None = None) -> list[str]:
     """The problems of the dataset folder ``root``, one line each (see the module docstring);
     ``full=False`` runs the quick check only, with ``records=True`` also the records' checks
-    (items 7 to 9). ``progress(done, total)`` is called after each frame's checks, in frame
+    (items 7 to 10). ``progress(done, total)`` is called after each frame's checks, in frame
     order. ``notes`` receives a line for each check that could not run (a PNG-only pack's EXR
     checks), which is no problem but must not pass unsaid. ``workers``: frames checked at
     once (default :func:`check_workers`; the lines are the same for any number)."""
@@ -212,6 +238,7 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
     size = _camera_size(raw, problems)
     sizes = _camera_sizes(raw, size, problems)  # each camera folder's ("" for one camera)
     files = _listed_files(raw, problems)
+    _check_imu_entry(raw, files, problems)
     frames = _frame_entries(raw, sizes, problems)
     mono = raw_bayer_record(raw.get("response"))  # the PNGs are raw Bayer mosaics (8-bit gray)
     full_check = (FullCheck(raw, sizes, problems, len(frames), raw["format_version"],
@@ -253,6 +280,8 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
         problems += lines
     for name in sorted(set(files or {}) - hashed):  # listed but no frame's (the card): checked
         _check_file(root, name, files[name], problems)
+    if full and full_check is not None:
+        problems += full_check.imu_files(root)  # re-derived from the spec (item 11)
     return problems
 
 
@@ -398,6 +427,54 @@ def _listed_files(raw: dict[str, Any], problems: list[str]) -> dict[str, str] | 
         else:
             out[name] = digest
     return out
+
+
+def _check_imu_entry(raw: dict[str, Any], files: dict[str, str] | None, problems: list[str]
+                     ) -> None:
+    """The ``imu`` record's place (item 3): there exactly when the embedded spec has an
+    ``imu`` table (the spec itself is the records' check's: a spec with the table that parses
+    has an IMU); its ``sha256`` names exactly IMU_FILES, each listed in ``files`` with the same
+    digest (so the files' checksums are the ones checked); ``files`` lists the IMU's two files
+    exactly when there is an IMU, and nothing else under ``imu0/`` with one."""
+    spec = raw.get("spec")
+    wants = isinstance(spec, dict) and "imu" in spec
+    listed = sorted(n for n in (files or {}) if n.startswith(f"{IMU_FOLDER}/"))
+    if wants:
+        odd = [n for n in listed if n not in IMU_FILES]
+        if odd:
+            problems.append(f"{DATASET_JSON}: files: {short(odd[0])} is not one of the IMU's "
+                            f"files ({', '.join(IMU_FILES)})")
+    else:
+        stray = [n for n in listed if n in IMU_FILES]  # a rig camera may be named imu0
+        if stray:
+            problems.append(f"{DATASET_JSON}: files: {', '.join(stray)} listed, but the spec "
+                            "has no [imu] (the dataset has no IMU)")
+    if "imu" not in raw:
+        if wants:
+            problems.append(f"{DATASET_JSON}: imu: missing, but the spec has [imu] (the IMU's "
+                            f"record: rate, noise, pose, the sha256 of {', '.join(IMU_FILES)})")
+        return
+    if isinstance(spec, dict) and not wants:
+        problems.append(f"{DATASET_JSON}: imu: the spec has no [imu], so the dataset has no "
+                        "IMU record")
+        return
+    record = get_field(raw, "imu", dict, "imu", problems)
+    digests = None if record is None else get_field(record, "sha256", dict, "imu.sha256",
+                                                    problems)
+    if digests is None:
+        return
+    if sorted(digests) != sorted(IMU_FILES):
+        problems.append(f"{DATASET_JSON}: imu.sha256: must name exactly "
+                        f"{', '.join(IMU_FILES)}, got {short(sorted(digests))}")
+    for name in IMU_FILES:
+        if name not in digests or files is None:
+            continue
+        if name not in files:
+            problems.append(f"{DATASET_JSON}: imu.sha256[{name!r}]: {name} is not listed in "
+                            "files (no checksum)")
+        elif digests[name] != files[name]:
+            problems.append(f"{DATASET_JSON}: imu.sha256[{name!r}]: {short(digests[name])} "
+                            f"differs from files[{name!r}]")
 
 
 def _frame_entries(raw: dict[str, Any], sizes: dict[str, Size | None], problems: list[str]

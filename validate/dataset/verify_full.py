@@ -1,9 +1,11 @@
-"""The full check of a dataset folder (items 5 to 9 of
+"""The full check of a dataset folder (items 5 to 11 of
 :mod:`omnisynth.validate.dataset.verify`):
 every EXR and PNG decoded and checked against the camera and the response, the camera record
-against itself, and the embedded spec against everything it made (run key, poses, truth).
+against itself, and the embedded spec against everything it made (run key, poses, truth, the
+IMU's record and the frames' velocities; :meth:`FullCheck.imu_files`: the IMU's files
+re-derived from the spec and compared byte for byte).
 
-:class:`FullCheck` with ``images=False`` runs the records' checks only (items 7 to 9: no file
+:class:`FullCheck` with ``images=False`` runs the records' checks only (items 7 to 10: no file
 is decoded), which every validation runs before it compares with the truth; its per-frame
 checks (:meth:`FullCheck.frame`) keep no state but what construction made, so verify runs them
 for several frames at once, in threads (each frame's lines come back in its own list).
@@ -29,14 +31,21 @@ from typing import Any
 
 import numpy as np
 
-from omnisynth.core.reporting import one_line
+from omnisynth.core.files import UnreadableFileError, read_capped
+from omnisynth.core.reporting import one_line, shown
 from omnisynth.core.version import __version__
 from omnisynth.render.cameras import MODELS, CameraParameterError, UnifiedCamera
 from omnisynth.render.cameras.scaling import scaled
 from omnisynth.render.dataset_format import (
     CARD_TABLE,
     EXR_CHANNELS,
+    IMU_DATA_HEADER,
+    IMU_FILES,
+    IMU_TRUTH_HEADER,
     camera_record,
+    frame_motion,
+    imu_files,
+    imu_record,
     run_key,
     valid_mask,
 )
@@ -90,6 +99,23 @@ may differ, by at most about log2(n) x 1.1e-16 relative for n board pixels, unde
 any image; 1e-9 leaves a wide margin and still catches any edit that changes the PNG (a level
 of 255 is 4e-3)."""
 
+MOTION_ATOL = 1e-9
+"""Tolerance on a frame's ``v_world_rig`` (m/s) and ``omega_rig`` (rad/s) against
+render.dataset_format.frame_motion of the spec. The writer stores that very function's float64
+values, which JSON round-trips exactly; recomputing it runs the same spline arithmetic (exp,
+log, products), which another libm or BLAS may round differently by a few ulps of values of
+order 1 (~1e-15), so 1e-9 forgives only that; an edit of a printed digit moves far more."""
+
+IMU_COPIED_ATOL = 0.0
+"""Tolerance on the ``imu`` record's values copied from the spec (rate, gravity, the noise
+values, the biases, the seed, the span, the spline's knots): none, the writer stores the
+parsed numbers themselves and JSON round-trips float64 exactly. Only ``T_rig_imu``, made from
+``rotation_deg`` by sin and cos, is compared within POSE_ATOL (the poses' rule)."""
+
+IMU_FILE_SLACK = 1 << 20
+"""Bytes an IMU file may hold beyond the re-derived file's and still be read to find its first
+difference (a larger one is said to be larger: it is not the spec's IMU either way)."""
+
 GEOMETRY_LAYERS = ("distance", "position.X", "position.Y", "position.Z", "normal.X",
                    "normal.Y", "normal.Z")
 """EXR layers that are 0 where the pixel is outside the valid region (render/dataset.py)."""
@@ -132,6 +158,7 @@ class FullCheck:
         self.size = next(iter(sizes.values()), None) if sizes else None
         self.spec = None  # the effective spec (dataset's cameras, render settings and seed)
         self.reference: list[Any] | None = None  # frames the spec makes, None if unknown
+        self.motion: dict[int, dict[str, Any]] | None = None  # frame_motion; None: unknown
         self._valids: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._valid: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._spec_checks(n_frames)
@@ -208,6 +235,7 @@ class FullCheck:
                                         rig=rig)
         self._reference_frames(n_frames)
         self._check_run_key()
+        self._check_imu_record()
 
     def _compare_cameras(self, spec_camera: Any, camera: Any, where: str, what: str) -> None:
         """``camera`` (dataset.json's, at ``where``) against the spec's camera scaled to its
@@ -285,6 +313,67 @@ class FullCheck:
             problems.append(f"{DATASET_JSON}: run_key: does not match the spec, the render "
                             f"settings, the seed and the software recorded in dataset.json "
                             f"({why})")
+
+    def _check_imu_record(self) -> None:
+        """Item 10: dataset.json's ``imu`` record is render.dataset_format.imu_record of the
+        spec (rate, T_rig_imu, gravity, noise values, biases, seed, span, spline knots, file
+        names, conventions): one line at the first difference. Its ``sha256`` is the quick
+        check's (the files' digests); its presence too (one line for a missing record). Also
+        computes the frames' motion (render.dataset_format.frame_motion) checked per frame."""
+        try:
+            self.motion = frame_motion(self.spec)
+        except Exception as err:  # the spec's spline cannot be evaluated
+            self.problems.append(f"{DATASET_JSON}: spec: its frames' velocities cannot be "
+                                 f"computed ({one_line(err)})")
+        stored = self.raw.get("imu")
+        if self.spec.imu is None or not isinstance(stored, dict):
+            return  # absent where the spec has none, or reported by the quick check
+        digests = stored.get("sha256")
+        try:
+            expected = jsonable(imu_record(self.spec, dict.fromkeys(IMU_FILES, ""),
+                                           imu_span(self.spec)))
+        except Exception as err:  # the spec's IMU cannot be sampled
+            self.problems.append(f"{DATASET_JSON}: imu: cannot be recomputed from the spec "
+                                 f"({one_line(err)})")
+            return
+        expected["sha256"] = digests  # the quick check's: equal to files' digests
+        pose = expected.pop("T_rig_imu")
+        mine = {k: v for k, v in stored.items() if k != "T_rig_imu"}
+        difference = first_difference(mine, expected, "imu", IMU_COPIED_ATOL)
+        if difference is None:
+            difference = first_difference(stored.get("T_rig_imu"), pose, "imu.T_rig_imu")
+        if difference:
+            self.problems.append(f"{DATASET_JSON}: {difference}, unlike the spec's [imu]")
+
+    def imu_files(self, root: Path) -> list[str]:
+        """Item 11 (the full check): the IMU's files re-derived from the spec
+        (render.dataset_format.imu_files, what the writer wrote) against the folder's, byte for
+        byte; one line per file that differs, at its first differing line and column. A file
+        that is missing or unreadable is the checksum's line, not this one's."""
+        if self.spec is None or self.spec.imu is None:
+            return []
+        try:
+            derived, _ = imu_files(self.spec)
+        except Exception as err:  # the spec's IMU cannot be simulated
+            return [f"{DATASET_JSON}: imu: its files cannot be re-derived from the spec "
+                    f"({one_line(err)})"]
+        lines = []
+        for name, data in derived.items():
+            path = root / name
+            try:
+                found = read_capped(path, len(data) + IMU_FILE_SLACK)
+            except (OSError, UnreadableFileError):
+                if path.is_file() and not path.is_symlink():  # larger than the cap
+                    lines.append(f"{name}: is not the IMU the spec makes "
+                                 f"(render.dataset_format.imu_files): more than "
+                                 f"{len(data) + IMU_FILE_SLACK} bytes, the spec's IMU makes "
+                                 f"{len(data)}")
+                continue  # missing or not a file: the checksum's line says so
+            if found != data:
+                where = _first_line_difference(name, found, data)
+                lines.append(f"{name}: is not the IMU the spec makes "
+                             f"(render.dataset_format.imu_files): {where}")
+        return lines
 
     def _reference_frames(self, n_frames: int) -> None:
 
@@ -431,6 +520,15 @@ class FullCheck:
         for key, expected in poses:
             self._close(frame.raw.get(key), expected, f"{where}.{key}", POSE_ATOL,
                         "the spec's pose")
+        if self.motion is not None:  # a spline sequence's velocities (item 10)
+            motion = self.motion.get(ref.timestamp_ns)
+            for key in ("v_world_rig", "omega_rig"):
+                if motion is not None:
+                    self._close(frame.raw.get(key), np.array(motion[key]), f"{where}.{key}",
+                                MOTION_ATOL, "the spec's spline")
+                elif key in frame.raw:
+                    problems.append(f"{where}.{key}: only the frames of a spline sequence "
+                                    "(views.interpolation = 'bspline') carry one")
         targets = frame.raw.get("targets")
         if not isinstance(targets, list) or len(targets) != len(ref.targets):
             problems.append(f"{where}.targets: must list the spec's {len(ref.targets)} "
@@ -597,6 +695,40 @@ class FullCheck:
         if error > RESPONSE_TOL_LEVELS:
             self.problems.append(f"{name}: is not the camera response of {exr}'s R, G, B "
                                  f"(off by up to {error} levels of 255)")
+
+
+def imu_span(spec: Any) -> dict[str, int]:
+    """The ``imu`` record's span (``samples``, ``first_ns``, ``last_ns``) without simulating
+    the IMU: render.imu.sample_times at the duration render.dataset_format.imu_samples
+    passes (the sequence's first frame to its last), so the records' check stays cheap."""
+    from omnisynth.render.imu import sample_times
+
+    stamps = spec.views.timestamps_ns
+    t = sample_times(spec.views.spline, spec.imu.rate_hz, (stamps[-1] - stamps[0]) / 1e9)
+    return {"samples": len(t), "first_ns": int(t[0]), "last_ns": int(t[-1])}
+
+
+def _first_line_difference(name: str, found: bytes, expected: bytes) -> str:
+    """Where ``found`` (an IMU CSV file) first differs from ``expected``: its line (1-based),
+    the sample's timestamp and the column's header name, the value found and the expected."""
+    mine, theirs = found.splitlines(), expected.splitlines()
+    k = next((i for i, (a, b) in enumerate(zip(mine, theirs, strict=False)) if a != b),
+             min(len(mine), len(theirs)))
+    if len(mine) == len(theirs) == k:
+        return "the same lines with other line endings (the writer's: one '\\n' after each)"
+    if k >= len(mine) or k >= len(theirs):
+        return f"{len(mine)} lines, the spec's IMU has {len(theirs)}"
+    if k == 0:
+        return f"line 1 (the header): {shown(mine[0].decode(errors='replace'))}"
+    header = (IMU_DATA_HEADER if name == IMU_FILES[0] else IMU_TRUTH_HEADER).split(",")
+    a = mine[k].decode(errors="replace").split(",")
+    b = theirs[k].decode(errors="replace").split(",")
+    j = next((i for i, (x, y) in enumerate(zip(a, b, strict=False))
+              if x != y), min(len(a), len(b)))
+    if j >= len(a) or j >= len(b):
+        return f"line {k + 1}: {len(a)} columns, the spec's IMU has {len(b)}"
+    return (f"line {k + 1} (t = {b[0]} ns), column {header[j]!r}: {shown(a[j])}, the "
+            f"spec's IMU gives {b[j]}")
 
 
 def _masks(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1005,3 +1005,210 @@ def test_each_rig_camera_is_verified_with_its_own_fixed_pattern(twin_rig_base, t
             assert [p.split(" (")[0] for p in problems] == [
                 "twin/images/0001.png: is not the camera response of twin/exr/0001.exr's R, G, "
                 "B"]
+
+
+# ---------------------------------------------------------------------------------------------
+# the IMU (issue 23): its record, its files and the frames' velocities, as strictly as images
+# ---------------------------------------------------------------------------------------------
+
+MODES = {"quick": {"full": False}, "records": {"full": False, "records": True}, "full": {}}
+"""verify_dataset's three checks: the quick one, the records' (validate's) and the full one."""
+
+
+@pytest.fixture(scope="module")
+def imu_bases(tmp_path_factory, mitsuba_llvm):
+    """tests/render/test_spec_imu.py's 3-frame spline sequence with an IMU (64x48, 1 spp), on
+    one camera and on tests/render/test_spec_cameras.py's two-camera rig."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import parse_spec
+    from tests.render.test_spec_cameras import LEFT, RIGHT
+    from tests.render.test_spec_imu import imu_data
+
+    out = {}
+    for name, data in (("one", imu_data()), ("rig", imu_data(rig=[LEFT, RIGHT]))):
+        out[name] = tmp_path_factory.mktemp(f"imu_{name}") / "ds"
+        write_dataset(parse_spec(data), out[name])
+    return out
+
+
+@pytest.fixture
+def imu_ds(imu_bases, tmp_path):
+    """A private copy of the one-camera IMU dataset."""
+    out = tmp_path / "imu"
+    shutil.copytree(imu_bases["one"], out)
+    return out
+
+
+def _all_modes(root):
+    return {mode: verify_dataset(root, **kwargs) for mode, kwargs in MODES.items()}
+
+
+@pytest.mark.parametrize("name", ["one", "rig"])
+def test_a_fresh_imu_dataset_passes_every_check(imu_bases, name):
+    root = imu_bases[name]
+    raw = json.loads((root / "dataset.json").read_text())
+    assert sorted(raw["imu"]["sha256"]) == ["imu0/data.csv", "imu0/truth.csv"]
+    assert all(raw["files"][n] == d for n, d in raw["imu"]["sha256"].items())
+    assert all("v_world_rig" in f and "omega_rig" in f for f in raw["frames"])
+    assert ("rig" in raw) == (name == "rig")
+    assert _all_modes(root) == {"quick": [], "records": [], "full": []}
+    verify_inputs(root)
+
+
+def _edit_sample(root, name="imu0/data.csv", line=5, column=3, delta=1e-3):
+    """Add ``delta`` to one value of an IMU file and record the file's new sha256 in files and
+    in imu.sha256 (so only the re-derivation from the spec can catch it); the expected line."""
+    path = root / name
+    lines = path.read_text().split("\n")
+    header = lines[0].split(",")
+    values = lines[line].split(",")
+    values[column] = repr(float(values[column]) + delta)
+    lines[line] = ",".join(values)
+    path.write_text("\n".join(lines))
+    digest = sha256_file(path)
+    _edit(root, lambda raw: (raw["files"].__setitem__(name, digest),
+                             raw["imu"]["sha256"].__setitem__(name, digest)))
+    return (f"{name}: is not the IMU the spec makes (render.dataset_format.imu_files): line "
+            f"{line + 1} (t = {values[0]} ns), column {header[column]!r}: {values[column]!r}")
+
+
+@pytest.mark.parametrize(("name", "column"), [("imu0/data.csv", 3), ("imu0/truth.csv", 9)])
+def test_an_edited_imu_sample_with_its_checksums_updated_fails_the_full_check(imu_ds, name,
+                                                                             column):
+    expected = _edit_sample(imu_ds, name, column=column)
+    problems = _all_modes(imu_ds)
+    assert problems["quick"] == [] and problems["records"] == []  # the checksums agree
+    assert len(problems["full"]) == 1 and problems["full"][0].startswith(expected), problems
+
+
+def test_an_imu_file_of_fewer_samples_names_the_line_counts(imu_ds):
+    path = imu_ds / "imu0/data.csv"
+    path.write_bytes(b"".join(path.read_bytes().splitlines(keepends=True)[:-1]))
+    _relist(imu_ds, "imu0/data.csv")
+    _edit(imu_ds, lambda raw: raw["imu"]["sha256"].__setitem__("imu0/data.csv",
+                                                              raw["files"]["imu0/data.csv"]))
+    samples = json.loads((imu_ds / "dataset.json").read_text())["imu"]["samples"]
+    assert verify_dataset(imu_ds) == [
+        f"imu0/data.csv: is not the IMU the spec makes (render.dataset_format.imu_files): "
+        f"{samples} lines, the spec's IMU has {samples + 1}"]
+
+
+def test_an_imu_file_grown_past_the_read_cap_is_one_line(imu_ds):
+    from omnisynth.validate.dataset.verify_full import IMU_FILE_SLACK
+
+    path = imu_ds / "imu0/truth.csv"
+    size = path.stat().st_size
+    with open(path, "ab") as fh:
+        fh.write(b"0," * IMU_FILE_SLACK)
+    _relist(imu_ds, "imu0/truth.csv")
+    _edit(imu_ds, lambda raw: raw["imu"]["sha256"].__setitem__("imu0/truth.csv",
+                                                              raw["files"]["imu0/truth.csv"]))
+    assert verify_dataset(imu_ds) == [
+        f"imu0/truth.csv: is not the IMU the spec makes (render.dataset_format.imu_files): more "
+        f"than {size + IMU_FILE_SLACK} bytes, the spec's IMU makes {size}"]
+
+
+def _set_noise(raw):
+    noise = raw["imu"]["noise"]
+    noise["gyroscope_random_walk"] *= 1 + 1e-9  # below POSE_ATOL in absolute terms: exact
+    return repr(noise["gyroscope_random_walk"])
+
+
+IMU_EDITS = [  # (id, change of dataset.json, the line of records and full, quick: "same" or None)
+    ("rate", lambda raw: raw["imu"].__setitem__("rate_hz", 100.0),
+     "dataset.json: imu.rate_hz: 100.0, unlike the spec's [imu]", None),
+    ("noise", _set_noise, "dataset.json: imu.noise.gyroscope_random_walk: ", None),
+    ("T_rig_imu", lambda raw: raw["imu"]["T_rig_imu"][1].__setitem__(3, -0.021),
+     "dataset.json: imu.T_rig_imu[1][3]: -0.021, unlike the spec's [imu]", None),
+    ("seed", lambda raw: raw["imu"].__setitem__("seed", raw["imu"]["seed"] + 1),
+     "dataset.json: imu.seed: ", None),
+    ("gravity", lambda raw: raw["imu"]["gravity"].__setitem__(1, 9.81),
+     "dataset.json: imu.gravity[1]: 9.81, unlike the spec's [imu]", None),
+    ("bias", lambda raw: raw["imu"]["accel_bias0"].__setitem__(2, 0.0),
+     "dataset.json: imu.accel_bias0[2]: 0.0, unlike the spec's [imu]", None),
+    ("span", lambda raw: raw["imu"].__setitem__("samples", raw["imu"]["samples"] - 1),
+     "dataset.json: imu.samples: ", None),
+    ("knots", lambda raw: raw["imu"]["spline"].__setitem__("knot_ns", 40000000),
+     "dataset.json: imu.spline.knot_ns: 40000000, unlike the spec's [imu]", None),
+    ("record-removed", lambda raw: raw.pop("imu"),
+     "dataset.json: imu: missing, but the spec has [imu]", "same"),
+    ("not-an-object", lambda raw: raw.__setitem__("imu", []),
+     "dataset.json: imu: must be an object, got a list", "same"),
+    ("digest-unlike-files", lambda raw: raw["imu"]["sha256"].__setitem__("imu0/truth.csv",
+                                                                         "0" * 64),
+     "dataset.json: imu.sha256['imu0/truth.csv']: '0000", "same"),
+    ("digest-missing", lambda raw: raw["imu"]["sha256"].pop("imu0/truth.csv"),
+     "dataset.json: imu.sha256: must name exactly imu0/data.csv, imu0/truth.csv", "same"),
+    ("file-unlisted", lambda raw: raw["files"].pop("imu0/truth.csv"),
+     "dataset.json: imu.sha256['imu0/truth.csv']: imu0/truth.csv is not listed in files",
+     "same"),
+    ("velocity", lambda raw: raw["frames"][1]["v_world_rig"].__setitem__(0, 0.5),
+     "dataset.json: frames[1] (0001).v_world_rig: differs from the spec's spline by ", None),
+    ("angular-velocity", lambda raw: raw["frames"][2]["omega_rig"].__setitem__(2, 1.0),
+     "dataset.json: frames[2] (0002).omega_rig: differs from the spec's spline by ", None),
+    ("velocity-missing", lambda raw: raw["frames"][0].pop("v_world_rig"),
+     "dataset.json: frames[0] (0000).v_world_rig: must be a 3 array of finite numbers", None),
+]
+
+
+@pytest.mark.parametrize(("change", "line", "quick"), [e[1:] for e in IMU_EDITS],
+                         ids=[e[0] for e in IMU_EDITS])
+def test_an_edited_imu_record_or_frame_velocity_is_one_line(imu_ds, change, line, quick):
+    _edit(imu_ds, change)
+    problems = _all_modes(imu_ds)
+    for mode in ("records", "full"):
+        assert len(problems[mode]) == 1 and problems[mode][0].startswith(line), (mode, problems)
+    if quick is None:  # a value only the spec can tell: the quick check reads no spec
+        assert problems["quick"] == []
+    else:  # the record's place and its digests: the quick check's, which the others run
+        assert problems["quick"] == problems["records"]
+    with pytest.raises(ValidationError, match="failed verification"):
+        verify_inputs(imu_ds)
+
+
+def test_a_foreign_file_listed_in_the_imu_folder_is_one_line(imu_ds):
+    (imu_ds / "imu0/extra.csv").write_text("1,2,3\n")
+    _relist(imu_ds, "imu0/extra.csv")
+    assert _all_modes(imu_ds) == dict.fromkeys(MODES, [
+        "dataset.json: files: 'imu0/extra.csv' is not one of the IMU's files (imu0/data.csv, "
+        "imu0/truth.csv)"])
+
+
+def test_a_missing_imu_file_is_one_line(imu_ds):
+    (imu_ds / "imu0/truth.csv").unlink()
+    assert _all_modes(imu_ds) == dict.fromkeys(MODES, [
+        "imu0/truth.csv: missing (dataset.json lists it)"])
+
+
+def test_a_spurious_imu_record_or_velocity_is_one_line(imu_bases, two_frames):
+    """two_frames' spec has no [imu] and no spline: an IMU record copied from another dataset
+    is one line in every check, a frame's velocity one line in the records' checks."""
+    imu = json.loads((imu_bases["one"] / "dataset.json").read_text())["imu"]
+    _edit(two_frames, lambda raw: raw.__setitem__("imu", imu))
+    assert _all_modes(two_frames) == dict.fromkeys(MODES, [
+        "dataset.json: imu: the spec has no [imu], so the dataset has no IMU record"])
+    _edit(two_frames, lambda raw: (raw.pop("imu"), raw["frames"][1].__setitem__(
+        "omega_rig", [0.0, 0.0, 0.0])))
+    assert _all_modes(two_frames) == {"quick": [], **dict.fromkeys(("records", "full"), [
+        "dataset.json: frames[1] (0001).omega_rig: only the frames of a spline sequence "
+        "(views.interpolation = 'bspline') carry one"])}
+
+
+def test_imu_files_listed_without_an_imu_are_one_line(imu_bases, two_frames):
+    for name in ("imu0/data.csv", "imu0/truth.csv"):
+        (two_frames / name).parent.mkdir(exist_ok=True)
+        shutil.copy(imu_bases["one"] / name, two_frames / name)
+    _relist(two_frames, "imu0/data.csv", "imu0/truth.csv")
+    assert _all_modes(two_frames) == dict.fromkeys(MODES, [
+        "dataset.json: files: imu0/data.csv, imu0/truth.csv listed, but the spec has no [imu] "
+        "(the dataset has no IMU)"])
+
+
+def test_a_rig_imu_datasets_velocity_is_checked_for_every_camera(imu_bases, tmp_path):
+    root = tmp_path / "rig"
+    shutil.copytree(imu_bases["rig"], root)
+    def change(raw):
+        raw["frames"][3]["v_world_rig"][0] += 1e-6
+    _edit(root, change)
+    assert [p.split(" by ")[0] for p in verify_dataset(root, full=False, records=True)] == [
+        "dataset.json: frames[3] (right/0001).v_world_rig: differs from the spec's spline"]

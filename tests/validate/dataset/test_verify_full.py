@@ -98,3 +98,16 @@ def test_the_camera_record_must_be_the_first_rig_cameras():
     _rig_cameras(raw, problems)
     assert len(problems) == 1 and problems[0].startswith("dataset.json: camera.")
     assert problems[0].endswith("unlike rig.cameras[0].camera (the first camera's record)")
+
+
+@pytest.mark.parametrize("rate", [200.0, 333.3, 7.0])
+def test_the_records_imu_span_is_the_writers_without_simulating(rate):
+    """imu_span (render.imu.sample_times at imu_samples' duration) gives the span imu_files
+    gives, also at rates whose period is not a whole number of ns."""
+    from omnisynth.render.dataset_format import imu_files
+    from omnisynth.render.spec import parse_spec
+    from omnisynth.validate.dataset.verify_full import imu_span
+    from tests.render.test_spec_imu import imu_data
+
+    spec = parse_spec(imu_data({"rate_hz": rate}, frames=4))
+    assert imu_span(spec) == imu_files(spec)[1]
