@@ -91,6 +91,8 @@ def camera_from_record(record: Any) -> CameraModelBase:
     """A dataset.json camera record -> its registry camera: the unified model from its OpenCV
     form (K, D, xi: what validate has always read), any other from ``model`` and
     ``parameters`` (KeyError, TypeError, CameraParameterError on a malformed record)."""
+    if not isinstance(record, dict):
+        raise TypeError(f"camera: expected an object, got {type(record).__name__}")
     model = record.get("model", UnifiedCamera.MODEL)
     if model == UnifiedCamera.MODEL and "K" in record:
         return UnifiedCamera.from_opencv(record["K"], record["D"], record["xi"],
@@ -107,7 +109,11 @@ def rig_members(raw: dict) -> tuple[RigMember, ...] | None:
     if rig is None:
         return None
     members = []
+    if not isinstance(rig, dict) or not isinstance(rig.get("cameras"), list):
+        raise TypeError("rig: expected an object with a list of cameras")
     for k, entry in enumerate(rig["cameras"]):
+        if not isinstance(entry, dict):
+            raise TypeError(f"rig.cameras[{k}]: expected an object")
         name = entry["name"]
         if not isinstance(name, str) or not safe_name(name) or "/" in name:
             raise ValueError(f"rig.cameras[{k}].name: not a folder name, got {shown(name)}")

@@ -153,3 +153,22 @@ def test_the_checks_name_the_field():
     assert dataset_file(root, "images/a.png", "x") == root / "images" / "a.png"
     with pytest.raises(ValidationError, match=r"^/data/ds/dataset.json: frames\[2\]\.exr: "):
         dataset_file(root, "../a.exr", "frames[2].exr")
+
+
+@pytest.mark.parametrize(("change", "field"), [
+    (lambda raw: raw.update(camera=1), "camera: expected an object"),
+    (lambda raw: raw.update(rig=5), "rig: expected an object"),
+    (lambda raw: raw.update(rig={"cameras": [7]}), r"rig.cameras\[0\]: expected an object"),
+    (lambda raw: raw.update(rig={"cameras": [{"name": "../up", "T_rig_cam": np.eye(4).tolist(),
+                                              "camera": raw["camera"]}]}),
+     r"rig.cameras\[0\].name: not a folder name"),
+    (lambda raw: raw.update(camera={**raw["camera"], "model": "fisheye9"}),
+     "camera.model: unknown 'fisheye9'"),
+])
+def test_a_malformed_camera_or_rig_record_is_one_line(tmp_path, change, field):
+    """A camera or rig entry of the wrong shape is one ValidationError naming the field, never
+    an AttributeError (a non-object camera record raised one before)."""
+    write_tiny_dataset(tmp_path / "ds")
+    rewrite(tmp_path / "ds", change)
+    with pytest.raises(ValidationError, match=field):
+        load_dataset(tmp_path / "ds")
