@@ -125,24 +125,37 @@ def _velocity(frame: dict) -> list[float]:
     return [float(x) for x in v] if v.shape == (3,) and np.isfinite(v).all() else [0.0] * 3
 
 
+def yaml_float(value: float) -> str:
+    """A float as YAML 1.1 reads it back as that float, with all its digits: ``repr`` (the
+    shortest exact decimal), with ``.0`` put in a mantissa that has no point (``1e-05`` is a
+    string to YAML 1.1's float rule, PyYAML's default, and ``1.0e-05`` the float)."""
+    text = repr(float(value))
+    mantissa, e, exponent = text.partition("e")
+    if e and "." not in mantissa:
+        return f"{mantissa}.0e{exponent}"
+    return text
+
+
 def sensor_yaml(dataset: Dataset, rate_hz: float, T_BS: np.ndarray | None = None) -> str:
     """cam0/sensor.yaml in EuRoC's fields, with the camera in Kalibr's omni form; ``T_BS``
     (the camera in the body frame) is the identity unless given (the IMU's T_imu_cam)."""
     cam = dataset.camera
     identity = (", ".join(f"{v:.1f}" for v in np.eye(4).ravel()) if T_BS is None else
-                ", ".join(repr(float(v)) for v in np.asarray(T_BS).ravel()))
+                ", ".join(yaml_float(v) for v in np.asarray(T_BS).ravel()))
+    xi, fu, fv, u0, v0, k1, k2, p1, p2 = (yaml_float(getattr(cam, n)) for n in (
+        "xi", "fu", "fv", "u0", "v0", "k1", "k2", "p1", "p2"))
     return (
         "# omnisynth: the dataset's camera (unified model, Kalibr's omni form)\n"
         "sensor_type: camera\n"
         f"comment: omnisynth dataset {dataset.name}\n"
         "T_BS:\n  cols: 4\n  rows: 4\n"
         f"  data: [{identity}]\n"
-        f"rate_hz: {rate_hz!r}\n"
+        f"rate_hz: {yaml_float(rate_hz)}\n"
         f"resolution: [{cam.width}, {cam.height}]\n"
         "camera_model: omni\n"
-        f"intrinsics: [{cam.xi!r}, {cam.fu!r}, {cam.fv!r}, {cam.u0!r}, {cam.v0!r}]\n"
+        f"intrinsics: [{xi}, {fu}, {fv}, {u0}, {v0}]\n"
         "distortion_model: radial-tangential\n"
-        f"distortion_coefficients: [{cam.k1!r}, {cam.k2!r}, {cam.p1!r}, {cam.p2!r}]\n")
+        f"distortion_coefficients: [{k1}, {k2}, {p1}, {p2}]\n")
 
 
 def export(dataset: Dataset, out: Path, clock: Clock, named: Path | None = None) -> dict:

@@ -175,3 +175,22 @@ def test_frames_of_one_rig_pose_must_agree(rig_dataset, tmp_path):
         (root / "dataset.json").write_text(json.dumps(raw))
         with pytest.raises(ValidationError, match=re.escape(said)):
             euroc.rig_poses(load_dataset(root))
+
+
+def test_sensor_yaml_numbers_are_floats_to_yaml_1_1():
+    """PyYAML (YAML 1.1) reads ``1e-05`` as a string: every number of a one-camera sensor.yaml
+    is written so that it reads back as the same float (``1.0e-05``), all digits kept."""
+    from types import SimpleNamespace
+
+    import yaml
+
+    from omnisynth.exports.euroc import sensor_yaml
+    from omnisynth.render.cameras import UnifiedCamera
+
+    camera = UnifiedCamera(width=64, height=48, fu=87.0, fv=86.5, u0=31.5, v0=23.5, xi=2.9,
+                           k1=-1e-05, k2=3e-07, p1=1e-300, p2=0.0)
+    text = sensor_yaml(SimpleNamespace(camera=camera, name="tiny"), 20.0)
+    data = yaml.safe_load(text)
+    assert data["distortion_coefficients"] == [-1e-05, 3e-07, 1e-300, 0.0]
+    assert all(isinstance(v, float) for v in data["distortion_coefficients"] + data["intrinsics"])
+    assert data["intrinsics"] == [2.9, 87.0, 86.5, 31.5, 23.5] and data["rate_hz"] == 20.0
