@@ -66,6 +66,13 @@ iterative undistortion does not converge to its residual tolerance) get weight 0
 ``maxt = 0``: zero radiance, no hit, AOVs 0. Rays start at the projection centre (no near
 clip), so the ``depth`` AOV is the Euclidean distance to the centre.
 
+**Lens** (render/lens.py, render/lens_sensor.py; entries ``lens_*``: lens.lens_properties,
+none by default, when the kernel is the one it always was): the film position is jittered by
+the PSF's Gaussian of sigma(theta) px before the lift, the ray starts on the thin lens's pupil
+disc (radius R perpendicular to the chief ray, aiming at the chief ray's point at distance F;
+the aperture sample is drawn only for R > 0) and its weight is the vignetting V(theta) of the
+chief ray. Within :meth:`chief_rays` (the geometry pass) the rays are the pinhole's.
+
 **Time** (rolling shutter, motion blur, a time offset: render/spec_cameras.py). By default the
 sensor is at ``to_world`` for every ray (the kernel is the one it always was). After
 :meth:`set_pose_table` (render/scene.py: PoseTable, one a frame, from the trajectory's spline)
@@ -87,7 +94,9 @@ a distortion term set on the ``omnidir`` model switches its undistortion on).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+from collections.abc import Iterator
 from typing import Any
 
 import drjit as dr
@@ -95,6 +104,8 @@ import mitsuba as mi
 
 from omnisynth.render.cameras import MODELS, CameraModelBase, CameraParameterError
 from omnisynth.render.cameras.base import ArrayOps
+from omnisynth.render.lens import Lens, lens_from_properties, lens_properties
+from omnisynth.render.lens_sensor import SensorLens
 
 PLUGIN_NAME = "omnidir"
 DEFAULT_MODEL = "omnidir"
@@ -105,12 +116,14 @@ _ALL_PARAMETERS = frozenset(n for cls in MODELS.values() for n in cls.PARAMETER_
 _OMNIDIR_DISTORTION = ("k1", "k2", "p1", "p2")
 
 
-def plugin_properties(camera: CameraModelBase) -> dict[str, Any]:
+def plugin_properties(camera: CameraModelBase, lens: Lens | None = None) -> dict[str, Any]:
     """The plugin's dictionary entries for ``camera`` (any registry model): ``type``,
-    ``model`` and every parameter by its registry name, as a float. The caller adds ``film``
+    ``model`` and every parameter by its registry name, as a float, and ``lens``'s entries
+    (render/lens.py: lens_properties; none for the default lens). The caller adds ``film``
     (``camera.width`` x ``camera.height``), ``to_world`` and ``sampler``."""
     return {"type": PLUGIN_NAME, "model": camera.MODEL,
-            **{name: float(getattr(camera, name)) for name in camera.PARAMETER_NAMES}}
+            **{name: float(getattr(camera, name)) for name in camera.PARAMETER_NAMES},
+            **(lens_properties(lens) if lens is not None else {})}
 
 
 def principal_point_names(cls: type[CameraModelBase]) -> tuple[str, str]:
@@ -174,7 +187,10 @@ class _OmnidirMethods:
         self._cls = type(camera)
         self._params = {n: _opaque(getattr(camera, n)) for n in camera.PARAMETER_NAMES}
         self._set_constants(camera)
-        self.m_needs_sample_3 = False
+        lens = lens_from_properties(props)
+        self._lens = None if lens.trivial else SensorLens(lens, _DRJIT_OPS, _opaque)
+        self.m_needs_sample_3 = lens.has_aperture  # the aperture sample: only for R > 0
+        self._chief = False
         self._table: dict[str, Any] | None = None
 
     def _set_constants(self, camera: CameraModelBase) -> None:
@@ -217,6 +233,16 @@ class _OmnidirMethods:
         q = dr.normalize(dr.fma(q1 - q0, w, q0))
         return dr.fma(p1 - p0, w, p0), q
 
+    @contextlib.contextmanager
+    def chief_rays(self) -> Iterator[Any]:
+        """Within it, rays traced are the pinhole chief rays (no PSF, aperture or vignetting:
+        **Lens**); the geometry pass (render/geometry_pass.py) traces in it."""
+        before, self._chief = self._chief, True
+        try:
+            yield self
+        finally:
+            self._chief = before
+
     # -- the projection -------------------------------------------------------------------
 
     def lift_pixel(self, u: mi.Float, v: mi.Float) -> tuple[mi.Vector3f, mi.Bool]:
@@ -233,26 +259,42 @@ class _OmnidirMethods:
         crop_offset = mi.ScalarVector2f(film.crop_offset())
         u = position_sample.x * crop_size.x + crop_offset.x - 0.5
         v = position_sample.y * crop_size.y + crop_offset.y - 0.5
+        lens = None if self._chief else self._lens  # **Lens**: PSF, thin lens, vignetting
+        if lens is not None:
+            u, v = lens.jitter(self.lift_pixel, u, v, position_sample)
         d_cv, valid = self.lift_pixel(u, v)
         valid &= active
+        offset = importance = None
+        if lens is not None:
+            d_cv, offset, importance = lens.ray(d_cv, aperture_sample)
         if self._table is not None:
             row = dr.clip(dr.floor(position_sample.y * crop_size.y + crop_offset.y), 0,
                           film.size().y - 1)
             origin, rotation = self._table_pose(row, time)
+            if offset is not None:
+                origin = origin + _rotate(rotation, offset)
             direction = dr.normalize(_rotate(rotation, d_cv))
-            return self._ray(origin, direction, time, wavelength_sample, valid)
+            return self._ray(origin, direction, time, wavelength_sample, valid, importance)
         # OpenCV frame (x right, y down) -> Mitsuba look_at frame (x left, y up)
         d_local = mi.Vector3f(-d_cv.x, -d_cv.y, d_cv.z)
         to_world = self.world_transform()
         wavelengths, weight = _sample_wavelengths(wavelength_sample, valid)
         origin = mi.Point3f(to_world.translation())
+        if offset is not None:  # the pupil point, OpenCV -> look_at frame -> world
+            origin = origin + to_world @ mi.Vector3f(-offset.x, -offset.y, offset.z)
         direction = dr.normalize(to_world @ d_local)
+        if importance is not None:
+            weight = weight * importance
         return self._finish_ray(origin, direction, time, wavelengths, weight, valid)
 
     def _ray(self, origin: mi.Point3f, direction: mi.Vector3f, time: mi.Float,
-             wavelength_sample: mi.Float, valid: mi.Bool) -> tuple[mi.Ray3f, mi.Spectrum]:
-        """The ray and its weight from an origin and a unit direction (world)."""
+             wavelength_sample: mi.Float, valid: mi.Bool, importance: Any = None
+             ) -> tuple[mi.Ray3f, mi.Spectrum]:
+        """The ray and its weight (times ``importance``, the vignetting, where given) from an
+        origin and a unit direction (world)."""
         wavelengths, weight = _sample_wavelengths(wavelength_sample, valid)
+        if importance is not None:
+            weight = weight * importance
         return self._finish_ray(origin, direction, time, wavelengths, weight, valid)
 
     @staticmethod

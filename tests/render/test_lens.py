@@ -184,3 +184,123 @@ def test_bad_properties_are_one_line():
         lens_from_properties({"lens_vignetting": "cos3"})
     with pytest.raises(ValueError, match="lens_focus_distance"):
         lens_from_properties({"lens_aperture_radius": 0.01})
+
+
+# -- rendered through the omnidir sensor ----------------------------------------------------------
+
+def _sensor(mi, camera, lens, spp, sampler="independent"):
+    from omnisynth.render.poses import mitsuba_to_world
+    from omnisynth.render.scene import film_dict
+    from omnisynth.render.sensor import plugin_properties
+
+    d = plugin_properties(camera, lens)
+    d.update({"to_world": mi.ScalarTransform4f(mitsuba_to_world(np.eye(4)).tolist()),
+              "film": film_dict(camera), "sampler": {"type": sampler, "sample_count": spp}})
+    return mi.load_dict(d)
+
+
+@pytest.mark.parametrize("lens", [
+    Lens(vignetting="cos4"),
+    Lens(vignetting="polynomial", vignetting_coefficients=(-0.3, 0.05)),
+])
+def test_vignetting_on_a_uniform_white_scene_is_its_layer(mitsuba_llvm, lens):
+    """A constant environment of radiance 1 and nothing else: each pixel is the mean of V over
+    its samples, its layer V at the pixel centre. 16 x 16 stratified samples: the mean of a
+    smooth V over the pixel differs from its centre value by about V''/24 (<= 0.1 % here, the
+    96x72 equidistant fisheye of f = 40 px, pixels with V > 0.05), well inside the 1 % bound."""
+    mi = mitsuba_llvm
+    camera = KannalaBrandtCamera(width=96, height=72, fx=40.0, fy=40.0, cx=47.5, cy=35.5)
+    white = mi.load_dict({"type": "scene", "integrator": {"type": "path", "max_depth": 2},
+                          "env": {"type": "constant",
+                                  "radiance": {"type": "rgb", "value": 1.0}}})
+    image = np.array(mi.render(white, sensor=_sensor(mi, camera, lens, 256, "stratified"),
+                               seed=1))
+    layer = vignetting_layer(camera, lens)
+    seen = layer > 0.05
+    assert seen.mean() > 0.5 and layer[seen].min() < 0.6  # the test spans a real fall-off
+    for channel in range(3):
+        assert np.abs(image[..., channel][seen] / layer[seen] - 1).max() < 0.01
+    # no lens: the same scene is 1 everywhere (the weight really comes from the lens)
+    plain = np.array(mi.render(white, sensor=_sensor(mi, camera, Lens(), 4), seed=1))
+    assert np.allclose(plain, 1.0, atol=1e-6)
+
+
+def _edge_scene(mi, depth):
+    """A black half-plane x >= 0 (OpenCV camera frame = world) at z = depth before a constant
+    white environment: a vertical edge through the principal point."""
+    return mi.load_dict({
+        "type": "scene", "integrator": {"type": "path", "max_depth": 2},
+        "env": {"type": "constant"},
+        "wall": {"type": "rectangle",
+                 "to_world": mi.ScalarTransform4f().translate([10, 0, depth]).scale([10, 10, 1]),
+                 "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.0}}}})
+
+
+def _edge_variance(image):
+    """Second central moment (px^2) of the line-spread function: the differences of the edge
+    profile (rows 32-39, the 8 around the axis) across columns, within 14 px of the edge."""
+    profile = image[32:40, :, 0].mean(axis=0)
+    lsf = -np.diff(profile)
+    x = np.arange(len(lsf)) + 0.5
+    lsf = np.where(np.abs(x - 47.5) <= 14, lsf, 0.0)
+    mean = (lsf * x).sum() / lsf.sum()
+    return float(((x - mean) ** 2 * lsf).sum() / lsf.sum())
+
+
+BOX_VARIANCE = 2 / 12
+"""The pixel's own share of the measured variance (px^2): the film integrates each pixel over its
+box and the profile's differences add a second box, 1/12 px^2 each."""
+
+
+@pytest.mark.parametrize("depth, radius, focus", [(1.0, 0.05, 0.5), (2.0, 0.04, 0.7),
+                                                  (1.0, 0.05, 1.0)])
+def test_edge_spread_is_the_circle_of_confusion(mitsuba_llvm, depth, radius, focus):
+    """A sharp edge at depth D on the axis of an equidistant fisheye (f = 60 px: f_local = 60
+    px/rad there) through a thin lens: the edge's line-spread function is a uniform disc's of
+    radius c = R |1/F - 1/D| f_local, whose variance is c^2 / 4, plus the pixel's BOX_VARIANCE;
+    measured c = 2 sqrt(var - BOX_VARIANCE) within 5 % of c (64 samples a pixel: about 1 %
+    noise; a radius for a diameter or a missing f_local would be off by 100 % or more) and
+    under 0.3 px where D = F (in focus)."""
+    mi = mitsuba_llvm
+    camera = KannalaBrandtCamera(width=96, height=72, fx=60.0, fy=60.0, cx=47.5, cy=35.5)
+    lens = Lens(aperture_radius=radius, focus_distance=focus)
+    image = np.array(mi.render(_edge_scene(mi, depth), sensor=_sensor(mi, camera, lens, 64),
+                               seed=2))
+    measured = 2 * math.sqrt(max(_edge_variance(image) - BOX_VARIANCE, 0.0))
+    predicted = blur_angle(radius, focus, depth) * local_scale(camera, np.array([0, 0, 1.0]))
+    if focus == depth:
+        assert predicted == 0 and measured < 0.3
+    else:
+        assert predicted > 2 and abs(measured / predicted - 1) < 0.05
+
+
+def test_psf_sigma_is_the_edge_spread(mitsuba_llvm):
+    """A PSF of sigma 1.5 px (constant): the edge's variance is sigma^2 + BOX_VARIANCE; measured
+    sigma within 5 % (64 samples a pixel)."""
+    mi = mitsuba_llvm
+    camera = KannalaBrandtCamera(width=96, height=72, fx=60.0, fy=60.0, cx=47.5, cy=35.5)
+    image = np.array(mi.render(_edge_scene(mi, 1.0),
+                               sensor=_sensor(mi, camera, Lens(psf_sigma=(1.5,)), 64), seed=3))
+    assert abs(math.sqrt(_edge_variance(image) - BOX_VARIANCE) / 1.5 - 1) < 0.05
+
+
+def test_chief_rays_are_the_pinholes(mitsuba_llvm):
+    """Within the sensor's chief_rays() (the geometry pass) a lens changes no ray: the pixel
+    centres' rays with every effect on equal the pinhole's bit for bit."""
+    import drjit as dr
+
+    mi = mitsuba_llvm
+    camera = _kb4()
+    full = Lens(vignetting="cos4", aperture_radius=0.01, focus_distance=0.5, psf_sigma=(2.0,))
+    film = mi.Point2f(mi.Float([0.1, 0.5, 0.73]), mi.Float([0.2, 0.5, 0.9]))
+    rays = []
+    for lens in (Lens(), full):
+        sensor = _sensor(mi, camera, lens, 1)
+        with sensor.chief_rays():
+            ray, weight = sensor.sample_ray(0.0, 0.0, film, mi.Point2f(0.3, 0.8))
+        dr.eval(ray, weight)
+        rays.append((np.array(ray.o), np.array(ray.d), np.array(weight)))
+        lensed, _ = sensor.sample_ray(0.0, 0.0, film, mi.Point2f(0.3, 0.8))
+        assert (np.array(lensed.o) != rays[0][0]).any() == (lens == full)
+    for a, b in zip(*rays, strict=True):
+        assert np.array_equal(a, b)
