@@ -101,14 +101,22 @@ def _file_poses(file: CameraFile, names: list[str], flag: str) -> dict[str, Any]
 
 def imu_truth(raw: dict[str, Any], members: Any) -> dict[str, Any] | None:
     """The camera-IMU truth of a dataset with an IMU: each camera's T_imu_cam =
-    T_rig_imu^-1 T_rig_cam and its clock offset to the IMU (0: the cameras and the IMU of an
-    omnisynth dataset share one clock); None without an IMU."""
+    T_rig_imu^-1 T_rig_cam and its clock offset to the IMU, the camera's ``timing.time_offset``
+    (t_imu = t_cam + time_offset, Kalibr's timeshift_cam_imu; 0 where the camera has no timing
+    record: one clock); None without an IMU."""
     record = raw.get("imu")
     if not isinstance(record, dict):
         return None
     imu_rig = invert(np.asarray(record["T_rig_imu"], dtype=float))
+    entries = {e.get("name"): e for e in (raw.get("rig") or {}).get("cameras", [])
+               if isinstance(e, dict)}
+
+    def offset(name: str) -> float:
+        timing = (entries.get(name) or raw.get("camera") or {}).get("timing") or {}
+        return float(timing.get("time_offset", 0.0))
+
     return {"T_imu_cam": {m.name: imu_rig @ m.T_rig_cam for m in members},
-            "timeshift_cam_imu_s": {m.name: 0.0 for m in members}}
+            "timeshift_cam_imu_s": {m.name: offset(m.name) for m in members}}
 
 
 def _camera_imu_entry(file: CameraFile, chosen: dict[str, Any], imu: dict[str, Any]
