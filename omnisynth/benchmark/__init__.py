@@ -11,20 +11,24 @@ and renamed into ``out`` only when all of them are complete (``leaderboard.md`` 
 run that fails or is interrupted leaves no leaderboard rather than an older one looking
 current, and a leaderboard.md is always beside its own JSON and plots; the datasets and
 results it was made from stay, and the next run makes it again from them.
+
+A suite with realism axes adds leaderboard.json's ``realism`` (leaderboard.realism), a
+"Realism" section of leaderboard.md and one ``realism_<axis>.png`` per axis.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import time
 from pathlib import Path
 from typing import Any
 
-from omnisynth.benchmark.leaderboard import leaderboard, markdown
+from omnisynth.benchmark.leaderboard import leaderboard, markdown, realism
 from omnisynth.benchmark.plots import figures
 from omnisynth.benchmark.runner import BenchmarkProgress, external_results, run_suite
-from omnisynth.benchmark.suite import Suite, SuiteError, load_suite
+from omnisynth.benchmark.suite import Strength, Suite, SuiteError, load_suite
 from omnisynth.core.reporting import write_json
 
 __all__ = ["BenchmarkProgress", "Suite", "SuiteError", "load_suite", "run_benchmark"]
@@ -32,8 +36,10 @@ __all__ = ["BenchmarkProgress", "Suite", "SuiteError", "load_suite", "run_benchm
 LEADERBOARD = "leaderboard.md"
 LEADERBOARD_FILES = ("leaderboard.json", "projection_difference.png", "success.png",
                      "time.png", "honesty.png", LEADERBOARD)
-"""Every file of a leaderboard, leaderboard.md (what a reader opens) last."""
+"""Every file of a leaderboard, leaderboard.md (what a reader opens) last (and one
+``realism_<axis>.png`` per realism axis)."""
 STAGING = ".leaderboard-staging"
+REALISM_PLOTS = "realism_*.png"
 
 
 def withdraw_leaderboard(out: Path) -> None:
@@ -41,6 +47,9 @@ def withdraw_leaderboard(out: Path) -> None:
     folder an interrupted run left: from here until the new one is complete, none is shown."""
     for name in (LEADERBOARD, *LEADERBOARD_FILES[:-1]):
         path = out / name
+        if path.is_symlink() or path.is_file():
+            path.unlink()
+    for path in sorted(out.glob(REALISM_PLOTS)):
         if path.is_symlink() or path.is_file():
             path.unlink()
     staging = out / STAGING
@@ -56,6 +65,42 @@ def publish_leaderboard(out: Path, staging: Path, names: list[str]) -> None:
     for name in sorted(names, key=lambda n: n == LEADERBOARD):
         os.replace(staging / name, out / name)
     shutil.rmtree(staging, ignore_errors=True)
+
+
+def strength_text(strength: Strength) -> str:
+    """What a realism strength does, in one line: its description, else its overrides and
+    image transform."""
+    if strength.description:
+        return strength.description
+    parts = [f"{table} {json.dumps(value, sort_keys=True)}"
+             for table, value in strength.overrides.items()]
+    if strength.image is not None:
+        if strength.image.blur_sigma_px:
+            parts.append(f"image Gaussian blur sigma {strength.image.blur_sigma_px:g} px "
+                         "(stand-in for defocus)")
+        if strength.image.jpeg_quality is not None:
+            parts.append(f"image JPEG quality {strength.image.jpeg_quality}")
+    return "; ".join(parts)
+
+
+def realism_axes(suite: Suite) -> list[dict[str, Any]]:
+    """The suite's realism axes for the leaderboard: per axis its strengths ("none" first:
+    the scenario's own datasets), each with what it does and its dataset names."""
+    around = suite.scenario(suite.realism.scenario)
+    items = suite.realism_items()
+    axes = []
+    for axis in suite.realism.axes:
+        strengths = [{"name": "none", "what": f"scenario {around.name} as rendered",
+                      "overrides": {}, "image": None,
+                      "datasets": [suite.dataset_name(around, seed) for seed in suite.seeds]}]
+        strengths += [{"name": s.name, "what": strength_text(s),
+                       "overrides": dict(s.overrides),
+                       "image": None if s.image is None else s.image.record(),
+                       "datasets": [i.name for i in items
+                                    if i.axis == axis.name and i.strength.name == s.name]}
+                      for s in axis.strengths]
+        axes.append({"name": axis.name, "strengths": strengths})
+    return axes
 
 
 def run_benchmark(suite: Suite, out: Path, extra: dict[str, Path] | None = None,
@@ -76,6 +121,12 @@ def run_benchmark(suite: Suite, out: Path, extra: dict[str, Path] | None = None,
     board = leaderboard(suite.name, scenarios, [*suite.calibrators, *extra], results)
     board["datasets"] = [{"name": o.name, "status": o.status, "reason": o.reason,
                           "views_observed": o.views_observed} for o in outcomes]
+    board["detector"] = suite.detector
+    if suite.realism is not None:
+        board["realism_scenario"] = suite.realism.scenario
+        board["realism_detectors"] = list(suite.realism.detectors)
+        board["realism"] = realism(realism_axes(suite), board["calibrators"], results,
+                                   {o.name: o.detectors for o in outcomes if o.detectors})
     staging = out / STAGING
     staging.mkdir()
     plots = figures(staging, board)

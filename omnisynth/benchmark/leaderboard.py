@@ -16,6 +16,10 @@ For each (scenario, calibrator), over its seeds (one dataset each):
   and 86.5 %), and the mean predicted sigma over the seen pixels.
 
 Means are over the successful seeds; a figure of no successful seed is None ("-").
+
+The realism table (:func:`realism`, when the suite has realism axes): per axis and strength
+("none": the scenario the axes vary), each detector's found rate and corner error against the
+truth and each calibrator's row as above, so one sees which degrades first.
 """
 
 from __future__ import annotations
@@ -128,6 +132,93 @@ def markdown(board: dict[str, Any], wall_seconds: float | None = None,
     if failures:
         lines += ["## Failures", "",
                   *[f"- **{c}** on {s}: {reason}" for s, c, reason in failures], ""]
+    lines += realism_markdown(board)
     if plots:
         lines += ["Plots: " + ", ".join(f"`{p}`" for p in plots), ""]
     return "\n".join(lines)
+
+
+def _detector_row(summaries: list[dict[str, Any] | None]) -> dict[str, Any]:
+    """One detector over the seeds of a strength: found rate = found views / views (and, for
+    a fiducial target, ids found / ids valid), the corner error (|detected - true|, px) mean
+    of the seeds' means over their found views and the largest of their maxima."""
+    given = [s for s in summaries if s]
+    views = sum(int(s.get("views") or 0) for s in given)
+    found = sum(int(s.get("found") or 0) for s in given)
+    row = {"seeds": len(summaries), "measured": len(given), "views": views, "found": found,
+           "found_rate": found / views if views else None,
+           "error_mean_px": _mean([s.get("error_mean_px") for s in given]),
+           "error_max_px": _max([s.get("error_max_px") for s in given])}
+    valid = sum(int(s.get("ids_valid") or 0) for s in given)
+    if valid:
+        row["corners_found_rate"] = sum(int(s.get("ids_found") or 0) for s in given) / valid
+    return row
+
+
+def realism(axes: list[dict[str, Any]], calibrators: list[str],
+            results: dict[str, dict[str, dict[str, Any]]],
+            detectors: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """leaderboard.json's ``realism``: per axis (``axes``: name and strengths, each with its
+    name and dataset names, "none" first), per strength, each detector's row
+    (:func:`_detector_row`, from ``detectors[dataset]``: a detectors.json entry) and each
+    calibrator's (:func:`aggregate`, from ``results[dataset][calibrator]``)."""
+    out = []
+    for axis in axes:
+        det_rows, cal_rows = [], []
+        names: list[str] = []
+        for strength in axis["strengths"]:
+            entries = [detectors.get(d) or {"status": "failed", "reason": "not run"}
+                       for d in strength["datasets"]]
+            for entry in entries:
+                names += [n for n in (entry.get("detectors") or {}) if n not in names]
+            failures = sorted({str(e.get("reason")) for e in entries if e.get("status") != "ok"})
+            for detector in names:
+                det_rows.append({"strength": strength["name"], "detector": detector,
+                                 **_detector_row([(e.get("detectors") or {}).get(detector)
+                                                  for e in entries]),
+                                 "failures": failures})
+            for calibrator in calibrators:
+                cal = [results.get(d, {}).get(calibrator, {"status": "failed",
+                                                           "reason": "not run"})
+                       for d in strength["datasets"]]
+                cal_rows.append({"strength": strength["name"], "calibrator": calibrator,
+                                 **aggregate(cal)})
+        out.append({"name": axis["name"], "strengths": axis["strengths"],
+                    "detectors": det_rows, "calibrators": cal_rows})
+    return out
+
+
+def realism_markdown(board: dict[str, Any]) -> list[str]:
+    """leaderboard.md's realism section: per axis, the detectors' table and the
+    calibrators' (none when the suite has no axes)."""
+    axes = board.get("realism") or []
+    if not axes:
+        return []
+    lines = ["## Realism", "",
+             f"Each axis changes one effect of scenario `{board['realism_scenario']}` (its "
+             "datasets are every axis's strength `none`), over the same seeds. Detectors: the "
+             "share of views whose board was found, and the corner error |detected - true| "
+             "(px) over the found views: the mean of the seeds' means and the largest "
+             "corner. Calibrators: as in the leaderboard (suite detector "
+             f"`{board.get('detector', '?')}`).", ""]
+    for axis in axes:
+        lines += [f"### {axis['name']}", ""]
+        lines += [f"- `{s['name']}`: {s['what']}" for s in axis["strengths"]] + [""]
+        lines += markdown_table(
+            ["strength", "detector", "found", "corner err mean px", "corner err max px"],
+            [[r["strength"], r["detector"], f"{r['found']}/{r['views']} "
+              f"({_percent(r['found_rate'])} %)", fmt(r["error_mean_px"], 3),
+              fmt(r["error_max_px"], 3)] for r in axis["detectors"]])
+        lines += ["", *markdown_table(
+            ["strength", "calibrator", "success", "proj. diff mean px", "proj. diff max px",
+             "board-aligned seen px", "|xi err|"],
+            [[r["strength"], r["calibrator"], f"{r['succeeded']}/{r['seeds']}",
+              fmt(r["projection_diff_mean_px"], 3), fmt(r["projection_diff_max_px"], 3),
+              fmt(r["board_aligned_seen_mean_px"], 3), fmt(r["xi_error_abs"], 4)]
+             for r in axis["calibrators"]]), ""]
+        failures = sorted({(r["strength"], f) for r in axis["detectors"]
+                           for f in r["failures"]})
+        lines += [f"- detection at {s}: {f}" for s, f in failures]
+        if failures:
+            lines.append("")
+    return lines

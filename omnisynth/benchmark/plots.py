@@ -11,6 +11,11 @@
   unrelated, so no line joins them);
 * ``time.png``: calibration time per scenario and calibrator (s, log scale).
 
+* ``realism_<axis>.png``: per realism axis, against its strengths ("none" first, in the
+  suite's order): each detector's corner error (mean: filled, max: open, px, log scale), its
+  found rate, and each calibrator's board-aligned projection difference over the seen pixels
+  (px, log scale).
+
 Every figure gives a calibrator the same colour (:func:`colours`: its place in the
 leaderboard's calibrator list).
 """
@@ -144,6 +149,59 @@ def honesty_figure(path: Path, board: dict[str, Any]) -> str | None:
     return save_figure(fig, path)
 
 
+def _series(rows: list[dict[str, Any]], who: str, name: str, key: str,
+            strengths: list[str]) -> np.ndarray:
+    """``key`` of the rows of ``who`` = ``name`` by strength (NaN where missing)."""
+    values = np.full(len(strengths), np.nan)
+    for row in rows:
+        if row[who] == name and row.get(key) is not None:
+            values[strengths.index(row["strength"])] = row[key]
+    return values
+
+
+def realism_figure(path: Path, board: dict[str, Any], axis: dict[str, Any]) -> str:
+    """The detectors' corner error and found rate and the calibrators' projection
+    difference against the strengths of one realism axis."""
+    plt = pyplot()
+    strengths = [s["name"] for s in axis["strengths"]]
+    x = np.arange(len(strengths))
+    fig, (err, found, proj) = plt.subplots(1, 3, figsize=(
+        3 * max(4.5, 0.6 * len(strengths) + 2.5), 4.6))
+    detectors = list(dict.fromkeys(r["detector"] for r in axis["detectors"]))
+    cmap = plt.get_cmap("Dark2")
+    for k, name in enumerate(detectors):
+        c = cmap(k % cmap.N)
+        err.plot(x, _series(axis["detectors"], "detector", name, "error_mean_px", strengths),
+                 "o-", color=c, label=f"{name} mean")
+        err.plot(x, _series(axis["detectors"], "detector", name, "error_max_px", strengths),
+                 "o--", color=c, mfc="none", label=f"{name} max")
+        found.plot(x, 100 * _series(axis["detectors"], "detector", name, "found_rate",
+                                    strengths), "o-", color=c, label=name)
+    colour = colours(board)
+    for name in board["calibrators"]:
+        proj.plot(x, _series(axis["calibrators"], "calibrator", name,
+                             "board_aligned_seen_mean_px", strengths), "o-",
+                  color=colour[name], label=name)
+    for ax, values in ((err, [r.get("error_max_px") for r in axis["detectors"]]),
+                       (proj, [r.get("board_aligned_seen_mean_px")
+                               for r in axis["calibrators"]])):
+        if any(v is not None and v > 0 for v in values):
+            ax.set_yscale("log")
+    for ax in (err, found, proj):
+        ax.set_xticks(x, strengths, rotation=30, ha="right")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    err.set_ylabel("corner error |detected - true| (px)")
+    err.set_title("detectors: corner error", fontsize=9)
+    found.set_ylim(0, 104)
+    found.set_ylabel("views found (%)")
+    found.set_title("detectors: found rate", fontsize=9)
+    proj.set_ylabel("projection difference, board-aligned, seen (px)")
+    proj.set_title("calibrators", fontsize=9)
+    fig.suptitle(f"realism axis {axis['name']} (around {board.get('realism_scenario')})")
+    return save_figure(fig, path)
+
+
 def figures(out: Path, board: dict[str, Any]) -> list[str]:
     """Write the module docstring's figures into ``out``; returns their file names."""
     written = [
@@ -154,4 +212,6 @@ def figures(out: Path, board: dict[str, Any]) -> list[str]:
     ]
     if (honest := honesty_figure(out / "honesty.png", board)) is not None:
         written.append(honest)
+    for axis in board.get("realism") or []:
+        written.append(realism_figure(out / f"realism_{axis['name']}.png", board, axis))
     return written

@@ -33,6 +33,19 @@ local run on the same bytes, so its entries are the local run's (times aside). A
 returns another :func:`code_fingerprint` than the driver's stops the run (its results would be
 another code's).
 
+Realism axes (suite.py's ``[realism]``): each (axis, strength, seed) is one more dataset,
+``<scenario>.<axis>-<strength>-seed<N>``. A strength with spec overrides renders its own
+``datasets/<name>/`` like a scenario's; a strength with an image transform reads its source
+dataset's bundle (dataset.json and its PNGs), degrades every PNG (:func:`transform_image`),
+unpacks it in a temporary folder and detects and calibrates there: no folder is kept, and
+the transform is part of every result's inputs (``image``), so its results are keyed apart
+from the untouched images'. For the realism datasets and the scenario they vary, the
+detectors' statistics against the truth (found views, corner error mean and max:
+validate/detection/observe.py's ``DetectorStats.summary``) go to
+``results/<dataset>/detectors.json``, a result file of the same kind (inputs: run key,
+manifest, detectors, image transform, code; key; checksum), computed in this process with
+either executor.
+
 ``extra`` results (``--result NAME=DIR``): calibrations made elsewhere, one file per dataset,
 ``DIR/<dataset>.<ext>`` or the one file in ``DIR/<dataset>/``, in any format
 :mod:`omnisynth.validate.models.camera_files` reads; each becomes a row NAME, judged by the same
@@ -53,14 +66,18 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
 
+import cv2
+import numpy as np
+
 import omnisynth.validate
-from omnisynth.benchmark.suite import Scenario, Suite
+from omnisynth.benchmark.suite import ImageTransform, RealismItem, Scenario, Suite
 from omnisynth.core.files import UnreadableFileError, load_json_capped, read_capped
 from omnisynth.core.reporting import one_line
 from omnisynth.core.version import __version__
 from omnisynth.render.dataset import write_dataset
 from omnisynth.render.dataset_folder import atomic_write_json
 from omnisynth.render.dataset_format import DatasetError
+from omnisynth.render.spec import parse_spec
 from omnisynth.validate.calibrators import registry as backends
 from omnisynth.validate.calibrators.base import CalibrationInput
 from omnisynth.validate.dataset.load import Dataset, load_dataset
@@ -72,6 +89,8 @@ from omnisynth.validate.models.camera_files import read_camera_file
 
 RESULT_FORMAT = 3
 """Version of the result files' layout (part of their key). 3: inputs and a checksum."""
+DETECTORS_FILE = "detectors.json"
+"""The detectors' statistics of a realism dataset (or of the scenario the axes vary)."""
 RESULT_CAP_BYTES = 8 << 20
 """Largest result file read back (an entry is a few KiB; a splined model's some 100 KiB)."""
 BUNDLE_CAP_BYTES = 256 << 20
@@ -100,6 +119,8 @@ class DatasetOutcome:
     reason: str | None = None
     seconds_render: float = 0.0
     views_observed: int | None = None
+    realism: RealismItem | None = None
+    detectors: dict[str, Any] | None = None  # detector -> DetectorStats.summary(), or None
 
 
 @functools.cache
@@ -140,23 +161,87 @@ def manifest_sha256(dataset: Dataset) -> str:
     return canonical_sha256(dataset.raw.get("files"))
 
 
-def result_inputs(dataset: Dataset, calibrator: str, detector: str) -> dict[str, Any]:
-    """What a result is made from (a result of other inputs is stale)."""
+def result_inputs(dataset: Dataset, calibrator: str, detector: str,
+                  image: ImageTransform | None = None) -> dict[str, Any]:
+    """What a result is made from (a result of other inputs is stale); ``image``: the
+    transform its images had before detection (a realism strength's), none for the
+    rendered images."""
+    inputs = {"format": RESULT_FORMAT, "run_key": dataset.raw.get("run_key"),
+              "manifest_sha256": manifest_sha256(dataset), "detector": detector,
+              "calibrator": calibrator_settings(calibrator), "omnisynth": __version__,
+              "code": code_fingerprint()}
+    if image is not None:
+        inputs["image"] = image.record()
+    return inputs
+
+
+def detector_inputs(dataset: Dataset, detectors: tuple[str, ...],
+                    image: ImageTransform | None = None) -> dict[str, Any]:
+    """What a detectors.json is made from (as :func:`result_inputs`, the detectors in place
+    of a calibrator and the suite's detector)."""
     return {"format": RESULT_FORMAT, "run_key": dataset.raw.get("run_key"),
-            "manifest_sha256": manifest_sha256(dataset), "detector": detector,
-            "calibrator": calibrator_settings(calibrator), "omnisynth": __version__,
+            "manifest_sha256": manifest_sha256(dataset), "detectors": list(detectors),
+            "image": None if image is None else image.record(), "omnisynth": __version__,
             "code": code_fingerprint()}
 
 
-def result_record(dataset: Dataset, name: str, calibrator: str, detector: str,
-                  entry: dict[str, Any]) -> dict[str, Any]:
-    """A result file's content: inputs, key, entry and the checksum over the rest."""
-    inputs = result_inputs(dataset, calibrator, detector)
-    record = {"format": RESULT_FORMAT, "dataset": name, "calibrator": calibrator,
+def _record(name: str, what: str, inputs: dict[str, Any], entry: dict[str, Any]
+            ) -> dict[str, Any]:
+    record = {"format": RESULT_FORMAT, "dataset": name, "calibrator": what,
               "inputs": inputs, "key": canonical_sha256(inputs), "entry": entry}
     record = json.loads(json.dumps(record, default=float))  # what the file will hold
     record["checksum"] = canonical_sha256(record)
     return record
+
+
+def result_record(dataset: Dataset, name: str, calibrator: str, detector: str,
+                  entry: dict[str, Any], image: ImageTransform | None = None
+                  ) -> dict[str, Any]:
+    """A result file's content: inputs, key, entry and the checksum over the rest."""
+    return _record(name, calibrator, result_inputs(dataset, calibrator, detector, image),
+                   entry)
+
+
+def transform_image(data: bytes, transform: ImageTransform, where: str) -> bytes:
+    """The PNG ``data`` degraded by ``transform`` (suite.ImageTransform: blur, then a JPEG
+    round trip), as a lossless PNG of the same shape; ValueError naming ``where`` for an
+    image that is not 8-bit."""
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None or image.dtype != np.uint8:
+        raise ValueError(f"{where}: realism image transforms take 8-bit PNGs, got "
+                         f"{'no image' if image is None else image.dtype}")
+    if transform.blur_sigma_px > 0:
+        size = 2 * int(np.ceil(4 * transform.blur_sigma_px)) + 1
+        image = cv2.GaussianBlur(image, (size, size), transform.blur_sigma_px,
+                                 sigmaY=transform.blur_sigma_px,
+                                 borderType=cv2.BORDER_REFLECT_101)
+    if transform.jpeg_quality is not None:
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY,
+                                                transform.jpeg_quality])
+        if not ok:
+            raise ValueError(f"{where}: JPEG encoding failed")
+        image = cv2.imdecode(jpeg, cv2.IMREAD_UNCHANGED)
+    ok, png = cv2.imencode(".png", image)
+    if not ok:
+        raise ValueError(f"{where}: PNG encoding failed")
+    return png.tobytes()
+
+
+def transformed_bundle(dataset: Dataset, transform: ImageTransform) -> dict[str, bytes]:
+    """:func:`dataset_bundle` with every image but dataset.json degraded by ``transform``."""
+    return {name: data if name == "dataset.json" else transform_image(data, transform, name)
+            for name, data in dataset_bundle(dataset).items()}
+
+
+def detector_statistics(dataset: Dataset, detectors: tuple[str, ...]) -> dict[str, Any]:
+    """Each detector's summary against the truth (found, views, error_mean_px,
+    error_max_px; a fiducial target's found_rate, corner errors), as an entry with a
+    status; any exception is a failed entry."""
+    try:
+        _, stats = observe(dataset, "truth", detectors=detectors)
+    except Exception as err:  # the realism table shows the failure, the run goes on
+        return {"status": "failed", "reason": f"detection: {_reason(err)}"}
+    return {"status": "ok", "detectors": {name: s.summary() for name, s in stats.items()}}
 
 
 def cached_entry(path: Path, inputs: dict[str, Any]
@@ -190,12 +275,11 @@ def _reason(err: BaseException) -> str:
     return f"{type(err).__name__}: {one_line(err)}"
 
 
-def _render(suite: Suite, scenario: Scenario, seed: int, folder: Path, executor: object,
+def _render(spec: Any, name: str, folder: Path, executor: object,
             progress: BenchmarkProgress) -> None:
-    """Write (or resume) one dataset; a folder of other settings is a DatasetError saying
-    what to do (render's own message names a flag benchmark does not have)."""
-
-    name = suite.dataset_name(scenario, seed)
+    """Write (or resume) dataset ``name`` of ``spec``; a folder of other settings is a
+    DatasetError saying what to do (render's own message names a flag benchmark does not
+    have)."""
 
     def frame(done: int, total: int, status: str) -> None:
         if progress.frame:
@@ -204,7 +288,7 @@ def _render(suite: Suite, scenario: Scenario, seed: int, folder: Path, executor:
     kwargs = {"executor": executor} if executor is not None else {}
     existed = folder.exists()
     try:
-        write_dataset(suite.spec(scenario, seed), folder, progress=frame, **kwargs)
+        write_dataset(spec, folder, progress=frame, **kwargs)
     except DatasetError as err:
         if existed and str(err).startswith(f"--out {folder}: holds"):
             raise DatasetError(
@@ -310,6 +394,7 @@ class _Job:
     todo: list[str]
     finish: Callable[[_Job, str, dict[str, Any]], None]
     left: set[str] = field(default_factory=set)
+    image: ImageTransform | None = None
 
 
 class _LocalWork:
@@ -411,13 +496,64 @@ def run_suite(suite: Suite, out: Path, executor: object = None,
     return _run_suite(suite, out, executor, progress, _LocalWork())
 
 
+@dataclass(frozen=True)
+class _Planned:
+    """One dataset of the run: a scenario's, or a realism item's."""
+
+    name: str
+    scenario: Scenario
+    seed: int
+    realism: RealismItem | None = None
+
+
+def _plan(suite: Suite) -> list[_Planned]:
+    """The scenarios' datasets, then the realism datasets (whose sources come first)."""
+    plan = [_Planned(suite.dataset_name(s, seed), s, seed)
+            for s in suite.scenarios for seed in suite.seeds]
+    if suite.realism is not None:
+        around = suite.scenario(suite.realism.scenario)
+        plan += [_Planned(item.name, around, item.seed, item)
+                 for item in suite.realism_items()]
+    return plan
+
+
+def _statistics_wanted(suite: Suite) -> set[str]:
+    """The datasets whose detectors' statistics the realism table needs."""
+    if suite.realism is None:
+        return set()
+    around = suite.scenario(suite.realism.scenario)
+    return ({suite.dataset_name(around, seed) for seed in suite.seeds}
+            | {item.name for item in suite.realism_items()})
+
+
+def _detector_stats(suite: Suite, out: Path, name: str, dataset: Dataset,
+                    image: ImageTransform | None, progress: BenchmarkProgress
+                    ) -> dict[str, Any]:
+    """The detectors.json entry of ``name``: reused while its key holds, else computed and
+    written."""
+    path = out / "results" / name / DETECTORS_FILE
+    inputs = detector_inputs(dataset, suite.realism.detectors, image)
+    entry, why = cached_entry(path, inputs)
+    if entry is not None:
+        return entry
+    if why is not None and progress.cache_refused:
+        progress.cache_refused(name, DETECTORS_FILE[:-5], why)
+    if path.is_symlink():
+        path.unlink()
+    entry = detector_statistics(dataset, suite.realism.detectors)
+    atomic_write_json(path, _record(name, DETECTORS_FILE[:-5], inputs, entry))
+    return entry
+
+
 def _run_suite(suite: Suite, out: Path, executor: object, progress: BenchmarkProgress,
                work: _LocalWork | _RayWork
                ) -> tuple[list[DatasetOutcome], dict[str, dict[str, dict[str, Any]]]]:
-    pairs = [(s, seed) for s in suite.scenarios for seed in suite.seeds]
+    plan = _plan(suite)
+    wanted = _statistics_wanted(suite)
     if progress.datasets_total:
-        progress.datasets_total(len(pairs))
+        progress.datasets_total(len(plan))
     outcomes: list[DatasetOutcome] = []
+    by_name: dict[str, DatasetOutcome] = {}
     results: dict[str, dict[str, dict[str, Any]]] = {}
 
     def done(outcome: DatasetOutcome) -> None:
@@ -428,7 +564,8 @@ def _run_suite(suite: Suite, out: Path, executor: object, progress: BenchmarkPro
     def finish(job: _Job, calibrator: str, entry: dict[str, Any]) -> None:
         name = job.outcome.name
         atomic_write_json(out / "results" / name / f"{calibrator}.json",
-                          result_record(job.dataset, name, calibrator, suite.detector, entry))
+                          result_record(job.dataset, name, calibrator, suite.detector, entry,
+                                        job.image))
         results[name][calibrator] = entry
         if progress.calibration_done:
             progress.calibration_done(name, calibrator, entry, False)
@@ -436,48 +573,75 @@ def _run_suite(suite: Suite, out: Path, executor: object, progress: BenchmarkPro
         if not job.left:
             done(job.outcome)
 
+    def fail(outcome: DatasetOutcome, reason: str) -> None:
+        outcome.status, outcome.reason = "failed", reason
+        for calibrator in suite.calibrators:
+            results[outcome.name][calibrator] = {"status": "failed", "reason": reason}
+        done(outcome)
+        work.poll()
+
+    def load(item: _Planned, folder: Path) -> Dataset:
+        """Render (or reuse) the dataset of ``item`` and load it."""
+        realism = item.realism
+        if realism is None:
+            spec = suite.spec(item.scenario, item.seed)
+        elif realism.source == item.name:
+            spec = parse_spec(suite.realism_spec_table(realism))
+        else:
+            source = by_name.get(realism.source)
+            if source is None or source.status != "ok":
+                raise DatasetError(f"its source dataset {realism.source} failed")
+            return load_dataset(source.path)
+        _render(spec, item.name, folder, executor, progress)
+        return load_dataset(folder)
+
     try:
-        for scenario, seed in pairs:
-            name = suite.dataset_name(scenario, seed)
-            folder = out / "datasets" / name
-            outcome = DatasetOutcome(name, scenario, seed, folder, "ok")
+        for item in plan:
+            name = item.name
+            image = item.realism.strength.image if item.realism is not None else None
+            folder = out / "datasets" / (item.realism.source if item.realism else name)
+            outcome = DatasetOutcome(name, item.scenario, item.seed, folder, "ok",
+                                     realism=item.realism)
             outcomes.append(outcome)
+            by_name[name] = outcome
             results[name] = {}
             if progress.dataset_started:
                 progress.dataset_started(name)
             start = time.perf_counter()
             try:
-                _render(suite, scenario, seed, folder, executor, progress)
-                dataset = load_dataset(folder)
+                dataset = load(item, folder)
+                bundle = transformed_bundle(dataset, image) if image is not None else None
             except Exception as err:  # one dataset's failure fails its calibrations, no more
-                outcome.status, outcome.reason = "failed", f"dataset: {_reason(err)}"
-                for calibrator in suite.calibrators:
-                    results[name][calibrator] = {"status": "failed", "reason": outcome.reason}
-                done(outcome)
-                work.poll()
+                fail(outcome, f"dataset: {_reason(err)}")
                 continue
             outcome.seconds_render = time.perf_counter() - start
-            result_dir = out / "results" / name
-            result_dir.mkdir(parents=True, exist_ok=True)
-            todo = []
-            for calibrator in suite.calibrators:
-                path = result_dir / f"{calibrator}.json"
-                inputs = result_inputs(dataset, calibrator, suite.detector)
-                entry, why = cached_entry(path, inputs)
-                if entry is not None:
-                    results[name][calibrator] = entry
-                    if progress.calibration_done:
-                        progress.calibration_done(name, calibrator, entry, True)
-                    continue
-                if why is not None and progress.cache_refused:
-                    progress.cache_refused(name, calibrator, why)
-                if path.is_symlink():
-                    path.unlink()  # never written through; a regular file is replaced whole
-                todo.append(calibrator)
-            if not todo:
-                done(outcome)
-            else:
-                work.submit(_Job(outcome, dataset, todo, finish, set(todo)), suite.detector)
+            with unpacked(bundle) if bundle is not None else contextlib.nullcontext(
+                    dataset) as dataset:
+                result_dir = out / "results" / name
+                result_dir.mkdir(parents=True, exist_ok=True)
+                if name in wanted:
+                    outcome.detectors = _detector_stats(suite, out, name, dataset, image,
+                                                        progress)
+                todo = []
+                for calibrator in suite.calibrators:
+                    path = result_dir / f"{calibrator}.json"
+                    inputs = result_inputs(dataset, calibrator, suite.detector, image)
+                    entry, why = cached_entry(path, inputs)
+                    if entry is not None:
+                        results[name][calibrator] = entry
+                        if progress.calibration_done:
+                            progress.calibration_done(name, calibrator, entry, True)
+                        continue
+                    if why is not None and progress.cache_refused:
+                        progress.cache_refused(name, calibrator, why)
+                    if path.is_symlink():
+                        path.unlink()  # never written through; a regular file is replaced
+                    todo.append(calibrator)
+                if not todo:
+                    done(outcome)
+                else:
+                    work.submit(_Job(outcome, dataset, todo, finish, set(todo), image),
+                                suite.detector)
             work.poll()
         work.drain()
     finally:

@@ -18,7 +18,29 @@ A suite varies one axis at a time around a base case::
     [[scenarios]]                name, and any of the [base] keys to change
     [quick]                      what --quick runs: seeds (default: the first), views (a cap,
                                  default 10), spp (a cap, default 8), scenarios (names,
-                                 default all)
+                                 default all), axes (realism axes' names, default none)
+    [realism]                    optional: realism axes around one scenario (below)
+        scenario                 the scenario they vary (default "base"); its datasets are
+                                 every axis's strength "none"
+        detectors                [NAME, ...] checkerboard detectors whose corner error the
+                                 realism table gives (default: all; a fiducial target's is
+                                 its own detector)
+        [[realism.axes.AXIS]]    one strength of axis AXIS (in order, weakest first):
+            strength             its name (a folder-name part)
+            description          optional
+            response, scene,     spec tables deep-merged into the scenario's spec (a table
+            render               merges key by key, any other value replaces): a dataset
+                                 of its own, rendered and cached like the scenarios'
+            image                a benchmark-side degradation of every PNG before detection
+                                 and calibration (no render of its own: the scenario's
+                                 images): blur_sigma_px (a Gaussian, [0, 20] px) then
+                                 jpeg_quality (cv2.imencode, 1-100); see
+                                 :class:`ImageTransform`
+
+A realism dataset is named ``<scenario>.<axis>-<strength>-seed<N>``. Vignetting and defocus
+plug in as ``response``/``render`` overrides once the sensor has them (see
+scenes/benchmark/default.toml's TODO); until then the ``blur`` axis is the image-side
+stand-in.
 
 Every field is checked on load; an unknown key or a value outside its range raises
 :class:`SuiteError` naming the field (``suite.scenarios[3].views``) and the allowed range.
@@ -68,6 +90,79 @@ class Quick:
     views: int
     spp: int
     scenarios: tuple[str, ...]
+    axes: tuple[str, ...] = ()
+
+
+MAX_BLUR_SIGMA_PX = 20.0
+"""Largest Gaussian blur a strength may ask for (px; beyond it no corner survives)."""
+OVERRIDE_TABLES = ("response", "scene", "render")
+"""The spec tables a realism strength may override."""
+
+
+@dataclass(frozen=True)
+class ImageTransform:
+    """A degradation of a rendered 8-bit PNG before detection (runner.transform_image):
+    a Gaussian blur of ``blur_sigma_px`` (cv2.GaussianBlur, sigma in px, kernel
+    2 ceil(4 sigma) + 1 wide, reflected border; on the encoded values, not linear light: a
+    stand-in for the sensor's defocus, which blurs radiance), then a JPEG round trip at
+    ``jpeg_quality`` (cv2.imencode/imdecode, libjpeg's default 4:2:0 chroma), stored again as
+    a lossless PNG."""
+
+    blur_sigma_px: float = 0.0
+    jpeg_quality: int | None = None
+
+    def record(self) -> dict[str, Any]:
+        """What it is, for result keys and leaderboard.json."""
+        return {"blur_sigma_px": self.blur_sigma_px, "jpeg_quality": self.jpeg_quality}
+
+
+@dataclass(frozen=True)
+class Strength:
+    """One strength of a realism axis: spec overrides (a dataset of its own) and/or an
+    image transform of the scenario's (or its own) images."""
+
+    name: str
+    description: str
+    overrides: Mapping[str, Any]
+    image: ImageTransform | None
+
+
+@dataclass(frozen=True)
+class Axis:
+    name: str
+    strengths: tuple[Strength, ...]
+
+
+@dataclass(frozen=True)
+class Realism:
+    scenario: str
+    detectors: tuple[str, ...]
+    axes: tuple[Axis, ...]
+
+
+@dataclass(frozen=True)
+class RealismItem:
+    """One realism dataset: ``name``, the axis and strength at ``seed``; ``source``, the
+    dataset folder it reads (its own when the strength overrides the spec, else the
+    scenario's)."""
+
+    name: str
+    axis: str
+    strength: Strength
+    seed: int
+    source: str
+
+
+def merged(base: Mapping[str, Any], change: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``change`` deep-merged: a table merges key by key, any other value
+    (arrays included) replaces."""
+    out = copy.deepcopy(dict(base))
+    for key, value in change.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = merged(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
 
 
 @dataclass(frozen=True)
@@ -83,9 +178,11 @@ class Suite:
     scenarios: tuple[Scenario, ...]
     quick: Quick
     source: Mapping[str, Any]
+    realism: Realism | None = None
 
     def quick_suite(self) -> Suite:
-        """The suite --quick runs: the quick seeds and scenarios, views and spp capped."""
+        """The suite --quick runs: the quick seeds and scenarios, views and spp capped, and
+        only the quick realism axes (none by default)."""
         chosen = tuple(Scenario(s.name, s.lens, s.target, min(s.views, self.quick.views),
                                 s.off_axis_deg, s.noise)
                        for s in self.scenarios if s.name in self.quick.scenarios)
@@ -93,9 +190,40 @@ class Suite:
         render = dict(dataset.get("render", {}))
         render["spp"] = min(int(render.get("spp", 32)), self.quick.spp)
         dataset["render"] = render
+        realism = None
+        if self.realism is not None and self.quick.axes:
+            realism = Realism(self.realism.scenario, self.realism.detectors,
+                              tuple(a for a in self.realism.axes if a.name in self.quick.axes))
         return Suite(self.name + "-quick", self.description, self.quick.seeds, self.calibrators,
                      self.detector, dataset, self.lenses, self.targets, chosen, self.quick,
-                     self.source)
+                     self.source, realism)
+
+    def scenario(self, name: str) -> Scenario:
+        """The scenario called ``name``."""
+        return next(s for s in self.scenarios if s.name == name)
+
+    def realism_items(self) -> list[RealismItem]:
+        """Every realism dataset, axis by axis, strength by strength, seed by seed."""
+        if self.realism is None:
+            return []
+        around = self.scenario(self.realism.scenario)
+        items = []
+        for axis in self.realism.axes:
+            for strength in axis.strengths:
+                for seed in self.seeds:
+                    name = f"{around.name}.{axis.name}-{strength.name}-seed{seed}"
+                    source = name if strength.overrides else self.dataset_name(around, seed)
+                    items.append(RealismItem(name, axis.name, strength, seed, source))
+        return items
+
+    def realism_spec_table(self, item: RealismItem) -> dict[str, Any]:
+        """The spec table of a realism dataset with spec overrides: the scenario's at the
+        seed with the strength's tables merged in."""
+        around = self.scenario(self.realism.scenario)
+        table = merged(self.spec_table(around, item.seed), item.strength.overrides)
+        table["name"] = item.name
+        table["description"] += f"; realism axis {item.axis} at {item.strength.name}"
+        return table
 
     def dataset_name(self, scenario: Scenario, seed: int) -> str:
         return f"{scenario.name}-seed{seed}"
@@ -229,7 +357,7 @@ def parse_suite(data: Mapping[str, Any], known_calibrators: list[str]) -> Suite:
                                      "calibrators": list(known_calibrators),
                                      "detector": "classic", "dataset": {}, "base": ...,
                                      "lenses": ..., "targets": ..., "scenarios": ...,
-                                     "quick": {}})
+                                     "quick": {}, "realism": None})
     name = _name(top["name"], "suite.name")
     description = _string(top["description"], "suite.description")
     seeds = _seeds(top["seeds"], "suite.seeds")
@@ -267,9 +395,10 @@ def parse_suite(data: Mapping[str, Any], known_calibrators: list[str]) -> Suite:
     if len(set(names)) != len(names):
         raise SuiteError(f"suite.scenarios: two scenarios are called "
                          f"{max(names, key=names.count)!r}")
-    quick = _quick(top["quick"], seeds, names)
+    realism = _realism(top["realism"], names) if top["realism"] is not None else None
+    quick = _quick(top["quick"], seeds, names, realism)
     suite = Suite(name, description, seeds, calibrators, top["detector"], dataset, lenses,
-                  targets, tuple(scenarios), quick, dict(data))
+                  targets, tuple(scenarios), quick, dict(data), realism)
     for scenario in suite.scenarios:
         for seed in suite.seeds:
             try:
@@ -277,20 +406,104 @@ def parse_suite(data: Mapping[str, Any], known_calibrators: list[str]) -> Suite:
             except SpecError as err:
                 raise SuiteError(f"suite.scenarios[{names.index(scenario.name)}] "
                                  f"({scenario.name}, seed {seed}): {err}") from None
+    datasets = {suite.dataset_name(s, seed) for s in suite.scenarios for seed in suite.seeds}
+    for item in suite.realism_items():
+        where = f"suite.realism.axes.{item.axis} ({item.strength.name}, seed {item.seed})"
+        if item.name in datasets:
+            raise SuiteError(f"{where}: its dataset name {item.name!r} is a scenario's; "
+                             "rename the axis, the strength or the scenario")
+        if item.strength.overrides:
+            try:
+                parse_spec(suite.realism_spec_table(item))
+            except SpecError as err:
+                raise SuiteError(f"{where}: {err}") from None
     return suite
 
 
-def _quick(raw: Any, seeds: tuple[int, ...], names: list[str]) -> Quick:
+def _image_transform(raw: Any, where: str) -> ImageTransform:
+    t = take_table(raw, where, {"blur_sigma_px": 0.0, "jpeg_quality": None})
+    blur = number_field(t["blur_sigma_px"], f"{where}.blur_sigma_px", 0.0, MAX_BLUR_SIGMA_PX)
+    quality = (None if t["jpeg_quality"] is None
+               else integer_field(t["jpeg_quality"], f"{where}.jpeg_quality", 1, 100))
+    if blur == 0.0 and quality is None:
+        raise SuiteError(f"{where}: changes nothing; give blur_sigma_px > 0 or jpeg_quality "
+                         "(1-100)")
+    return ImageTransform(blur, quality)
+
+
+def _strength(raw: Any, where: str) -> Strength:
+    t = take_table(raw, where, {"strength": ..., "description": "", "image": None,
+                                **dict.fromkeys(OVERRIDE_TABLES, None)})
+    name = _name(t["strength"], f"{where}.strength")
+    if name == "none":
+        raise SuiteError(f"{where}.strength: 'none' is the scenario itself (every axis's "
+                         "first row); name a strength that changes something")
+    overrides = {}
+    for key in OVERRIDE_TABLES:
+        if t[key] is not None:
+            if not isinstance(t[key], Mapping) or not t[key]:
+                raise SuiteError(f"{where}.{key}: must be a non-empty table of the spec's "
+                                 f"[{key}] fields")
+            overrides[key] = dict(t[key])
+    image = None if t["image"] is None else _image_transform(t["image"], f"{where}.image")
+    if not overrides and image is None:
+        raise SuiteError(f"{where}: give at least one of {', '.join(OVERRIDE_TABLES)} (spec "
+                         "overrides) or image (a benchmark-side transform)")
+    return Strength(name, _string(t["description"], f"{where}.description"), overrides,
+                    image)
+
+
+def _realism(raw: Any, names: list[str]) -> Realism:
+    t = take_table(raw, "suite.realism", {"scenario": "base",
+                                          "detectors": list(checkerboard_detectors()),
+                                          "axes": ...})
+    if t["scenario"] not in names:
+        raise SuiteError(f"suite.realism.scenario: {t['scenario']!r} is not a scenario; "
+                         f"scenarios: {', '.join(names)}")
+    detectors = tuple(_list(t["detectors"], "suite.realism.detectors"))
+    bad = [d for d in detectors if d not in checkerboard_detectors()]
+    if bad or len(set(detectors)) != len(detectors):
+        raise SuiteError(f"suite.realism.detectors: must be distinct names of "
+                         f"{', '.join(checkerboard_detectors())}, got {list(detectors)!r}")
+    if not isinstance(t["axes"], Mapping) or not t["axes"]:
+        raise SuiteError("suite.realism.axes: must be a non-empty table of "
+                         "[[realism.axes.AXIS]] strengths")
+    axes = []
+    for axis, strengths in t["axes"].items():
+        where = f"suite.realism.axes.{_name(axis, 'suite.realism.axes')}"
+        if not isinstance(strengths, list) or not strengths:
+            raise SuiteError(f"{where}: must be a non-empty array of [[{where[6:]}]] "
+                             "strengths")
+        chosen = tuple(_strength(s, f"{where}[{k}]") for k, s in enumerate(strengths))
+        seen = [s.name for s in chosen]
+        if len(set(seen)) != len(seen):
+            raise SuiteError(f"{where}: two strengths are called "
+                             f"{max(seen, key=seen.count)!r}")
+        axes.append(Axis(axis, chosen))
+    return Realism(t["scenario"], detectors, tuple(axes))
+
+
+def _quick(raw: Any, seeds: tuple[int, ...], names: list[str],
+           realism: Realism | None) -> Quick:
     t = take_table(raw, "suite.quick", {"seeds": [seeds[0]], "views": 10, "spp": 8,
-                                        "scenarios": list(names)})
+                                        "scenarios": list(names), "axes": []})
     chosen = tuple(_list(t["scenarios"], "suite.quick.scenarios"))
     unknown = [s for s in chosen if s not in names]
     if unknown:
         raise SuiteError(f"suite.quick.scenarios: unknown {', '.join(map(repr, unknown))}; "
                          f"scenarios: {', '.join(names)}")
+    axes = t["axes"]
+    known = [a.name for a in realism.axes] if realism is not None else []
+    if not isinstance(axes, list) or any(a not in known for a in axes):
+        raise SuiteError(f"suite.quick.axes: must be an array of realism axes' names "
+                         f"({', '.join(known) or 'the suite has none'}), got {axes!r}")
+    if axes and realism.scenario not in chosen:
+        raise SuiteError(f"suite.quick.axes: the realism scenario {realism.scenario!r} must "
+                         "be one of suite.quick.scenarios (its datasets are the axes' 'none')")
     return Quick(seeds=_seeds(t["seeds"], "suite.quick.seeds"),
                  views=integer_field(t["views"], "suite.quick.views", 3, MAX_VIEWS),
-                 spp=integer_field(t["spp"], "suite.quick.spp", 1, 65536), scenarios=chosen)
+                 spp=integer_field(t["spp"], "suite.quick.spp", 1, 65536), scenarios=chosen,
+                 axes=tuple(axes))
 
 
 def load_suite(path: str | Path, known_calibrators: list[str]) -> Suite:
