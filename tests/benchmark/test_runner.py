@@ -211,3 +211,142 @@ def test_a_ray_address_that_is_not_ray_is_refused_before_out_is_touched(run, cap
     assert err[0].startswith(f"omnisynth: error: --ray-address {address}: nothing answered as "
                              "a Ray cluster within 5 s")
     assert sorted(p.name for p in out.iterdir()) == before  # the leaderboard stays
+
+
+# ---------------------------------------------------------------------------------------------
+# realism axes: one axis of two strengths around the same small suite
+# ---------------------------------------------------------------------------------------------
+
+JPEG_AXIS = {"detectors": ["classic", "sb"], "axes": {"jpeg": [
+    {"strength": "q50", "image": {"jpeg_quality": 50}},
+    {"strength": "q10", "image": {"jpeg_quality": 10}}]}}
+
+
+def realism_suite(realism=None):
+    return small_suite(realism=realism or JPEG_AXIS)
+
+
+@pytest.fixture(scope="module")
+def realism_run(first_run, tmp_path_factory):
+    """The first run's folder with a JPEG axis (q50, q10) added: the base dataset and its
+    result are reused, the axis's two degraded copies detected and calibrated."""
+    out = tmp_path_factory.mktemp("realism") / "out"
+    shutil.copytree(first_run[0], out)
+    reused = []
+    board = run_benchmark(realism_suite(), out, progress=BenchmarkProgress(
+        calibration_done=lambda d, c, entry, again: reused.append((d, again))))
+    return out, board, reused
+
+
+def test_the_realism_table_has_a_row_per_strength_detector_and_calibrator(realism_run):
+    out, board, reused = realism_run
+    assert reused[0] == ("base-seed7", True)  # the base dataset's result, made before
+    (axis,) = board["realism"]
+    assert [s["name"] for s in axis["strengths"]] == ["none", "q50", "q10"]
+    assert [s["datasets"] for s in axis["strengths"]] == [
+        ["base-seed7"], ["base.jpeg-q50-seed7"], ["base.jpeg-q10-seed7"]]
+    assert [(r["strength"], r["detector"]) for r in axis["detectors"]] == [
+        (s, d) for s in ("none", "q50", "q10") for d in ("classic", "sb")]
+    assert [(r["strength"], r["calibrator"]) for r in axis["calibrators"]] == [
+        ("none", "omnisynth"), ("q50", "omnisynth"), ("q10", "omnisynth")]
+    for row in axis["detectors"]:
+        assert row["views"] == 8 and 0 <= row["found"] <= 8 and row["failures"] == []
+    assert all(r["succeeded"] == 1 for r in axis["calibrators"])
+    # the scenario rows are those of the suite without axes
+    assert [(r["scenario"], r["calibrator"]) for r in board["rows"]] == [("base", "omnisynth")]
+    text = (out / "leaderboard.md").read_text()
+    assert "## Realism" in text and "### jpeg" in text and "| q10 | classic |" in text
+    assert "realism_jpeg.png" in board["plots"]
+    assert (out / "realism_jpeg.png").stat().st_size > 0
+
+
+def test_a_stronger_jpeg_gives_a_larger_corner_error_than_none(realism_run):
+    """JPEG at quality 10 (8x8 blocks, ringing at every edge) moves the classic detector's
+    corners more than the rendered PNG's noise does (measured: 0.41 px against 0.24 px on
+    this dataset); nothing here knows that number: the test compares the two rows."""
+    _, board, _ = realism_run
+    rows = {(r["strength"], r["detector"]): r for r in board["realism"][0]["detectors"]}
+    none, q10 = rows[("none", "classic")], rows[("q10", "classic")]
+    assert none["found"] > 0 and q10["found"] > 0
+    assert q10["error_mean_px"] > none["error_mean_px"]
+
+
+def test_the_cache_key_changes_with_the_strength_and_a_rerun_reuses_everything(realism_run,
+                                                                               tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(realism_run[0], out)
+    keys = {}
+    for name in ("base-seed7", "base.jpeg-q50-seed7", "base.jpeg-q10-seed7"):
+        for what in ("omnisynth", "detectors"):
+            record = json.loads((out / "results" / name / f"{what}.json").read_text())
+            keys[name, what] = record["key"]
+            if name != "base-seed7":
+                assert record["inputs"]["image"]["jpeg_quality"] == int(name[11:13])
+    assert len(set(keys.values())) == len(keys)  # six records, six keys
+    said, reused = [], []
+    run_benchmark(realism_suite(), out, progress=BenchmarkProgress(
+        cache_refused=lambda d, c, why: said.append((d, c, why)),
+        calibration_done=lambda d, c, entry, again: reused.append(again)))
+    assert said == [] and reused == [True, True, True]
+    # another quality is another key: computed again, the others reused
+    changed = {**JPEG_AXIS, "axes": {"jpeg": [
+        JPEG_AXIS["axes"]["jpeg"][0], {"strength": "q10", "image": {"jpeg_quality": 11}}]}}
+    said, reused = [], []
+    run_benchmark(realism_suite(changed), out, progress=BenchmarkProgress(
+        cache_refused=lambda d, c, why: said.append((d, c, why)),
+        calibration_done=lambda d, c, entry, again: reused.append(again)))
+    assert reused == [True, True, False]
+    assert [(d, c) for d, c, _ in said] == [("base.jpeg-q10-seed7", "detectors"),
+                                            ("base.jpeg-q10-seed7", "omnisynth")]
+    assert all(why.startswith("stale") for _, _, why in said)
+
+
+def test_a_spec_override_strength_renders_a_dataset_of_its_own(realism_run, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(realism_run[0], out)
+    axis = {"detectors": ["classic"], "axes": {"noise": [
+        {"strength": "fw250", "response": {"noise": {"full_well": 250.0}}}]}}
+    board = run_benchmark(realism_suite(axis), out)
+    folder = out / "datasets" / "base.noise-fw250-seed7"
+    data = json.loads((folder / "dataset.json").read_text())
+    base = json.loads((out / "datasets" / "base-seed7" / "dataset.json").read_text())
+    assert data["spec"]["response"]["noise"]["full_well"] == 250.0
+    assert data["spec"]["response"]["noise"]["read_noise"] == 3.0  # merged, not replaced
+    assert data["run_key"] != base["run_key"]
+    rows = board["realism"][0]["detectors"]
+    assert [(r["strength"], r["views"]) for r in rows] == [("none", 8), ("fw250", 8)]
+
+
+def test_transform_image_blurs_by_the_gaussian_and_jpeg_degrades_with_quality(tmp_path):
+    """A vertical step edge blurred with sigma 2 px is 255 Phi(x / 2) within one 8-bit level
+    (rounding, and the kernel cut at 4 sigma: 6e-5 of its weight); JPEG's error grows as the
+    quality falls; the shape is kept."""
+    import cv2
+    import numpy as np
+    from scipy.stats import norm
+
+    from omnisynth.benchmark.runner import transform_image
+    from omnisynth.benchmark.suite import ImageTransform
+
+    image = np.zeros((40, 64), np.uint8)
+    image[:, 32:] = 255
+    png = cv2.imencode(".png", image)[1].tobytes()
+    out = cv2.imdecode(np.frombuffer(transform_image(png, ImageTransform(2.0), "x.png"),
+                                     np.uint8), cv2.IMREAD_UNCHANGED)
+    x = np.arange(64) - 31.5  # the edge lies between columns 31 and 32
+    assert out.shape == image.shape
+    assert np.abs(out[20].astype(float) - 255 * norm.cdf(x / 2.0)).max() <= 1.0
+    rng = np.random.default_rng(0)
+    texture = cv2.GaussianBlur(rng.integers(0, 256, (64, 64, 3)).astype(np.uint8), (5, 5), 1)
+    png = cv2.imencode(".png", texture)[1].tobytes()
+    errors = []
+    for quality in (95, 50, 10):
+        back = cv2.imdecode(np.frombuffer(transform_image(
+            png, ImageTransform(0.0, quality), "x.png"), np.uint8), cv2.IMREAD_UNCHANGED)
+        assert back.shape == texture.shape and back.dtype == np.uint8
+        errors.append(np.abs(back.astype(float) - texture).mean())
+    assert 0 < errors[0] < errors[1] < errors[2]
+    deep = cv2.imencode(".png", np.zeros((4, 4), np.uint16))[1].tobytes()
+    with pytest.raises(ValueError, match=r"^frames/a\.png: realism image transforms take "
+                                         r"8-bit PNGs, got uint16$"):
+        transform_image(deep, ImageTransform(1.0), "frames/a.png")

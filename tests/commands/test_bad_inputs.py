@@ -1217,6 +1217,15 @@ add(
                "suite.dataset.response.noise"),
     suite_case("quick-scenario-unknown", "[base]", '[quick]\nscenarios = ["nope"]\n\n[base]',
                "suite.quick.scenarios", "nope"),
+    suite_case("realism-scenario-unknown", "[base]",
+               '[realism]\nscenario = "nope"\naxes = { jpeg = [{ strength = "q50", image = '
+               '{ jpeg_quality = 50 } }] }\n\n[base]', "suite.realism.scenario", "nope"),
+    suite_case("realism-jpeg-quality-zero", "[base]",
+               '[realism]\naxes = { jpeg = [{ strength = "q0", image = { jpeg_quality = 0 } }] }'
+               '\n\n[base]', "suite.realism.axes.jpeg[0].image.jpeg_quality", "[1, 100]"),
+    suite_case("realism-strength-unknown-key", "[base]",
+               '[realism]\naxes = { bayer = [{ strength = "x", sensor = { bayer = 1 } }] }\n\n'
+               '[base]', "suite.realism.axes.bayer[0]", "sensor"),
     Case("benchmark-suite-not-toml", ("benchmark", "{tmp}/suite.toml", *BENCH_OUT),
          ("suite", "not valid TOML"), files=(("suite.toml", "[[[ not toml\n"),)),
     Case("benchmark-suite-binary", ("benchmark", "{tmp}/suite.toml", *BENCH_OUT),
