@@ -141,7 +141,8 @@ def markdown(board: dict[str, Any], wall_seconds: float | None = None,
 def _detector_row(summaries: list[dict[str, Any] | None]) -> dict[str, Any]:
     """One detector over the seeds of a strength: found rate = found views / views (and, for
     a fiducial target, ids found / ids valid), the corner error (|detected - true|, px) mean
-    of the seeds' means over their found views and the largest of their maxima."""
+    of the seeds' means over their found views and the largest of their maxima, and the
+    radial bias (px, negative: towards the image centre) weighted by each seed's corners."""
     given = [s for s in summaries if s]
     views = sum(int(s.get("views") or 0) for s in given)
     found = sum(int(s.get("found") or 0) for s in given)
@@ -149,6 +150,10 @@ def _detector_row(summaries: list[dict[str, Any] | None]) -> dict[str, Any]:
            "found_rate": found / views if views else None,
            "error_mean_px": _mean([s.get("error_mean_px") for s in given]),
            "error_max_px": _max([s.get("error_max_px") for s in given])}
+    radial = [(s["radial_bias_px"], int(s.get("corners") or 0)) for s in given
+              if s.get("radial_bias_px") is not None and s.get("corners")]
+    row["radial_bias_px"] = (sum(b * n for b, n in radial) / sum(n for _, n in radial)
+                             if radial else None)
     valid = sum(int(s.get("ids_valid") or 0) for s in given)
     if valid:
         row["corners_found_rate"] = sum(int(s.get("ids_found") or 0) for s in given) / valid
@@ -199,16 +204,21 @@ def realism_markdown(board: dict[str, Any]) -> list[str]:
              "datasets are every axis's strength `none`), over the same seeds. Detectors: the "
              "share of views whose board was found, and the corner error |detected - true| "
              "(px) over the found views: the mean of the seeds' means and the largest "
-             "corner. Calibrators: as in the leaderboard (suite detector "
+             "corner, and the radial bias: the mean over the found corners of the offset "
+             "along the direction from the image of the optical axis (negative: towards the "
+             "centre; a systematic shift that calibrations do not average away). "
+             "Calibrators: as in the leaderboard (suite detector "
              f"`{board.get('detector', '?')}`).", ""]
     for axis in axes:
         lines += [f"### {axis['name']}", ""]
         lines += [f"- `{s['name']}`: {s['what']}" for s in axis["strengths"]] + [""]
         lines += markdown_table(
-            ["strength", "detector", "found", "corner err mean px", "corner err max px"],
+            ["strength", "detector", "found", "corner err mean px", "corner err max px",
+             "radial bias px"],
             [[r["strength"], r["detector"], f"{r['found']}/{r['views']} "
               f"({_percent(r['found_rate'])} %)", fmt(r["error_mean_px"], 3),
-              fmt(r["error_max_px"], 3)] for r in axis["detectors"]])
+              fmt(r["error_max_px"], 3), fmt(r.get("radial_bias_px"), 3)]
+             for r in axis["detectors"]])
         lines += ["", *markdown_table(
             ["strength", "calibrator", "success", "proj. diff mean px", "proj. diff max px",
              "board-aligned seen px", "|xi err|"],

@@ -9,12 +9,11 @@
 * ``honesty.png``: for calibrators with an uncertainty, the share of seen pixels within 1 and
   2 predicted sigmas per scenario beside the Gaussian rates (markers only: the scenarios are
   unrelated, so no line joins them);
-* ``time.png``: calibration time per scenario and calibrator (s, log scale).
-
+* ``time.png``: calibration time per scenario and calibrator (s, log scale);
 * ``realism_<axis>.png``: per realism axis, against its strengths ("none" first, in the
   suite's order): each detector's corner error (mean: filled, max: open, px, log scale), its
-  found rate, and each calibrator's board-aligned projection difference over the seen pixels
-  (px, log scale).
+  radial bias (px; negative: towards the centre), its found rate, and each calibrator's
+  board-aligned projection difference over the seen pixels (px, log scale).
 
 Every figure gives a calibrator the same colour (:func:`colours`: its place in the
 leaderboard's calibrator list).
@@ -165,8 +164,8 @@ def realism_figure(path: Path, board: dict[str, Any], axis: dict[str, Any]) -> s
     plt = pyplot()
     strengths = [s["name"] for s in axis["strengths"]]
     x = np.arange(len(strengths))
-    fig, (err, found, proj) = plt.subplots(1, 3, figsize=(
-        3 * max(4.5, 0.6 * len(strengths) + 2.5), 4.6))
+    fig, (err, radial, found, proj) = plt.subplots(1, 4, figsize=(
+        4 * max(4.0, 0.6 * len(strengths) + 2.2), 4.6))
     detectors = list(dict.fromkeys(r["detector"] for r in axis["detectors"]))
     cmap = plt.get_cmap("Dark2")
     for k, name in enumerate(detectors):
@@ -175,6 +174,8 @@ def realism_figure(path: Path, board: dict[str, Any], axis: dict[str, Any]) -> s
                  "o-", color=c, label=f"{name} mean")
         err.plot(x, _series(axis["detectors"], "detector", name, "error_max_px", strengths),
                  "o--", color=c, mfc="none", label=f"{name} max")
+        radial.plot(x, _series(axis["detectors"], "detector", name, "radial_bias_px",
+                               strengths), "o-", color=c, label=name)
         found.plot(x, 100 * _series(axis["detectors"], "detector", name, "found_rate",
                                     strengths), "o-", color=c, label=name)
     colour = colours(board)
@@ -187,7 +188,10 @@ def realism_figure(path: Path, board: dict[str, Any], axis: dict[str, Any]) -> s
                                for r in axis["calibrators"]])):
         if any(v is not None and v > 0 for v in values):
             ax.set_yscale("log")
-    for ax in (err, found, proj):
+    radial.axhline(0.0, color="k", lw=0.8)
+    radial.set_ylabel("radial bias (px, < 0: towards the centre)")
+    radial.set_title("detectors: radial bias", fontsize=9)
+    for ax in (err, radial, found, proj):
         ax.set_xticks(x, strengths, rotation=30, ha="right")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)

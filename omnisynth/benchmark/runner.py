@@ -40,8 +40,8 @@ dataset's bundle (dataset.json and its PNGs), degrades every PNG (:func:`transfo
 unpacks it in a temporary folder and detects and calibrates there: no folder is kept, and
 the transform is part of every result's inputs (``image``), so its results are keyed apart
 from the untouched images'. For the realism datasets and the scenario they vary, the
-detectors' statistics against the truth (found views, corner error mean and max:
-validate/detection/observe.py's ``DetectorStats.summary``) go to
+detectors' statistics against the truth (found views, corner error mean and max, the mean
+radial offset: :func:`detector_statistics`) go to
 ``results/<dataset>/detectors.json``, a result file of the same kind (inputs: run key,
 manifest, detectors, image transform, code; key; checksum), computed in this process with
 either executor.
@@ -62,6 +62,7 @@ import tempfile
 import time
 import traceback
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -81,7 +82,8 @@ from omnisynth.render.spec import parse_spec
 from omnisynth.validate.calibrators import registry as backends
 from omnisynth.validate.calibrators.base import CalibrationInput
 from omnisynth.validate.dataset.load import Dataset, load_dataset
-from omnisynth.validate.detection.observe import observe
+from omnisynth.validate.detection.observe import detection_workers, observe
+from omnisynth.validate.detection.registry import detect_view
 from omnisynth.validate.metrics.compare import projection_difference
 from omnisynth.validate.metrics.entry import calibration_entry
 from omnisynth.validate.metrics.model_fields import camera_fields, parameter_errors
@@ -233,15 +235,70 @@ def transformed_bundle(dataset: Dataset, transform: ImageTransform) -> dict[str,
             for name, data in dataset_bundle(dataset).items()}
 
 
+RADIAL_MIN_PX = 1.0
+"""Corners closer than this to the optical axis's image point have no radial direction and
+are left out of the radial bias."""
+
+
+def _checkerboard_view(view: Any, detectors: tuple[str, ...], centre: np.ndarray
+                       ) -> dict[str, tuple[bool, float | None, float | None, np.ndarray]]:
+    """Per detector: (found, error mean, error max, the radial components (detected - true)
+    . r_hat of the found corners, px) for one checkerboard view (thread-safe)."""
+    gray = cv2.imread(str(view.image), cv2.IMREAD_GRAYSCALE)
+    if gray is None:
+        raise ValueError(f"{view.image}: missing or not an image")
+    cols, rows = view.inner_corners
+    out = {}
+    for name in detectors:
+        det = detect_view(gray, view.corners_px, cols, rows, name)
+        radial = np.zeros(0)
+        if det.found:
+            offset = det.corners - view.corners_px
+            outward = view.corners_px - centre
+            r = np.linalg.norm(outward, axis=1)
+            keep = np.isfinite(offset).all(axis=1) & np.isfinite(r) & (r >= RADIAL_MIN_PX)
+            radial = np.sum(offset[keep] * outward[keep], axis=1) / r[keep]
+        out[name] = (det.found, det.error_mean_px, det.error_max_px, radial)
+    return out
+
+
 def detector_statistics(dataset: Dataset, detectors: tuple[str, ...]) -> dict[str, Any]:
-    """Each detector's summary against the truth (found, views, error_mean_px,
-    error_max_px; a fiducial target's found_rate, corner errors), as an entry with a
-    status; any exception is a failed entry."""
+    """Each detector's summary against the truth, as an entry with a status (any exception
+    is a failed entry).
+
+    For checkerboards, per detector: ``found`` views of ``views``, ``error_mean_px`` (the
+    mean over the found views of each view's mean |detected - true|), ``error_max_px`` (the
+    largest), and ``radial_bias_px``: the mean over the found corners of (detected - true) .
+    (true - c) / |true - c|, c the image of the optical axis (the true camera's projection of
+    (0, 0, 1)): negative when the corners are pulled towards the centre, which a calibrator
+    reads as a shorter focal length or another xi, so it does not average away as the
+    error's noise does. The views are searched in threads as validate's observe does. A
+    fiducial target's statistics are observe's (DetectorStats.summary: its own detector,
+    no radial bias)."""
     try:
-        _, stats = observe(dataset, "truth", detectors=detectors)
+        if any(tv.inner_corners is None for tv in dataset.views):
+            _, stats = observe(dataset, "truth", detectors=detectors)
+            return {"status": "ok",
+                    "detectors": {name: s.summary() for name, s in stats.items()}}
+        centre = np.asarray(dataset.camera.project(np.array([0.0, 0.0, 1.0]))[0], float)
+        workers = max(1, min(detection_workers(), len(dataset.views)))
+        with ThreadPoolExecutor(workers, thread_name_prefix="omnisynth-bench-detect") as pool:
+            per_view = list(pool.map(lambda v: _checkerboard_view(v, detectors, centre),
+                                     dataset.views))
+        summary = {}
+        for name in detectors:
+            rows = [view[name] for view in per_view]
+            found = [r for r in rows if r[0]]
+            radial = np.concatenate([r[3] for r in found]) if found else np.zeros(0)
+            summary[name] = {
+                "found": len(found), "views": len(rows),
+                "error_mean_px": float(np.mean([r[1] for r in found])) if found else None,
+                "error_max_px": float(np.max([r[2] for r in found])) if found else None,
+                "radial_bias_px": float(radial.mean()) if len(radial) else None,
+                "corners": int(len(radial))}
     except Exception as err:  # the realism table shows the failure, the run goes on
         return {"status": "failed", "reason": f"detection: {_reason(err)}"}
-    return {"status": "ok", "detectors": {name: s.summary() for name, s in stats.items()}}
+    return {"status": "ok", "detectors": summary}
 
 
 def cached_entry(path: Path, inputs: dict[str, Any]

@@ -350,3 +350,23 @@ def test_transform_image_blurs_by_the_gaussian_and_jpeg_degrades_with_quality(tm
     with pytest.raises(ValueError, match=r"^frames/a\.png: realism image transforms take "
                                          r"8-bit PNGs, got uint16$"):
         transform_image(deep, ImageTransform(1.0), "frames/a.png")
+
+
+def test_the_detector_statistics_are_observes_with_a_radial_bias(realism_run):
+    """found, error mean and max are validate's observe's summary exactly (the same
+    detect_view per view); the radial bias is a mean of projections of the offsets, so its
+    size is at most the largest offset."""
+    from omnisynth.benchmark.runner import detector_statistics
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.detection.observe import observe
+
+    dataset = load_dataset(realism_run[0] / "datasets" / "base-seed7")
+    entry = detector_statistics(dataset, ("classic", "sb"))
+    _, stats = observe(dataset, "truth", detectors=("classic", "sb"))
+    assert entry["status"] == "ok"
+    for name in ("classic", "sb"):
+        ours, theirs = entry["detectors"][name], stats[name].summary()
+        assert {k: ours[k] for k in theirs} == theirs
+        if ours["found"]:
+            assert ours["corners"] > 0
+            assert abs(ours["radial_bias_px"]) <= ours["error_max_px"]
