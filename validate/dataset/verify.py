@@ -49,14 +49,23 @@ or pose is refused). The full check (``full=True``, the default) adds the rest:
    place in the rig, passed explicitly) and, with auto-exposure, at the frame's recorded
    ``auto_exposure.exposure``, which is itself re-derived from the EXR's layers
    (render.encode.frame_exposure: the board's pixels, their luminance statistic) and must
-   agree with the record (validate/dataset/verify_full.py's AUTO_EXPOSURE_RTOL);
+   agree with the record (validate/dataset/verify_full.py's AUTO_EXPOSURE_RTOL); items 5
+   and 6 are the same for a camera with a timing (the valid mask and the response do not
+   depend on when the rows were exposed: a rolling-shutter or motion-blurred dataset passes
+   them as any other);
 7. the ``camera`` record is one camera in all its forms: ``K``/``D``/``xi`` (what validate
    reads), ``parameters``, ``kalibr`` (None exactly when there is skew), width and height;
+   beside them a timed camera's record holds ``timing`` (any model; item 8 checks it), a
+   rig camera's record none (its timing is its ``rig.cameras`` entry's);
 8. the embedded ``spec`` parses (render.spec.parse_spec, the files it names taken from
    dataset.json's ``inputs``, which the run key covers); its camera scaled to the dataset's
    size equals the dataset's camera; ``response``, ``targets`` and ``dataset`` (the
    card's licence, authors, description) are the spec's; ``render``
-   holds a valid spp, variant and max_depth and ``seed`` an integer >= 0; and ``run_key``
+   holds a valid spp, variant and max_depth and ``seed`` an integer >= 0; the ``timing``
+   of the ``camera`` record and of each ``rig.cameras`` entry is
+   render.dataset_format.timing_record of that camera's timing in the spec (``time_offset``,
+   ``exposure``, ``shutter``, ``line_delay``, ``convention``: copied, so exactly), there
+   exactly when that timing is not the default (render/spec_cameras.py); and ``run_key``
    reproduces (render.dataset_format.run_key of the spec with the dataset's camera, render settings
    and seed, and the recorded ``software``), so nothing that made the images was edited;
 9. a frame's ``auto_exposure`` record is there exactly when the spec's response has
@@ -65,8 +74,12 @@ or pose is refused). The full check (``full=True``, the default) adds the rest:
    hold only the first N, ``render --frames N``), the same ``T_cam_world`` and
    ``T_world_cam``, and per target the same ``T_cam_target``,
    ``object_points``, ``corners_valid`` and ``corners_px``; a sequence's frames the same
-   ``timestamp_ns`` (and other frames none); ``motions`` are the spec's motions between the
-   frames present;
+   ``timestamp_ns`` (and other frames none); a timed camera's frames the same ``t_frame_ns``
+   (timestamp_ns + time_offset, integers: exactly; other frames none) and a rolling
+   shutter's targets the same ``corner_times_ns`` (null where the corner is invalid, the
+   others within verify_full.CORNER_TIME_TOL_ROWS x the line delay: the time is the row v of
+   ``corners_px`` times the line delay; other targets none); ``motions`` are the spec's
+   motions between the frames present;
 10. the IMU's record and the frames' motion: ``imu`` is render.dataset_format.imu_record of
     the effective spec (its seed gives the noise's seed): ``rate_hz``, ``gravity``, the four
     ``noise`` values, ``accel_bias0``/``gyro_bias0``, ``seed``, the span (``samples``,

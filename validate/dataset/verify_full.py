@@ -2,8 +2,9 @@
 :mod:`omnisynth.validate.dataset.verify`):
 every EXR and PNG decoded and checked against the camera and the response, the camera record
 against itself, and the embedded spec against everything it made (run key, poses, truth, the
-IMU's record and the frames' velocities; :meth:`FullCheck.imu_files`: the IMU's files
-re-derived from the spec and compared byte for byte).
+cameras' ``timing`` records, the frames' ``t_frame_ns`` and a rolling shutter's
+``corner_times_ns``, the IMU's record and the frames' velocities; :meth:`FullCheck.imu_files`:
+the IMU's files re-derived from the spec and compared byte for byte).
 
 :class:`FullCheck` with ``images=False`` runs the records' checks only (items 7 to 10: no file
 is decoded), which every validation runs before it compares with the truth; its per-frame
@@ -15,8 +16,16 @@ rig camera's record like the ``camera`` record (which must be the first rig came
 frame against its own camera (size, validity mask, the truth through its model) and the PNG
 noise drawn from the frame's own stream (render.scene.frame_stream: pose index x rig size +
 the camera's place in ``rig.cameras``); the spec's ``[[cameras]]`` must be the rig's cameras
-(names, models scaled to the recorded sizes, T_rig_cam) and its frames, pose-major, every
-frame's ``camera``, ``T_world_rig``, poses and targets.
+(names, models scaled to the recorded sizes, T_rig_cam, each entry's ``timing``) and its
+frames, pose-major, every frame's ``camera``, ``T_world_rig``, poses and targets. The
+``camera`` record is the first rig camera's record with that camera's ``timing`` (the
+writer's rule: a rig camera's own record holds none, its entry does).
+
+A camera with a timing (render/spec_cameras.py: time_offset, exposure, a rolling shutter) is
+checked like any other, plus its records: ``timing`` equal to render.dataset_format
+.timing_record of the spec's, ``t_frame_ns`` and ``corner_times_ns`` equal to
+render.scene.build_frames' (:data:`CORNER_TIME_TOL_ROWS`); the EXR and PNG checks need no
+change (the valid mask and the response do not depend on time).
 """
 
 from __future__ import annotations
@@ -42,19 +51,21 @@ from omnisynth.render.dataset_format import (
     IMU_DATA_HEADER,
     IMU_FILES,
     IMU_TRUTH_HEADER,
+    VIGNETTING_CHANNEL,
     camera_record,
     frame_motion,
     imu_files,
     imu_record,
     run_key,
+    timing_record,
     valid_mask,
 )
 from omnisynth.render.encode import frame_exposure
 from omnisynth.render.exr import read_exr_rgb
 from omnisynth.render.response import RESPONSE_VERSIONS, apply_response, response_tables
-from omnisynth.render.scene import build_frames, frame_stream, motion_records
+from omnisynth.render.scene import build_frames, frame_stream, motion_records, timing_ns
 from omnisynth.render.spec import VARIANTS, parse_spec
-from omnisynth.render.spec_types import RenderSettings, Response, RigCamera
+from omnisynth.render.spec_types import CameraTiming, RenderSettings, Response, RigCamera
 from omnisynth.validate.dataset.problems import (
     DATASET_JSON,
     POSE_ATOL,
@@ -81,6 +92,12 @@ CORNER_TOL_PX = 1e-6
 """Tolerance on corners_px in pixels. A float64 round trip through JSON is exact to ~1e-12 px,
 so 1e-6 px is generous against arithmetic order differences only; an edited corner, pose or
 intrinsic moves corners by far more."""
+
+CORNER_TIME_TOL_ROWS = CORNER_TOL_PX
+"""Tolerance on a rolling shutter's ``corner_times_ns``, in rows: the writer stores v x
+line_delay_ns (float64, render/scene.py: rolling_target_truth) with v the corner's row, the
+same v as its ``corners_px`` v, so the time's tolerance is CORNER_TOL_PX rows x the line delay
+(3e-2 ns at 30 us a row; an edit of a nanosecond is caught)."""
 
 
 RESPONSE_TOL_LEVELS = 1
@@ -214,6 +231,7 @@ class FullCheck:
             self._compare_rigs(spec.rig)
         elif self.camera is not None:
             self._compare_cameras(spec.camera, self.camera, "camera", "spec's camera")
+        self._check_timing(spec)
         self._compare(raw.get("response"), dataclasses.asdict(spec.response), "response",
                       "the spec's [response]")
         self._compare(raw.get("targets"), _target_records(spec), "targets",
@@ -281,6 +299,44 @@ class FullCheck:
                 continue  # not a matrix: the quick check said so
             self._close(mine.T_rig_cam.tolist(), spec_member.T_rig_cam, f"{DATASET_JSON}: "
                         f"{where}.T_rig_cam", POSE_ATOL, f"the spec's cameras[{k}] pose")
+
+    def _check_timing(self, spec: Any) -> None:
+        """Item 8's timing records: the ``camera`` record's ``timing`` is
+        render.dataset_format.timing_record of the spec's (first) camera, each rig entry's
+        ``timing`` its camera's, and each is there exactly when that camera's timing is not the
+        default (the writer's rule); values copied from the spec, so compared exactly."""
+        self._compare_timing(self.raw.get("camera"), spec.frame_cameras[0].timing, "camera",
+                             "the spec's camera" if spec.rig is None else
+                             "the spec's cameras[0]")
+        rig = self.raw.get("rig")
+        entries = rig.get("cameras") if isinstance(rig, dict) else None
+        if spec.rig is None or not isinstance(entries, list) or len(entries) != len(spec.rig):
+            return  # no rig, or not the spec's cameras: _compare_rigs said so
+        for k, (entry, member) in enumerate(zip(entries, spec.rig, strict=True)):
+            if isinstance(entry, dict) and entry.get("name") == member.name:
+                self._compare_timing(entry, member.timing, f"rig.cameras[{k}]",
+                                     f"the spec's cameras[{k}]")
+
+    def _compare_timing(self, record: Any, timing: CameraTiming, where: str, what: str
+                        ) -> None:
+        """``record``'s ``timing`` (at ``where``) against timing_record(``timing``): absent
+        for the default timing, equal (exactly) otherwise; one line."""
+        if not isinstance(record, dict):
+            return  # reported with the size
+        if timing.trivial:
+            if "timing" in record:
+                self.problems.append(
+                    f"{DATASET_JSON}: {where}.timing: {what} has the default timing (global "
+                    "shutter, instant exposure, no time offset), so its record has none")
+            return
+        if "timing" not in record:
+            self.problems.append(f"{DATASET_JSON}: {where}.timing: missing, but {what} has a "
+                                 f"timing (render.dataset_format.timing_record)")
+            return
+        difference = first_difference(record["timing"], jsonable(timing_record(timing)),
+                                      f"{where}.timing", 0.0)
+        if difference:
+            self.problems.append(f"{DATASET_JSON}: {difference}, unlike {what}'s timing")
 
     def _compare(self, stored: Any, expected: Any, key: str, what: str) -> None:
         difference = first_difference(stored, jsonable(expected), key)
@@ -511,6 +567,15 @@ class FullCheck:
             expected = "none" if ref.timestamp_ns is None else f"{ref.timestamp_ns} ns"
             problems.append(f"{where}.timestamp_ns: {short(stamp)} is not the spec's "
                             f"timestamp ({expected})")
+        t_frame = frame.raw.get("t_frame_ns")
+        if ref.time_ns is None:
+            if "t_frame_ns" in frame.raw:
+                problems.append(f"{where}.t_frame_ns: only the frames of a camera with a "
+                                "timing (time_offset, exposure or a rolling shutter) carry one")
+        elif t_frame != ref.time_ns or isinstance(t_frame, bool):
+            found = "missing" if "t_frame_ns" not in frame.raw else short(t_frame)
+            problems.append(f"{where}.t_frame_ns: {found}, not the spec's t_frame "
+                            f"({ref.time_ns} ns: timestamp_ns + the camera's time_offset)")
         poses = [("T_cam_world", ref.T_cam_world), ("T_world_cam", ref.T_world_cam)]
         if ref.camera:  # a rig's frame: its camera and the rig's pose too
             poses.append(("T_world_rig", ref.T_world_rig))
@@ -549,6 +614,7 @@ class FullCheck:
                     or valid != truth.corners_valid.tolist()):
                 problems.append(f"{at}.corners_valid: differs from the spec's visibility")
             self._check_corners(stored.get("corners_px"), truth, at)
+            self._check_corner_times(stored, truth, at, timing_ns(ref.timing)[2])
 
     def _check_corners(self, stored: Any, truth: Any, at: str) -> None:
         n = len(truth.corners_valid)
@@ -571,6 +637,43 @@ class FullCheck:
         if worst > CORNER_TOL_PX:
             self.problems.append(f"{at}.corners_px[{worst_k}]: {worst:.3g} px from the spec's "
                                  f"projection (tolerance {CORNER_TOL_PX:g} px)")
+
+    def _check_corner_times(self, stored: dict[str, Any], truth: Any, at: str,
+                            line_delay_ns: int) -> None:
+        """A rolling shutter's ``corner_times_ns`` (each corner's time after t_frame, null
+        where invalid): there exactly when the spec's truth has them, each within
+        CORNER_TIME_TOL_ROWS x ``line_delay_ns``; one line at the worst corner."""
+        times = stored.get("corner_times_ns")
+        if truth.corner_times_ns is None:
+            if "corner_times_ns" in stored:
+                self.problems.append(f"{at}.corner_times_ns: only a rolling shutter's targets "
+                                     "carry one (each corner's row time)")
+            return
+        n = len(truth.corners_valid)
+        if not isinstance(times, list) or len(times) != n:
+            self.problems.append(f"{at}.corner_times_ns: must list {n} times (ns after "
+                                 "t_frame, null where the corner is not visible)")
+            return
+        tol = CORNER_TIME_TOL_ROWS * line_delay_ns
+        worst, worst_k = 0.0, None
+        for k, (value, ok, exact) in enumerate(zip(times, truth.corners_valid,
+                                                   truth.corner_times_ns, strict=True)):
+            if not ok:
+                if value is not None:
+                    self.problems.append(f"{at}.corner_times_ns[{k}]: must be null (the "
+                                         "corner is not visible)")
+                    return
+                continue
+            number = (isinstance(value, int | float) and not isinstance(value, bool)
+                      and math.isfinite(value))
+            error = abs(value - float(exact)) if number else math.inf
+            if error > worst:
+                worst, worst_k = error, k
+        if worst > tol:
+            shown_error = "not a finite number" if worst == math.inf else f"{worst:.3g} ns"
+            self.problems.append(f"{at}.corner_times_ns[{worst_k}]: {shown_error} from the "
+                                 f"spec's row time (tolerance {tol:.3g} ns: "
+                                 f"{CORNER_TIME_TOL_ROWS:g} rows x the line delay)")
 
     def _close(self, stored: Any, expected: np.ndarray, where: str, tol: float, what: str
                ) -> None:
@@ -741,7 +844,9 @@ def _record_camera(record: Any, where: str, problems: list[str]) -> Any | None:
     ``where``) from its ``model`` and ``parameters``, checked against its width/height and
     its other forms (exactly: every form is written from the same float64 values): the
     unified model's K/D/xi and Kalibr form; another model's record has exactly the keys
-    render.dataset_format.camera_record writes for it (no K/D/xi: they would misstate it)."""
+    render.dataset_format.camera_record writes for it (no K/D/xi: they would misstate it),
+    beside ``timing``, a timed camera's (FullCheck._check_timing compares it with the spec's;
+    a rig entry's camera record holds none, :func:`_rig_cameras`)."""
     if not isinstance(record, dict):
         return None  # reported with the size
     model = record.get("model")
@@ -765,7 +870,7 @@ def _record_camera(record: Any, where: str, problems: list[str]) -> Any | None:
     if isinstance(camera, UnifiedCamera):
         _unified_forms(record, camera, where, problems)
     else:
-        expected, found = set(camera_record(camera)), set(record)
+        expected, found = set(camera_record(camera)), set(record) - {"timing"}
         if found - expected:
             problems.append(f"{DATASET_JSON}: {where}: {', '.join(sorted(found - expected))} "
                             f"not part of a {model} camera's record (K, D, xi and kalibr are "
@@ -824,11 +929,15 @@ def _rig_cameras(raw: dict[str, Any], problems: list[str]
             continue  # reported by the quick check
         where = f"rig.cameras[{k}].camera"
         member = _record_camera(entry.get("camera"), where, problems)
+        if isinstance(entry.get("camera"), dict) and "timing" in entry["camera"]:
+            problems.append(f"{DATASET_JSON}: {where}.timing: a rig camera's timing is its "
+                            f"entry's (rig.cameras[{k}].timing), not part of its camera record")
         pose = matrix_of(entry.get("T_rig_cam"), (4, 4))
         out.append(RigCamera(name=entry["name"], camera=member,
                              T_rig_cam=np.full((4, 4), np.nan) if pose is None else pose))
-        if k == 0 and isinstance(raw.get("camera"), dict):
-            difference = first_difference(raw["camera"], entry.get("camera"), "camera")
+        if k == 0 and isinstance(raw.get("camera"), dict):  # its timing: the spec's (item 8)
+            untimed = {key: v for key, v in raw["camera"].items() if key != "timing"}
+            difference = first_difference(untimed, entry.get("camera"), "camera")
             if difference:
                 problems.append(f"{DATASET_JSON}: {difference}, unlike rig.cameras[0].camera "
                                 "(the first camera's record)")

@@ -1212,3 +1212,150 @@ def test_a_rig_imu_datasets_velocity_is_checked_for_every_camera(imu_bases, tmp_
     _edit(root, change)
     assert [p.split(" by ")[0] for p in verify_dataset(root, full=False, records=True)] == [
         "dataset.json: frames[3] (right/0001).v_world_rig: differs from the spec's spline"]
+
+
+# ---------------------------------------------------------------------------------------------
+# camera timing (issue 23 item 3): time_offset, exposure, a rolling shutter
+# ---------------------------------------------------------------------------------------------
+
+TIMED_KB4 = {"model": "kb4", "width": 64, "height": 48, "fx": 19.0, "fy": 19.0, "cx": 31.5,
+             "cy": 23.5, "k1": 0.0083, "k2": 0.0012, "k3": -0.0004, "k4": 3e-5,
+             "shutter": "rolling", "line_delay": 30e-6, "time_offset": 0.002}
+"""A 64 x 48 kb4 camera (a model whose record has a fixed key set) with a 30 us rolling
+shutter and a 2 ms offset."""
+
+
+def _timed_data(name):
+    """tests/render/test_spec_imu.py's 3-frame spline sequence (64x48, 1 spp, no IMU) with
+    ``name``'s timing: "rolling" (TIMED_KB4), "exposure" (the omnidir camera, 10 ms, -1 ms
+    offset), "rig" (a rolling left camera beside a default right one)."""
+    from tests.render.test_spec_cameras import LEFT, RIGHT
+    from tests.render.test_spec_imu import imu_data
+
+    if name == "rig":
+        data = imu_data(rig=[{**LEFT, "shutter": "rolling", "line_delay": 30e-6,
+                              "time_offset": 0.002}, RIGHT])
+    else:
+        data = imu_data()
+        data["camera"] = (dict(TIMED_KB4) if name == "rolling" else
+                          {**data["camera"], "exposure": 0.01, "time_offset": -0.001})
+    del data["imu"]
+    return data
+
+
+@pytest.fixture(scope="module")
+def timed_bases(tmp_path_factory, mitsuba_llvm):
+    """A fresh dataset of each of _timed_data's timings."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import parse_spec
+
+    out = {}
+    for name in ("rolling", "exposure", "rig"):
+        out[name] = tmp_path_factory.mktemp(f"timed_{name}") / "ds"
+        write_dataset(parse_spec(_timed_data(name)), out[name])
+    return out
+
+
+@pytest.mark.parametrize("name", ["rolling", "exposure", "rig"])
+def test_a_fresh_timed_dataset_passes_every_check(timed_bases, name):
+    root = timed_bases[name]
+    raw = json.loads((root / "dataset.json").read_text())
+    assert "timing" in raw["camera"]  # the first camera is timed in all three
+    if name == "rig":
+        assert ["timing" in e for e in raw["rig"]["cameras"]] == [True, False]
+    timed = [f for f in raw["frames"] if f.get("camera", "left") == "left"]
+    assert timed and all("t_frame_ns" in f for f in timed)
+    rolling = name != "exposure"
+    assert all(("corner_times_ns" in t) == rolling for f in timed for t in f["targets"])
+    assert _all_modes(root) == {"quick": [], "records": [], "full": []}
+    verify_inputs(root)
+
+
+def _bump_corner_time(delta, frame=2):
+    """A change adding ``delta`` ns to the first visible corner's time of ``frame``."""
+    def change(raw):
+        target = raw["frames"][frame]["targets"][0]
+        target["corner_times_ns"][target["corners_valid"].index(True)] += delta
+    return change
+
+
+def _copy_timing(raw):
+    """The first camera's timing record (a timing to put where the spec has none)."""
+    return dict(raw["camera"]["timing"])
+
+
+TIMING_EDITS = [  # (id, dataset, change of dataset.json, the one line of records and full)
+    ("line_delay", "rolling",
+     lambda raw: raw["camera"]["timing"].__setitem__("line_delay", 3.1e-5),
+     "dataset.json: camera.timing.line_delay: 3.1e-05, unlike the spec's camera's timing"),
+    ("time_offset", "exposure",
+     lambda raw: raw["camera"]["timing"].__setitem__("time_offset", 0.0),
+     "dataset.json: camera.timing.time_offset: 0.0, unlike the spec's camera's timing"),
+    ("exposure", "exposure",
+     lambda raw: raw["camera"]["timing"].__setitem__("exposure", 0.02),
+     "dataset.json: camera.timing.exposure: 0.02, unlike the spec's camera's timing"),
+    ("timing-missing", "rolling", lambda raw: raw["camera"].pop("timing"),
+     "dataset.json: camera.timing: missing, but the spec's camera has a timing"),
+    ("rig-line_delay", "rig",
+     lambda raw: raw["rig"]["cameras"][0]["timing"].__setitem__("line_delay", 3.1e-5),
+     "dataset.json: rig.cameras[0].timing.line_delay: 3.1e-05, unlike the spec's cameras[0]'s "
+     "timing"),
+    ("rig-time_offset-of-camera", "rig",
+     lambda raw: raw["camera"]["timing"].__setitem__("time_offset", 0.003),
+     "dataset.json: camera.timing.time_offset: 0.003, unlike the spec's cameras[0]'s timing"),
+    ("timing-where-the-spec-has-none", "rig",
+     lambda raw: raw["rig"]["cameras"][1].__setitem__("timing", _copy_timing(raw)),
+     "dataset.json: rig.cameras[1].timing: the spec's cameras[1] has the default timing"),
+    ("timing-in-a-rig-camera-record", "rig",
+     lambda raw: raw["rig"]["cameras"][1]["camera"].__setitem__("timing", _copy_timing(raw)),
+     "dataset.json: rig.cameras[1].camera.timing: a rig camera's timing is its entry's"),
+    ("t_frame_ns", "exposure",
+     lambda raw: raw["frames"][1].__setitem__("t_frame_ns", raw["frames"][1]["t_frame_ns"] + 1),
+     "dataset.json: frames[1] (0001).t_frame_ns: 99000001, not the spec's t_frame (99000000 ns"),
+    ("t_frame_ns-missing", "rolling", lambda raw: raw["frames"][0].pop("t_frame_ns"),
+     "dataset.json: frames[0] (0000).t_frame_ns: missing, not the spec's t_frame (2000000 ns"),
+    ("t_frame_ns-of-an-untimed-camera", "rig",
+     lambda raw: raw["frames"][1].__setitem__("t_frame_ns", raw["frames"][1]["timestamp_ns"]),
+     "dataset.json: frames[1] (right/0000).t_frame_ns: only the frames of a camera with a "
+     "timing"),
+    ("corner-time", "rolling", _bump_corner_time(1.0),
+     "dataset.json: frames[2] (0002).targets[0] (board).corner_times_ns["),
+    ("rig-corner-time", "rig", _bump_corner_time(-1.0),
+     "dataset.json: frames[2] (left/0001).targets[0] (board).corner_times_ns["),
+    ("corner-times-of-a-global-shutter", "exposure",
+     lambda raw: raw["frames"][0]["targets"][0].__setitem__(
+         "corner_times_ns", [0.0] * len(raw["frames"][0]["targets"][0]["corners_valid"])),
+     "dataset.json: frames[0] (0000).targets[0] (board).corner_times_ns: only a rolling "
+     "shutter's targets carry one"),
+    ("corner-times-missing", "rolling",
+     lambda raw: raw["frames"][1]["targets"][0].pop("corner_times_ns"),
+     "dataset.json: frames[1] (0001).targets[0] (board).corner_times_ns: must list 30 times"),
+]
+
+
+@pytest.mark.parametrize(("name", "change", "line"), [e[1:] for e in TIMING_EDITS],
+                         ids=[e[0] for e in TIMING_EDITS])
+def test_an_edited_timing_record_or_frame_time_is_one_line(timed_bases, tmp_path, name,
+                                                            change, line):
+    root = tmp_path / name
+    shutil.copytree(timed_bases[name], root)
+    _edit(root, change)
+    problems = _all_modes(root)
+    assert problems["quick"] == []  # a value only the spec can tell
+    for mode in ("records", "full"):
+        assert len(problems[mode]) == 1 and problems[mode][0].startswith(line), (mode, problems)
+    with pytest.raises(ValidationError, match="failed verification"):
+        verify_inputs(root)
+
+
+def test_a_corner_time_moved_by_less_than_the_tolerance_passes(timed_bases, tmp_path):
+    """CORNER_TIME_TOL_ROWS x 30 us = 0.03 ns: 0.01 ns passes, 0.05 ns does not."""
+    from omnisynth.validate.dataset.verify_full import CORNER_TIME_TOL_ROWS
+
+    tol = CORNER_TIME_TOL_ROWS * 30_000
+    root = tmp_path / "rolling"
+    shutil.copytree(timed_bases["rolling"], root)
+    _edit(root, _bump_corner_time(tol / 3))
+    assert verify_dataset(root, full=False, records=True) == []
+    _edit(root, _bump_corner_time(tol))  # now 4/3 of the tolerance away
+    assert len(verify_dataset(root, full=False, records=True)) == 1

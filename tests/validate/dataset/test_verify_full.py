@@ -100,6 +100,43 @@ def test_the_camera_record_must_be_the_first_rig_cameras():
     assert problems[0].endswith("unlike rig.cameras[0].camera (the first camera's record)")
 
 
+ROLLING = {"time_offset": 0.002, "exposure": 0.0, "shutter": "rolling", "line_delay": 3e-5}
+
+
+@pytest.mark.parametrize("model", sorted(ONE_PER_MODEL))
+def test_a_timed_record_of_every_model_passes(model):
+    """The writer's record of a timed camera (render.dataset_format._timed: ``timing`` beside
+    the camera's keys) is a record of the model's (its values are FullCheck's, against the
+    spec); before, a non-omnidir model's was refused for its ``timing``."""
+    from omnisynth.render.dataset_format import timing_record
+    from omnisynth.render.spec_types import CameraTiming
+
+    record = {**camera_record(ONE_PER_MODEL[model]),
+              "timing": timing_record(CameraTiming(**ROLLING))}
+    problems = []
+    assert _record_camera(record, "camera", problems) == ONE_PER_MODEL[model]
+    assert problems == []
+
+
+def test_a_timed_rigs_camera_record_is_the_first_cameras_with_its_timing():
+    """dataset.json's ``camera`` of a rig whose first camera is timed holds that camera's
+    ``timing`` (the rig entry's, beside its camera record): not a difference; a rig camera's
+    own record holding one is."""
+    from omnisynth.render.dataset_format import timing_record
+    from omnisynth.render.spec_types import CameraTiming
+
+    raw = _rig(ONE_PER_MODEL["kb4"], ONE_PER_MODEL["ds"])
+    timing = timing_record(CameraTiming(**ROLLING))
+    raw["camera"]["timing"] = raw["rig"]["cameras"][0]["timing"] = timing
+    problems = []
+    _rig_cameras(raw, problems)
+    assert problems == []
+    raw["rig"]["cameras"][1]["camera"]["timing"] = timing
+    _rig_cameras(raw, problems)
+    assert problems == ["dataset.json: rig.cameras[1].camera.timing: a rig camera's timing is "
+                        "its entry's (rig.cameras[1].timing), not part of its camera record"]
+
+
 @pytest.mark.parametrize("rate", [200.0, 333.3, 7.0])
 def test_the_records_imu_span_is_the_writers_without_simulating(rate):
     """imu_span (render.imu.sample_times at imu_samples' duration) gives the span imu_files
