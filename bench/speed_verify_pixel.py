@@ -7,7 +7,7 @@
    ``--repeats``. Printed for a dataset of format 2 (rendered here) with a thread per core
    and with one, for one of format 1 (``--old DATASET``, default outputs/ci/orifl190_calib
    when it is there: the Poisson rule; one thread is the check as it was before), and the
-   records' check that ``validate`` runs first (items 7 to 9 of verify, no file decoded)
+   records' check that ``validate`` runs first (items 7 to 10 of verify, no file decoded)
    beside the quick check.
 2. **A frame's pixel**: the scene of the calibration spec rendered at 320x240 and 640x480
    with 1, 4 and 16 spp; for each, the median over ``--frames`` frames of one frame's path in
