@@ -29,7 +29,7 @@ A suite varies one axis at a time around a base case::
             strength             its name (a folder-name part)
             description          optional
             response, scene,     spec tables deep-merged into the scenario's spec (a table
-            render               merges key by key, any other value replaces): a dataset
+            render, camera       merges key by key, any other value replaces): a dataset
                                  of its own, rendered and cached like the scenarios'
             image                a benchmark-side degradation of every PNG before detection
                                  and calibration (no render of its own: the scenario's
@@ -37,10 +37,10 @@ A suite varies one axis at a time around a base case::
                                  jpeg_quality (cv2.imencode, 1-100); see
                                  :class:`ImageTransform`
 
-A realism dataset is named ``<scenario>.<axis>-<strength>-seed<N>``. Vignetting and defocus
-plug in as ``response``/``render`` overrides once the sensor has them (see
-scenes/benchmark/default.toml's TODO); until then the ``blur`` axis is the image-side
-stand-in.
+A realism dataset is named ``<scenario>.<axis>-<strength>-seed<N>``. Vignetting and rendered
+defocus plug in as ``camera = { lens = {...} }`` overrides (render/spec_lens.py; the TODO
+axes of scenes/benchmark/default.toml, to be switched on once the lens is part of every
+render); until then the ``blur`` axis is the image-side stand-in.
 
 Every field is checked on load; an unknown key or a value outside its range raises
 :class:`SuiteError` naming the field (``suite.scenarios[3].views``) and the allowed range.
@@ -95,8 +95,9 @@ class Quick:
 
 MAX_BLUR_SIGMA_PX = 20.0
 """Largest Gaussian blur a strength may ask for (px; beyond it no corner survives)."""
-OVERRIDE_TABLES = ("response", "scene", "render")
-"""The spec tables a realism strength may override."""
+OVERRIDE_TABLES = ("response", "scene", "render", "camera")
+"""The spec tables a realism strength may override (``camera``: e.g. its ``lens`` sub-table,
+render/spec_lens.py: vignetting, aperture, PSF)."""
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,15 @@ def test_a_realism_axis_is_one_dataset_per_strength_and_seed_around_its_scenario
     assert suite.realism.detectors == ("classic", "sb")
 
 
+def test_a_camera_override_merges_into_the_lens_camera():
+    suite = parse_suite(with_realism({"axes": {"xi": [
+        {"strength": "2.9", "camera": {"xi": 2.9}}]}}), backends.names())
+    (item,) = suite.realism_items()
+    camera = suite.realism_spec_table(item)["camera"]
+    assert camera == {**suite.lenses["orifl190"]["camera"], "xi": 2.9}
+    assert suite.lenses["orifl190"]["camera"]["xi"] == 2.916  # the lens itself unchanged
+
+
 def test_merged_merges_tables_and_replaces_everything_else():
     base = {"a": {"b": 1, "c": [1, 2]}, "d": 2}
     out = merged(base, {"a": {"c": [3]}, "e": {"f": 1}})
