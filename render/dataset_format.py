@@ -45,6 +45,7 @@ import numpy as np
 from omnisynth.core.files import UnreadableFileError, sha256_capped
 from omnisynth.core.version import __version__
 from omnisynth.render.cameras import CameraModelBase, UnifiedCamera
+from omnisynth.render.lens import Lens, board_blur
 from omnisynth.render.mitsuba_file import read_scene_inputs
 from omnisynth.render.scene import Frame, frame_poses, motion_records
 from omnisynth.render.spec import MAX_ASSET_BYTES
@@ -62,6 +63,17 @@ of its PNGs is render.response's rule of the same number); it writes FORMAT_VERS
 EXR_CHANNELS = ("R", "G", "B", "distance", "position.X", "position.Y", "position.Z",
                 "normal.X", "normal.Y", "normal.Z", "valid")
 """The EXR's channels, in the order they are written (dataset.json ``render.exr_channels``)."""
+VIGNETTING_CHANNEL = "vignetting"
+"""The layer a dataset has after EXR_CHANNELS where a camera of its spec has vignetting
+(render/lens.py: V(theta) of each pixel centre's chief ray, 0 where invalid; 1 inside the valid
+region for a rig's camera without vignetting)."""
+
+
+def exr_channels(spec: DatasetSpec) -> tuple[str, ...]:
+    """The EXR's channels of a dataset of ``spec``: EXR_CHANNELS, then VIGNETTING_CHANNEL
+    where a camera has vignetting (so every dataset without keeps its layers)."""
+    vignetted = any(m.lens.has_vignetting for m in spec.frame_cameras)
+    return EXR_CHANNELS + ((VIGNETTING_CHANNEL,) if vignetted else ())
 
 CARD_README = "README.md"
 CARD_CONTACT_SHEET = "contact_sheet.png"
@@ -109,10 +121,13 @@ def timing_record(timing: CameraTiming) -> dict[str, Any]:
             "convention": TIMING_CONVENTION}
 
 
-def _timed(record: dict[str, Any], timing: CameraTiming) -> dict[str, Any]:
-    """``record`` with ``timing`` where the timing is not the default (a default camera's
-    record keeps its bytes)."""
-    return record if timing.trivial else {**record, "timing": timing_record(timing)}
+def _timed(record: dict[str, Any], timing: CameraTiming, lens: Lens | None = None
+           ) -> dict[str, Any]:
+    """``record`` with ``timing`` where the timing is not the default and ``lens``
+    (render/lens.py: Lens.record) where the lens is not (a default camera's record keeps its
+    bytes)."""
+    out = record if timing.trivial else {**record, "timing": timing_record(timing)}
+    return out if lens is None or lens.trivial else {**out, "lens": lens.record()}
 
 
 def rig_record(spec: DatasetSpec) -> dict[str, Any]:
@@ -121,7 +136,7 @@ def rig_record(spec: DatasetSpec) -> dict[str, Any]:
     assert spec.rig is not None
     return {"cameras": [_timed({"name": m.name, "folder": m.name,
                                 "camera": camera_record(m.camera),
-                                "T_rig_cam": m.T_rig_cam.tolist()}, m.timing)
+                                "T_rig_cam": m.T_rig_cam.tolist()}, m.timing, m.lens)
                         for m in spec.rig],
             "convention": "X_rig = T_rig_cam X_cam; a frame's T_world_cam = T_world_rig "
                           "T_rig_cam; views are the rig's poses"}
@@ -163,11 +178,25 @@ def frame_record(frame: Frame, rendered: dict[str, Any] | None = None) -> dict[s
              "corners_valid": t.corners_valid.tolist(),
              **({} if t.corner_times_ns is None else {"corner_times_ns": [
                  None if not ok else float(x)
-                 for x, ok in zip(t.corner_times_ns, t.corners_valid, strict=True)]})}
+                 for x, ok in zip(t.corner_times_ns, t.corners_valid, strict=True)]}),
+             **target_blur(frame, t)}
             for t in frame.targets
         ],
         **(rendered or {}),
     }
+
+
+def target_blur(frame: Frame, truth: Any) -> dict[str, Any]:
+    """A target's ``blur`` entry where the frame's lens has an aperture or a PSF: the
+    predicted blur at the board (render/lens.py: board_blur of its valid corners: distance_m,
+    f_local_px_per_rad, coc_radius_px = R |1/F - 1/D| f_local, psf_sigma_px); none otherwise
+    (a frame without lens keeps its bytes)."""
+    if frame.camera_model is None or not (frame.lens.has_aperture or frame.lens.has_psf):
+        return {}
+    points = truth.object_points[truth.corners_valid]
+    cam = points @ truth.T_cam_target[:3, :3].T + truth.T_cam_target[:3, 3]
+    blur = board_blur(frame.camera_model, frame.lens, cam)
+    return {} if blur is None else {"blur": blur}
 
 
 def software_versions() -> dict[str, str]:
@@ -228,12 +257,13 @@ def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: d
         "format": "omnisynth-dataset", "format_version": FORMAT_VERSION,
         "name": spec.name, "description": spec.description, "seed": spec.seed,
         **({CARD_TABLE: spec.info.record()} if spec.info is not None else {}),
-        "camera": _timed(camera_record(spec.camera), spec.frame_cameras[0].timing),
+        "camera": _timed(camera_record(spec.camera), spec.frame_cameras[0].timing,
+                         spec.frame_cameras[0].lens),
         **({"rig": rig_record(spec)} if spec.rig is not None else {}),
         "render": {**dataclasses.asdict(spec.render),
                    "rgb": "path tracer, box pixel filter, independent sampler",
                    "geometry_layers": "one ray through each pixel centre",
-                   "exr_channels": list(EXR_CHANNELS)},
+                   "exr_channels": list(exr_channels(spec))},
         "response": dataclasses.asdict(spec.response),
         # per target: its type and fields (Target.record(): for an AprilGrid also Kalibr's
         # numbering and basalt's id of each corner), mirrored by validate/dataset/verify_full.py

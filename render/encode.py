@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from omnisynth.render.dataset_format import EXR_CHANNELS, FORMAT_VERSION
+from omnisynth.render.dataset_format import EXR_CHANNELS, FORMAT_VERSION, VIGNETTING_CHANNEL
 from omnisynth.render.exr import write_exr_file
 from omnisynth.render.response import apply_response, auto_exposure
 from omnisynth.render.spec_types import DatasetSpec
@@ -114,7 +114,8 @@ def pattern_camera(spec: DatasetSpec, stream: int) -> int:
 
 
 def exr_bytes(layers: dict[str, np.ndarray], scratch: str | Path | None = None) -> bytes:
-    """The EXR file of a frame's layers (EXR_CHANNELS), as bytes.
+    """The EXR file of a frame's layers (EXR_CHANNELS, and ``vignetting`` where the layers
+    have it: render.dataset_format.exr_channels), as bytes.
 
     OpenEXR's Python binding writes only to a path, so the file goes through a private
     temporary file in ``scratch`` (default: the system's temporary folder), removed at once.
@@ -122,7 +123,8 @@ def exr_bytes(layers: dict[str, np.ndarray], scratch: str | Path | None = None) 
     fd, name = tempfile.mkstemp(suffix=".exr", prefix=".omnisynth-encode-", dir=scratch)
     os.close(fd)
     try:
-        write_exr_file(name, {c: layers[c] for c in EXR_CHANNELS})
+        names = EXR_CHANNELS + ((VIGNETTING_CHANNEL,) if VIGNETTING_CHANNEL in layers else ())
+        write_exr_file(name, {c: layers[c] for c in names})
         return Path(name).read_bytes()
     finally:
         os.unlink(name)

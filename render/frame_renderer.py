@@ -6,7 +6,10 @@ the geometry layers are one ray through each pixel centre (render/geometry_pass.
 ``valid`` layer the model's validity mask (render/dataset_format.py: valid_mask). A camera
 with a time offset, an exposure or a rolling shutter gets the frame's pose table
 (render/scene.py: frame_pose_table; render/sensor.py: set_pose_table): each ray at its row's
-and its sample's time.
+and its sample's time. A camera with a lens (render/lens.py) renders through it (the sensor's
+``lens_*`` entries); the geometry layers stay the pinhole chief ray's, and where a camera of
+the spec has vignetting every frame gets the ``vignetting`` layer (V of each pixel centre's
+chief ray; render/dataset_format.py: exr_channels).
 """
 
 from __future__ import annotations
@@ -19,9 +22,10 @@ from omnisynth import render
 from omnisynth.core import interrupts
 from omnisynth.render.allocator import retain_freed_memory
 from omnisynth.render.cameras import CameraModelBase
-from omnisynth.render.dataset_format import valid_mask
+from omnisynth.render.dataset_format import VIGNETTING_CHANNEL, exr_channels, valid_mask
 from omnisynth.render.encode import INTERLEAVED_RGB
 from omnisynth.render.geometry_pass import geometry_arrays, schedule_geometry
+from omnisynth.render.lens import vignetting_layer
 from omnisynth.render.preflight import check_memory, check_variant
 from omnisynth.render.scene import Frame, frame_pose_table, omnidir_sensor_dict, scene_dict
 from omnisynth.render.spec_types import DatasetSpec
@@ -50,6 +54,7 @@ class FrameRenderer:
         pool = ThreadPoolExecutor(1, thread_name_prefix="omnisynth-valid")
         self._valid = {m.name: pool.submit(_float_mask, m.camera) for m in spec.frame_cameras}
         pool.shutdown(wait=False)
+        self._vignetting: dict[str, np.ndarray] = {}  # each camera's layer, made once
 
     @property
     def valid(self) -> np.ndarray:
@@ -73,7 +78,8 @@ class FrameRenderer:
         sampler = {"type": "independent", "sample_count": spec.render.spp}
         table = frame_pose_table(spec, frame)
         sensor = mi.load_dict(omnidir_sensor_dict(camera, frame.T_world_cam, sampler,
-                                                  exposure=frame.timing.exposure > 0))
+                                                  exposure=frame.timing.exposure > 0,
+                                                  lens=frame.lens))
         if table is not None:  # rolling shutter, exposure, time offset: a pose per ray
             sensor.set_pose_table(table.positions, table.quaternions, table.row_step,
                                   table.exposure_steps)
@@ -86,6 +92,10 @@ class FrameRenderer:
             return layers
         layers.update(geometry_arrays(scheduled, camera.width, camera.height))
         layers["valid"] = self.valid_of(frame.camera)
+        if VIGNETTING_CHANNEL in exr_channels(spec):  # V of each pixel centre's chief ray
+            if frame.camera not in self._vignetting:
+                self._vignetting[frame.camera] = vignetting_layer(camera, frame.lens)
+            layers[VIGNETTING_CHANNEL] = self._vignetting[frame.camera]
         return layers
 
 

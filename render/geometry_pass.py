@@ -21,10 +21,16 @@ A frame with a pose table (render/sensor.py, **Time**) traces each pixel centre 
 row's time (a rolling shutter) and at mid-exposure (a motion-blurred frame: the ray time
 shutter_open + 0.5 (shutter_close - shutter_open)), so the layers hold the chief ray's hit,
 the point the truth's mid-exposure pose projects.
+
+A camera with a lens (render/lens.py: vignetting, a thin-lens aperture, a PSF) is traced in the
+sensor's ``chief_rays()``: the layers are those of the pinhole chief ray through the pixel
+centre (aperture 0, no PSF jitter), the ray the corner truth projects along, whatever blur the
+RGB shows.
 """
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import numpy as np
@@ -51,7 +57,8 @@ def schedule_geometry(mi: Any, scene: Any, sensor: Any) -> list[Any]:
     # mid-exposure: the chief ray of a motion-blurred frame; shutter_open() itself otherwise
     time = sensor.shutter_open() + 0.5 * sensor.shutter_open_time() \
         if sensor.shutter_open_time() > 0 else sensor.shutter_open()
-    ray, _ = sensor.sample_ray_differential(time, 0.0, film_sample, mi.Point2f(0.5))
+    with getattr(sensor, "chief_rays", contextlib.nullcontext)():  # a lens's rays: the pinhole's
+        ray, _ = sensor.sample_ray_differential(time, 0.0, film_sample, mi.Point2f(0.5))
     hit = scene.ray_intersect(ray, mi.RayFlags.All, True)
     valid = hit.is_valid()
     values = [hit.t, hit.p.x, hit.p.y, hit.p.z,

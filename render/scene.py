@@ -12,6 +12,7 @@ import numpy as np
 
 from omnisynth.core.geometry import invert, rotation_about, transform_points, unit
 from omnisynth.render.cameras import CameraModelBase
+from omnisynth.render.lens import Lens
 from omnisynth.render.mitsuba_file import scene_file_objects
 from omnisynth.render.poses import look_at, mitsuba_to_world, random_views
 from omnisynth.render.spec_fields import LoopProgress, SpecError
@@ -68,6 +69,7 @@ class Frame:
     time_ns: int | None = None
     """t_frame: the IMU/world time of row 0's mid-exposure (timestamp_ns + time_offset) where
     the timing is not the default; T_world_cam is the pose then. None otherwise."""
+    lens: Lens = field(default_factory=Lens)  # its camera's lens (render/lens.py)
 
     @property
     def stream(self) -> int:
@@ -296,7 +298,7 @@ def _frame(spec: DatasetSpec, index: int, t_world_rig: np.ndarray, member: RigCa
     return Frame(index=index, T_world_cam=t_world_cam, targets=truths,
                  timestamp_ns=None if stamps is None else stamps[index], camera=member.name,
                  T_world_rig=t_world_rig, camera_model=member.camera, ordinal=ordinal,
-                 rig_size=len(spec.frame_cameras))
+                 rig_size=len(spec.frame_cameras), lens=member.lens)
 
 
 def _timed_frame(spec: DatasetSpec, index: int, member: RigCamera, ordinal: int,
@@ -320,7 +322,7 @@ def _timed_frame(spec: DatasetSpec, index: int, member: RigCamera, ordinal: int,
     return Frame(index=index, T_world_cam=t_world_cam, targets=truths,
                  timestamp_ns=int(stamps[index]), camera=member.name, T_world_rig=t_world_rig,
                  camera_model=member.camera, ordinal=ordinal, rig_size=len(spec.frame_cameras),
-                 timing=member.timing, time_ns=t_frame)
+                 timing=member.timing, time_ns=t_frame, lens=member.lens)
 
 
 def frame_poses(spec: DatasetSpec) -> list[np.ndarray]:
@@ -478,14 +480,16 @@ def film_dict(camera: CameraModelBase, pixel_format: str = "rgb") -> dict:
 
 
 def omnidir_sensor_dict(camera: CameraModelBase, T_world_cam: np.ndarray,
-                        sampler: dict, exposure: bool = False) -> dict:
+                        sampler: dict, exposure: bool = False, lens: Lens | None = None
+                        ) -> dict:
     """The ``omnidir`` plugin for a camera of any registry model at T_world_cam (OpenCV
     frame): ``render.sensor.plugin_properties`` (model and parameters) with film, pose and
     sampler; ``exposure``: shutter_open 0 and shutter_close 1, so the integrator draws each
-    sample's time uniformly in [0, 1) (the pose table's exposure coordinate)."""
+    sample's time uniformly in [0, 1) (the pose table's exposure coordinate); ``lens``: the
+    camera's render.lens.Lens (None or the default: no lens entries)."""
     from omnisynth.render.sensor import plugin_properties
 
-    d = plugin_properties(camera)
+    d = plugin_properties(camera, lens)
     d.update({"to_world": _transform(mitsuba_to_world(T_world_cam)),
               "film": film_dict(camera), "sampler": sampler})
     if exposure:

@@ -67,6 +67,7 @@ import numpy as np
 from omnisynth.core.files import UnreadableFileError, read_text_capped, sha256_capped
 from omnisynth.core.reporting import shown
 from omnisynth.render.cameras import CameraModelBase
+from omnisynth.render.lens import Lens
 from omnisynth.render.mitsuba_file import file_head, read_scene_inputs
 from omnisynth.render.spec_cameras import (
     TIMING_KEYS,
@@ -84,6 +85,7 @@ from omnisynth.render.spec_fields import (
     vector_field,
 )
 from omnisynth.render.spec_imu import parse_imu
+from omnisynth.render.spec_lens import LENS_KEY, parse_lens
 from omnisynth.render.spec_types import (
     AUTO_EXPOSURE_STATISTICS,
     BAYER_OUTPUTS,
@@ -338,15 +340,17 @@ def parse_spec(data: Mapping[str, Any], base: Path | None = None,
         raise SpecError("spec: needs either [camera] (one camera) or [[cameras]] (a rig), "
                         f"{'not both' if top['camera'] is not None else 'got neither'}")
     if top["camera"] is not None:
-        camera = parse_camera(top["camera"], extra=TIMING_KEYS)
+        camera = parse_camera(top["camera"], extra=(*TIMING_KEYS, LENS_KEY))
         check_camera_usable(camera)
         timing = parse_timing(top["camera"])
+        lens = parse_lens(top["camera"])
     else:
         rig = parse_rig(top["cameras"])
         for k, member in enumerate(rig):
             check_camera_usable(member.camera, where=f"cameras[{k}]")
         camera = rig[0].camera
         timing = rig[0].timing
+        lens = Lens()  # a rig's lenses are its cameras' own
     targets = parse_targets(top["targets"])
     views = _parse_views(top["views"], {t.board.id for t in targets}, files)
     scene = _parse_scene(top["scene"], files)
@@ -359,7 +363,7 @@ def parse_spec(data: Mapping[str, Any], base: Path | None = None,
         inputs=files.used, base=base,
         info=None if top["dataset"] is None else parse_dataset_info(top["dataset"]), rig=rig,
         imu=None if top["imu"] is None else parse_imu(top["imu"], views, rig),
-        camera_timing=timing)
+        camera_timing=timing, camera_lens=lens)
 
 
 MAX_CARD_TEXT = 200

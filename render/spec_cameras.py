@@ -55,6 +55,7 @@ from omnisynth.render.spec_fields import (
     take_table,
     vector_field,
 )
+from omnisynth.render.spec_lens import LENS_KEY, parse_lens
 from omnisynth.render.spec_types import CameraTiming, RigCamera
 
 DEFAULT_MODEL = "omnidir"
@@ -165,9 +166,9 @@ def parse_rig(raw: Any) -> tuple[RigCamera, ...]:
         if any(c.name == name for c in out):
             raise SpecError(f"{where}.name: {name!r} is already the name of another camera")
         camera = parse_camera(item, where, extra=("name", "T_rig_cam", "position",
-                                                  "rotation_deg", *TIMING_KEYS))
+                                                  "rotation_deg", *TIMING_KEYS, LENS_KEY))
         out.append(RigCamera(name=name, camera=camera, T_rig_cam=_pose(item, where),
-                             timing=parse_timing(item, where)))
+                             timing=parse_timing(item, where), lens=parse_lens(item, where)))
     return tuple(out)
 
 

@@ -14,7 +14,13 @@ one) renders as before, with the same EXR channels and run key:
   sphere in focus; required with R > 0 and refused without it;
 * ``psf_sigma``: a list of 1 to MAX_POLYNOMIAL_TERMS coefficients [s0, s1, ...] of the
   Gaussian film blur sigma(theta) = s0 + s1 theta^2 + ... pixels (s0 in [0, MAX_PSF_SIGMA_PX],
-  each other |s_k| <= 1e3; the sensor clips sigma to [0, MAX_PSF_SIGMA_PX]).
+  each other |s_k| <= 1e3; the sensor clips sigma to [0, MAX_PSF_SIGMA_PX]); pixels of the
+  rendered image (``--resolution`` scales the intrinsics, not sigma).
+
+dataset.json records a non-default lens in the camera record (``lens``: render/lens.py
+Lens.record), the ``vignetting`` EXR layer where a camera has vignetting (``render.exr_channels``
+lists it; every other dataset keeps its channels) and, with an aperture or a PSF, each
+target's predicted ``blur`` in the frame records (render/lens.py: board_blur).
 """
 
 from __future__ import annotations

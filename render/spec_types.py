@@ -14,6 +14,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from omnisynth.render.cameras import CameraModelBase
+from omnisynth.render.lens import Lens
 from omnisynth.render.targets import Target
 
 
@@ -294,6 +295,8 @@ class RigCamera:
     T_rig_cam: np.ndarray = field(default_factory=lambda: np.eye(4))
     timing: CameraTiming = field(default_factory=CameraTiming)
     """Its clock and shutter (the default: global, instant, offset 0)."""
+    lens: Lens = field(default_factory=Lens)
+    """Its lens effects (render/spec_lens.py; the default: none, a pinhole)."""
 
 
 @dataclass(frozen=True)
@@ -327,6 +330,8 @@ class DatasetSpec:
     """The ``[imu]`` table (render/spec_imu.py): an IMU on the rig, None when there is none."""
     camera_timing: CameraTiming = field(default_factory=CameraTiming)
     """The one camera's clock and shutter (``[camera]``); a rig's are its cameras' own."""
+    camera_lens: Lens = field(default_factory=Lens)
+    """The one camera's lens (``[camera.lens]``); a rig's are its cameras' own."""
 
     @property
     def frame_cameras(self) -> tuple[RigCamera, ...]:
@@ -334,7 +339,8 @@ class DatasetSpec:
         one whose name is "" (its frames keep the one-camera layout: ``images/``, ...)."""
         if self.rig is not None:
             return self.rig
-        return (RigCamera(name="", camera=self.camera, timing=self.camera_timing),)
+        return (RigCamera(name="", camera=self.camera, timing=self.camera_timing,
+                          lens=self.camera_lens),)
 
     def input_path(self, name: str) -> Path:
         """Where the file the spec names ``name`` is (relative to the spec's folder)."""

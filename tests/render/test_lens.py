@@ -304,3 +304,68 @@ def test_chief_rays_are_the_pinholes(mitsuba_llvm):
         assert (np.array(lensed.o) != rays[0][0]).any() == (lens == full)
     for a, b in zip(*rays, strict=True):
         assert np.array_equal(a, b)
+
+
+# -- in a spec and a dataset ----------------------------------------------------------------------
+
+def _lens_spec(lens, name="lens"):
+    import tomllib
+    from pathlib import Path
+
+    from omnisynth.render.overrides import Overrides, apply_overrides
+    from omnisynth.render.spec import parse_spec
+
+    data = tomllib.loads((Path(__file__).resolve().parents[2] / "scenes" /
+                          "orifl190_calib.toml").read_text())
+    if lens is not None:
+        data["camera"]["lens"] = lens
+    data["name"] = name
+    return apply_overrides(parse_spec(data), Overrides(spp=2, resolution=(96, 72)))
+
+
+def test_spec_lens_reaches_the_cameras():
+    spec = _lens_spec({"vignetting": "cos4"})
+    assert spec.frame_cameras[0].lens == Lens(vignetting="cos4")
+    assert _lens_spec(None).frame_cameras[0].lens == Lens()
+
+
+def test_a_lens_dataset_records_its_layer_and_blur(tmp_path, mitsuba_llvm):
+    """A vignetted, defocused one-frame dataset: its EXR has the ``vignetting`` layer (and
+    dataset.json says so), the camera record its lens, the frame each target's predicted blur;
+    verify passes it and names an edited blur or layer; a spec without lens keeps the
+    documented channels."""
+    import json
+
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.dataset_format import EXR_CHANNELS, exr_channels
+    from omnisynth.render.exr import read_exr, write_exr_file
+    from omnisynth.validate.dataset.verify import verify_dataset
+
+    lens = {"vignetting": [-0.2], "aperture_radius": 0.003, "focus_distance": 0.3}
+    spec = _lens_spec(lens)
+    assert exr_channels(spec) == (*EXR_CHANNELS, "vignetting")
+    assert exr_channels(_lens_spec(None)) == EXR_CHANNELS
+    assert exr_channels(_lens_spec({"aperture_radius": 0.003, "focus_distance": 0.3})) == \
+        EXR_CHANNELS
+    out = tmp_path / "lens"
+    write_dataset(spec, out, frame_limit=1)
+    record = json.loads((out / "dataset.json").read_text())
+    assert record["render"]["exr_channels"] == [*EXR_CHANNELS, "vignetting"]
+    assert record["camera"]["lens"]["vignetting_coefficients"] == [-0.2]
+    layers = read_exr(out / "exr" / "0000.exr")
+    assert set(layers) == {*EXR_CHANNELS, "vignetting"}
+    camera = spec.camera
+    assert np.array_equal(layers["vignetting"],
+                          vignetting_layer(camera, spec.frame_cameras[0].lens))
+    blur = record["frames"][0]["targets"][0]["blur"]
+    assert blur["coc_radius_px"] > 0 and blur["psf_sigma_px"] == 0.0
+    assert verify_dataset(out) == []
+
+    record["frames"][0]["targets"][0]["blur"]["coc_radius_px"] *= 2
+    (out / "dataset.json").write_text(json.dumps(record))
+    assert any("blur.coc_radius_px" in p for p in verify_dataset(out))
+    record["frames"][0]["targets"][0]["blur"]["coc_radius_px"] /= 2
+    (out / "dataset.json").write_text(json.dumps(record))
+    layers["vignetting"] = layers["vignetting"] * 0.5
+    write_exr_file(out / "exr" / "0000.exr", layers)
+    assert any("vignetting layer differs" in p for p in verify_dataset(out))

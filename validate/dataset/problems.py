@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from omnisynth.core.reporting import one_line, shown
-from omnisynth.render.dataset_format import EXR_CHANNELS
+from omnisynth.render.dataset_format import EXR_CHANNELS, VIGNETTING_CHANNEL
 
 DATASET_JSON = "dataset.json"
 
@@ -51,10 +51,22 @@ class FrameEntry:
         return f"{DATASET_JSON}: frames[{self.index}]" + (f" ({shown})" if shown else "")
 
 
-def check_layers(name: str, channels: list[str], problems: list[str]) -> bool:
+def recorded_channels(raw: Any) -> tuple[str, ...]:
+    """The EXR layers dataset.json's ``render.exr_channels`` records where it is a layout a
+    dataset can have (render.dataset_format: EXR_CHANNELS, or EXR_CHANNELS and
+    VIGNETTING_CHANNEL for a spec with vignetting); EXR_CHANNELS otherwise (the record's own
+    check reports it)."""
+    render = raw.get("render") if isinstance(raw, dict) else None
+    channels = render.get("exr_channels") if isinstance(render, dict) else None
+    vignetted = (*EXR_CHANNELS, VIGNETTING_CHANNEL)
+    return vignetted if channels == list(vignetted) else EXR_CHANNELS
 
-    missing = [c for c in EXR_CHANNELS if c not in channels]
-    extra = sorted(set(channels) - set(EXR_CHANNELS))
+
+def check_layers(name: str, channels: list[str], problems: list[str],
+                 expected: tuple[str, ...] = EXR_CHANNELS) -> bool:
+
+    missing = [c for c in expected if c not in channels]
+    extra = sorted(set(channels) - set(expected))
     if missing:
         problems.append(f"{name}: missing layer(s) {', '.join(missing)}")
     if extra:

@@ -158,6 +158,7 @@ from omnisynth.validate.dataset.problems import (
     kind_of,
     matrix_of,
     native_stderr,
+    recorded_channels,
     safe_name,
     short,
 )
@@ -274,7 +275,8 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
                 _check_png_header(root / names["image"], names["image"], own_size, lines,
                                   mono)
             if "exr" in names and not full:
-                _check_exr_header(root / names["exr"], names["exr"], own_size, lines)
+                _check_exr_header(root / names["exr"], names["exr"], own_size, lines,
+                                  recorded_channels(raw))
         if full_check is not None:
             lines += full_check.frame(root, frame, names)
         return lines
@@ -601,9 +603,10 @@ def _check_png_header(path: Path, name: str, size: tuple[int, int], problems: li
                         + ")")
 
 
-def _check_exr_header(path: Path, name: str, size: tuple[int, int], problems: list[str]
-                      ) -> None:
-    """The EXR header's data window and channel names (the quick check reads no pixels)."""
+def _check_exr_header(path: Path, name: str, size: tuple[int, int], problems: list[str],
+                      expected: tuple[str, ...]) -> None:
+    """The EXR header's data window and channel names (``expected``: problems.
+    recorded_channels; the quick check reads no pixels)."""
     import OpenEXR
 
     if not path.is_file():
@@ -616,7 +619,7 @@ def _check_exr_header(path: Path, name: str, size: tuple[int, int], problems: li
     except Exception as err:  # OpenEXR raises RuntimeError, ValueError... on a bad file
         problems.append(f"{name}: not a readable EXR ({exr_reason(err, said)})")
         return
-    check_layers(name, channels, problems)
+    check_layers(name, channels, problems, expected)
     width, height = int(hi[0]) - int(lo[0]) + 1, int(hi[1]) - int(lo[1]) + 1
     if (width, height) != size:
         problems.append(f"{name}: {width}x{height} pixels, the camera's size is "

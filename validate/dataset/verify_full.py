@@ -53,15 +53,18 @@ from omnisynth.render.dataset_format import (
     IMU_TRUTH_HEADER,
     VIGNETTING_CHANNEL,
     camera_record,
+    exr_channels,
     frame_motion,
     imu_files,
     imu_record,
     run_key,
+    target_blur,
     timing_record,
     valid_mask,
 )
 from omnisynth.render.encode import frame_exposure
 from omnisynth.render.exr import read_exr_rgb
+from omnisynth.render.lens import vignetting_layer
 from omnisynth.render.response import RESPONSE_VERSIONS, apply_response, response_tables
 from omnisynth.render.scene import build_frames, frame_stream, motion_records, timing_ns
 from omnisynth.render.spec import VARIANTS, parse_spec
@@ -78,10 +81,14 @@ from omnisynth.validate.dataset.problems import (
     kind_of,
     matrix_of,
     native_stderr,
+    recorded_channels,
     short,
 )
 
 CAMERA_RTOL = 1e-9
+VIGNETTING_ATOL = 1e-6
+"""Tolerance on the ``vignetting`` layer (V in [0, 1], float32: its rounding is 6e-8; another
+machine's last-bit differences in float64 trigonometry stay far below)."""
 """Relative tolerance between the spec's camera scaled to the dataset's size and the dataset's
 camera. The writer stores ``spec.camera.scaled(W, H)`` (or the spec's own camera), and JSON
 round-trips float64 exactly; ``scaled`` to the same size recomputes u0 as (u0 + 0.5) - 0.5,
@@ -198,9 +205,10 @@ class FullCheck:
         settings = None
         if render is not None:
             channels = render.get("exr_channels")
-            if channels != list(EXR_CHANNELS):
+            if channels != list(recorded_channels(raw)):
                 problems.append(f"{DATASET_JSON}: render.exr_channels: expected the documented "
-                                f"layers {', '.join(EXR_CHANNELS)}, got {short(channels)}")
+                                f"layers {', '.join(EXR_CHANNELS)} (and {VIGNETTING_CHANNEL} "
+                                f"with vignetting), got {short(channels)}")
             spp = get_field(render, "spp", int, "render.spp", problems)
             variant = get_field(render, "variant", str, "render.variant", problems)
             depth = get_field(render, "max_depth", int, "render.max_depth", problems)
@@ -251,6 +259,10 @@ class FullCheck:
                         for mine, theirs in zip(self.rig, spec.rig, strict=True))
         self.spec = dataclasses.replace(spec, camera=self.camera, render=settings, seed=seed,
                                         rig=rig)
+        if render is not None and render.get("exr_channels") != list(exr_channels(self.spec)):
+            problems.append(f"{DATASET_JSON}: render.exr_channels: the spec's layers are "
+                            f"{', '.join(exr_channels(self.spec))}, got "
+                            f"{short(render.get('exr_channels'))}")
         self._reference_frames(n_frames)
         self._check_run_key()
         self._check_imu_record()
@@ -482,12 +494,26 @@ class FullCheck:
             read = self._check_exr(root / names["exr"], names["exr"])
         if read is not None and exposure is not None:
             exposure = self._check_auto_exposure(frame, read[0], exposure, names["exr"])
+        if read is not None and reference is not None and VIGNETTING_CHANNEL in read[0]:
+            self._check_vignetting(read[0][VIGNETTING_CHANNEL], reference, names["exr"])
         if "image" in names:
             png = self._decode_png(root / names["image"], names["image"])
             if png is not None and read is not None and reference is not None and known:
                 stream = frame_stream(reference.index, reference.ordinal, reference.rig_size)
                 self._check_response(png, read[1], stream, reference.ordinal, names["image"],
                                      names["exr"], exposure)
+
+    def _check_vignetting(self, layer: np.ndarray, ref: Any, name: str) -> None:
+        """The ``vignetting`` layer against render/lens.py's vignetting_layer of the frame's
+        camera and lens, within VIGNETTING_ATOL."""
+        if ref.camera_model is None or ref.camera_model.size != layer.shape[::-1]:
+            return
+        error = np.abs(layer - vignetting_layer(ref.camera_model, ref.lens))
+        if error.max() > VIGNETTING_ATOL:
+            self.problems.append(f"{name}: vignetting layer differs from the lens's V(theta) "
+                                 f"by up to {float(error.max()):.3g} at "
+                                 f"{int(np.count_nonzero(error > VIGNETTING_ATOL))} pixel(s) "
+                                 f"(tolerance {VIGNETTING_ATOL:g})")
 
     def _recorded_exposure(self, frame: FrameEntry) -> tuple[bool, float | None]:
         """The frame's recorded auto-exposure k (``auto_exposure.exposure``): (True, k) with
@@ -615,6 +641,27 @@ class FullCheck:
                 problems.append(f"{at}.corners_valid: differs from the spec's visibility")
             self._check_corners(stored.get("corners_px"), truth, at)
             self._check_corner_times(stored, truth, at, timing_ns(ref.timing)[2])
+            self._check_blur(stored, ref, truth, at)
+
+    def _check_blur(self, stored: dict[str, Any], ref: Any, truth: Any, at: str) -> None:
+        """A lens's predicted ``blur`` at the board (render.dataset_format.target_blur):
+        there exactly when the camera's lens has an aperture or a PSF, each value within
+        CAMERA_RTOL (relative) of the spec's."""
+        expected = target_blur(ref, truth).get("blur")
+        blur = stored.get("blur")
+        if expected is None:
+            if "blur" in stored:
+                self.problems.append(f"{at}.blur: only a camera with an aperture or a PSF "
+                                     "(its lens) has a predicted blur")
+            return
+        for key, value in expected.items():
+            got = blur.get(key) if isinstance(blur, dict) else None
+            ok = (isinstance(got, int | float) and not isinstance(got, bool)
+                  and math.isclose(got, value, rel_tol=CAMERA_RTOL, abs_tol=1e-12))
+            if not ok:
+                self.problems.append(f"{at}.blur.{key}: {short(got)}, not the lens's "
+                                     f"prediction {value:.6g} (render/lens.py: board_blur)")
+                return
 
     def _check_corners(self, stored: Any, truth: Any, at: str) -> None:
         n = len(truth.corners_valid)
@@ -702,7 +749,7 @@ class FullCheck:
         except Exception as err:  # OpenEXR raises RuntimeError, ValueError... on a bad file
             self.problems.append(f"{name}: not a readable EXR ({exr_reason(err, said)})")
             return None
-        ok = check_layers(name, list(layers), self.problems)
+        ok = check_layers(name, list(layers), self.problems, recorded_channels(self.raw))
         if self.size is None:
             return None
         shape = (self.size[1], self.size[0])
