@@ -484,6 +484,26 @@ add(
     imu_spec("unknown-key", "rate = 200.0", "imu", "'rate'"),
 )
 
+# render: a camera's lens (issue 24; render/spec_lens.py), on orifl190_calib's [camera]
+LENS_AT = "xi = 2.916\n"
+
+
+def lens_spec(id_: str, table: str, *expect: str) -> Case:
+    """orifl190_calib with ``table`` as its [camera.lens]."""
+    return render_spec(f"lens-{id_}", C, LENS_AT, f"xi = 2.916\n\n[camera.lens]\n{table}\n",
+                       *expect)
+
+
+add(
+    lens_spec("vignetting-unknown", 'vignetting = "cos3"', "camera.lens.vignetting", "cos4"),
+    lens_spec("aperture-without-focus", "aperture_radius = 0.002",
+              "camera.lens.focus_distance", "required"),
+    lens_spec("aperture-negative", "aperture_radius = -0.002\nfocus_distance = 1.0",
+              "camera.lens.aperture_radius"),
+    lens_spec("psf-negative", "psf_sigma = [-1.0]", "camera.lens.psf_sigma[0]"),
+    lens_spec("unknown-key", "aperture = 0.002", "camera.lens", "'aperture'"),
+)
+
 # ---------------------------------------------------------------------------------------------
 # navigate: broken navigation specs and flags
 # ---------------------------------------------------------------------------------------------
