@@ -188,14 +188,16 @@ def field_of_view_text(camera: CameraModelBase) -> str:
 def _frames_text(dataset: dict[str, Any]) -> str:
     frames = dataset["frames"]
     rig = dataset.get("rig")
+    # the recorded layers (EXR_CHANNELS, and ``vignetting`` where a camera has vignetting)
+    layers = ", ".join(dataset.get("render", {}).get("exr_channels") or EXR_CHANNELS)
     if rig is None:
         text = (f"{len(frames)}: `images/NNNN.png` (8-bit RGB after the camera response), "
-                f"`exr/NNNN.exr` (linear layers {', '.join(EXR_CHANNELS)}), `frames/NNNN.json`")
+                f"`exr/NNNN.exr` (linear layers {layers}), `frames/NNNN.json`")
     else:
         poses = len({f["id"] for f in frames})
         text = (f"{len(frames)} images, {poses} rig poses seen by {len(rig['cameras'])} "
                 "cameras: `CAMERA/images/NNNN.png` (8-bit RGB after the camera response), "
-                f"`CAMERA/exr/NNNN.exr` (linear layers {', '.join(EXR_CHANNELS)}), "
+                f"`CAMERA/exr/NNNN.exr` (linear layers {layers}), "
                 "`CAMERA/frames/NNNN.json`")
     stamps = [f["timestamp_ns"] for f in frames if "timestamp_ns" in f]
     if stamps:

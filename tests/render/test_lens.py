@@ -359,6 +359,7 @@ def test_a_lens_dataset_records_its_layer_and_blur(tmp_path, mitsuba_llvm):
                           vignetting_layer(camera, spec.frame_cameras[0].lens))
     blur = record["frames"][0]["targets"][0]["blur"]
     assert blur["coc_radius_px"] > 0 and blur["psf_sigma_px"] == 0.0
+    assert "valid, vignetting)" in (out / "README.md").read_text()  # the card lists the layer
     assert verify_dataset(out) == []
 
     record["frames"][0]["targets"][0]["blur"]["coc_radius_px"] *= 2
