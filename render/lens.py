@@ -33,7 +33,9 @@ scale (pixels per radian) at the point's pixel (:func:`local_scale`). R = 0 is t
 **Point-spread blur** (optional, any lens): the film position of a sample is jittered by a
 Gaussian of standard deviation sigma(theta) = max(0, s0 + s1 theta^2 + s2 theta^4 + ...) pixels
 (theta of the sample's unjittered chief ray; at most :data:`MAX_PSF_SIGMA_PX`), before the
-lift: the rendered pixel is then the box pixel convolved with that Gaussian.
+lift: the rendered pixel is then the box pixel convolved with that Gaussian (a sample jittered
+out of the model's valid region has weight 0, so pixels within a few sigma of the image
+circle's rim lose light to it, as behind a real lens).
 
 The geometry layers and the corner truth ignore all three (the chief ray through the pixel
 centre: render/geometry_pass.py traces with the lens off).
