@@ -38,9 +38,9 @@ A suite varies one axis at a time around a base case::
                                  :class:`ImageTransform`
 
 A realism dataset is named ``<scenario>.<axis>-<strength>-seed<N>``. Vignetting and rendered
-defocus plug in as ``camera = { lens = {...} }`` overrides (render/spec_lens.py; the TODO
-axes of scenes/benchmark/default.toml, to be switched on once the lens is part of every
-render); until then the ``blur`` axis is the image-side stand-in.
+defocus are ``camera = { lens = {...} }`` overrides (render/spec_lens.py: the ``vignetting``
+and ``defocus`` axes of scenes/benchmark/default.toml); the ``blur`` axis is the image-side
+counterpart, a Gaussian of the encoded values at one width for every depth.
 
 Every field is checked on load; an unknown key or a value outside its range raises
 :class:`SuiteError` naming the field (``suite.scenarios[3].views``) and the allowed range.

@@ -66,7 +66,8 @@ def test_the_shipped_suites_axes_parse_and_quick_runs_none_of_them():
     default = load_suite(DEFAULT, backends.names())
     assert default.realism is not None and default.realism.scenario == "base"
     assert {a.name for a in default.realism.axes} >= {"blur", "jpeg", "bayer", "noise",
-                                                      "fixed_pattern", "low_light", "clutter"}
+                                                      "fixed_pattern", "low_light", "clutter",
+                                                      "vignetting", "defocus"}
     quick = default.quick_suite()
     assert quick.realism is None and quick.realism_items() == []  # CI's run stays as it was
     small = load_suite(REALISM, backends.names())
