@@ -39,7 +39,10 @@ validation compares with is the one the embedded spec makes (an edited ``camera.
 or pose is refused). The full check (``full=True``, the default) adds the rest:
 
 5. every PNG decodes completely; every EXR reads (render.exr.read_exr) with exactly the
-   documented layers (render.dataset_format.EXR_CHANNELS, also recorded as ``render.exr_channels``),
+   documented layers (render.dataset_format.exr_channels of the spec: EXR_CHANNELS, and
+   ``vignetting`` where a camera's lens has vignetting, the layer then equal to
+   render.lens.vignetting_layer; recorded as ``render.exr_channels``; a frame's predicted
+   ``blur`` is checked with the records against render.dataset_format.target_blur),
    each of the camera's size and finite; its ``valid`` layer is the camera's validity mask
    (``camera.unproject(camera.pixel_grid())[1]``, pixel for pixel) and the geometry layers
    are 0 outside it;
