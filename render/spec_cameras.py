@@ -50,10 +50,9 @@ from omnisynth.core.reporting import shown
 from omnisynth.render.cameras import MODELS, CameraModelBase, CameraParameterError
 from omnisynth.render.spec_fields import (
     SpecError,
+    euler_pose_field,
     number_field,
-    rotation_xyz,
-    take_table,
-    vector_field,
+    rigid_transform_field,
 )
 from omnisynth.render.spec_lens import LENS_KEY, parse_lens
 from omnisynth.render.spec_types import CameraTiming, RigCamera
@@ -65,9 +64,6 @@ MAX_NAME_CHARS = 32
 _NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 RESERVED_NAMES = frozenset({"images", "exr", "frames", "report", "motion", "export", "rig"})
 """Folder names a dataset uses itself (a camera named so would mix its files with them)."""
-RIGID_TOLERANCE = 1e-6
-"""How far T_rig_cam's rotation block may be from orthonormal (max |R^T R - I|) and its last
-row from (0, 0, 0, 1): a matrix printed with 7 or more digits passes, a typo does not."""
 
 
 MAX_TIME_OFFSET_S = 1.0
@@ -178,23 +174,6 @@ def _pose(item: Mapping[str, Any], where: str) -> np.ndarray:
         raise SpecError(f"{where}: give the pose as T_rig_cam or as position and rotation_deg, "
                         "not both")
     if "T_rig_cam" not in item:
-        t = take_table({k: item[k] for k in ("position", "rotation_deg") if k in item}, where,
-                       {"position": [0, 0, 0], "rotation_deg": [0, 0, 0]})
-        pose = np.eye(4)
-        pose[:3, :3] = rotation_xyz(vector_field(t["rotation_deg"], f"{where}.rotation_deg", 3))
-        pose[:3, 3] = vector_field(t["position"], f"{where}.position", 3)
-        return pose
-    rows = item["T_rig_cam"]
-    if not isinstance(rows, list) or len(rows) != 4:
-        raise SpecError(f"{where}.T_rig_cam: must be 4 rows of 4 numbers, got {shown(rows)}")
-    pose = np.array([vector_field(r, f"{where}.T_rig_cam[{i}]", 4) for i, r in enumerate(rows)])
-    rotation = pose[:3, :3]
-    off = max(float(np.abs(rotation.T @ rotation - np.eye(3)).max()),
-              float(np.abs(pose[3] - [0, 0, 0, 1]).max()))
-    det = float(np.linalg.det(rotation))
-    if off > RIGID_TOLERANCE or det <= 0:
-        fault = f"off by {off:.3g}" if off > RIGID_TOLERANCE else f"det {det:.3g} (a reflection)"
-        raise SpecError(f"{where}.T_rig_cam: must be a rigid transform (a rotation block with "
-                        f"R^T R = I to {RIGID_TOLERANCE:g} and det +1, last row 0 0 0 1); it is "
-                        f"{fault}")
-    return pose
+        return euler_pose_field(item.get("position", [0, 0, 0]),
+                                item.get("rotation_deg", [0, 0, 0]), where)
+    return rigid_transform_field(item["T_rig_cam"], f"{where}.T_rig_cam")

@@ -116,3 +116,35 @@ def rotation_xyz(degrees: np.ndarray) -> np.ndarray:
     ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
     rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
     return rz @ ry @ rx
+
+
+RIGID_TOLERANCE = 1e-6
+"""How far a spec's 4 x 4 pose may be from rigid (max |R^T R - I| of its rotation block, and of
+its last row from (0, 0, 0, 1)): a matrix printed with 7 or more digits passes, a typo does
+not."""
+
+
+def rigid_transform_field(rows: Any, where: str) -> np.ndarray:
+    """A rigid transform given as 4 rows of 4 numbers (a rotation block with R^T R = I to
+    RIGID_TOLERANCE and det +1, last row 0 0 0 1); SpecError naming ``where`` otherwise."""
+    if not isinstance(rows, list) or len(rows) != 4:
+        raise SpecError(f"{where}: must be 4 rows of 4 numbers, got {shown(rows)}")
+    pose = np.array([vector_field(r, f"{where}[{i}]", 4) for i, r in enumerate(rows)])
+    rotation = pose[:3, :3]
+    off = max(float(np.abs(rotation.T @ rotation - np.eye(3)).max()),
+              float(np.abs(pose[3] - [0, 0, 0, 1]).max()))
+    det = float(np.linalg.det(rotation))
+    if off > RIGID_TOLERANCE or det <= 0:
+        fault = f"off by {off:.3g}" if off > RIGID_TOLERANCE else f"det {det:.3g} (a reflection)"
+        raise SpecError(f"{where}: must be a rigid transform (a rotation block with R^T R = I "
+                        f"to {RIGID_TOLERANCE:g} and det +1, last row 0 0 0 1); it is {fault}")
+    return pose
+
+
+def euler_pose_field(position: Any, rotation_deg: Any, where: str) -> np.ndarray:
+    """T from ``position`` (metres) and ``rotation_deg`` (XYZ Euler degrees, rotation_xyz),
+    each a list of 3 numbers (SpecError naming ``where.position`` / ``where.rotation_deg``)."""
+    pose = np.eye(4)
+    pose[:3, :3] = rotation_xyz(vector_field(rotation_deg, f"{where}.rotation_deg", 3))
+    pose[:3, 3] = vector_field(position, f"{where}.position", 3)
+    return pose

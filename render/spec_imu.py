@@ -36,8 +36,9 @@ from omnisynth.core.reporting import shown
 from omnisynth.render.imu import MAX_BIAS, MAX_NOISE, MAX_RATE_HZ, MAX_SAMPLES
 from omnisynth.render.spec_fields import (
     SpecError,
+    euler_pose_field,
     number_field,
-    rotation_xyz,
+    rigid_transform_field,
     take_table,
     vector_field,
 )
@@ -53,9 +54,6 @@ IMU_FOLDER = "imu0"
 DEFAULT_RATE_HZ = 200.0
 MAX_GRAVITY = 1e3
 """Largest gravity component accepted, m/s^2 (100 g: beyond any body a camera is flown on)."""
-RIGID_TOLERANCE = 1e-6
-"""How far T_rig_imu's rotation block may be from orthonormal and its last row from
-(0, 0, 0, 1): 7 printed digits pass, a typo does not (render/spec_cameras.py's rule)."""
 NOISE_FIELDS = {"accelerometer_noise_density": "m/s^2/sqrt(Hz)",
                 "accelerometer_random_walk": "m/s^3/sqrt(Hz)",
                 "gyroscope_noise_density": "rad/s/sqrt(Hz)",
@@ -70,27 +68,10 @@ def _pose(t: Mapping[str, Any]) -> np.ndarray:
         raise SpecError("imu: give the IMU's pose as T_rig_imu or as position and rotation_deg, "
                         "not both")
     if t["T_rig_imu"] is None:
-        pose = np.eye(4)
-        pose[:3, :3] = rotation_xyz(vector_field(
-            [0, 0, 0] if t["rotation_deg"] is None else t["rotation_deg"],
-            "imu.rotation_deg", 3))
-        pose[:3, 3] = vector_field([0, 0, 0] if t["position"] is None else t["position"],
-                                   "imu.position", 3)
-        return pose
-    rows = t["T_rig_imu"]
-    if not isinstance(rows, list) or len(rows) != 4:
-        raise SpecError(f"imu.T_rig_imu: must be 4 rows of 4 numbers, got {shown(rows)}")
-    pose = np.array([vector_field(r, f"imu.T_rig_imu[{i}]", 4) for i, r in enumerate(rows)])
-    rotation = pose[:3, :3]
-    off = max(float(np.abs(rotation.T @ rotation - np.eye(3)).max()),
-              float(np.abs(pose[3] - [0, 0, 0, 1]).max()))
-    det = float(np.linalg.det(rotation))
-    if off > RIGID_TOLERANCE or det <= 0:
-        fault = f"off by {off:.3g}" if off > RIGID_TOLERANCE else f"det {det:.3g} (a reflection)"
-        raise SpecError(f"imu.T_rig_imu: must be a rigid transform (a rotation block with "
-                        f"R^T R = I to {RIGID_TOLERANCE:g} and det +1, last row 0 0 0 1); it is "
-                        f"{fault}")
-    return pose
+        return euler_pose_field([0, 0, 0] if t["position"] is None else t["position"],
+                                [0, 0, 0] if t["rotation_deg"] is None else t["rotation_deg"],
+                                "imu")
+    return rigid_transform_field(t["T_rig_imu"], "imu.T_rig_imu")
 
 
 def _bounded_vector(value: Any, where: str, limit: float, unit: str) -> tuple[float, ...]:
