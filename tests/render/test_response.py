@@ -240,9 +240,12 @@ def test_effects_off_keep_the_response_its_bytes_and_record():
 
     from omnisynth.render.spec import _parse_response
 
-    def tables(value):  # every [response] table of a TOML file, however deep (suites)
+    def tables(value):  # every [response] table of a TOML file, however deep (suites), but
+        # the benchmark's realism axes, whose overrides turn the effects on by design
         if isinstance(value, dict):
             for key, item in value.items():
+                if key == "realism":
+                    continue
                 if key == "response" and isinstance(item, dict):
                     yield item
                 yield from tables(item)
