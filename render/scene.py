@@ -104,6 +104,19 @@ def frame_stream(index: int, ordinal: int, rig_size: int) -> int:
     return index * rig_size + ordinal
 
 
+def corners_seen(camera: CameraModelBase, points: np.ndarray, uv: np.ndarray,
+                 candidates: np.ndarray, margin_px: float) -> np.ndarray:
+    """Which corners (camera-frame ``points``, projected to ``uv``) the image shows: the
+    ``candidates`` (projected validly, printed side towards the camera) that lie at least
+    ``margin_px`` inside the image and whose pixel lifts to the corner's own ray within
+    LIFT_AGREEMENT_RAD (:func:`target_truth`'s rule, shared by the rolling shutter's truth)."""
+    valid = candidates & camera.in_image(uv, margin_px)
+    rays, lifted = camera.unproject(np.where(valid[:, None], uv, 0.0))
+    with np.errstate(invalid="ignore"):
+        agree = np.einsum("ij,ij->i", rays, unit(points)) >= np.cos(LIFT_AGREEMENT_RAD)
+    return valid & lifted & agree
+
+
 def target_truth(camera: CameraModelBase, placed: PlacedTarget, T_cam_world: np.ndarray,
                  margin_px: float = 0.0) -> TargetTruth:
     """Project a target's corners into a camera at T_cam_world.
@@ -124,11 +137,7 @@ def target_truth(camera: CameraModelBase, placed: PlacedTarget, T_cam_world: np.
     points = transform_points(t_cam_target, obj)
     uv, valid = camera.project(points)
     facing = invert(t_cam_target)[:3, 3] @ placed.board.face_normal() > 0.0  # printed side
-    valid = valid & camera.in_image(uv, margin_px) & facing
-    rays, lifted = camera.unproject(np.where(valid[:, None], uv, 0.0))
-    with np.errstate(invalid="ignore"):
-        agree = np.einsum("ij,ij->i", rays, unit(points)) >= np.cos(LIFT_AGREEMENT_RAD)
-    valid = valid & lifted & agree
+    valid = corners_seen(camera, points, uv, valid & facing, margin_px)
     return TargetTruth(id=placed.board.id, T_cam_target=t_cam_target, object_points=obj,
                        corners_px=uv, corners_valid=valid)
 
@@ -271,11 +280,7 @@ def rolling_target_truth(camera: CameraModelBase, placed: PlacedTarget, spline: 
     t_cam_target = t_cam_world @ placed.T_world_target
     eye = np.linalg.inv(t_cam_target)[:, :3, 3]
     facing = eye @ placed.board.face_normal() > 0.0
-    valid = ok & camera.in_image(uv, margin_px) & facing
-    rays, lifted = camera.unproject(np.where(valid[:, None], uv, 0.0))
-    with np.errstate(invalid="ignore"):
-        agree = np.einsum("ij,ij->i", rays, unit(points)) >= np.cos(LIFT_AGREEMENT_RAD)
-    valid = valid & lifted & agree
+    valid = corners_seen(camera, points, uv, ok & facing, margin_px)
     return TargetTruth(id=placed.board.id, T_cam_target=t_cam_target0, object_points=obj,
                        corners_px=uv, corners_valid=valid,
                        corner_times_ns=np.where(valid, v * line_delay_ns, np.nan))
