@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 RIG_SPEC = """
@@ -92,17 +94,22 @@ gyro_bias = [0.001, 0.002, -0.003]
 """An IMU (EuRoC's ADIS16448 noise values, a lever arm and a turn about two axes)."""
 
 
-@pytest.fixture(scope="session")
-def imu_rig_dataset(tmp_path_factory, mitsuba_llvm):
-    """RIG_SPEC as a C2 sequence (interpolation = "bspline") with IMU_TABLE on the rig."""
+def write_imu_rig(folder: Path) -> Path:
+    """RIG_SPEC as a C2 sequence (interpolation = "bspline") with IMU_TABLE on the rig, written
+    by the dataset writer into ``folder/ds`` (the spec beside it); returns the dataset."""
     from omnisynth.render.dataset import write_dataset
     from omnisynth.render.spec import load_spec
 
-    folder = tmp_path_factory.mktemp("imu_rig")
     spec = RIG_SPEC.replace('rate_hz = 10.0\n', 'rate_hz = 10.0\ninterpolation = "bspline"\n')
     (folder / "rig.toml").write_text(spec + IMU_TABLE)
     write_dataset(load_spec(folder / "rig.toml"), folder / "ds")
     return folder / "ds"
+
+
+@pytest.fixture(scope="session")
+def imu_rig_dataset(tmp_path_factory, mitsuba_llvm):
+    """The rig with an IMU (:func:`write_imu_rig`)."""
+    return write_imu_rig(tmp_path_factory.mktemp("imu_rig"))
 
 
 @pytest.fixture(scope="session")

@@ -191,15 +191,9 @@ def test_the_validate_command_on_a_rig_prints_each_pair(rig_dataset, tmp_path, c
 @pytest.fixture(scope="module")
 def imu_rig(tmp_path_factory, mitsuba_llvm):
     """tests/exports/conftest.py's three-camera rig as a C2 sequence with an IMU on it."""
-    from omnisynth.render.dataset import write_dataset
-    from omnisynth.render.spec import load_spec
-    from tests.exports.conftest import IMU_TABLE, RIG_SPEC
+    from tests.exports.conftest import write_imu_rig
 
-    folder = tmp_path_factory.mktemp("imu_rig")
-    spec = RIG_SPEC.replace('rate_hz = 10.0\n', 'rate_hz = 10.0\ninterpolation = "bspline"\n')
-    (folder / "rig.toml").write_text(spec + IMU_TABLE)
-    write_dataset(load_spec(folder / "rig.toml"), folder / "ds")
-    return folder / "ds"
+    return write_imu_rig(tmp_path_factory.mktemp("imu_rig"))
 
 
 def test_a_camchain_imucam_is_scored_camera_by_camera(imu_rig, tmp_path):
