@@ -51,6 +51,7 @@ from omnisynth.render.scene import Frame, frame_poses, motion_records
 from omnisynth.render.spec import MAX_ASSET_BYTES
 from omnisynth.render.spec_fields import SpecError
 from omnisynth.render.spec_types import CameraTiming, DatasetSpec
+from omnisynth.render.targets.deformation import deformation_record
 
 FORMAT_VERSION = 2
 """dataset.json's ``format_version`` (``software.omnisynth_format``): the layout and records
@@ -268,7 +269,8 @@ def dataset_record(spec: DatasetSpec, records: list[dict[str, Any]], versions: d
         # per target: its type and fields (Target.record(): for an AprilGrid also Kalibr's
         # numbering and basalt's id of each corner), mirrored by validate/dataset/verify_full.py
         "targets": [{"id": t.board.id, **t.board.record(),
-                     "T_world_target": t.T_world_target.tolist()} for t in spec.targets],
+                     "T_world_target": t.T_world_target.tolist(), **deformation_record(t)}
+                    for t in spec.targets],
         "frames": [{k: v for k, v in r.items() if k not in ("sha256", "run_key")}
                    for r in records],
         "motions": [m for m in motion_records(spec)

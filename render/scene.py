@@ -27,6 +27,7 @@ from omnisynth.render.spec_types import (
     Room,
     TrajectoryViews,
 )
+from omnisynth.render.targets.deformation import deformed_points, mesh_shape
 
 LIFT_AGREEMENT_RAD = 1e-4
 """Largest angle between a corner's ray and the lift of its pixel for the corner to count as
@@ -134,7 +135,7 @@ def target_truth(camera: CameraModelBase, placed: PlacedTarget, T_cam_world: np.
     """
     t_cam_target = T_cam_world @ placed.T_world_target
     obj = placed.board.object_points()
-    points = transform_points(t_cam_target, obj)
+    points = transform_points(t_cam_target, deformed_points(placed))  # obj: the ideal board
     uv, valid = camera.project(points)
     facing = invert(t_cam_target)[:3, 3] @ placed.board.face_normal() > 0.0  # printed side
     valid = corners_seen(camera, points, uv, valid & facing, margin_px)
@@ -261,7 +262,7 @@ def rolling_target_truth(camera: CameraModelBase, placed: PlacedTarget, spline: 
     the ns (0.5 ns x 1000 px/s = 5e-7 px). Validity as :func:`target_truth`'s, at each corner's
     own pose; ``T_cam_target`` is row 0's (t_frame); ``corner_times_ns`` v line_delay."""
     obj = placed.board.object_points()
-    world = transform_points(placed.T_world_target, obj)
+    world = transform_points(placed.T_world_target, deformed_points(placed))
     n = len(obj)
     v = np.zeros(n)
     for _ in range(RS_MAX_ITERATIONS):
@@ -453,9 +454,11 @@ def target_shape(placed: PlacedTarget) -> dict:
     """A target's printed sheet as a textured one-sided rectangle (nearest filtering: every
     edge of the pattern on a texel boundary, so exact)."""
     to_world = placed.T_world_target @ placed.board.local_to_target()
-    return {"type": "rectangle", "to_world": _transform(to_world),
-            "bsdf": {"type": "diffuse",
-                     "reflectance": _bitmap_texture(placed.board.texture(), nearest=True)}}
+    bsdf = {"type": "diffuse",
+            "reflectance": _bitmap_texture(placed.board.texture(), nearest=True)}
+    if placed.deformation is not None and placed.deformation.active:  # a mesh, same texture
+        return mesh_shape(placed, bsdf)
+    return {"type": "rectangle", "to_world": _transform(to_world), "bsdf": bsdf}
 
 
 def scene_dict(spec: DatasetSpec, integrator: dict | None = None) -> dict:

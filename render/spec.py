@@ -115,6 +115,7 @@ from omnisynth.render.spec_types import (
 from omnisynth.render.spline import NS_PER_S, fit_poses, fit_waypoints
 from omnisynth.render.targets import AprilGrid, Charuco, Checkerboard, TargetError
 from omnisynth.render.targets.aprilgrid import FAMILIES as APRILGRID_FAMILIES
+from omnisynth.render.targets.deformation import parse_deformation
 from omnisynth.render.trajectory import MAX_FRAMES, interpolate, read_tum
 
 VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb", "scalar_rgb")
@@ -635,19 +636,20 @@ def parse_targets(raw: Any) -> tuple[PlacedTarget, ...]:
                             f"{', '.join(map(repr, _TARGET_FIELDS))}, got {kind!r}")
         t = take_table(item, where, {"id": ..., "type": "checkerboard", "border": 0.0,
                                      "position": [0, 0, 0], "rotation_deg": [0, 0, 0],
-                                     **_TARGET_FIELDS.get(kind, {})})
+                                     "deformation": None, **_TARGET_FIELDS.get(kind, {})})
         if not isinstance(t["id"], str) or not t["id"] or t["id"] in seen:
             raise SpecError(f"{where}.id: must be a unique non-empty string, got {t['id']!r}")
         seen.add(t["id"])
         border = number_field(t["border"], f"{where}.border", 0.0, 100.0)
         try:
             board = _TARGET_PARSERS[kind](t, where, border)
+            deformation = parse_deformation(t["deformation"], f"{where}.deformation", board)
         except TargetError as err:  # the target's own range checks name targets.<id>.<field>
             raise SpecError(str(err).replace(f"targets.{t['id']}", where, 1)) from None
         pose = np.eye(4)
         pose[:3, :3] = rotation_xyz(vector_field(t["rotation_deg"], f"{where}.rotation_deg", 3))
         pose[:3, 3] = vector_field(t["position"], f"{where}.position", 3)
-        out.append(PlacedTarget(board=board, T_world_target=pose))
+        out.append(PlacedTarget(board=board, T_world_target=pose, deformation=deformation))
     return tuple(out)
 
 

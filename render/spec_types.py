@@ -143,6 +143,7 @@ class SceneSettings:
 class PlacedTarget:
     board: Target
     T_world_target: np.ndarray = field(repr=False)
+    deformation: Any = None  # render/targets/deformation.py: Deformation, None: the ideal board
 
 
 @dataclass(frozen=True)

@@ -69,6 +69,7 @@ from omnisynth.render.response import RESPONSE_VERSIONS, apply_response, respons
 from omnisynth.render.scene import build_frames, frame_stream, motion_records, timing_ns
 from omnisynth.render.spec import VARIANTS, parse_spec
 from omnisynth.render.spec_types import CameraTiming, RenderSettings, Response, RigCamera
+from omnisynth.render.targets.deformation import deformation_record
 from omnisynth.validate.dataset.problems import (
     DATASET_JSON,
     POSE_ATOL,
@@ -1005,5 +1006,5 @@ def _same_camera(other: Any, camera: Any, where: str, problems: list[str],
 
 def _target_records(spec: Any) -> list[dict[str, Any]]:
     """dataset.json's ``targets`` as the writer makes them from ``spec``."""
-    return [{"id": t.board.id, **t.board.record(), "T_world_target": t.T_world_target.tolist()}
-            for t in spec.targets]
+    return [{"id": t.board.id, **t.board.record(), "T_world_target": t.T_world_target.tolist(),
+             **deformation_record(t)} for t in spec.targets]
