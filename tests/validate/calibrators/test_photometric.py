@@ -3,6 +3,8 @@ small synthetic case, and its effect on a rendered (Mitsuba) dataset."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -80,12 +82,15 @@ def test_response_inverse_round_trips_to_the_8_bit_step():
     assert usable.all() and np.max(np.abs(back - linear[:, :, 0])) < 0.0047
 
 
-def _synthetic_case(sigma_px: float, noise: float, seed: int = 0):
-    """3 views of the checkerboard by the paper's camera scaled to 160x120, the observations
-    rendered by the photometric model itself at the truth (shading 0.6 plus a gradient,
-    offset 0.02) plus Gaussian noise."""
+def _synthetic_case(sigma_px: float, noise: float, seed: int = 0, lens: tuple = (),
+                    blur: tuple | None = None, n_views: int = 3):
+    """``n_views`` views of the checkerboard by the paper's camera scaled to 160x120, the
+    observations rendered by the photometric model itself at the truth (shading 0.6 plus a
+    gradient, offset 0.02; vignetting coefficients ``lens``; image blur ``blur[k]`` pixels in
+    view k, else ``sigma_px``) plus Gaussian noise; the settings start the blur at
+    ``sigma_px``."""
     camera = ORIFL190.scaled(160, 120)
-    _, truth = synthetic_views(n_views=3)
+    _, truth = synthetic_views(n_views=n_views)
     poses = [truth[k] for k in sorted(truth)]
     settings = PhotometricSettings(fixed_groups=("skew", "radial", "tangential"),
                                    blur_sigma_px=sigma_px, circle_erosion_px=4.0)
@@ -97,9 +102,16 @@ def _synthetic_case(sigma_px: float, noise: float, seed: int = 0):
     views, _ = prepare_views(observations, camera, settings)
     photo = np.array([0.6, 0.05, -0.03, 0.0, 0.0, 0.0, 0.02])
     rng = np.random.default_rng(seed)
-    for view, pose in zip(views, poses, strict=True):
-        r, mask, _, _ = evaluate(view, camera.params(), pose[:3, :3], pose[:3, 3], photo, False)
+    for k, (view, pose) in enumerate(zip(views, poses, strict=True)):
+        if blur is not None:
+            photo = np.append(photo[:7], np.log(blur[k]))
+        # every candidate pixel observed where it hits the board (no margin), so that a pixel
+        # the fit's margin lets in later has its true value, not the board centre's
+        margin, view.margin_m = view.margin_m, 0.0
+        r, mask, _, _ = evaluate(view, camera.params(), pose[:3, :3], pose[:3, 3], photo, False,
+                                 lens)
         view.observed = r + view.observed + rng.normal(0, noise, len(r))  # r = I - 0
+        view.margin_m = margin
     return camera, poses, views, settings
 
 
@@ -131,9 +143,75 @@ def test_recovers_a_perturbed_xi_on_a_small_synthetic_case():
     camera, poses, views, settings = _synthetic_case(1.0, 0.002)
     start = camera.with_params({"xi": camera.xi + 0.02, "u0": camera.u0 + 0.5})
     fit = solve(views, start, poses, settings)
-    assert fit.iterations <= 10
-    assert abs(fit.camera.xi - camera.xi) < 1e-3
-    assert abs(fit.camera.u0 - camera.u0) < 0.05
+    assert fit.converged and fit.iterations <= 10
+    # the observations are the model plus independent Gaussian noise, exactly what the fit's
+    # covariance assumes: its standard deviations are the true ones, and 4 of them is a miss
+    # once in 16 000 (the start was 0.02 and 0.5 px off, 7 and 30 standard deviations)
+    assert abs(fit.camera.xi - camera.xi) < 4 * fit.std["xi"]
+    assert abs(fit.camera.u0 - camera.u0) < 4 * fit.std["u0"]
+    # no vignetting and the start blur true: the lens estimates stay at them
+    assert np.all(np.abs(fit.vignetting) < 4 * np.array(fit.vignetting_std))
+    assert all(abs(fit.blur_px[k] - 1.0) < 4 * fit.blur_std_px[k] for k in fit.blur_px)
+
+
+LENS = (-0.2, 0.02)  # the must-show dataset's vignetting: V = 0.6 at 95 degrees
+BLURS = (0.6, 0.9, 1.3, 0.8)
+
+
+def test_residual_jacobian_of_the_lens_terms_matches_central_differences():
+    camera, poses, views, _ = _synthetic_case(0.8, 0.0, lens=LENS, blur=BLURS, n_views=4)
+    view, pose = views[1], poses[1]
+    photo = np.array([0.55, 0.02, 0.01, -0.01, 0.0, 0.02, 0.03, np.log(0.7)])
+    unknowns = np.concatenate([camera.params(), LENS])
+
+    def residual(u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        return evaluate(view, u[:10], pose[:3, :3], pose[:3, 3], p, False, u[10:])[0]
+
+    r, mask, j_global, j_block = evaluate(view, unknowns[:10], pose[:3, :3], pose[:3, 3],
+                                          photo, True, LENS)
+    assert j_global.shape[1] == 12 and j_block.shape[1] == 14
+    for k in (10, 11):  # a1, a2: linear in the residual, so central differences are exact
+        numeric = _central(lambda u: residual(u, photo), unknowns, k, 1e-6)
+        assert np.max(np.abs(numeric - j_global[:, k])[mask]) < 1e-6 * np.max(np.abs(numeric))
+    for k in (6, 12, 13):  # the shading's constant, the offset, ln sigma
+        numeric = _central(lambda p: residual(unknowns, p), photo, k - 6, 1e-6)
+        scale = max(1e-3, np.max(np.abs(numeric[mask])))
+        # the closed-form albedo is smooth in sigma: central differences to ~1e-9 relative
+        assert np.max(np.abs(numeric - j_block[:, k])[mask]) < 1e-5 * scale, k
+
+
+def _lens_fit(fit_vignetting: bool, seed: int = 0):
+    camera, poses, views, settings = _synthetic_case(0.5, 0.002, seed=seed, lens=LENS,
+                                                     blur=BLURS, n_views=4)
+    settings = dataclasses.replace(settings, fit_vignetting=fit_vignetting)
+    start = camera.with_params({"xi": camera.xi + 0.02, "u0": camera.u0 + 0.5})
+    return camera, solve(views, start, poses, settings)
+
+
+def test_recovers_vignetting_and_each_views_blur_on_a_small_synthetic_case():
+    camera, fit = _lens_fit(True)
+    assert fit.converged
+    # as above: model plus independent noise, so 4 of the fit's own standard deviations
+    for k, a in enumerate(LENS):
+        assert abs(fit.vignetting[k] - a) < 4 * fit.vignetting_std[k], (k, fit.vignetting)
+    for k, sigma in enumerate(BLURS):  # started at 0.5 px in every view
+        assert abs(fit.blur_px[f"v{k}"] - sigma) < 4 * fit.blur_std_px[f"v{k}"], fit.blur_px
+    assert abs(fit.camera.xi - camera.xi) < 4 * fit.std["xi"]
+
+
+def test_ignoring_the_vignetting_leaves_a_residual_above_the_noise():
+    """The same vignetted observations with the vignetting fixed at 0: the shading fields
+    cannot take a radial fall-off over the image, so the residual stays above the noise (the
+    fitted case reaches it) and the estimate is not the lens's."""
+    _, fitted = _lens_fit(True)
+    _, ignored = _lens_fit(False)
+    assert ignored.vignetting == [0.0, 0.0]
+    noise = 0.002
+    # the RMS of n independent N(0, noise) values has the relative standard deviation
+    # 1 / sqrt(2 n): within 4 of them the fit explains everything but the noise
+    bound = noise * (1 + 4 / np.sqrt(2 * fitted.pixels_curve[-1]))
+    assert fitted.rms_curve[-1] < bound
+    assert ignored.rms_curve[-1] > bound  # measured 1.055 noise against a bound of 1.04
 
 
 @pytest.mark.slow

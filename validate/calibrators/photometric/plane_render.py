@@ -42,6 +42,8 @@ class BoardHits:
 
     xy: np.ndarray  # (N, 2) metres
     ok: np.ndarray  # (N,)
+    rays: np.ndarray | None = None  # (N, 3) unit rays in the camera frame ((0, 0, 1) where
+    # the pixel does not lift)
     d_params: np.ndarray | None = None  # (N, 2, 10): d(x, y)/d intrinsics (INTRINSIC_NAMES)
     d_pose: np.ndarray | None = None  # (N, 2, 6): d(x, y)/d(dw, dt); both None unless asked
 
@@ -70,7 +72,7 @@ def board_hits(params: np.ndarray, pixels: np.ndarray, rotation: np.ndarray,
     ok = lifted & (lam > 0) & np.isfinite(lam)
     xy = origin[:2] + lam[:, None] * e[:, :2]
     if not derivatives:
-        return BoardHits(xy=xy, ok=ok)
+        return BoardHits(xy=xy, ok=ok, rays=rays)
     n = len(pixels)
     proj = np.zeros((n, 2, 3))
     proj[:, 0, 0] = 1.0
@@ -81,4 +83,4 @@ def board_hits(params: np.ndarray, pixels: np.ndarray, rotation: np.ndarray,
     d_params = lam[:, None, None] * (p_rt @ ray_derivatives(params, rays))
     d_rot = p_rt @ (lam[:, None, None] * skew(rays) - skew(translation)[None])
     d_pose = np.concatenate([d_rot, -p_rt], axis=2)
-    return BoardHits(xy=xy, d_params=d_params, d_pose=d_pose, ok=ok)
+    return BoardHits(xy=xy, d_params=d_params, d_pose=d_pose, ok=ok, rays=rays)
