@@ -177,6 +177,7 @@ def frame_record(frame: Frame, rendered: dict[str, Any] | None = None) -> dict[s
              "corners_px": [[None, None] if not ok else p.tolist()
                             for p, ok in zip(t.corners_px, t.corners_valid, strict=True)],
              "corners_valid": t.corners_valid.tolist(),
+             **hidden_record(t),
              **({} if t.corner_times_ns is None else {"corner_times_ns": [
                  None if not ok else float(x)
                  for x, ok in zip(t.corner_times_ns, t.corners_valid, strict=True)]}),
@@ -185,6 +186,14 @@ def frame_record(frame: Frame, rendered: dict[str, Any] | None = None) -> dict[s
         ],
         **(rendered or {}),
     }
+
+
+def hidden_record(truth: Any) -> dict[str, Any]:
+    """A target's ``corners_hidden`` entry (N bools: the corners another object hides,
+    render/occlusion.py) where the frame has one; none otherwise, so a frame without
+    occlusion keeps its bytes."""
+    hidden = truth.corners_hidden
+    return {} if hidden is None or not hidden.any() else {"corners_hidden": hidden.tolist()}
 
 
 def target_blur(frame: Frame, truth: Any) -> dict[str, Any]:

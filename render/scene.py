@@ -6,14 +6,17 @@ side of this module works without it.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from omnisynth.core.geometry import invert, rotation_about, transform_points, unit
 from omnisynth.render.cameras import CameraModelBase
+from omnisynth.render.furniture import furnished_room
 from omnisynth.render.lens import Lens
 from omnisynth.render.mitsuba_file import scene_file_objects
+from omnisynth.render.occlusion import blocked_segments
 from omnisynth.render.poses import look_at, mitsuba_to_world, random_views
 from omnisynth.render.spec_fields import LoopProgress, SpecError
 from omnisynth.render.spec_types import (
@@ -49,6 +52,10 @@ class TargetTruth:
     """Rolling shutter only: each corner's time (N,) in ns after the frame's t_frame (row 0's
     time): v line_delay, v its row (the fixed point of :func:`rolling_target_truth`); NaN
     where invalid. None for a global shutter (every corner at t_frame)."""
+    corners_hidden: np.ndarray | None = None
+    """(N,) corners the image would show (in it, printed side, the lift agreeing) that another
+    object hides (render/occlusion.py; not in corners_valid); None where no scene object was
+    tested (a scene holding nothing but this one target)."""
 
 
 @dataclass(frozen=True)
@@ -377,11 +384,44 @@ def build_frames(spec: DatasetSpec) -> list[Frame]:
                 else:
                     frames.append(_timed_frame(spec, index, member, ordinal, stamps))
                 progress.update(len(frames))
+    frames = hide_occluded(spec, frames)
     for k, placed in enumerate(spec.targets):
         if not any(f.targets[k].corners_valid.any() for f in frames):
             raise SpecError(f"targets[{k}] '{placed.board.id}': no view sees any of its corners "
                             "(move the target or the views)")
     return frames
+
+
+def hide_occluded(spec: DatasetSpec, frames: list[Frame]) -> list[Frame]:
+    """The frames with each seen corner that another scene object hides moved from
+    corners_valid to corners_hidden: one segment per corner from the camera centre (at the
+    corner's time for a rolling shutter) to the corner, tested against :func:`scene_dict`
+    (render/occlusion.py). A scene of one target and nothing else keeps its frames."""
+    if not (spec.scene.room or spec.scene.lights or spec.scene.mitsuba or len(spec.targets) > 1):
+        return frames
+    origins, ends, rows = [], [], []
+    for f, frame in enumerate(frames):
+        for k, (truth, placed) in enumerate(zip(frame.targets, spec.targets, strict=True)):
+            idx = np.flatnonzero(truth.corners_valid)
+            centre = np.broadcast_to(frame.T_world_cam[:3, 3], (len(idx), 3))
+            if truth.corner_times_ns is not None:  # rolling shutter: each corner's own pose
+                member = next(m for m in spec.frame_cameras if m.name == frame.camera)
+                t = frame.time_ns + np.round(truth.corner_times_ns[idx]).astype(np.int64)
+                centre = camera_poses(spec.views.spline,  # type: ignore[union-attr]
+                                      member.T_rig_cam, t)[:, :3, 3]
+            origins.append(centre)
+            ends.append(transform_points(placed.T_world_target, truth.object_points[idx]))
+            rows += [(f, k, i) for i in idx]
+    blocked = blocked_segments(lambda: scene_dict(spec), np.concatenate(origins),
+                               np.concatenate(ends))
+    hidden = {(f, k): np.zeros(len(t.corners_valid), bool)
+              for f, fr in enumerate(frames) for k, t in enumerate(fr.targets)}
+    for (f, k, i), b in zip(rows, blocked, strict=True):
+        hidden[(f, k)][i] = b
+    return [dataclasses.replace(fr, targets=tuple(
+        dataclasses.replace(t, corners_valid=t.corners_valid & ~hidden[(f, k)],
+                            corners_hidden=hidden[(f, k)])
+        for k, t in enumerate(fr.targets))) for f, fr in enumerate(frames)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -475,7 +515,9 @@ def scene_dict(spec: DatasetSpec, integrator: dict | None = None) -> dict:
         scene[f"light_{k}"] = {
             "type": "sphere", "center": list(light.position), "radius": light.radius,
             "emitter": {"type": "area", "radiance": {"type": "rgb", "value": light.radiance}}}
-    if spec.scene.room is not None:
+    if spec.scene.room is not None and spec.scene.room.style == "furnished":
+        scene.update(furnished_room(spec.scene.room, spec.targets, spec.scene.environment))
+    elif spec.scene.room is not None:
         scene.update(room_shapes(spec.scene.room))
     for placed in spec.targets:
         scene[f"target_{placed.board.id}"] = target_shape(placed)

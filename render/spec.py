@@ -580,6 +580,11 @@ def _curve_points(raw: Any, measured: bool) -> tuple[tuple[float, float], ...] |
     return points
 
 
+ROOM_STYLES = ("box", "furnished")
+"""``scene.room.style``: six textured walls (render/scene.py: room_shapes) or a furnished room
+with a window, a sky, lamps and an easel under each target (render/furniture.py)."""
+
+
 def _parse_scene(table: Any, files: Inputs) -> SceneSettings:
     t = take_table(table, "scene", {"environment": 0.5, "room": None, "lights": [],
                                     "mitsuba": None})
@@ -588,13 +593,17 @@ def _parse_scene(table: Any, files: Inputs) -> SceneSettings:
     room = None
     if t["room"] is not None:
         r = take_table(t["room"], "scene.room", {"size": ..., "center": [0, 0, 0],
-                                            "texture_seed": 0})
+                                            "texture_seed": 0, "style": "box"})
+        if r["style"] not in ROOM_STYLES:
+            raise SpecError(f"scene.room.style: must be one of {', '.join(ROOM_STYLES)}, "
+                            f"got {shown(r['style'])}")
         size = vector_field(r["size"], "scene.room.size", 3)
         if (size <= 0).any():
             raise SpecError(f"scene.room.size: every edge must be > 0 metres, got {r['size']}")
         room = Room(size=tuple(size),
                     center=tuple(vector_field(r["center"], "scene.room.center", 3)),
-                    texture_seed=integer_field(r["texture_seed"], "scene.room.texture_seed", 0))
+                    texture_seed=integer_field(r["texture_seed"], "scene.room.texture_seed", 0),
+                    style=r["style"])
     if not isinstance(t["lights"], list):
         raise SpecError("scene.lights: must be an array of tables ([[scene.lights]])")
     lights = []

@@ -129,6 +129,7 @@ class Room:
     size: tuple[float, float, float]
     center: tuple[float, float, float]
     texture_seed: int
+    style: str = "box"  # "box": six textured walls; "furnished": render/furniture.py
 
 
 @dataclass(frozen=True)
