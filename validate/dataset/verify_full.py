@@ -55,6 +55,7 @@ from omnisynth.render.dataset_format import (
     camera_record,
     exr_channels,
     frame_motion,
+    hidden_record,
     imu_files,
     imu_record,
     run_key,
@@ -640,6 +641,9 @@ class FullCheck:
             if (not isinstance(valid, list) or not all(isinstance(v, bool) for v in valid)
                     or valid != truth.corners_valid.tolist()):
                 problems.append(f"{at}.corners_valid: differs from the spec's visibility")
+            if stored.get("corners_hidden") != hidden_record(truth).get("corners_hidden"):
+                problems.append(f"{at}.corners_hidden: differs from the corners the spec's "
+                                "scene hides (render/occlusion.py)")
             self._check_corners(stored.get("corners_px"), truth, at)
             self._check_corner_times(stored, truth, at, timing_ns(ref.timing)[2])
             self._check_blur(stored, ref, truth, at)
