@@ -44,6 +44,8 @@ ACROSS_MODULES = {
     "commands/test_input_errors_results.py": "input errors before long work, across commands",
     "render/targets/test_fiducial.py": "AprilGrid and ChArUco targets rendered and detected",
     "render/test_dataset_safety.py": "the writer's guarantees: dataset, dataset_folder, faults",
+    "validate/dataset/test_verify_rolling_lens.py": "a rolling shutter with a lens: the EXR "
+    "against the truth corners, and verify, on one written dataset",
     "validate/models/test_camera_files_stereo_mrcal.py": "OpenCV stereo pairs and mrcal's "
     "splined model through camera_files, compare and the camera command",
 }

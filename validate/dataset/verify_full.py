@@ -65,7 +65,7 @@ from omnisynth.render.dataset_format import (
 )
 from omnisynth.render.encode import frame_exposure
 from omnisynth.render.exr import read_exr_rgb
-from omnisynth.render.lens import vignetting_layer
+from omnisynth.render.lens import Lens, vignetting_layer
 from omnisynth.render.response import RESPONSE_VERSIONS, apply_response, response_tables
 from omnisynth.render.scene import build_frames, frame_stream, motion_records, timing_ns
 from omnisynth.render.spec import VARIANTS, parse_spec
@@ -318,10 +318,13 @@ class FullCheck:
         """Item 8's timing records: the ``camera`` record's ``timing`` is
         render.dataset_format.timing_record of the spec's (first) camera, each rig entry's
         ``timing`` its camera's, and each is there exactly when that camera's timing is not the
-        default (the writer's rule); values copied from the spec, so compared exactly."""
+        default (the writer's rule); values copied from the spec, so compared exactly. The
+        ``lens`` records likewise (render/lens.py: Lens.record, there exactly when the lens is
+        not the default; before, an edited or removed lens record passed)."""
+        first = "the spec's camera" if spec.rig is None else "the spec's cameras[0]"
         self._compare_timing(self.raw.get("camera"), spec.frame_cameras[0].timing, "camera",
-                             "the spec's camera" if spec.rig is None else
-                             "the spec's cameras[0]")
+                             first)
+        self._compare_lens(self.raw.get("camera"), spec.frame_cameras[0].lens, "camera", first)
         rig = self.raw.get("rig")
         entries = rig.get("cameras") if isinstance(rig, dict) else None
         if spec.rig is None or not isinstance(entries, list) or len(entries) != len(spec.rig):
@@ -330,6 +333,8 @@ class FullCheck:
             if isinstance(entry, dict) and entry.get("name") == member.name:
                 self._compare_timing(entry, member.timing, f"rig.cameras[{k}]",
                                      f"the spec's cameras[{k}]")
+                self._compare_lens(entry, member.lens, f"rig.cameras[{k}]",
+                                   f"the spec's cameras[{k}]")
 
     def _compare_timing(self, record: Any, timing: CameraTiming, where: str, what: str
                         ) -> None:
@@ -351,6 +356,26 @@ class FullCheck:
                                       f"{where}.timing", 0.0)
         if difference:
             self.problems.append(f"{DATASET_JSON}: {difference}, unlike {what}'s timing")
+
+    def _compare_lens(self, record: Any, lens: Lens, where: str, what: str) -> None:
+        """``record``'s ``lens`` (at ``where``) against ``lens.record()``: absent for the
+        default lens, equal (exactly: the values are the spec's) otherwise; one line."""
+        if not isinstance(record, dict):
+            return  # reported with the size
+        if lens.trivial:
+            if "lens" in record:
+                self.problems.append(f"{DATASET_JSON}: {where}.lens: {what} has the default "
+                                     "lens (no vignetting, aperture or PSF), so its record "
+                                     "has none")
+            return
+        if "lens" not in record:
+            self.problems.append(f"{DATASET_JSON}: {where}.lens: missing, but {what} has a lens "
+                                 "(render/lens.py: Lens.record)")
+            return
+        difference = first_difference(record["lens"], jsonable(lens.record()), f"{where}.lens",
+                                      0.0)
+        if difference:
+            self.problems.append(f"{DATASET_JSON}: {difference}, unlike {what}'s lens")
 
     def _compare(self, stored: Any, expected: Any, key: str, what: str) -> None:
         difference = first_difference(stored, jsonable(expected), key)
@@ -897,8 +922,9 @@ def _record_camera(record: Any, where: str, problems: list[str]) -> Any | None:
     its other forms (exactly: every form is written from the same float64 values): the
     unified model's K/D/xi and Kalibr form; another model's record has exactly the keys
     render.dataset_format.camera_record writes for it (no K/D/xi: they would misstate it),
-    beside ``timing``, a timed camera's (FullCheck._check_timing compares it with the spec's;
-    a rig entry's camera record holds none, :func:`_rig_cameras`)."""
+    beside ``timing``, a timed camera's, and ``lens``, a camera's with a lens
+    (FullCheck._check_timing compares both with the spec's; a rig entry's camera record holds
+    neither, :func:`_rig_cameras`)."""
     if not isinstance(record, dict):
         return None  # reported with the size
     model = record.get("model")
@@ -922,7 +948,7 @@ def _record_camera(record: Any, where: str, problems: list[str]) -> Any | None:
     if isinstance(camera, UnifiedCamera):
         _unified_forms(record, camera, where, problems)
     else:
-        expected, found = set(camera_record(camera)), set(record) - {"timing"}
+        expected, found = set(camera_record(camera)), set(record) - {"timing", "lens"}
         if found - expected:
             problems.append(f"{DATASET_JSON}: {where}: {', '.join(sorted(found - expected))} "
                             f"not part of a {model} camera's record (K, D, xi and kalibr are "
@@ -981,14 +1007,17 @@ def _rig_cameras(raw: dict[str, Any], problems: list[str]
             continue  # reported by the quick check
         where = f"rig.cameras[{k}].camera"
         member = _record_camera(entry.get("camera"), where, problems)
-        if isinstance(entry.get("camera"), dict) and "timing" in entry["camera"]:
-            problems.append(f"{DATASET_JSON}: {where}.timing: a rig camera's timing is its "
-                            f"entry's (rig.cameras[{k}].timing), not part of its camera record")
+        for key in ("timing", "lens"):
+            if isinstance(entry.get("camera"), dict) and key in entry["camera"]:
+                problems.append(f"{DATASET_JSON}: {where}.{key}: a rig camera's {key} is its "
+                                f"entry's (rig.cameras[{k}].{key}), not part of its camera "
+                                "record")
         pose = matrix_of(entry.get("T_rig_cam"), (4, 4))
         out.append(RigCamera(name=entry["name"], camera=member,
                              T_rig_cam=np.full((4, 4), np.nan) if pose is None else pose))
         if k == 0 and isinstance(raw.get("camera"), dict):  # its timing: the spec's (item 8)
-            untimed = {key: v for key, v in raw["camera"].items() if key != "timing"}
+            untimed = {key: v for key, v in raw["camera"].items()
+                       if key not in ("timing", "lens")}
             difference = first_difference(untimed, entry.get("camera"), "camera")
             if difference:
                 problems.append(f"{DATASET_JSON}: {difference}, unlike rig.cameras[0].camera "
