@@ -237,3 +237,68 @@ def test_refines_a_rendered_dataset_beyond_its_corner_start(calib8_dataset):
     after = projection_difference(result.camera, dataset.camera)["mean"]
     assert after < 0.5 * before, (before, after)
     assert result.details["photometric"]["iterations"] <= 20
+
+
+@pytest.fixture(scope="module")
+def vignetted_dataset(tmp_path_factory, calib_spec, mitsuba_llvm):
+    """The calibration spec's first 8 views at 8 spp (as calib8_dataset), rendered through a
+    lens with the vignetting LENS and a Gaussian PSF of 0.6 px."""
+    import dataclasses as dc
+
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.lens import Lens
+    from tests.conftest import with_render
+
+    spec = dc.replace(calib_spec, camera_lens=Lens(vignetting="polynomial",
+                                                   vignetting_coefficients=LENS,
+                                                   psf_sigma=(0.6,)))
+    spec = with_render(spec, spp=8)
+    out = tmp_path_factory.mktemp("vignetted")
+    write_dataset(spec, out, frame_limit=8)
+    return out
+
+
+@pytest.mark.slow
+def test_recovers_a_rendered_lens_vignetting_and_blur(vignetted_dataset):
+    """Mitsuba's render of a vignetted, blurred lens: the photometric fit's vignetting and
+    blur against dataset.json's truth."""
+    from omnisynth.validate.calibrators import registry as backends
+    from omnisynth.validate.calibrators.base import CalibrationInput
+    from omnisynth.validate.dataset.load import load_dataset
+    from omnisynth.validate.detection.observe import observe
+
+    dataset = load_dataset(vignetted_dataset)
+    views, _ = observe(dataset, "classic")
+    results = backends.run_all(["omnisynth-photometric"], CalibrationInput(
+        views, 640, 480, dataset=dataset, options={"photometric_step": 2}))
+    result = results["omnisynth-photometric"]
+    assert result.status == "ok", result.reason
+    lens = result.details["photometric"]["lens"]
+    truth = lens["truth"]
+    assert truth["vignetting_coefficients"] == list(LENS)
+    a, std = np.array(lens["vignetting_coefficients"]), np.array(lens["vignetting_std"])
+    # the covariance is a lower bound here (the model's own errors at edges are not
+    # independent): 6 of its standard deviations, which on the 25-view 640x480 dataset held
+    # the error to 0.1 (a1) and 2.3 (a2) of them
+    assert np.all(np.abs(a - LENS) < 6 * std), (a, std)
+    # the expected blur sqrt(1/12 + 0.6^2) = 0.666 px in every view; the Gaussian model of
+    # the box footprint leaves 0.02 px (the 25-view dataset: 0.022 px RMS, the unblurred one
+    # +0.02 px above 1/sqrt(12)), 0.06 px allows the PSF's field dependence that the
+    # per-view sigma averages (none here) and 8 spp's noise
+    blur = lens["blur_px"]
+    expected = truth["blur_px"]
+    assert all(abs(expected[k] - 0.666) < 1e-3 for k in blur)
+    assert all(abs(blur[k] - expected[k]) < 0.06 for k in blur), blur
+
+
+def test_report_puts_the_lens_estimates_beside_the_truth():
+    from omnisynth.validate.calibrators.photometric.report import lens_summary
+
+    lens = {"vignetting_coefficients": [-0.19, 0.03], "vignetting_std": [0.01, 0.002],
+            "blur_px": {"a": 0.7, "b": 0.5}, "blur_fitted": True,
+            "truth": {"vignetting_coefficients": [-0.2, 0.02],
+                      "blur_px": {"a": 0.6, "b": 0.5}}}
+    out = lens_summary(lens)
+    assert out["vignetting_truth"] == [-0.2, 0.02] and out["vignetting"] == [-0.19, 0.03]
+    assert out["blur_rms_difference_px"] == pytest.approx(np.sqrt(0.1**2 / 2))
+    assert lens_summary(None) is None

@@ -35,7 +35,29 @@ def comparison(entries: dict[str, Any], start: str) -> dict[str, Any] | None:
         "translation_error_mean_m": pair(
             lambda e: e["pose_error_summary"]["translation_m_mean"]),
         "seconds": pair(lambda e: e["seconds"]),
+        "lens": lens_summary((end.get("photometric") or {}).get("lens")),
     }
+
+
+def lens_summary(lens: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The lens estimates beside the truth (run.lens_entry): the vignetting coefficients with
+    their standard deviations and true values, the per-view blur's median estimate and median
+    truth and the RMS of their differences (pixels); None without a lens entry."""
+    if not lens:
+        return None
+    truth = lens.get("truth") or {}
+    blur, true_blur = lens.get("blur_px", {}), truth.get("blur_px", {})
+    diffs = [blur[k] - true_blur[k] for k in blur if true_blur.get(k) is not None]
+    med = sorted(blur.values())
+    med_true = sorted(true_blur[k] for k in blur if true_blur.get(k) is not None)
+    return {"vignetting": lens.get("vignetting_coefficients"),
+            "vignetting_std": lens.get("vignetting_std"),
+            "vignetting_truth": truth.get("vignetting_coefficients") if truth else None,
+            "blur_fitted": lens.get("blur_fitted"),
+            "blur_median_px": med[len(med) // 2] if med else None,
+            "blur_truth_median_px": med_true[len(med_true) // 2] if med_true else None,
+            "blur_rms_difference_px": math.sqrt(sum(d * d for d in diffs) / len(diffs))
+            if diffs else None}
 
 
 def markdown_section(report: dict[str, Any]) -> list[str]:
@@ -58,4 +80,24 @@ def markdown_section(report: dict[str, Any]) -> list[str]:
     return ["## Photometric refinement", "",
             f"`{NAME}` started from `{cmp['start']}` and matched rendered boards to the images "
             "(ratio: |photometric| / |start|; below 1 is better).", "",
-            *markdown_table(["figure", cmp["start"], NAME, "ratio"], rows), ""]
+            *markdown_table(["figure", cmp["start"], NAME, "ratio"], rows), "",
+            *_lens_lines(cmp.get("lens"))]
+
+
+def _lens_lines(lens: dict[str, Any] | None) -> list[str]:
+    """The lens estimates' table (vignetting a_k, the views' blur) beside the truth."""
+    if not lens:
+        return []
+    rows = []
+    truth = lens.get("vignetting_truth")
+    for k, a in enumerate(lens.get("vignetting") or []):
+        std = (lens.get("vignetting_std") or [None] * (k + 1))[k]
+        true = (truth[k] if k < len(truth) else 0.0) if truth is not None else None
+        rows.append([f"vignetting a{k + 1}", fmt(a, 5), fmt(std, 5), fmt(true, 5)])
+    rows.append(["blur sigma px (median of views)", fmt(lens.get("blur_median_px"), 4),
+                 "fitted" if lens.get("blur_fitted") else "fixed",
+                 fmt(lens.get("blur_truth_median_px"), 4)])
+    rows.append(["blur RMS difference px", fmt(lens.get("blur_rms_difference_px"), 4), "", ""])
+    return ["Lens estimates (truth: dataset.json's lens; blur truth sqrt(1/12 + psf^2 + "
+            "(coc / 2)^2) px per view):", "",
+            *markdown_table(["lens", "estimate", "std", "truth"], rows), ""]
