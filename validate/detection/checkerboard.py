@@ -4,7 +4,8 @@
 
 Two checkerboard detectors are offered:
 
-* ``sb``: ``cv2.findChessboardCornersSB`` (exhaustive, accuracy flags);
+* ``sb``: ``cv2.findChessboardCornersSB`` (exhaustive, accuracy flags; the image
+  histogram-equalised only where that finds no board, :func:`find_sb`);
 * ``classic``: ``cv2.findChessboardCorners``, then ``cv2.cornerSubPix`` in a locally rectified
   patch around each corner, in the image where that fails, the corner dropped where both do
   (:func:`refine_corners_with_status`; :func:`detect_classic` says which happened).
@@ -380,12 +381,39 @@ def grid_is_consistent(corners: np.ndarray, cols: int, rows: int,
     return not inconsistent_corners(corners, cols, rows, tolerance).any()
 
 
+SB_FLAGS = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+"""The sb detector's flags (:func:`find_sb`): every seed tried (EXHAUSTIVE) and the corners
+at super-resolution (ACCURACY), on the image as it is."""
+SB_FALLBACK_FLAGS = SB_FLAGS | cv2.CALIB_CB_NORMALIZE_IMAGE
+"""Its second try, on the histogram-equalised image, where the first finds no consistent
+board."""
+
+
 def find_sb(gray: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
-    """``cv2.findChessboardCornersSB`` (exhaustive, accuracy flags): corners (N, 2) in
-    OpenCV's order, or None."""
-    flags = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
-    found, corners = cv2.findChessboardCornersSB(gray, (cols, rows), flags=flags)
-    return corners if found else None
+    """``cv2.findChessboardCornersSB`` with :data:`SB_FLAGS`, again with
+    :data:`SB_FALLBACK_FLAGS` where that finds no board or one whose grid is not consistent
+    (:func:`inconsistent_corners`): corners (N, 2) in OpenCV's order, or None.
+
+    CALIB_CB_NORMALIZE_IMAGE is not the first try: for the SB detector it is
+    ``cv2.equalizeHist`` of the whole image (modules/calib3d/src/chessboard.cpp,
+    ``findChessboardCornersSB``), a lookup table whose step at a grey level is 255 x that
+    level's share of the pixels. The large flat areas (paper, squares, a fisheye's unlit rim)
+    get steps of many levels, their noise stretched; the edges' mid-greys, a small share,
+    collapse (a rendered view: 159 distinct levels within 3 px of the corners, 34 after).
+    Blur spreads the edges over more of those rare levels. Measured on the default dataset
+    (25 views, ORIFL190-3): with it 22 / 6 / 0 boards found at Gaussian blur 0 / 1 / 2 px,
+    mean error 0.28 px sharp; without it 24 / 24 / 24, 0.10 px sharp, 0.25 px at 2 px.
+    It stays as the fallback: of BoofCV's 200-degree photographs it finds 21.jpg, which the
+    first try does not (24 boards without it, 25 with the fallback, as before)."""
+    inconsistent = None  # the first board found, should neither be consistent
+    for flags in (SB_FLAGS, SB_FALLBACK_FLAGS):
+        found, corners = cv2.findChessboardCornersSB(gray, (cols, rows), flags=flags)
+        if not found:
+            continue
+        if not inconsistent_corners(corners.reshape(-1, 2), cols, rows).any():
+            return corners
+        inconsistent = corners if inconsistent is None else inconsistent
+    return inconsistent
 
 
 def detect_classic(gray: np.ndarray, cols: int, rows: int) -> Refinement | None:

@@ -10,7 +10,7 @@ from omnisynth.render.response import apply_response
 from omnisynth.render.scene import build_frames
 from omnisynth.render.spec_types import Response
 from omnisynth.validate.detection.checkerboard import grid_orderings, order_against_truth
-from omnisynth.validate.detection.registry import detect_view
+from omnisynth.validate.detection.registry import detect_view, find_corners
 from tests.conftest import with_render
 
 # The issue's bound: 0.25 px on every corner of every view where the detector finds the board.
@@ -282,3 +282,97 @@ def test_a_slipped_corner_is_started_again_where_its_neighbours_put_it():
     # a board that needs no mending is left to its refinement
     clean = checkerboard.refine_corners_with_status(gray, truth + 0.1, 7, 5)
     assert checkerboard.reseed_slipped_corners(gray, clean, 7, 5) is None
+
+
+def _tilted_board_image(cols: int, rows: int, quad: np.ndarray, sigma_px: float,
+                        seed: int = 0, size=(640, 480)) -> tuple[np.ndarray, np.ndarray]:
+    """A checkerboard in perspective: its printed outline (the pattern plus one white square
+    of margin) at the image corners ``quad`` (4, 2; top-left, top-right, bottom-right,
+    bottom-left), on a dark surround (level 10), 4 x 4 samples a pixel (OpenCV's pixel
+    centres), blurred by a Gaussian of ``sigma_px``, then sensor-like noise (sigma 2 levels,
+    seeded). Returns the 8-bit image and the inner corners (N, 2), row-major."""
+    # board units: squares of 1, pattern squares [0, cols + 1] x [0, rows + 1], inner corner
+    # (i, j) at (i + 1, j + 1), the white margin out to -1 and cols + 2 / rows + 2
+    outline = np.array([[-1, -1], [cols + 2, -1], [cols + 2, rows + 2], [-1, rows + 2]],
+                       dtype=np.float32)
+    board_to_image = cv2.getPerspectiveTransform(outline, quad.astype(np.float32))
+    sub, (w, h) = 4, size
+    offsets = (np.arange(sub) + 0.5) / sub - 0.5
+    x = (np.arange(w)[:, None] + offsets[None, :]).ravel().astype(np.float32)
+    y = (np.arange(h)[:, None] + offsets[None, :]).ravel().astype(np.float32)
+    m = np.linalg.inv(board_to_image).astype(np.float32)  # image -> board units
+    den = m[2, 0] * x[None, :] + m[2, 1] * y[:, None] + m[2, 2]
+    u = np.floor((m[0, 0] * x[None, :] + m[0, 1] * y[:, None] + m[0, 2]) / den).astype(int)
+    v = np.floor((m[1, 0] * x[None, :] + m[1, 1] * y[:, None] + m[1, 2]) / den).astype(int)
+    on_board = (u >= -1) & (u <= cols + 1) & (v >= -1) & (v <= rows + 1)
+    in_pattern = (u >= 0) & (u <= cols) & (v >= 0) & (v <= rows)
+    dark = in_pattern & ((u + v) % 2 == 0)
+    value = np.where(on_board, np.where(dark, 30.0, 220.0), 10.0)
+    value = value.reshape(h, sub, w, sub).mean(axis=(1, 3))
+    if sigma_px > 0:
+        value = cv2.GaussianBlur(value, (0, 0), sigma_px)
+    value += np.random.default_rng(seed).normal(0.0, 2.0, value.shape)
+    jj, ii = np.mgrid[0:rows, 0:cols]
+    inner = np.stack([ii.ravel() + 1.0, jj.ravel() + 1.0], axis=1)
+    truth = cv2.perspectiveTransform(inner.reshape(-1, 1, 2), board_to_image).reshape(-1, 2)
+    return np.clip(np.rint(value), 0, 255).astype(np.uint8), truth
+
+
+TILTED_QUAD = np.array([[120.0, 140.0], [430.0, 60.0], [520.0, 420.0], [100.0, 350.0]])
+"""A board filling most of a 640 x 480 frame, tilted (squares of 22-46 px)."""
+
+
+def test_sb_corners_of_a_blurred_board_are_within_the_issues_bound():
+    """Issue 24: findChessboardCornersSB with CALIB_CB_NORMALIZE_IMAGE equalises the image's
+    histogram, which merges the edges' rare mid-greys; with it the corners of this board
+    blurred by 2 px were up to 0.371 px from the truth (mean 0.163; sharp 0.524 / 0.248),
+    without it 0.208 (mean 0.058). Bound: the issue's 0.25 px on every corner (BOUND_PX)."""
+    gray, truth = _tilted_board_image(8, 6, TILTED_QUAD, sigma_px=2.0)
+    detection = detect_view(gray, truth, 8, 6, "sb")
+    assert detection.found
+    assert detection.error_max_px < BOUND_PX
+
+
+def test_sb_finds_a_blurred_board_in_a_dark_surround():
+    """Issue 23: the board at 0.6 of that size (squares of 13-27 px), the rest of the frame
+    dark (a fisheye's unlit rim): with the image histogram-equalised (the old flags) sb found
+    no board here, sharp or blurred (bench/motion_blur.py: found only at zero exposure); now
+    it finds it at 2 px of blur. Bound: sb's own error at this blur on squares this small,
+    measured 1.03 px on the worst corner and 0.24 px on the mean (the default dataset's views
+    at 2 px: mean 0.25 px), with a half more room (1.7 / 0.35 px) for another OpenCV build."""
+    centre = np.array([320.0, 240.0])
+    gray, truth = _tilted_board_image(8, 6, (TILTED_QUAD - centre) * 0.6 + centre,
+                                      sigma_px=2.0)
+    detection = detect_view(gray, truth, 8, 6, "sb")
+    assert detection.found
+    assert detection.error_max_px < 1.7 and detection.error_mean_px < 0.35
+
+
+def test_sb_tries_the_equalised_image_where_the_image_as_it_is_gives_no_board(monkeypatch):
+    """The fallback (BoofCV's 21.jpg is found only by it): a first try that finds nothing, or
+    a grid that is not consistent, is followed by the equalised image's."""
+    from omnisynth.validate.detection import checkerboard
+
+    gray, truth = _tilted_board_image(8, 6, TILTED_QUAD, sigma_px=0.5)
+    calls = []
+    real = cv2.findChessboardCornersSB
+
+    def first_fails(image, size, flags):
+        calls.append(flags)
+        if flags == checkerboard.SB_FLAGS:
+            return False, None
+        return real(image, size, flags=flags)
+
+    monkeypatch.setattr(checkerboard.cv2, "findChessboardCornersSB", first_fails)
+    assert checkerboard.find_sb(gray, 8, 6) is not None
+    assert calls == [checkerboard.SB_FLAGS, checkerboard.SB_FALLBACK_FLAGS]
+    slipped = truth.copy().astype(np.float32)
+    slipped[10] += [9.0, -6.0]  # a third of a square off: the grid check refuses it
+    calls.clear()
+    monkeypatch.setattr(checkerboard.cv2, "findChessboardCornersSB",
+                        lambda image, size, flags: (calls.append(flags) or True,
+                                                    slipped.reshape(-1, 1, 2)))
+    kept = checkerboard.find_sb(gray, 8, 6)  # both inconsistent: the first, for a tracker
+    assert np.array_equal(kept.reshape(-1, 2), slipped)
+    assert calls == [checkerboard.SB_FLAGS, checkerboard.SB_FALLBACK_FLAGS]
+    assert find_corners(gray, 8, 6, "sb") is None  # which the grid check then refuses
