@@ -28,7 +28,7 @@ from typing import Any
 from omnisynth.benchmark.leaderboard import leaderboard, markdown, realism
 from omnisynth.benchmark.plots import figures
 from omnisynth.benchmark.runner import BenchmarkProgress, external_results, run_suite
-from omnisynth.benchmark.suite import Strength, Suite, SuiteError, load_suite
+from omnisynth.benchmark.suite import APERTURE_SPP_FLOOR, Strength, Suite, SuiteError, load_suite
 from omnisynth.core.reporting import write_json
 
 __all__ = ["BenchmarkProgress", "Suite", "SuiteError", "load_suite", "run_benchmark"]
@@ -83,19 +83,36 @@ def strength_text(strength: Strength) -> str:
     return "; ".join(parts)
 
 
+def undersampled_note(spp: int) -> str:
+    """The leaderboard's warning on a strength rendered through an aperture at ``spp`` <
+    APERTURE_SPP_FLOOR (suite.py's module docstring)."""
+    return (f"aperture sampled by {spp} rays per pixel (fewer than {APERTURE_SPP_FLOOR}): "
+            "these rows carry the path tracer's noise over each circle of confusion, not only "
+            "the blur")
+
+
 def realism_axes(suite: Suite) -> list[dict[str, Any]]:
     """The suite's realism axes for the leaderboard: per axis its strengths ("none" first:
-    the scenario's own datasets), each with what it does and its dataset names."""
+    the scenario's own datasets), each with what it does (and :func:`undersampled_note`
+    where the suite says so), its spp and its dataset names."""
     around = suite.scenario(suite.realism.scenario)
+    around_spp = suite.spec(around, suite.seeds[0]).render.spp
     items = suite.realism_items()
     axes = []
+
+    def what(strength: Strength) -> str:
+        spp = suite.aperture_undersampled(strength)
+        text = strength_text(strength)
+        return text if spp is None else f"{text}; {undersampled_note(spp)}"
+
     for axis in suite.realism.axes:
         strengths = [{"name": "none", "what": f"scenario {around.name} as rendered",
-                      "overrides": {}, "image": None,
+                      "overrides": {}, "image": None, "spp": around_spp,
                       "datasets": [suite.dataset_name(around, seed) for seed in suite.seeds]}]
-        strengths += [{"name": s.name, "what": strength_text(s),
+        strengths += [{"name": s.name, "what": what(s),
                        "overrides": dict(s.overrides),
                        "image": None if s.image is None else s.image.record(),
+                       "spp": suite.strength_spec(s).render.spp,
                        "datasets": [i.name for i in items
                                     if i.axis == axis.name and i.strength.name == s.name]}
                       for s in axis.strengths]

@@ -42,6 +42,15 @@ defocus are ``camera = { lens = {...} }`` overrides (render/spec_lens.py: the ``
 and ``defocus`` axes of scenes/benchmark/default.toml); the ``blur`` axis is the image-side
 counterpart, a Gaussian of the encoded values at one width for every depth.
 
+The spp is part of what a row measures: the path tracer's Monte Carlo noise sits on every
+edge, at about contrast sqrt(p (1 - p) / spp) per pixel (p the share of the pixel's rays on
+one side), and a lens aperture spreads it over the whole circle of confusion (each pixel's
+spp rays sample the pupil too). So a strength rendered at another spp than its scenario's
+needs, in its axis, a strength that changes only ``render`` to that spp (its reference: the
+axis's "none" at that spp), or the axis mixes the spp's noise with the effect (SuiteError);
+and a strength with an aperture below :data:`APERTURE_SPP_FLOOR` is flagged in the
+leaderboard (:meth:`Suite.aperture_undersampled`).
+
 Every field is checked on load; an unknown key or a value outside its range raises
 :class:`SuiteError` naming the field (``suite.scenarios[3].views``) and the allowed range.
 """
@@ -95,6 +104,12 @@ class Quick:
 
 MAX_BLUR_SIGMA_PX = 20.0
 """Largest Gaussian blur a strength may ask for (px; beyond it no corner survives)."""
+APERTURE_SPP_FLOOR = 256
+"""Fewest samples per pixel at which a rendered aperture's rows measure the defocus rather
+than the path tracer's noise (measured on scenes/benchmark/realism.toml's base, R = 10 mm,
+circles of confusion 0-2.1 px, classic detector, mean corner error: 0.457 px at 4 spp, 0.112
+at 64, 0.067 at 256, where the pinhole at the same 256 spp gives 0.072; omnisynth's
+board-aligned projection difference 1.02, 0.23, 0.17 px)."""
 OVERRIDE_TABLES = ("response", "scene", "render", "camera")
 """The spec tables a realism strength may override (``camera``: e.g. its ``lens`` sub-table,
 render/spec_lens.py: vignetting, aperture, PSF)."""
@@ -225,6 +240,21 @@ class Suite:
         table["name"] = item.name
         table["description"] += f"; realism axis {item.axis} at {item.strength.name}"
         return table
+
+    def strength_spec(self, strength: Strength) -> DatasetSpec:
+        """The parsed spec a strength renders (its scenario's at the first seed with the
+        strength's overrides; the scenario's own for an image transform)."""
+        around = self.scenario(self.realism.scenario)
+        return parse_spec(merged(self.spec_table(around, self.seeds[0]), strength.overrides))
+
+    def aperture_undersampled(self, strength: Strength) -> int | None:
+        """The spp of a strength rendered through a lens aperture (any camera with R > 0) at
+        fewer than :data:`APERTURE_SPP_FLOOR` samples per pixel, else None."""
+        spec = self.strength_spec(strength)
+        if any(c.lens.has_aperture for c in spec.frame_cameras) and \
+                spec.render.spp < APERTURE_SPP_FLOOR:
+            return spec.render.spp
+        return None
 
     def dataset_name(self, scenario: Scenario, seed: int) -> str:
         return f"{scenario.name}-seed{seed}"
@@ -418,7 +448,28 @@ def parse_suite(data: Mapping[str, Any], known_calibrators: list[str]) -> Suite:
                 parse_spec(suite.realism_spec_table(item))
             except SpecError as err:
                 raise SuiteError(f"{where}: {err}") from None
+    if suite.realism is not None:
+        _check_spp_references(suite)
     return suite
+
+
+def _check_spp_references(suite: Suite) -> None:
+    """SuiteError where a strength renders at another spp than its scenario and its axis has
+    no strength that changes only ``render`` to that spp (the module docstring: its
+    reference; such a strength is its own)."""
+    around = suite.spec(suite.scenario(suite.realism.scenario), suite.seeds[0]).render.spp
+    for axis in suite.realism.axes:
+        spp = {s.name: suite.strength_spec(s).render.spp for s in axis.strengths}
+        references = {spp[s.name] for s in axis.strengths
+                      if set(s.overrides) == {"render"} and s.image is None}
+        for k, strength in enumerate(axis.strengths):
+            n = spp[strength.name]
+            if n != around and n not in references:
+                raise SuiteError(
+                    f"suite.realism.axes.{axis.name}[{k}] ({strength.name}): renders at {n} "
+                    f"spp, its scenario at {around}; add to the axis a strength that changes "
+                    f"only render (render = {{ spp = {n} }}), its reference at that spp, or "
+                    "the rows mix the spp's path-tracing noise with the effect")
 
 
 def _image_transform(raw: Any, where: str) -> ImageTransform:

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from omnisynth.benchmark import BenchmarkProgress, load_suite, run_benchmark
-from omnisynth.benchmark.suite import parse_suite
+from omnisynth.benchmark import BenchmarkProgress, load_suite, realism_axes, run_benchmark
+from omnisynth.benchmark.suite import APERTURE_SPP_FLOOR, parse_suite
 from omnisynth.commands import main
 from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.spec import read_toml
@@ -172,3 +172,20 @@ def test_on_ray_the_leaderboard_is_the_local_runs_times_aside(tmp_path, capsys):
         frames = [{k: v for k, v in f.items() if k.startswith(("images/", "exr/"))}
                   for f in files]
         assert frames[0] and frames[0] == frames[1]
+
+
+def test_a_defocus_strength_below_the_aperture_floor_says_so_in_the_leaderboard():
+    """default.toml's defocus strengths are rendered at its 16 spp: their rows say that the
+    path tracer's noise is in them (suite.APERTURE_SPP_FLOOR); realism.toml's are not."""
+    default = load_suite(DEFAULT, backends.names())
+    (axis,) = [a for a in realism_axes(default) if a["name"] == "defocus"]
+    flagged = {s["name"]: "aperture sampled by 16 rays per pixel" in s["what"]
+               for s in axis["strengths"]}
+    assert flagged == {"none": False, "R10mm": True, "R20mm": True}
+    assert [s["spp"] for s in axis["strengths"]] == [16, 16, 16]
+    small = load_suite(SCENES / "benchmark" / "realism.toml", backends.names())
+    for axis in realism_axes(small):
+        for strength in axis["strengths"]:
+            assert "aperture sampled by" not in strength["what"]
+            if axis["name"] == "defocus" and strength["name"] != "none":
+                assert strength["spp"] == APERTURE_SPP_FLOOR

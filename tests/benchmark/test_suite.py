@@ -5,7 +5,13 @@ from __future__ import annotations
 
 import pytest
 
-from omnisynth.benchmark.suite import SuiteError, load_suite, merged, parse_suite
+from omnisynth.benchmark.suite import (
+    APERTURE_SPP_FLOOR,
+    SuiteError,
+    load_suite,
+    merged,
+    parse_suite,
+)
 from omnisynth.render.spec import read_toml
 from omnisynth.render.spec_fields import SpecError
 from omnisynth.validate.calibrators import registry as backends
@@ -106,3 +112,61 @@ def test_a_realism_dataset_named_like_a_scenarios_is_refused():
     data["scenarios"].append({"name": "base.x-y"})
     with pytest.raises(SuiteError, match="is a scenario's"):
         parse_suite(data, backends.names())
+
+
+R10 = {"lens": {"aperture_radius": 0.01, "focus_distance": 0.25}}
+
+
+def test_a_strength_at_another_spp_needs_its_reference_at_that_spp():
+    """quick.toml renders at 4 spp: a defocus strength at 64 spp compared with that 'none'
+    would mix the 16x lower path-tracing noise with the blur (the defocus rows of issue 24)."""
+    alone = {"axes": {"defocus": [{"strength": "R10", "camera": R10,
+                                   "render": {"spp": 64}}]}}
+    with pytest.raises(SuiteError) as err:
+        parse_suite(with_realism(alone), backends.names())
+    assert "suite.realism.axes.defocus[0] (R10): renders at 64 spp, its scenario at 4" in \
+        str(err.value) and "render = { spp = 64 }" in str(err.value)
+    assert "\n" not in str(err.value)
+    # a reference at another spp is not one
+    wrong = {"axes": {"defocus": [{"strength": "pinhole", "render": {"spp": 32}},
+                                  *alone["axes"]["defocus"]]}}
+    with pytest.raises(SuiteError, match=r"defocus\[1\] \(R10\): renders at 64"):
+        parse_suite(with_realism(wrong), backends.names())
+    # with its pinhole at 64 spp the axis is consistent (the render-only strength is its own)
+    good = {"axes": {"defocus": [{"strength": "pinhole", "render": {"spp": 64}},
+                                 *alone["axes"]["defocus"]]}}
+    suite = parse_suite(with_realism(good), backends.names())
+    assert [i.name for i in suite.realism_items()] == ["base.defocus-pinhole-seed7",
+                                                       "base.defocus-R10-seed7"]
+
+
+def test_an_aperture_below_the_floor_is_known_to_the_suite():
+    axes = {"axes": {"defocus": [{"strength": "low", "camera": R10},
+                                 {"strength": "pinhole", "render": {"spp": APERTURE_SPP_FLOOR}},
+                                 {"strength": "high", "camera": R10,
+                                  "render": {"spp": APERTURE_SPP_FLOOR}}],
+                     "vignetting": [{"strength": "cos4",
+                                     "camera": {"lens": {"vignetting": "cos4"}}}]}}
+    suite = parse_suite(with_realism(axes), backends.names())
+    low, pinhole, high = suite.realism.axes[0].strengths
+    assert suite.aperture_undersampled(low) == 4  # the scenario's spp
+    assert suite.aperture_undersampled(pinhole) is None  # no aperture
+    assert suite.aperture_undersampled(high) is None  # at the floor
+    assert suite.aperture_undersampled(suite.realism.axes[1].strengths[0]) is None
+
+
+def test_the_shipped_defocus_axes_render_the_aperture_at_the_floor_or_are_flagged():
+    """realism.toml's defocus rows measure the blur: every aperture at APERTURE_SPP_FLOOR
+    spp or more, beside a pinhole at that spp (the suite's reference check). default.toml's
+    are at its 16 spp, which the leaderboard flags (tests/benchmark/test_benchmark.py)."""
+    small = load_suite(REALISM, backends.names())
+    (defocus,) = [a for a in small.realism.axes if a.name == "defocus"]
+    apertures = [s for s in defocus.strengths if "camera" in s.overrides]
+    assert len(apertures) == 2
+    for strength in apertures:
+        spec = small.strength_spec(strength)
+        assert spec.camera_lens.has_aperture and spec.render.spp >= APERTURE_SPP_FLOOR
+        assert small.aperture_undersampled(strength) is None
+    assert any(set(s.overrides) == {"render"} and
+               small.strength_spec(s).render.spp == APERTURE_SPP_FLOOR
+               for s in defocus.strengths)

@@ -1246,6 +1246,11 @@ add(
     suite_case("realism-strength-unknown-key", "[base]",
                '[realism]\naxes = { bayer = [{ strength = "x", sensor = { bayer = 1 } }] }\n\n'
                '[base]', "suite.realism.axes.bayer[0]", "sensor"),
+    suite_case("realism-spp-without-reference", "[base]",
+               '[realism]\naxes = { defocus = [{ strength = "R10", render = { spp = 64 }, '
+               'camera = { lens = { aperture_radius = 0.01, focus_distance = 0.25 } } }] }'
+               '\n\n[base]', "suite.realism.axes.defocus[0] (R10): renders at 64 spp",
+               "render = { spp = 64 }"),
     Case("benchmark-suite-not-toml", ("benchmark", "{tmp}/suite.toml", *BENCH_OUT),
          ("suite", "not valid TOML"), files=(("suite.toml", "[[[ not toml\n"),)),
     Case("benchmark-suite-binary", ("benchmark", "{tmp}/suite.toml", *BENCH_OUT),
