@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from omnisynth.exports.staging import staged_folder
     from omnisynth.render.dataset import write_dataset
     from omnisynth.render.spec import MAX_SPP, parse_spec
-    from omnisynth.render.targets import target_from_record
+    from omnisynth.render.targets import Checkerboard, target_from_record
     from omnisynth.validate.errors import ValidationError
     from omnisynth.validate.photos import twin
     from omnisynth.validate.photos.report import write_report
@@ -74,8 +74,11 @@ def run(args: argparse.Namespace) -> int:
         raise ValidationError(f"{where} (the session's settings): {err}") from None
     name, chosen = twin.chosen_calibration(real, args.calibrator)
     order = [v.id for v in real.views if v.id in chosen.poses]
+    board = twin.board_errors(chosen, real.views, target) if isinstance(
+        target, Checkerboard) else None  # the real board's print error and bend
+    deformation = None if board is None else board.deformation(args.seed)
     spec = parse_spec(twin.twin_spec(chosen.camera, target, chosen.poses, order, args.spp,
-                                     args.seed))
+                                     args.seed, deformation))
     out = prepare_output_folder(args.out, subfolders=(twin.RENDER_FOLDER, twin.IMAGES_FOLDER))
     started = time.perf_counter()
     with ProgressCallback("rendering the twin", "frame") as progress:
@@ -93,11 +96,14 @@ def run(args: argparse.Namespace) -> int:
     calibrated = twin.calibrate_twin(photos, real, settings.loss, settings.loss_scale)
     truth_poses = twin.truth_poses(out / twin.RENDER_FOLDER, order, target.id)
     sections, fields = twin.comparison(real, calibrated, chosen.camera, truth_poses)
+    twin_board = None if board is None or calibrated.results[name].status != "ok" else \
+        twin.board_errors(calibrated.results[name], calibrated.views, target)
+    sections["board"] = twin.board_section(board, twin_board, deformation)
     twin_entry: dict[str, Any] = {
         "dataset": str(out.resolve()), "calibrator": name, "views": len(order),
         "detector": real.detector, "render_seconds": render_seconds, "spp": args.spp,
         "seed": args.seed, "matching": params, **sections,
-        "notes": _notes(params, sections)}
+        "notes": _notes(params, sections) + twin.board_notes(sections["board"])}
     write_json(out / twin.TWIN_FILE, {"source": str(args.calibration.resolve()),
                                       "camera": chosen.camera.to_dict(), "images": hashes,
                                       **twin_entry})

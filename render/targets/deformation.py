@@ -1,12 +1,12 @@
 """A printed board that is not the ideal one: print errors in its plane and a bend out of it.
 
 A target table may hold ``deformation = {print_error_mm = .., print_stretch = ..,
-bend_mm = .., seed = ..}`` (checkerboards; every field optional, all 0 by default, which is
-the ideal board: a spec without the table renders, records and keys as before). The board is
-then rendered as a triangle mesh whose texture coordinates are the ideal sheet's, so the
-printed pattern travels with the vertices, and its corners' truth is the deformed corners
-projected exactly. One realisation, drawn from ``seed``, holds for every view (a board is
-printed once; a rigid board keeps its bend).
+stretch_deg = .., bend_mm = .., seed = ..}`` (checkerboards; every field optional, all 0 by
+default, which is the ideal board: a spec without the table renders, records and keys as
+before). The board is then rendered as a triangle mesh whose texture coordinates are the
+ideal sheet's, so the printed pattern travels with the vertices, and its corners' truth is
+the deformed corners projected exactly. One realisation, drawn from ``seed``, holds for
+every view (a board is printed once; a rigid board keeps its bend).
 
 The deformed position of the sheet point (x, y, 0) (target frame, metres) is
 
@@ -20,7 +20,8 @@ The deformed position of the sheet point (x, y, 0) (target frame, metres) is
 * **print stretch** S = s R(phi) diag(1, -1) R(phi)^T, the printer's anisotropic scale: the
   sheet is longer by the fraction s along the direction phi and shorter by s across it
   (a uniform scale is the same as a farther board, so no camera sees one), c the pattern's
-  centre, phi uniform from the seed;
+  centre, phi = ``stretch_deg`` (degrees from target +x) or, without it, uniform from the
+  seed;
 * **bend** z = b q(u, v) / max|q| over the pattern's lattice, q = u^2 + k v^2 in axes (u, v)
   rotated by psi about c, k uniform in [-1, 1] and psi uniform (a bowl, a cylinder or a
   saddle), b = ``bend_mm`` (the sag at the pattern's farthest corner from c; + is away from
@@ -48,7 +49,7 @@ SUBDIVISIONS = 4
 MAX_PRINT_ERROR_MM = 5.0
 MAX_PRINT_STRETCH = 0.05
 MAX_BEND_MM = 100.0
-FIELDS = ("print_error_mm", "print_stretch", "bend_mm", "seed")
+FIELDS = ("print_error_mm", "print_stretch", "stretch_deg", "bend_mm", "seed")
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,7 @@ class Deformation:
     print_stretch: float = 0.0
     bend_mm: float = 0.0
     seed: int = 0
+    stretch_deg: float | None = None  # the long axis from target +x; None: drawn (phi)
 
     @property
     def active(self) -> bool:
@@ -68,7 +70,8 @@ class Deformation:
     def record(self) -> dict[str, Any]:
         """dataset.json's ``deformation`` entry of a target (its fields)."""
         return {"print_error_mm": self.print_error_mm, "print_stretch": self.print_stretch,
-                "bend_mm": self.bend_mm, "seed": self.seed}
+                "bend_mm": self.bend_mm, "seed": self.seed,
+                **({} if self.stretch_deg is None else {"stretch_deg": self.stretch_deg})}
 
 
 def parse_deformation(raw: Any, where: str, board: Any) -> Deformation | None:
@@ -96,10 +99,16 @@ def parse_deformation(raw: Any, where: str, board: Any) -> Deformation | None:
             raise TargetError(f"{where}.{name}: must be a number in [{lo:g}, {hi:g}], got "
                               f"{v!r}")
         values[name] = float(v)
+    angle = raw.get("stretch_deg")
+    if angle is not None and (isinstance(angle, bool) or not isinstance(angle, int | float)
+                              or not (math.isfinite(angle) and -180 <= angle <= 180)):
+        raise TargetError(f"{where}.stretch_deg: must be a number in [-180, 180], got "
+                          f"{angle!r}")
     seed = raw.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2 ** 63:
         raise TargetError(f"{where}.seed: must be an integer in [0, 2^63), got {seed!r}")
-    return Deformation(**values, seed=seed)
+    return Deformation(**values, seed=seed,
+                       stretch_deg=None if angle is None else float(angle))
 
 
 @dataclass(frozen=True)
@@ -125,6 +134,8 @@ def realise(board: Checkerboard, deformation: Deformation) -> Realisation:
     sigma = deformation.print_error_mm * 1e-3 / math.sqrt(2.0)
     offsets = rng.normal(0.0, 1.0, size=(rows + 2, cols + 2, 2)) * sigma
     phi, k, psi = rng.uniform(0.0, math.pi), rng.uniform(-1.0, 1.0), rng.uniform(0.0, math.pi)
+    if deformation.stretch_deg is not None:  # the printer's axes, where they are known
+        phi = math.radians(deformation.stretch_deg)
     r = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
     stretch = deformation.print_stretch * (r @ np.diag([1.0, -1.0]) @ r.T)
     centre = np.array([(cols - 1) * sq / 2, (rows - 1) * sq / 2])

@@ -44,6 +44,11 @@ from omnisynth.render.cameras import UnifiedCamera
 from omnisynth.render.dataset_folder import MAX_DATASET_JSON_BYTES
 from omnisynth.render.exr import read_exr
 from omnisynth.render.targets import Checkerboard, Target
+from omnisynth.render.targets.deformation import (
+    MAX_BEND_MM,
+    MAX_PRINT_ERROR_MM,
+    MAX_PRINT_STRETCH,
+)
 from omnisynth.validate.calibrators import registry as backends
 from omnisynth.validate.calibrators.base import CalibrationInput
 from omnisynth.validate.detection.checkerboard import order_against_truth
@@ -54,7 +59,7 @@ from omnisynth.validate.photos.detect import detect_photos
 from omnisynth.validate.photos.images import Photo
 from omnisynth.validate.photos.records import Session
 from omnisynth.validate.photos.session import SESSION_FILE
-from omnisynth.validate.records import CalibrationResult
+from omnisynth.validate.records import CalibrationResult, View
 
 BLUR_GRID_PX = (0.0, 0.4, 0.6, 0.8, 1.0, 1.3, 1.6, 2.0, 2.5, 3.0)
 """Gaussian sigmas (pixels) tried for each view's blur."""
@@ -128,8 +133,11 @@ def chosen_calibration(session: Session, name: str | None) -> tuple[str, Calibra
 
 
 def twin_spec(camera: UnifiedCamera, target: Target, poses: dict[str, np.ndarray],
-              order: list[str], spp: int, seed: int) -> dict[str, Any]:
-    """The spec (as parsed TOML) of the twin's render; frame k is view ``order[k]``."""
+              order: list[str], spp: int, seed: int,
+              deformation: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The spec (as parsed TOML) of the twin's render; frame k is view ``order[k]``;
+    ``deformation``: the board's print error and bend (render/targets/deformation.py,
+    :meth:`BoardErrors.deformation`), None for the ideal board."""
     frames = []
     for view in order:
         T_world_cam = np.linalg.inv(poses[view])
@@ -141,7 +149,8 @@ def twin_spec(camera: UnifiedCamera, target: Target, poses: dict[str, np.ndarray
             "render": {"spp": spp, "variant": "llvm_ad_rgb", "max_depth": 3},
             "response": {"exposure": 1.0, "curve": "linear"},
             "scene": {"environment": 1.0},
-            "targets": [{"id": target.id, **target.record()}],
+            "targets": [{"id": target.id, **target.record(),
+                         **({} if deformation is None else {"deformation": deformation})}],
             "views": {"mode": "list", "frames": frames}}
 
 
@@ -364,3 +373,302 @@ def write_images(out: Path, photos: list[Photo]) -> dict[str, str]:
         (out / name).write_bytes(data.tobytes())
         hashes[name] = hashlib.sha256(data.tobytes()).hexdigest()
     return hashes
+
+
+# ---------------------------------------------------------------------------------------------
+# The real board's errors, read from the residuals (and drawn anew for the twin)
+# ---------------------------------------------------------------------------------------------
+
+JACOBIAN_STEP_M = 1e-6
+"""Central-difference step of the projection's Jacobian in camera coordinates (metres): at
+0.1-1 m the truncation error is ~(h / Z)^2 ~ 1e-10 relative, the rounding ~1e-16 / h px."""
+IMAGE_FIELD_DEGREE = 5
+"""Degree of the polynomial in (u, v) for the residual field fixed in the image (a lens the
+model does not follow): 21 terms a component."""
+INTRINSIC_COUNT = 10
+"""Parameters of a unified calibration (fu, fv, s, u0, v0, xi, k1, k2, p1, p2), counted off
+the residuals' degrees of freedom."""
+
+
+@dataclass(frozen=True)
+class BoardErrors:
+    """What the residuals of one calibration say about its board (:func:`board_errors`).
+
+    Powers are sums of squared residuals (px^2) over every corner of every posed view;
+    ``*_signal`` is a part's explained power less what noise alone would explain (p sigma^2
+    for p parameters), never below 0."""
+
+    views: int
+    corners: int
+    total: float  # px^2
+    sigma_px: float  # per-coordinate noise, from what no part explains
+    common: float  # an in-plane offset of each corner, the same in every view
+    common_signal: float
+    stretch: float  # the printer's anisotropic scale (traceless symmetric part), relative
+    stretch_deg: float  # its long axis, degrees from the target's +x
+    stretch_gain: float  # how much of a stretch there survives the calibration (linearised)
+    print_error_mm: float  # i.i.d. per-corner part, noise removed, absorption undone
+    offsets_rms_mm: float  # the common offsets as measured (noise in)
+    fixed_bend: float  # one out-of-plane bowl for every view
+    fixed_bend_signal: float
+    bend_mm: float  # its sag at the lattice's farthest corner, shrunk by signal / explained
+    image_field: float  # a field fixed in the image: the lens model's misfit
+    image_field_signal: float
+    view_bend: float  # a bowl per view (a flexible board), after the image field
+    view_bend_signal: float
+    view_bend_mm: float  # the RMS sag of those bowls, shrunk likewise
+
+    def share(self, power: float) -> float:
+        """A power as a fraction of the total."""
+        return power / self.total if self.total > 0 else 0.0
+
+    def record(self) -> dict[str, Any]:
+        """twin.json's entry: the estimates and each part's share of the residual power."""
+        out = {k: getattr(self, k) for k in ("views", "corners", "sigma_px", "stretch",
+                                              "stretch_deg", "stretch_gain",
+                                              "print_error_mm", "offsets_rms_mm", "bend_mm",
+                                              "view_bend_mm")}
+        out["rms_px"] = math.sqrt(self.total / max(self.views * self.corners, 1))
+        out["shares"] = {k: self.share(getattr(self, k)) for k in (
+            "common", "common_signal", "fixed_bend", "fixed_bend_signal", "image_field",
+            "image_field_signal", "view_bend", "view_bend_signal")}
+        return out
+
+    def deformation(self, seed: int) -> dict[str, Any] | None:
+        """The twin's ``deformation`` table: these statistics, a new realisation (``seed``)
+        of the print error and of the bend's shape, None where none is above the noise. The
+        stretch keeps its measured axis (a printer's axes are the sheet's, not random) and is
+        divided by its gain, so that what survives the twin's calibration is what survived the
+        real one."""
+        stretch = min(self.stretch / self.stretch_gain, MAX_PRINT_STRETCH) \
+            if self.stretch_gain > 0 else 0.0
+        if not (self.print_error_mm or stretch or self.bend_mm):
+            return None
+        return {"print_error_mm": round(min(self.print_error_mm, MAX_PRINT_ERROR_MM), 6),
+                "print_stretch": round(stretch, 8), "stretch_deg": round(self.stretch_deg, 4),
+                "bend_mm": round(min(self.bend_mm, MAX_BEND_MM), 6), "seed": seed}
+
+
+def _camera_jacobian(camera: Any, points: np.ndarray) -> np.ndarray:
+    """d uv / d X (N, 2, 3) of camera-frame points, by central differences."""
+    out = np.zeros((len(points), 2, 3))
+    for i in range(3):
+        step = np.zeros(3)
+        step[i] = JACOBIAN_STEP_M
+        out[:, :, i] = (camera.project(points + step)[0]
+                        - camera.project(points - step)[0]) / (2 * JACOBIAN_STEP_M)
+    return out
+
+
+def _intrinsic_columns(camera: Any, points: np.ndarray) -> np.ndarray:
+    """d uv / d p (2 N, P) for every parameter of the camera (its ``to_dict`` numbers but the
+    size), by central differences of relative step 1e-6."""
+    params = {k: v for k, v in camera.to_dict().items() if k not in ("width", "height")}
+    cols = []
+    for key, value in params.items():
+        h = 1e-6 * max(abs(float(value)), 1.0)
+        moved = [type(camera).from_dict({**camera.to_dict(), key: value + d})
+                 for d in (h, -h)]
+        cols.append(((moved[0].project(points)[0] - moved[1].project(points)[0]) / (2 * h)
+                     ).ravel())
+    return np.stack(cols, axis=1)
+
+
+def _common_offsets(jtj: np.ndarray, jxy: list[np.ndarray], r: list[np.ndarray]
+                    ) -> np.ndarray:
+    """m_k = (sum_v J^T J)^-1 sum_v J^T r_vk (N, 2): the in-plane offsets common to views."""
+    jtr = sum(np.einsum("nki,nk->ni", j, rv) for j, rv in zip(jxy, r, strict=True))
+    return np.linalg.solve(jtj, jtr[..., None])[..., 0]
+
+
+def _stretch_of(m: np.ndarray, xy: np.ndarray, centre: np.ndarray
+                ) -> tuple[float, float, np.ndarray]:
+    """(s, phi rad, m less its affine fit) of common offsets: m ~ (x - c) A^T + b, the
+    traceless symmetric part of A is s [[cos 2 phi, sin 2 phi], [sin 2 phi, -cos 2 phi]]."""
+    design = np.c_[xy - centre, np.ones(len(xy))]
+    affine = np.linalg.lstsq(design, m, rcond=None)[0]
+    lin = affine[:2].T
+    a, b = (lin[0, 0] - lin[1, 1]) / 2, (lin[0, 1] + lin[1, 0]) / 2
+    return math.hypot(a, b), 0.5 * math.atan2(b, a), m - design @ affine
+
+
+def _explained(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The least-squares fit of b by the columns of a (a @ c)."""
+    coef, *_ = np.linalg.lstsq(a, b, rcond=None)
+    return a @ coef
+
+
+def _shrunk(explained: float, params: int, sigma2: float) -> float:
+    """Explained power less its noise expectation p sigma^2, at least 0."""
+    return max(explained - params * sigma2, 0.0)
+
+
+def board_errors(result: CalibrationResult, views: list[View], target: Checkerboard
+                 ) -> BoardErrors | None:
+    """Read the board's errors from a calibration's residuals r (observed - projected, px).
+
+    Per corner k of view v, with X the corner in the camera frame: J_xy = dproj/dX R[:, :2]
+    carries an in-plane board displacement (m) into pixels, J_z = dproj/dX R[:, 2] an
+    out-of-plane one, J_pose = dproj/dX [-[X]x, I] a change of the view's pose (which the
+    calibration has fitted: r is orthogonal to it). In turn:
+
+    1. **common**: offsets m_k (m) the same in every view, m_k = (sum_v J^T J)^-1 sum_v J^T r
+       (2 per corner); the residual less J m goes on. From m: its affine fit m ~ A (x - c) + b;
+       the symmetric traceless part of A is the stretch, sqrt(((A11 - A22)/2)^2 + ((A12 +
+       A21)/2)^2) (a rotation is a pose, a uniform scale a distance); the rest of m less its
+       noise (sigma^2 tr (sum_v J^T J)^-1 over the corners, times (2N - 6) / 2N) is the
+       print error's power, times 2N / (2N - 6) for the part a calibration absorbs
+       (the similarity and the affine fit's 6 dimensions of the 2N).
+    2. **fixed bend**: z = a xh^2 + b xh yh + c yh^2 (xh, yh: board coordinates about the
+       pattern's centre over its half-extent) the same in every view, its pixels J_z z,
+       fitted with every view's pose columns; its sag max |z| over the lattice, shrunk by
+       sqrt(signal / explained).
+    3. **image field**: a polynomial of degree IMAGE_FIELD_DEGREE in the corner's pixel,
+       the same in every view, fitted with the pose columns (the lens model's misfit).
+    4. **per-view bend**: the bowl of 2 fitted per view with its pose columns, after 3.
+
+    sigma^2, the noise per coordinate, is what none of 1-4 explains over its degrees of
+    freedom (2 N V - 6 V - INTRINSIC_COUNT - 2 N - 3 - 2 terms - 3 V). None when fewer than
+    3 views hold the whole grid (a common offset needs views to agree on)."""
+    cols, rows = target.inner_corners
+    n = cols * rows
+    data = []
+    for v in views:
+        if v.id not in result.poses or len(v.object_points) != n or v.corner_ids is not None:
+            continue
+        pose = result.poses[v.id]
+        rot, t = pose[:3, :3], pose[:3, 3]
+        points = v.object_points @ rot.T + t
+        uv, ok = result.camera.project(points)
+        if not ok.all() or not np.isfinite(v.image_points).all():
+            continue
+        jc = _camera_jacobian(result.camera, points)
+        skew = np.zeros((n, 3, 3))
+        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -points[:, 2], points[:, 1], -points[:, 0]
+        skew -= skew.transpose(0, 2, 1)
+        data.append({"r": v.image_points - uv, "uv": uv, "jxy": jc @ rot[:, :2],
+                     "intrinsics": _intrinsic_columns(result.camera, points),
+                     "jz": jc @ rot[:, 2], "pose": np.concatenate([-jc @ skew, jc], axis=2)
+                     .reshape(2 * n, 6)})
+    if len(data) < 3:
+        return None
+    nv = len(data)
+    total = float(sum(np.sum(d["r"] ** 2) for d in data))
+    # 1. the common offsets
+    jtj = sum(np.einsum("nki,nkj->nij", d["jxy"], d["jxy"]) for d in data)
+    m = _common_offsets(jtj, [d["jxy"] for d in data], [d["r"] for d in data])
+    rest = [d["r"] - np.einsum("nij,nj->ni", d["jxy"], m) for d in data]
+    common = total - float(sum(np.sum(r ** 2) for r in rest))
+    # the stacked problems of 2-4: every view's pose columns in one block diagonal
+    xy = target.object_points()[:, :2]
+    centre = xy.mean(axis=0)
+    half = float(np.abs(xy - centre).max())
+    xh, yh = ((xy - centre) / half).T
+    bowl = np.stack([xh * xh, xh * yh, yh * yh], axis=1)
+    poses = np.zeros((2 * n * nv, 6 * nv))
+    fixed = np.zeros((2 * n * nv, 3))
+    field = []
+    b = np.concatenate([r.ravel() for r in rest])
+    terms = [(i, j) for i in range(IMAGE_FIELD_DEGREE + 1)
+             for j in range(IMAGE_FIELD_DEGREE + 1 - i)]
+    scale = max(result.camera.width, result.camera.height) / 2
+    for k, d in enumerate(data):
+        rows_k = slice(2 * n * k, 2 * n * (k + 1))
+        poses[rows_k, 6 * k:6 * k + 6] = d["pose"]
+        fixed[rows_k] = (d["jz"][:, :, None] * bowl[:, None, :]).reshape(2 * n, 3)
+        u = (d["uv"][:, 0] - result.camera.width / 2) / scale
+        w = (d["uv"][:, 1] - result.camera.height / 2) / scale
+        poly = np.stack([u ** i * w ** j for i, j in terms], axis=1)
+        block = np.zeros((n, 2, 2 * len(terms)))
+        block[:, 0, :len(terms)], block[:, 1, len(terms):] = poly, poly
+        field.append(block.reshape(2 * n, -1))
+    base = float(np.sum(_explained(poses, b) ** 2))
+    fit_bend = np.linalg.lstsq(np.c_[poses, fixed], b, rcond=None)[0]
+    fixed_bend = float(np.sum((np.c_[poses, fixed] @ fit_bend) ** 2)) - base
+    fitted_field = _explained(np.c_[poses, np.concatenate(field)], b)
+    image_field = float(np.sum(fitted_field ** 2)) - base
+    after = b - fitted_field
+    view_bend, sags = 0.0, []
+    for k, d in enumerate(data):
+        rows_k = slice(2 * n * k, 2 * n * (k + 1))
+        a = np.c_[d["pose"], fixed[rows_k]]
+        coef = np.linalg.lstsq(a, after[rows_k], rcond=None)[0]
+        view_bend += float(np.sum((a @ coef) ** 2) - np.sum(_explained(d["pose"],
+                                                                       after[rows_k]) ** 2))
+        sags.append(float(np.abs(bowl @ coef[6:]).max()))
+    unexplained = float(np.sum(after ** 2)) - view_bend
+    dof = 2 * n * nv - 6 * nv - INTRINSIC_COUNT - 2 * n - 2 * len(terms) - 3 * nv
+    sigma2 = max(unexplained, 0.0) / max(dof, 1)
+    # the print: stretch and i.i.d. error from the common offsets (m)
+    stretch, phi, leftover = _stretch_of(m, xy, centre)
+    # a unit stretch along phi, through the linearised calibration (poses and intrinsics
+    # refitted: what is left of it is its residual), read back the same way: the gain
+    unit = np.array([[math.cos(2 * phi), math.sin(2 * phi)],
+                     [math.sin(2 * phi), -math.cos(2 * phi)]])
+    field = np.concatenate([np.einsum("nij,nj->ni", d["jxy"], (xy - centre) @ unit.T).ravel()
+                            for d in data])
+    full = np.c_[poses, np.concatenate([d["intrinsics"] for d in data])]
+    left = np.split(field - _explained(full, field), nv)
+    gain = _stretch_of(_common_offsets(jtj, [d["jxy"] for d in data],
+                                       [x.reshape(n, 2) for x in left]), xy, centre)[0]
+    noise = sigma2 * float(np.trace(np.linalg.inv(jtj), axis1=1, axis2=2).sum())
+    iid_power = max(float(np.sum(leftover ** 2)) - noise * (2 * n - 6) / (2 * n), 0.0)
+    print_error = math.sqrt(iid_power / n * (2 * n) / (2 * n - 6))
+    fixed_signal = _shrunk(fixed_bend, 3, sigma2)
+    lattice = np.stack(np.meshgrid(np.arange(-1, cols + 1), np.arange(-1, rows + 1)), -1
+                       ).reshape(-1, 2) * target.square_size
+    lx, ly = ((lattice - centre) / half).T
+    sag = float(np.abs(np.stack([lx * lx, lx * ly, ly * ly], 1) @ fit_bend[-3:]).max())
+    view_signal = _shrunk(view_bend, 3 * nv, sigma2)
+    return BoardErrors(
+        views=nv, corners=n, total=total, sigma_px=math.sqrt(sigma2), common=common,
+        common_signal=_shrunk(common, 2 * n, sigma2), stretch=stretch,
+        stretch_deg=math.degrees(phi), stretch_gain=gain,
+        print_error_mm=print_error * 1e3,
+        offsets_rms_mm=float(np.sqrt(np.mean(np.sum(m ** 2, axis=1)))) * 1e3,
+        fixed_bend=fixed_bend, fixed_bend_signal=fixed_signal,
+        bend_mm=sag * 1e3 * math.sqrt(fixed_signal / fixed_bend) if fixed_bend > 0 else 0.0,
+        image_field=image_field,
+        image_field_signal=_shrunk(image_field, 2 * len(terms), sigma2),
+        view_bend=view_bend, view_bend_signal=view_signal,
+        view_bend_mm=float(np.sqrt(np.mean(np.square(sags)))) * 1e3
+        * (math.sqrt(view_signal / view_bend) if view_bend > 0 else 0.0))
+
+
+def board_section(real: BoardErrors | None, twin: BoardErrors | None,
+                  rendered: dict[str, Any] | None) -> dict[str, Any]:
+    """twin.json's ``board``: the real session's board errors (:func:`board_errors`), the
+    deformation the twin was rendered with (new draws of those statistics) and the same
+    reading of the twin's own residuals, part by part."""
+    return {"real": None if real is None else real.record(), "rendered": rendered,
+            "twin": None if twin is None else twin.record()}
+
+
+def board_notes(section: dict[str, Any]) -> list[str]:
+    """report.md's lines on the board: the estimates and each part of the residual power,
+    real against twin (px^2 per corner, so that the two totals compare)."""
+    real, twin = section.get("real"), section.get("twin")
+    if real is None:
+        return ["board errors: not estimated (a checkerboard seen whole in 3 views or more "
+                "is needed)"]
+    lines = [f"board read from the real residuals: print error {real['print_error_mm']:.3f} mm "
+             f"RMS (i.i.d. per corner), stretch {real['stretch'] * 100:.3f} %, fixed bend "
+             f"{real['bend_mm']:.3f} mm; per-view bend {real['view_bend_mm']:.3f} mm "
+             f"(not rendered: one board shape serves every view); rendered: "
+             f"{section.get('rendered') or 'the ideal board'}"]
+
+    def per_corner(entry: dict[str, Any], key: str) -> float:
+        return entry["shares"][key] * entry["rms_px"] ** 2
+
+    parts = (("common", "common offsets (print)"), ("fixed_bend", "fixed bend"),
+             ("image_field", "image-fixed field (lens model misfit)"),
+             ("view_bend", "per-view bend"))
+    for key, label in parts:
+        text = f"{label}: real {per_corner(real, key):.4f} px^2 a corner"
+        if twin is not None:
+            text += f", twin {per_corner(twin, key):.4f}"
+        lines.append(text)
+    noise = f"noise per coordinate: real {real['sigma_px']:.3f} px"
+    if twin is not None:
+        noise += f", twin {twin['sigma_px']:.3f} px"
+    return [*lines, noise]

@@ -5,6 +5,7 @@ and a spec without deformation unchanged."""
 from __future__ import annotations
 
 import json
+import math
 
 import cv2
 import numpy as np
@@ -51,6 +52,10 @@ def test_stretch_and_bend_have_their_amplitude():
     # S = s R diag(1, -1) R^T: symmetric, trace 0, eigenvalues +-s
     assert np.allclose(s, s.T) and abs(np.trace(s)) < 1e-15
     assert np.allclose(sorted(np.linalg.eigvalsh(s)), [-0.01, 0.01])
+    # a given axis: the long one along stretch_deg
+    axis = realise(BOARD, Deformation(print_stretch=0.01, stretch_deg=30.0)).stretch
+    along = np.array([math.cos(math.radians(30)), math.sin(math.radians(30))])
+    assert np.allclose(axis @ along, 0.01 * along)
     bent = placed(bend_mm=3.0, seed=2)
     real = realise(BOARD, bent.deformation)
     cols, rows = BOARD.inner_corners
@@ -82,6 +87,7 @@ def test_the_mesh_holds_every_inner_corner_as_a_vertex_with_its_texture_coordina
     ("bend_mm", "x", "bend_mm: must be a number in [-100, 100]"),
     ("print_stretch", 0.5, "print_stretch: must be a number in [0, 0.05]"),
     ("seed", 1.5, "seed: must be an integer"),
+    ("stretch_deg", 200, "stretch_deg: must be a number in [-180, 180]"),
     ("wobble", 1.0, "unknown field 'wobble'"),
 ])
 def test_bad_deformation_fields_name_the_field(field, value, message):
