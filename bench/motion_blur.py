@@ -4,21 +4,25 @@ The shipped ORIFL190-3 (640 x 480 omnidir) sweeps sideways past a 7 x 6
 checkerboard (4 cm squares) 0.3 m away along a bspline trajectory (``--speed`` m/s, default
 1.0, no rotation: the board's centre on the optical axis at mid-sweep); frame 1 (t = 0.1 s,
 mid-sweep) is rendered at ``--spp`` (default 16) with each exposure in ``--exposures-ms``
-(default 0 1 2 5 10), a global shutter. For each exposure it prints
+(default 0 1 2 5 10), a global shutter; ``--frames`` renders more of the sweep's frames (0,
+1, 2: the board 0.1 m to one side, centred, 0.1 m to the other) for a found rate. For each
+exposure it prints
 
     blur_px      the corners' blur length from the spline: |d pixel / dt| x exposure, where
                  d pixel / dt is the corner's projection differenced over +-0.1 ms of the
-                 spline (mean and max over the valid corners)
-    <det> found  whether the checkerboard detector (classic, sb: validate/detection) found the
-                 board in the frame's 8-bit PNG (render.encode.png_bytes)
-    <det> err    its mean corner error against the truth (the mid-exposure pose's projection;
-                 px)
+                 spline (mean and max over the valid corners of the frames)
+    <det> found  how many of the frames the checkerboard detector (classic, sb:
+                 validate/detection) found the board in (the frame's 8-bit PNG,
+                 render.encode.png_bytes)
+    <det> err    its corner error against the truth (the mid-exposure pose's projection; px):
+                 the mean over the found frames' corners / the largest
 
 then the render time (Mitsuba's RGB and geometry passes, after a warm-up render of each, the
 median of ``--repeats``, interleaved) of the global shutter, a 30 us rolling shutter and a
-10 ms exposure, as ratios to the global shutter's.
+10 ms exposure, as ratios to the global shutter's (``--skip-timing`` leaves it out).
 
-Run: ``.venv/bin/python bench/motion_blur.py [--speed 1.0] [--spp 32] [--repeats 3]``.
+Run: ``.venv/bin/python bench/motion_blur.py [--speed 1.0] [--spp 32] [--repeats 3]
+[--frames 1] [--skip-timing]``.
 """
 
 from __future__ import annotations
@@ -97,26 +101,43 @@ def main() -> None:
     parser.add_argument("--spp", type=int, default=16)
     parser.add_argument("--exposures-ms", type=float, nargs="+", default=[0, 1, 2, 5, 10])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--frames", type=int, nargs="+", default=[1], choices=[0, 1, 2],
+                        help="the sweep's frames to detect in (1: mid-sweep)")
+    parser.add_argument("--skip-timing", action="store_true",
+                        help="leave out the render times")
     args = parser.parse_args()
     print(f"speed {args.speed} m/s, {CAMERA['width']}x{CAMERA['height']}, spp {args.spp}")
     header = f"{'exp_ms':>7} {'blur_mean':>9} {'blur_max':>8}"
-    header += "".join(f" {d + ' found':>13} {d + ' err':>11}" for d in DETECTORS)
+    header += "".join(f" {d + ' found':>13} {d + ' err mean/max':>20}" for d in DETECTORS)
     print(header)
     for exposure_ms in args.exposures_ms:
         spec = parse_spec(spec_data(args.speed, args.spp, {"exposure": exposure_ms / 1e3}))
-        frame = build_frames(spec)[1]
-        truth = frame.targets[0]
-        truth_px = np.where(truth.corners_valid[:, None], truth.corners_px, np.nan)
-        speed = corner_speed_px_s(spec, frame.timestamp_ns)[truth.corners_valid]
-        blur = speed * exposure_ms / 1e3
-        layers, _ = render_once(FrameRenderer(spec), frame)
-        image = gray(spec, frame, layers)
+        renderer = FrameRenderer(spec)
+        blur, errors = [], {d: [] for d in DETECTORS}
+        found = dict.fromkeys(DETECTORS, 0)
+        for index in args.frames:
+            frame = build_frames(spec)[index]
+            truth = frame.targets[0]
+            truth_px = np.where(truth.corners_valid[:, None], truth.corners_px, np.nan)
+            speed = corner_speed_px_s(spec, frame.timestamp_ns)[truth.corners_valid]
+            blur.append(speed * exposure_ms / 1e3)
+            image = gray(spec, frame, render_once(renderer, frame)[0])
+            for detector in DETECTORS:
+                detection = detect_view(image, truth_px, COLS, ROWS, detector)
+                if detection.found:
+                    found[detector] += 1
+                    known = np.isfinite(truth_px).all(axis=1)
+                    errors[detector].append(np.linalg.norm(
+                        detection.corners[known] - truth_px[known], axis=1))
+        blur = np.concatenate(blur)
         row = f"{exposure_ms:7g} {blur.mean():9.2f} {blur.max():8.2f}"
         for detector in DETECTORS:
-            found = detect_view(image, truth_px, COLS, ROWS, detector)
-            err = f"{found.error_mean_px:.3f}" if found.found else "-"
-            row += f" {str(found.found):>13} {err:>11}"
-        print(row)
+            err = np.concatenate(errors[detector]) if errors[detector] else None
+            text = f"{err.mean():.3f} / {err.max():.3f}" if err is not None else "-"
+            row += f" {f'{found[detector]}/{len(args.frames)}':>13} {text:>20}"
+        print(row, flush=True)
+    if args.skip_timing:
+        return
     cases = {"global": {}, "rolling 30us": {"shutter": "rolling", "line_delay": 3e-5},
              "exposure 10ms": {"exposure": 0.01}}
     renderers = {}
