@@ -4,17 +4,18 @@
    640x480) against the floor of reading it: sha256 of every listed file plus decoding every
    PNG (Pillow) and every EXR (render.exr.read_exr), one file after the other in one thread
    (what ``verify`` cannot do without). Both on the same files, interleaved, median of
-   ``--repeats``. Printed for a dataset of format 2 (rendered here) with a thread per core
-   and with one, for one of format 1 (``--old DATASET``, default outputs/ci/orifl190_calib
-   when it is there: the Poisson rule; one thread is the check as it was before), and the
-   records' check that ``validate`` runs first (items 7 to 10 of verify, no file decoded)
-   beside the quick check.
+   ``--repeats``. Printed for a dataset of this omnisynth's format (rendered here) with a
+   thread per core and with one, for one of format 1 (``--old DATASET``, default
+   outputs/ci/orifl190_calib when it is there: the Poisson rule; one thread is the check as it
+   was before), and the records' check that ``validate`` runs first (items 7 to 10 of verify,
+   no file decoded) beside the quick check.
 2. **A frame's pixel**: the scene of the calibration spec rendered at 320x240 and 640x480
    with 1, 4 and 16 spp; for each, the median over ``--frames`` frames of one frame's path in
    this process: our ``omnidir`` render (RGB and geometry passes), the encoding (PNG after the
    response, EXR; render.encode.encode_frame with its helper thread) and the sha256 of both
-   files, once with format 2's response and once with format 1's (the rule before; the same
-   layers); and Mitsuba's ``perspective`` sensor (90 degrees, same film and spp, RGB only:
+   files, by each dataset format's rules in turn on the same layers (3: RLE EXRs, 2: ZIP
+   EXRs, both format 2's PNG; 1: ZIP EXRs and the Poisson PNG, the rule before); and
+   Mitsuba's ``perspective`` sensor (90 degrees, same film and spp, RGB only:
    the floor), interleaved. ``t = a + b px + c px spp`` is fitted by least squares (a: per
    frame, b: per pixel, c: per sample) to the wall time and to the CPU time (every thread: the
    work, which a shared machine's load changes less).
@@ -48,6 +49,9 @@ SIZES = ((320, 240), (640, 480))
 SPPS = (1, 4, 16)
 REPORT_PX = 640 * 480
 """The per-pixel and per-sample costs are given for a 640x480 frame (at 1 spp)."""
+FRAME_FORMATS = (3, 2, 1)
+"""The dataset formats whose files a frame's path is timed with (render.dataset_format)."""
+_FORMAT_NAMES = {3: "format 3", 2: "format 2", 1: "format 1 (before)"}
 
 
 def load_average() -> str:
@@ -89,7 +93,7 @@ def timed(fn: Callable[[], object]) -> float:
 
 
 def render_dataset(out: Path) -> Path:
-    """The default calibration dataset (format 2), written by this omnisynth into ``out``."""
+    """The default calibration dataset (this omnisynth's format), written into ``out``."""
     from omnisynth.render.dataset import write_dataset
     from omnisynth.render.spec import load_spec
 
@@ -99,6 +103,7 @@ def render_dataset(out: Path) -> Path:
 
 def verify_figures(new: Path, old: Path | None, repeats: int) -> dict[str, tuple[float, float]]:
     """Median seconds of each check and of its floor, interleaved (see the module)."""
+    from omnisynth.render.dataset_format import FORMAT_VERSION
     from omnisynth.validate.dataset.verify import verify_dataset
 
     def check(root: Path, **kw: object) -> Callable[[], None]:
@@ -108,8 +113,10 @@ def verify_figures(new: Path, old: Path | None, repeats: int) -> dict[str, tuple
         return run
 
     cases: dict[str, tuple[Callable[[], object], Callable[[], float]]] = {
-        "verify full, format 2 (a thread per core)": (check(new), lambda: read_floor(new)),
-        "verify full, format 2, 1 thread": (check(new, workers=1), lambda: read_floor(new)),
+        f"verify full, format {FORMAT_VERSION} (a thread per core)": (
+            check(new), lambda: read_floor(new)),
+        f"verify full, format {FORMAT_VERSION}, 1 thread": (
+            check(new, workers=1), lambda: read_floor(new)),
         "records' check before validate (vs quick check)": (
             check(new, full=False, records=True), lambda: timed(check(new, full=False))),
     }
@@ -143,7 +150,7 @@ def _both(fn: Callable[[], object]) -> tuple[object, float, float]:
 
 def frame_samples(frames: int) -> list[dict[str, object]]:
     """For each size and spp: the median wall and CPU seconds of a frame's path (ours with
-    format 2 and format 1's response, and the perspective floor)."""
+    each format's files, and the perspective floor)."""
     from omnisynth.render.spec import load_spec
 
     base = load_spec(SPEC)
@@ -162,8 +169,9 @@ def frame_samples(frames: int) -> list[dict[str, object]]:
 def config_samples(spec: object, frames: int, helper: ThreadPoolExecutor
                    ) -> dict[str, tuple[float, float]]:
     """Median (wall, CPU) seconds of each part of ``frames`` frames of ``spec`` after one
-    warm-up frame: ``render`` (ours, both passes), ``encode v2`` and ``encode v1`` (the
-    encoding and sha256 of the same layers by each format) and ``perspective``."""
+    warm-up frame: ``render`` (ours, both passes), ``encode v3``, ``encode v2`` and
+    ``encode v1`` (the encoding and sha256 of the same layers by each format's rules) and
+    ``perspective``."""
     import mitsuba as mi
 
     from omnisynth.render.encode import encode_frame
@@ -190,7 +198,7 @@ def config_samples(spec: object, frames: int, helper: ThreadPoolExecutor
         layers, wall, cpu = _both(lambda f=frame: renderer.render(f))
         time.sleep(0.05)  # Dr.Jit's idle workers spin a while after a kernel
         got = {"render": (wall, cpu)}
-        for version in (2, 1):
+        for version in FRAME_FORMATS:
             _, wall, cpu = _both(lambda f=frame, la=layers, v=version: encoded(f, la, v))
             got[f"encode v{version}"] = (wall, cpu)
         _, wall, cpu = _both(lambda f=frame: perspective(f))
@@ -215,15 +223,13 @@ def fit(samples: list[dict[str, object]], value: Callable[[dict[str, object]], f
 
 
 def frame_fits(samples: list[dict[str, object]]) -> dict[str, dict[str, tuple[float, ...]]]:
-    """The fits of each path: ours (format 2), ours (format 1: before), the perspective floor,
+    """The fits of each path: ours by each format (format 1: before), the perspective floor,
     and the encoding alone of each format; by clock ("wall", "cpu")."""
-    paths = {
-        "ours, format 2": lambda s, i: s["render"][i] + s["encode v2"][i],
-        "ours, format 1 (before)": lambda s, i: s["render"][i] + s["encode v1"][i],
-        "perspective (floor)": lambda s, i: s["perspective"][i],
-        "encoding + sha256, format 2": lambda s, i: s["encode v2"][i],
-        "encoding + sha256, format 1": lambda s, i: s["encode v1"][i],
-    }
+    paths = {f"ours, {_FORMAT_NAMES[v]}": lambda s, i, v=v: s["render"][i] + s[f"encode v{v}"][i]
+             for v in FRAME_FORMATS}
+    paths["perspective (floor)"] = lambda s, i: s["perspective"][i]
+    paths.update({f"encoding + sha256, format {v}": lambda s, i, v=v: s[f"encode v{v}"][i]
+                  for v in FRAME_FORMATS})
     return {clock: {name: fit(samples, lambda s, f=f, i=i: f(s, i))
                     for name, f in paths.items()}
             for i, clock in enumerate(("wall", "cpu"))}
@@ -246,13 +252,13 @@ def measure(repeats: int = 5, frames: int = 3, old: Path | None = OLD_DATASET,
 
 def rows(repeats: int = 5, frames: int = 3) -> list[tuple[str, float, float]]:
     """``(name, seconds, floor seconds)``: each check of verify against hashing plus decoding
-    the same files; a 640x480 frame's per-pixel work (CPU seconds, 1 spp) of ours in format 2
-    and format 1 against the perspective sensor's, and its per-sample work likewise."""
+    the same files; a 640x480 frame's per-pixel work (CPU seconds, 1 spp) of ours in each
+    format against the perspective sensor's, and its per-sample work likewise."""
     verify, fits = measure(repeats, frames)
     out = [(name, t, floor) for name, (t, floor) in verify.items()]
     cpu = fits["cpu"]
     floor = cpu["perspective (floor)"]
-    for name in ("ours, format 2", "ours, format 1 (before)"):
+    for name in (f"ours, {_FORMAT_NAMES[v]}" for v in FRAME_FORMATS):
         out.append((f"frame per-pixel CPU, 640x480, {name}", cpu[name][1] * REPORT_PX,
                     floor[1] * REPORT_PX))
         out.append((f"frame per-sample CPU, 640x480 x 1 spp, {name}", cpu[name][2] * REPORT_PX,
@@ -287,10 +293,11 @@ def main() -> None:
         for name, (a, b, c) in paths.items():
             print(f"  {name:<32} {a * 1e3:10.1f} {b * 1e9:8.1f} {c * 1e9:11.2f} "
                   f"{b / floor[1]:9.2f} {c / floor[2]:9.2f}")
-        if "ours, format 1 (before)" in paths:
-            before, after = paths["ours, format 1 (before)"], paths["ours, format 2"]
-            print(f"  per-pixel work, format 2 / format 1: {after[1] / before[1]:.3f}; "
-                  f"per-sample: {after[2] / before[2]:.3f}")
+        before = paths[f"ours, {_FORMAT_NAMES[1]}"]
+        for version in FRAME_FORMATS[:-1]:
+            after = paths[f"ours, {_FORMAT_NAMES[version]}"]
+            print(f"  per-pixel work, format {version} / format 1: "
+                  f"{after[1] / before[1]:.3f}; per-sample: {after[2] / before[2]:.3f}")
     print(f"load average after: {load_average()}")
 
 

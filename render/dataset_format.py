@@ -53,13 +53,27 @@ from omnisynth.render.spec_fields import SpecError
 from omnisynth.render.spec_types import CameraTiming, DatasetSpec
 from omnisynth.render.targets.deformation import deformation_record
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 """dataset.json's ``format_version`` (``software.omnisynth_format``): the layout and records
-above. 2: the PNG's noise is one normal draw per value from a table (render/response.py,
-about a fifth of the cost of format 1's Poisson and normal draws); 1: Poisson and normal."""
-FORMAT_VERSIONS = (1, 2)
+above. 3: the EXRs are RLE-compressed scanlines (:data:`EXR_COMPRESSION`; about 0.4x the CPU of
+ZIP's deflate, the same values), the PNGs format 2's; 2: the PNG's noise is one normal draw per
+value from a table (render/response.py, about a fifth of the cost of format 1's Poisson and
+normal draws), ZIP EXRs; 1: Poisson and normal, ZIP EXRs."""
+FORMAT_VERSIONS = (1, 2, 3)
 """The versions this omnisynth reads and verifies (each by its own rules: the camera response
-of its PNGs is render.response's rule of the same number); it writes FORMAT_VERSION."""
+of its PNGs is render.response's rule :func:`response_rule`, its EXRs' compression
+:data:`EXR_COMPRESSION`); it writes FORMAT_VERSION."""
+EXR_COMPRESSION = {1: "zip", 2: "zip", 3: "rle"}
+"""Each format's EXR compression (render.exr.COMPRESSIONS): lossless both, standard since
+OpenEXR 1.0 (every reader decodes them). ZIP: zlib over 16 scanlines; RLE: runs of equal bytes,
+no dictionary, after the same byte split and delta."""
+
+
+def response_rule(version: int) -> int:
+    """The camera response rule (render.response.RESPONSE_VERSIONS) of format ``version``'s
+    PNGs: 1 for format 1, 2 for formats 2 and 3 (3 changed only the EXRs)."""
+    return 1 if version == 1 else 2
+
 
 EXR_CHANNELS = ("R", "G", "B", "distance", "position.X", "position.Y", "position.Z",
                 "normal.X", "normal.Y", "normal.Z", "valid")

@@ -1,11 +1,13 @@
 """A rendered frame's layers -> the bytes of its files (EXR layers, PNG after the response).
 
 The same function serves every executor, so a frame encoded in the driver's writer thread and
-one encoded by a Ray worker on another machine are the same bytes: the EXR is ZIP-compressed
-scanlines of float32 channels (OpenEXR, written with every core: the blocks are compressed
-independently, so the thread count does not change the bytes), the PNG the camera response
-(render.response, by the rule of the dataset format: ``version``, render.dataset_format's
-FORMAT_VERSION unless a caller asks for another) with noise seeded by (spec seed, frame index),
+one encoded by a Ray worker on another machine are the same bytes, by the rules of the dataset
+format ``version`` (render.dataset_format's FORMAT_VERSION unless a caller asks for another):
+the EXR is scanlines of float32 channels compressed as the format says
+(render.dataset_format.EXR_COMPRESSION: RLE in format 3, ZIP before; OpenEXR, written with
+every core: the blocks are compressed independently, so the thread count does not change the
+bytes), the PNG the camera response (render.response, by the format's rule,
+render.dataset_format.response_rule) with noise seeded by (spec seed, frame index),
 encoded by OpenCV: 8-bit RGB, or one 8-bit channel for a raw Bayer sensor. A response with
 auto-exposure also gives the frame's record of it (render.response.auto_exposure, over
 :func:`board_mask`), as the JSON bytes ``files["record"]`` the writer adds to the frame record.
@@ -22,7 +24,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from omnisynth.render.dataset_format import EXR_CHANNELS, FORMAT_VERSION, VIGNETTING_CHANNEL
+from omnisynth.render.dataset_format import (
+    EXR_CHANNELS,
+    EXR_COMPRESSION,
+    FORMAT_VERSION,
+    VIGNETTING_CHANNEL,
+    response_rule,
+)
 from omnisynth.render.exr import write_exr_file
 from omnisynth.render.response import apply_response, auto_exposure
 from omnisynth.render.spec_types import DatasetSpec
@@ -97,7 +105,8 @@ def png_bytes(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarray]
     random stream (render.scene.Frame.stream: pose index x rig size + the camera's place), so
     the camera whose fixed pattern it is, :func:`pattern_camera`, follows from it."""
     image = apply_response(_interleaved(layers), spec.response,
-                           np.random.default_rng([spec.seed, frame_index]), version,
+                           np.random.default_rng([spec.seed, frame_index]),
+                           response_rule(version),
                            exposure=exposure, pattern_seed=spec.seed,
                            pattern_camera=pattern_camera(spec, frame_index))
     ok, encoded = cv2.imencode(".png", image if image.ndim == 2 else image[..., ::-1])  # BGR
@@ -113,9 +122,11 @@ def pattern_camera(spec: DatasetSpec, stream: int) -> int:
     return stream % len(spec.frame_cameras)
 
 
-def exr_bytes(layers: dict[str, np.ndarray], scratch: str | Path | None = None) -> bytes:
+def exr_bytes(layers: dict[str, np.ndarray], scratch: str | Path | None = None,
+              version: int = FORMAT_VERSION) -> bytes:
     """The EXR file of a frame's layers (EXR_CHANNELS, and ``vignetting`` where the layers
-    have it: render.dataset_format.exr_channels), as bytes.
+    have it: render.dataset_format.exr_channels), as bytes, compressed as dataset format
+    ``version`` says (render.dataset_format.EXR_COMPRESSION).
 
     OpenEXR's Python binding writes only to a path, so the file goes through a private
     temporary file in ``scratch`` (default: the system's temporary folder), removed at once.
@@ -124,7 +135,7 @@ def exr_bytes(layers: dict[str, np.ndarray], scratch: str | Path | None = None) 
     os.close(fd)
     try:
         names = EXR_CHANNELS + ((VIGNETTING_CHANNEL,) if VIGNETTING_CHANNEL in layers else ())
-        write_exr_file(name, {c: layers[c] for c in names})
+        write_exr_file(name, {c: layers[c] for c in names}, EXR_COMPRESSION[version])
         return Path(name).read_bytes()
     finally:
         os.unlink(name)
@@ -135,8 +146,8 @@ def encode_frame(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarr
                  ) -> dict[str, bytes]:
     """``{"exr": bytes, "png": bytes}`` of one frame (see the module docstring; with
     auto-exposure also ``"record"``, see :func:`_record_file`); ``version``:
-    the dataset format whose response rule makes the PNG (the writer's own by default; the
-    bench asks for format 1 to time the rule before).
+    the dataset format whose rules make the files (the writer's own by default; the bench
+    asks for formats 1 and 2 to time the rules before).
 
     With a ``helper`` thread pool the EXR is written there while this thread makes the PNG
     (both release the GIL for their native work: OpenEXR's writer, numpy's sampling and
@@ -145,8 +156,8 @@ def encode_frame(spec: DatasetSpec, frame_index: int, layers: dict[str, np.ndarr
     if helper is None:
         exposure, record = frame_exposure(spec, layers)
         png = png_bytes(spec, frame_index, layers, version, exposure)
-        return {"exr": exr_bytes(layers), "png": png, **_record_file(record)}
-    exr = helper.submit(exr_bytes, layers)
+        return {"exr": exr_bytes(layers, version=version), "png": png, **_record_file(record)}
+    exr = helper.submit(exr_bytes, layers, None, version)
     try:
         exposure, record = frame_exposure(spec, layers)
         png = png_bytes(spec, frame_index, layers, version, exposure)

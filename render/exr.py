@@ -1,4 +1,5 @@
-"""Multi-layer OpenEXR files: write atomically, read back as named float32 channels."""
+"""Multi-layer OpenEXR files: write atomically (ZIP or RLE scanlines), read back as named
+float32 channels."""
 
 from __future__ import annotations
 
@@ -12,6 +13,10 @@ import OpenEXR
 
 from omnisynth.core import faults
 
+COMPRESSIONS = {"zip": OpenEXR.ZIP_COMPRESSION, "rle": OpenEXR.RLE_COMPRESSION}
+"""The compressions a dataset's EXRs use, by name (render.dataset_format.EXR_COMPRESSION gives
+each format's): both lossless and readable by every OpenEXR since 1.0."""
+
 
 def use_all_cores() -> None:
     """Let OpenEXR compress with one thread per core (it defaults to none: the caller's thread
@@ -22,13 +27,15 @@ def use_all_cores() -> None:
         OpenEXR.set_global_thread_count(n)
 
 
-def write_exr_file(path: str | Path, channels: dict[str, np.ndarray]) -> None:
-    """Write float32 channels (H, W), ZIP-compressed scanlines, straight to ``path``.
+def write_exr_file(path: str | Path, channels: dict[str, np.ndarray],
+                   compression: str = "zip") -> None:
+    """Write float32 channels (H, W) as scanlines compressed by ``compression`` (a name of
+    :data:`COMPRESSIONS`), straight to ``path``.
 
     A full disk, which OpenEXR reports as a generic error, is raised as OSError(ENOSPC).
     """
     use_all_cores()
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header = {"compression": COMPRESSIONS[compression], "type": OpenEXR.scanlineimage}
     data = {name: np.ascontiguousarray(arr, dtype=np.float32) for name, arr in channels.items()}
     try:
         OpenEXR.File(header, data).write(str(path))
@@ -39,16 +46,28 @@ def write_exr_file(path: str | Path, channels: dict[str, np.ndarray]) -> None:
         raise
 
 
-def write_exr(path: Path, channels: dict[str, np.ndarray]) -> None:
-    """Write float32 channels (H, W) to ``path`` through a temporary file and a rename."""
+def write_exr(path: Path, channels: dict[str, np.ndarray], compression: str = "zip") -> None:
+    """Write float32 channels (H, W) to ``path`` through a temporary file and a rename
+    (:func:`write_exr_file`)."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.exr")
     try:
         faults.checkpoint(f"write {tmp.name}")
-        write_exr_file(tmp, channels)
+        write_exr_file(tmp, channels, compression)
         faults.checkpoint(f"rename {tmp.name} -> {path.name}")
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def exr_compression(path: str | Path) -> str:
+    """The name (:data:`COMPRESSIONS`) of an EXR file's compression, or OpenEXR's own name of
+    another one (lower case, ``_compression`` left off)."""
+    with OpenEXR.File(str(path), header_only=True) as exr:
+        compression = exr.header()["compression"]
+    for name, value in COMPRESSIONS.items():
+        if compression == value:
+            return name
+    return str(getattr(compression, "name", compression)).lower().removesuffix("_compression")
 
 
 def read_exr(path: str | Path) -> dict[str, np.ndarray]:

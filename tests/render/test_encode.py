@@ -115,3 +115,52 @@ def test_a_bad_pattern_camera_is_one_line():
         with pytest.raises(ValueError, match=r"^pattern_camera: must be the camera's place"):
             apply_response(linear, response, np.random.default_rng(0), pattern_seed=1,
                            pattern_camera=bad)
+
+
+# -- dataset format 3: RLE EXRs, format 2's PNGs ----------------------------------------------
+
+
+def _frame_layers() -> dict[str, np.ndarray]:
+    """_layers' radiance with every geometry layer of a frame (EXR_CHANNELS)."""
+    from omnisynth.render.dataset_format import EXR_CHANNELS
+
+    layers = _layers(4)
+    rng = np.random.default_rng(9)
+    for name in EXR_CHANNELS[3:]:
+        layers[name] = np.where(rng.random((48, 64)) > 0.5, rng.normal(size=(48, 64)),
+                                0.0).astype(np.float32)
+    return layers
+
+
+@pytest.mark.parametrize(("version", "compression"), [(1, "zip"), (2, "zip"), (3, "rle")])
+def test_each_formats_exr_has_its_compression_and_the_same_values(tmp_path, version,
+                                                                  compression):
+    from omnisynth.render.dataset_format import EXR_CHANNELS, EXR_COMPRESSION
+    from omnisynth.render.encode import exr_bytes
+    from omnisynth.render.exr import exr_compression, read_exr
+
+    assert EXR_COMPRESSION[version] == compression
+    layers = _frame_layers()
+    path = tmp_path / "frame.exr"
+    path.write_bytes(exr_bytes(layers, version=version))
+    assert exr_compression(path) == compression
+    back = read_exr(path)
+    assert sorted(back) == sorted(EXR_CHANNELS)
+    for name in EXR_CHANNELS:
+        assert back[name].tobytes() == np.ascontiguousarray(layers[name]).tobytes(), name
+
+
+def test_format_3_writes_rle_and_format_2s_png():
+    from omnisynth.render.dataset_format import FORMAT_VERSION, FORMAT_VERSIONS, response_rule
+    from omnisynth.render.encode import encode_frame, exr_bytes
+
+    assert FORMAT_VERSION == 3 and FORMAT_VERSIONS == (1, 2, 3)
+    assert [response_rule(v) for v in FORMAT_VERSIONS] == [1, 2, 2]
+    data = one_camera_data()
+    data["response"] = {"curve": "srgb", "noise": {"full_well": 2000.0, "read_noise": 2.0}}
+    spec = parse_spec(data)
+    layers = _frame_layers()
+    three, two = encode_frame(spec, 1, layers), encode_frame(spec, 1, layers, version=2)
+    assert three["png"] == two["png"] == png_bytes(spec, 1, layers, version=2)
+    assert three["png"] != png_bytes(spec, 1, layers, version=1)  # the Poisson rule's noise
+    assert three["exr"] == exr_bytes(layers, version=3) != two["exr"]

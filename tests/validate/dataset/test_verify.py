@@ -483,7 +483,7 @@ def test_frames_checked_in_parallel_give_the_lines_of_one_thread(dataset):
 
 
 def _as_format_1(root):
-    """Turn a format-2 dataset into what format 1's writer made of the same frames: each PNG
+    """Turn a format-3 dataset into what format 1's writer made of the same frames: each PNG
     re-made from its EXR by format 1's response, format_version and software.omnisynth_format
     1, the run key of that software, the PNGs' new sha256."""
     import dataclasses
@@ -509,7 +509,7 @@ def _as_format_1(root):
 
 
 def test_a_format_1_dataset_verifies_by_its_own_rule(two_frames):
-    assert json.loads((two_frames / "dataset.json").read_text())["format_version"] == 2
+    assert json.loads((two_frames / "dataset.json").read_text())["format_version"] == 3
     _as_format_1(two_frames)
     assert verify_dataset(two_frames) == []
     verify_inputs(two_frames)
@@ -528,14 +528,55 @@ def test_a_format_2_dataset_called_format_1_fails_the_response_check(two_frames)
         "images/0001.png: is not the camera response of exr/0001.exr's R, G, B"]
 
 
-@pytest.mark.parametrize("version", [0, 3, "2", 2.0, True])
+def _as_format_2(root):
+    """Turn a format-3 dataset into what format 2's writer made of the same frames: each EXR
+    written again with ZIP (the same values), format_version and software.omnisynth_format 2,
+    the run key of that software, the EXRs' new sha256 (format 2's PNGs are format 3's)."""
+    import dataclasses
+
+    from omnisynth.render.cameras import UnifiedCamera
+    from omnisynth.render.dataset_format import run_key
+    from omnisynth.render.encode import exr_bytes
+    from omnisynth.render.spec import parse_spec
+    from omnisynth.render.spec_types import RenderSettings
+
+    raw = json.loads((root / "dataset.json").read_text())
+    for frame in raw["frames"]:
+        layers = read_exr(root / frame["exr"])
+        (root / frame["exr"]).write_bytes(exr_bytes(layers, version=2))
+        raw["files"][frame["exr"]] = sha256_file(root / frame["exr"])
+    render = RenderSettings(**{k: raw["render"][k] for k in ("spp", "variant", "max_depth")})
+    spec = dataclasses.replace(parse_spec(raw["spec"]), render=render, seed=raw["seed"],
+                               camera=UnifiedCamera.from_dict(raw["camera"]["parameters"]))
+    raw["format_version"] = 2
+    raw["software"]["omnisynth_format"] = "2"
+    raw["run_key"] = run_key(spec, raw["software"])
+    (root / "dataset.json").write_text(json.dumps(raw, indent=1))
+
+
+def test_a_format_3_dataset_has_rle_exrs_and_a_format_2_one_verifies_with_zip(two_frames):
+    from omnisynth.render.exr import exr_compression
+
+    raw = json.loads((two_frames / "dataset.json").read_text())
+    assert [exr_compression(two_frames / f["exr"]) for f in raw["frames"]] == ["rle", "rle"]
+    before = {f["exr"]: read_exr(two_frames / f["exr"]) for f in raw["frames"]}
+    _as_format_2(two_frames)
+    assert [exr_compression(two_frames / f["exr"]) for f in raw["frames"]] == ["zip", "zip"]
+    for name, layers in before.items():  # the same values, other bytes
+        after = read_exr(two_frames / name)
+        assert all(after[c].tobytes() == v.tobytes() for c, v in layers.items()), name
+    assert verify_dataset(two_frames) == []
+    verify_inputs(two_frames)
+
+
+@pytest.mark.parametrize("version", [0, 4, "2", 2.0, True])
 def test_an_unknown_format_version_is_refused(two_frames, version):
     _edit(two_frames, lambda raw: raw.__setitem__("format_version", version))
     problems = verify_dataset(two_frames, full=False)
     assert len(problems) == 1
     assert problems[0].startswith("dataset.json: format_version: ")
-    assert problems[0].endswith("is not a version this omnisynth reads (it reads 1, 2; it "
-                                "writes 2)")
+    assert problems[0].endswith("is not a version this omnisynth reads (it reads 1, 2, 3; it "
+                                "writes 3)")
 
 
 # ---------------------------------------------------------------------------------------------
