@@ -22,7 +22,7 @@ of a chosen sigma (pixels), so that calibration can be studied apart from detect
 
 from __future__ import annotations
 
-import warnings
+import threading
 from dataclasses import dataclass
 
 import cv2
@@ -171,16 +171,15 @@ def _refine_cells(image: np.ndarray, inverse: np.ndarray, size: np.ndarray,
     converged."""
     n = len(inverse)
     offset = (size // 2 - cell // 2).astype(np.float32)  # cell pixel x is patch x + offset
-    axis = np.arange(cell, dtype=np.float32)
-    px = axis[None, None, :] + offset[:, None, None]  # (n, 1, cell): patch x of each cell x
-    py = axis[None, :, None] + offset[:, None, None]  # (n, cell, 1)
-    h = inverse.astype(np.float32)  # maps in float32, as remap takes them (1/32 px steps)
-    w = h[:, 2, 0, None, None] * px + h[:, 2, 1, None, None] * py + h[:, 2, 2, None, None]
+    # the homography from cell pixels: patch x = cell x + offset, then ``inverse``
+    to_cell = np.tile(np.eye(3), (n, 1, 1))
+    to_cell[:, :2, 2] = offset[:, None]
+    h = (inverse @ to_cell).astype(np.float32)  # maps in float32, as remap takes them
+    yy, xx = np.divmod(np.arange(cell * cell, dtype=np.float32), np.float32(cell))
+    mapped = h @ np.stack([xx, yy, np.ones_like(xx)])  # (n, 3, cell^2), x fastest
     with np.errstate(divide="ignore", invalid="ignore"):
-        map_x = ((h[:, 0, 0, None, None] * px + h[:, 0, 1, None, None] * py
-                  + h[:, 0, 2, None, None]) / w).reshape(-1, cell)
-        map_y = ((h[:, 1, 0, None, None] * px + h[:, 1, 1, None, None] * py
-                  + h[:, 1, 2, None, None]) / w).reshape(-1, cell)
+        map_x = (mapped[:, 0] / mapped[:, 2]).reshape(-1, cell)
+        map_y = (mapped[:, 1] / mapped[:, 2]).reshape(-1, cell)
     mosaic = cv2.remap(image, map_x, map_y, cv2.INTER_CUBIC, borderMode=cv2.BORDER_CONSTANT,
                        borderValue=0)
     stack = cell * np.arange(n)
@@ -312,6 +311,18 @@ def _neighbour_sets(ii: np.ndarray, jj: np.ndarray, usable: np.ndarray, reach: i
     return index, (index >= 0) & usable[np.maximum(index, 0)]
 
 
+def _row_nanmedian(values: np.ndarray) -> np.ndarray:
+    """``np.nanmedian(values, axis=1)`` (NaN where a row has no finite value), by one sort:
+    NumPy's own goes through masked arrays for small rows, a few hundred microseconds a call
+    for the grid check's (N, 8) or (N, 24) distances."""
+    ordered = np.sort(values, axis=1)  # NaN sorts last
+    count = np.isfinite(values).sum(axis=1)
+    rows = np.arange(len(values))
+    low = ordered[rows, np.maximum(count - 1, 0) // 2]
+    high = ordered[rows, np.minimum(count // 2, values.shape[1] - 1)]
+    return np.where(count > 0, (low + high) / 2, np.nan)
+
+
 def _predicted_all(pixels: np.ndarray, ii: np.ndarray, jj: np.ndarray, usable: np.ndarray,
                    targets: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Where each corner of ``targets`` (default: the usable ones) lies by the homography
@@ -341,9 +352,7 @@ def _predicted_all(pixels: np.ndarray, ii: np.ndarray, jj: np.ndarray, usable: n
         adjacent = use & (step == 1)
         distance = np.linalg.norm(pixels[np.maximum(near, 0)] - where[:, None, :], axis=2)
         distance[~adjacent] = np.nan
-        with np.errstate(all="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: no 4-neighbour
-            median = np.nanmedian(distance, axis=1)
+        median = _row_nanmedian(distance)
         spacing[corners[ok]] = np.where(np.isfinite(median), median, np.inf)[ok]
     return predicted, spacing
 
@@ -360,8 +369,29 @@ def inconsistent_corners(corners: np.ndarray, cols: int, rows: int,
     The worst offending corner is flagged and left out of its neighbours' fits, and the test
     runs again until none exceeds the tolerance: one slip does not drag its neighbours in.
     A missing corner (NaN, one the refinement dropped) is flagged and fits no neighbour.
+
+    The answer for the last board a thread checked is remembered (keyed by the corners'
+    float64 bytes): the classic detector checks its board in :func:`reseed_slipped_corners`
+    and the registry's :func:`checked_grid` then checks the same corners again (4 ms a view
+    of the 13-16 ms after OpenCV's search). Only the one board: a benchmark that detects the
+    same views again computes every check again.
     """
     pixels = corners.reshape(-1, 2).astype(np.float64)
+    key = (pixels.tobytes(), cols, rows, float(tolerance))
+    last = getattr(_last_check, "board", None)
+    if last is not None and last[0] == key:
+        return last[1].copy()
+    bad = _inconsistent(pixels, cols, rows, tolerance)
+    _last_check.board = (key, bad.copy())
+    return bad
+
+
+_last_check = threading.local()
+"""The last board :func:`inconsistent_corners` checked in this thread, with its answer."""
+
+
+def _inconsistent(pixels: np.ndarray, cols: int, rows: int, tolerance: float) -> np.ndarray:
+    """:func:`inconsistent_corners` itself, on float64 corners (N, 2)."""
     jj, ii = np.divmod(np.arange(cols * rows), cols)
     bad = ~np.isfinite(pixels).all(axis=1)
     while not bad.all():

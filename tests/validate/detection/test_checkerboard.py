@@ -376,3 +376,35 @@ def test_sb_tries_the_equalised_image_where_the_image_as_it_is_gives_no_board(mo
     assert np.array_equal(kept.reshape(-1, 2), slipped)
     assert calls == [checkerboard.SB_FLAGS, checkerboard.SB_FALLBACK_FLAGS]
     assert find_corners(gray, 8, 6, "sb") is None  # which the grid check then refuses
+
+
+def test_the_grid_check_remembers_a_board_but_never_an_edited_one():
+    """inconsistent_corners remembers the last board it checked (the classic detector's board
+    is checked twice in a row): the same corners give the same answer, the same array edited
+    in place is checked again."""
+    from omnisynth.validate.detection import checkerboard
+
+    ii, jj = np.meshgrid(np.arange(6), np.arange(4))
+    grid = np.stack([20.0 * ii.ravel() + 100, 20.0 * jj.ravel() + 50], axis=1)
+    assert not checkerboard.inconsistent_corners(grid, 6, 4).any()
+    first = checkerboard.inconsistent_corners(grid, 6, 4)
+    first[:] = True  # the caller's copy: the remembered answer is not touched
+    assert not checkerboard.inconsistent_corners(grid, 6, 4).any()
+    grid[23] += [-8.0, 3.0]  # in place: the same object, other corners
+    assert checkerboard.inconsistent_corners(grid, 6, 4)[23]
+    assert not checkerboard.inconsistent_corners(grid, 6, 4, tolerance=10.0).any()
+
+
+def test_the_row_median_is_numpys_nanmedian():
+    import warnings
+
+    from omnisynth.validate.detection.checkerboard import _row_nanmedian
+
+    rng = np.random.default_rng(4)
+    for width in (1, 2, 4, 8, 24):
+        values = rng.uniform(0.0, 50.0, (500, width))
+        values[rng.uniform(size=values.shape) < 0.4] = np.nan
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows
+            expected = np.nanmedian(values, axis=1)
+        np.testing.assert_array_equal(_row_nanmedian(values), expected)
