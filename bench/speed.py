@@ -19,10 +19,13 @@
    full against hashing plus decoding; the per-pixel and per-sample cost of a frame against
    Mitsuba's perspective sensor).
 
-Run: ``.venv/bin/python bench/speed.py [--dataset DIR] [--repeats N] [--skip-render]``
-(renders the default calibration dataset into a temporary folder unless ``--dataset`` names
-one). On a shared machine the load average printed beside the figures says how far to trust
-them; the ratios are measured in one run.
+Run: ``.venv/bin/python bench/speed.py [--dataset DIR] [--repeats N] [--skip-render]
+[--detector-only] [--compare-commit REV ...]`` (renders the default calibration dataset into a
+temporary folder unless ``--dataset`` names one; ``--detector-only`` runs part 2 alone;
+``--compare-commit`` adds the classic detector as of each commit to part 2's table, e.g. the
+one before a change, so that before and after are measured in one run). On a shared machine
+the load average printed beside the figures says how far to trust them; the ratios are
+measured in one run.
 """
 
 from __future__ import annotations
@@ -80,19 +83,21 @@ def calibrators_alone(dataset: Path, names: list[str]) -> dict[str, float]:
     return {name: registry.run(name, given).seconds for name in names}
 
 
-def _old_checkerboard() -> object | None:
-    """validate/detection/checkerboard.py as of BASELINE, loaded as its own module."""
+def _old_checkerboard(commit: str = BASELINE) -> object | None:
+    """validate/detection/checkerboard.py as of ``commit``, loaded as its own module (None
+    where git cannot show it)."""
     try:
         text = subprocess.run(["git", "-C", str(ROOT), "show",
-                               f"{BASELINE}:validate/detection/checkerboard.py"],
+                               f"{commit}:validate/detection/checkerboard.py"],
                               check=True, capture_output=True, text=True).stdout
     except (OSError, subprocess.CalledProcessError):
         return None
-    path = Path(tempfile.mkdtemp()) / "checkerboard_baseline.py"
+    name = f"checkerboard_{''.join(c for c in commit if c.isalnum())}"
+    path = Path(tempfile.mkdtemp()) / f"{name}.py"
     path.write_text(text)
-    spec = importlib.util.spec_from_file_location("checkerboard_baseline", path)
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
-    sys.modules["checkerboard_baseline"] = module
+    sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
 
@@ -106,9 +111,11 @@ def _opencv_loop(gray: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
     return cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), criteria).reshape(-1, 2)
 
 
-def detector_figures(dataset: Path, repeats: int) -> dict[str, object]:
+def detector_figures(dataset: Path, repeats: int, commits: tuple[str, ...] = ()
+                     ) -> dict[str, object]:
     """Per-view seconds (median of ``repeats`` passes over every view, one thread) of
-    OpenCV's loop and of ours, with and without reading the PNG, and the per-bin errors."""
+    OpenCV's loop and of ours (now, as of BASELINE and as of each of ``commits``), with and
+    without reading the PNG, and the per-bin errors."""
     from omnisynth.validate.dataset.load import load_dataset
     from omnisynth.validate.detection import checkerboard
     from omnisynth.validate.detection.observe import off_axis_deg
@@ -122,14 +129,24 @@ def detector_figures(dataset: Path, repeats: int) -> dict[str, object]:
     def ours(gray: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
         return find_corners(gray, cols, rows, "classic")
 
-    def baseline(gray: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
-        return old.checked_grid(old.find_classic(gray, cols, rows), cols, rows)
+    def as_of(module: object) -> object:
+        def find(gray: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
+            return module.checked_grid(module.find_classic(gray, cols, rows), cols, rows)
+        return find
 
     methods = {"opencv loop": _opencv_loop, "classic": ours}
+    for commit in commits:
+        module = _old_checkerboard(commit)
+        if module is None:
+            print(f"--compare-commit: git cannot show validate/detection/checkerboard.py "
+                  f"as of {commit!r}; left out")
+        else:
+            methods[f"classic @{commit}"] = as_of(module)
     if old is not None:
-        methods[f"classic @{BASELINE}"] = baseline
+        methods[f"classic @{BASELINE}"] = as_of(old)
     times: dict[str, dict[str, list[float]]] = {m: {"read": [], "memory": []} for m in methods}
     errors: dict[str, list[tuple[float, float]]] = {m: [] for m in methods}
+    found_boards = dict.fromkeys(methods, 0)
     for rep in range(repeats):
         for name, method in methods.items():
             with_read = in_memory = 0.0
@@ -144,6 +161,7 @@ def detector_figures(dataset: Path, repeats: int) -> dict[str, object]:
                 with_read += read + found
                 in_memory += found
                 if rep == 0 and corners is not None:
+                    found_boards[name] += 1
                     ordered = checkerboard.order_against_truth(corners, v.corners_px, cols,
                                                                rows)
                     err = np.linalg.norm(ordered - v.corners_px, axis=1)
@@ -153,7 +171,8 @@ def detector_figures(dataset: Path, repeats: int) -> dict[str, object]:
             times[name]["read"].append(with_read / len(views))
             times[name]["memory"].append(in_memory / len(views))
     medians = {m: {k: statistics.median(t) for k, t in d.items()} for m, d in times.items()}
-    return {"views": len(views), "seconds_per_view": medians, "errors": errors}
+    return {"views": len(views), "seconds_per_view": medians, "errors": errors,
+            "found": found_boards}
 
 
 def error_table(errors: dict[str, list[tuple[float, float]]]) -> list[str]:
@@ -179,6 +198,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--skip-render", action="store_true",
                         help="leave out verify and the frame's pixel (speed_verify_pixel.py)")
+    parser.add_argument("--detector-only", action="store_true",
+                        help="only the classic detector against OpenCV's loop (part 2)")
+    parser.add_argument("--compare-commit", action="append", default=[], metavar="REV",
+                        help="also time the classic detector as of this commit (repeatable)")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="omnisynth-speed-"))
     dataset = args.dataset
@@ -187,13 +210,29 @@ def main() -> None:
         subprocess.run([str(OMNISYNTH), "render", str(SPEC), "--out", str(dataset)],
                        check=True, capture_output=True)
     print(f"# omnisynth speed, {load_average()}\n")
+    if not args.detector_only:
+        validate_figures(dataset, work, args.repeats)
+    detector_report(dataset, args.repeats, tuple(args.compare_commit))
+    if not args.skip_render and not args.detector_only:
+        sys.path.insert(0, str(ROOT / "bench"))
+        import speed_verify_pixel
 
+        print("\n## verify and a frame's pixel (bench/speed_verify_pixel.py)\n")
+        print("| what | seconds | floor seconds | ratio |")
+        print("|---|---|---|---|")
+        for name, seconds, floor_s in speed_verify_pixel.rows():
+            print(f"| {name} | {seconds:.4g} | {floor_s:.4g} | {seconds / floor_s:.2f} |")
+    print(f"\n{load_average()}")
+
+
+def validate_figures(dataset: Path, work: Path, repeats: int) -> None:
+    """Part 1: validate's wall against its floor (printed)."""
     from omnisynth.validate.validation import DEFAULT_CALIBRATORS
 
     defaults = list(DEFAULT_CALIBRATORS)
     alone = calibrators_alone(dataset, defaults)
     rows = []
-    for rep in range(args.repeats):
+    for rep in range(repeats):
         wall, report = validate_wall(dataset, work / f"report-{rep}", defaults)
         rows.append((wall, report["timings"]))
     wall, timings = sorted(rows, key=lambda r: r[0])[len(rows) // 2]
@@ -201,15 +240,18 @@ def main() -> None:
     print("## validate (four default calibrators)\n")
     print("- calibrators alone: " + ", ".join(f"{n} {s:.2f} s" for n, s in alone.items())
           + f"; sum {sum(alone.values()):.2f} s")
-    print(f"- validate wall {wall:.2f} s (median of {args.repeats}); floor 1.5 x sum + 1 s = "
+    print(f"- validate wall {wall:.2f} s (median of {repeats}); floor 1.5 x sum + 1 s = "
           f"{floor:.2f} s; ratio {wall / floor:.2f} (target <= 1)")
     print(f"- where it went: {json.dumps(timings)}")
     solo = [validate_wall(dataset, work / f"solo-{rep}", ["omnisynth"])[0]
-            for rep in range(args.repeats)]
+            for rep in range(repeats)]
     print(f"- validate --calibrator omnisynth: {statistics.median(solo):.2f} s wall "
           f"(target < 3 s)\n")
 
-    figures = detector_figures(dataset, args.repeats)
+
+def detector_report(dataset: Path, repeats: int, commits: tuple[str, ...]) -> None:
+    """Part 2: the classic detector against OpenCV's loop, and the per-bin errors (printed)."""
+    figures = detector_figures(dataset, repeats, commits)
     per_view = figures["seconds_per_view"]
     loop = per_view["opencv loop"]
     print(f"## classic detector against OpenCV's loop ({figures['views']} views, one thread)\n")
@@ -220,17 +262,8 @@ def main() -> None:
               f"{1e3 * t['memory']:.2f} | {t['memory'] / loop['memory']:.2f} |")
     print("\nCorner error against the truth (px):\n")
     print("\n".join(error_table(figures["errors"])))
-
-    if not args.skip_render:
-        sys.path.insert(0, str(ROOT / "bench"))
-        import speed_verify_pixel
-
-        print("\n## verify and a frame's pixel (bench/speed_verify_pixel.py)\n")
-        print("| what | seconds | floor seconds | ratio |")
-        print("|---|---|---|---|")
-        for name, seconds, floor_s in speed_verify_pixel.rows():
-            print(f"| {name} | {seconds:.4g} | {floor_s:.4g} | {seconds / floor_s:.2f} |")
-    print(f"\n{load_average()}")
+    found = ", ".join(f"{name} {n}" for name, n in figures["found"].items())
+    print(f"\nBoards found (of {figures['views']}): {found}")
 
 
 if __name__ == "__main__":
