@@ -333,27 +333,25 @@ def _predicted_all(pixels: np.ndarray, ii: np.ndarray, jj: np.ndarray, usable: n
     targets = usable if targets is None else targets
     predicted = np.full_like(pixels, np.nan)
     spacing = np.full(len(pixels), np.nan)
+    corners = np.flatnonzero(targets)
+    if not len(corners):
+        return predicted, spacing
     grid = np.stack([ii, jj], axis=1).astype(np.float64)
-    near_1, use_1 = _neighbour_sets(ii, jj, usable, 1)
-    wide = use_1.sum(axis=1) < 6
-    for reach, corners in ((1, np.flatnonzero(targets & ~wide)),
-                           (2, np.flatnonzero(targets & wide))):
-        if not len(corners):
-            continue
-        near, use = _neighbour_sets(ii, jj, usable, reach) if reach == 2 else (near_1, use_1)
-        near, use = near[corners], use[corners]
-        homography, ok = fit_homographies(grid[np.maximum(near, 0)],
-                                          pixels[np.maximum(near, 0)], use)
-        ok &= use.sum(axis=1) >= 4
-        where = transform(homography, grid[corners])
-        predicted[corners[ok]] = where[ok]
-        step = np.abs(ii[np.maximum(near, 0)] - ii[corners, None]) + np.abs(
-            jj[np.maximum(near, 0)] - jj[corners, None])
-        adjacent = use & (step == 1)
-        distance = np.linalg.norm(pixels[np.maximum(near, 0)] - where[:, None, :], axis=2)
-        distance[~adjacent] = np.nan
-        median = _row_nanmedian(distance)
-        spacing[corners[ok]] = np.where(np.isfinite(median), median, np.inf)[ok]
+    near, use = _neighbour_sets(ii, jj, usable, 2)
+    near, use = np.maximum(near[corners], 0), use[corners]
+    di, dj = ii[near] - ii[corners, None], jj[near] - jj[corners, None]
+    within_1 = use & (np.abs(di) <= 1) & (np.abs(dj) <= 1)
+    wide = within_1.sum(axis=1) < 6  # one square gives fewer than 6: two squares
+    use = np.where(wide[:, None], use, within_1)  # one fit for both reaches
+    homography, ok = fit_homographies(grid[near], pixels[near], use)
+    ok &= use.sum(axis=1) >= 4
+    where = transform(homography, grid[corners])
+    predicted[corners[ok]] = where[ok]
+    adjacent = use & (np.abs(di) + np.abs(dj) == 1)
+    distance = np.linalg.norm(pixels[near] - where[:, None, :], axis=2)
+    distance[~adjacent] = np.nan
+    median = _row_nanmedian(distance)
+    spacing[corners[ok]] = np.where(np.isfinite(median), median, np.inf)[ok]
     return predicted, spacing
 
 
