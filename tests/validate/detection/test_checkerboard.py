@@ -336,7 +336,7 @@ def test_sb_corners_of_a_blurred_board_are_within_the_issues_bound():
 def test_sb_finds_a_blurred_board_in_a_dark_surround():
     """Issue 23: the board at 0.6 of that size (squares of 13-27 px), the rest of the frame
     dark (a fisheye's unlit rim): with the image histogram-equalised (the old flags) sb found
-    no board here, sharp or blurred (bench/motion_blur.py: found only at zero exposure); now
+    no board here, sharp or blurred (bench/motion_blur.py: none of its sweep's frames); now
     it finds it at 2 px of blur. Bound: sb's own error at this blur on squares this small,
     measured 1.03 px on the worst corner and 0.24 px on the mean (the default dataset's views
     at 2 px: mean 0.25 px), with a half more room (1.7 / 0.35 px) for another OpenCV build."""
