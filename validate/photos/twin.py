@@ -411,7 +411,7 @@ class BoardErrors:
     offsets_rms_mm: float  # the common offsets as measured (noise in)
     fixed_bend: float  # one out-of-plane bowl for every view
     fixed_bend_signal: float
-    bend_mm: float  # its sag at the lattice's farthest corner, shrunk by signal / explained
+    bend_mm: float  # its sag over the lattice, its jackknife noise taken off
     image_field: float  # a field fixed in the image: the lens model's misfit
     image_field_signal: float
     view_bend: float  # a bowl per view (a flexible board), after the image field
@@ -474,13 +474,6 @@ def _intrinsic_columns(camera: Any, points: np.ndarray) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def _common_offsets(jtj: np.ndarray, jxy: list[np.ndarray], r: list[np.ndarray]
-                    ) -> np.ndarray:
-    """m_k = (sum_v J^T J)^-1 sum_v J^T r_vk (N, 2): the in-plane offsets common to views."""
-    jtr = sum(np.einsum("nki,nk->ni", j, rv) for j, rv in zip(jxy, r, strict=True))
-    return np.linalg.solve(jtj, jtr[..., None])[..., 0]
-
-
 def _stretch_of(m: np.ndarray, xy: np.ndarray, centre: np.ndarray
                 ) -> tuple[float, float, np.ndarray]:
     """(s, phi rad, m less its affine fit) of common offsets: m ~ (x - c) A^T + b, the
@@ -490,6 +483,15 @@ def _stretch_of(m: np.ndarray, xy: np.ndarray, centre: np.ndarray
     lin = affine[:2].T
     a, b = (lin[0, 0] - lin[1, 1]) / 2, (lin[0, 1] + lin[1, 0]) / 2
     return math.hypot(a, b), 0.5 * math.atan2(b, a), m - design @ affine
+
+
+def _jackknife(drops: list[np.ndarray], full: np.ndarray) -> float:
+    """The jackknife's variance (summed over the entries) of an estimate from its V
+    leave-one-out values: (V - 1) / V sum_v ||theta_(v) - mean||^2 (``full`` for the shape
+    check only)."""
+    stack = np.stack([np.asarray(x, float).reshape(np.shape(full)) for x in drops])
+    v = len(stack)
+    return float((v - 1) / v * np.sum((stack - stack.mean(axis=0)) ** 2))
 
 
 def _explained(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -510,26 +512,30 @@ def board_errors(result: CalibrationResult, views: list[View], target: Checkerbo
     Per corner k of view v, with X the corner in the camera frame: J_xy = dproj/dX R[:, :2]
     carries an in-plane board displacement (m) into pixels, J_z = dproj/dX R[:, 2] an
     out-of-plane one, J_pose = dproj/dX [-[X]x, I] a change of the view's pose (which the
-    calibration has fitted: r is orthogonal to it). In turn:
+    calibration has fitted: r is orthogonal to it). Fitted together, with every view's
+    pose columns (a print and a bend move with the board, a lens misfit stays in the image):
 
-    1. **common**: offsets m_k (m) the same in every view, m_k = (sum_v J^T J)^-1 sum_v J^T r
-       (2 per corner); the residual less J m goes on. From m: its affine fit m ~ A (x - c) + b;
-       the symmetric traceless part of A is the stretch, sqrt(((A11 - A22)/2)^2 + ((A12 +
-       A21)/2)^2) (a rotation is a pose, a uniform scale a distance); the rest of m less its
-       noise (sigma^2 tr (sum_v J^T J)^-1 over the corners, times (2N - 6) / 2N) is the
-       print error's power, times 2N / (2N - 6) for the part a calibration absorbs
-       (the similarity and the affine fit's 6 dimensions of the 2N).
+    1. **common**: offsets m_k (m) the same in every view, J_xy m_k in pixels, m restricted
+       to the fields orthogonal to a rigid in-plane motion and a uniform scale of the board
+       (those are poses and a distance). From m: its affine fit m ~ A (x - c) + b; the
+       symmetric traceless part of A is the stretch s = sqrt(((A11 - A22)/2)^2 + ((A12 +
+       A21)/2)^2), its axis phi; the rest of m is the print error, its power times 2N /
+       (2N - 6) for the part a calibration absorbs.
     2. **fixed bend**: z = a xh^2 + b xh yh + c yh^2 (xh, yh: board coordinates about the
-       pattern's centre over its half-extent) the same in every view, its pixels J_z z,
-       fitted with every view's pose columns; its sag max |z| over the lattice, shrunk by
-       sqrt(signal / explained).
+       pattern's centre over its half-extent) the same in every view, J_z z in pixels; its
+       sag is max |z| over the lattice.
     3. **image field**: a polynomial of degree IMAGE_FIELD_DEGREE in the corner's pixel,
-       the same in every view, fitted with the pose columns (the lens model's misfit).
-    4. **per-view bend**: the bowl of 2 fitted per view with its pose columns, after 3.
+       the same in every view (the lens model's misfit).
 
-    sigma^2, the noise per coordinate, is what none of 1-4 explains over its degrees of
-    freedom (2 N V - 6 V - INTRINSIC_COUNT - 2 N - 3 - 2 terms - 3 V). None when fewer than
-    3 views hold the whole grid (a common offset needs views to agree on)."""
+    Then 4. **per-view bend**: the bowl of 2 fitted per view with its pose columns, on what
+    1-3 leave. The noise in the stretch, the print error and the sag is the jackknife over
+    views (each left out in turn; it follows noise that differs from corner to corner and
+    view to view), taken off their squares. The stretch's **gain** is how much of a unit
+    stretch along phi the estimator reads back once the linearised calibration (poses and
+    intrinsics refitted) has taken its share. A part's power is what the fit of all loses
+    without it; sigma^2, the noise per coordinate, is what none of 1-4 explains over its
+    degrees of freedom (2 N V - 6 V - INTRINSIC_COUNT - 2 N - 2 terms - 3 V). None when
+    fewer than 3 views hold the whole grid (a common offset needs views to agree on)."""
     cols, rows = target.inner_corners
     n = cols * rows
     data = []
@@ -554,40 +560,64 @@ def board_errors(result: CalibrationResult, views: list[View], target: Checkerbo
         return None
     nv = len(data)
     total = float(sum(np.sum(d["r"] ** 2) for d in data))
-    # 1. the common offsets
-    jtj = sum(np.einsum("nki,nkj->nij", d["jxy"], d["jxy"]) for d in data)
-    m = _common_offsets(jtj, [d["jxy"] for d in data], [d["r"] for d in data])
-    rest = [d["r"] - np.einsum("nij,nj->ni", d["jxy"], m) for d in data]
-    common = total - float(sum(np.sum(r ** 2) for r in rest))
-    # the stacked problems of 2-4: every view's pose columns in one block diagonal
+    # the design: every view's pose columns (block diagonal), the common offsets' columns
+    # (J_xy at corner k), a fixed bowl's (J_z times the bowl) and an image-fixed field's
     xy = target.object_points()[:, :2]
     centre = xy.mean(axis=0)
     half = float(np.abs(xy - centre).max())
     xh, yh = ((xy - centre) / half).T
     bowl = np.stack([xh * xh, xh * yh, yh * yh], axis=1)
-    poses = np.zeros((2 * n * nv, 6 * nv))
-    fixed = np.zeros((2 * n * nv, 3))
-    field = []
-    b = np.concatenate([r.ravel() for r in rest])
     terms = [(i, j) for i in range(IMAGE_FIELD_DEGREE + 1)
              for j in range(IMAGE_FIELD_DEGREE + 1 - i)]
     scale = max(result.camera.width, result.camera.height) / 2
+    poses = np.zeros((2 * n * nv, 6 * nv))
+    corner = np.zeros((2 * n * nv, 2 * n))
+    fixed = np.zeros((2 * n * nv, 3))
+    field = np.zeros((2 * n * nv, 2 * len(terms)))
     for k, d in enumerate(data):
         rows_k = slice(2 * n * k, 2 * n * (k + 1))
         poses[rows_k, 6 * k:6 * k + 6] = d["pose"]
+        blocks = np.zeros((n, 2, n, 2))
+        blocks[np.arange(n), :, np.arange(n), :] = d["jxy"]
+        corner[rows_k] = blocks.reshape(2 * n, 2 * n)
         fixed[rows_k] = (d["jz"][:, :, None] * bowl[:, None, :]).reshape(2 * n, 3)
         u = (d["uv"][:, 0] - result.camera.width / 2) / scale
         w = (d["uv"][:, 1] - result.camera.height / 2) / scale
         poly = np.stack([u ** i * w ** j for i, j in terms], axis=1)
         block = np.zeros((n, 2, 2 * len(terms)))
         block[:, 0, :len(terms)], block[:, 1, len(terms):] = poly, poly
-        field.append(block.reshape(2 * n, -1))
-    base = float(np.sum(_explained(poses, b) ** 2))
-    fit_bend = np.linalg.lstsq(np.c_[poses, fixed], b, rcond=None)[0]
-    fixed_bend = float(np.sum((np.c_[poses, fixed] @ fit_bend) ** 2)) - base
-    fitted_field = _explained(np.c_[poses, np.concatenate(field)], b)
-    image_field = float(np.sum(fitted_field ** 2)) - base
-    after = b - fitted_field
+        field[rows_k] = block.reshape(2 * n, -1)
+    b = np.concatenate([d["r"].ravel() for d in data])
+    # offsets that move the whole board rigidly or scale it are poses (and a distance): the
+    # offsets' columns span only the fields orthogonal to those four
+    rel = xy - centre
+    similar = np.stack([np.c_[np.ones(n), np.zeros(n)], np.c_[np.zeros(n), np.ones(n)],
+                        np.c_[-rel[:, 1], rel[:, 0]], rel], axis=0).reshape(4, 2 * n).T
+    basis = np.linalg.svd(np.eye(2 * n) - similar @ np.linalg.pinv(similar))[0][:, :2 * n - 4]
+    joint = np.c_[poses, corner @ basis, fixed, field]
+    at = 6 * nv + 2 * n - 4  # where the bowl's 3 columns start
+
+    def solved(rhs: np.ndarray, keep: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """1, 2 and 3 fitted together (a print and a bend move with the board, a lens
+        misfit stays in the image): the common offsets m (N, 2) and the bowl's (3,)
+        coefficients of residuals ``rhs``, from the rows ``keep``."""
+        a, y = (joint, rhs) if keep is None else (joint[keep], rhs[keep])
+        coef = np.linalg.lstsq(a, y, rcond=None)[0]
+        return (basis @ coef[6 * nv:at]).reshape(n, 2), coef[at:at + 3]
+
+    def offsets(rhs: np.ndarray, keep: np.ndarray | None = None) -> np.ndarray:
+        return solved(rhs, keep)[0]
+
+    m, bowl_coef = solved(b)
+    fit_joint = _explained(joint, b)
+    explained = float(np.sum(fit_joint ** 2))
+    common = explained - float(np.sum(_explained(np.c_[poses, fixed, field], b) ** 2))
+    image_field = explained - float(np.sum(_explained(np.c_[poses, corner @ basis, fixed], b)
+                                           ** 2))
+    fixed_bend = explained - float(np.sum(_explained(np.c_[poses, corner @ basis, field], b)
+                                          ** 2))
+    after = b - fit_joint
     view_bend, sags = 0.0, []
     for k, d in enumerate(data):
         rows_k = slice(2 * n * k, 2 * n * (k + 1))
@@ -605,20 +635,31 @@ def board_errors(result: CalibrationResult, views: list[View], target: Checkerbo
     # refitted: what is left of it is its residual), read back the same way: the gain
     unit = np.array([[math.cos(2 * phi), math.sin(2 * phi)],
                      [math.sin(2 * phi), -math.cos(2 * phi)]])
-    field = np.concatenate([np.einsum("nij,nj->ni", d["jxy"], (xy - centre) @ unit.T).ravel()
-                            for d in data])
+    stretched = np.concatenate([np.einsum("nij,nj->ni", d["jxy"], (xy - centre) @ unit.T)
+                                .ravel() for d in data])
     full = np.c_[poses, np.concatenate([d["intrinsics"] for d in data])]
-    left = np.split(field - _explained(full, field), nv)
-    gain = _stretch_of(_common_offsets(jtj, [d["jxy"] for d in data],
-                                       [x.reshape(n, 2) for x in left]), xy, centre)[0]
-    noise = sigma2 * float(np.trace(np.linalg.inv(jtj), axis1=1, axis2=2).sum())
-    iid_power = max(float(np.sum(leftover ** 2)) - noise * (2 * n - 6) / (2 * n), 0.0)
+    gain = _stretch_of(offsets(stretched - _explained(full, stretched)), xy, centre)[0]
+    # the noise in each estimate: the jackknife over views (each view left out in turn), which
+    # follows noise that differs from corner to corner and view to view
+    views_of_rows = np.repeat(np.arange(nv), 2 * n)
+    drops = [solved(b, views_of_rows != k) for k in range(nv)]
+    read = [_stretch_of(md, xy, centre) for md, _ in drops]
+    ab = stretch * np.array([math.cos(2 * phi), math.sin(2 * phi)])
+    stretch = math.sqrt(max(stretch ** 2 - _jackknife(
+        [r[0] * np.array([math.cos(2 * r[1]), math.sin(2 * r[1])]) for r in read], ab), 0.0))
+    iid_power = max(float(np.sum(leftover ** 2)) - _jackknife([r[2] for r in read], leftover),
+                    0.0)
     print_error = math.sqrt(iid_power / n * (2 * n) / (2 * n - 6))
     fixed_signal = _shrunk(fixed_bend, 3, sigma2)
     lattice = np.stack(np.meshgrid(np.arange(-1, cols + 1), np.arange(-1, rows + 1)), -1
                        ).reshape(-1, 2) * target.square_size
     lx, ly = ((lattice - centre) / half).T
-    sag = float(np.abs(np.stack([lx * lx, lx * ly, ly * ly], 1) @ fit_bend[-3:]).max())
+    lattice_bowl = np.stack([lx * lx, lx * ly, ly * ly], 1)
+    z = lattice_bowl @ bowl_coef
+    z_drop = [lattice_bowl @ c for _, c in drops]
+    power = float(np.sum(z ** 2))
+    sag = float(np.abs(z).max()) * (math.sqrt(max(power - _jackknife(z_drop, z), 0.0) / power)
+                                    if power > 0 else 0.0)
     view_signal = _shrunk(view_bend, 3 * nv, sigma2)
     return BoardErrors(
         views=nv, corners=n, total=total, sigma_px=math.sqrt(sigma2), common=common,
@@ -627,7 +668,7 @@ def board_errors(result: CalibrationResult, views: list[View], target: Checkerbo
         print_error_mm=print_error * 1e3,
         offsets_rms_mm=float(np.sqrt(np.mean(np.sum(m ** 2, axis=1)))) * 1e3,
         fixed_bend=fixed_bend, fixed_bend_signal=fixed_signal,
-        bend_mm=sag * 1e3 * math.sqrt(fixed_signal / fixed_bend) if fixed_bend > 0 else 0.0,
+        bend_mm=sag * 1e3,
         image_field=image_field,
         image_field_signal=_shrunk(image_field, 2 * len(terms), sigma2),
         view_bend=view_bend, view_bend_signal=view_signal,

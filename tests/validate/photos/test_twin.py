@@ -69,8 +69,9 @@ def test_a_printed_board_is_read_back_from_the_residuals():
     # linearisation at 0.3 %)
     assert (errors.stretch_deg - 30.0 + 90) % 180 - 90 == pytest.approx(0, abs=5)
     assert errors.stretch / errors.stretch_gain == pytest.approx(0.003, rel=0.15)
-    # a survival: the calibration's skew and aspect take much of a 30-degree stretch here
-    assert 0.0 < errors.stretch_gain < 1.0
+    # a survival through the linearised calibration, read back with the image-fixed field
+    # (which takes back what the intrinsics took): at most 1, to the linearisation (5 %)
+    assert 0.0 < errors.stretch_gain < 1.05
     # the print error: the RMS of this realisation's offsets at the corners (one draw of 24
     # corners; the estimator removes noise and the affine part: 25 %)
     real = realise(BOARD, truth)
