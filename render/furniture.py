@@ -353,3 +353,61 @@ def furnished_room(room: Room, targets: Sequence[PlacedTarget], environment: flo
         shapes["environment"] = {"type": "envmap", "scale": float(environment),
                                  "bitmap": mi.Bitmap(sky_bitmap(rng))}
     return shapes
+
+
+def _mean_rgb(value: object) -> float:
+    """The mean of an rgb ``value`` entry (a number or three)."""
+    return float(np.mean(np.asarray(value, float)))
+
+
+def emitter_irradiance(entry: dict, point: np.ndarray, room: Room) -> float | None:
+    """About how much irradiance (W/m^2, up to a common factor) one scene entry's emitter
+    sends to ``point`` (world, m), or None when the entry emits nothing. Point light:
+    I / d^2; sphere light of radiance L and radius r: L pi r^2 / d^2. The sky (``envmap``)
+    counts 0, so it gets the least share (MIN_SAMPLING_SHARE): seen through one window, most
+    directions its importance sampling draws hit a wall, so its light samples are mostly
+    wasted, and the board's sky light (about 1 % of its irradiance here) comes almost all
+    through the BSDF's samples, which MIS then weighs fully. Occlusion and the receiver's
+    cosine are left out."""
+    kind = entry.get("type")
+    if kind == "point":
+        d2 = float(np.sum((np.asarray(entry["position"], float) - point) ** 2))
+        return _mean_rgb(entry["intensity"]["value"]) / max(d2, 1e-6)
+    if kind == "envmap":
+        return 0.0
+    emitter = entry.get("emitter") if isinstance(entry, dict) else None
+    if kind == "sphere" and isinstance(emitter, dict) and emitter.get("type") == "area":
+        d2 = float(np.sum((np.asarray(entry["center"], float) - point) ** 2))
+        radius = float(entry["radius"])
+        return _mean_rgb(emitter["radiance"]["value"]) * np.pi * radius ** 2 / max(d2, 1e-6)
+    return None
+
+
+MIN_SAMPLING_SHARE = 0.02
+"""The least share of emitter samples any emitter gets (so a light the irradiance estimate
+underrates still gets samples: sampling weights change the noise, never the expectation)."""
+
+
+def weight_emitters(scene: dict, point: np.ndarray, room: Room) -> None:
+    """Give each emitter of ``scene`` a Mitsuba ``sampling_weight`` proportional to its
+    :func:`emitter_irradiance` at ``point`` (the boards' centre), with at least
+    MIN_SAMPLING_SHARE of the samples each. Mitsuba picks one emitter per light sample with
+    probability weight / sum of weights and divides by it, so the image's expectation is
+    unchanged; with probabilities proportional to each light's share of the irradiance the
+    choice of emitter adds (almost) no variance on the board, where uniform choice among five
+    lights of unequal strength made the board's Monte Carlo noise about 35 % of its contrast at
+    16 spp (measured; the void's constant sky gave 5.5 % at 32 spp)."""
+    found = {}
+    for key, entry in scene.items():
+        if isinstance(entry, dict):
+            value = emitter_irradiance(entry, point, room)
+            if value is not None:
+                found[key] = value
+    total = sum(found.values())
+    if not found or total <= 0:
+        return
+    floor = MIN_SAMPLING_SHARE * total
+    for key, value in found.items():
+        weight = max(value, floor) / total
+        target = scene[key]["emitter"] if scene[key].get("type") == "sphere" else scene[key]
+        target["sampling_weight"] = float(weight)

@@ -13,7 +13,7 @@ import numpy as np
 
 from omnisynth.core.geometry import invert, rotation_about, transform_points, unit
 from omnisynth.render.cameras import CameraModelBase
-from omnisynth.render.furniture import furnished_room
+from omnisynth.render.furniture import furnished_room, weight_emitters
 from omnisynth.render.lens import Lens
 from omnisynth.render.mitsuba_file import scene_file_objects
 from omnisynth.render.occlusion import blocked_segments
@@ -517,6 +517,8 @@ def scene_dict(spec: DatasetSpec, integrator: dict | None = None) -> dict:
             "emitter": {"type": "area", "radiance": {"type": "rgb", "value": light.radiance}}}
     if spec.scene.room is not None and spec.scene.room.style == "furnished":
         scene.update(furnished_room(spec.scene.room, spec.targets, spec.scene.environment))
+        weight_emitters(scene, np.mean([p.T_world_target[:3, 3] for p in spec.targets], axis=0),
+                        spec.scene.room)
     elif spec.scene.room is not None:
         scene.update(room_shapes(spec.scene.room))
     for placed in spec.targets:

@@ -62,3 +62,58 @@ def test_a_bad_room_style_is_one_line(style):
         parse_spec(raw)
     assert str(err.value).startswith("scene.room.style: must be one of box, furnished")
     assert "\n" not in str(err.value)
+
+
+def test_emitters_are_sampled_in_proportion_to_their_light_on_the_boards(mitsuba_llvm):
+    spec = load_spec(SCENES / "orifl190_calib.toml")
+    scene = scene_dict(spec)
+    centre = np.mean([p.T_world_target[:3, 3] for p in spec.targets], axis=0)
+    shares = {}
+    for key, entry in scene.items():
+        if isinstance(entry, dict):
+            light = furniture.emitter_irradiance(entry, centre, spec.scene.room)
+            if light is not None:
+                holder = entry["emitter"] if entry["type"] == "sphere" else entry
+                shares[key] = (light, holder["sampling_weight"])
+    total = sum(light for light, _ in shares.values())
+    assert {"environment", "ceiling_light", "lamp_light", "lamp_shade", "light_0"} <= set(shares)
+    for light, weight in shares.values():  # the irradiance's share, at least the floor's
+        assert weight == pytest.approx(max(light / total, furniture.MIN_SAMPLING_SHARE), rel=1e-9)
+    assert shares["environment"][1] == pytest.approx(furniture.MIN_SAMPLING_SHARE)
+
+
+def test_sampling_weights_change_the_noise_not_the_image(mitsuba_llvm):
+    """Two renders of the furnished scene from beside the board, with the weights and with every
+    emitter weighted 1: their means agree within the Monte Carlo error (each pixel's 256 spp,
+    the difference's std from the two images' own pixel spread), and the weighted one's noise
+    on the board is lower (that is why the weights are there)."""
+    mi = mitsuba_llvm
+    spec = load_spec(SCENES / "orifl190_calib.toml")
+    board = spec.targets[0].T_world_target
+    eye = board[:3, 3] + board[:3, :3] @ np.array([0.2, 0.15, -0.5])
+    look = mi.ScalarTransform4f().look_at(origin=eye.tolist(), target=board[:3, 3].tolist(),
+                                          up=[0, -1, 0])
+
+    def render(weighted: bool, spp: int, seed: int) -> np.ndarray:
+        scene = scene_dict(spec)
+        if not weighted:
+            for entry in scene.values():
+                if isinstance(entry, dict):
+                    holder = entry.get("emitter") if entry.get("type") == "sphere" else entry
+                    if isinstance(holder, dict) and "sampling_weight" in holder:
+                        holder["sampling_weight"] = 1.0
+        scene["sensor"] = {"type": "perspective", "fov": 30, "to_world": look,
+                           "film": {"type": "hdrfilm", "width": 24, "height": 24,
+                                    "rfilter": {"type": "box"}},
+                           "sampler": {"type": "independent", "sample_count": spp}}
+        return np.array(mi.render(mi.load_dict(scene), seed=seed))[..., 1].astype(float)
+
+    weighted = [render(True, 256, s) for s in (1, 2)]
+    uniform = [render(False, 256, s) for s in (3, 4)]
+    # per-pixel noise of one render, from two independent seeds: var(a - b) = 2 var
+    sigma_w = np.std(weighted[0] - weighted[1]) / np.sqrt(2)
+    sigma_u = np.std(uniform[0] - uniform[1]) / np.sqrt(2)
+    difference = (weighted[0] + weighted[1]) / 2 - (uniform[0] + uniform[1]) / 2
+    error = np.sqrt((sigma_w ** 2 + sigma_u ** 2) / 2 / difference.size)
+    assert abs(difference.mean()) < 4 * error, (difference.mean(), error)  # 4 sigma of the mean
+    assert sigma_w < 0.8 * sigma_u, (sigma_w, sigma_u)  # measured 0.42 at these seeds
