@@ -294,7 +294,12 @@ TRAY_RADIUS_M = 0.015
 TRAY_GAP_M = 0.06
 CLAMP_WIDTH_M = 0.06
 CLAMP_DEPTH_M = 0.035
-CLAMP_GAP_M = 0.015
+CLAMP_REACH = 0.45
+"""How far the clamp reaches down the board, as a share of the distance from the sheet's top edge
+to the first corner row: a board is held by its margin, and a checkerboard's margin (border b)
+plus its first squares (s) span b + s, so 0.45 of it stays 5 mm short of the squares where
+b = s = 50 mm (the default's). Reaching 15 mm short of the corner row put the clamp on the first
+squares, and the classic detector then put a corner beside it 1-6 px off in most views."""
 
 
 def easel_shapes(placed: PlacedTarget, floor_y: float, name: str) -> dict[str, dict]:
@@ -302,8 +307,8 @@ def easel_shapes(placed: PlacedTarget, floor_y: float, name: str) -> dict[str, d
     three legs from the lower edge's back to the floor (behind the board), the tray's front
     rail (radius TRAY_RADIUS_M, TRAY_FRONT_M in front of the print, TRAY_GAP_M below the last
     corner row: it hides the last row from views below the board) and a clamp block over the
-    middle of the upper border (CLAMP_WIDTH_M wide, CLAMP_DEPTH_M deep, reaching CLAMP_GAP_M
-    short of the first corner row: it hides corners only from views well above)."""
+    middle of the upper border (CLAMP_WIDTH_M wide, CLAMP_DEPTH_M deep, over the margin only,
+    CLAMP_REACH: it hides corners only from views well above)."""
     board = placed.board
     x0, x1, y0, y1 = board.bounds()
     t = placed.T_world_target
@@ -327,7 +332,7 @@ def easel_shapes(placed: PlacedTarget, floor_y: float, name: str) -> dict[str, d
     tray_y = bottom_row + TRAY_GAP_M
     shapes[f"{name}_tray"] = _rod(world([x0, tray_y, -TRAY_FRONT_M]),
                                   world([x1, tray_y, -TRAY_FRONT_M]), TRAY_RADIUS_M, metal)
-    reach = top_row - CLAMP_GAP_M
+    reach = y0 + CLAMP_REACH * (top_row - y0)
     half = np.array([CLAMP_WIDTH_M / 2, (reach - (y0 - 0.02)) / 2, CLAMP_DEPTH_M / 2])
     centre = world([xm, (reach + y0 - 0.02) / 2, -CLAMP_DEPTH_M / 2 - 0.002])
     m = np.eye(4)
