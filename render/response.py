@@ -18,7 +18,10 @@ scaled to unit variance, for k the 16-bit words of the frame's PCG64 stream
 (``rng.bit_generator.random_raw``: every 64-bit word gives four, lowest first), one per value
 in C order of L. Every float32 step is one IEEE operation (max, multiply, add, sqrt), so the
 noisy signal is the same bits on every machine; only the curve's ``pow`` may differ in its
-last bits from one CPU to another (the reason verify forgives one 8-bit level).
+last bits from one CPU to another (the reason verify forgives one 8-bit level). The steps
+run over blocks of :data:`SIGNAL_BLOCK_PX` values (each elementwise, the draws indexed over the
+frame), so the bytes do not depend on the block size (tests/render/test_response.py compares
+them with the same steps over whole arrays).
 
 The rule of format 1 (:func:`apply_response` with ``version=1``, what datasets of format 1 are
 verified against) draws Poisson(full_well e) then one standard normal per value scaled by
@@ -83,13 +86,20 @@ import statistics
 import cv2
 import numpy as np
 
-from omnisynth.render.spec_types import Response, SensorResponse
+from omnisynth.render.spec_types import NoiseModel, Response, SensorResponse
 
 SRGB_LINEAR_LIMIT = 0.0031308
 """IEC 61966-2-1: below this linear value the curve is the line 12.92 x."""
 
 RESPONSE_BLOCK_PX = 1 << 20
 """Values the curve encodes at a time (its buffers: 9 B a value, a float64 and a mask)."""
+
+SIGNAL_BLOCK_PX = 1 << 15
+"""Values the float32 steps of format 2 (noise, clip, curve tables) run through at a time: a
+block's buffers (about 23 B a value: the signal, the spread, the gathered table values, the
+intp indices and a mask) stay in a core's L2 cache between the steps, so each step reads the
+last one's output from the cache instead of memory. The values are the same at any block size
+(every step is elementwise; the draws are indexed over the whole frame)."""
 
 RESPONSE_VERSION = 2
 """The rule :func:`apply_response` follows by default (the module docstring)."""
@@ -187,27 +197,114 @@ def apply_response(linear: np.ndarray, response: Response, rng: np.random.Genera
         return _sensor_response(linear, response, rng, float(k), pattern_seed, pattern_camera)
     if version == 1:
         return _encode(_noisy_signal_v1(linear, response, rng, k), response)
-    return _encode_float32(_noisy_signal(linear, response, rng, k), response)
+    return _respond_float32(linear, response, rng, float(k))
+
+
+def _noise_index(rng: np.random.Generator | None, n: int) -> np.ndarray:
+    """The n 16-bit words of ``rng``'s stream (flat, uint16), lowest first in each 64-bit word:
+    the indices of the frame's normal draws, one per value in C order."""
+    if rng is None:
+        raise ValueError("the response has noise: a random generator is needed")
+    words = rng.bit_generator.random_raw(-(-n // 4))  # four 16-bit draws a 64-bit word
+    return np.asarray(words, dtype="<u8").view("<u2")[:n]
+
+
+class _Buffers:
+    """One block's scratch arrays (:data:`SIGNAL_BLOCK_PX` values each, or fewer): ``spread``
+    and ``gathered`` (float32), ``wide`` (intp indices: np.take converts any other index dtype
+    to intp in a temporary of its own), ``mask`` (bool). Made per call, so threads share none.
+    """
+
+    def __init__(self, size: int) -> None:
+        self.spread = np.empty(size, dtype=np.float32)
+        self.gathered = np.empty(size, dtype=np.float32)
+        self.wide = np.empty(size, dtype=np.intp)
+        self.mask = np.empty(size, dtype=bool)
+
+    def take(self, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The first ``m`` values of each buffer (spread, gathered, wide, mask)."""
+        return self.spread[:m], self.gathered[:m], self.wide[:m], self.mask[:m]
+
+
+def _noise_block(signal: np.ndarray, index: np.ndarray, noise: NoiseModel,
+                 buffers: tuple[np.ndarray, ...]) -> None:
+    """e += sqrt(max(e, 0) float32(1 / full_well) + float32((read_noise / full_well)^2)) z
+    in place on one float32 block e = ``signal``, z = :func:`normal_table` [index]: each step
+    the one IEEE float32 operation of the module docstring, in its order."""
+    spread, gathered, wide, _ = buffers
+    np.maximum(signal, np.float32(0.0), out=spread)
+    spread *= np.float32(1.0 / noise.full_well)
+    spread += np.float32((noise.read_noise / noise.full_well) ** 2)
+    np.sqrt(spread, out=spread)
+    np.copyto(wide, index)  # uint16 -> intp, into the block's buffer
+    np.take(normal_table(), wide, out=gathered, mode="clip")  # every index is in range
+    spread *= gathered
+    signal += spread
+
+
+def _encode_block(signal: np.ndarray, out: np.ndarray, table: tuple[np.ndarray, np.ndarray],
+                  buffers: tuple[np.ndarray, ...]) -> None:
+    """:func:`_encode_float32` of one flat float32 block into ``out`` (uint8): the bin's base
+    value, plus one where the signal reaches the bin's step; indices outside the table (a
+    negative zero's, a NaN's) are clipped to its ends as np.take's ``clip`` does."""
+    base, step = table
+    _, gathered, wide, mask = buffers
+    np.right_shift(signal.view(np.int32), CURVE_BIN_SHIFT, out=wide)
+    np.take(base, wide, out=out, mode="clip")  # clipped by take: -0.0 to bin 0
+    np.take(step, wide, out=gathered, mode="clip")
+    np.greater_equal(signal, gathered, out=mask)
+    out += mask.view(np.uint8)
+
+
+def _respond_float32(linear: np.ndarray, response: Response, rng: np.random.Generator | None,
+                     exposure: float) -> np.ndarray:
+    """Version 2 without the sensor's effects: :func:`_noisy_signal` then
+    :func:`_encode_float32`, the same operations fused over blocks of
+    :data:`SIGNAL_BLOCK_PX` values (float32 k L, the noise, the clip to [0, 1], the curve
+    tables), so no frame-sized float32 temporary is made; the same bytes."""
+    table = curve_table(response.curve, float(response.gamma), response.curve_points)
+    if table is None:  # the float64 formula, evaluated in bands of its own
+        return _encode(_noisy_signal(linear, response, rng, exposure), response)
+    flat = linear.reshape(-1)
+    n = flat.size
+    out = np.empty(n, dtype=np.uint8)
+    noise = response.noise
+    index = _noise_index(rng, n) if noise is not None else None
+    block = max(1, min(SIGNAL_BLOCK_PX, n))
+    signal = np.empty(block, dtype=np.float32)
+    scratch = _Buffers(block)
+    k = np.float32(exposure)
+    for start in range(0, n, block):
+        stop = min(start + block, n)
+        e, buffers = signal[:stop - start], scratch.take(stop - start)
+        np.multiply(flat[start:stop], k, out=e, dtype=np.float32)  # float32(L) k
+        if index is not None:
+            _noise_block(e, index[start:stop], noise, buffers)
+        # the clip also keeps the curve's indices in range: unclipped, the noise about zero
+        # radiance gives indices of random sign, and np.take's clipping branch mispredicts
+        np.clip(e, np.float32(0.0), np.float32(1.0), out=e)
+        _encode_block(e, out[start:stop], table, buffers)
+    return out.reshape(linear.shape)
 
 
 def _add_noise(signal: np.ndarray, response: Response, rng: np.random.Generator | None
                ) -> None:
     """e += sqrt(max(e, 0) / full_well + (read_noise / full_well)^2) z in place (float32), z
-    the normal table at the 16-bit words of ``rng``, one per value in C order."""
+    the normal table at the 16-bit words of ``rng``, one per value in C order
+    (:func:`_noise_block`, over blocks of :data:`SIGNAL_BLOCK_PX` values)."""
     noise = response.noise
     if noise is None:
         return
-    if rng is None:
-        raise ValueError("the response has noise: a random generator is needed")
-    n = signal.size
-    words = rng.bit_generator.random_raw(-(-n // 4))  # four 16-bit draws a 64-bit word
-    index = np.asarray(words, dtype="<u8").view("<u2")[:n].reshape(signal.shape)
-    spread = np.maximum(signal, np.float32(0.0))
-    spread *= np.float32(1.0 / noise.full_well)
-    spread += np.float32((noise.read_noise / noise.full_well) ** 2)
-    np.sqrt(spread, out=spread)
-    spread *= np.take(normal_table(), index, mode="clip")  # every index is in range
-    signal += spread
+    index = _noise_index(rng, signal.size)
+    work = np.ascontiguousarray(signal)  # itself where it is C-contiguous (every caller's)
+    flat = work.reshape(-1)
+    block = max(1, min(SIGNAL_BLOCK_PX, flat.size))
+    scratch = _Buffers(block)
+    for start in range(0, flat.size, block):
+        stop = min(start + block, flat.size)
+        _noise_block(flat[start:stop], index[start:stop], noise, scratch.take(stop - start))
+    if work is not signal:
+        signal[...] = work
 
 
 def _noisy_signal(linear: np.ndarray, response: Response, rng: np.random.Generator | None,
@@ -431,15 +528,19 @@ def curve_table(curve: str, gamma: float, points: tuple[tuple[float, float], ...
 
 def _encode_float32(signal: np.ndarray, response: Response) -> np.ndarray:
     """:func:`_encode` of a float32 signal in [0, 1] through :func:`curve_table`: the bin's
-    value, plus one where the signal reaches the bin's step (a negative zero counts as 0)."""
+    value, plus one where the signal reaches the bin's step (a negative zero counts as 0),
+    over blocks of :data:`SIGNAL_BLOCK_PX` values (:func:`_encode_block`)."""
     table = curve_table(response.curve, float(response.gamma), response.curve_points)
     if table is None:
         return _encode(signal, response)
-    base, step = table
-    index = signal.view(np.int32) >> CURVE_BIN_SHIFT  # clipped by take: -0.0 to bin 0
-    out = np.take(base, index, mode="clip")
-    out += signal >= np.take(step, index, mode="clip")
-    return out
+    flat = signal.reshape(-1)
+    out = np.empty(flat.shape, dtype=np.uint8)
+    block = max(1, min(SIGNAL_BLOCK_PX, flat.size))
+    scratch = _Buffers(block)
+    for start in range(0, flat.size, block):
+        stop = min(start + block, flat.size)
+        _encode_block(flat[start:stop], out[start:stop], table, scratch.take(stop - start))
+    return out.reshape(signal.shape)
 
 
 def _encode(signal: np.ndarray, response: Response) -> np.ndarray:

@@ -420,3 +420,159 @@ def test_the_board_mask_is_the_seen_board():
     png, record = png_and_record(spec, 0, layers)
     assert record["board_pixels"] == 2
     assert abs(record["exposure"] * float(np.float32(0.1)) - 0.25) < 1e-12
+
+
+# -- the blocked float32 steps against the whole-array code (issue 27 item 3) -----------------
+
+
+def _whole_noise(e, r, rng):
+    """The noise as render/response.py had it before its blocks (f2dc2db): every step over the
+    whole array, the normal table gathered with np.take(mode='clip') of the uint16 words."""
+    n = e.size
+    words = rng.bit_generator.random_raw(-(-n // 4))
+    index = np.asarray(words, dtype="<u8").view("<u2")[:n].reshape(e.shape)
+    spread = np.maximum(e, np.float32(0.0))
+    spread *= np.float32(1.0 / r.noise.full_well)
+    spread += np.float32((r.noise.read_noise / r.noise.full_well) ** 2)
+    np.sqrt(spread, out=spread)
+    spread *= np.take(normal_table(), index, mode="clip")
+    e += spread
+
+
+def _whole_encode(signal, r):
+    """The curve tables as they were gathered before the blocks: int32 bins, np.take clipping
+    them (a negative zero's, a NaN's), the float64 formula where the curve has no tables."""
+    table = curve_table(r.curve, float(r.gamma), r.curve_points)
+    if table is None:
+        return module._encode(signal, r)
+    base, step = table
+    index = signal.view(np.int32) >> module.CURVE_BIN_SHIFT
+    out = np.take(base, index, mode="clip")
+    out += signal >= np.take(step, index, mode="clip")
+    return out
+
+
+def _whole_array_response(linear, r, rng, seed):
+    """apply_response of format 2 as it was before the blocks, step by step over whole arrays
+    (plain and sensor rule, every Bayer output): the code whose bytes the blocks must keep,
+    also where the formulas leave a value to the platform (NaN, inf: round(NaN) has no uint8)."""
+    import cv2
+
+    e = np.multiply(linear, np.float32(module.base_exposure(r)), dtype=np.float32)
+    bayer = getattr(r, "bayer", None)
+    if bayer is not None:
+        e = module.mosaic(e, bayer.pattern)
+    fixed = getattr(r, "fixed_pattern", None)
+    if fixed is not None and r.noise is not None:
+        gain, offset = fixed_pattern(seed, e.shape[0], e.shape[1], float(fixed.prnu),
+                                     float(fixed.dsnu), float(r.noise.full_well))
+        if e.ndim == 3:
+            gain, offset = gain[..., None], offset[..., None]
+        e *= gain
+        e += offset
+    if r.noise is not None:
+        _whole_noise(e, r, rng)
+    np.clip(e, np.float32(0.0), np.float32(1.0), out=e)
+    if getattr(r, "gain", None) is not None:
+        e *= np.float32(module.white_scale(r))
+        np.minimum(e, np.float32(1.0), out=e)
+    if bayer is None or bayer.output == "raw":
+        return _whole_encode(e, r)
+    code = getattr(cv2, f"COLOR_Bayer{OPENCV_BAYER[bayer.pattern]}2RGB"
+                        + {"bilinear": "", "ea": "_EA", "vng": "_VNG"}[bayer.output])
+    if bayer.output == "vng":
+        return cv2.cvtColor(_whole_encode(e, r), code)
+    e *= np.float32(65535.0)
+    np.rint(e, out=e)
+    return np.take(module.curve_table16(r.curve, float(r.gamma), r.curve_points),
+                   cv2.cvtColor(e.astype(np.uint16), code))
+
+
+def edge_radiance(shape, dtype):
+    """Radiance of ``shape`` whose first values are the edges (0, -0.0, 1 and its neighbours,
+    over 1, the largest float32, denormals of both signs, -1, +-inf, NaN of both signs), then
+    every step of the sRGB and gamma 2.2 tables and the floats beside them (float64: then
+    those and the midpoints of each with its upper neighbour over float32(0.7), an exposure
+    of :data:`BLOCKED`), then random values in [-0.05, 1.3] with zeros (the image circle's
+    outside)."""
+    f32 = np.float32
+    one = f32(1.0)
+    edges = [0.0, -0.0, one, np.nextafter(one, f32(2)), np.nextafter(one, f32(0)), 2.0, 1e30,
+             np.finfo(f32).max, 1e-45, -1e-45, 1e-40, -1.0, np.inf, -np.inf, np.nan,
+             -np.float32(np.nan)]
+    for curve in ("srgb", "gamma"):
+        step = curve_table(curve, 2.2)[1]
+        bits = step[np.isfinite(step)].view(np.int32)
+        edges += [v for d in (-1, 0, 1) for v in (bits + d).view(np.float32)]
+    g = np.random.default_rng(23)
+    values = g.random(int(np.prod(shape))) ** 3 * 1.35 - 0.05
+    values[g.random(values.size) < 0.1] = 0.0
+    values = values.astype(np.float32)
+    m = min(len(edges), values.size)  # a frame smaller than the edges takes their first
+    values[:m] = np.array(edges[:m], dtype=np.float32)
+    assert m < 16 or (np.signbit(values[15]) and np.isnan(values[15]))  # -NaN kept its sign
+    values = values.astype(dtype)
+    if dtype == np.float64:  # float32(L) k, not float32(L k): L k on a step and L between
+        # two float32s, where rounding L first or only the product gives other floats
+        floats = np.array(edges[16:], dtype=np.float32)
+        above = np.nextafter(floats, np.float32(2)).astype(np.float64)
+        wide = np.concatenate([floats, (floats + above) / 2]) / float(np.float32(0.7))
+        values[m:m + wide.size] = wide[:max(0, values.size - m)]
+    return values.reshape(shape)
+
+
+CURVES = [dict(curve="srgb"), dict(curve="gamma", gamma=2.2), dict(curve="gamma", gamma=0.5),
+          dict(curve="gamma", gamma=0.12), dict(curve="linear")]
+"""Every curve (gamma 0.12 has no tables: the float64 formula)."""
+MEASURED = dict(curve="measured", curve_points=((0.0, 0.0), (0.05, 0.3), (0.4, 0.8),
+                                                (1.0, 1.0)))
+BLOCKED = (
+    [Response(exposure=x, noise=n, **c) for c in CURVES for x in (1.0, 0.7)
+     for n in (None, NoiseModel(4000.0, 3.0))]
+    + [SensorResponse(noise=n, **MEASURED) for n in (None, NOISE)]
+    + [SensorResponse(noise=NOISE, bayer=Bayer(p, o), **c)
+       for p, o, c in [("RGGB", "raw", CURVES[0]), ("GRBG", "vng", CURVES[1]),
+                       ("BGGR", "bilinear", CURVES[0]), ("GBRG", "ea", CURVES[4])]]
+    + [SensorResponse(noise=NOISE, gain=2.5, fixed_pattern=FixedPattern(0.02, 4.0), **c)
+       for c in (CURVES[0], CURVES[3])]
+    + [SensorResponse(noise=NOISE, bayer=Bayer("RGGB"), gain=3.0,
+                      fixed_pattern=FixedPattern(0.01, 2.0), **MEASURED)])
+
+
+@pytest.mark.parametrize("block", [1, 1000, 32768])
+@pytest.mark.parametrize("response", BLOCKED, ids=repr)
+def test_the_blocks_keep_the_whole_array_bytes(response, block, monkeypatch):
+    # the response in blocks of SIGNAL_BLOCK_PX values gives the bytes of the same steps over
+    # whole arrays: every curve, with and without noise, at k = 1 and not, every Bayer output,
+    # the fixed pattern and gain; the edge values and every curve step; float32 and float64;
+    # blocks of 1, of 1000 (not a multiple of a word's 4 draws nor of a pixel's 3 values) and
+    # the default, over frames of several blocks and smaller than a block (a frame's first
+    # 1546 values are the edges, the rest random)
+    monkeypatch.setattr(module, "SIGNAL_BLOCK_PX", block)
+    frames = [edge_radiance((1, 1, 3), np.float32), edge_radiance((11, 13, 3), np.float64)]
+    if block > 1:  # (blocks of one value: small frames, a Python loop per value)
+        frames += [edge_radiance((97, 211, 3), np.float32),
+                   edge_radiance((97, 211, 3), np.float64),
+                   edge_radiance((161, 240, 3), np.float32)]  # 3.5 default blocks
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN and inf on purpose
+        for trial, linear in enumerate(frames):
+            got = apply_response(linear, response, np.random.default_rng([7, trial]),
+                                 pattern_seed=7)
+            want = _whole_array_response(linear, response, np.random.default_rng([7, trial]),
+                                         7)
+            assert got.dtype == np.uint8 and got.shape == want.shape
+            assert np.array_equal(got, want), (trial, response)
+
+
+def test_noise_of_a_strided_signal_is_that_of_its_copy():
+    # a signal that is not C-contiguous gets the same noise, in place, as its contiguous copy
+    r = Response(noise=NoiseModel(1000.0, 5.0))
+    strided = edge_radiance((40, 60, 3), np.float32)[:, ::2]
+    copy = np.ascontiguousarray(strided)
+    before = copy.copy()
+    assert not strided.flags.c_contiguous
+    with np.errstate(invalid="ignore"):
+        module._add_noise(strided, r, np.random.default_rng(3))
+        _whole_noise(copy, r, np.random.default_rng(3))
+    assert np.array_equal(strided, copy, equal_nan=True)
+    assert not np.array_equal(copy, before, equal_nan=True)  # the noise was added
