@@ -16,7 +16,7 @@ from omnisynth.render.cameras import CameraModelBase
 from omnisynth.render.furniture import furnished_room, weight_emitters
 from omnisynth.render.lens import Lens
 from omnisynth.render.mitsuba_file import scene_file_objects
-from omnisynth.render.occlusion import blocked_segments
+from omnisynth.render.occlusion import blocked_by_box_walls, blocked_by_spheres, blocked_segments
 from omnisynth.render.poses import look_at, mitsuba_to_world, random_views
 from omnisynth.render.spec_fields import LoopProgress, SpecError
 from omnisynth.render.spec_types import (
@@ -396,7 +396,10 @@ def hide_occluded(spec: DatasetSpec, frames: list[Frame]) -> list[Frame]:
     """The frames with each seen corner that another scene object hides moved from
     corners_valid to corners_hidden: one segment per corner from the camera centre (at the
     corner's time for a rolling shutter) to the corner, tested against :func:`scene_dict`
-    (render/occlusion.py). A scene of one target and nothing else keeps its frames."""
+    (render/occlusion.py): Mitsuba's ray test for a furnished room, a Mitsuba scene file or
+    other targets; the closed forms of spheres and a box's walls where the scene's other
+    objects are only sphere lights and a box room (so verify needs no Mitsuba there). A scene
+    of one target and nothing else keeps its frames."""
     if not (spec.scene.room or spec.scene.lights or spec.scene.mitsuba or len(spec.targets) > 1):
         return frames
     origins, ends, rows = [], [], []
@@ -410,10 +413,23 @@ def hide_occluded(spec: DatasetSpec, frames: list[Frame]) -> list[Frame]:
                 centre = camera_poses(spec.views.spline,  # type: ignore[union-attr]
                                       member.T_rig_cam, t)[:, :3, 3]
             origins.append(centre)
-            ends.append(transform_points(placed.T_world_target, truth.object_points[idx]))
+            ends.append(transform_points(placed.T_world_target, deformed_points(placed)[idx]))
             rows += [(f, k, i) for i in idx]
-    blocked = blocked_segments(lambda: scene_dict(spec), np.concatenate(origins),
-                               np.concatenate(ends))
+    if not rows:  # no corner seen in any frame: none to hide
+        return frames
+    origins, ends = np.concatenate(origins), np.concatenate(ends)
+    room = spec.scene.room
+    if spec.scene.mitsuba is None and len(spec.targets) == 1 and (room is None
+                                                                 or room.style == "box"):
+        # sphere lights and a box room's walls alone: their closed forms (no Mitsuba)
+        blocked = blocked_by_spheres(origins, ends,
+                                     np.array([lt.position for lt in spec.scene.lights]),
+                                     np.array([lt.radius for lt in spec.scene.lights]))
+        if room is not None:
+            blocked |= blocked_by_box_walls(origins, ends, np.array(room.center),
+                                            np.array(room.size))
+    else:
+        blocked = blocked_segments(lambda: scene_dict(spec), origins, ends)
     hidden = {(f, k): np.zeros(len(t.corners_valid), bool)
               for f, fr in enumerate(frames) for k, t in enumerate(fr.targets)}
     for (f, k, i), b in zip(rows, blocked, strict=True):

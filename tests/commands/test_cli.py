@@ -25,7 +25,7 @@ def _run(tmp_path, capsys, text, out=None):
     (("fu = 870.60", "fu = -870.60"), "camera.fu: focal length must be > 0 pixels, got -870.6"),
     (("xi = 2.916", "xi = -0.5"), "camera.xi: must be >= 0, got -0.5"),
     (("[camera]", "[camera]\nfocal = 3"), "camera: unknown key(s) 'focal'; allowed:"),
-    (("spp = 32", "spp = 32\nsamples = 4"), "render: unknown key(s) 'samples'"),
+    (("spp = 16", "spp = 16\nsamples = 4"), "render: unknown key(s) 'samples'"),
     (("count = 25", "count = 0"), "views.count: must be an integer in [1,"),
     (("distance = [0.3, 0.75]", "distance = [0.75, 0.3]"), "views.distance: must be [min, max]"),
     (('target = "board"', 'target = "nope"'), "views.target: 'nope' is not a target id"),

@@ -71,7 +71,7 @@ def test_the_card_states_the_dataset(calib8_dataset):
     assert rows["targets"] == ("1: `board`, checkerboard, 8 x 6 inner corners (48 corners), "
                                "50 mm squares, printed 0.55 x 0.45 m")
     assert rows["rendering"].startswith("8 samples per pixel, Mitsuba variant `llvm_ad_rgb`, "
-                                        "max depth 3, seed 2007")
+                                        "max depth 2, seed 2007")
     assert rows["spec"].startswith("`orifl190_calib.toml`")
     assert rows["licence"].startswith("not stated") and rows["authors"].startswith("not stated")
     assert (f"omnisynth {__version__}, dataset format {FORMAT_VERSION}, Mitsuba "

@@ -109,3 +109,47 @@ def test_the_truth_agrees_with_the_rendered_position_layer(occluded_frames, mits
         assert (seen == 1).mean() > 0.9 and len(corners) == len(truth.corners_valid)
     assert counts["seen"] > 50 and counts["hidden"] >= 8, counts
     assert counts["at an edge"] <= counts["hidden"] // 4, counts
+
+
+def test_the_closed_forms_decide_as_mitsubas_ray_test(mitsuba_llvm):
+    """Sphere lights and a box room's walls are tested without Mitsuba: on 4000 random
+    segments (inside and outside the box, through and past the spheres, some ending inside a
+    sphere) the closed forms and Mitsuba's ray test of the same shapes agree on every one
+    that is not within 1e-5 m of a tangent or a surface (float32's reach at these sizes)."""
+    from omnisynth.render.occlusion import blocked_by_box_walls, blocked_by_spheres
+
+    mi = mitsuba_llvm
+    rng = np.random.default_rng(5)
+    centres = np.array([[0.3, -0.2, 0.4], [-0.6, 0.5, -0.1]])
+    radii = np.array([0.25, 0.4])
+    box_centre, box_size = np.array([0.1, 0.0, 0.2]), np.array([3.0, 2.0, 2.5])
+    origins = rng.uniform(-2.2, 2.2, (4000, 3))
+    ends = rng.uniform(-2.2, 2.2, (4000, 3))
+    ends[:200] = centres[0] + rng.normal(0, 0.1, (200, 3))  # some end inside a sphere
+
+    def shapes() -> dict:
+        scene = {"type": "scene", "room": {"type": "cube", "to_world": mi.ScalarTransform4f()
+                                           .translate(box_centre.tolist())
+                                           .scale((box_size / 2).tolist())}}
+        for k, (c, r) in enumerate(zip(centres, radii, strict=True)):
+            scene[f"s{k}"] = {"type": "sphere", "center": c.tolist(), "radius": float(r)}
+        return scene
+
+    mitsuba = blocked_segments(shapes, origins, ends)
+    closed = (blocked_by_spheres(origins, ends, centres, radii)
+              | blocked_by_box_walls(origins, ends, box_centre, box_size))
+    # segments whose decision float32 cannot make: a near-tangent or an end on a surface
+    unit = (ends - origins) / np.linalg.norm(ends - origins, axis=1)[:, None]
+    t_max = np.linalg.norm(ends - origins, axis=1) * (1 - SEGMENT_MARGIN)
+    edge = np.zeros(len(origins), bool)
+    for c, r in zip(centres, radii, strict=True):
+        rel = origins - c
+        b = np.einsum("ij,ij->i", unit, rel)
+        closest = np.sqrt(np.maximum(np.einsum("ij,ij->i", rel, rel) - b * b, 0))
+        edge |= np.abs(closest - r) < 1e-5
+        for p in (origins, origins + unit * t_max[:, None]):
+            edge |= np.abs(np.linalg.norm(p - c, axis=1) - r) < 1e-5
+    for p in (origins, origins + unit * t_max[:, None]):
+        edge |= np.any(np.abs(np.abs(p - box_centre) - box_size / 2) < 1e-5, axis=1)
+    assert mitsuba[~edge].tolist() == closed[~edge].tolist()
+    assert 0.2 < closed.mean() < 0.95 and edge.sum() < 10  # both answers occur; few edge cases

@@ -18,7 +18,7 @@ from omnisynth.render.dataset_folder import sha256_file
 from omnisynth.render.exr import read_exr, write_exr
 from omnisynth.validate.dataset.verify import verify_dataset, verify_inputs
 from omnisynth.validate.errors import ValidationError
-from tests.conftest import ROOT
+from tests.conftest import ROOT, with_render
 
 SHA = "sha256 does not match dataset.json (changed or replaced)"
 
@@ -287,13 +287,32 @@ def test_a_folder_being_written_by_another_process(two_frames):
     assert verify_dataset(two_frames) == []  # the lock went with its holder
 
 
-def test_verify_never_imports_mitsuba(calib8_dataset):
+def _verify_in_a_child(root) -> set[str]:
+    """Verify ``root`` in a fresh interpreter; the Mitsuba modules it imported."""
     code = ("import sys\nfrom omnisynth.validate.dataset.verify import verify_dataset\n"
-            f"assert verify_dataset({str(calib8_dataset)!r}) == []\n"
-            "assert 'mitsuba' not in sys.modules and 'drjit' not in sys.modules, 'imported'\n")
+            f"assert verify_dataset({str(root)!r}) == []\n"
+            "print(sorted(m for m in ('mitsuba', 'drjit') if m in sys.modules))\n")
     run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True)
     assert run.returncode == 0, run.stderr
+    return set(json.loads(run.stdout.strip().replace("'", '"')))
+
+
+def test_verify_imports_mitsuba_only_to_trace_what_hides_corners(calib_spec, tmp_path,
+                                                                  mitsuba_llvm):
+    """A board with sphere lights (scenes/distorted_calib.toml) is verified from numpy (no
+    Mitsuba, no Dr.Jit: the spheres' closed form decides what they hide); a furnished room
+    (the default) needs Mitsuba's ray test to re-derive which corners it hides
+    (render/occlusion.py), and only then."""
+    from omnisynth.render.dataset import write_dataset
+    from omnisynth.render.spec import load_spec
+
+    lights = load_spec(ROOT / "scenes" / "distorted_calib.toml")
+    assert lights.scene.lights and lights.scene.room is None
+    write_dataset(with_render(lights, spp=1), tmp_path / "alone", frame_limit=1)
+    assert _verify_in_a_child(tmp_path / "alone") == set()
+    write_dataset(with_render(calib_spec, spp=1), tmp_path / "room", frame_limit=1)
+    assert _verify_in_a_child(tmp_path / "room") == {"mitsuba", "drjit"}
 
 
 def test_verify_inputs_refuses_with_one_line(two_frames):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -24,7 +26,11 @@ VIEWS = 10
 def test_classic_detector_finds_analytic_corners(mitsuba_llvm, calib_spec):
     from omnisynth.render.frame_renderer import FrameRenderer
 
-    spec = with_render(calib_spec, spp=256)
+    # the board alone under the default's sky and light (no furnished room): this is the
+    # detectors' accuracy on a clean image; the room's clutter is the benchmark's axis, and
+    # 256 spp of the room would cost minutes
+    spec = with_render(dataclasses.replace(calib_spec, scene=dataclasses.replace(
+        calib_spec.scene, room=None)), spp=256)
     renderer = FrameRenderer(spec)
     board = spec.targets[0].board
     cols, rows = board.inner_corners
