@@ -294,12 +294,15 @@ TRAY_RADIUS_M = 0.015
 TRAY_GAP_M = 0.06
 CLAMP_WIDTH_M = 0.06
 CLAMP_DEPTH_M = 0.035
-CLAMP_REACH = 0.45
-"""How far the clamp reaches down the board, as a share of the distance from the sheet's top edge
-to the first corner row: a board is held by its margin, and a checkerboard's margin (border b)
-plus its first squares (s) span b + s, so 0.45 of it stays 5 mm short of the squares where
-b = s = 50 mm (the default's). Reaching 15 mm short of the corner row put the clamp on the first
-squares, and the classic detector then put a corner beside it 1-6 px off in most views."""
+CLAMP_REACH = 0.8
+"""How far the clamp reaches down the board's white margin (``border``), as a share of it: a
+board is held by its margin, so 0.8 leaves a fifth of it white between the clamp and the
+printed pattern (10 mm on the default checkerboard's 50 mm, 6 mm on the ChArUco's 30 mm).
+Reaching 15 mm short of the first corner row put the clamp on the first squares, and the
+classic detector then put a corner beside it 1-6 px off in most views."""
+CLAMP_REACH_NO_BORDER = 0.45
+"""Without a ``border`` (a target type that has none): that share of the distance from the
+sheet's top edge to its first corner row."""
 
 
 def easel_shapes(placed: PlacedTarget, floor_y: float, name: str) -> dict[str, dict]:
@@ -307,8 +310,8 @@ def easel_shapes(placed: PlacedTarget, floor_y: float, name: str) -> dict[str, d
     three legs from the lower edge's back to the floor (behind the board), the tray's front
     rail (radius TRAY_RADIUS_M, TRAY_FRONT_M in front of the print, TRAY_GAP_M below the last
     corner row: it hides the last row from views below the board) and a clamp block over the
-    middle of the upper border (CLAMP_WIDTH_M wide, CLAMP_DEPTH_M deep, over the margin only,
-    CLAMP_REACH: it hides corners only from views well above)."""
+    middle of the upper border (CLAMP_WIDTH_M wide, CLAMP_DEPTH_M deep, over the margin only
+    (CLAMP_REACH): it hides corners only from views well above)."""
     board = placed.board
     x0, x1, y0, y1 = board.bounds()
     t = placed.T_world_target
@@ -332,7 +335,8 @@ def easel_shapes(placed: PlacedTarget, floor_y: float, name: str) -> dict[str, d
     tray_y = bottom_row + TRAY_GAP_M
     shapes[f"{name}_tray"] = _rod(world([x0, tray_y, -TRAY_FRONT_M]),
                                   world([x1, tray_y, -TRAY_FRONT_M]), TRAY_RADIUS_M, metal)
-    reach = y0 + CLAMP_REACH * (top_row - y0)
+    border = float(getattr(board, "border", 0.0) or 0.0)
+    reach = y0 + (CLAMP_REACH * border if border > 0 else CLAMP_REACH_NO_BORDER * (top_row - y0))
     half = np.array([CLAMP_WIDTH_M / 2, (reach - (y0 - 0.02)) / 2, CLAMP_DEPTH_M / 2])
     centre = world([xm, (reach + y0 - 0.02) / 2, -CLAMP_DEPTH_M / 2 - 0.002])
     m = np.eye(4)

@@ -300,14 +300,14 @@ def _verify_in_a_child(root) -> set[str]:
 
 def test_verify_imports_mitsuba_only_to_trace_what_hides_corners(calib_spec, tmp_path,
                                                                   mitsuba_llvm):
-    """A board with sphere lights (scenes/distorted_calib.toml) is verified from numpy (no
+    """A board with sphere lights (scenes/aprilgrid_calib.toml) is verified from numpy (no
     Mitsuba, no Dr.Jit: the spheres' closed form decides what they hide); a furnished room
     (the default) needs Mitsuba's ray test to re-derive which corners it hides
     (render/occlusion.py), and only then."""
     from omnisynth.render.dataset import write_dataset
     from omnisynth.render.spec import load_spec
 
-    lights = load_spec(ROOT / "scenes" / "distorted_calib.toml")
+    lights = load_spec(ROOT / "scenes" / "aprilgrid_calib.toml")
     assert lights.scene.lights and lights.scene.room is None
     write_dataset(with_render(lights, spp=1), tmp_path / "alone", frame_limit=1)
     assert _verify_in_a_child(tmp_path / "alone") == set()
