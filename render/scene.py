@@ -369,8 +369,10 @@ def motion_records(spec: DatasetSpec) -> list[dict]:
             for k, m in enumerate(spec.views.motions, start=1)]
 
 
-def build_frames(spec: DatasetSpec) -> list[Frame]:
-    """Poses and target truth of every frame; a target that no frame sees is an error."""
+def build_frames(spec: DatasetSpec, occlusion: bool = True) -> list[Frame]:
+    """Poses and target truth of every frame; a target that no frame sees is an error.
+    ``occlusion`` False leaves out :func:`hide_occluded` (verify, where a moved dataset's
+    Mitsuba scene file cannot be loaded)."""
     frames = []
     stamps = spec.views.timestamps_ns if isinstance(spec.views, TrajectoryViews) else None
     poses = frame_poses(spec)
@@ -384,7 +386,8 @@ def build_frames(spec: DatasetSpec) -> list[Frame]:
                 else:
                     frames.append(_timed_frame(spec, index, member, ordinal, stamps))
                 progress.update(len(frames))
-    frames = hide_occluded(spec, frames)
+    if occlusion:
+        frames = hide_occluded(spec, frames)
     for k, placed in enumerate(spec.targets):
         if not any(f.targets[k].corners_valid.any() for f in frames):
             raise SpecError(f"targets[{k}] '{placed.board.id}': no view sees any of its corners "

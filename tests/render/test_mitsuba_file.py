@@ -89,7 +89,11 @@ def test_the_dataset_verifies_without_the_scene_file(xml_dataset, tmp_path):
     from omnisynth.validate.dataset.verify import verify_dataset
 
     shutil.copytree(xml_dataset, tmp_path / "moved")
-    assert verify_dataset(tmp_path / "moved") == []
+    # the scene's texture is only a sha256 in dataset.json: Mitsuba cannot load the embedded
+    # XML, so which corners its shapes hide is not re-derived, and verify says so
+    notes: list[str] = []
+    assert verify_dataset(tmp_path / "moved", notes=notes) == []
+    assert any(n.startswith("corners_hidden: not re-derived") for n in notes), notes
     data = json.loads((tmp_path / "moved" / "dataset.json").read_text())
     entry = data["inputs"]["scene.xml"]  # another scene file (a brighter lamp): another run
     entry["text"] = entry["text"].replace('value="8"', 'value="9"')
@@ -132,7 +136,9 @@ def _spec_error(tmp_path, **scene) -> str:
 
 
 MESH = '<shape type="{kind}"><string name="filename" value="{name}"/></shape>'
-TRIANGLE = "v -1 -1 3\nv 1 -1 3\nv 0 1 3\nf 1 2 3\n"
+TRIANGLE = "v -1 -1 4.5\nv 1 -1 4.5\nv 0 1 4.5\nf 1 2 3\n"
+"""A triangle 0.55 m behind the tests' board (z = 3.95): at z = 3, before it, it hid every
+corner once the truth knew occlusion."""
 
 
 def test_a_mesh_outside_the_scene_folder_is_refused_and_no_file_is_echoed(tmp_path):
@@ -230,7 +236,7 @@ def test_the_files_a_scene_includes_and_loads_are_inputs_of_the_run_key(tmp_path
     key = run_key(spec, versions)
     again = parse_spec(spec.source, inputs=json.loads(json.dumps(spec.inputs)))  # verify's way
     assert run_key(again, versions) == key
-    for name, change in (("parts/mesh.obj", TRIANGLE.replace("v 0 1 3", "v 0 2 3")),
+    for name, change in (("parts/mesh.obj", TRIANGLE.replace("v 0 1 4.5", "v 0 2 4.5")),
                          ("parts/shapes.xml", (tmp_path / "parts" / "shapes.xml").read_text()
                           .replace("perspective", "thinlens"))):
         before = (tmp_path / name).read_text()
@@ -252,7 +258,7 @@ def test_mitsuba_loads_the_checked_scene_and_refuses_a_file_changed_since(tmp_pa
     assert "<include" not in xml and "<sensor" not in xml
     assert f'value="{(tmp_path / "parts" / "mesh.obj").resolve()}"' in xml
     assert len([k for k in scene_file_objects(spec) if "shape" in k]) == 1
-    (tmp_path / "parts" / "mesh.obj").write_text(TRIANGLE.replace("v 0 1 3", "v 0 2 3"))
+    (tmp_path / "parts" / "mesh.obj").write_text(TRIANGLE.replace("v 0 1 4.5", "v 0 2 4.5"))
     with pytest.raises(SpecError, match=r"^scene.mitsuba: parts/mesh.obj changed since the "
                                         r"spec was read .*a changed file is a new run$"):
         scene_file_objects(spec)
@@ -300,6 +306,6 @@ def test_a_changed_mesh_is_a_new_run_not_a_resumed_one(tmp_path, mitsuba_llvm):
     assert any("inputs[" in p and "does not match its sha256" in p
                for p in verify_dataset(tmp_path / "ds", full=False, records=True))
     (tmp_path / "ds" / "dataset.json").write_bytes(original)
-    (tmp_path / "parts" / "mesh.obj").write_text(TRIANGLE.replace("v 0 1 3", "v 0 2 3"))
+    (tmp_path / "parts" / "mesh.obj").write_text(TRIANGLE.replace("v 0 1 4.5", "v 0 2 4.5"))
     with pytest.raises(DatasetError, match="different spec or settings"):
         write_dataset(parse_spec(small, base=tmp_path), tmp_path / "ds")

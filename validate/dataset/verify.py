@@ -260,6 +260,8 @@ def _verify(root: Path, full: bool, progress: Callable[[int, int], None] | None,
     mono = raw_bayer_record(raw.get("response"))  # the PNGs are raw Bayer mosaics (8-bit gray)
     full_check = (FullCheck(raw, sizes, problems, len(frames), raw["format_version"],
                             images=full) if records else None)
+    if full_check is not None:
+        notes += full_check.notes
     hashed: set[str] = set()
 
     def check(k: int) -> list[str]:

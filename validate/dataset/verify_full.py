@@ -160,6 +160,20 @@ def raw_bayer_record(record: Any) -> bool:
     return isinstance(bayer, dict) and bayer.get("output") == "raw"
 
 
+def _seen_or_hidden(valid: Any, hidden: Any) -> Any:
+    """corners_valid OR corners_hidden, element-wise, where both are equally long lists of
+    booleans (hidden absent: valid as it is); anything else is returned as it is, for the
+    caller's own check to refuse."""
+    if hidden is None:
+        return valid
+    if (isinstance(valid, list) and isinstance(hidden, list) and len(valid) == len(hidden)
+            and all(isinstance(v, bool) for v in valid + hidden)):
+        if any(v and h for v, h in zip(valid, hidden, strict=True)):
+            return None  # a corner both seen and hidden
+        return [v or h for v, h in zip(valid, hidden, strict=True)]
+    return None
+
+
 class FullCheck:
     """Spec-level checks on construction, then :meth:`frame` for each frame's contents
     (``images`` False: the records only, no file decoded). ``sizes``: each frame folder's
@@ -187,6 +201,8 @@ class FullCheck:
         self.motion: dict[int, dict[str, Any]] | None = None  # frame_motion; None: unknown
         self._valids: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._valid: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.notes: list[str] = []  # what could not be checked (verify's ``notes``)
+        self.occlusion_checked = True  # False: the scene file's shapes cannot be loaded here
         self._spec_checks(n_frames)
         # the PNGs are raw Bayer mosaics: by the record (what the quick check's header check
         # reads) and by the spec where it parses (what the response check computes)
@@ -470,14 +486,34 @@ class FullCheck:
                              f"(render.dataset_format.imu_files): {where}")
         return lines
 
+    def _frames_without_the_scene_file(self, err: Exception) -> list[Any] | None:
+        """The spec's frames without the occlusion test, where only that needs what is not
+        here: a Mitsuba scene file's meshes or textures (dataset.json embeds the XML, but the
+        files it loads are only sha256s, so a moved dataset cannot load the scene). Which
+        corners its shapes hide is then not re-derived, and a note says so; None where the
+        frames cannot be made for another reason (or the scene has no scene file)."""
+        if self.spec is None or self.spec.scene.mitsuba is None:
+            return None
+        try:
+            frames = build_frames(self.spec, occlusion=False)
+        except Exception:
+            return None
+        self.occlusion_checked = False
+        self.notes.append(f"corners_hidden: not re-derived, the Mitsuba scene file cannot be "
+                          f"loaded here ({one_line(err)[:160]}); each frame's seen and hidden "
+                          "corners together are checked against the spec's")
+        return frames
+
     def _reference_frames(self, n_frames: int) -> None:
 
         try:
             frames = build_frames(self.spec)
         except Exception as err:  # a spec whose views cannot be made
-            self.problems.append(f"{DATASET_JSON}: spec: its frames cannot be made "
-                                 f"({one_line(err)})")
-            return
+            frames = self._frames_without_the_scene_file(err)
+            if frames is None:
+                self.problems.append(f"{DATASET_JSON}: spec: its frames cannot be made "
+                                     f"({one_line(err)})")
+                return
         if n_frames > len(frames):
             self.problems.append(f"{DATASET_JSON}: frames: {n_frames} frames, the spec makes "
                                  f"only {len(frames)}")
@@ -663,10 +699,13 @@ class FullCheck:
             self._close(stored.get("object_points"), truth.object_points,
                         f"{at}.object_points", POSE_ATOL, "the spec's board")
             valid = stored.get("corners_valid")
+            if not self.occlusion_checked:  # seen + hidden against the unoccluded truth
+                valid = _seen_or_hidden(valid, stored.get("corners_hidden"))
             if (not isinstance(valid, list) or not all(isinstance(v, bool) for v in valid)
                     or valid != truth.corners_valid.tolist()):
                 problems.append(f"{at}.corners_valid: differs from the spec's visibility")
-            if stored.get("corners_hidden") != hidden_record(truth).get("corners_hidden"):
+            if self.occlusion_checked and (stored.get("corners_hidden")
+                                           != hidden_record(truth).get("corners_hidden")):
                 problems.append(f"{at}.corners_hidden: differs from the corners the spec's "
                                 "scene hides (render/occlusion.py)")
             self._check_corners(stored.get("corners_px"), truth, at)

@@ -242,16 +242,19 @@ def test_refines_a_rendered_dataset_beyond_its_corner_start(calib8_dataset):
 @pytest.fixture(scope="module")
 def vignetted_dataset(tmp_path_factory, calib_spec, mitsuba_llvm):
     """The calibration spec's first 8 views at 8 spp (as calib8_dataset), rendered through a
-    lens with the vignetting LENS and a Gaussian PSF of 0.6 px."""
+    lens with the vignetting LENS and a Gaussian PSF of 0.6 px, the board alone under the
+    spec's sky and light: the photometric model knows no object in front of the board, and in
+    the furnished room the easel's tray lies on the last row in some views (there the blur
+    read 0.66-0.84 px against 0.666)."""
     import dataclasses as dc
 
     from omnisynth.render.dataset import write_dataset
     from omnisynth.render.lens import Lens
     from tests.conftest import with_render
 
-    spec = dc.replace(calib_spec, camera_lens=Lens(vignetting="polynomial",
-                                                   vignetting_coefficients=LENS,
-                                                   psf_sigma=(0.6,)))
+    spec = dc.replace(calib_spec, scene=dc.replace(calib_spec.scene, room=None),
+                      camera_lens=Lens(vignetting="polynomial",
+                                       vignetting_coefficients=LENS, psf_sigma=(0.6,)))
     spec = with_render(spec, spp=8)
     out = tmp_path_factory.mktemp("vignetted")
     write_dataset(spec, out, frame_limit=8)
