@@ -45,15 +45,13 @@ def blocked_segments(build_scene: Callable[[], dict], origins: np.ndarray,
         mi.set_variant(OCCLUSION_VARIANT)
     with mi.util.scoped_set_variant(OCCLUSION_VARIANT):
         scene = mi.load_dict(build_scene())
-        delta = ends - origins
-        length = np.linalg.norm(delta, axis=1)
+        unit, length, t_max = _allowed_t(origins, ends)
         idx = np.flatnonzero(length > 0)
         if not len(idx):
             return out
-        unit = delta[idx] / length[idx, None]
         ray = mi.Ray3f(mi.Point3f(*(origins[idx].T.astype(np.float32))),
-                       mi.Vector3f(*(unit.T.astype(np.float32))))
-        ray.maxt = mi.Float((length[idx] * (1.0 - SEGMENT_MARGIN)).astype(np.float32))
+                       mi.Vector3f(*(unit[idx].T.astype(np.float32))))
+        ray.maxt = mi.Float(t_max[idx].astype(np.float32))
         out[idx] = np.asarray(scene.ray_test(ray), dtype=bool)
     return out
 
@@ -61,7 +59,7 @@ def blocked_segments(build_scene: Callable[[], dict], origins: np.ndarray,
 def _allowed_t(origins: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray,
                                                                np.ndarray]:
     """Unit directions (N, 3), lengths (N,) and the farthest hit distance counted (N,):
-    (1 - SEGMENT_MARGIN) of each length, as :func:`blocked_segments` gives Mitsuba."""
+    (1 - SEGMENT_MARGIN) of each length: what Mitsuba's test and the closed forms share."""
     delta = ends - origins
     length = np.linalg.norm(delta, axis=1)
     unit = np.divide(delta, length[:, None], out=np.zeros_like(delta), where=length[:, None] > 0)

@@ -405,9 +405,10 @@ def hide_occluded(spec: DatasetSpec, frames: list[Frame]) -> list[Frame]:
     of one target and nothing else keeps its frames."""
     if not (spec.scene.room or spec.scene.lights or spec.scene.mitsuba or len(spec.targets) > 1):
         return frames
+    corners_world = [transform_points(p.T_world_target, deformed_points(p)) for p in spec.targets]
     origins, ends, rows = [], [], []
     for f, frame in enumerate(frames):
-        for k, (truth, placed) in enumerate(zip(frame.targets, spec.targets, strict=True)):
+        for k, truth in enumerate(frame.targets):
             idx = np.flatnonzero(truth.corners_valid)
             centre = np.broadcast_to(frame.T_world_cam[:3, 3], (len(idx), 3))
             if truth.corner_times_ns is not None:  # rolling shutter: each corner's own pose
@@ -416,7 +417,7 @@ def hide_occluded(spec: DatasetSpec, frames: list[Frame]) -> list[Frame]:
                 centre = camera_poses(spec.views.spline,  # type: ignore[union-attr]
                                       member.T_rig_cam, t)[:, :3, 3]
             origins.append(centre)
-            ends.append(transform_points(placed.T_world_target, deformed_points(placed)[idx]))
+            ends.append(corners_world[k][idx])
             rows += [(f, k, i) for i in idx]
     if not rows:  # no corner seen in any frame: none to hide
         return frames
